@@ -1,0 +1,433 @@
+"""Thrust allocation by the SVD method of J. Garus, generalised to any thruster readiness.
+
+Given the demanded body-frame forces and moments τ = [X, Y, Z, K, M, N] (N, N·m) this module
+finds the thrusts f (N) with B P f = τ, B the 6×n configuration matrix of the vehicle
+description and P the diagonal readiness matrix (pᵢᵢ = 0 for a failed thruster).
+
+What the paper gives, and what we add:
+
+* B is split into independent blocks (the paper's horizontal subsystem X, Y, N and the vertical
+  one) wherever its sparsity allows; each block T = U S Vᵀ is decomposed once.
+* All thrusters ready: f = V [S_T⁻¹; 0] Uᵀ τ (eq. 4.6).
+* Some failed: V_f* = Vᵀ without the failed columns, τ = U S V_f* f′ (eq. 4.7). With as many
+  ready thrusters as DOFs, f′ = (S V_f*)⁻¹ Uᵀ τ (eq. 4.10). With more, eq. 4.8 as printed needs
+  [(S V_f*)ᵀ S V_f*]⁻¹, an m×m matrix of rank ≤ 3 — singular for m > 3 — so we use the
+  minimum-norm form f′ = (S V_f*)ᵀ [(S V_f*)(S V_f*)ᵀ]⁻¹ Uᵀ τ, which equals eq. 4.10 at m = 3.
+* Rank loss (the ready thrusters cannot span the block's DOFs): the DOF-weighted least-squares
+  best, minimum norm among those; the lost directions are reported.
+* Saturation (not in the paper): when the unconstrained answer breaks a thruster's asymmetric
+  limits we move along the null space of T P, closed-form for one redundant thruster and a small
+  linear programme beyond that, so an attainable demand is still met exactly. An unattainable one
+  is scaled down along its own direction as little as possible (``Saturation.SCALE``), or
+  solved as a DOF-weighted bounded least-squares problem (``Saturation.PRIORITY``). The result
+  always says what was achieved; nothing is clipped silently.
+
+Every matrix that depends on the readiness mask is computed once per mask and cached.
+
+Imports from ``hal`` only (the vehicle description).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linprog, lsq_linear
+
+from hal.vehicle import DOF_NAMES, VehicleDescription
+
+_STRUCTURE_EPS = 1e-9
+"""Entries of B smaller than this (in magnitude) are structural zeros when finding blocks."""
+
+_RANK_RTOL = 1e-9
+"""Singular values below this fraction of the largest count as zero (rank decisions)."""
+
+_SCALE_SNAP = 1e-9
+"""A scale λ this close to 1 is rounding on a demand at the edge of the attainable set: λ = 1."""
+
+_LIMIT_TOL_N = 1e-9
+"""Slack (N, N·m) for rounding in the fast-path check of limits and of unreachable directions."""
+
+
+class Saturation(enum.Enum):
+    """What the allocator does with a demand no thrust vector within the limits can meet."""
+
+    SCALE = "scale"
+    """Achieve the largest multiple λ·τ (0 ≤ λ < 1) of the demand: its direction is kept."""
+
+    PRIORITY = "priority"
+    """Minimise the DOF-priority-weighted squared error within the limits (bounded LSQ)."""
+
+
+class AllocationError(ValueError):
+    """A demand or readiness mask the allocator cannot take (wrong shape, NaN, infinite)."""
+
+
+@dataclass(frozen=True, slots=True)
+class AllocationResult:
+    """What one allocation did.
+
+    ``thrust_n``: thrust per thruster (N), ordered as the vehicle's thrusters, zero where not
+    ready. ``tau_demanded``/``tau_achieved``: [X Y Z K M N] (N, N·m, body frame) asked and
+    produced (B P f). ``saturated``: thrusters at a limit. ``attainable``: the demand was met
+    exactly. ``scale``: the share λ of the demand met along its direction (1.0 when met; for
+    ``Saturation.PRIORITY`` the best-fit share). ``lost_dofs``: DOFs the ready thrusters can no
+    longer produce on their own (names from ``DOF_NAMES``); ``lost_directions``: unit vectors in
+    τ space (rows) that no combination of the ready thrusters produces.
+    """
+
+    thrust_n: np.ndarray
+    tau_demanded: np.ndarray
+    tau_achieved: np.ndarray
+    saturated: np.ndarray
+    attainable: bool
+    scale: float
+    lost_dofs: tuple[str, ...]
+    lost_directions: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Block:
+    """An independent part of B: the DOF rows and thruster columns that touch only each other."""
+
+    dofs: np.ndarray
+    thrusters: np.ndarray
+    T: np.ndarray
+    U: np.ndarray
+    S: np.ndarray
+    Vt: np.ndarray
+
+
+@dataclass(frozen=True)
+class _BlockSolution:
+    """One block's allocation for one readiness mask: eq. 4.6 / 4.10 / min-norm / weighted LS."""
+
+    block: _Block
+    active: np.ndarray
+    T_active: np.ndarray
+    A: np.ndarray
+    null_space: np.ndarray
+    low_n: np.ndarray
+    high_n: np.ndarray
+    lost_directions: np.ndarray
+
+
+@dataclass(frozen=True)
+class _MaskSolution:
+    """The whole vehicle's allocation for one readiness mask, with the fast-path matrices.
+
+    ``bound_check @ τ <= bound_rhs`` holds exactly when f = A τ is within every limit and τ has
+    no component the ready thrusters cannot produce (lost or uncontrolled directions): then
+    A τ is the answer and the demand is met; otherwise the slow path decides.
+    """
+
+    A: np.ndarray
+    bound_check: np.ndarray
+    bound_rhs: np.ndarray
+    blocks: tuple[_BlockSolution, ...]
+    lost_dofs: tuple[str, ...]
+    lost_directions: np.ndarray
+
+
+def find_blocks(B: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Split B (6×n) into independent (DOF rows, thruster columns) blocks.
+
+    Two DOFs share a block when a thruster acts on both; rows of B that are all zero (DOFs no
+    thruster acts on) belong to no block. Returns index arrays, blocks ordered by first DOF.
+    """
+    touches = np.abs(B) > _STRUCTURE_EPS
+    unassigned = set(np.flatnonzero(touches.any(axis=1)).tolist())
+    blocks = []
+    while unassigned:
+        dofs = {min(unassigned)}
+        thrusters: set[int] = set()
+        grew = True
+        while grew:
+            new_thrusters = set(np.flatnonzero(touches[sorted(dofs)].any(axis=0)).tolist())
+            new_dofs = set(np.flatnonzero(touches[:, sorted(new_thrusters)].any(axis=1)).tolist())
+            grew = new_thrusters != thrusters or new_dofs != dofs
+            thrusters, dofs = new_thrusters, dofs | new_dofs
+        unassigned -= dofs
+        blocks.append((np.array(sorted(dofs)), np.array(sorted(thrusters))))
+    return blocks
+
+
+def _rank(singular_values: np.ndarray) -> int:
+    if singular_values.size == 0 or singular_values[0] == 0.0:
+        return 0
+    return int(np.sum(singular_values > _RANK_RTOL * singular_values[0]))
+
+
+def _decompose(dofs: np.ndarray, thrusters: np.ndarray, B: np.ndarray) -> _Block:
+    """T = U S Vᵀ (eq. 4.2) for one block, S the m×n matrix [S_T | 0]."""
+    T = B[np.ix_(dofs, thrusters)]
+    U, sigma, Vt = np.linalg.svd(T)
+    S = np.zeros(T.shape)
+    S[: sigma.size, : sigma.size] = np.diag(sigma)
+    return _Block(dofs=dofs, thrusters=thrusters, T=T, U=U, S=S, Vt=Vt)
+
+
+def _block_solution(block: _Block, ready: np.ndarray, weights: np.ndarray,
+                    low_n: np.ndarray, high_n: np.ndarray) -> _BlockSolution:
+    """The paper's decomposition applied to one readiness mask of one block (eqs. 4.6–4.10)."""
+    local = np.flatnonzero(ready[block.thrusters])
+    m = block.dofs.size
+    SV = block.S @ block.Vt[:, local]                     # S V_f*, m × (ready count), eq. 4.7
+    sv = np.linalg.svd(SV, compute_uv=False)
+    rank = _rank(sv)
+    if rank == m and local.size == block.thrusters.size:
+        sigma = np.diag(block.S)[:m]
+        S_star = np.zeros((block.thrusters.size, m))
+        S_star[:m, :m] = np.diag(1.0 / sigma)
+        A = block.Vt.T @ S_star @ block.U.T               # eq. 4.6
+    elif rank == m and local.size == m:
+        A = np.linalg.inv(SV) @ block.U.T                 # eq. 4.10
+    elif rank == m:
+        A = SV.T @ np.linalg.inv(SV @ SV.T) @ block.U.T   # eq. 4.8 in its minimum-norm form
+    else:
+        root_w = np.sqrt(weights[block.dofs])             # rank loss: weighted least squares
+        A = np.linalg.pinv(root_w[:, None] * (block.U @ SV)) * root_w[None, :]
+    T_active = block.T[:, local]
+    U_a, s_a, Vt_a = np.linalg.svd(T_active) if local.size else (np.eye(m), np.zeros(0), None)
+    rank_a = _rank(s_a)
+    lost = np.zeros((m - rank_a, 6))
+    lost[:, block.dofs] = U_a[:, rank_a:].T
+    null_space = Vt_a[rank_a:].T if Vt_a is not None else np.zeros((0, 0))
+    thrusters = block.thrusters[local]
+    return _BlockSolution(block=block, active=thrusters, T_active=T_active, A=A,
+                          null_space=null_space, low_n=low_n[thrusters], high_n=high_n[thrusters],
+                          lost_directions=lost)
+
+
+def _max_scale(f0: np.ndarray, n: np.ndarray | None, low: np.ndarray,
+               high: np.ndarray) -> tuple[float, float]:
+    """Largest λ ≤ 1 and a z with low ≤ λ·f0 + z·n ≤ high; z nearest 0 (closed form).
+
+    For at most one redundant thruster (``n`` the null-space vector, or None). Each thruster i
+    bounds z between two lines in λ; the set is non-empty while every lower line stays below
+    every upper line, and each crossing caps λ. λ = 0, z = 0 is always feasible (0 within limits).
+    """
+    if n is None:
+        caps = np.where(f0 > 0, high / np.where(f0 > 0, f0, 1.0),
+                        np.where(f0 < 0, low / np.where(f0 < 0, f0, 1.0), np.inf))
+        lam = float(caps.min())
+        return (1.0 if lam > 1.0 - _SCALE_SNAP else lam), 0.0
+    moving = np.abs(n) > _STRUCTURE_EPS
+    safe_n = np.where(moving, n, 1.0)
+    edge_a = low / safe_n
+    edge_b = high / safe_n
+    slope = -f0 / safe_n
+    lower_p = np.where(n > 0, edge_a, edge_b)[moving]
+    upper_p = np.where(n > 0, edge_b, edge_a)[moving]
+    slope_m = slope[moving]
+    lam = 1.0
+    fixed = ~moving
+    if fixed.any():
+        lam = min(lam, _max_scale(f0[fixed], None, low[fixed], high[fixed])[0])
+    # lower_i(λ) = lower_p_i + slope_i λ ≤ upper_j(λ) = upper_p_j + slope_j λ for all i, j
+    gap_slope = slope_m[:, None] - slope_m[None, :]
+    gap_room = upper_p[None, :] - lower_p[:, None]
+    rising = gap_slope > 0
+    if rising.any():
+        lam = min(lam, float(np.min(gap_room[rising] / gap_slope[rising])))
+    lam = 1.0 if lam > 1.0 - _SCALE_SNAP else max(lam, 0.0)
+    lo_z = float(np.max(lower_p + slope_m * lam)) if lower_p.size else -np.inf
+    hi_z = float(np.min(upper_p + slope_m * lam)) if upper_p.size else np.inf
+    return lam, min(max(0.0, lo_z), hi_z)
+
+
+def _scale_by_lp(f0: np.ndarray, N: np.ndarray, low: np.ndarray,
+                 high: np.ndarray) -> tuple[float, np.ndarray]:
+    """Exact thrusts for the largest λ ≤ 1 with k ≥ 2 redundant thrusters (small LPs, HiGHS).
+
+    First: can λ = 1 be met? If so, the solution with the smallest peak |fᵢ| (an even spread).
+    If not: maximise λ subject to low ≤ λ f0 + N z ≤ high.
+    """
+    k = N.shape[1]
+    # variables (z, t): minimise t subject to ±(f0 + N z) ≤ t and low ≤ f0 + N z ≤ high
+    ones = np.ones((f0.size, 1))
+    zeros = np.zeros((f0.size, 1))
+    A_ub = np.vstack([np.hstack([N, -ones]), np.hstack([-N, -ones]),
+                      np.hstack([N, zeros]), np.hstack([-N, zeros])])
+    b_ub = np.concatenate([-f0, f0, high - f0, f0 - low])
+    c = np.zeros(k + 1)
+    c[-1] = 1.0
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * k + [(0, None)],
+                  method="highs")
+    if res.status == 0:
+        return 1.0, f0 + N @ res.x[:k]
+    # variables (z, λ): maximise λ subject to low ≤ λ f0 + N z ≤ high, 0 ≤ λ ≤ 1
+    f0c = f0[:, None]
+    A_ub = np.vstack([np.hstack([N, f0c]), np.hstack([-N, -f0c])])
+    b_ub = np.concatenate([high, -low])
+    c = np.zeros(k + 1)
+    c[-1] = -1.0
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * k + [(0, 1)], method="highs")
+    if res.status != 0:
+        return 0.0, np.zeros_like(f0)
+    lam = float(res.x[-1])
+    return lam, lam * f0 + N @ res.x[:k]
+
+
+class ThrustAllocator:
+    """Distributes a demanded τ among the thrusters by Garus's SVD method (see module docstring).
+
+    ``B``: configuration matrix (6×n, rows X Y Z K M N, columns thrusters). ``low_n``/``high_n``:
+    per-thruster thrust limits (N, low ≤ 0 ≤ high). ``dof_priority``: six weights (X…N) for rank
+    loss and for ``Saturation.PRIORITY``; larger is more important. The readiness mask starts
+    all-ready; change it with :meth:`set_readiness`.
+    """
+
+    def __init__(self, B: np.ndarray, low_n: np.ndarray, high_n: np.ndarray, *,
+                 dof_priority: tuple[float, ...] = (1.0,) * 6,
+                 saturation: Saturation = Saturation.SCALE) -> None:
+        B = np.array(B, dtype=float)
+        if B.ndim != 2 or B.shape[0] != 6 or B.shape[1] < 1 or not np.isfinite(B).all():
+            raise AllocationError(f"B must be a finite 6×n matrix, got shape {B.shape}")
+        n = B.shape[1]
+        self.low_n = np.array(low_n, dtype=float).reshape(-1)
+        self.high_n = np.array(high_n, dtype=float).reshape(-1)
+        if self.low_n.shape != (n,) or self.high_n.shape != (n,):
+            raise AllocationError(f"limits must have {n} entries, one per thruster")
+        if not (np.all(self.low_n <= 0.0) and np.all(self.high_n >= 0.0)):
+            raise AllocationError("limits must satisfy low ≤ 0 ≤ high for every thruster")
+        weights = np.array(dof_priority, dtype=float)
+        if weights.shape != (6,) or not np.all(weights > 0) or not np.isfinite(weights).all():
+            raise AllocationError("dof_priority must be six positive finite weights (X Y Z K M N)")
+        self.B = B
+        self.dof_priority = weights
+        self.saturation = Saturation(saturation)
+        self.blocks = tuple(_decompose(d, t, B) for d, t in find_blocks(B))
+        controlled = np.zeros(6, dtype=bool)
+        for block in self.blocks:
+            controlled[block.dofs] = True
+        self._controlled = controlled
+        self.uncontrolled_dofs = tuple(DOF_NAMES[i] for i in np.flatnonzero(~controlled))
+        self._cache: dict[bytes, _MaskSolution] = {}
+        self._readiness = np.ones(n, dtype=bool)
+        self._solution = self._solve_mask(self._readiness)
+
+    @classmethod
+    def from_vehicle(cls, vehicle: VehicleDescription, **options) -> ThrustAllocator:
+        """An allocator for a vehicle description's B and thrust limits."""
+        low, high = vehicle.thrust_limits_n
+        return cls(vehicle.configuration_matrix(), low, high, **options)
+
+    @property
+    def thruster_count(self) -> int:
+        """Number of thrusters n (columns of B)."""
+        return self.B.shape[1]
+
+    @property
+    def readiness(self) -> np.ndarray:
+        """The current readiness mask P (True: thruster ready), a copy."""
+        return self._readiness.copy()
+
+    def set_readiness(self, ready) -> None:
+        """Set the readiness mask P: one bool per thruster, False for a failed one.
+
+        The decomposition for each mask is computed on its first use and cached.
+        """
+        mask = np.asarray(ready)
+        if mask.shape != (self.thruster_count,) or mask.dtype.kind not in "bi":
+            raise AllocationError(
+                f"readiness must be {self.thruster_count} booleans, got {np.asarray(ready)!r}")
+        mask = mask.astype(bool)
+        key = mask.tobytes()
+        solution = self._cache.get(key)
+        if solution is None:
+            solution = self._solve_mask(mask)
+        self._readiness = mask
+        self._solution = solution
+
+    def _solve_mask(self, ready: np.ndarray) -> _MaskSolution:
+        n = self.thruster_count
+        blocks = tuple(_block_solution(b, ready, self.dof_priority, self.low_n, self.high_n)
+                       for b in self.blocks)
+        A = np.zeros((n, 6))
+        for bs in blocks:
+            A[np.ix_(bs.active, bs.block.dofs)] = bs.A
+        lost = np.vstack([np.zeros((0, 6))] + [bs.lost_directions for bs in blocks])
+        lost_dofs = tuple(DOF_NAMES[j] for j in range(6)
+                          if lost.size and np.linalg.norm(lost[:, j]) > 1e-9)
+        unreachable = np.vstack([lost, np.eye(6)[~self._controlled]])
+        solution = _MaskSolution(
+            A=A,
+            bound_check=np.vstack([A, -A, unreachable, -unreachable]),
+            bound_rhs=np.concatenate([self.high_n, -self.low_n,
+                                      np.zeros(2 * unreachable.shape[0])]) + _LIMIT_TOL_N,
+            blocks=blocks,
+            lost_dofs=lost_dofs,
+            lost_directions=lost,
+        )
+        self._cache[ready.tobytes()] = solution
+        return solution
+
+    def allocate(self, tau) -> AllocationResult:
+        """Thrusts (N) for the demand ``tau`` = [X Y Z K M N] (N, N·m, body frame).
+
+        Raises :class:`AllocationError` for a demand that is not six finite numbers.
+        """
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (6,):
+            raise AllocationError(f"tau must be 6 numbers [X Y Z K M N], got shape {tau.shape}")
+        sol = self._solution
+        stacked = sol.bound_check @ tau
+        if (stacked <= sol.bound_rhs).all():
+            f = stacked[: self.thruster_count]
+            return AllocationResult(f, tau, self.B @ f, np.zeros(f.size, dtype=bool), True,
+                                    1.0, sol.lost_dofs, sol.lost_directions)
+        if not np.isfinite(tau).all():
+            raise AllocationError(f"tau must be finite, got {tau}")
+        return self._allocate_saturated(tau, sol)
+
+    def allocate_batch(self, taus) -> np.ndarray:
+        """Thrusts (k×n, N) for k demands (k×6): rows follow the same rules as :meth:`allocate`."""
+        taus = np.asarray(taus, dtype=float)
+        if taus.ndim != 2 or taus.shape[1] != 6:
+            raise AllocationError(f"taus must be k×6, got shape {taus.shape}")
+        sol = self._solution
+        stacked = taus @ sol.bound_check.T
+        within = (stacked <= sol.bound_rhs).all(axis=1)
+        thrusts = stacked[:, : self.thruster_count].copy()
+        for row in np.flatnonzero(~within):
+            thrusts[row] = self.allocate(taus[row]).thrust_n
+        return thrusts
+
+    def _allocate_saturated(self, tau: np.ndarray, sol: _MaskSolution) -> AllocationResult:
+        """Per block: meet the demand exactly in the null space if possible, else SCALE/PRIORITY."""
+        f = np.zeros(self.thruster_count)
+        scales = []
+        for bs in sol.blocks:
+            tau_b = tau[bs.block.dofs]
+            f0 = bs.A @ tau_b
+            if np.all(f0 <= bs.high_n + _LIMIT_TOL_N) and np.all(f0 >= bs.low_n - _LIMIT_TOL_N):
+                f_b, lam = f0, 1.0
+            else:
+                f_b, lam = self._saturated_block(bs, f0)
+            f[bs.active] = np.clip(f_b, bs.low_n, bs.high_n)
+            scales.append(lam)
+        achieved = self.B @ f
+        met = bool(np.allclose(achieved, tau, rtol=1e-7, atol=1e-7))
+        at_limit = ((f >= self.high_n - 1e-6) | (f <= self.low_n + 1e-6)) & self._readiness
+        return AllocationResult(f, tau, achieved, at_limit, met, float(min(scales, default=1.0)),
+                                sol.lost_dofs, sol.lost_directions)
+
+    def _saturated_block(self, bs: _BlockSolution, f0: np.ndarray) -> tuple[np.ndarray, float]:
+        N = bs.null_space
+        k = N.shape[1] if N.size else 0
+        if k <= 1:
+            n_vec = N[:, 0] if k == 1 else None
+            lam, z = _max_scale(f0, n_vec, bs.low_n, bs.high_n)
+            f_b = lam * f0 + (z * n_vec if n_vec is not None else 0.0)
+        else:
+            lam, f_b = _scale_by_lp(f0, N, bs.low_n, bs.high_n)
+        if lam >= 1.0 or self.saturation is Saturation.SCALE:
+            return f_b, lam
+        target = bs.T_active @ f0
+        root_w = np.sqrt(self.dof_priority[bs.block.dofs])
+        fit = lsq_linear(root_w[:, None] * bs.T_active, root_w * target,
+                         bounds=(bs.low_n, bs.high_n), method="bvls")
+        along = float(target @ (bs.T_active @ fit.x) / max(target @ target, 1e-300))
+        return fit.x, along

@@ -1,0 +1,322 @@
+"""The SVD thrust allocator: the paper's method, any readiness mask, rank loss and saturation."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+from autopilot.allocation import AllocationError, Saturation, ThrustAllocator, find_blocks
+from hal.vehicle import load_vehicle
+
+PAPER_T = np.array([
+    [0.875, 0.875, -0.875, -0.875],
+    [0.485, -0.485, 0.485, -0.485],
+    [0.332, -0.332, -0.332, 0.332],
+])
+HORIZONTAL = [0, 1, 5]   # the paper's τ = [X, Y, N] rows of B
+
+
+def planar_B(T: np.ndarray) -> np.ndarray:
+    """A 6×n B whose X, Y, N rows are the 3×n horizontal T (the paper's subsystem alone)."""
+    B = np.zeros((6, T.shape[1]))
+    B[HORIZONTAL] = T
+    return B
+
+
+def paper_allocator(**options) -> ThrustAllocator:
+    return ThrustAllocator(planar_B(PAPER_T), -750.0 * np.ones(4), 750.0 * np.ones(4), **options)
+
+
+def tau_of(xyn) -> np.ndarray:
+    tau = np.zeros(6)
+    tau[HORIZONTAL] = xyn
+    return tau
+
+
+def test_papers_T_has_the_printed_singular_values():
+    sigma = np.linalg.svd(PAPER_T, compute_uv=False)
+    np.testing.assert_allclose(sigma, [1.75, 0.97, 0.664], atol=5e-4)
+
+
+def test_ukwial_description_gives_the_paper_blocks_and_singular_values():
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("ukwial"))
+    horizontal = allocator.blocks[0]
+    assert list(horizontal.dofs) == HORIZONTAL and list(horizontal.thrusters) == [0, 1, 2, 3]
+    np.testing.assert_allclose(np.linalg.svd(horizontal.T, compute_uv=False),
+                               [1.75, 0.97, 0.664], atol=2e-3)
+    assert [list(b.dofs) for b in allocator.blocks] == [[0, 1, 5], [2, 4]]
+    assert allocator.uncontrolled_dofs == ("K",)
+
+
+def test_eq_4_6_equals_V_Sstar_Ut_tau_and_the_pseudo_inverse():
+    tau_xyn = np.array([320.0, -140.0, 60.0])
+    result = paper_allocator().allocate(tau_of(tau_xyn))
+    U, sigma, Vt = np.linalg.svd(PAPER_T)
+    S_star = np.zeros((4, 3))
+    S_star[:3, :3] = np.diag(1.0 / sigma)
+    np.testing.assert_allclose(result.thrust_n, Vt.T @ S_star @ U.T @ tau_xyn, atol=1e-9)
+    np.testing.assert_allclose(result.thrust_n, np.linalg.pinv(PAPER_T) @ tau_xyn, atol=1e-9)
+    assert result.attainable and not result.saturated.any()
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_each_single_failure_puts_zero_on_that_thruster_and_meets_tau(k):
+    allocator = paper_allocator()
+    ready = np.ones(4, dtype=bool)
+    ready[k] = False
+    allocator.set_readiness(ready)
+    tau_xyn = np.array([250.0, 90.0, -40.0])
+    result = allocator.allocate(tau_of(tau_xyn))
+    assert result.thrust_n[k] == 0.0
+    np.testing.assert_allclose(PAPER_T @ result.thrust_n, tau_xyn, atol=1e-9)
+    # eq. 4.10: f' = (S V_f*)⁻¹ Uᵀ τ
+    U, sigma, Vt = np.linalg.svd(PAPER_T)
+    S = np.hstack([np.diag(sigma), np.zeros((3, 1))])
+    SV = S @ Vt[:, ready]
+    np.testing.assert_allclose(result.thrust_n[ready], np.linalg.inv(SV) @ U.T @ tau_xyn,
+                               atol=1e-9)
+
+
+def six_thruster_ring() -> np.ndarray:
+    """3×6 horizontal T: six thrusters on a ring, askew, so one failure leaves m = 5."""
+    angles = np.deg2rad([30, 90, 150, 210, 270, 330])
+    heading = angles + np.deg2rad(70)
+    r = 0.5
+    x, y = r * np.cos(angles), r * np.sin(angles)
+    return np.array([np.cos(heading), np.sin(heading),
+                     x * np.sin(heading) - y * np.cos(heading)])
+
+
+def test_printed_eq_4_8_is_singular_for_m_5_and_the_minimum_norm_form_is_not():
+    T = six_thruster_ring()
+    U, sigma, Vt = np.linalg.svd(T)
+    S = np.hstack([np.diag(sigma), np.zeros((3, 3))])
+    ready = np.array([True, True, False, True, True, True])
+    SV = S @ Vt[:, ready]
+    tau_xyn = np.array([100.0, -50.0, 20.0])
+    gram = SV.T @ SV                                   # the m×m matrix eq. 4.8 inverts
+    assert gram.shape == (5, 5) and np.linalg.matrix_rank(gram) == 3
+    assert np.linalg.cond(gram) > 1e12
+    try:
+        printed = np.linalg.inv(gram) @ SV.T @ U.T @ tau_xyn
+        printed_error = np.linalg.norm(T[:, ready] @ printed - tau_xyn)
+    except np.linalg.LinAlgError:
+        printed_error = np.inf
+    assert printed_error > 1e-3
+
+    allocator = ThrustAllocator(planar_B(T), -750.0 * np.ones(6), 750.0 * np.ones(6))
+    allocator.set_readiness(ready)
+    result = allocator.allocate(tau_of(tau_xyn))
+    np.testing.assert_allclose(T @ result.thrust_n, tau_xyn, atol=1e-9)
+    assert result.thrust_n[2] == 0.0
+    np.testing.assert_allclose(result.thrust_n[ready], np.linalg.pinv(T[:, ready]) @ tau_xyn,
+                               atol=1e-9)
+
+
+def test_two_of_four_failed_reports_the_lost_direction_and_gives_least_squares_best():
+    allocator = paper_allocator()
+    allocator.set_readiness([False, False, True, True])
+    tau = tau_of([200.0, 100.0, 30.0])
+    result = allocator.allocate(tau)
+    assert set(result.lost_dofs) == {"Y", "N"}
+    lost = result.lost_directions
+    assert lost.shape == (1, 6)
+    # the lost direction is the one the rear pair cannot make: orthogonal to both columns
+    np.testing.assert_allclose(lost @ planar_B(PAPER_T)[:, 2:], 0.0, atol=1e-12)
+    assert not result.attainable
+    best = np.linalg.lstsq(PAPER_T[:, 2:], tau[HORIZONTAL], rcond=None)[0]
+    np.testing.assert_allclose(result.thrust_n[2:], best, atol=1e-9)
+    assert np.all(result.thrust_n[:2] == 0.0)
+
+
+def test_dof_priority_decides_what_rank_loss_keeps():
+    tau = tau_of([0.0, 100.0, 30.0])
+    errors = {}
+    for weights in ((1, 1, 1, 1, 1, 100), (1, 100, 1, 1, 1, 1)):
+        allocator = paper_allocator(dof_priority=weights)
+        allocator.set_readiness([False, False, True, True])
+        result = allocator.allocate(tau)
+        errors[weights] = np.abs(result.tau_achieved - tau)
+    assert errors[(1, 1, 1, 1, 1, 100)][5] < errors[(1, 100, 1, 1, 1, 1)][5]
+    assert errors[(1, 100, 1, 1, 1, 1)][1] < errors[(1, 1, 1, 1, 1, 100)][1]
+
+
+def test_an_attainable_demand_beyond_the_minimum_norm_limits_is_still_met_exactly():
+    allocator = paper_allocator()
+    tau = tau_of(PAPER_T @ np.array([750.0, -750.0, 750.0, 0.0]))
+    assert np.abs(np.linalg.pinv(PAPER_T) @ tau[HORIZONTAL]).max() > 750.0
+    result = allocator.allocate(tau)
+    assert result.attainable and result.scale == 1.0
+    np.testing.assert_allclose(result.tau_achieved, tau, atol=1e-6)
+    assert np.abs(result.thrust_n).max() <= 750.0
+    assert result.saturated.any()
+
+
+def max_attainable_scale(T, low, high, tau_xyn) -> float:
+    """Reference: the largest λ with T f = λ τ inside the box, by a plain LP on (f, λ)."""
+    n = T.shape[1]
+    A_eq = np.hstack([T, -tau_xyn[:, None]])
+    res = linprog(np.r_[np.zeros(n), -1.0], A_eq=A_eq, b_eq=np.zeros(3),
+                  bounds=list(zip(low, high, strict=True)) + [(0, 1)], method="highs")
+    return float(res.x[-1])
+
+
+@pytest.mark.parametrize("failed", [None, 0, 2])
+def test_unattainable_demand_is_scaled_along_its_direction_as_little_as_possible(failed):
+    allocator = paper_allocator()
+    ready = np.ones(4, dtype=bool)
+    if failed is not None:
+        ready[failed] = False
+    allocator.set_readiness(ready)
+    tau_xyn = np.array([2000.0, 900.0, 150.0])
+    result = allocator.allocate(tau_of(tau_xyn))
+    assert not result.attainable and 0.0 < result.scale < 1.0
+    np.testing.assert_allclose(result.tau_achieved[HORIZONTAL], result.scale * tau_xyn, atol=1e-6)
+    assert np.abs(result.thrust_n).max() <= 750.0 + 1e-9
+    best = max_attainable_scale(PAPER_T[:, ready], -750 * np.ones(ready.sum()),
+                                750 * np.ones(ready.sum()), tau_xyn)
+    assert result.scale == pytest.approx(best, abs=1e-7)
+    assert result.saturated.any()
+
+
+def test_priority_saturation_keeps_the_important_dof():
+    tau = tau_of([2500.0, 0.0, 400.0])
+    yaw_first = paper_allocator(saturation=Saturation.PRIORITY, dof_priority=(1, 1, 1, 1, 1, 1e4))
+    result = yaw_first.allocate(tau)
+    assert result.tau_achieved[5] == pytest.approx(400.0, rel=1e-3)
+    assert np.abs(result.thrust_n).max() <= 750.0 + 1e-9
+    assert not result.attainable
+
+
+def test_asymmetric_limits_are_respected():
+    low, high = -40.2 * np.ones(4), 51.5 * np.ones(4)
+    allocator = ThrustAllocator(planar_B(PAPER_T), low, high)
+    for tau_xyn in ([150.0, 0, 0], [-150.0, 0, 0], [0, 90.0, 0], [60.0, 40.0, 20.0]):
+        f = allocator.allocate(tau_of(tau_xyn)).thrust_n
+        assert np.all(f <= high + 1e-9) and np.all(f >= low - 1e-9)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered")
+@pytest.mark.parametrize("bad", [
+    [np.nan, 0, 0, 0, 0, 0], [0, np.inf, 0, 0, 0, 0], [1.0, 2.0, 3.0], np.zeros((2, 6)),
+])
+def test_non_finite_or_misshaped_demand_is_refused(bad):
+    with pytest.raises(AllocationError):
+        paper_allocator().allocate(np.array(bad))
+
+
+def test_a_bad_readiness_mask_is_refused_and_changes_nothing():
+    allocator = paper_allocator()
+    allocator.set_readiness([True, False, True, True])
+    for bad in ([True, True], [1.5, 0, 1, 1], ["a", "b", "c", "d"]):
+        with pytest.raises(AllocationError):
+            allocator.set_readiness(bad)
+    assert list(allocator.readiness) == [True, False, True, True]
+    assert allocator.allocate(tau_of([100, 0, 0])).thrust_n[1] == 0.0
+
+
+def test_mask_decompositions_are_cached():
+    allocator = paper_allocator()
+    allocator.set_readiness([True, True, False, True])
+    first = allocator._solution
+    allocator.set_readiness([True, True, True, True])
+    allocator.set_readiness([True, True, False, True])
+    assert allocator._solution is first
+
+
+def test_batch_allocation_equals_one_by_one():
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("ukwial"))
+    rng = np.random.default_rng(3)
+    taus = rng.uniform(-1500, 1500, size=(50, 6))
+    taus[:, 3] = 0.0
+    batch = allocator.allocate_batch(taus)
+    one_by_one = np.array([allocator.allocate(t).thrust_n for t in taus])
+    np.testing.assert_allclose(batch, one_by_one, atol=1e-9)
+
+
+def test_blocks_split_only_where_B_allows():
+    B = load_vehicle("bluerov2_heavy").configuration_matrix()
+    assert len(find_blocks(B)) == 1
+    B_flat = B.copy()
+    B_flat[3:5, :4] = 0.0          # horizontals on the CG plane: X, Y, N decouple
+    blocks = find_blocks(B_flat)
+    assert [list(d) for d, _ in blocks] == [[0, 1, 5], [2, 3, 4]]
+
+
+# -- properties over random frames, masks and demands -------------------------------------------
+
+@st.composite
+def frames(draw):
+    """A random vehicle: n thrusters (4…8), random positions and unit directions, limits."""
+    n = draw(st.integers(4, 8))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(-0.5, 0.5, size=(n, 3))
+    directions = rng.normal(size=(n, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    B = np.vstack([directions.T, np.cross(positions, directions).T])
+    high = rng.uniform(20.0, 800.0, size=n)
+    low = -high * rng.uniform(0.6, 1.0, size=n)
+    ready = rng.random(n) > 0.25
+    share = rng.uniform(-1, 1, size=n)
+    return B, low, high, ready, share, rng
+
+
+@settings(max_examples=150, deadline=None)
+@given(frames())
+def test_attainable_demands_are_met_exactly_within_limits(frame):
+    B, low, high, ready, share, _ = frame
+    f_true = np.where(share >= 0, share * high, -share * low) * ready
+    tau = B @ f_true
+    allocator = ThrustAllocator(B, low, high)
+    allocator.set_readiness(ready)
+    result = allocator.allocate(tau)
+    assert np.all(result.thrust_n <= high + 1e-9) and np.all(result.thrust_n >= low - 1e-9)
+    assert np.all(result.thrust_n[~ready] == 0.0)
+    assert result.attainable
+    np.testing.assert_allclose(B @ result.thrust_n, tau, atol=1e-6 * (1 + np.abs(tau).max()))
+
+
+@settings(max_examples=150, deadline=None)
+@given(frames())
+def test_any_demand_stays_within_limits_and_unsaturated_answers_have_minimum_norm(frame):
+    B, low, high, ready, _, rng = frame
+    tau = rng.normal(scale=200.0, size=6)
+    allocator = ThrustAllocator(B, low, high)
+    allocator.set_readiness(ready)
+    result = allocator.allocate(tau)
+    f = result.thrust_n
+    assert np.isfinite(f).all()
+    assert np.all(f <= high + 1e-9) and np.all(f >= low - 1e-9)
+    assert np.all(f[~ready] == 0.0)
+    np.testing.assert_allclose(result.tau_achieved, B @ f, atol=1e-9)
+    if not result.saturated.any():
+        sol = np.linalg.pinv(B[:, ready]) @ tau
+        if result.attainable:
+            np.testing.assert_allclose(f[ready], sol, atol=1e-6 * (1 + np.abs(sol).max()))
+
+
+def coverage(allocator: ThrustAllocator, ready: np.ndarray, samples: int, seed: int) -> float:
+    """Share of demands sampled inside the attainable set that are met to 1e-6 relative."""
+    rng = np.random.default_rng(seed)
+    low, high = allocator.low_n, allocator.high_n
+    allocator.set_readiness(ready)
+    met = 0
+    for _ in range(samples):
+        share = rng.uniform(-1, 1, size=low.size)
+        f = np.where(share >= 0, share * high, -share * low) * ready
+        tau = allocator.B @ f
+        achieved = allocator.allocate(tau).tau_achieved
+        met += np.linalg.norm(achieved - tau) <= 1e-6 * np.linalg.norm(tau)
+    return met / samples
+
+
+@pytest.mark.parametrize("frame", ["ukwial", "bluerov2_heavy"])
+def test_coverage_of_the_attainable_set_is_complete_healthy_and_with_each_single_failure(frame):
+    allocator = ThrustAllocator.from_vehicle(load_vehicle(frame))
+    n = allocator.thruster_count
+    masks = [np.ones(n, dtype=bool)] + [np.arange(n) != k for k in range(n)]
+    samples = 400 if frame == "ukwial" else 60
+    for i, ready in enumerate(masks):
+        assert coverage(allocator, ready, samples, seed=i) == 1.0

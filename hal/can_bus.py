@@ -1,0 +1,389 @@
+"""CAN bus access: one spec string names a python-can bus; :class:`CanLink` keeps it healthy.
+
+The rest of the system never touches python-can directly: it asks for a bus by spec and sends and
+receives :class:`can.Message` frames through a :class:`CanLink`, which counts what goes wrong
+(failed or timed-out sends, receive errors, error frames, bus-off), reopens the bus in the
+background and carries on.
+
+Imports third-party packages only (python-can), nothing of ours except ``hal`` itself.
+
+Spec strings (the model is ``can.Bus(interface=…, channel=…)``)::
+
+    socketcan:vcan0                     kernel SocketCAN (Linux with CAN support)
+    udp_multicast:239.74.163.2          python-can's multi-process virtual bus (IPv4 group)
+    virtual:NAME                        python-can's in-process virtual bus
+    INTERFACE:CHANNEL[,key=value...]    any python-can interface with its options
+    auto                                socketcan:vcan0 if vcan0 exists, else the multicast bus
+    None or ""                          python-can's own configuration (file / environment)
+
+Timing bound: :meth:`CanLink.send` returns within ``send_timeout_s`` plus one system call
+(python-can passes the timeout to the interface: ``select`` for SocketCAN, a socket timeout for
+``udp_multicast``; ``virtual`` never blocks); :meth:`CanLink.send_all` within its ``timeout_s``
+for all frames together. A reopen never runs on the caller's thread: while the bus is being
+reopened, sends fail at once (counted) and receives wait at most their timeout.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+DEFAULT_MULTICAST_GROUP = "239.74.163.2"
+"""IPv4 multicast group of the ``udp_multicast`` bus (python-can's default IPv6 group is unused)."""
+
+MULTICAST_SPEC = f"udp_multicast:{DEFAULT_MULTICAST_GROUP}"
+"""Spec of the multi-process virtual bus, the ``auto`` fallback where the kernel has no CAN."""
+
+SOCKETCAN_DEFAULT_CHANNEL = "vcan0"
+"""SocketCAN interface ``auto`` picks when it exists."""
+
+CAN_ERR_BUSOFF = 0x40
+"""SocketCAN error-frame class bit for bus-off (``linux/can/error.h``), in the arbitration id."""
+
+_ALTERNATIVES = (f"use '{MULTICAST_SPEC}' (multi-process, needs a multicast route) or "
+                 "'virtual:NAME' (single process)")
+
+
+class CanBusError(Exception):
+    """Base class of the errors this module raises."""
+
+
+class BusSpecError(CanBusError, ValueError):
+    """A bus spec string cannot be parsed."""
+
+
+class BusUnavailableError(CanBusError):
+    """The bus a spec names cannot be opened on this machine; the message says what to use."""
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    """A parsed bus spec: python-can interface, channel and extra keyword options."""
+
+    interface: str | None
+    channel: str | None
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        if self.interface is None:
+            return "(python-can configuration)"
+        extra = "".join(f",{k}={v}" for k, v in self.options.items())
+        return f"{self.interface}:{self.channel or ''}{extra}"
+
+
+def _option_value(text: str) -> Any:
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def socketcan_interface_exists(channel: str = SOCKETCAN_DEFAULT_CHANNEL) -> bool:
+    """True if the kernel has a network interface ``channel`` (e.g. ``vcan0``)."""
+    return os.path.exists(f"/sys/class/net/{channel}")
+
+
+def resolve_auto() -> str:
+    """What ``auto`` means here: ``socketcan:vcan0`` if it exists, else the multicast bus."""
+    if socketcan_interface_exists(SOCKETCAN_DEFAULT_CHANNEL):
+        return f"socketcan:{SOCKETCAN_DEFAULT_CHANNEL}"
+    return MULTICAST_SPEC
+
+
+def parse_bus_spec(spec: str | None) -> BusSpec:
+    """Parse a spec string (see the module docstring) into a :class:`BusSpec`.
+
+    Raises :class:`BusSpecError` for a spec without ``INTERFACE:`` or with a bad option.
+    """
+    if spec is None or not spec.strip():
+        return BusSpec(None, None)
+    spec = spec.strip()
+    if spec == "auto":
+        spec = resolve_auto()
+    head, *rest = spec.split(",")
+    interface, sep, channel = head.partition(":")
+    if not sep or not interface:
+        raise BusSpecError(
+            f"bus spec {spec!r}: expected INTERFACE:CHANNEL[,key=value...] "
+            f"(e.g. socketcan:vcan0, {MULTICAST_SPEC}, virtual:ukwial) or 'auto'")
+    options: dict[str, Any] = {}
+    for item in rest:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise BusSpecError(f"bus spec {spec!r}: option {item!r} is not key=value")
+        options[key.strip()] = _option_value(value.strip())
+    return BusSpec(interface.strip(), channel.strip() or None, options)
+
+
+def _unavailable_message(spec: BusSpec, exc: BaseException) -> str:
+    reason = f"{type(exc).__name__}: {exc}"
+    if spec.interface == "socketcan":
+        import socket
+
+        if not hasattr(socket, "AF_CAN"):
+            why = "this Python/OS has no SocketCAN (no AF_CAN)"
+        elif isinstance(exc, OSError) and exc.errno == 97:
+            why = "this kernel has no CAN support (address family not supported)"
+        elif spec.channel and not socketcan_interface_exists(spec.channel):
+            why = (f"there is no interface {spec.channel} (create one with "
+                   f"'ip link add dev {spec.channel} type vcan && ip link set up {spec.channel}')")
+        else:
+            why = "SocketCAN refused the interface"
+        return f"cannot open CAN bus '{spec}': {why} ({reason}); {_ALTERNATIVES}"
+    if spec.interface == "udp_multicast":
+        return (f"cannot open CAN bus '{spec}': no multicast IP network ({reason}); inside a "
+                "network namespace run 'ip link set lo up', 'ip link set lo multicast on', "
+                "'ip route add 224.0.0.0/4 dev lo', or use 'virtual:NAME' (single process)")
+    return f"cannot open CAN bus '{spec}' ({reason}); {_ALTERNATIVES}"
+
+
+def open_bus(spec: str | BusSpec | None) -> can.BusABC:
+    """Open the python-can bus a spec names.
+
+    Raises :class:`BusSpecError` for a bad spec and :class:`BusUnavailableError`, naming the
+    alternatives, when the interface cannot be opened here (e.g. SocketCAN without kernel CAN).
+    """
+    parsed = spec if isinstance(spec, BusSpec) else parse_bus_spec(spec)
+    try:
+        if parsed.interface is None:
+            return can.Bus()
+        return can.Bus(interface=parsed.interface, channel=parsed.channel, **parsed.options)
+    except (OSError, can.CanError, ImportError, ValueError, TypeError) as exc:
+        raise BusUnavailableError(_unavailable_message(parsed, exc)) from exc
+
+
+@dataclass(frozen=True)
+class BusHealth:
+    """Counters of a :class:`CanLink` at one moment (frames are CAN frames, not transfers)."""
+
+    spec: str
+    state: str
+    frames_sent: int
+    frames_received: int
+    send_failures: int
+    send_timeouts: int
+    receive_errors: int
+    error_frames: int
+    bus_off_events: int
+    reopens: int
+    reopen_failures: int
+    last_error: str
+
+
+FrameListener = Callable[[can.Message, bool], None]
+"""Called with every frame sent (``is_rx`` False) or received (``is_rx`` True)."""
+
+
+class CanLink:
+    """A python-can bus opened from a spec, with health counters and reopen-and-carry-on.
+
+    Thread-safe: one thread may send while another receives. Faults (a send that fails, a
+    receive error, a bus-off error frame, ``failures_before_reopen`` failed sends in a row) close
+    the bus and reopen it from a background thread, retrying every ``reopen_delay_s`` seconds.
+    """
+
+    def __init__(
+        self,
+        spec: str | None = "auto",
+        *,
+        send_timeout_s: float = 0.002,
+        reopen_delay_s: float = 0.05,
+        failures_before_reopen: int = 3,
+        bus_factory: Callable[[BusSpec], can.BusABC] = open_bus,
+    ) -> None:
+        """Open the bus ``spec`` names (raises :class:`BusUnavailableError` if it cannot).
+
+        ``send_timeout_s`` bounds one frame's send; ``bus_factory`` opens a bus from a parsed
+        spec (default :func:`open_bus`; an alternative is for buses python-can cannot name).
+        """
+        self._spec = parse_bus_spec(spec)
+        self._factory = bus_factory
+        self.send_timeout_s = send_timeout_s
+        self.reopen_delay_s = reopen_delay_s
+        self.failures_before_reopen = failures_before_reopen
+        self._lock = threading.Lock()
+        self._ready = threading.Event()
+        self._closed = False
+        self._listeners: list[FrameListener] = []
+        self._counts = dict.fromkeys(
+            ("frames_sent", "frames_received", "send_failures", "send_timeouts",
+             "receive_errors", "error_frames", "bus_off_events", "reopens", "reopen_failures"), 0)
+        self._failures_in_a_row = 0
+        self._last_error = ""
+        self._bus: can.BusABC | None = self._factory(self._spec)
+        self._ready.set()
+
+    @property
+    def spec(self) -> str:
+        """The spec this link was opened with, normalised (``auto`` resolved)."""
+        return str(self._spec)
+
+    @property
+    def bus(self) -> can.BusABC | None:
+        """The python-can bus currently open (None while it is being reopened or after close)."""
+        return self._bus
+
+    def add_listener(self, listener: FrameListener) -> None:
+        """Call ``listener(msg, is_rx)`` for every frame sent and received (e.g. a CAN log)."""
+        self._listeners.append(listener)
+
+    def _count(self, name: str, error: str = "") -> None:
+        with self._lock:
+            self._counts[name] += 1
+            if error:
+                self._last_error = error
+
+    def _notify(self, msg: can.Message, is_rx: bool) -> None:
+        for listener in self._listeners:
+            listener(msg, is_rx)
+
+    def send(self, msg: can.Message, timeout_s: float | None = None) -> bool:
+        """Send one frame, waiting at most ``timeout_s`` (default ``send_timeout_s``) seconds.
+
+        Returns False (and counts it) if the frame could not be sent; never raises for bus
+        trouble.
+        """
+        bus = self._bus
+        if bus is None:
+            self._count("send_failures", "send while the bus is being reopened")
+            return False
+        try:
+            bus.send(msg, timeout=self.send_timeout_s if timeout_s is None else timeout_s)
+        except can.CanTimeoutError as exc:
+            self._count("send_timeouts", f"send timed out: {exc}")
+            self._send_failed(bus, hard=False)
+            return False
+        except (can.CanError, OSError, ValueError) as exc:
+            self._count("send_failures", f"send failed: {type(exc).__name__}: {exc}")
+            self._send_failed(bus, hard=True)
+            return False
+        with self._lock:
+            self._counts["frames_sent"] += 1
+            self._failures_in_a_row = 0
+        if self._listeners:
+            self._notify(msg, False)
+        return True
+
+    def send_all(self, msgs: Iterable[can.Message], timeout_s: float | None = None) -> int:
+        """Send frames in order within ``timeout_s`` in total; returns how many were sent.
+
+        Stops at the first frame that fails (the rest of a multi-frame transfer is useless).
+        Default ``timeout_s``: ``send_timeout_s`` per frame.
+        """
+        frames = list(msgs)
+        budget = self.send_timeout_s * len(frames) if timeout_s is None else timeout_s
+        deadline = time.monotonic() + budget
+        sent = 0
+        for msg in frames:
+            if not self.send(msg, max(deadline - time.monotonic(), 0.0)):
+                break
+            sent += 1
+        return sent
+
+    def _send_failed(self, bus: can.BusABC, *, hard: bool) -> None:
+        with self._lock:
+            self._failures_in_a_row += 1
+            reopen = hard or self._failures_in_a_row >= self.failures_before_reopen
+        if reopen:
+            self._fault(bus)
+
+    def recv(self, timeout_s: float = 0.0) -> can.Message | None:
+        """Next data frame, waiting at most ``timeout_s`` seconds; None if none arrived.
+
+        Error frames are counted (a bus-off one triggers a reopen) and not returned.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = max(deadline - time.monotonic(), 0.0)
+            bus = self._bus
+            if bus is None:
+                if self._closed or not self._ready.wait(remaining) or self._bus is None:
+                    return None
+                continue
+            try:
+                msg = bus.recv(timeout=remaining)
+            except (can.CanError, OSError, ValueError) as exc:
+                if bus is self._bus:
+                    self._count("receive_errors", f"receive failed: {type(exc).__name__}: {exc}")
+                    self._fault(bus)
+                continue
+            if msg is None:
+                return None
+            if self._listeners:
+                self._notify(msg, True)
+            if msg.is_error_frame:
+                self._count("error_frames", f"error frame 0x{msg.arbitration_id:08x}")
+                if msg.arbitration_id & CAN_ERR_BUSOFF:
+                    self._count("bus_off_events", "bus-off")
+                    self._fault(bus)
+                continue
+            self._count("frames_received")
+            return msg
+
+    def _fault(self, bus: can.BusABC) -> None:
+        """Take ``bus`` out of service and reopen from a background thread (once per fault)."""
+        with self._lock:
+            if self._bus is not bus or self._closed:
+                return
+            self._bus = None
+            self._ready.clear()
+        threading.Thread(target=self._reopen, args=(bus,), name="can-reopen", daemon=True).start()
+
+    def _reopen(self, old: can.BusABC) -> None:
+        try:
+            old.shutdown()
+        except (can.CanError, OSError) as exc:
+            self._count("receive_errors", f"shutdown failed: {exc}")
+        while not self._closed:
+            time.sleep(self.reopen_delay_s)
+            try:
+                bus = self._factory(self._spec)
+            except CanBusError as exc:
+                self._count("reopen_failures", str(exc))
+                continue
+            with self._lock:
+                if self._closed:
+                    bus.shutdown()
+                    return
+                self._bus = bus
+                self._failures_in_a_row = 0
+                self._counts["reopens"] += 1
+            self._ready.set()
+            return
+
+    def health(self) -> BusHealth:
+        """Snapshot of the counters and state (``ok``, ``reopening`` or ``closed``)."""
+        with self._lock:
+            state = "closed" if self._closed else ("ok" if self._bus is not None else "reopening")
+            return BusHealth(spec=self.spec, state=state, last_error=self._last_error,
+                             **self._counts)
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Wait at most ``timeout_s`` for the bus to be open (after a reopen); True if it is."""
+        return self._ready.wait(timeout_s) and self._bus is not None
+
+    def close(self) -> None:
+        """Shut the bus down; further sends fail and receives return None."""
+        with self._lock:
+            self._closed = True
+            bus, self._bus = self._bus, None
+        self._ready.set()
+        if bus is not None:
+            bus.shutdown()
+
+    def __enter__(self) -> CanLink:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()

@@ -1,0 +1,327 @@
+"""Simulated DroneCAN ESC nodes: the ESC end of the thruster bus, for the simulator and the bench.
+
+Imports third-party packages only, nothing of ours except ``hal`` itself.
+
+One :class:`EscNodeHost` hosts any number of :class:`SimulatedEsc` nodes on ONE bus, with one
+receive path that hands every RawCommand to every node. Each node takes the entry of the
+RawCommand at its ESC index, sends ``uavcan.equipment.esc.Status`` at ``status_rate_hz`` (default
+50 Hz) and ``uavcan.protocol.NodeStatus`` at 1 Hz, and stops its motor (command 0) when commands
+stop for longer than ``timeout_s``.
+
+API (times are seconds on the host's clock; commands are RawCommand values −8191…8191)::
+
+    link = CanLink("udp_multicast:239.74.163.2")          # or "virtual:NAME", "socketcan:vcan0"
+    host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), link, timeout_s=0.5)
+    esc = host.esc(2)                                      # node by ESC index (host.nodes: all)
+    esc.set_telemetry(rpm=900, current_a=3.2, voltage_v=300.0, temperature_k=305.0,
+                      error_count=0, power_rating_pct=40)
+    esc.online = False               # ESC offline: sends nothing, ignores commands
+    esc.telemetry_enabled = False    # telemetry lost: obeys commands, sends no Status
+    esc.health, esc.mode = HEALTH_WARNING, MODE_OPERATIONAL   # what its NodeStatus says
+    esc.command, esc.timed_out, esc.last_command_s, esc.commands_received   # read by the owner
+
+  Lockstep (a caller-supplied clock; nothing runs on its own)::
+
+    n = host.raw_commands_received
+    host.service(t)                          # process frames received, apply timeouts,
+                                             # send Status / NodeStatus due at t
+    host.wait_for_command(n, timeout_s=1.0)  # True once a RawCommand after the n-th arrived
+                                             # (bounded wall-clock wait; reads the bus itself)
+
+  Real time (a thread on ``time.monotonic``)::
+
+    host.start(); ...; host.stop()          # wait_for_command then waits for the thread
+
+Commands received are stamped with the host's current time: the last ``service(now_s)`` in
+lockstep, the wall clock in real time. A node that has never had a command, or whose last one is
+older than ``timeout_s``, is timed out and holds command 0. RawCommands are obeyed from any
+source node (as DroneCAN ESCs do); frames from the hosted nodes themselves (looped back by
+``udp_multicast``) are dropped.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import can
+
+from hal.can_bus import CanLink
+from hal.dronecan_codec import (
+    HEALTH_OK,
+    MODE_OPERATIONAL,
+    RAW_COMMAND_ID,
+    DecodeCounters,
+    Decoder,
+    Encoder,
+    EscStatus,
+    NodeStatus,
+)
+
+DEFAULT_STATUS_RATE_HZ = 50.0
+"""Rate (Hz) at which each ESC sends ``esc.Status``."""
+DEFAULT_NODE_STATUS_RATE_HZ = 1.0
+"""Rate (Hz) at which each node sends ``NodeStatus`` (DroneCAN's recommended 1 Hz)."""
+DEFAULT_COMMAND_TIMEOUT_S = 0.5
+"""Commands older than this (s) stop the motor."""
+
+_TELEMETRY_FIELDS = ("rpm", "current_a", "voltage_v", "temperature_k", "error_count",
+                     "power_rating_pct")
+
+
+class EscNodeError(ValueError):
+    """A host was given nodes that clash (same node id or ESC index) or a bad rate."""
+
+
+class SimulatedEsc:
+    """One simulated DroneCAN ESC node: its command in, its telemetry out, its fault switches.
+
+    The owner writes the telemetry attributes (``rpm`` signed rev/min, ``current_a`` A,
+    ``voltage_v`` V, ``temperature_k`` K, ``error_count``, ``power_rating_pct`` 0…127), the
+    switches ``online`` and ``telemetry_enabled``, and ``health`` / ``mode`` /
+    ``vendor_specific_status_code`` for NodeStatus; it reads ``command``, ``timed_out``,
+    ``last_command_s`` and ``commands_received``.
+    """
+
+    def __init__(self, node_id: int, esc_index: int,
+                 timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
+        """``node_id``: DroneCAN node id (1…127); ``esc_index``: its RawCommand entry (0…19);
+        ``timeout_s``: command age (s) at which the motor stops."""
+        self.node_id = node_id
+        self.esc_index = esc_index
+        self.timeout_s = timeout_s
+        self.encoder = Encoder(node_id)
+        self.rpm = 0.0
+        self.current_a = 0.0
+        self.voltage_v = 0.0
+        self.temperature_k = 0.0
+        self.error_count = 0
+        self.power_rating_pct = 0
+        self.online = True
+        self.telemetry_enabled = True
+        self.health = HEALTH_OK
+        self.mode = MODE_OPERATIONAL
+        self.vendor_specific_status_code = 0
+        self.command = 0
+        self.timed_out = True
+        self.last_command_s: float | None = None
+        self.commands_received = 0
+        self.status_sent = 0
+        self.node_status_sent = 0
+
+    def set_telemetry(self, **values: float) -> None:
+        """Set any of rpm, current_a, voltage_v, temperature_k, error_count, power_rating_pct."""
+        for name, value in values.items():
+            if name not in _TELEMETRY_FIELDS:
+                raise TypeError(f"unknown telemetry field {name!r}; known: "
+                                f"{', '.join(_TELEMETRY_FIELDS)}")
+            setattr(self, name, value)
+
+    def status(self) -> EscStatus:
+        """The ``esc.Status`` this node would send now."""
+        return EscStatus(
+            esc_index=self.esc_index, rpm=round(self.rpm), current_a=float(self.current_a),
+            voltage_v=float(self.voltage_v), temperature_k=float(self.temperature_k),
+            error_count=int(self.error_count), power_rating_pct=int(self.power_rating_pct))
+
+    def _take_command(self, commands: tuple[int, ...], now_s: float) -> None:
+        if not self.online or self.esc_index >= len(commands):
+            return
+        self.command = commands[self.esc_index]
+        self.last_command_s = now_s
+        self.timed_out = False
+        self.commands_received += 1
+
+    def _check_timeout(self, now_s: float) -> None:
+        if self.last_command_s is None or now_s - self.last_command_s > self.timeout_s:
+            self.timed_out = True
+            self.command = 0
+
+
+class _Schedule:
+    """Next due time of a periodic send, kept on a fixed grid (no drift, no catch-up burst)."""
+
+    def __init__(self, period_s: float, first_s: float) -> None:
+        self.period_s = period_s
+        self.due_s = first_s
+
+    def take(self, now_s: float) -> bool:
+        if now_s < self.due_s:
+            return False
+        self.due_s += self.period_s
+        if self.due_s <= now_s:
+            self.due_s = now_s + self.period_s
+        return True
+
+
+class EscNodeHost:
+    """Hosts simulated ESC nodes on one bus: one receive path, stepped or real-time sending.
+
+    Thread-safe: the owner may change node attributes and call :meth:`wait_for_command` while
+    the real-time thread runs. See the module docstring for the API.
+    """
+
+    def __init__(self, link: CanLink, escs: Iterable[SimulatedEsc], *,
+                 status_rate_hz: float = DEFAULT_STATUS_RATE_HZ,
+                 node_status_rate_hz: float = DEFAULT_NODE_STATUS_RATE_HZ,
+                 max_frames_per_service: int = 2000) -> None:
+        """``link``: the bus; ``escs``: the nodes (distinct node ids and ESC indices);
+        ``max_frames_per_service``: most frames one :meth:`service` call reads (a flood bound)."""
+        self.link = link
+        self.nodes = tuple(escs)
+        if status_rate_hz <= 0 or node_status_rate_hz <= 0:
+            raise EscNodeError("status rates must be > 0 Hz")
+        for attribute in ("node_id", "esc_index"):
+            values = [getattr(n, attribute) for n in self.nodes]
+            if len(set(values)) != len(values):
+                raise EscNodeError(f"two hosted nodes share a {attribute}: {values}")
+        self.status_rate_hz = status_rate_hz
+        self.node_status_rate_hz = node_status_rate_hz
+        self.max_frames_per_service = max_frames_per_service
+        self._by_index = {n.esc_index: n for n in self.nodes}
+        self._decoder = Decoder(wanted=(RAW_COMMAND_ID,),
+                                own_node_ids=[n.node_id for n in self.nodes])
+        self._lock = threading.RLock()
+        self._command_arrived = threading.Condition(self._lock)
+        self._now_s: float | None = None
+        self._started_s: float | None = None
+        self._schedules: dict[int, tuple[_Schedule, _Schedule]] = {}
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.raw_commands_received = 0
+        self.last_raw_command: tuple[int, ...] = ()
+        self.frames_sent = 0
+        self.send_failures = 0
+
+    @classmethod
+    def from_vehicle(cls, vehicle: Any, link: CanLink, *,
+                     timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S, **options: Any) -> EscNodeHost:
+        """One node per thruster of a :class:`hal.vehicle.VehicleDescription` (its node id and
+        ESC index); ``options`` go to the constructor."""
+        escs = [SimulatedEsc(t.node_id, t.esc_index, timeout_s) for t in vehicle.thrusters]
+        return cls(link, escs, **options)
+
+    def esc(self, esc_index: int) -> SimulatedEsc:
+        """The hosted node with ESC index ``esc_index`` (KeyError if none)."""
+        try:
+            return self._by_index[esc_index]
+        except KeyError:
+            raise KeyError(f"no hosted ESC with index {esc_index}; hosted: "
+                           f"{sorted(self._by_index)}") from None
+
+    @property
+    def decode_counters(self) -> DecodeCounters:
+        """What the receive path could not use (malformed, CRC, unknown types, …), a copy."""
+        with self._lock:
+            return self._decoder.counters.copy()
+
+    def _first_time(self, now_s: float) -> None:
+        """Start the node clocks; spread the nodes' send phases over one status period."""
+        self._started_s = now_s
+        status_period = 1.0 / self.status_rate_hz
+        node_period = 1.0 / self.node_status_rate_hz
+        count = max(len(self.nodes), 1)
+        for i, node in enumerate(self.nodes):
+            offset = status_period * i / count
+            self._schedules[node.node_id] = (_Schedule(status_period, now_s + offset),
+                                             _Schedule(node_period, now_s + offset))
+
+    def _handle(self, msg: can.Message) -> None:
+        received = self._decoder.feed(msg)
+        if received is None:
+            return
+        now_s = self._now_s if self._now_s is not None else 0.0
+        for node in self.nodes:
+            node._take_command(received.value, now_s)
+        self.raw_commands_received += 1
+        self.last_raw_command = received.value
+        self._command_arrived.notify_all()
+
+    def _send(self, frames: list[can.Message]) -> bool:
+        sent = self.link.send_all(frames)
+        self.frames_sent += sent
+        if sent < len(frames):
+            self.send_failures += 1
+            return False
+        return True
+
+    def _send_due(self, now_s: float) -> None:
+        if self._started_s is None:
+            self._first_time(now_s)
+        assert self._started_s is not None
+        uptime_s = int(now_s - self._started_s)
+        for node in self.nodes:
+            node._check_timeout(now_s)
+            status_due, node_status_due = self._schedules[node.node_id]
+            if status_due.take(now_s) and node.online and node.telemetry_enabled:
+                if self._send(node.encoder.esc_status(node.status())):
+                    node.status_sent += 1
+            if node_status_due.take(now_s) and node.online:
+                status = NodeStatus(uptime_s=uptime_s, health=node.health, mode=node.mode,
+                                    vendor_specific_status_code=node.vendor_specific_status_code)
+                if self._send(node.encoder.node_status(status)):
+                    node.node_status_sent += 1
+
+    def service(self, now_s: float) -> None:
+        """Lockstep step at ``now_s`` (s, caller's clock): read the frames waiting (without
+        blocking), apply command timeouts, send the Status and NodeStatus due."""
+        with self._lock:
+            self._now_s = now_s
+            for _ in range(self.max_frames_per_service):
+                msg = self.link.recv(0.0)
+                if msg is None:
+                    break
+                self._handle(msg)
+            self._send_due(now_s)
+
+    def wait_for_command(self, after_count: int, timeout_s: float) -> bool:
+        """Wait at most ``timeout_s`` (wall clock) until more than ``after_count`` RawCommand
+        transfers have arrived (compare :attr:`raw_commands_received`); True if they have."""
+        deadline = time.monotonic() + timeout_s
+        if self._thread is not None:
+            with self._command_arrived:
+                return self._command_arrived.wait_for(
+                    lambda: self.raw_commands_received > after_count, timeout_s)
+        while True:
+            with self._lock:
+                if self.raw_commands_received > after_count:
+                    return True
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            msg = self.link.recv(remaining)
+            if msg is not None:
+                with self._lock:
+                    self._handle(msg)
+
+    def start(self, clock: Callable[[], float] = time.monotonic) -> None:
+        """Run the nodes in real time on ``clock`` (s) in a daemon thread until :meth:`stop`."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, args=(clock,), name="esc-nodes",
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self, clock: Callable[[], float]) -> None:
+        while not self._stop.is_set():
+            now_s = clock()
+            with self._lock:
+                self._now_s = now_s
+                self._send_due(now_s)
+                next_due = min((s.due_s for pair in self._schedules.values() for s in pair),
+                               default=now_s + 0.01)
+            msg = self.link.recv(min(max(next_due - clock(), 0.0), 0.01))
+            if msg is not None:
+                with self._lock:
+                    self._now_s = clock()
+                    self._handle(msg)
+
+    def stop(self) -> None:
+        """Stop the real-time thread (returns once it has ended)."""
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._stop.set()
+            thread.join()

@@ -223,6 +223,7 @@ class DecodeCounters:
     unknown_data_type: int = 0
     ignored_transfers: int = 0
     own_frames: int = 0
+    unknown_node_frames: int = 0
 
     def copy(self) -> DecodeCounters:
         """An independent copy (a snapshot)."""
@@ -255,19 +256,23 @@ class Decoder:
     ``stale_after_s``), ``unknown_data_type`` (a data type id the DSDL does not define),
     ``ignored_transfers`` (valid DroneCAN, but a service, anonymous, or not in ``wanted``).
     Frames from ``own_node_ids`` (our own sends, looped back by ``udp_multicast``) are dropped
-    before reassembly and counted in ``own_frames``.
+    before reassembly and counted in ``own_frames``; with ``known_node_ids`` given, frames from
+    any other node are dropped and counted in ``unknown_node_frames``.
     """
 
     def __init__(self, wanted: Sequence[int] = (RAW_COMMAND_ID, ESC_STATUS_ID, NODE_STATUS_ID),
-                 own_node_ids: Sequence[int] = (), stale_after_s: float = 1.0) -> None:
+                 own_node_ids: Sequence[int] = (), known_node_ids: Sequence[int] | None = None,
+                 stale_after_s: float = 1.0) -> None:
         """``wanted``: data type ids to return (a subset of our three); ``own_node_ids``: node
-        ids whose frames are ours; ``stale_after_s``: wall-clock age (s) after which an
-        incomplete transfer is dropped."""
+        ids whose frames are ours; ``known_node_ids``: the only other nodes listened to (None:
+        all); ``stale_after_s``: wall-clock age (s) after which an incomplete transfer is
+        dropped."""
         unknown = set(wanted) - {RAW_COMMAND_ID, ESC_STATUS_ID, NODE_STATUS_ID}
         if unknown:
             raise CodecError(f"cannot decode data type ids {sorted(unknown)}")
         self.wanted = frozenset(wanted)
         self.own_node_ids = frozenset(own_node_ids)
+        self.known_node_ids = None if known_node_ids is None else frozenset(known_node_ids)
         self.stale_after_s = stale_after_s
         self.counters = DecodeCounters()
         self._manager = _TransferManager()
@@ -282,9 +287,14 @@ class Decoder:
                 or not 1 <= len(msg.data) <= 8):
             c.malformed_frames += 1
             return None
-        if self.own_node_ids and source_node_id(msg) in self.own_node_ids:
-            c.own_frames += 1
-            return None
+        if self.own_node_ids or self.known_node_ids is not None:
+            source = source_node_id(msg)
+            if source in self.own_node_ids:
+                c.own_frames += 1
+                return None
+            if self.known_node_ids is not None and source not in self.known_node_ids:
+                c.unknown_node_frames += 1
+                return None
         frame = transport.Frame(msg.arbitration_id, msg.data)
         if not frame.start_of_transfer and frame.transfer_key not in self._manager.active_transfers:
             c.malformed_frames += 1

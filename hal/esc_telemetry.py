@@ -1,0 +1,192 @@
+"""Autopilot side of the thruster bus: the latest ESC Status and NodeStatus, and what went wrong.
+
+Imports third-party packages only, nothing of ours except ``hal`` itself.
+
+:class:`EscTelemetry` reads the bus either by a bounded :meth:`~EscTelemetry.poll` from the
+control loop or from its own reader thread (:meth:`~EscTelemetry.start`); both are thread-safe.
+It keeps, per ESC index, the latest ``esc.Status`` with its receive time on the caller's clock
+(lockstep: simulated time), and per node the latest ``NodeStatus``. Only the nodes of the vehicle
+description are listened to; a frame from any other node is counted and dropped, even if it
+claims a known ESC index, and so is a known node reporting an ESC index that is not its own.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from hal.can_bus import CanLink
+from hal.dronecan_codec import (
+    DEFAULT_AUTOPILOT_NODE_ID,
+    ESC_STATUS_ID,
+    NODE_STATUS_ID,
+    Decoder,
+    EscStatus,
+    NodeStatus,
+    check_node_id,
+)
+
+
+@dataclass(frozen=True)
+class EscSample:
+    """The latest Status of one ESC: the values, the node that sent it, when it arrived (s)."""
+
+    status: EscStatus
+    node_id: int
+    received_s: float
+
+
+@dataclass(frozen=True)
+class NodeSample:
+    """The latest NodeStatus of one node and when it arrived (s, caller's clock)."""
+
+    status: NodeStatus
+    received_s: float
+
+
+@dataclass(frozen=True)
+class TelemetryCounters:
+    """Counts since start. Frames are CAN frames; transfers whole DroneCAN messages.
+
+    ``send_failures`` counts frames the link could not send (failed or timed out), from
+    :meth:`hal.can_bus.CanLink.health`.
+    """
+
+    frames_received: int
+    status_received: int
+    node_status_received: int
+    unknown_node_frames: int
+    wrong_esc_index: int
+    malformed_frames: int
+    unassemblable_transfers: int
+    crc_failures: int
+    unknown_data_type: int
+    ignored_transfers: int
+    own_frames: int
+    send_failures: int
+    bus_reopens: int
+
+
+class EscTelemetry:
+    """Latest ESC telemetry of a vehicle's thrusters from the bus (see the module docstring)."""
+
+    def __init__(self, link: CanLink, vehicle: Any, *,
+                 clock: Callable[[], float] = time.monotonic,
+                 own_node_id: int = DEFAULT_AUTOPILOT_NODE_ID) -> None:
+        """``link``: the bus; ``vehicle``: a :class:`hal.vehicle.VehicleDescription`;
+        ``clock``: seconds, stamps every sample (default ``time.monotonic``; lockstep: the
+        simulated clock); ``own_node_id``: the autopilot's node id (its echoes are dropped)."""
+        self.link = link
+        self.clock = clock
+        self._index_of_node = {t.node_id: t.esc_index for t in vehicle.thrusters}
+        self._decoder = Decoder(wanted=(ESC_STATUS_ID, NODE_STATUS_ID),
+                                own_node_ids=(check_node_id(own_node_id),),
+                                known_node_ids=tuple(self._index_of_node))
+        self._lock = threading.Lock()
+        self._status: dict[int, EscSample] = {}
+        self._node_status: dict[int, NodeSample] = {}
+        self._status_received = 0
+        self._node_status_received = 0
+        self._status_counts: dict[int, int] = {}
+        self._node_status_counts: dict[int, int] = {}
+        self._wrong_esc_index = 0
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    def poll(self, max_frames: int = 256, timeout_s: float = 0.0) -> int:
+        """Process the frames waiting, at most ``max_frames``; returns how many it read.
+
+        Waits at most ``timeout_s`` for the first frame and never for later ones, so a call
+        takes about ``timeout_s`` plus ``max_frames`` decodes (≈0.1 ms each) at worst.
+        """
+        count = 0
+        wait_s = timeout_s
+        while count < max_frames:
+            msg = self.link.recv(wait_s)
+            if msg is None:
+                break
+            wait_s = 0.0
+            count += 1
+            now_s = self.clock()
+            with self._lock:
+                self._take(self._decoder.feed(msg), now_s)
+        return count
+
+    def _take(self, received: Any, now_s: float) -> None:
+        if received is None:
+            return
+        node = received.source_node_id
+        if received.data_type_id == NODE_STATUS_ID:
+            self._node_status[node] = NodeSample(received.value, now_s)
+            self._node_status_received += 1
+            self._node_status_counts[node] = self._node_status_counts.get(node, 0) + 1
+            return
+        status: EscStatus = received.value
+        if status.esc_index != self._index_of_node[node]:
+            self._wrong_esc_index += 1
+            return
+        self._status[status.esc_index] = EscSample(status, node, now_s)
+        self._status_received += 1
+        self._status_counts[status.esc_index] = self._status_counts.get(status.esc_index, 0) + 1
+
+    def status(self, esc_index: int) -> EscSample | None:
+        """Latest Status of ESC ``esc_index`` (None if none has arrived)."""
+        with self._lock:
+            return self._status.get(esc_index)
+
+    def statuses(self) -> dict[int, EscSample]:
+        """Latest Status of every ESC heard from, by ESC index (a copy)."""
+        with self._lock:
+            return dict(self._status)
+
+    def node_status(self, node_id: int) -> NodeSample | None:
+        """Latest NodeStatus of node ``node_id`` (None if none has arrived)."""
+        with self._lock:
+            return self._node_status.get(node_id)
+
+    def status_counts(self) -> dict[int, int]:
+        """How many Status messages were accepted per ESC index (e.g. to judge a rate)."""
+        with self._lock:
+            return dict(self._status_counts)
+
+    def node_status_counts(self) -> dict[int, int]:
+        """How many NodeStatus messages were accepted per node id."""
+        with self._lock:
+            return dict(self._node_status_counts)
+
+    def counters(self) -> TelemetryCounters:
+        """A snapshot of the counters."""
+        health = self.link.health()
+        with self._lock:
+            c = self._decoder.counters
+            return TelemetryCounters(
+                frames_received=c.frames, status_received=self._status_received,
+                node_status_received=self._node_status_received,
+                unknown_node_frames=c.unknown_node_frames, wrong_esc_index=self._wrong_esc_index,
+                malformed_frames=c.malformed_frames,
+                unassemblable_transfers=c.unassemblable_transfers, crc_failures=c.crc_failures,
+                unknown_data_type=c.unknown_data_type, ignored_transfers=c.ignored_transfers,
+                own_frames=c.own_frames, send_failures=health.send_failures + health.send_timeouts,
+                bus_reopens=health.reopens)
+
+    def start(self) -> None:
+        """Read the bus in a daemon thread until :meth:`stop` (instead of calling :meth:`poll`)."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="esc-telemetry", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.poll(timeout_s=0.05)
+
+    def stop(self) -> None:
+        """Stop the reader thread (returns once it has ended, within about 50 ms)."""
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._stop.set()
+            thread.join()

@@ -1,0 +1,69 @@
+"""Shared test fixtures: a network namespace for multi-process CAN (udp_multicast) tests.
+
+Multicast traffic of the tests stays inside a namespace the test run creates and removes:
+``lo`` up with multicast on and the route ``224.0.0.0/4 dev lo``, so python-can's
+``udp_multicast`` bus on the IPv4 group 239.74.163.2 works there and nowhere else.
+
+Use::
+
+    def test_something(netns_command):
+        subprocess.run(netns_command(sys.executable, "-c", "..."))
+
+``can_netns`` yields the namespace name; ``netns_command(*argv)`` builds the argv that runs a
+command inside it. Without root (or without ``ip``/netns support) the tests using them are
+skipped with the reason.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import uuid
+from collections.abc import Callable, Iterator
+
+import pytest
+
+_SETUP = (
+    ("ip", "link", "set", "lo", "up"),
+    ("ip", "link", "set", "lo", "multicast", "on"),
+    ("ip", "route", "add", "224.0.0.0/4", "dev", "lo"),
+)
+
+
+def _run(argv: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(argv, capture_output=True, text=True, timeout=20, check=False)
+
+
+@pytest.fixture(scope="session")
+def can_netns() -> Iterator[str]:
+    """Name of a fresh network namespace with multicast on ``lo`` (removed after the session)."""
+    if os.geteuid() != 0:
+        pytest.skip("multi-process CAN tests need root to create a network namespace "
+                    "(ip netns add); run as root, as CI does")
+    if shutil.which("ip") is None:
+        pytest.skip("multi-process CAN tests need the 'ip' tool (iproute2) to create a "
+                    "network namespace")
+    name = f"ukwial-test-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+    created = _run(["ip", "netns", "add", name])
+    if created.returncode != 0:
+        pytest.skip(f"cannot create a network namespace: {created.stderr.strip()}")
+    try:
+        for step in _SETUP:
+            result = _run(["ip", "netns", "exec", name, *step])
+            if result.returncode != 0:
+                pytest.skip(f"cannot set up network namespace {name} ({' '.join(step)}): "
+                            f"{result.stderr.strip()}")
+        yield name
+    finally:
+        _run(["ip", "netns", "delete", name])
+
+
+@pytest.fixture(scope="session")
+def netns_command(can_netns: str) -> Callable[..., list[str]]:
+    """A function turning a command's argv into the argv that runs it inside ``can_netns``."""
+
+    def command(*argv: str) -> list[str]:
+        return ["ip", "netns", "exec", can_netns, *argv]
+
+    return command

@@ -1,0 +1,139 @@
+"""Two processes on udp_multicast inside a network namespace: commands one way, telemetry back.
+
+The test runs this file as a script twice (``autopilot`` and ``escs`` roles) with
+``ip netns exec`` (fixture ``netns_command`` from conftest.py) and talks to both over their
+stdin/stdout. The autopilot listens before the ESC nodes start and the ESC nodes run before the
+first command, so "nothing lost" is exact: every count received equals the count sent.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+from hal.can_bus import MULTICAST_SPEC, CanLink
+from hal.esc_command import EscCommandSender
+from hal.esc_node import EscNodeHost
+from hal.esc_telemetry import EscTelemetry
+from hal.vehicle import load_vehicle
+
+VEHICLE = "bluerov2_heavy"  # 8 ESCs: RawCommand is a 3-frame transfer with its CRC
+COMMANDS = 200
+COMMAND_RATE_HZ = 100.0
+
+
+def _autopilot_role() -> None:
+    vehicle = load_vehicle(VEHICLE)
+    link = CanLink(MULTICAST_SPEC)
+    telemetry = EscTelemetry(link, vehicle)
+    sender = EscCommandSender(link, vehicle)
+    telemetry.start()
+    print("ready", flush=True)
+    sys.stdin.readline()  # go
+    period_s = 1.0 / COMMAND_RATE_HZ
+    next_s = time.monotonic()
+    sent = 0
+    for k in range(COMMANDS):
+        thrusts = [(k % 40 - 20) * 1.0 * (i + 1) / 8 for i in range(len(vehicle.thrusters))]
+        sent += sender.send_thrusts(thrusts, armed=True)
+        next_s += period_s
+        time.sleep(max(next_s - time.monotonic(), 0.0))
+    print("sent", flush=True)
+    sys.stdin.readline()  # stop: the ESC nodes have stopped; drain what is still arriving
+    last = telemetry.counters().frames_received
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        time.sleep(0.3)
+        now = telemetry.counters().frames_received
+        if now == last:
+            break
+        last = now
+    telemetry.stop()
+    counters = telemetry.counters()
+    print(json.dumps({
+        "commands_sent": sent,
+        "last_commands": list(sender.last_commands),
+        "status_counts": telemetry.status_counts(),
+        "node_status_counts": telemetry.node_status_counts(),
+        "counters": counters.__dict__,
+        "rpm_of_esc_5": telemetry.status(5).status.rpm if telemetry.status(5) else None,
+    }), flush=True)
+    link.close()
+
+
+def _escs_role() -> None:
+    link = CanLink(MULTICAST_SPEC)
+    host = EscNodeHost.from_vehicle(load_vehicle(VEHICLE), link)
+    host.esc(5).set_telemetry(rpm=-777, voltage_v=16.0)
+    started_s = time.monotonic()
+    host.start()
+    print("ready", flush=True)
+    sys.stdin.readline()  # stop
+    host.stop()
+    span_s = time.monotonic() - started_s
+    print(json.dumps({
+        "raw_commands_received": host.raw_commands_received,
+        "last_raw_command": list(host.last_raw_command),
+        "status_sent": {n.esc_index: n.status_sent for n in host.nodes},
+        "node_status_sent": {n.node_id: n.node_status_sent for n in host.nodes},
+        "send_failures": host.send_failures,
+        "span_s": span_s,
+    }), flush=True)
+    link.close()
+
+
+def _start(netns_command, role: str) -> subprocess.Popen[str]:
+    proc = subprocess.Popen(netns_command(sys.executable, __file__, role), stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    assert line.strip() == "ready", f"{role} did not start: {line!r} {proc.stderr.read()}"
+    return proc
+
+
+def _tell(proc: subprocess.Popen[str], word: str) -> None:
+    proc.stdin.write(word + "\n")
+    proc.stdin.flush()
+
+
+def _result(proc: subprocess.Popen[str]) -> dict:
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_commands_and_telemetry_cross_processes_at_real_rates_with_nothing_lost(netns_command):
+    autopilot = _start(netns_command, "autopilot")
+    escs = _start(netns_command, "escs")
+    try:
+        _tell(autopilot, "go")
+        assert autopilot.stdout.readline().strip() == "sent"
+        _tell(escs, "stop")
+        esc_side = _result(escs)
+        _tell(autopilot, "stop")
+        autopilot_side = _result(autopilot)
+    finally:
+        for proc in (autopilot, escs):
+            if proc.poll() is None:
+                proc.kill()
+    assert autopilot_side["commands_sent"] == COMMANDS
+    assert esc_side["raw_commands_received"] == COMMANDS
+    assert esc_side["last_raw_command"] == autopilot_side["last_commands"]
+    assert autopilot_side["status_counts"] == esc_side["status_sent"]
+    assert autopilot_side["node_status_counts"] == esc_side["node_status_sent"]
+    assert autopilot_side["rpm_of_esc_5"] == -777
+    counters = autopilot_side["counters"]
+    for name in ("unknown_node_frames", "malformed_frames", "crc_failures",
+                 "unassemblable_transfers", "send_failures", "wrong_esc_index"):
+        assert counters[name] == 0, name
+    assert esc_side["send_failures"] == 0
+    span_s = esc_side["span_s"]
+    for esc_index, sent in esc_side["status_sent"].items():
+        assert 0.8 * 50.0 * span_s <= sent <= 50.0 * span_s + 1, (esc_index, sent, span_s)
+    for node_id, sent in esc_side["node_status_sent"].items():
+        assert int(0.8 * span_s) <= sent <= span_s + 1, (node_id, sent, span_s)
+
+
+if __name__ == "__main__":
+    {"autopilot": _autopilot_role, "escs": _escs_role}[sys.argv[1]]()

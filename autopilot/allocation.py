@@ -30,7 +30,9 @@ Imports from ``hal`` only (the vehicle description).
 from __future__ import annotations
 
 import enum
+import operator
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import linprog, lsq_linear
@@ -64,9 +66,8 @@ class AllocationError(ValueError):
     """A demand or readiness mask the allocator cannot take (wrong shape, NaN, infinite)."""
 
 
-@dataclass(frozen=True, slots=True)
-class AllocationResult:
-    """What one allocation did.
+class AllocationResult(NamedTuple):
+    """What one allocation did (its arrays are shared with the allocator's answer: read only).
 
     ``thrust_n``: thrust per thruster (N), ordered as the vehicle's thrusters, zero where not
     ready. ``tau_demanded``/``tau_achieved``: [X Y Z K M N] (N, N·m, body frame) asked and
@@ -111,6 +112,9 @@ class _BlockSolution:
     low_n: np.ndarray
     high_n: np.ndarray
     lost_directions: np.ndarray
+    line_search: _LineSearch | None
+    high_slack: list[float]
+    low_slack: list[float]
 
 
 @dataclass(frozen=True)
@@ -124,7 +128,7 @@ class _MaskSolution:
 
     A: np.ndarray
     bound_check: np.ndarray
-    bound_rhs: np.ndarray
+    bound_rhs: list[float]
     blocks: tuple[_BlockSolution, ...]
     lost_dofs: tuple[str, ...]
     lost_directions: np.ndarray
@@ -195,46 +199,65 @@ def _block_solution(block: _Block, ready: np.ndarray, weights: np.ndarray,
     lost[:, block.dofs] = U_a[:, rank_a:].T
     null_space = Vt_a[rank_a:].T if Vt_a is not None else np.zeros((0, 0))
     thrusters = block.thrusters[local]
+    low, high = low_n[thrusters], high_n[thrusters]
+    k = null_space.shape[1] if null_space.size else 0
+    line_search = _LineSearch(null_space[:, 0] if k else None, low, high) if k <= 1 else None
     return _BlockSolution(block=block, active=thrusters, T_active=T_active, A=A,
-                          null_space=null_space, low_n=low_n[thrusters], high_n=high_n[thrusters],
-                          lost_directions=lost)
+                          null_space=null_space, low_n=low, high_n=high, lost_directions=lost,
+                          line_search=line_search, high_slack=(high + _LIMIT_TOL_N).tolist(),
+                          low_slack=(low - _LIMIT_TOL_N).tolist())
 
 
-def _max_scale(f0: np.ndarray, n: np.ndarray | None, low: np.ndarray,
-               high: np.ndarray) -> tuple[float, float]:
-    """Largest λ ≤ 1 and a z with low ≤ λ·f0 + z·n ≤ high; z nearest 0 (closed form).
+class _LineSearch:
+    """Closed-form saturation handling for a block with at most one redundant thruster.
 
-    For at most one redundant thruster (``n`` the null-space vector, or None). Each thruster i
-    bounds z between two lines in λ; the set is non-empty while every lower line stays below
-    every upper line, and each crossing caps λ. λ = 0, z = 0 is always feasible (0 within limits).
+    Finds the largest λ ≤ 1 and a z with low ≤ λ·f0 + z·n ≤ high (n the null-space vector of
+    the ready thrusters, or none), z nearest 0 so the answer stays closest to minimum norm.
+    Each thruster i with nᵢ ≠ 0 bounds z between two lines in λ:
+    lowerᵢ(λ) = lower_pᵢ + slopeᵢ·λ ≤ z ≤ upperᵢ(λ), slopeᵢ = −f0ᵢ/nᵢ; the set is non-empty while
+    every lower line stays below every upper line, so each pair (i, j) whose gap closes as λ
+    grows caps λ at gap_roomᵢⱼ / gap_slopeᵢⱼ. A thruster with nᵢ = 0 caps λ at its limit / f0ᵢ.
+    λ = 0, z = 0 is always feasible (0 is within every thruster's limits).
+    Everything that does not depend on τ is computed here, once per readiness mask.
     """
-    if n is None:
-        caps = np.where(f0 > 0, high / np.where(f0 > 0, f0, 1.0),
-                        np.where(f0 < 0, low / np.where(f0 < 0, f0, 1.0), np.inf))
-        lam = float(caps.min())
-        return (1.0 if lam > 1.0 - _SCALE_SNAP else lam), 0.0
-    moving = np.abs(n) > _STRUCTURE_EPS
-    safe_n = np.where(moving, n, 1.0)
-    edge_a = low / safe_n
-    edge_b = high / safe_n
-    slope = -f0 / safe_n
-    lower_p = np.where(n > 0, edge_a, edge_b)[moving]
-    upper_p = np.where(n > 0, edge_b, edge_a)[moving]
-    slope_m = slope[moving]
-    lam = 1.0
-    fixed = ~moving
-    if fixed.any():
-        lam = min(lam, _max_scale(f0[fixed], None, low[fixed], high[fixed])[0])
-    # lower_i(λ) = lower_p_i + slope_i λ ≤ upper_j(λ) = upper_p_j + slope_j λ for all i, j
-    gap_slope = slope_m[:, None] - slope_m[None, :]
-    gap_room = upper_p[None, :] - lower_p[:, None]
-    rising = gap_slope > 0
-    if rising.any():
-        lam = min(lam, float(np.min(gap_room[rising] / gap_slope[rising])))
-    lam = 1.0 if lam > 1.0 - _SCALE_SNAP else max(lam, 0.0)
-    lo_z = float(np.max(lower_p + slope_m * lam)) if lower_p.size else -np.inf
-    hi_z = float(np.min(upper_p + slope_m * lam)) if upper_p.size else np.inf
-    return lam, min(max(0.0, lo_z), hi_z)
+
+    def __init__(self, n: np.ndarray | None, low: np.ndarray, high: np.ndarray) -> None:
+        n = np.zeros(low.size) if n is None else n
+        self.n = n
+        self.moving = np.abs(n) > _STRUCTURE_EPS
+        self.fixed = ~self.moving
+        self.has_fixed = bool(self.fixed.any())
+        safe = np.where(self.moving, n, 1.0)
+        self.lower_p = np.where(n > 0, low / safe, high / safe)[self.moving]
+        self.upper_p = np.where(n > 0, high / safe, low / safe)[self.moving]
+        self.neg_inv_n = (-1.0 / safe)[self.moving]
+        self.gap_room = self.upper_p[None, :] - self.lower_p[:, None]
+        self.low_fixed, self.high_fixed = low[self.fixed], high[self.fixed]
+
+    def solve(self, f0: np.ndarray) -> tuple[float, np.ndarray]:
+        """(λ, f) with f = λ·f0 + z·n inside the limits, λ as large as possible (≤ 1)."""
+        lam = 1.0
+        if self.has_fixed:
+            g = f0[self.fixed]
+            safe = np.where(g == 0.0, 1.0, g)
+            caps = np.where(g > 0, self.high_fixed / safe,
+                            np.where(g < 0, self.low_fixed / safe, np.inf))
+            lam = min(lam, float(caps.min()))
+        if self.lower_p.size == 0:
+            lam = 1.0 if lam > 1.0 - _SCALE_SNAP else lam
+            return lam, lam * f0
+        slope = f0[self.moving] * self.neg_inv_n
+        lo_z = float((self.lower_p + slope * lam).max())
+        hi_z = float((self.upper_p + slope * lam).min())
+        if lo_z > hi_z + _LIMIT_TOL_N:
+            gap_slope = slope[:, None] - slope[None, :]
+            rising = gap_slope > 0
+            lam = min(lam, float(np.min(self.gap_room[rising] / gap_slope[rising])))
+            lam = 1.0 if lam > 1.0 - _SCALE_SNAP else max(lam, 0.0)
+            lo_z = float((self.lower_p + slope * lam).max())
+            hi_z = float((self.upper_p + slope * lam).min())
+        z = min(max(0.0, lo_z), max(lo_z, hi_z))
+        return lam, lam * f0 + z * self.n
 
 
 def _scale_by_lp(f0: np.ndarray, N: np.ndarray, low: np.ndarray,
@@ -306,6 +329,10 @@ class ThrustAllocator:
         self.uncontrolled_dofs = tuple(DOF_NAMES[i] for i in np.flatnonzero(~controlled))
         self._cache: dict[bytes, _MaskSolution] = {}
         self._readiness = np.ones(n, dtype=bool)
+        self._none_saturated = np.zeros(n, dtype=bool)
+        self._none_saturated.flags.writeable = False
+        self._high_at_limit = self.high_n - 1e-6
+        self._low_at_limit = self.low_n + 1e-6
         self._solution = self._solve_mask(self._readiness)
 
     @classmethod
@@ -334,12 +361,14 @@ class ThrustAllocator:
             raise AllocationError(
                 f"readiness must be {self.thruster_count} booleans, got {np.asarray(ready)!r}")
         mask = mask.astype(bool)
-        key = mask.tobytes()
-        solution = self._cache.get(key)
-        if solution is None:
-            solution = self._solve_mask(mask)
+        solution = self._mask_solution(mask)
         self._readiness = mask
         self._solution = solution
+
+    def _mask_solution(self, ready: np.ndarray) -> _MaskSolution:
+        """The cached solution for a readiness mask, computed on first use."""
+        solution = self._cache.get(ready.tobytes())
+        return self._solve_mask(ready) if solution is None else solution
 
     def _solve_mask(self, ready: np.ndarray) -> _MaskSolution:
         n = self.thruster_count
@@ -352,11 +381,11 @@ class ThrustAllocator:
         lost_dofs = tuple(DOF_NAMES[j] for j in range(6)
                           if lost.size and np.linalg.norm(lost[:, j]) > 1e-9)
         unreachable = np.vstack([lost, np.eye(6)[~self._controlled]])
+        bounds = np.concatenate([self.high_n, -self.low_n, np.zeros(2 * unreachable.shape[0])])
         solution = _MaskSolution(
             A=A,
             bound_check=np.vstack([A, -A, unreachable, -unreachable]),
-            bound_rhs=np.concatenate([self.high_n, -self.low_n,
-                                      np.zeros(2 * unreachable.shape[0])]) + _LIMIT_TOL_N,
+            bound_rhs=(bounds + _LIMIT_TOL_N).tolist(),
             blocks=blocks,
             lost_dofs=lost_dofs,
             lost_directions=lost,
@@ -369,18 +398,19 @@ class ThrustAllocator:
 
         Raises :class:`AllocationError` for a demand that is not six finite numbers.
         """
-        tau = np.asarray(tau, dtype=float)
+        tau = np.array(tau, dtype=float)
         if tau.shape != (6,):
             raise AllocationError(f"tau must be 6 numbers [X Y Z K M N], got shape {tau.shape}")
         sol = self._solution
-        stacked = sol.bound_check @ tau
-        if (stacked <= sol.bound_rhs).all():
-            f = stacked[: self.thruster_count]
-            return AllocationResult(f, tau, self.B @ f, np.zeros(f.size, dtype=bool), True,
-                                    1.0, sol.lost_dofs, sol.lost_directions)
+        stacked = np.dot(sol.bound_check, tau)
+        # every row within its bound (a list compare is faster than numpy's at this size):
+        # limits kept and no unreachable component, so A τ meets τ (to rounding) — achieved is τ
+        if all(map(operator.le, stacked.tolist(), sol.bound_rhs)):
+            return AllocationResult(stacked[: self.thruster_count], tau, tau, self._none_saturated,
+                                    True, 1.0, sol.lost_dofs, sol.lost_directions)
         if not np.isfinite(tau).all():
             raise AllocationError(f"tau must be finite, got {tau}")
-        return self._allocate_saturated(tau, sol)
+        return self._allocate_saturated(tau, sol, stacked[: self.thruster_count])
 
     def allocate_batch(self, taus) -> np.ndarray:
         """Thrusts (k×n, N) for k demands (k×6): rows follow the same rules as :meth:`allocate`."""
@@ -389,40 +419,44 @@ class ThrustAllocator:
             raise AllocationError(f"taus must be k×6, got shape {taus.shape}")
         sol = self._solution
         stacked = taus @ sol.bound_check.T
-        within = (stacked <= sol.bound_rhs).all(axis=1)
+        within = (stacked <= np.array(sol.bound_rhs)).all(axis=1)
         thrusts = stacked[:, : self.thruster_count].copy()
         for row in np.flatnonzero(~within):
             thrusts[row] = self.allocate(taus[row]).thrust_n
         return thrusts
 
-    def _allocate_saturated(self, tau: np.ndarray, sol: _MaskSolution) -> AllocationResult:
-        """Per block: meet the demand exactly in the null space if possible, else SCALE/PRIORITY."""
+    def _allocate_saturated(self, tau: np.ndarray, sol: _MaskSolution,
+                            f_min_norm: np.ndarray) -> AllocationResult:
+        """Per block: keep the minimum-norm answer where it fits, else search (SCALE/PRIORITY)."""
         f = np.zeros(self.thruster_count)
-        scales = []
-        for bs in sol.blocks:
-            tau_b = tau[bs.block.dofs]
-            f0 = bs.A @ tau_b
-            if np.all(f0 <= bs.high_n + _LIMIT_TOL_N) and np.all(f0 >= bs.low_n - _LIMIT_TOL_N):
-                f_b, lam = f0, 1.0
-            else:
-                f_b, lam = self._saturated_block(bs, f0)
-            f[bs.active] = np.clip(f_b, bs.low_n, bs.high_n)
-            scales.append(lam)
+        scale = 1.0
+        for index, bs in enumerate(sol.blocks):
+            f0 = f_min_norm[bs.active]
+            values = f0.tolist()
+            if (all(map(operator.le, values, bs.high_slack))
+                    and all(map(operator.ge, values, bs.low_slack))):
+                f[bs.active] = f0
+                continue
+            f_b, lam = self._saturated_block(index, bs, f0)
+            f[bs.active] = np.minimum(np.maximum(f_b, bs.low_n), bs.high_n)
+            scale = min(scale, lam)
         achieved = self.B @ f
-        met = bool(np.allclose(achieved, tau, rtol=1e-7, atol=1e-7))
-        at_limit = ((f >= self.high_n - 1e-6) | (f <= self.low_n + 1e-6)) & self._readiness
-        return AllocationResult(f, tau, achieved, at_limit, met, float(min(scales, default=1.0)),
-                                sol.lost_dofs, sol.lost_directions)
+        error = max(map(abs, (achieved - tau).tolist()))
+        met = error <= 1e-7 * (1.0 + max(map(abs, tau.tolist())))
+        at_limit = (f >= self._high_at_limit) | (f <= self._low_at_limit)
+        return AllocationResult(f, tau, achieved, at_limit, met, scale, sol.lost_dofs,
+                                sol.lost_directions)
 
-    def _saturated_block(self, bs: _BlockSolution, f0: np.ndarray) -> tuple[np.ndarray, float]:
-        N = bs.null_space
-        k = N.shape[1] if N.size else 0
-        if k <= 1:
-            n_vec = N[:, 0] if k == 1 else None
-            lam, z = _max_scale(f0, n_vec, bs.low_n, bs.high_n)
-            f_b = lam * f0 + (z * n_vec if n_vec is not None else 0.0)
+    def _saturated_block(self, index: int, bs: _BlockSolution,
+                         f0: np.ndarray) -> tuple[np.ndarray, float]:
+        """Thrusts for block ``index`` whose minimum-norm answer ``f0`` breaks a limit, and λ."""
+        if bs.line_search is not None:
+            lam, f_b = bs.line_search.solve(f0)
         else:
-            lam, f_b = _scale_by_lp(f0, N, bs.low_n, bs.high_n)
+            cascaded = self._cascade(index, bs, f0)
+            if cascaded is not None:
+                return cascaded, 1.0
+            lam, f_b = _scale_by_lp(f0, bs.null_space, bs.low_n, bs.high_n)
         if lam >= 1.0 or self.saturation is Saturation.SCALE:
             return f_b, lam
         target = bs.T_active @ f0
@@ -431,3 +465,30 @@ class ThrustAllocator:
                          bounds=(bs.low_n, bs.high_n), method="bvls")
         along = float(target @ (bs.T_active @ fit.x) / max(target @ target, 1e-300))
         return fit.x, along
+
+    def _cascade(self, index: int, bs: _BlockSolution, f0: np.ndarray) -> np.ndarray | None:
+        """Cascaded generalised inverse: a quick exact answer for k ≥ 2 redundant thrusters.
+
+        Thrusters past a limit are fixed at it and the rest of the demand is re-allocated among
+        the others with the cached solution for that smaller mask, until all fit. Returns the
+        block's thrusts when they meet the demand exactly within the limits, else None (the
+        linear programme then decides; the cascade can miss attainable demands).
+        """
+        target = bs.T_active @ f0
+        f = f0.copy()
+        free = np.ones(f.size, dtype=bool)
+        ready = self._readiness.copy()
+        while True:
+            over = f > bs.high_n + _LIMIT_TOL_N
+            under = f < bs.low_n - _LIMIT_TOL_N
+            if not (over.any() or under.any()):
+                break
+            f = np.minimum(np.maximum(f, bs.low_n), bs.high_n)
+            free &= ~(over | under)
+            if not free.any():
+                return None
+            ready[bs.active[~free]] = False
+            smaller = self._mask_solution(ready).blocks[index]
+            f[free] = smaller.A @ (target - bs.T_active[:, ~free] @ f[~free])
+        error = np.abs(bs.T_active @ f - target).max()
+        return f if error <= 1e-9 * (1.0 + np.abs(target).max()) else None

@@ -1,0 +1,84 @@
+"""Sea current: constant or piecewise constant in time, as a water velocity in NED.
+
+Imports nothing of ours; never ``autopilot``.
+
+A current is given as a speed (m/s) and the direction *toward which it flows* (degrees from
+north, clockwise: 90° flows east), the oceanographic convention the paper uses ("0.3 m/s,
+direction 135°" flows toward the south-east). It is uniform in space and horizontal.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+
+class CurrentError(ValueError):
+    """A current specification that cannot be used (negative speed, bad text, unsorted times)."""
+
+
+@dataclass(frozen=True)
+class CurrentSegment:
+    """From ``start_s`` (simulated seconds) on, the water flows at ``speed_m_s`` toward
+    ``direction_deg`` (degrees from north, clockwise)."""
+
+    start_s: float
+    speed_m_s: float
+    direction_deg: float
+
+    def __post_init__(self) -> None:
+        for name in ("start_s", "speed_m_s", "direction_deg"):
+            if not math.isfinite(getattr(self, name)):
+                raise CurrentError(f"current {name} must be finite, got {getattr(self, name)}")
+        if self.speed_m_s < 0.0:
+            raise CurrentError(f"current speed must be >= 0 m/s, got {self.speed_m_s}")
+
+    @property
+    def velocity_ned(self) -> tuple[float, float, float]:
+        """Water velocity [north, east, down] (m/s)."""
+        chi = math.radians(self.direction_deg)
+        return (self.speed_m_s * math.cos(chi), self.speed_m_s * math.sin(chi), 0.0)
+
+
+class SeaCurrent:
+    """A piecewise-constant current: the segment with the latest ``start_s`` ≤ t applies.
+
+    Before the first segment's start the water is still.
+    """
+
+    def __init__(self, segments: Sequence[CurrentSegment] = ()) -> None:
+        starts = [s.start_s for s in segments]
+        if starts != sorted(starts) or len(set(starts)) != len(starts):
+            raise CurrentError(f"current segments must have strictly increasing start times, "
+                               f"got {starts}")
+        self.segments = tuple(segments)
+        self._starts = starts
+        self._velocities = [s.velocity_ned for s in segments]
+
+    @classmethod
+    def constant(cls, speed_m_s: float, direction_deg: float) -> SeaCurrent:
+        """A current that flows at ``speed_m_s`` toward ``direction_deg`` all the time."""
+        return cls([CurrentSegment(0.0, speed_m_s, direction_deg)])
+
+    def velocity_ned(self, t_s: float) -> tuple[float, float, float]:
+        """Water velocity [north, east, down] (m/s) at simulated time ``t_s``."""
+        i = bisect.bisect_right(self._starts, t_s) - 1
+        if i < 0:
+            return (0.0, 0.0, 0.0)
+        return self._velocities[i]
+
+
+def parse_current(text: str) -> CurrentSegment:
+    """Parse ``SPEED@DIR[@START]`` (m/s, degrees toward, seconds), e.g. ``0.3@135``."""
+    parts = text.split("@")
+    if len(parts) not in (2, 3):
+        raise CurrentError(f"current {text!r}: expected SPEED@DIR or SPEED@DIR@START_S, "
+                           f"e.g. 0.3@135")
+    try:
+        numbers = [float(p) for p in parts]
+    except ValueError as exc:
+        raise CurrentError(f"current {text!r}: {exc}") from exc
+    start = numbers[2] if len(numbers) == 3 else 0.0
+    return CurrentSegment(start, numbers[0], numbers[1])

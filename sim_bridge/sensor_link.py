@@ -1,0 +1,107 @@
+"""The MAVLink sensor link: sensor samples out to the autopilot, as a companion computer sends them.
+
+Imports pymavlink and ``sim_bridge.sensors`` (the sample types); never ``autopilot``.
+
+MAVLink 2, ardupilotmega dialect, from system 1 component 191 (MAV_COMP_ID_ONBOARD_COMPUTER,
+a companion computer on the vehicle). The URL is pymavlink's (default
+``udpout:127.0.0.1:14560``; the autopilot listens on ``udpin:127.0.0.1:14560``). Every message
+carries simulated time in ``time_usec`` (``time_boot_ms`` for NAMED_VALUE_FLOAT).
+
+==================== ===================== ================================================
+sample               message               fields
+==================== ===================== ================================================
+ImuSample            HIL_SENSOR            acc m/s², gyro rad/s, mag gauss, abs_pressure
+                                           hPa, pressure_alt = −depth m, temperature °C,
+                                           fields_updated bits; diff_pressure 0, id 0
+DvlSample            VISION_POSITION_DELTA position_delta m and angle_delta rad (body
+                                           frame), time_delta_usec, confidence %
+UsblFix              GPS_INPUT             fix_type 3, lat/lon degE7, alt = −depth m,
+                                           horiz/vert_accuracy m; velocities and speed
+                                           accuracy flagged ignored (a USBL has none)
+BatterySample        BATTERY_STATUS        bus voltage as equal series modules of ≤ 65.5 V
+                                           (a cell entry is uint16 mV), current cA,
+                                           consumed mAh, remaining −1 (tether supply)
+LeakSample           NAMED_VALUE_FLOAT     name ``LEAK``, 1.0 wet / 0.0 dry (no standard
+                                           MAVLink message carries a leak detector)
+==================== ===================== ================================================
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable
+
+from sim_bridge.sensors import BatterySample, DvlSample, ImuSample, LeakSample, Sample, UsblFix
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
+
+DEFAULT_SENSOR_LINK = "udpout:127.0.0.1:14560"
+COMPANION_COMPONENT_ID = 191
+_GPS_IGNORE = 8 | 16 | 32  # GPS_INPUT_IGNORE_FLAG_VEL_HORIZ | VEL_VERT | SPEED_ACCURACY
+_UINT16_MAX = 65535
+_MODULE_MAX_MV = 65534
+
+
+class SensorLinkError(RuntimeError):
+    """The sensor link cannot be opened (bad URL, address in use) or is not MAVLink 2."""
+
+
+def battery_module_voltages_mv(voltage_v: float) -> list[int]:
+    """BATTERY_STATUS ``voltages``: ``voltage_v`` split into equal modules of ≤ 65.534 V (mV)."""
+    total_mv = max(0.0, voltage_v * 1000.0)
+    modules = max(1, math.ceil(total_mv / _MODULE_MAX_MV))
+    if modules > 10:
+        raise ValueError(f"battery voltage {voltage_v} V does not fit BATTERY_STATUS voltages")
+    return [round(total_mv / modules)] * modules + [_UINT16_MAX] * (10 - modules)
+
+
+class SensorLink:
+    """A MAVLink 2 connection that sends sensor samples (see the module docstring's table)."""
+
+    def __init__(self, url: str = DEFAULT_SENSOR_LINK, *, source_system: int = 1,
+                 source_component: int = COMPANION_COMPONENT_ID) -> None:
+        try:
+            self.connection = mavutil.mavlink_connection(
+                url, source_system=source_system, source_component=source_component,
+                dialect="ardupilotmega")
+        except (OSError, ValueError) as exc:
+            raise SensorLinkError(f"sensor link {url!r}: {exc}") from exc
+        if self.connection.WIRE_PROTOCOL_VERSION != "2.0":
+            raise SensorLinkError("sensor link: pymavlink was imported for MAVLink 1; set "
+                                  "MAVLINK20=1 before anything imports pymavlink.mavutil")
+        self.url = url
+        self.mav = self.connection.mav
+        self.sent = 0
+
+    def send(self, samples: Iterable[Sample]) -> None:
+        """Send one message per sample."""
+        mav = self.mav
+        for s in samples:
+            if type(s) is ImuSample:
+                a, g, m = s.accel_m_s2, s.gyro_rad_s, s.mag_gauss
+                mav.hil_sensor_send(s.time_us, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1],
+                                    m[2], s.abs_pressure_hpa, 0.0, s.pressure_alt_m,
+                                    s.temperature_c, s.fields_updated, 0)
+            elif type(s) is DvlSample:
+                mav.vision_position_delta_send(s.time_us, s.time_delta_us, s.angle_delta_rad,
+                                               s.position_delta_m, s.confidence_pct)
+            elif type(s) is UsblFix:
+                mav.gps_input_send(s.time_us, 0, _GPS_IGNORE, s.gps_week_ms, s.gps_week, 3,
+                                   round(s.lat_deg * 1e7), round(s.lon_deg * 1e7), s.alt_m,
+                                   1.0, 1.0, 0.0, 0.0, 0.0, 0.0, s.horiz_accuracy_m,
+                                   s.vert_accuracy_m, 10)
+            elif type(s) is BatterySample:
+                mav.battery_status_send(0, 1, 3, 32767, battery_module_voltages_mv(s.voltage_v),
+                                        max(-32768, min(32767, round(s.current_a * 100.0))),
+                                        round(s.consumed_mah), -1, -1)
+            elif type(s) is LeakSample:
+                mav.named_value_float_send(s.time_us // 1000, b"LEAK", 1.0 if s.wet else 0.0)
+            else:
+                raise TypeError(f"not a sensor sample: {s!r}")
+            self.sent += 1
+
+    def close(self) -> None:
+        """Close the connection."""
+        self.connection.close()

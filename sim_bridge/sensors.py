@@ -1,0 +1,347 @@
+"""Simulated sensors: IMU, magnetometer, pressure (depth), DVL, USBL/underwater GPS, battery, leak.
+
+Imports numpy only (no links, no plant): it turns true state into noisy samples; the MAVLink
+encoding is ``sim_bridge.sensor_link``'s job. Never imports ``autopilot``.
+
+Every noise stream is seeded (one ``numpy.random.SeedSequence`` child per sensor, so turning one
+sensor's options does not change another's noise), and sampled on simulated time only, so a run
+is reproducible for a seed. Biases are drawn once per run from N(0, bias_sigma) and exposed
+(``SensorSuite.accel_bias_m_s2`` …) so tests can check them.
+
+Frames and units: body frame x forward, y right, z down (FRD); NED earth frame; SI units except
+where MAVLink wants others (gauss, hPa), which the names say.
+
+- IMU at the centre of gravity: specific force f = a − g in body (m/s²; at rest level it reads
+  [0, 0, −9.81] as ArduPilot expects), a = ν̇₁ + ω × ν₁ from the change of ν over the frame;
+  gyro ω (rad/s).
+- Magnetometer: the Earth field (NED, gauss; default Gdynia) rotated into body.
+- Pressure: p = p_atm + ρ g·depth (hPa), ρ seawater (1025 kg/m³) by default; ``pressure_alt_m``
+  = −depth. Temperature = water temperature (°C).
+- DVL (bottom lock): body-frame position delta ∫ν₁dt and angle delta ∫ω dt over the interval,
+  with velocity noise σ_v giving σ_v·Δt on the delta; optional random bottom-lock dropouts
+  (confidence 0 and zero deltas while lock is lost).
+- USBL / underwater GPS: the true position ``usbl_latency_s`` earlier, plus N(0, σ) per
+  horizontal axis, as latitude/longitude about the origin (flat Earth, WGS-84 radii there).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+GRAVITY_M_S2 = 9.80665
+WGS84_A_M = 6378137.0
+WGS84_E2 = 6.69437999014e-3
+GDYNIA_HARBOUR = (54.5333, 18.5667)
+"""Default origin of the local NED frame (latitude, longitude in degrees)."""
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Noise, biases, rates and environment of the simulated sensors (defaults: a work ROV)."""
+
+    accel_noise_m_s2: float = 0.02
+    accel_bias_sigma_m_s2: float = 0.03
+    gyro_noise_rad_s: float = 0.002
+    gyro_bias_sigma_rad_s: float = 0.0005
+    mag_noise_gauss: float = 0.002
+    mag_rate_hz: float = 100.0
+    magnetic_field_ned_gauss: tuple[float, float, float] = (0.172, 0.018, 0.472)
+    """Earth field at Gdynia (about 17.3 µT horizontal, 47 µT down, declination +6°)."""
+    pressure_noise_hpa: float = 0.2
+    pressure_rate_hz: float = 50.0
+    atmospheric_pressure_hpa: float = 1013.25
+    water_density_kg_m3: float = 1025.0
+    water_temperature_c: float = 10.0
+    temperature_noise_c: float = 0.02
+    dvl_rate_hz: float = 5.0
+    dvl_velocity_noise_m_s: float = 0.01
+    dvl_dropout_rate_per_s: float = 0.0
+    """Mean number of bottom-lock losses per second (0: never)."""
+    dvl_dropout_duration_s: float = 2.0
+    usbl_rate_hz: float = 1.0
+    usbl_noise_m: float = 0.5
+    usbl_depth_noise_m: float = 0.1
+    usbl_latency_s: float = 0.5
+    origin_lat_deg: float = GDYNIA_HARBOUR[0]
+    origin_lon_deg: float = GDYNIA_HARBOUR[1]
+    gps_start_week: int = 2400
+    gps_start_week_ms: int = 0
+    battery_rate_hz: float = 1.0
+    leak_rate_hz: float = 1.0
+    leak_at_s: float = math.inf
+    """Simulated time at which the leak sensor turns wet (inf: never)."""
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if isinstance(value, tuple):
+                continue
+            if math.isnan(value) or value < 0.0:
+                raise ValueError(f"SensorConfig.{name} must be >= 0, got {value}")
+        for name in ("mag_rate_hz", "pressure_rate_hz", "dvl_rate_hz", "usbl_rate_hz",
+                     "battery_rate_hz", "leak_rate_hz", "water_density_kg_m3"):
+            if not 0.0 < getattr(self, name) < math.inf:
+                raise ValueError(f"SensorConfig.{name} must be > 0 and finite")
+        if not -90.0 <= self.origin_lat_deg <= 90.0 or not -180.0 <= self.origin_lon_deg <= 180.0:
+            raise ValueError(f"origin ({self.origin_lat_deg}, {self.origin_lon_deg}) is not a "
+                             f"latitude/longitude in degrees")
+
+
+@dataclass(frozen=True, slots=True)
+class ImuSample:
+    """One HIL_SENSOR worth: IMU, magnetometer, pressure and temperature at ``time_us``.
+
+    ``fields_updated`` uses HIL_SENSOR's bits (0–2 accel, 3–5 gyro, 6–8 mag, 9 abs pressure,
+    11 pressure altitude, 12 temperature).
+    """
+
+    time_us: int
+    accel_m_s2: tuple[float, float, float]
+    gyro_rad_s: tuple[float, float, float]
+    mag_gauss: tuple[float, float, float]
+    abs_pressure_hpa: float
+    pressure_alt_m: float
+    temperature_c: float
+    fields_updated: int
+
+
+@dataclass(frozen=True, slots=True)
+class DvlSample:
+    """A DVL report: body-frame position delta (m) and angle delta (rad) over ``time_delta_us``."""
+
+    time_us: int
+    time_delta_us: int
+    position_delta_m: tuple[float, float, float]
+    angle_delta_rad: tuple[float, float, float]
+    confidence_pct: float
+
+
+@dataclass(frozen=True, slots=True)
+class UsblFix:
+    """An underwater position fix (GPS_INPUT worth): geodetic position and its accuracy."""
+
+    time_us: int
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    horiz_accuracy_m: float
+    vert_accuracy_m: float
+    gps_week: int
+    gps_week_ms: int
+
+
+@dataclass(frozen=True, slots=True)
+class BatterySample:
+    """The supply as the vehicle sees it: bus voltage (V), total current (A), charge used (mAh)."""
+
+    time_us: int
+    voltage_v: float
+    current_a: float
+    consumed_mah: float
+
+
+@dataclass(frozen=True, slots=True)
+class LeakSample:
+    """The leak detector: ``wet`` once water is in the housing."""
+
+    time_us: int
+    wet: bool
+
+
+Sample = ImuSample | DvlSample | UsblFix | BatterySample | LeakSample
+
+FIELDS_IMU = 0x3F
+FIELDS_MAG = 0x1C0
+FIELDS_PRESSURE = 0x200 | 0x800 | 0x1000
+
+
+class _Normals:
+    """Standard normal numbers drawn in blocks from one seeded stream (cheap per call)."""
+
+    def __init__(self, seed: np.random.SeedSequence, width: int, block: int = 2048) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._width = width
+        self._block = block
+        self._rows: list[list[float]] = []
+        self._next = 0
+
+    def draw(self) -> list[float]:
+        if self._next >= len(self._rows):
+            self._rows = self._rng.standard_normal((self._block, self._width)).tolist()
+            self._next = 0
+        row = self._rows[self._next]
+        self._next += 1
+        return row
+
+    def uniform(self) -> float:
+        return float(self._rng.random())
+
+
+class _Period:
+    """Fires every ``1/rate_hz`` seconds of simulated time, first at t = 0."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period_s = 1.0 / rate_hz
+        self.next_s = 0.0
+
+    def due(self, t_s: float) -> bool:
+        if t_s + 1e-9 < self.next_s:
+            return False
+        while self.next_s <= t_s + 1e-9:
+            self.next_s += self.period_s
+        return True
+
+
+def ned_to_geodetic(north_m: float, east_m: float, lat0_deg: float,
+                    lon0_deg: float) -> tuple[float, float]:
+    """Latitude and longitude (degrees) of a point ``north_m``, ``east_m`` from the origin."""
+    lat0 = math.radians(lat0_deg)
+    s2 = math.sin(lat0) ** 2
+    r_meridian = WGS84_A_M * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2) ** 1.5
+    r_normal = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
+    lat = lat0_deg + math.degrees(north_m / r_meridian)
+    lon = lon0_deg + math.degrees(east_m / (r_normal * math.cos(lat0)))
+    return lat, lon
+
+
+class SensorSuite:
+    """All sensors of one vehicle; :meth:`sample` is called once per loop frame.
+
+    ``sample(t_s, state, dt_s, battery)`` takes the true plant state [η; ν] at simulated time
+    ``t_s`` (``dt_s`` since the previous call) and returns the samples due now: always one
+    :class:`ImuSample`, and a DVL, USBL, battery or leak sample when theirs is due.
+    """
+
+    def __init__(self, config: SensorConfig | None = None, seed: int = 0) -> None:
+        self.config = c = config or SensorConfig()
+        streams = np.random.SeedSequence(seed).spawn(6)
+        biases = np.random.default_rng(streams[0])
+        self.accel_bias_m_s2 = tuple((biases.standard_normal(3) * c.accel_bias_sigma_m_s2).tolist())
+        self.gyro_bias_rad_s = tuple((biases.standard_normal(3) * c.gyro_bias_sigma_rad_s).tolist())
+        self._imu_noise = _Normals(streams[1], 11)
+        self._dvl_noise = _Normals(streams[2], 3)
+        self._dvl_dropouts = _Normals(streams[3], 1)
+        self._usbl_noise = _Normals(streams[4], 3)
+        self._mag = _Period(c.mag_rate_hz)
+        self._pressure = _Period(c.pressure_rate_hz)
+        self._dvl = _Period(c.dvl_rate_hz)
+        self._usbl = _Period(c.usbl_rate_hz)
+        self._battery = _Period(c.battery_rate_hz)
+        self._leak = _Period(c.leak_rate_hz)
+        self._last_mag = (0.0, 0.0, 0.0)
+        self._last_pressure = (c.atmospheric_pressure_hpa, 0.0, c.water_temperature_c)
+        self._prev_nu: Sequence[float] | None = None
+        self._dvl_pos = [0.0, 0.0, 0.0]
+        self._dvl_ang = [0.0, 0.0, 0.0]
+        self._dvl_last_us = 0
+        self._dvl_lock_lost_until_s = -math.inf
+        self._usbl_pending: list[tuple[float, float, float, float]] = []
+        self._consumed_mah = 0.0
+
+    def sample(self, t_s: float, state: Sequence[float], dt_s: float,
+               battery: tuple[float, float] = (0.0, 0.0)) -> list[Sample]:
+        """Samples due at ``t_s`` for true state [η; ν]; ``battery`` = (bus V, total A)."""
+        c = self.config
+        time_us = round(t_s * 1e6)
+        _, _, z, phi, theta, psi, u, v, w, p, q, r = state
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        cth, sth = math.cos(theta), math.sin(theta)
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        r11, r12 = cpsi * cth, -spsi * cphi + cpsi * sth * sphi
+        r13 = spsi * sphi + cpsi * cphi * sth
+        r21, r22 = spsi * cth, cpsi * cphi + sphi * sth * spsi
+        r23 = -cpsi * sphi + sth * spsi * cphi
+        r31, r32, r33 = -sth, cth * sphi, cth * cphi
+
+        prev = self._prev_nu
+        if prev is None or dt_s <= 0.0:
+            udot = vdot = wdot = 0.0
+        else:
+            udot, vdot, wdot = (u - prev[0]) / dt_s, (v - prev[1]) / dt_s, (w - prev[2]) / dt_s
+        nu = state[6:]
+        self._prev_nu = nu
+        n = self._imu_noise.draw()
+        bias_a, bias_g = self.accel_bias_m_s2, self.gyro_bias_rad_s
+        sa, sg = c.accel_noise_m_s2, c.gyro_noise_rad_s
+        g = GRAVITY_M_S2
+        accel = (udot + q * w - r * v - r31 * g + bias_a[0] + sa * n[0],
+                 vdot + r * u - p * w - r32 * g + bias_a[1] + sa * n[1],
+                 wdot + p * v - q * u - r33 * g + bias_a[2] + sa * n[2])
+        gyro = (p + bias_g[0] + sg * n[3], q + bias_g[1] + sg * n[4], r + bias_g[2] + sg * n[5])
+        fields = FIELDS_IMU
+        if self._mag.due(t_s):
+            mn, me, md = c.magnetic_field_ned_gauss
+            sm = c.mag_noise_gauss
+            self._last_mag = (r11 * mn + r21 * me + r31 * md + sm * n[6],
+                              r12 * mn + r22 * me + r32 * md + sm * n[7],
+                              r13 * mn + r23 * me + r33 * md + sm * n[8])
+            fields |= FIELDS_MAG
+        if self._pressure.due(t_s):
+            depth = max(z, 0.0)
+            pressure = (c.atmospheric_pressure_hpa + c.water_density_kg_m3 * g * depth / 100.0
+                        + c.pressure_noise_hpa * n[9])
+            self._last_pressure = (pressure, -depth,
+                                   c.water_temperature_c + c.temperature_noise_c * n[10])
+            fields |= FIELDS_PRESSURE
+        samples: list[Sample] = [ImuSample(time_us, accel, gyro, self._last_mag,
+                                           *self._last_pressure, fields)]
+        self._integrate_dvl(nu, prev, dt_s)
+        if self._dvl.due(t_s):
+            samples.append(self._dvl_sample(t_s, time_us))
+        if self._usbl.due(t_s):
+            self._usbl_pending.append((t_s + c.usbl_latency_s, state[0], state[1], z))
+        while self._usbl_pending and self._usbl_pending[0][0] <= t_s + 1e-9:
+            samples.append(self._usbl_fix(time_us, *self._usbl_pending.pop(0)[1:]))
+        voltage_v, current_a = battery
+        self._consumed_mah += current_a * dt_s / 3.6
+        if self._battery.due(t_s):
+            samples.append(BatterySample(time_us, voltage_v, current_a, self._consumed_mah))
+        if self._leak.due(t_s):
+            samples.append(LeakSample(time_us, t_s >= c.leak_at_s))
+        return samples
+
+    def _integrate_dvl(self, nu: Sequence[float], prev: Sequence[float] | None,
+                       dt_s: float) -> None:
+        if prev is None:
+            return
+        h = 0.5 * dt_s
+        pos, ang = self._dvl_pos, self._dvl_ang
+        for k in range(3):
+            pos[k] += h * (nu[k] + prev[k])
+            ang[k] += h * (nu[k + 3] + prev[k + 3])
+
+    def _dvl_sample(self, t_s: float, time_us: int) -> DvlSample:
+        c = self.config
+        delta_us = time_us - self._dvl_last_us
+        self._dvl_last_us = time_us
+        interval_s = delta_us * 1e-6
+        if c.dvl_dropout_rate_per_s > 0.0 and t_s >= self._dvl_lock_lost_until_s:
+            chance = 1.0 - math.exp(-c.dvl_dropout_rate_per_s * interval_s)
+            if self._dvl_dropouts.uniform() < chance:
+                self._dvl_lock_lost_until_s = t_s + c.dvl_dropout_duration_s
+        n = self._dvl_noise.draw()
+        if t_s < self._dvl_lock_lost_until_s:
+            sample = DvlSample(time_us, delta_us, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+        else:
+            s = c.dvl_velocity_noise_m_s * interval_s
+            pos, ang = self._dvl_pos, self._dvl_ang
+            sample = DvlSample(time_us, delta_us,
+                               (pos[0] + s * n[0], pos[1] + s * n[1], pos[2] + s * n[2]),
+                               (ang[0], ang[1], ang[2]), 100.0)
+        self._dvl_pos = [0.0, 0.0, 0.0]
+        self._dvl_ang = [0.0, 0.0, 0.0]
+        return sample
+
+    def _usbl_fix(self, time_us: int, x: float, y: float, z: float) -> UsblFix:
+        c = self.config
+        n = self._usbl_noise.draw()
+        lat, lon = ned_to_geodetic(x + c.usbl_noise_m * n[0], y + c.usbl_noise_m * n[1],
+                                   c.origin_lat_deg, c.origin_lon_deg)
+        week_ms = c.gps_start_week_ms + time_us // 1000
+        week_length_ms = 7 * 24 * 3600 * 1000
+        return UsblFix(time_us, lat, lon, -(z + c.usbl_depth_noise_m * n[2]), c.usbl_noise_m,
+                       c.usbl_depth_noise_m, c.gps_start_week + week_ms // week_length_ms,
+                       week_ms % week_length_ms)

@@ -1,0 +1,169 @@
+"""The simulated vehicle as one object: plant, current, thrusters, faults, sensors and truth.
+
+Imports the other ``sim_bridge`` model modules and ``hal.vehicle``; no links (CAN, MAVLink) and
+never ``autopilot``. The drivers (``sim_bridge.drivers``) connect a :class:`Simulator` to the
+CAN bus and the sensor link; unit tests and the in-process demo call it directly, through the
+same :meth:`Simulator.sense` / :meth:`Simulator.step` the drivers use.
+
+Time: the simulator advances in loop frames of ``1 / loop_rate_hz`` seconds, each made of
+``physics_rate_hz / loop_rate_hz`` RK4 steps (an integer). Each frame: the owner reads the
+sensors (:meth:`sense`, stamped with the frame's start time), decides the ESC commands and calls
+:meth:`step` with them; faults due in a physics step are applied at its start.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from hal.vehicle import VehicleDescription
+from sim_bridge.current import SeaCurrent
+from sim_bridge.faults import Fault, FaultMode, FaultSchedule, parse_fault
+from sim_bridge.plant import Plant, PlantParameters
+from sim_bridge.sensors import Sample, SensorConfig, SensorSuite
+from sim_bridge.thrusters import EscTelemetry, MotorModel, ThrusterBank
+from sim_bridge.truth import TruthRecorder
+
+MIN_PHYSICS_RATE_HZ = 400.0
+
+Controller = Callable[[float, list[Sample]], Sequence[int]]
+"""An in-process controller: ``controller(t_s, samples)`` → ESC commands, one per thruster."""
+
+
+class SimulatorError(ValueError):
+    """A simulator configuration or call that cannot be used."""
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    """How to run the plant: rates, start, environment, faults, seed and truth recording."""
+
+    physics_rate_hz: float = 400.0
+    """RK4 steps per simulated second (≥ 400)."""
+    loop_rate_hz: float = 400.0
+    """Sensor frames (and lockstep exchanges) per second; divides ``physics_rate_hz``."""
+    seed: int = 0
+    eta0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    """Start pose [x, y, z (m, NED), φ, θ, ψ (rad)]."""
+    nu0: tuple[float, ...] = (0.0,) * 6
+    current: SeaCurrent = field(default_factory=SeaCurrent)
+    faults: tuple[Fault, ...] = ()
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    motor: MotorModel = field(default_factory=MotorModel)
+    record_truth: bool = True
+    truth_every: int = 1
+    """Record one physics step in this many."""
+
+    def __post_init__(self) -> None:
+        rate = self.physics_rate_hz
+        if not (math.isfinite(rate) and rate >= MIN_PHYSICS_RATE_HZ):
+            raise SimulatorError(f"physics rate must be >= {MIN_PHYSICS_RATE_HZ:g} Hz, got "
+                                 f"{self.physics_rate_hz}")
+        if not 0.0 < self.loop_rate_hz <= self.physics_rate_hz:
+            raise SimulatorError(f"loop rate must be in (0, physics rate], got {self.loop_rate_hz}")
+        ratio = self.physics_rate_hz / self.loop_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise SimulatorError(f"physics rate {self.physics_rate_hz:g} Hz must be an integer "
+                                 f"multiple of the loop rate {self.loop_rate_hz:g} Hz")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per loop frame."""
+        return round(self.physics_rate_hz / self.loop_rate_hz)
+
+
+class Simulator:
+    """One simulated vehicle (see the module docstring). Public state:
+
+    ``t_s`` simulated time (s); ``plant`` (η, ν); ``thrusters`` (rpm, thrust, motor state);
+    ``faults`` (mode per thruster); ``sensors``; ``truth`` (None when not recorded);
+    ``tau`` the τ applied over the last physics step.
+    """
+
+    def __init__(self, vehicle: VehicleDescription, config: SimulatorConfig | None = None) -> None:
+        self.vehicle = vehicle
+        self.config = c = config or SimulatorConfig()
+        self.t_s = 0.0
+        self.dt_s = 1.0 / c.physics_rate_hz
+        self.frame_s = 1.0 / c.loop_rate_hz
+        self._step_count = 0
+        self._frame_count = 0
+        self.plant = Plant(PlantParameters.from_vehicle(vehicle), c.eta0, c.nu0)
+        self.current = c.current
+        self.thrusters = ThrusterBank(vehicle, c.motor)
+        self.faults = FaultSchedule(len(vehicle.thrusters), c.faults)
+        self.sensors = SensorSuite(c.sensors, c.seed)
+        self.tau: tuple[float, ...] = (0.0,) * 6
+        self.truth: TruthRecorder | None = None
+        if c.record_truth:
+            self.truth = TruthRecorder(
+                [t.name for t in vehicle.thrusters],
+                {"vehicle": vehicle.name, "seed": c.seed, "physics_rate_hz": c.physics_rate_hz,
+                 "loop_rate_hz": c.loop_rate_hz, "eta0": list(c.eta0),
+                 "fault_modes": {m.name.lower(): int(m) for m in FaultMode}},
+                every=c.truth_every)
+        self._apply_due_faults()
+
+    @property
+    def modes(self) -> list[FaultMode]:
+        """Fault mode of each thruster now, ordered like ``vehicle.thrusters``."""
+        return self.faults.modes
+
+    def inject_fault(self, fault: Fault | str, at_s: float | None = None) -> Fault:
+        """Schedule a fault at run time: a :class:`Fault` or its text (``3:dead``, thruster
+        numbered from 1). ``at_s`` overrides its time; None keeps the fault's own time, or now
+        for text without ``@TIME``. Returns the fault as scheduled."""
+        if isinstance(fault, str):
+            parsed = parse_fault(fault, len(self.vehicle.thrusters))
+            if at_s is None and "@" not in fault:
+                at_s = self.t_s
+            fault = parsed
+        if at_s is not None:
+            fault = Fault(fault.thruster, fault.mode, max(at_s, 0.0), fault.factor)
+        self.faults.add(fault)
+        if fault.at_s <= self.t_s:
+            self._apply_due_faults()
+        return fault
+
+    def _apply_due_faults(self) -> None:
+        for fault in self.faults.advance(self.t_s):
+            if self.truth is not None:
+                self.truth.fault_events.append(fault.describe())
+
+    def sense(self) -> list[Sample]:
+        """Sensor samples at the present time (call once per loop frame, before :meth:`step`)."""
+        return self.sensors.sample(self.t_s, self.plant.state, self.frame_s,
+                                   (self.thrusters.bus_voltage_v, self.thrusters.total_current_a))
+
+    def step(self, commands: Sequence[int]) -> None:
+        """Advance one loop frame with ESC ``commands`` (one per thruster, vehicle order)."""
+        plant, thrusters, faults, truth = self.plant, self.thrusters, self.faults, self.truth
+        dt = self.dt_s
+        for _ in range(self.config.substeps):
+            if self.t_s + 1e-12 >= faults.next_at_s:
+                self._apply_due_faults()
+            current = self.current.velocity_ned(self.t_s)
+            tau = thrusters.step(commands, faults.modes, faults.factors, dt)
+            state = plant.step(tau, current, dt)
+            self.tau = tau
+            self._step_count += 1
+            self.t_s = self._step_count * dt
+            if truth is not None:
+                truth.record(self.t_s, state, tau, current, thrusters.thrust_n, thrusters.rpm,
+                             thrusters.command, faults.modes)
+        self._frame_count += 1
+
+    def run(self, commands: Sequence[int] | None = None, duration_s: float = 1.0,
+            controller: Controller | None = None) -> None:
+        """Run ``duration_s`` seconds in-process: with fixed ``commands`` (default all zero), or
+        asking ``controller(t_s, samples)`` for the commands each frame."""
+        fixed = list(commands) if commands is not None else [0] * len(self.vehicle.thrusters)
+        for _ in range(round(duration_s / self.frame_s)):
+            samples = self.sense()
+            self.step(controller(self.t_s, samples) if controller is not None else fixed)
+
+    def telemetry(self, i: int) -> EscTelemetry:
+        """What thruster ``i``'s ESC reports now (see ``sim_bridge.thrusters``)."""
+        return self.thrusters.telemetry(i, self.faults.modes[i])
+

@@ -1,0 +1,248 @@
+"""Simulated thrusters: propeller speed, thrust, τ = B f, and a motor model for ESC telemetry.
+
+Imports ``hal.vehicle`` (the shared description) and ``sim_bridge.faults``; never ``autopilot``.
+
+Per thruster i, each physics step of dt:
+
+- the ESC holds the propeller speed n (rpm) a RawCommand asks for (``Thruster.rpm_for_command``);
+  n follows it with first-order dynamics, n ← n + (n_cmd − n)(1 − e^(−dt/T)), T = the
+  description's ``time_constant_s`` (exact for a command held over the step);
+- thrust f = ``Thruster.thrust_for_rpm(n)`` (∝ n|n|, limited to ±max thrust), held over the
+  next plant step;
+- τ = B f with B the description's ``configuration_matrix()`` (body frame, N and N·m).
+
+Motor model (our assumptions; the paper has none), updated every ``MotorModel.update_period_s``
+(50 Hz, the ESC Status rate; it only feeds telemetry and the supply sag):
+
+- propeller shaft power ∝ |n|³, so I = I_idle + (I_max − I_idle)(|n|/n_max)³ (V_nom/V_bus),
+  I_max the description's ``max_current_a``;
+- the supply sags as V_bus = V_supply − R_supply ΣI;
+- the winding temperature is a first-order thermal state, T → T_water + ΔT_full (I/I_max)²
+  with time constant τ_th.
+
+Fault signatures (see ``sim_bridge.faults.FaultMode``):
+
+=============== ============ ============ ========================= ==========================
+mode            thrust       rpm reported current                   other
+=============== ============ ============ ========================= ==========================
+dead            0            0            idle (ESC electronics)    error_count rises (desync)
+esc_offline     0            —            —                         node offline, no frames
+telemetry_lost  as commanded —            —                         NodeStatus on, Status off
+stalled         0            0            stall: ∝ command, > I_max error_count rises, heats up
+propeller_lost  0            as commanded no-load (≈ 5 % of load)   spins up fast (no prop)
+degraded        × factor     as commanded as healthy
+stuck           as held      as held      as held                   ignores new commands
+=============== ============ ============ ========================= ==========================
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from hal.vehicle import ESC_COMMAND_MAX, VehicleDescription
+from sim_bridge.faults import FaultMode
+
+KELVIN_OFFSET = 273.15
+
+
+@dataclass(frozen=True)
+class MotorModel:
+    """Electrical and thermal constants shared by all thrusters of a vehicle (our assumptions)."""
+
+    idle_current_a: float = 0.15
+    """ESC electronics and magnetising current with the motor enabled (A)."""
+    no_load_fraction: float = 0.05
+    """Load current without a propeller, as a fraction of the propeller load at the same rpm."""
+    stall_current_factor: float = 1.5
+    """Current of a jammed rotor at full command, as a multiple of ``max_current_a``."""
+    supply_resistance_ohm: float = 0.5
+    """Source and tether resistance that makes the bus voltage sag with the total current (Ω)."""
+    full_load_temperature_rise_k: float = 40.0
+    """Steady winding temperature rise above the water at ``max_current_a`` (K)."""
+    thermal_time_constant_s: float = 120.0
+    """Time constant of the winding temperature (s)."""
+    water_temperature_c: float = 10.0
+    """Water temperature, the thermal state's ambient (°C)."""
+    propeller_lost_speedup: float = 4.0
+    """Speed-up of the rpm response without a propeller (its inertia gone)."""
+    desync_error_interval_s: float = 0.1
+    """While a dead or stalled motor is commanded to turn, one ESC error per this interval (s)."""
+    update_period_s: float = 0.02
+    """Period of the electrical and thermal update (s)."""
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"MotorModel.{name} must be a finite number >= 0, got {value}")
+        if self.thermal_time_constant_s <= 0.0 or self.update_period_s <= 0.0:
+            raise ValueError("MotorModel time constants must be > 0")
+
+
+@dataclass(frozen=True)
+class EscTelemetry:
+    """What thruster i's ESC would put in a ``uavcan.equipment.esc.Status``."""
+
+    rpm: int
+    current_a: float
+    voltage_v: float
+    temperature_k: float
+    error_count: int
+    power_rating_pct: int
+
+
+_NO_THRUST = (FaultMode.DEAD, FaultMode.ESC_OFFLINE, FaultMode.STALLED, FaultMode.PROPELLER_LOST)
+_MOTOR_STOPPED = (FaultMode.DEAD, FaultMode.ESC_OFFLINE, FaultMode.STALLED)
+
+
+class ThrusterBank:
+    """All thrusters of a vehicle: commands in, τ out, per-ESC telemetry on request.
+
+    Lists are ordered like ``vehicle.thrusters``: ``rpm`` (propeller speed, signed),
+    ``thrust_n``, ``command`` (the command in effect, after a stuck ESC), ``current_a``,
+    ``temperature_k``, ``error_count``; ``bus_voltage_v`` is the supply after its sag.
+    """
+
+    def __init__(self, vehicle: VehicleDescription, motor: MotorModel | None = None) -> None:
+        self.vehicle = vehicle
+        self.motor = motor or MotorModel()
+        self.thrusters = vehicle.thrusters
+        n = len(self.thrusters)
+        B = vehicle.configuration_matrix()
+        self.B = B
+        columns = [tuple((dof, float(B[dof, i])) for dof in range(6) if B[dof, i] != 0.0)
+                   for i in range(n)]
+        self._curve = [(t.max_rpm / ESC_COMMAND_MAX, t.max_rpm, t.max_forward_n, t.max_reverse_n,
+                        columns[i]) for i, t in enumerate(self.thrusters)]
+        self.rpm = [0.0] * n
+        self.thrust_n = [0.0] * n
+        self.command = [0] * n
+        self._stuck_command: list[int | None] = [None] * n
+        water_k = self.motor.water_temperature_c + KELVIN_OFFSET
+        self.current_a = [0.0] * n
+        self.temperature_k = [water_k] * n
+        self.error_count = [0] * n
+        self._desync_s = [0.0] * n
+        self.bus_voltage_v = vehicle.supply_voltage_v
+        self._alpha: dict[float, list[float]] = {}
+        self._since_update_s = 0.0
+
+    def _alphas(self, dt_s: float) -> list[float]:
+        alpha = self._alpha.get(dt_s)
+        if alpha is None:
+            alpha = [1.0 - math.exp(-dt_s / t.time_constant_s) for t in self.thrusters]
+            self._alpha[dt_s] = alpha
+        return alpha
+
+    def step(self, commands: Sequence[int], modes: Sequence[FaultMode],
+             factors: Sequence[float], dt_s: float) -> tuple[float, ...]:
+        """Advance the propellers by ``dt_s`` under ESC ``commands`` (−8191…8191, one per
+        thruster) and fault ``modes``/``factors``; returns τ = B f (body, N and N·m)."""
+        if len(commands) != len(self.thrusters):
+            raise ValueError(f"expected {len(self.thrusters)} ESC commands, got {len(commands)}")
+        alphas = self._alphas(dt_s)
+        tau = [0.0] * 6
+        rpm, thrust, held = self.rpm, self.thrust_n, self.command
+        healthy = not any(modes)
+        for i, (rpm_per_count, max_rpm, forward_n, reverse_n, column) in enumerate(self._curve):
+            cmd = commands[i]
+            if not healthy:
+                cmd = self._faulty_command(i, cmd, modes[i])
+            cmd = -ESC_COMMAND_MAX if cmd < -ESC_COMMAND_MAX else (
+                ESC_COMMAND_MAX if cmd > ESC_COMMAND_MAX else int(cmd))
+            held[i] = cmd
+            n_cmd = rpm_per_count * cmd
+            alpha = alphas[i]
+            if not healthy:
+                mode = modes[i]
+                if mode in _MOTOR_STOPPED:
+                    n_cmd = 0.0
+                    if mode is FaultMode.STALLED:
+                        alpha = 1.0
+                elif mode is FaultMode.PROPELLER_LOST:
+                    alpha = 1.0 - (1.0 - alpha) ** self.motor.propeller_lost_speedup
+            n = rpm[i]
+            n += (n_cmd - n) * alpha
+            rpm[i] = n
+            ratio = n / max_rpm
+            square = ratio * ratio
+            if square > 1.0:
+                square = 1.0
+            f = forward_n * square if ratio >= 0.0 else -reverse_n * square
+            if not healthy:
+                mode = modes[i]
+                if mode in _NO_THRUST:
+                    f = 0.0
+                elif mode is FaultMode.DEGRADED:
+                    f *= factors[i]
+            thrust[i] = f
+            if f != 0.0:
+                for dof, coefficient in column:
+                    tau[dof] += coefficient * f
+        self._since_update_s += dt_s
+        if self._since_update_s >= self.motor.update_period_s - 1e-12:
+            self._update_motors(modes, self._since_update_s)
+            self._since_update_s = 0.0
+        return tuple(tau)
+
+    def _faulty_command(self, i: int, cmd: int, mode: FaultMode) -> int:
+        """The command thruster ``i``'s ESC acts on in ``mode``: a stuck ESC holds its last."""
+        if mode is FaultMode.STUCK:
+            stuck = self._stuck_command[i]
+            if stuck is None:
+                stuck = self._stuck_command[i] = self.command[i]
+            return stuck
+        self._stuck_command[i] = None
+        return cmd
+
+    def _update_motors(self, modes: Sequence[FaultMode], dt_s: float) -> None:
+        """Electrical and thermal state over the last ``dt_s``: currents, bus sag, temperature."""
+        m = self.motor
+        v_nominal = self.vehicle.supply_voltage_v
+        sag = v_nominal / max(self.bus_voltage_v, 0.1 * v_nominal)
+        water_k = m.water_temperature_c + KELVIN_OFFSET
+        beta = 1.0 - math.exp(-dt_s / m.thermal_time_constant_s)
+        for i, t in enumerate(self.thrusters):
+            mode = modes[i]
+            load = abs(self.rpm[i] / t.max_rpm) ** 3 * (t.max_current_a - m.idle_current_a) * sag
+            commanded = self.command[i] != 0
+            if mode is FaultMode.ESC_OFFLINE:
+                current = 0.0
+            elif mode is FaultMode.DEAD:
+                current = m.idle_current_a
+            elif mode is FaultMode.STALLED:
+                current = (m.idle_current_a + m.stall_current_factor * t.max_current_a
+                           * abs(self.command[i]) / ESC_COMMAND_MAX)
+            elif mode is FaultMode.PROPELLER_LOST:
+                current = m.idle_current_a + m.no_load_fraction * load
+            else:
+                current = m.idle_current_a + load
+            self.current_a[i] = current
+            if mode in (FaultMode.DEAD, FaultMode.STALLED) and commanded:
+                self._desync_s[i] += dt_s
+                while self._desync_s[i] >= m.desync_error_interval_s:
+                    self._desync_s[i] -= m.desync_error_interval_s
+                    self.error_count[i] += 1
+            target_k = water_k + m.full_load_temperature_rise_k * (current / t.max_current_a) ** 2
+            self.temperature_k[i] += (target_k - self.temperature_k[i]) * beta
+        self.bus_voltage_v = v_nominal - m.supply_resistance_ohm * sum(self.current_a)
+
+    def telemetry(self, i: int, mode: FaultMode) -> EscTelemetry:
+        """The Status thruster ``i``'s ESC would send now, in fault ``mode``."""
+        t = self.thrusters[i]
+        rpm = 0 if mode in _MOTOR_STOPPED else round(self.rpm[i])
+        current = self.current_a[i]
+        return EscTelemetry(
+            rpm=rpm,
+            current_a=current,
+            voltage_v=self.bus_voltage_v,
+            temperature_k=self.temperature_k[i],
+            error_count=self.error_count[i],
+            power_rating_pct=max(0, min(127, round(100.0 * current / t.max_current_a))),
+        )
+
+    @property
+    def total_current_a(self) -> float:
+        """Sum of all ESC currents (A), what the supply delivers."""
+        return sum(self.current_a)

@@ -1,0 +1,138 @@
+"""Ground truth of a simulated run: η, ν, τ, current, thrust, rpm, commands and faults per step.
+
+Imports numpy only; never ``autopilot``. The mission tools read the file with
+:func:`load_truth` or plain ``numpy.load``.
+
+File format: a ``.npz`` (numpy zip) with arrays
+
+=============== ========= ===================================================================
+name            shape     meaning
+=============== ========= ===================================================================
+t_s             (N,)      simulated time at the end of each recorded step (s)
+eta             (N, 6)    x, y, z (m, NED), φ, θ, ψ (rad, ZYX Euler)
+nu              (N, 6)    u, v, w (m/s, body, over ground), p, q, r (rad/s, body)
+tau             (N, 6)    thrust τ = B f applied over the step (N, N·m, body)
+current_ned     (N, 3)    sea current (m/s, NED)
+thrust_n        (N, n)    thrust per thruster (N), ordered like the vehicle's thrusters
+rpm             (N, n)    propeller speed per thruster (rpm, signed)
+command         (N, n)    ESC command in effect (−8191…8191)
+fault           (N, n)    ``FaultMode`` code per thruster (0 healthy)
+thruster_names  (n,)      names from the vehicle description
+fault_events    (k,)      faults applied, in text form (``3:dead@120``)
+meta            ()        JSON text: vehicle, seed, rates, fault mode names
+=============== ========= ===================================================================
+
+The file is written atomically (temporary file, fsync, rename) with fixed zip timestamps, so two
+identical runs give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import array
+import io
+import json
+import os
+import tempfile
+import zipfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+class TruthRecorder:
+    """Collects one row per recorded step in a compact buffer; :meth:`save` writes the file.
+
+    ``every`` records one step in ``every`` (1: all of them).
+    """
+
+    def __init__(self, thruster_names: Sequence[str], meta: Mapping[str, Any] | None = None,
+                 every: int = 1) -> None:
+        if every < 1:
+            raise ValueError(f"truth decimation must be >= 1 step, got {every}")
+        self.thruster_names = tuple(thruster_names)
+        self.meta = dict(meta or {})
+        self.every = every
+        self.fault_events: list[str] = []
+        n = len(self.thruster_names)
+        self._width = 1 + 12 + 6 + 3 + 4 * n
+        self._rows = array.array("d")
+        self._skip = 0
+
+    def record(self, t_s: float, state: Sequence[float], tau: Sequence[float],
+               current_ned: Sequence[float], thrust_n: Sequence[float], rpm: Sequence[float],
+               command: Sequence[int], fault: Sequence[int]) -> None:
+        """Add the step ending at ``t_s`` (see the module docstring for the quantities)."""
+        self._skip += 1
+        if self._skip < self.every:
+            return
+        self._skip = 0
+        rows = self._rows
+        rows.append(t_s)
+        rows.extend(state)
+        rows.extend(tau)
+        rows.extend(current_ned)
+        rows.extend(thrust_n)
+        rows.extend(rpm)
+        rows.extend(command)
+        rows.extend(fault)
+
+    def __len__(self) -> int:
+        return len(self._rows) // self._width
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The recorded data as the arrays the file holds."""
+        n = len(self.thruster_names)
+        table = np.frombuffer(self._rows, dtype=np.float64).reshape(-1, self._width)
+        columns = {"t_s": 1, "eta": 6, "nu": 6, "tau": 6, "current_ned": 3, "thrust_n": n,
+                   "rpm": n, "command": n, "fault": n}
+        out: dict[str, np.ndarray] = {}
+        start = 0
+        for name, width in columns.items():
+            block = table[:, start:start + width].copy()
+            start += width
+            out[name] = block[:, 0] if name == "t_s" else block
+        out["command"] = out["command"].astype(np.int16)
+        out["fault"] = out["fault"].astype(np.int8)
+        out["thruster_names"] = np.array(self.thruster_names)
+        out["fault_events"] = np.array(self.fault_events, dtype=str)
+        out["meta"] = np.array(json.dumps(self.meta, sort_keys=True))
+        return out
+
+    def save(self, path: str | Path) -> Path:
+        """Write the ``.npz`` atomically; returns its path."""
+        return write_npz(path, self.arrays())
+
+
+def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> Path:
+    """Write ``arrays`` as an ``.npz`` readable by ``numpy.load``: deterministic and atomic."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+                for name, value in arrays.items():
+                    buffer = io.BytesIO()
+                    np.lib.format.write_array(buffer, np.asanyarray(value), allow_pickle=False)
+                    info = zipfile.ZipInfo(f"{name}.npy", date_time=_FIXED_ZIP_TIME)
+                    info.compress_type = zipfile.ZIP_DEFLATED
+                    archive.writestr(info, buffer.getvalue())
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_truth(path: str | Path) -> dict[str, Any]:
+    """Read a truth file: its arrays, with ``meta`` decoded from JSON into a dict."""
+    with np.load(path, allow_pickle=False) as data:
+        out: dict[str, Any] = {name: data[name] for name in data.files}
+    out["meta"] = json.loads(str(out["meta"]))
+    return out

@@ -1,15 +1,218 @@
-"""Command line of the simulator (`python -m sim_bridge`, console script `ukwial-sim`)."""
+"""Command line of the simulator (``python -m sim_bridge``, console script ``ukwial-sim``).
+
+Imports ``hal`` (bus, vehicle descriptions) and ``sim_bridge``; never ``autopilot``.
+"""
+
+from __future__ import annotations
 
 import argparse
+import dataclasses
+import logging
+import math
+import signal
 import sys
+import threading
+from collections.abc import Sequence
+
+from hal.can_bus import CanBusError, CanLink
+from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S
+from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
+from sim_bridge.current import CurrentError, SeaCurrent, parse_current
+from sim_bridge.drivers import LockstepDriver, RealTimeDriver, RunStats
+from sim_bridge.esc_bus import EscBus
+from sim_bridge.faults import FaultError, parse_fault
+from sim_bridge.scenario import Scenario, ScenarioError, load_scenario
+from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError
+from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
+
+log = logging.getLogger("sim_bridge")
+
+DESCRIPTION = """\
+Simulated ROV: the Ukwiał 6-DOF plant (Garus, Appendix A) with its thrusters, sea current,
+sensors and one simulated DroneCAN ESC node per thruster. ESC commands (RawCommand) come in on
+the CAN bus; sensor messages (HIL_SENSOR, VISION_POSITION_DELTA, GPS_INPUT, BATTERY_STATUS,
+NAMED_VALUE_FLOAT LEAK) go out on the MAVLink sensor link, stamped with simulated time."""
+
+EPILOG = """\
+fault modes (--fault N:MODE[@TIME_S], N = thruster number counted from 1 as in the paper's
+"thruster 3", i.e. the N-th [[thrusters]] entry of the vehicle description):
+  dead            motor does not turn: no thrust, ESC reports rpm 0, errors rise
+  esc_offline     ESC gone: no thrust, no Status, no NodeStatus
+  telemetry_lost  thrust as commanded, Status stops (NodeStatus goes on)
+  stalled         rotor jammed: rpm 0, current high, heats up, no thrust
+  propeller_lost  rpm as commanded, no-load current, no thrust
+  degraded=F      thrust x F (0..1), e.g. 3:degraded=0.5@60
+  stuck           ESC holds the command it had, ignores new ones
+  ok              clears an earlier fault (e.g. 3:ok@200)
+
+examples:
+  python -m sim_bridge --lockstep --current 0.3@135 --fault 3:dead@120 --truth run.npz
+  python -m sim_bridge --can virtual:demo --duration 60 --seed 4
+"""
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Parse the command line; the simulator lands with its own issue."""
-    parser = argparse.ArgumentParser(prog="ukwial-sim", description=__doc__)
-    parser.parse_args(argv)
-    print("ukwial-sim: not built yet; see the open issues", file=sys.stderr)
-    return 2
+def _start_pose(text: str) -> tuple[float, ...]:
+    try:
+        x, y, z, heading = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"start {text!r}: expected X,Y,Z,HEADING_DEG (m NED, degrees), e.g. 10,10,5,0"
+        ) from None
+    return (x, y, z, 0.0, 0.0, math.radians(heading))
+
+
+def _origin(text: str) -> tuple[float, float]:
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"origin {text!r}: expected LAT,LON in degrees, e.g. 54.5333,18.5667") from None
+    return lat, lon
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (every option explained in ``--help``)."""
+    p = argparse.ArgumentParser(prog="ukwial-sim", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--vehicle", default="ukwial",
+                   help=f"vehicle description: a shipped frame ({', '.join(available_vehicles())})"
+                        " or a path to a .toml file (default: ukwial)")
+    p.add_argument("--can", default="auto", metavar="SPEC",
+                   help="CAN bus spec: socketcan:vcan0, udp_multicast:239.74.163.2, virtual:NAME, "
+                        "INTERFACE:CHANNEL[,key=value...] or auto (vcan0 if it exists, else the "
+                        "udp_multicast group; default: auto)")
+    p.add_argument("--sensor-link", default=DEFAULT_SENSOR_LINK, metavar="URL",
+                   help=f"pymavlink URL the sensor messages go to (default: {DEFAULT_SENSOR_LINK},"
+                        " where the autopilot listens with udpin:127.0.0.1:14560)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="lockstep clock: after each sensor frame wait for the RawCommand that "
+                        "answers it before stepping (deterministic for a seed, faster than real "
+                        "time); default is the wall clock")
+    p.add_argument("--answer-timeout", type=float, default=1.0, metavar="S",
+                   help="lockstep: wall-clock seconds to wait for each answer before stepping "
+                        "on with what the ESCs hold (default: 1.0)")
+    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S",
+                   help="lockstep: wall-clock seconds to keep re-sending the first sensor frame "
+                        "until the autopilot answers (default: 30)")
+    p.add_argument("--esc-timeout", type=float, default=DEFAULT_COMMAND_TIMEOUT_S, metavar="S",
+                   help="an ESC stops its motor when its last command is older than this "
+                        f"(simulated seconds in lockstep; default: {DEFAULT_COMMAND_TIMEOUT_S})")
+    p.add_argument("--current", action="append", default=[], metavar="SPEED@DIR[@START]",
+                   help="sea current: speed m/s flowing toward DIR degrees from north, from START "
+                        "seconds (default 0); repeat for a piecewise current (e.g. 0.3@135); "
+                        "replaces the scenario's current (default: still water)")
+    p.add_argument("--fault", action="append", default=[], metavar="N:MODE[@TIME_S]",
+                   help="inject a thruster fault at a simulated time; N counts thrusters from 1 "
+                        "(the paper's numbering); repeatable; modes below")
+    p.add_argument("--scenario", metavar="FILE",
+                   help="scenario TOML (start, current, faults, sensors, seed, duration; see "
+                        "sim_bridge/scenario.py); command-line options add to / override it")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of every sensor noise stream (default: the scenario's, else 0)")
+    p.add_argument("--truth", metavar="FILE",
+                   help="write ground truth (η, ν, τ, thrust, rpm, commands, faults per step) to "
+                        "this .npz when the run ends (also on Ctrl-C / SIGTERM)")
+    p.add_argument("--truth-every", type=int, default=1, metavar="N",
+                   help="record one physics step in N (default: 1, every step)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated seconds to run (default: the scenario's, else until stopped)")
+    p.add_argument("--physics-rate", type=float, default=400.0, metavar="HZ",
+                   help="RK4 steps per simulated second, >= 400 (default: 400)")
+    p.add_argument("--loop-rate", type=float, default=None, metavar="HZ",
+                   help="sensor frames (HIL_SENSOR) and lockstep exchanges per second; divides "
+                        "the physics rate (default: the physics rate)")
+    p.add_argument("--start", type=_start_pose, default=None, metavar="X,Y,Z,HEADING",
+                   help="start pose: north, east, depth (m) and heading (degrees) (default: "
+                        "the scenario's, else 0,0,0,0)")
+    p.add_argument("--origin", type=_origin, default=None, metavar="LAT,LON",
+                   help="geodetic origin of the local NED frame for GPS_INPUT fixes (default: "
+                        "Gdynia harbour, 54.5333,18.5667)")
+    p.add_argument("--leak-at", type=float, default=None, metavar="S",
+                   help="the leak detector turns wet at this simulated time (default: never)")
+    p.add_argument("--dvl-dropouts", type=float, default=None, metavar="PER_S",
+                   help="mean DVL bottom-lock losses per second (default: 0, none)")
+    p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+                   help="log level of the messages on stderr (default: INFO)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace, thruster_count: int,
+                     scenario: Scenario) -> SimulatorConfig:
+    """The SimulatorConfig the options and scenario ask for (options win)."""
+    segments = [parse_current(text) for text in args.current] or list(scenario.current)
+    segments.sort(key=lambda s: s.start_s)
+    faults = list(scenario.faults) + [parse_fault(text, thruster_count) for text in args.fault]
+    sensors = scenario.sensors()
+    overrides: dict[str, float] = {}
+    if args.origin is not None:
+        overrides["origin_lat_deg"], overrides["origin_lon_deg"] = args.origin
+    if args.leak_at is not None:
+        overrides["leak_at_s"] = args.leak_at
+    if args.dvl_dropouts is not None:
+        overrides["dvl_dropout_rate_per_s"] = args.dvl_dropouts
+    sensors = dataclasses.replace(sensors, **overrides)
+    seed = args.seed if args.seed is not None else (scenario.seed or 0)
+    eta0 = args.start or scenario.eta0 or (0.0,) * 6
+    return SimulatorConfig(
+        physics_rate_hz=args.physics_rate,
+        loop_rate_hz=args.loop_rate or args.physics_rate,
+        seed=seed, eta0=eta0, current=SeaCurrent(segments), faults=tuple(faults),
+        sensors=sensors, record_truth=args.truth is not None, truth_every=args.truth_every)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the simulator until its duration ends or it is stopped; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+    try:
+        vehicle = load_vehicle(args.vehicle)
+        count = len(vehicle.thrusters)
+        scenario = load_scenario(args.scenario, count) if args.scenario else Scenario()
+        config = config_from_args(args, count, scenario)
+        sim = Simulator(vehicle, config)
+    except (VehicleDescriptionError, ScenarioError, CurrentError, FaultError, SimulatorError,
+            ValueError) as exc:
+        print(f"ukwial-sim: {exc}", file=sys.stderr)
+        return 2
+    duration = args.duration if args.duration is not None else scenario.duration_s or math.inf
+    try:
+        link = CanLink(args.can)
+    except CanBusError as exc:
+        print(f"ukwial-sim: CAN bus: {exc}", file=sys.stderr)
+        return 2
+    try:
+        sensors = SensorLink(args.sensor_link)
+    except SensorLinkError as exc:
+        link.close()
+        print(f"ukwial-sim: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    escs = EscBus(sim, link, timeout_s=args.esc_timeout)
+    driver: LockstepDriver | RealTimeDriver
+    if args.lockstep:
+        driver = LockstepDriver(sim, escs, sensors, answer_timeout_s=args.answer_timeout,
+                                startup_timeout_s=args.startup_timeout)
+    else:
+        driver = RealTimeDriver(sim, escs, sensors)
+    log.info("%s on %s, sensors to %s, %s clock, %g Hz physics, seed %d%s", vehicle.name,
+             link.spec, args.sensor_link, "lockstep" if args.lockstep else "real-time",
+             config.physics_rate_hz, config.seed,
+             "".join(f", fault {f.describe()}" for f in config.faults))
+    stats = RunStats()
+    try:
+        stats = driver.run(duration, stop)
+    finally:
+        sensors.close()
+        link.close()
+        if sim.truth is not None:
+            sim.truth.save(args.truth)
+            log.info("truth: %d steps to %s", len(sim.truth), args.truth)
+    log.info("ran %.2f s simulated in %.2f s wall (%d frames, %d answered, %d unanswered)",
+             stats.sim_s, stats.wall_s, stats.frames, stats.answered, stats.missed)
+    return 0
 
 
 if __name__ == "__main__":

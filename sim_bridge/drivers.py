@@ -1,0 +1,153 @@
+"""Clocks that run a Simulator against its links: lockstep (simulated time) and real time.
+
+Imports ``sim_bridge.simulator``, ``sim_bridge.esc_bus`` and ``sim_bridge.sensor_link``; never
+``autopilot``. Both drivers do, per loop frame: telemetry into the ESC nodes, the frame's sensor
+samples out on the sensor link (stamped with simulated time), the ESC nodes' commands into
+:meth:`Simulator.step`.
+
+Lockstep (DESIGN.md "Clock"): after sending a frame's sensors the driver waits, at most
+``answer_timeout_s`` of wall-clock time, for the RawCommand that answers it ("the first
+RawCommand after the sensors went out"). A frame without an answer is logged (the first, then
+every ``log_every`` th) and stepped with what the ESC nodes hold, as real ESCs would: the last
+command until the ESC timeout (simulated time), then 0. The first frame is re-sent every
+``answer_timeout_s`` until ``startup_timeout_s`` so an autopilot started after the simulator
+still joins in. Lockstep runs are deterministic for a seed as long as every frame is answered.
+
+Real time: the ESC nodes run on the wall clock in the HAL's thread; the driver steps once per
+frame period of wall-clock time and never waits for commands. When it falls behind by more than
+``max_lag_s`` it says so once and drops the lag rather than running fast to catch up.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+from sim_bridge.esc_bus import EscBus
+from sim_bridge.sensor_link import SensorLink
+from sim_bridge.simulator import Simulator
+
+log = logging.getLogger("sim_bridge")
+
+
+@dataclass
+class RunStats:
+    """What a driver did: frames stepped, frames answered / missed (lockstep), wall time (s)."""
+
+    frames: int = 0
+    answered: int = 0
+    missed: int = 0
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+
+
+class LockstepDriver:
+    """Steps ``sim`` one frame per answered sensor frame (see the module docstring)."""
+
+    def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
+                 answer_timeout_s: float = 1.0, startup_timeout_s: float = 30.0,
+                 log_every: int = 100) -> None:
+        if not answer_timeout_s > 0.0 or not startup_timeout_s >= 0.0:
+            raise ValueError("answer and startup timeouts must be > 0 s and >= 0 s")
+        self.sim = sim
+        self.escs = escs
+        self.link = link
+        self.answer_timeout_s = answer_timeout_s
+        self.startup_timeout_s = startup_timeout_s
+        self.log_every = max(1, log_every)
+        self.stats = RunStats()
+
+    def _startup(self) -> bool:
+        """Send frame 0 until it is answered or the startup timeout passes."""
+        sim, escs = self.sim, self.escs
+        escs.publish()
+        escs.service(sim.t_s)
+        samples = sim.sense()
+        deadline = time.monotonic() + self.startup_timeout_s
+        while True:
+            count = escs.commands_received
+            self.link.send(samples)
+            if escs.wait_for_command(count, self.answer_timeout_s):
+                return True
+            if time.monotonic() >= deadline:
+                log.warning("lockstep: no RawCommand answered the first sensor frame within "
+                            "%.1f s; stepping on (ESCs hold 0 until commands come)",
+                            self.startup_timeout_s)
+                return False
+            log.info("lockstep: waiting for the autopilot's first RawCommand; re-sending frame 0")
+
+    def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
+        """Run until ``duration_s`` of simulated time has passed or ``stop`` is set."""
+        sim, escs, link, stats = self.sim, self.escs, self.link, self.stats
+        start_wall = time.monotonic()
+        frames = math.inf if math.isinf(duration_s) else round(duration_s / sim.frame_s)
+        answered = self._startup()
+        while stats.frames < frames:
+            if stop is not None and stop.is_set():
+                break
+            if stats.frames > 0:
+                escs.publish()
+                escs.service(sim.t_s)
+                count = escs.commands_received
+                link.send(sim.sense())
+                answered = escs.wait_for_command(count, self.answer_timeout_s)
+            if answered:
+                stats.answered += 1
+            else:
+                stats.missed += 1
+                if stats.missed == 1 or stats.missed % self.log_every == 0:
+                    log.warning("lockstep: no RawCommand within %.3f s after the sensors of "
+                                "t=%.4f s (%d frames unanswered so far); ESCs keep the last "
+                                "command until their timeout", self.answer_timeout_s, sim.t_s,
+                                stats.missed)
+            sim.step(escs.commands())
+            stats.frames += 1
+        stats.wall_s = time.monotonic() - start_wall
+        stats.sim_s = sim.t_s
+        return stats
+
+
+class RealTimeDriver:
+    """Steps ``sim`` at wall-clock pace (see the module docstring)."""
+
+    def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
+                 max_lag_s: float = 0.5) -> None:
+        self.sim = sim
+        self.escs = escs
+        self.link = link
+        self.max_lag_s = max_lag_s
+        self.stats = RunStats()
+
+    def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
+        """Run until ``duration_s`` of simulated time has passed or ``stop`` is set."""
+        sim, escs, link, stats = self.sim, self.escs, self.link, self.stats
+        escs.start_real_time()
+        start_wall = time.monotonic()
+        origin = start_wall - sim.t_s
+        end_s = sim.t_s + duration_s
+        lagging = False
+        try:
+            while sim.t_s < end_s - 1e-9:
+                if stop is not None and stop.is_set():
+                    break
+                escs.publish()
+                link.send(sim.sense())
+                sim.step(escs.commands())
+                stats.frames += 1
+                lag = time.monotonic() - (origin + sim.t_s)
+                if lag > self.max_lag_s:
+                    if not lagging:
+                        log.warning("real time: the simulator is %.2f s behind the wall clock; "
+                                    "dropping the lag", lag)
+                    lagging = True
+                    origin += lag
+                elif lag < 0.0:
+                    time.sleep(-lag)
+        finally:
+            escs.stop()
+        stats.wall_s = time.monotonic() - start_wall
+        stats.sim_s = sim.t_s
+        return stats

@@ -1,0 +1,77 @@
+"""Glue between the simulated thrusters and the CAN bus: one HAL ESC node per thruster.
+
+Imports ``hal.esc_node`` (the ESC node side), ``hal.dronecan_codec`` (health codes) and
+``sim_bridge.simulator``; never ``autopilot``. Node ids and ESC indices come from the vehicle
+description, through ``EscNodeHost.from_vehicle``.
+
+Each frame the owner calls :meth:`EscBus.publish` (the thrusters' telemetry and fault switches
+into the nodes) and reads :meth:`EscBus.commands` (what the nodes hold: the last RawCommand
+entry, or 0 once it is older than the ESC timeout). How each fault shows on the bus:
+``esc_offline`` → node offline (no frames, commands ignored); ``telemetry_lost`` → no Status,
+NodeStatus goes on; ``dead`` and ``stalled`` → NodeStatus health WARNING (the ESC sees its motor
+desynchronise); everything else shows only in the Status values (``sim_bridge.thrusters``).
+"""
+
+from __future__ import annotations
+
+from hal.can_bus import CanLink
+from hal.dronecan_codec import HEALTH_OK, HEALTH_WARNING
+from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_STATUS_RATE_HZ, EscNodeHost
+from sim_bridge.faults import FaultMode
+from sim_bridge.simulator import Simulator
+
+
+class EscBus:
+    """The simulator's ESC nodes on ``link``, ordered like the vehicle's thrusters."""
+
+    def __init__(self, sim: Simulator, link: CanLink, *,
+                 timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S,
+                 status_rate_hz: float = DEFAULT_STATUS_RATE_HZ) -> None:
+        self.sim = sim
+        self.link = link
+        self.host = EscNodeHost.from_vehicle(sim.vehicle, link, timeout_s=timeout_s,
+                                             status_rate_hz=status_rate_hz)
+        self.nodes = [self.host.esc(t.esc_index) for t in sim.vehicle.thrusters]
+        self.publish()
+
+    def publish(self) -> None:
+        """Put each thruster's telemetry and fault switches into its node."""
+        sim = self.sim
+        for i, node in enumerate(self.nodes):
+            mode = sim.modes[i]
+            t = sim.telemetry(i)
+            node.rpm = t.rpm
+            node.current_a = t.current_a
+            node.voltage_v = t.voltage_v
+            node.temperature_k = t.temperature_k
+            node.error_count = t.error_count
+            node.power_rating_pct = t.power_rating_pct
+            node.online = mode is not FaultMode.ESC_OFFLINE
+            node.telemetry_enabled = mode is not FaultMode.TELEMETRY_LOST
+            node.health = (HEALTH_WARNING if mode in (FaultMode.DEAD, FaultMode.STALLED)
+                           else HEALTH_OK)
+
+    def commands(self) -> list[int]:
+        """The command each node holds now (0 if timed out), ordered like the thrusters."""
+        return [node.command for node in self.nodes]
+
+    @property
+    def commands_received(self) -> int:
+        """RawCommand transfers received so far (compare for :meth:`wait_for_command`)."""
+        return self.host.raw_commands_received
+
+    def service(self, now_s: float) -> None:
+        """Lockstep: take the frames waiting, apply timeouts, send telemetry due at ``now_s``."""
+        self.host.service(now_s)
+
+    def wait_for_command(self, after_count: int, timeout_s: float) -> bool:
+        """Wait (wall clock, at most ``timeout_s``) for RawCommand number ``after_count`` + 1."""
+        return self.host.wait_for_command(after_count, timeout_s)
+
+    def start_real_time(self) -> None:
+        """Run the nodes on the wall clock in the HAL's thread."""
+        self.host.start()
+
+    def stop(self) -> None:
+        """Stop the real-time thread, if running."""
+        self.host.stop()

@@ -1,0 +1,158 @@
+"""Simulator scenario files (TOML): start pose, sea current, faults, sensor settings, seed.
+
+Imports ``sim_bridge`` model modules only; never ``autopilot``. Every key is checked: an unknown
+key or a bad value raises :class:`ScenarioError` naming the file and the key. Example::
+
+    seed = 7
+    duration_s = 600.0
+
+    [start]                  # NED metres, heading in degrees from north
+    x_m = 10.0
+    y_m = 10.0
+    z_m = 5.0
+    heading_deg = 0.0
+
+    [[current]]              # piecewise constant; flows toward direction_deg
+    speed_m_s = 0.3
+    direction_deg = 135.0
+    start_s = 0.0
+
+    [[fault]]                # thruster numbered from 1, as the paper's "thruster 3"
+    thruster = 3
+    mode = "dead"            # ok dead esc_offline telemetry_lost stalled propeller_lost
+    at_s = 120.0             # degraded (with factor = 0..1) stuck
+    # factor = 0.5
+
+    [sensors]                # any field of sim_bridge.sensors.SensorConfig
+    usbl_noise_m = 0.5
+    leak_at_s = 300.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sim_bridge.current import CurrentError, CurrentSegment
+from sim_bridge.faults import Fault, FaultError, parse_fault
+from sim_bridge.sensors import SensorConfig
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What a scenario file says; absent parts are None or empty."""
+
+    seed: int | None = None
+    duration_s: float | None = None
+    eta0: tuple[float, ...] | None = None
+    current: tuple[CurrentSegment, ...] = ()
+    faults: tuple[Fault, ...] = ()
+    sensor_overrides: dict[str, Any] = field(default_factory=dict)
+
+    def sensors(self, base: SensorConfig | None = None) -> SensorConfig:
+        """``base`` (default settings) with this scenario's ``[sensors]`` values."""
+        return dataclasses.replace(base or SensorConfig(), **self.sensor_overrides)
+
+
+_TOP = {"seed", "duration_s", "start", "current", "fault", "sensors"}
+_START = {"x_m", "y_m", "z_m", "heading_deg"}
+_CURRENT = {"speed_m_s", "direction_deg", "start_s"}
+_FAULT = {"thruster", "mode", "at_s", "factor"}
+_SENSOR_FIELDS = {f.name: f for f in dataclasses.fields(SensorConfig)}
+
+
+def _number(source: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
+        raise ScenarioError(f"{source}: {key}: must be a number, got {value!r}")
+    return float(value)
+
+
+def _table(source: str, key: str, value: Any, allowed: set[str]) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{source}: {key}: must be a table")
+    for name in value:
+        if name not in allowed:
+            raise ScenarioError(f"{source}: {key}.{name}: unknown key; known: "
+                                f"{', '.join(sorted(allowed))}")
+    return value
+
+
+def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Scenario:
+    """Validate a parsed TOML mapping; ``thruster_count`` bounds the fault thruster numbers."""
+    _table(source, "(top level)", data, _TOP)
+    seed = data.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise ScenarioError(f"{source}: seed: must be an integer >= 0, got {seed!r}")
+    duration = data.get("duration_s")
+    if duration is not None:
+        duration = _number(source, "duration_s", duration)
+        if duration <= 0.0:
+            raise ScenarioError(f"{source}: duration_s: must be > 0, got {duration}")
+    eta0 = None
+    if "start" in data:
+        start = _table(source, "start", data["start"], _START)
+        x, y, z, heading = (_number(source, f"start.{k}", start.get(k, 0.0))
+                            for k in ("x_m", "y_m", "z_m", "heading_deg"))
+        eta0 = (x, y, z, 0.0, 0.0, math.radians(heading))
+    segments = []
+    for i, entry in enumerate(_list(source, "current", data.get("current", []))):
+        entry = _table(source, f"current[{i}]", entry, _CURRENT)
+        try:
+            segments.append(CurrentSegment(
+                _number(source, f"current[{i}].start_s", entry.get("start_s", 0.0)),
+                _number(source, f"current[{i}].speed_m_s", entry.get("speed_m_s")),
+                _number(source, f"current[{i}].direction_deg", entry.get("direction_deg"))))
+        except CurrentError as exc:
+            raise ScenarioError(f"{source}: current[{i}]: {exc}") from exc
+    faults = []
+    for i, entry in enumerate(_list(source, "fault", data.get("fault", []))):
+        entry = _table(source, f"fault[{i}]", entry, _FAULT)
+        text = f"{entry.get('thruster')}:{entry.get('mode')}"
+        if "factor" in entry:
+            text += f"={_number(source, f'fault[{i}].factor', entry['factor'])}"
+        text += f"@{_number(source, f'fault[{i}].at_s', entry.get('at_s', 0.0))}"
+        try:
+            faults.append(parse_fault(text, thruster_count))
+        except FaultError as exc:
+            raise ScenarioError(f"{source}: fault[{i}]: {exc}") from exc
+    overrides = dict(_table(source, "sensors", data.get("sensors", {}), set(_SENSOR_FIELDS)))
+    for key, value in overrides.items():
+        if isinstance(_SENSOR_FIELDS[key].default, tuple):
+            if not isinstance(value, list) or len(value) != 3:
+                raise ScenarioError(f"{source}: sensors.{key}: must be a list of 3 numbers")
+            overrides[key] = tuple(_number(source, f"sensors.{key}", v) for v in value)
+        elif key.startswith("gps_start"):
+            overrides[key] = int(_number(source, f"sensors.{key}", value))
+        else:
+            overrides[key] = _number(source, f"sensors.{key}", value)
+    try:
+        SensorConfig(**overrides)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{source}: sensors: {exc}") from exc
+    return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides)
+
+
+def _list(source: str, key: str, value: Any) -> list[Any]:
+    if not isinstance(value, list):
+        raise ScenarioError(f"{source}: {key}: must be an array of tables ([[{key}]])")
+    return value
+
+
+def load_scenario(path: str | Path, thruster_count: int) -> Scenario:
+    """Read and validate the scenario file at ``path``."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: TOML syntax: {exc}") from exc
+    return parse_scenario(data, str(path), thruster_count)

@@ -1,0 +1,109 @@
+"""A stand-in for the autopilot in tests and benchmarks: answers each sensor frame with RawCommand.
+
+Imports ``hal`` (command sender, bus, vehicle) and pymavlink; never ``autopilot`` (it is not
+one: it neither estimates nor controls). It listens on the sensor link (``udpin:…``) and, for
+every HIL_SENSOR, sends one RawCommand through the HAL's :class:`hal.esc_command.EscCommandSender`
+with commands that are a fixed function of the message's simulated time, so lockstep runs
+driven by it are deterministic. Run it in a thread (:meth:`TrivialController.start`) or as a
+process::
+
+    python -m sim_bridge.trivial_controller --can SPEC --sensor-link udpin:127.0.0.1:14560
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import threading
+from collections.abc import Callable, Sequence
+
+from hal.can_bus import CanLink
+from hal.esc_command import EscCommandSender
+from hal.vehicle import VehicleDescription, load_vehicle
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
+
+CommandPattern = Callable[[int], Sequence[int]]
+"""Commands (one per thruster) for the sensor frame stamped ``time_usec``."""
+
+
+def surge_and_turn(thruster_count: int) -> CommandPattern:
+    """A slowly varying test pattern: every thruster at 1500 ± 1000 with its own phase."""
+
+    def pattern(time_usec: int) -> list[int]:
+        t = time_usec * 1e-6
+        return [round(1500 + 1000 * math.sin(0.5 * t + i)) for i in range(thruster_count)]
+
+    return pattern
+
+
+class TrivialController:
+    """Answers every HIL_SENSOR on ``sensor_url`` with ``pattern(time_usec)`` on ``link``."""
+
+    def __init__(self, vehicle: VehicleDescription, link: CanLink, sensor_url: str,
+                 pattern: CommandPattern | None = None) -> None:
+        self.sender = EscCommandSender(link, vehicle)
+        self.pattern = pattern or surge_and_turn(len(vehicle.thrusters))
+        self.connection = mavutil.mavlink_connection(sensor_url, dialect="ardupilotmega")
+        self.answered = 0
+        self.last_time_usec: int | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def poll(self, timeout_s: float = 0.1) -> bool:
+        """Answer the next HIL_SENSOR if one arrives within ``timeout_s``; True if answered."""
+        msg = self.connection.recv_match(type="HIL_SENSOR", blocking=True, timeout=timeout_s)
+        if msg is None:
+            return False
+        self.sender.send_commands(list(self.pattern(msg.time_usec)), armed=True)
+        self.last_time_usec = msg.time_usec
+        self.answered += 1
+        return True
+
+    def run(self, idle_timeout_s: float = math.inf) -> None:
+        """Answer frames until :meth:`stop`, or until none came for ``idle_timeout_s``."""
+        idle = 0.0
+        while not self._stop.is_set() and idle < idle_timeout_s:
+            idle = 0.0 if self.poll(0.1) else idle + 0.1
+
+    def start(self) -> None:
+        """Run in a daemon thread."""
+        self._thread = threading.Thread(target=self.run, name="trivial-controller", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the thread and close the sensor link."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        self.connection.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run a trivial controller process until no sensor frame came for ``--idle-timeout``."""
+    p = argparse.ArgumentParser(prog="python -m sim_bridge.trivial_controller",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--vehicle", default="ukwial", help="vehicle description (default: ukwial)")
+    p.add_argument("--can", default="auto", metavar="SPEC", help="CAN bus spec (default: auto)")
+    p.add_argument("--sensor-link", default="udpin:127.0.0.1:14560", metavar="URL",
+                   help="pymavlink URL to hear the simulator on (default: udpin:127.0.0.1:14560)")
+    p.add_argument("--idle-timeout", type=float, default=10.0, metavar="S",
+                   help="exit after this many seconds without a sensor frame (default: 10)")
+    args = p.parse_args(argv)
+    link = CanLink(args.can)
+    controller = TrivialController(load_vehicle(args.vehicle), link, args.sensor_link)
+    try:
+        controller.run(args.idle_timeout)
+    finally:
+        controller.connection.close()
+        link.close()
+    print(f"answered {controller.answered} sensor frames", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -26,6 +26,7 @@ reopened, sends fail at once (counted) and receives wait at most their timeout.
 from __future__ import annotations
 
 import os
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -129,8 +130,6 @@ def parse_bus_spec(spec: str | None) -> BusSpec:
 def _unavailable_message(spec: BusSpec, exc: BaseException) -> str:
     reason = f"{type(exc).__name__}: {exc}"
     if spec.interface == "socketcan":
-        import socket
-
         if not hasattr(socket, "AF_CAN"):
             why = "this Python/OS has no SocketCAN (no AF_CAN)"
         elif isinstance(exc, OSError) and exc.errno == 97:
@@ -161,6 +160,31 @@ def open_bus(spec: str | BusSpec | None) -> can.BusABC:
         return can.Bus(interface=parsed.interface, channel=parsed.channel, **parsed.options)
     except (OSError, can.CanError, ImportError, ValueError, TypeError) as exc:
         raise BusUnavailableError(_unavailable_message(parsed, exc)) from exc
+
+
+RECEIVE_BUFFER_BYTES = 1 << 20
+"""Kernel receive buffer asked for on socket-based buses (SocketCAN, udp_multicast), so a reader
+descheduled for tens of milliseconds loses no frames (Linux's default holds a few hundred)."""
+
+
+def enlarge_receive_buffer(bus: can.BusABC, size_bytes: int = RECEIVE_BUFFER_BYTES) -> int:
+    """Ask the kernel for a ``size_bytes`` receive buffer on ``bus``'s socket, if it has one.
+
+    Returns the size the kernel reports (bytes; Linux doubles the request and caps it by
+    ``net.core.rmem_max``), 0 for a bus without a socket (e.g. virtual).
+    """
+    try:
+        fd = bus.fileno()
+    except NotImplementedError:
+        return 0
+    if fd < 0:
+        return 0
+    with socket.socket(fileno=os.dup(fd)) as sock:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size_bytes)
+        except OSError:
+            pass
+        return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
 
 
 @dataclass(frozen=True)
@@ -221,8 +245,13 @@ class CanLink:
              "receive_errors", "error_frames", "bus_off_events", "reopens", "reopen_failures"), 0)
         self._failures_in_a_row = 0
         self._last_error = ""
-        self._bus: can.BusABC | None = self._factory(self._spec)
+        self._bus: can.BusABC | None = self._open()
         self._ready.set()
+
+    def _open(self) -> can.BusABC:
+        bus = self._factory(self._spec)
+        self.receive_buffer_bytes = enlarge_receive_buffer(bus)
+        return bus
 
     @property
     def spec(self) -> str:
@@ -348,7 +377,7 @@ class CanLink:
         while not self._closed:
             time.sleep(self.reopen_delay_s)
             try:
-                bus = self._factory(self._spec)
+                bus = self._open()
             except CanBusError as exc:
                 self._count("reopen_failures", str(exc))
                 continue

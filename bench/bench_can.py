@@ -1,0 +1,301 @@
+"""CAN HAL benchmark: encode+send, decode, two-process latency and lossless throughput.
+
+Not part of the test suite (``make bench-can``). Needs root: it creates a network namespace
+(``ip netns add``; multicast on ``lo``, route 224.0.0.0/4) so the ``udp_multicast`` traffic on
+239.74.163.2 stays inside it, runs itself inside, and removes the namespace at the end. Every
+figure is printed next to a baseline measured in the same run, as a ratio:
+
+- encode+send one RawCommand (4 and 8 ESCs) vs python-can sending one pre-built frame;
+- decode one esc.Status vs dronecan's bare TransferManager + ``from_frames`` on the same frames;
+- one-way latency autopilot → ESC process (RawCommand for 8 ESCs at the loop rate, received
+  by the ESC node host in lockstep) vs a raw python-can frame between the same two processes;
+- frames/s sustained without loss (Status decoded by EscTelemetry) vs raw python-can frames.
+
+Targets (issue 3): encode+send ≤ 100 µs for 8 ESCs; p99 one-way latency ≤ 1 ms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import statistics
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable
+
+import can
+import dronecan
+from dronecan import transport
+
+from hal.can_bus import MULTICAST_SPEC, CanLink, enlarge_receive_buffer, parse_bus_spec
+from hal.dronecan_codec import Decoder, Encoder, EscStatus
+from hal.esc_command import EscCommandSender
+from hal.esc_node import EscNodeHost
+from hal.esc_telemetry import EscTelemetry
+from hal.vehicle import load_vehicle
+
+VEHICLE = "bluerov2_heavy"  # 8 ESCs
+LOOP_RATE_HZ = 200.0
+LATENCY_SAMPLES = 600
+STOP_SEQ = 8191
+THROUGHPUT_RATES = (1000, 2000, 5000, 10000, 20000, 40000)
+THROUGHPUT_SECONDS = 0.5
+
+
+def _raw_bus() -> can.BusABC:
+    """The multicast bus straight from python-can (same receive buffer as a CanLink's)."""
+    spec = parse_bus_spec(MULTICAST_SPEC)
+    bus = can.Bus(interface=spec.interface, channel=spec.channel)
+    enlarge_receive_buffer(bus)
+    return bus
+
+
+def _per_call_us(fn: Callable[[], object], repeats: int) -> float:
+    """Median over 5 runs of the mean time (µs) of one call."""
+    runs = []
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            fn()
+        runs.append((time.perf_counter() - start) / repeats * 1e6)
+    return statistics.median(runs)
+
+
+def _vehicle_with(escs: int):
+    """The benchmark frame cut to its first ``escs`` thrusters."""
+    vehicle = load_vehicle(VEHICLE)
+    return dataclasses.replace(vehicle, thrusters=vehicle.thrusters[:escs])
+
+
+def bench_encode_send(link: CanLink, raw: can.BusABC) -> list[str]:
+    frame = can.Message(arbitration_id=0x0704060A, data=bytes(8), is_extended_id=True)
+    baseline = _per_call_us(lambda: raw.send(frame), 2000)
+    lines = [f"baseline: python-can send of one pre-built frame      {baseline:8.1f} µs"]
+    for escs in (4, 8):
+        sender = EscCommandSender(link, _vehicle_with(escs))
+        thrusts = [12.5 * (-1) ** i for i in range(escs)]
+        us = _per_call_us(lambda s=sender, t=thrusts: s.send_thrusts(t, armed=True), 2000)
+        frames = len(Encoder(10).raw_command([0] * escs))
+        verdict = "" if escs != 8 else f"   target ≤ 100 µs: {'PASS' if us <= 100 else 'FAIL'}"
+        lines.append(f"encode+send RawCommand {escs} ESCs ({frames} frame{'s' * (frames > 1)})"
+                     f"         {us:8.1f} µs  ratio {us / baseline:5.1f}×{verdict}")
+    return lines
+
+
+def bench_decode() -> list[str]:
+    frames = Encoder(40).esc_status(EscStatus(esc_index=0, rpm=-1500, current_a=2.5,
+                                              voltage_v=16.0, temperature_k=310.0))
+
+    def bare() -> None:
+        manager = transport.TransferManager()
+        for f in frames:
+            done = manager.receive_frame(transport.Frame(f.arbitration_id, f.data))
+        transport.Transfer().from_frames(done)
+
+    decoder = Decoder()
+
+    def ours() -> None:
+        for f in frames:
+            decoder.feed(f)
+
+    baseline = _per_call_us(bare, 1000)
+    us = _per_call_us(ours, 1000)
+    assert decoder.counters.transfers > 0 and decoder.counters.malformed_frames == 0
+    return [f"baseline: dronecan TransferManager + from_frames      {baseline:8.1f} µs",
+            f"decode one esc.Status (3 frames, validated)          {us:8.1f} µs"
+            f"  ratio {us / baseline:5.1f}×"]
+
+
+def _spawn(*role: str) -> subprocess.Popen[str]:
+    proc = subprocess.Popen([sys.executable, __file__, *role], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    line = proc.stdout.readline().strip()
+    if line != "ready":
+        raise RuntimeError(f"receiver {role} did not start: {line!r}")
+    return proc
+
+
+def _finish(proc: subprocess.Popen[str], word: str = "") -> dict:
+    out, _ = proc.communicate(word + "\n" if word else None, timeout=60)
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _percentiles_us(latencies_ns: list[int]) -> tuple[float, float]:
+    ordered = sorted(latencies_ns)
+    p50 = ordered[len(ordered) // 2]
+    p99 = ordered[min(len(ordered) - 1, int(len(ordered) * 0.99))]
+    return p50 / 1e3, p99 / 1e3
+
+
+def _paced(count: int, rate_hz: float, send: Callable[[int], None]) -> list[int]:
+    """Call ``send(k)`` for k < count at ``rate_hz``; returns each call's start (ns)."""
+    starts = []
+    period_ns = int(1e9 / rate_hz)
+    next_ns = time.monotonic_ns()
+    for k in range(count):
+        while time.monotonic_ns() < next_ns:
+            time.sleep(max((next_ns - time.monotonic_ns()) / 1e9 - 0.0002, 0.0))
+        starts.append(time.monotonic_ns())
+        send(k)
+        next_ns += period_ns
+    return starts
+
+
+def bench_latency(link: CanLink, raw: can.BusABC) -> list[str]:
+    results = {}
+    receiver = _spawn("latency-rx", "raw")
+    starts = _paced(LATENCY_SAMPLES, LOOP_RATE_HZ, lambda k: raw.send(can.Message(
+        arbitration_id=0x100, data=k.to_bytes(4, "little"), is_extended_id=True)))
+    raw.send(can.Message(arbitration_id=0x100, data=STOP_SEQ.to_bytes(4, "little"),
+                         is_extended_id=True))
+    results["raw"] = (starts, _finish(receiver))
+    sender = EscCommandSender(link, load_vehicle(VEHICLE))
+    receiver = _spawn("latency-rx", "hal")
+    starts = _paced(LATENCY_SAMPLES, LOOP_RATE_HZ,
+                    lambda k: sender.send_commands([k] + [100] * 7, armed=True))
+    sender.send_commands([STOP_SEQ] + [0] * 7, armed=True)
+    results["hal"] = (starts, _finish(receiver))
+    figures = {}
+    for mode, (sent, got) in results.items():
+        latencies = [got[str(k)] - sent[k] for k in range(len(sent)) if str(k) in got]
+        figures[mode] = (*_percentiles_us(latencies), len(sent) - len(latencies))
+    (rp50, rp99, rlost), (hp50, hp99, hlost) = figures["raw"], figures["hal"]
+    verdict = "PASS" if hp99 <= 1000 else "FAIL"
+    return [f"baseline: raw python-can frame, 2 processes          p50 {rp50:7.1f} µs  "
+            f"p99 {rp99:7.1f} µs  lost {rlost}",
+            f"one-way RawCommand 8 ESCs at {LOOP_RATE_HZ:.0f} Hz (encode→ESC node) p50 "
+            f"{hp50:7.1f} µs  p99 {hp99:7.1f} µs  lost {hlost}  ratio p99 {hp99 / rp99:4.1f}×"
+            f"   target p99 ≤ 1000 µs: {verdict}"]
+
+
+def _throughput_step(mode: str, rate_fps: int, link: CanLink, raw: can.BusABC) -> bool:
+    """Send ``rate_fps`` frames/s for THROUGHPUT_SECONDS; True if the receiver got them all."""
+    frames_total = int(rate_fps * THROUGHPUT_SECONDS)
+    receiver = _spawn("count-rx", mode)
+    if mode == "raw":
+        frame = can.Message(arbitration_id=0x200, data=bytes(8), is_extended_id=True)
+        _paced(frames_total, rate_fps, lambda k: raw.send(frame))
+        sent = frames_total
+    else:
+        nodes = [Encoder(t.node_id) for t in load_vehicle(VEHICLE).thrusters]
+        transfers = [n.esc_status(EscStatus(esc_index=i, rpm=k)) for k in range(32)
+                     for i, n in enumerate(nodes)]
+        count = frames_total // 3
+        _paced(count, rate_fps / 3, lambda k: link.send_all(transfers[k % len(transfers)]))
+        sent = count
+    received = _finish(receiver, "done")["count"]
+    return received == sent
+
+
+def bench_throughput(link: CanLink, raw: can.BusABC) -> list[str]:
+    best = {}
+    for mode in ("raw", "hal"):
+        best[mode] = 0
+        for rate in THROUGHPUT_RATES:
+            if not _throughput_step(mode, rate, link, raw):
+                break
+            best[mode] = rate
+    ratio = best["hal"] / best["raw"] if best["raw"] else float("nan")
+    ceiling = f" (highest step tried: {THROUGHPUT_RATES[-1]})"
+    return [f"baseline: raw python-can frames/s without loss       {best['raw']:8d}{ceiling}",
+            f"esc.Status frames/s without loss, decoded (EscTelemetry) {best['hal']:6d}"
+            f"  ratio {ratio:5.2f}×"]
+
+
+def _latency_receiver(mode: str) -> None:
+    arrivals: dict[int, int] = {}
+    if mode == "raw":
+        bus = _raw_bus()
+        print("ready", flush=True)
+        while (msg := bus.recv(5.0)) is not None:
+            now = time.monotonic_ns()
+            seq = int.from_bytes(msg.data[:4], "little")
+            if seq == STOP_SEQ:
+                break
+            arrivals[seq] = now
+        bus.shutdown()
+    else:
+        link = CanLink(MULTICAST_SPEC)
+        host = EscNodeHost.from_vehicle(load_vehicle(VEHICLE), link)
+        print("ready", flush=True)
+        while host.wait_for_command(host.raw_commands_received, 5.0):
+            now = time.monotonic_ns()
+            seq = host.last_raw_command[0]
+            if seq == STOP_SEQ:
+                break
+            arrivals[seq] = now
+        link.close()
+    print(json.dumps(arrivals), flush=True)
+
+
+def _count_receiver(mode: str) -> None:
+    done = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.readline(), done.set()), daemon=True).start()
+    count = 0
+    idle_since = time.monotonic()
+    if mode == "raw":
+        bus = _raw_bus()
+        print("ready", flush=True)
+        while not done.is_set() or time.monotonic() - idle_since < 0.3:
+            if bus.recv(0.05) is not None:
+                count += 1
+                idle_since = time.monotonic()
+        bus.shutdown()
+    else:
+        link = CanLink(MULTICAST_SPEC)
+        telemetry = EscTelemetry(link, load_vehicle(VEHICLE))
+        print("ready", flush=True)
+        while not done.is_set() or time.monotonic() - idle_since < 0.3:
+            if telemetry.poll(timeout_s=0.05):
+                idle_since = time.monotonic()
+        count = telemetry.counters().status_received
+        link.close()
+    print(json.dumps({"count": count}), flush=True)
+
+
+def _inside_namespace() -> None:
+    link = CanLink(MULTICAST_SPEC)
+    raw = _raw_bus()
+    print(f"bench_can: python-can {can.__version__}, dronecan {dronecan.__version__}, "
+          f"bus {MULTICAST_SPEC} in a private network namespace, {os.cpu_count()} CPUs")
+    for section in (lambda: bench_encode_send(link, raw), bench_decode,
+                    lambda: bench_latency(link, raw), lambda: bench_throughput(link, raw)):
+        for line in section():
+            print(line, flush=True)
+    raw.shutdown()
+    link.close()
+
+
+def _ip(*argv: str) -> None:
+    subprocess.run(["ip", *argv], check=True, capture_output=True, timeout=20)
+
+
+def main() -> int:
+    if len(sys.argv) > 1:
+        role, mode = sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else ""
+        {"inner": lambda _: _inside_namespace(), "latency-rx": _latency_receiver,
+         "count-rx": _count_receiver}[role](mode)
+        return 0
+    if os.geteuid() != 0:
+        print("bench_can: needs root to create a network namespace (ip netns add)",
+              file=sys.stderr)
+        return 2
+    name = f"ukwial-bench-{uuid.uuid4().hex[:6]}"
+    _ip("netns", "add", name)
+    try:
+        for step in (("link", "set", "lo", "up"), ("link", "set", "lo", "multicast", "on"),
+                     ("route", "add", "224.0.0.0/4", "dev", "lo")):
+            _ip("netns", "exec", name, "ip", *step)
+        return subprocess.run(["ip", "netns", "exec", name, sys.executable, __file__, "inner"],
+                              check=False).returncode
+    finally:
+        _ip("netns", "delete", name)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

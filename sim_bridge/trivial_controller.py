@@ -63,10 +63,14 @@ class TrivialController:
         self.answered += 1
         return True
 
-    def run(self, idle_timeout_s: float = math.inf) -> None:
-        """Answer frames until :meth:`stop`, or until none came for ``idle_timeout_s``."""
+    def run(self, idle_timeout_s: float = math.inf, first_timeout_s: float = math.inf) -> None:
+        """Answer frames until :meth:`stop`, until none came for ``idle_timeout_s`` after the
+        first, or until the first has not come within ``first_timeout_s``."""
         idle = 0.0
-        while not self._stop.is_set() and idle < idle_timeout_s:
+        while not self._stop.is_set():
+            limit = idle_timeout_s if self.answered else first_timeout_s
+            if idle >= limit:
+                break
             idle = 0.0 if self.poll(0.1) else idle + 0.1
 
     def start(self) -> None:
@@ -84,20 +88,22 @@ class TrivialController:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run a trivial controller process until no sensor frame came for ``--idle-timeout``."""
+    """Run a trivial controller process until the sensor frames stop (``--idle-timeout``)."""
     p = argparse.ArgumentParser(prog="python -m sim_bridge.trivial_controller",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--vehicle", default="ukwial", help="vehicle description (default: ukwial)")
     p.add_argument("--can", default="auto", metavar="SPEC", help="CAN bus spec (default: auto)")
     p.add_argument("--sensor-link", default="udpin:127.0.0.1:14560", metavar="URL",
                    help="pymavlink URL to hear the simulator on (default: udpin:127.0.0.1:14560)")
-    p.add_argument("--idle-timeout", type=float, default=10.0, metavar="S",
-                   help="exit after this many seconds without a sensor frame (default: 10)")
+    p.add_argument("--idle-timeout", type=float, default=2.0, metavar="S",
+                   help="exit this many seconds after the last sensor frame (default: 2)")
+    p.add_argument("--first-timeout", type=float, default=30.0, metavar="S",
+                   help="exit if no sensor frame came within this many seconds (default: 30)")
     args = p.parse_args(argv)
     link = CanLink(args.can)
     controller = TrivialController(load_vehicle(args.vehicle), link, args.sensor_link)
     try:
-        controller.run(args.idle_timeout)
+        controller.run(args.idle_timeout, args.first_timeout)
     finally:
         controller.connection.close()
         link.close()

@@ -86,6 +86,7 @@ class EscTelemetry:
                                 own_node_ids=(check_node_id(own_node_id),),
                                 known_node_ids=tuple(self._index_of_node))
         self._lock = threading.Lock()
+        self._reader = threading.Lock()
         self._status: dict[int, EscSample] = {}
         self._node_status: dict[int, NodeSample] = {}
         self._status_received = 0
@@ -100,19 +101,25 @@ class EscTelemetry:
         """Process the frames waiting, at most ``max_frames``; returns how many it read.
 
         Waits at most ``timeout_s`` for the first frame and never for later ones, so a call
-        takes about ``timeout_s`` plus ``max_frames`` decodes (≈0.1 ms each) at worst.
+        takes about ``timeout_s`` plus ``max_frames`` decodes (≈0.1 ms each) at worst. One
+        reader at a time: while another (e.g. the reader thread) is reading, returns 0 at once.
         """
+        if not self._reader.acquire(blocking=False):
+            return 0
         count = 0
         wait_s = timeout_s
-        while count < max_frames:
-            msg = self.link.recv(wait_s)
-            if msg is None:
-                break
-            wait_s = 0.0
-            count += 1
-            now_s = self.clock()
-            with self._lock:
-                self._take(self._decoder.feed(msg), now_s)
+        try:
+            while count < max_frames:
+                msg = self.link.recv(wait_s)
+                if msg is None:
+                    break
+                wait_s = 0.0
+                count += 1
+                now_s = self.clock()
+                with self._lock:
+                    self._take(self._decoder.feed(msg), now_s)
+        finally:
+            self._reader.release()
         return count
 
     def _take(self, received: Any, now_s: float) -> None:

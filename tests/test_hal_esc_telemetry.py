@@ -216,3 +216,22 @@ def test_own_echo_is_not_counted_as_unknown(rig):
     telemetry.poll(timeout_s=1.0)
     c = telemetry.counters()
     assert (c.own_frames, c.unknown_node_frames) == (2, 0)
+
+
+def test_polling_while_the_reader_thread_runs_loses_no_multi_frame_transfer(rig):
+    telemetry, injector, _ = rig
+    encoder = Encoder(22)
+    telemetry.start()
+    try:
+        for k in range(200):
+            _send(injector, encoder.esc_status(_status(k, esc_index=2)))
+            telemetry.poll()
+        for _ in range(200):
+            if telemetry.counters().status_received == 200:
+                break
+            threading.Event().wait(0.02)
+    finally:
+        telemetry.stop()
+    c = telemetry.counters()
+    assert (c.status_received, c.unassemblable_transfers, c.crc_failures) == (200, 0, 0)
+    assert telemetry.status(2).status.rpm == 199

@@ -1,4 +1,16 @@
 """Hardware abstraction layer: vehicle descriptions, the CAN bus and the DroneCAN ESC protocol.
 
 The bottom layer: imports third-party packages only, nothing of ours.
+
+Modules, one responsibility each:
+
+- ``vehicle``: vehicle descriptions (``hal/vehicles/*.toml``) and the thrust curve.
+- ``can_bus``: a spec string → python-can bus; ``CanLink`` (health counters, bounded sends,
+  reopen after faults).
+- ``dronecan_codec``: RawCommand / esc.Status / NodeStatus ↔ frames with the ``dronecan``
+  package (its DSDL types, Transfer and TransferManager); counts what cannot be decoded.
+- ``esc_command``: autopilot side, thrust (N) → one RawCommand per loop.
+- ``esc_telemetry``: autopilot side, latest Status per ESC and NodeStatus per node, counters.
+- ``esc_node``: ESC side, simulated DroneCAN ESC nodes (simulator, bench emulator).
+- ``can_log``: every frame sent and received, in a format ``can.LogReader`` reads.
 """

@@ -32,6 +32,10 @@ API (times are seconds on the host's clock; commands are RawCommand values −81
 
     host.start(); ...; host.stop()          # wait_for_command then waits for the thread
 
+As a bench ESC emulator (real time, prints the commands once a second)::
+
+    python -m hal.esc_node --bus socketcan:can0 --vehicle bluerov2_heavy [--log bus.asc]
+
 Commands received are stamped with the host's current time: the last ``service(now_s)`` in
 lockstep, the wall clock in real time. A node that has never had a command, or whose last one is
 older than ``timeout_s``, is timed out and holds command 0. RawCommands are obeyed from any
@@ -41,14 +45,16 @@ source node (as DroneCAN ESCs do); frames from the hosted nodes themselves (loop
 
 from __future__ import annotations
 
+import argparse
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import can
 
-from hal.can_bus import CanLink
+from hal.can_bus import CanBusError, CanLink
+from hal.can_log import attach_log
 from hal.dronecan_codec import (
     HEALTH_OK,
     MODE_OPERATIONAL,
@@ -59,6 +65,7 @@ from hal.dronecan_codec import (
     EscStatus,
     NodeStatus,
 )
+from hal.vehicle import VehicleDescriptionError, load_vehicle
 
 DEFAULT_STATUS_RATE_HZ = 50.0
 """Rate (Hz) at which each ESC sends ``esc.Status``."""
@@ -325,3 +332,43 @@ class EscNodeHost:
         if thread is not None:
             self._stop.set()
             thread.join()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Bench ESC emulator: host one node per thruster of a vehicle on a bus, in real time."""
+    parser = argparse.ArgumentParser(prog="python -m hal.esc_node", description=main.__doc__)
+    parser.add_argument("--bus", default="auto", help="bus spec (default: auto)")
+    parser.add_argument("--vehicle", default="ukwial", help="frame name or TOML path")
+    parser.add_argument("--timeout", type=float, default=DEFAULT_COMMAND_TIMEOUT_S,
+                        help="command timeout (s)")
+    parser.add_argument("--log", help="CAN log file (.asc, .blf, .log, .trc)")
+    parser.add_argument("--seconds", type=float, help="stop after this long (default: never)")
+    args = parser.parse_args(argv)
+    try:
+        vehicle = load_vehicle(args.vehicle)
+        link = CanLink(args.bus)
+    except (VehicleDescriptionError, CanBusError) as exc:
+        parser.exit(2, f"error: {exc}\n")
+    log = attach_log(link, args.log) if args.log else None
+    host = EscNodeHost.from_vehicle(vehicle, link, timeout_s=args.timeout)
+    host.start()
+    end_s = None if args.seconds is None else time.monotonic() + args.seconds
+    try:
+        while end_s is None or time.monotonic() < end_s:
+            time.sleep(1.0 if end_s is None else max(min(1.0, end_s - time.monotonic()), 0.0))
+            commands = " ".join(f"{n.esc_index}:{'--' if n.timed_out else n.command}"
+                                for n in host.nodes)
+            print(f"{link.spec} RawCommands {host.raw_commands_received:7d}  {commands}",
+                  flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        host.stop()
+        if log is not None:
+            log.close()
+        link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import itertools
+import subprocess
+import sys
 
 import pytest
 
-from hal.can_bus import CanLink
+from hal.can_bus import CanLink, socketcan_interface_exists
 from hal.dronecan_codec import (
     ESC_STATUS_ID,
     HEALTH_WARNING,
@@ -195,3 +197,17 @@ def test_host_refuses_clashing_nodes(bus_pair):
         EscNodeHost(escs, [SimulatedEsc(20, 0), SimulatedEsc(20, 1)])
     with pytest.raises(EscNodeError, match="esc_index"):
         EscNodeHost(escs, [SimulatedEsc(20, 0), SimulatedEsc(21, 0)])
+
+
+def test_bench_emulator_cli_runs_and_reports_a_bus_it_cannot_open(tmp_path):
+    log = tmp_path / "bench.asc"
+    ok = subprocess.run([sys.executable, "-m", "hal.esc_node", "--bus", "virtual:cli",
+                         "--vehicle", "bluerov2_heavy", "--seconds", "0.1", "--log", str(log)],
+                        capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0, ok.stderr
+    assert "0:-- 1:--" in ok.stdout and log.exists()
+    channel = "ukwialnone0" if socketcan_interface_exists("vcan0") else "vcan0"
+    bad = subprocess.run([sys.executable, "-m", "hal.esc_node", "--bus", f"socketcan:{channel}"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert "udp_multicast:239.74.163.2" in bad.stderr and "virtual:NAME" in bad.stderr

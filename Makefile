@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck bench bench-can clean
+.PHONY: demo test lint typecheck bench bench-can bench-sim clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,10 @@ bench: $(STAMP)
 # CAN HAL figures; needs root (creates and removes its own network namespace).
 bench-can: $(STAMP)
 	$(PY) bench/bench_can.py
+
+# Simulator figures (in-process and lockstep); the two-process part needs root (own netns).
+bench-sim: $(STAMP)
+	$(PY) bench/bench_sim.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

@@ -185,3 +185,21 @@ def test_can_log_holds_every_frame_sent_and_received_readable_by_logreader(tmp_p
 def test_can_log_refuses_a_format_logreader_cannot_read(tmp_path):
     with pytest.raises(CanLogError, match=".asc"):
         CanLog(tmp_path / "bus.txt")
+
+
+def test_reopen_retries_until_the_bus_can_be_opened_again():
+    channel = _channel()
+    attempts: list[str] = []
+
+    def factory(spec: BusSpec) -> can.BusABC:
+        attempts.append(str(spec))
+        if 2 <= len(attempts) <= 3:  # the first two reopen attempts fail
+            raise BusUnavailableError("interface is down")
+        return open_bus(spec)
+
+    with CanLink(f"virtual:{channel}", reopen_delay_s=0.0, bus_factory=factory) as link:
+        link.bus.shutdown()
+        assert not link.send(can.Message(arbitration_id=1, data=b"", is_extended_id=True))
+        assert link.wait_ready(5.0)
+        health = link.health()
+    assert (len(attempts), health.reopen_failures, health.reopens) == (4, 2, 1)

@@ -15,7 +15,7 @@ import pytest
 from dronecan import transport
 
 from hal.can_bus import CanLink
-from hal.dronecan_codec import Encoder, EscStatus, NodeStatus, node_status_payload
+from hal.dronecan_codec import Decoder, Encoder, EscStatus, NodeStatus, node_status_payload
 from hal.esc_telemetry import EscTelemetry
 from hal.vehicle import load_vehicle
 
@@ -235,3 +235,14 @@ def test_polling_while_the_reader_thread_runs_loses_no_multi_frame_transfer(rig)
     c = telemetry.counters()
     assert (c.status_received, c.unassemblable_transfers, c.crc_failures) == (200, 0, 0)
     assert telemetry.status(2).status.rpm == 199
+
+
+def test_transfer_left_incomplete_is_dropped_and_counted_after_its_timeout():
+    decoder = Decoder(stale_after_s=0.01)
+    frames = Encoder(20).esc_status(_status(5))
+    decoder.feed(frames[0])
+    decoder.feed(frames[1])
+    threading.Event().wait(0.05)
+    assert decoder.feed(frames[2]) is None  # its transfer was dropped: an orphan now
+    c = decoder.counters
+    assert (c.unassemblable_transfers, c.malformed_frames, c.transfers) == (1, 1, 0)

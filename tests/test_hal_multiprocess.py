@@ -13,6 +13,8 @@ import subprocess
 import sys
 import time
 
+import can
+
 from hal.can_bus import MULTICAST_SPEC, CanLink
 from hal.esc_command import EscCommandSender
 from hal.esc_node import EscNodeHost
@@ -84,6 +86,14 @@ def _escs_role() -> None:
     link.close()
 
 
+def _auto_role() -> None:
+    with CanLink("auto") as first, CanLink("auto") as second:
+        first.send(can.Message(arbitration_id=0x1234, data=b"auto", is_extended_id=True))
+        msg = second.recv(5.0)
+        print(json.dumps({"spec": first.spec, "data": bytes(msg.data).decode() if msg else None,
+                          "receive_buffer_bytes": second.receive_buffer_bytes}))
+
+
 def _start(netns_command, role: str) -> subprocess.Popen[str]:
     proc = subprocess.Popen(netns_command(sys.executable, __file__, role), stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -135,5 +145,14 @@ def test_commands_and_telemetry_cross_processes_at_real_rates_with_nothing_lost(
         assert int(0.8 * span_s) <= sent <= span_s + 1, (node_id, sent, span_s)
 
 
+def test_auto_opens_the_multicast_bus_in_a_namespace_without_kernel_can(netns_command):
+    run = subprocess.run(netns_command(sys.executable, __file__, "auto"), capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert result["spec"] == MULTICAST_SPEC and result["data"] == "auto"
+    assert result["receive_buffer_bytes"] > 0  # a socket bus; the size is capped by rmem_max
+
+
 if __name__ == "__main__":
-    {"autopilot": _autopilot_role, "escs": _escs_role}[sys.argv[1]]()
+    {"autopilot": _autopilot_role, "escs": _escs_role, "auto": _auto_role}[sys.argv[1]]()

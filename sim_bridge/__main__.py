@@ -188,8 +188,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ukwial-sim: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    previous = {signum: signal.signal(signum, lambda *_: stop.set())
+                for signum in (signal.SIGINT, signal.SIGTERM)}
     escs = EscBus(sim, link, timeout_s=args.esc_timeout)
     driver: LockstepDriver | RealTimeDriver
     if args.lockstep:
@@ -205,6 +205,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         stats = driver.run(duration, stop)
     finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         sensors.close()
         link.close()
         if sim.truth is not None:

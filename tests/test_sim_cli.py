@@ -1,0 +1,80 @@
+"""The simulator command line (python -m sim_bridge): help, clear errors, a short real-time run."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from hal.can_bus import CanLink
+from hal.esc_command import EscCommandSender
+from hal.vehicle import load_vehicle
+from sim_bridge.__main__ import build_parser, main
+from sim_bridge.truth import load_truth
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_help_explains_every_option_and_the_thruster_numbering():
+    result = subprocess.run([sys.executable, "-m", "sim_bridge", "--help"], capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0
+    for action in build_parser()._actions:
+        for flag in action.option_strings:
+            assert flag in result.stdout
+        assert action.help
+    for mode in ("dead", "esc_offline", "telemetry_lost", "stalled", "propeller_lost",
+                 "degraded=F", "stuck"):
+        assert mode in result.stdout
+    assert "counted from 1" in result.stdout
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--fault", "9:dead@10"], "1..6"),
+    (["--fault", "3:melted"], "unknown mode"),
+    (["--current", "fast"], "SPEED@DIR"),
+    (["--vehicle", "submarine"], "no such vehicle"),
+    (["--physics-rate", "100"], ">= 400"),
+    (["--scenario", "/nonexistent/scenario.toml"], "cannot read"),
+    (["--can", "socketcan:vcan0"], "CAN bus"),
+])
+def test_bad_options_exit_2_with_a_message(argv, message, capsys):
+    bus = [] if "--can" in argv else ["--can", "virtual:cli-bad"]
+    assert main([*argv, *bus, "--duration", "0.01"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
+    vehicle = load_vehicle("ukwial")
+    truth = tmp_path / "rt.npz"
+    with CanLink("virtual:cli-rt") as autopilot:
+        sender = EscCommandSender(autopilot, vehicle)
+        stop = threading.Event()
+
+        def keep_commanding():
+            while not stop.is_set():
+                sender.send_commands([2000] * 6, armed=True)
+                stop.wait(0.01)
+
+        thread = threading.Thread(target=keep_commanding, daemon=True)
+        thread.start()
+        try:
+            code = main(["--can", "virtual:cli-rt", "--sensor-link",
+                         f"udpout:127.0.0.1:{_free_udp_port()}", "--duration", "0.5",
+                         "--loop-rate", "100", "--truth", str(truth), "--start", "1,2,3,90",
+                         "--log-level", "WARNING"])
+        finally:
+            stop.set()
+            thread.join()
+    assert code == 0
+    data = load_truth(truth)
+    assert data["t_s"][-1] == pytest.approx(0.5)
+    assert data["eta"][0, :3] == pytest.approx((1.0, 2.0, 3.0), abs=0.01)
+    assert data["command"][-1].tolist() == [2000] * 6

@@ -13,6 +13,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from typing import Any
 
 from hal.can_bus import CanBusError, CanLink
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S
@@ -143,7 +144,7 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
     segments.sort(key=lambda s: s.start_s)
     faults = list(scenario.faults) + [parse_fault(text, thruster_count) for text in args.fault]
     sensors = scenario.sensors()
-    overrides: dict[str, float] = {}
+    overrides: dict[str, Any] = {}
     if args.origin is not None:
         overrides["origin_lat_deg"], overrides["origin_lon_deg"] = args.origin
     if args.leak_at is not None:

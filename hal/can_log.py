@@ -5,7 +5,8 @@ Imports third-party packages only (python-can), nothing of ours except ``hal`` i
 The file is written by python-can's ``can.Logger``, so ``can.LogReader`` and ``can.player`` (and
 Vector / Linux can-utils tools) read it back. The format follows the suffix: ``.asc`` (Vector
 ASCII), ``.blf`` (Vector binary), ``.log`` (candump -L), ``.trc`` (PEAK). Sent frames are
-marked ``is_rx=False`` and stamped with the wall clock (s since the epoch) when they went out.
+marked ``is_rx=False`` and stamped with the wall clock (s since the epoch) when they went out;
+received frames keep the interface's timestamp and are marked ``is_rx=True``.
 """
 
 from __future__ import annotations
@@ -43,17 +44,21 @@ class CanLog:
         self.frames_written = 0
 
     def __call__(self, msg: can.Message, is_rx: bool) -> None:
-        """Write one frame (``is_rx`` False: we sent it)."""
-        if not is_rx:
-            msg = can.Message(
-                timestamp=time.time(), arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame, is_fd=msg.is_fd, dlc=msg.dlc, data=msg.data,
-                is_rx=False, channel=msg.channel)
+        """Write one frame (``is_rx`` False: we sent it).
+
+        The direction is ours, not the interface's: SocketCAN flags every frame that
+        originated on this host (all of them, on ``vcan0``) as not received.
+        """
+        stamped = msg.timestamp if is_rx and msg.timestamp else time.time()
+        entry = can.Message(
+            timestamp=stamped, arbitration_id=msg.arbitration_id,
+            is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+            is_error_frame=msg.is_error_frame, is_fd=msg.is_fd, dlc=msg.dlc, data=msg.data,
+            is_rx=is_rx, channel=msg.channel)
         with self._lock:
             if self._writer is None:
                 return
-            self._writer.on_message_received(msg)
+            self._writer.on_message_received(entry)
             self.frames_written += 1
 
     def close(self) -> None:

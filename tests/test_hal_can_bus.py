@@ -203,3 +203,17 @@ def test_reopen_retries_until_the_bus_can_be_opened_again():
         assert link.wait_ready(5.0)
         health = link.health()
     assert (len(attempts), health.reopen_failures, health.reopens) == (4, 2, 1)
+
+
+def test_can_log_marks_direction_by_who_sent_not_by_the_interfaces_flag(tmp_path):
+    path = tmp_path / "bus.log"
+    log = CanLog(path)
+    # SocketCAN reports frames from another socket on this host (all of vcan0) as is_rx=False
+    local_origin = can.Message(timestamp=100.0, arbitration_id=0x10, data=b"\x01",
+                               is_extended_id=True, is_rx=False)
+    log(local_origin, True)
+    log(can.Message(arbitration_id=0x11, data=b"\x02", is_extended_id=True), False)
+    log.close()
+    logged = list(can.LogReader(path))
+    assert [(m.arbitration_id, m.is_rx) for m in logged] == [(0x10, True), (0x11, False)]
+    assert logged[0].timestamp == 100.0

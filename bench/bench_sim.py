@@ -6,7 +6,8 @@ physics for the Ukwiał plant:
 - µs per RK4 step of the plant alone (scalar fast path) against a plain numpy RK4 step of the
   same system (``PlantMatrices.rk4_step``), measured in the same run;
 - the whole simulator in-process, no links (thrusters, faults, sensors, truth recording):
-  µs per physics step and simulated seconds per wall second (the wall clock is 1×; target ≥ 100×);
+  µs per physics step and simulated seconds per wall second, best of 3 runs (the wall clock is
+  1×; target ≥ 100×);
 - lockstep over real links with a trivial controller: one process (python-can ``virtual`` bus,
   UDP sensor link on 127.0.0.1, controller in a thread), and, as root, two processes
   (``python -m sim_bridge --lockstep`` and ``python -m sim_bridge.trivial_controller`` on
@@ -65,14 +66,18 @@ def bench_plant(steps: int) -> list[str]:
             f"(fast path {numpy_us / fast_us:.0f}× quicker)"]
 
 
-def bench_in_process(sim_s: float, record_truth: bool) -> str:
-    """Simulated seconds per wall second of the whole simulator with fixed commands, no links."""
-    sim = Simulator(VEHICLE, SimulatorConfig(
-        eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0), current=SeaCurrent.constant(0.3, 135.0),
-        record_truth=record_truth))
-    start = time.perf_counter()
-    sim.run(COMMANDS, sim_s)
-    wall = time.perf_counter() - start
+def bench_in_process(sim_s: float, record_truth: bool, repeats: int = 3) -> str:
+    """Simulated seconds per wall second of the whole simulator with fixed commands, no links
+    (best of ``repeats`` runs of ``sim_s`` each: the machine is shared)."""
+    walls = []
+    for _ in range(repeats):
+        sim = Simulator(VEHICLE, SimulatorConfig(
+            eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0), current=SeaCurrent.constant(0.3, 135.0),
+            record_truth=record_truth))
+        start = time.perf_counter()
+        sim.run(COMMANDS, sim_s)
+        walls.append(time.perf_counter() - start)
+    wall = min(walls)
     steps = round(sim_s / DT)
     ratio = sim_s / wall
     verdict = "meets" if ratio >= TARGET_REAL_TIME else "MISSES"
@@ -167,8 +172,8 @@ def main() -> int:
           f"baseline: wall clock = 1× real time")
     for line in bench_plant(round(in_process_s / DT) // 4):
         print("  " + line)
-    print("  " + bench_in_process(in_process_s, record_truth=True))
-    print("  " + bench_in_process(in_process_s, record_truth=False))
+    print("  " + bench_in_process(in_process_s / 3, record_truth=True))
+    print("  " + bench_in_process(in_process_s / 3, record_truth=False))
     print("  " + bench_lockstep_threads(lockstep_s))
     print("  " + _in_namespace(extra))
     return 0

@@ -327,7 +327,7 @@ class Plant:
         k2 = f(_axpy(x, h, k1), tau, current_ned)
         k3 = f(_axpy(x, h, k2), tau, current_ned)
         k4 = f(_axpy(x, dt_s, k3), tau, current_ned)
-        new = _axpy(x, dt_s / 6.0, _rk4_slope(k1, k2, k3, k4))
+        new = _rk4_combine(x, dt_s / 6.0, k1, k2, k3, k4)
         if not (abs(new[4]) < _PITCH_LIMIT_RAD and math.isfinite(sum(new))):
             raise PlantError(f"plant state left the model's range (θ near ±90° or not finite): "
                              f"{new}")
@@ -343,9 +343,10 @@ def _axpy(x: State, h: float, k: State) -> State:
             x6 + h * k6, x7 + h * k7, x8 + h * k8, x9 + h * k9, x10 + h * k10, x11 + h * k11)
 
 
-def _rk4_slope(k1: State, k2: State, k3: State, k4: State) -> State:
-    """k1 + 2 k2 + 2 k3 + k4, the RK4 weighted slope (times 6)."""
-    return tuple([a + 2.0 * (b + c) + d for a, b, c, d in zip(k1, k2, k3, k4, strict=True)])
+def _rk4_combine(x: State, s: float, k1: State, k2: State, k3: State, k4: State) -> State:
+    """x + s·(k1 + 2 k2 + 2 k3 + k4), the RK4 update."""
+    return tuple([a + s * (b + c + c + d + d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4,
+                                                                          strict=True)])
 
 
 def _six(name: str, values: Sequence[float]) -> Sequence[float]:

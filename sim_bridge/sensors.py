@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -90,8 +91,7 @@ class SensorConfig:
                              f"latitude/longitude in degrees")
 
 
-@dataclass(frozen=True, slots=True)
-class ImuSample:
+class ImuSample(NamedTuple):
     """One HIL_SENSOR worth: IMU, magnetometer, pressure and temperature at ``time_us``.
 
     ``fields_updated`` uses HIL_SENSOR's bits (0–2 accel, 3–5 gyro, 6–8 mag, 9 abs pressure,
@@ -108,8 +108,7 @@ class ImuSample:
     fields_updated: int
 
 
-@dataclass(frozen=True, slots=True)
-class DvlSample:
+class DvlSample(NamedTuple):
     """A DVL report: body-frame position delta (m) and angle delta (rad) over ``time_delta_us``."""
 
     time_us: int
@@ -119,8 +118,7 @@ class DvlSample:
     confidence_pct: float
 
 
-@dataclass(frozen=True, slots=True)
-class UsblFix:
+class UsblFix(NamedTuple):
     """An underwater position fix (GPS_INPUT worth): geodetic position and its accuracy."""
 
     time_us: int
@@ -133,8 +131,7 @@ class UsblFix:
     gps_week_ms: int
 
 
-@dataclass(frozen=True, slots=True)
-class BatterySample:
+class BatterySample(NamedTuple):
     """The supply as the vehicle sees it: bus voltage (V), total current (A), charge used (mAh)."""
 
     time_us: int
@@ -143,8 +140,7 @@ class BatterySample:
     consumed_mah: float
 
 
-@dataclass(frozen=True, slots=True)
-class LeakSample:
+class LeakSample(NamedTuple):
     """The leak detector: ``wet`` once water is in the housing."""
 
     time_us: int

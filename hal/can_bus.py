@@ -25,6 +25,7 @@ reopened, sends fail at once (counted) and receives wait at most their timeout.
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import threading
@@ -46,6 +47,8 @@ SOCKETCAN_DEFAULT_CHANNEL = "vcan0"
 
 CAN_ERR_BUSOFF = 0x40
 """SocketCAN error-frame class bit for bus-off (``linux/can/error.h``), in the arbitration id."""
+
+_log = logging.getLogger(__name__)
 
 _ALTERNATIVES = (f"use '{MULTICAST_SPEC}' (multi-process, needs a multicast route) or "
                  "'virtual:NAME' (single process)")
@@ -367,6 +370,8 @@ class CanLink:
                 return
             self._bus = None
             self._ready.clear()
+            reason = self._last_error
+        _log.warning("CAN bus %s: %s; reopening", self.spec, reason)
         threading.Thread(target=self._reopen, args=(bus,), name="can-reopen", daemon=True).start()
 
     def _reopen(self, old: can.BusABC) -> None:
@@ -388,6 +393,8 @@ class CanLink:
                 self._bus = bus
                 self._failures_in_a_row = 0
                 self._counts["reopens"] += 1
+                failures = self._counts["reopen_failures"]
+            _log.warning("CAN bus %s reopened (reopen failures so far: %d)", self.spec, failures)
             self._ready.set()
             return
 

@@ -84,7 +84,7 @@ def test_no_spec_uses_python_cans_own_configuration(monkeypatch):
     assert msg is not None and msg.arbitration_id == 0x10
 
 
-def test_a_send_that_fails_is_counted_and_the_bus_is_reopened():
+def test_a_send_that_fails_is_counted_and_the_bus_is_reopened(caplog):
     channel = _channel()
     with CanLink(f"virtual:{channel}", reopen_delay_s=0.0) as link, \
             can.Bus(interface="virtual", channel=channel) as peer:
@@ -97,6 +97,8 @@ def test_a_send_that_fails_is_counted_and_the_bus_is_reopened():
     assert received is not None and received.arbitration_id == 2
     assert (health.send_failures, health.reopens, health.frames_sent) == (1, 1, 1)
     assert health.state == "ok" and "closed bus" in health.last_error
+    warnings = [r.getMessage() for r in caplog.records if r.name == "hal.can_bus"]
+    assert any("reopening" in w for w in warnings) and any("reopened" in w for w in warnings)
 
 
 def test_error_frames_are_counted_and_bus_off_reopens_the_bus():

@@ -11,7 +11,8 @@ Use::
 
 ``can_netns`` yields the namespace name; ``netns_command(*argv)`` builds the argv that runs a
 command inside it. Without root (or without ``ip``/netns support) the tests using them are
-skipped with the reason.
+skipped with the reason; with ``UKWIAL_REQUIRE_NETNS=1`` in the environment (for CI) that is a
+failure instead.
 """
 
 from __future__ import annotations
@@ -35,25 +36,31 @@ def _run(argv: list[str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(argv, capture_output=True, text=True, timeout=20, check=False)
 
 
+def _unavailable(reason: str) -> None:
+    if os.environ.get("UKWIAL_REQUIRE_NETNS") == "1":
+        pytest.fail(f"UKWIAL_REQUIRE_NETNS=1 but {reason}")
+    pytest.skip(reason)
+
+
 @pytest.fixture(scope="session")
 def can_netns() -> Iterator[str]:
     """Name of a fresh network namespace with multicast on ``lo`` (removed after the session)."""
     if os.geteuid() != 0:
-        pytest.skip("multi-process CAN tests need root to create a network namespace "
-                    "(ip netns add); run as root, as CI does")
+        _unavailable("multi-process CAN tests need root to create a network namespace "
+                     "(ip netns add); run as root, as CI does")
     if shutil.which("ip") is None:
-        pytest.skip("multi-process CAN tests need the 'ip' tool (iproute2) to create a "
-                    "network namespace")
+        _unavailable("multi-process CAN tests need the 'ip' tool (iproute2) to create a "
+                     "network namespace")
     name = f"ukwial-test-{os.getpid()}-{uuid.uuid4().hex[:6]}"
     created = _run(["ip", "netns", "add", name])
     if created.returncode != 0:
-        pytest.skip(f"cannot create a network namespace: {created.stderr.strip()}")
+        _unavailable(f"cannot create a network namespace: {created.stderr.strip()}")
     try:
         for step in _SETUP:
             result = _run(["ip", "netns", "exec", name, *step])
             if result.returncode != 0:
-                pytest.skip(f"cannot set up network namespace {name} ({' '.join(step)}): "
-                            f"{result.stderr.strip()}")
+                _unavailable(f"cannot set up network namespace {name} ({' '.join(step)}): "
+                             f"{result.stderr.strip()}")
         yield name
     finally:
         _run(["ip", "netns", "delete", name])

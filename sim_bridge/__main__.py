@@ -23,7 +23,7 @@ from sim_bridge.drivers import LockstepDriver, RealTimeDriver, RunStats
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import FaultError, parse_fault
 from sim_bridge.scenario import Scenario, ScenarioError, load_scenario
-from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError
+from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, StateLink
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
 
 log = logging.getLogger("sim_bridge")
@@ -113,6 +113,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--truth", metavar="FILE",
                    help="write ground truth (η, ν, τ, thrust, rpm, commands, faults per step) to "
                         "this .npz when the run ends (also on Ctrl-C / SIGTERM)")
+    p.add_argument("--gcs-truth", metavar="URL",
+                   help="also send the true state as HIL_STATE_QUATERNION at 10 Hz to this "
+                        "pymavlink URL (e.g. udpout:127.0.0.1:14551 for a ground station's "
+                        "truth overlay; default: not sent)")
     p.add_argument("--truth-every", type=int, default=1, metavar="N",
                    help="record one physics step in N (default: 1, every step)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -182,12 +186,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CanBusError as exc:
         print(f"ukwial-sim: CAN bus: {exc}", file=sys.stderr)
         return 2
+    state_link = None
     try:
         sensors = SensorLink(args.sensor_link)
     except SensorLinkError as exc:
         link.close()
         print(f"ukwial-sim: {exc}", file=sys.stderr)
         return 2
+    if args.gcs_truth:
+        try:
+            state_link = StateLink(args.gcs_truth, (config.sensors.origin_lat_deg,
+                                                    config.sensors.origin_lon_deg))
+        except SensorLinkError as exc:
+            sensors.close()
+            link.close()
+            print(f"ukwial-sim: --gcs-truth: {exc}", file=sys.stderr)
+            return 2
     stop = threading.Event()
     previous = {signum: signal.signal(signum, lambda *_: stop.set())
                 for signum in (signal.SIGINT, signal.SIGTERM)}
@@ -195,9 +209,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     driver: LockstepDriver | RealTimeDriver
     if args.lockstep:
         driver = LockstepDriver(sim, escs, sensors, answer_timeout_s=args.answer_timeout,
-                                startup_timeout_s=args.startup_timeout)
+                                startup_timeout_s=args.startup_timeout, state_link=state_link)
     else:
-        driver = RealTimeDriver(sim, escs, sensors)
+        driver = RealTimeDriver(sim, escs, sensors, state_link=state_link)
     log.info("%s on %s, sensors to %s, %s clock, %g Hz physics, seed %d%s", vehicle.name,
              link.spec, args.sensor_link, "lockstep" if args.lockstep else "real-time",
              config.physics_rate_hz, config.seed,
@@ -209,6 +223,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
         sensors.close()
+        if state_link is not None:
+            state_link.close()
         link.close()
         if sim.truth is not None:
             sim.truth.save(args.truth)

@@ -13,6 +13,8 @@ command until the ESC timeout (simulated time), then 0. The first frame is re-se
 ``answer_timeout_s`` until ``startup_timeout_s`` so an autopilot started after the simulator
 still joins in. Lockstep runs are deterministic for a seed as long as every frame is answered.
 
+Optionally, both send the true state as HIL_STATE_QUATERNION on a :class:`StateLink`.
+
 Real time: the ESC nodes run on the wall clock in the HAL's thread; the driver steps once per
 frame period of wall-clock time and never waits for commands. When it falls behind by more than
 ``max_lag_s`` it says so once and drops the lag rather than running fast to catch up.
@@ -27,7 +29,7 @@ import time
 from dataclasses import dataclass
 
 from sim_bridge.esc_bus import EscBus
-from sim_bridge.sensor_link import SensorLink
+from sim_bridge.sensor_link import SensorLink, StateLink
 from sim_bridge.simulator import Simulator
 
 log = logging.getLogger("sim_bridge")
@@ -44,12 +46,18 @@ class RunStats:
     sim_s: float = 0.0
 
 
+def _send_state(state_link: StateLink | None, sim: Simulator) -> None:
+    """The true state to the ground station, when a state link is given and a message is due."""
+    if state_link is not None:
+        state_link.send(round(sim.t_s * 1e6), sim.plant.state, sim.sensors.specific_force_m_s2)
+
+
 class LockstepDriver:
     """Steps ``sim`` one frame per answered sensor frame (see the module docstring)."""
 
     def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
                  answer_timeout_s: float = 1.0, startup_timeout_s: float = 30.0,
-                 log_every: int = 100) -> None:
+                 log_every: int = 100, state_link: StateLink | None = None) -> None:
         if not answer_timeout_s > 0.0 or not startup_timeout_s >= 0.0:
             raise ValueError("answer and startup timeouts must be > 0 s and >= 0 s")
         self.sim = sim
@@ -58,6 +66,7 @@ class LockstepDriver:
         self.answer_timeout_s = answer_timeout_s
         self.startup_timeout_s = startup_timeout_s
         self.log_every = max(1, log_every)
+        self.state_link = state_link
         self.stats = RunStats()
 
     def _startup(self) -> bool:
@@ -104,6 +113,7 @@ class LockstepDriver:
                                 "command until their timeout", self.answer_timeout_s, sim.t_s,
                                 stats.missed)
             sim.step(escs.commands())
+            _send_state(self.state_link, sim)
             stats.frames += 1
         stats.wall_s = time.monotonic() - start_wall
         stats.sim_s = sim.t_s
@@ -114,11 +124,12 @@ class RealTimeDriver:
     """Steps ``sim`` at wall-clock pace (see the module docstring)."""
 
     def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
-                 max_lag_s: float = 0.5) -> None:
+                 max_lag_s: float = 0.5, state_link: StateLink | None = None) -> None:
         self.sim = sim
         self.escs = escs
         self.link = link
         self.max_lag_s = max_lag_s
+        self.state_link = state_link
         self.stats = RunStats()
 
     def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
@@ -136,6 +147,7 @@ class RealTimeDriver:
                 escs.publish()
                 link.send(sim.sense())
                 sim.step(escs.commands())
+                _send_state(self.state_link, sim)
                 stats.frames += 1
                 lag = time.monotonic() - (origin + sim.t_s)
                 if lag > self.max_lag_s:

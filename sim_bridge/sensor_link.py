@@ -1,6 +1,7 @@
 """The MAVLink sensor link: sensor samples out to the autopilot, as a companion computer sends them.
 
-Imports pymavlink and ``sim_bridge.sensors`` (the sample types); never ``autopilot``.
+Imports pymavlink, ``sim_bridge.sensors`` (the sample types) and ``sim_bridge.plant`` (the
+rotation); never ``autopilot``.
 
 MAVLink 2, ardupilotmega dialect, from system 1 component 191 (MAV_COMP_ID_ONBOARD_COMPUTER,
 a companion computer on the vehicle). The URL is pymavlink's (default
@@ -24,15 +25,30 @@ BatterySample        BATTERY_STATUS        bus voltage as equal series modules o
 LeakSample           NAMED_VALUE_FLOAT     name ``LEAK``, 1.0 wet / 0.0 dry (no standard
                                            MAVLink message carries a leak detector)
 ==================== ===================== ================================================
+
+:class:`StateLink` sends the true state as HIL_STATE_QUATERNION (to a ground station, for a
+truth overlay; ``--gcs-truth URL``): attitude quaternion from ZYX Euler, body rates, position as
+lat/lon about the origin, altitude = −depth (mm), NED velocity over ground (cm/s), true specific
+force (mG).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
-from sim_bridge.sensors import BatterySample, DvlSample, ImuSample, LeakSample, Sample, UsblFix
+from sim_bridge.plant import rotation_ned_from_body
+from sim_bridge.sensors import (
+    GRAVITY_M_S2,
+    BatterySample,
+    DvlSample,
+    ImuSample,
+    LeakSample,
+    Sample,
+    UsblFix,
+    ned_to_geodetic,
+)
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
@@ -57,20 +73,26 @@ def battery_module_voltages_mv(voltage_v: float) -> list[int]:
     return [round(total_mv / modules)] * modules + [_UINT16_MAX] * (10 - modules)
 
 
+def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfile:
+    try:
+        connection = mavutil.mavlink_connection(
+            url, source_system=source_system, source_component=source_component,
+            dialect="ardupilotmega")
+    except (OSError, ValueError) as exc:
+        raise SensorLinkError(f"MAVLink link {url!r}: {exc}") from exc
+    if connection.WIRE_PROTOCOL_VERSION != "2.0":
+        connection.close()
+        raise SensorLinkError("MAVLink link: pymavlink was imported for MAVLink 1; set "
+                              "MAVLINK20=1 before anything imports pymavlink.mavutil")
+    return connection
+
+
 class SensorLink:
     """A MAVLink 2 connection that sends sensor samples (see the module docstring's table)."""
 
     def __init__(self, url: str = DEFAULT_SENSOR_LINK, *, source_system: int = 1,
                  source_component: int = COMPANION_COMPONENT_ID) -> None:
-        try:
-            self.connection = mavutil.mavlink_connection(
-                url, source_system=source_system, source_component=source_component,
-                dialect="ardupilotmega")
-        except (OSError, ValueError) as exc:
-            raise SensorLinkError(f"sensor link {url!r}: {exc}") from exc
-        if self.connection.WIRE_PROTOCOL_VERSION != "2.0":
-            raise SensorLinkError("sensor link: pymavlink was imported for MAVLink 1; set "
-                                  "MAVLINK20=1 before anything imports pymavlink.mavutil")
+        self.connection = _open(url, source_system, source_component)
         self.url = url
         self.mav = self.connection.mav
         self.sent = 0
@@ -101,6 +123,52 @@ class SensorLink:
             else:
                 raise TypeError(f"not a sensor sample: {s!r}")
             self.sent += 1
+
+    def close(self) -> None:
+        """Close the connection."""
+        self.connection.close()
+
+
+def quaternion_from_euler(phi: float, theta: float, psi: float) -> tuple[float, ...]:
+    """[w, x, y, z] of the ZYX Euler angles (rad), body to NED."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+class StateLink:
+    """Sends the true state as HIL_STATE_QUATERNION at ``rate_hz`` of simulated time."""
+
+    def __init__(self, url: str, origin_deg: tuple[float, float], *, rate_hz: float = 10.0,
+                 source_system: int = 1, source_component: int = COMPANION_COMPONENT_ID) -> None:
+        if not rate_hz > 0.0:
+            raise ValueError(f"truth stream rate must be > 0 Hz, got {rate_hz}")
+        self.connection = _open(url, source_system, source_component)
+        self.origin_deg = origin_deg
+        self.period_us = round(1e6 / rate_hz)
+        self._next_us = 0
+        self.sent = 0
+
+    def send(self, time_us: int, state: Sequence[float],
+             specific_force_m_s2: Sequence[float]) -> bool:
+        """Send the state [η; ν] at ``time_us`` if one is due; True if sent."""
+        if time_us < self._next_us:
+            return False
+        self._next_us = time_us - time_us % self.period_us + self.period_us
+        x, y, z, phi, theta, psi, u, v, w, p, q, r = state
+        velocity_ned = (rotation_ned_from_body(phi, theta, psi) @ (u, v, w)).tolist()
+        lat, lon = ned_to_geodetic(x, y, *self.origin_deg)
+        vn, ve, vd = (max(-32768, min(32767, round(100.0 * c))) for c in velocity_ned)
+        acc = [max(-32768, min(32767, round(1000.0 * f / GRAVITY_M_S2)))
+               for f in specific_force_m_s2]
+        speed = min(65535, round(100.0 * math.hypot(*velocity_ned)))
+        self.connection.mav.hil_state_quaternion_send(
+            time_us, quaternion_from_euler(phi, theta, psi), p, q, r, round(lat * 1e7),
+            round(lon * 1e7), round(-z * 1000.0), vn, ve, vd, speed, speed, *acc)
+        self.sent += 1
+        return True
 
     def close(self) -> None:
         """Close the connection."""

@@ -236,6 +236,8 @@ class SensorSuite:
         self._dvl_lock_lost_until_s = -math.inf
         self._usbl_pending: list[tuple[float, float, float, float]] = []
         self._consumed_mah = 0.0
+        self.specific_force_m_s2 = (0.0, 0.0, -GRAVITY_M_S2)
+        """True specific force (body, m/s²) at the last :meth:`sample`, before noise and bias."""
 
     def sample(self, t_s: float, state: Sequence[float], dt_s: float,
                battery: tuple[float, float] = (0.0, 0.0)) -> list[Sample]:
@@ -263,9 +265,12 @@ class SensorSuite:
         bias_a, bias_g = self.accel_bias_m_s2, self.gyro_bias_rad_s
         sa, sg = c.accel_noise_m_s2, c.gyro_noise_rad_s
         g = GRAVITY_M_S2
-        accel = (udot + q * w - r * v - r31 * g + bias_a[0] + sa * n[0],
-                 vdot + r * u - p * w - r32 * g + bias_a[1] + sa * n[1],
-                 wdot + p * v - q * u - r33 * g + bias_a[2] + sa * n[2])
+        fx = udot + q * w - r * v - r31 * g
+        fy = vdot + r * u - p * w - r32 * g
+        fz = wdot + p * v - q * u - r33 * g
+        self.specific_force_m_s2 = (fx, fy, fz)
+        accel = (fx + bias_a[0] + sa * n[0], fy + bias_a[1] + sa * n[1],
+                 fz + bias_a[2] + sa * n[2])
         gyro = (p + bias_g[0] + sg * n[3], q + bias_g[1] + sg * n[4], r + bias_g[2] + sg * n[5])
         fields = FIELDS_IMU
         if self._mag.due(t_s):

@@ -13,6 +13,7 @@ from hal.can_bus import CanLink
 from hal.esc_command import EscCommandSender
 from hal.vehicle import load_vehicle
 from sim_bridge.__main__ import build_parser, main
+from sim_bridge.sensor_link import mavutil
 from sim_bridge.truth import load_truth
 
 
@@ -54,6 +55,8 @@ def test_bad_options_exit_2_with_a_message(argv, message, capsys):
 def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
     vehicle = load_vehicle("ukwial")
     truth = tmp_path / "rt.npz"
+    gcs_port = _free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="ardupilotmega")
     with CanLink("virtual:cli-rt") as autopilot:
         sender = EscCommandSender(autopilot, vehicle)
         stop = threading.Event()
@@ -69,7 +72,7 @@ def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
             code = main(["--can", "virtual:cli-rt", "--sensor-link",
                          f"udpout:127.0.0.1:{_free_udp_port()}", "--duration", "0.5",
                          "--loop-rate", "100", "--truth", str(truth), "--start", "1,2,3,90",
-                         "--log-level", "WARNING"])
+                         "--gcs-truth", f"udpout:127.0.0.1:{gcs_port}", "--log-level", "WARNING"])
         finally:
             stop.set()
             thread.join()
@@ -78,3 +81,9 @@ def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
     assert data["t_s"][-1] == pytest.approx(0.5)
     assert data["eta"][0, :3] == pytest.approx((1.0, 2.0, 3.0), abs=0.01)
     assert data["command"][-1].tolist() == [2000] * 6
+    states = []
+    while (msg := gcs.recv_match(type="HIL_STATE_QUATERNION", blocking=True, timeout=0.5)):
+        states.append(msg)
+    gcs.close()
+    assert len(states) == 6  # 10 Hz of simulated time: after the first step, then 0.1 … 0.5 s
+    assert states[0].alt == pytest.approx(-3000, abs=20)

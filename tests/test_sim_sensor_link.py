@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 
 import pytest
 
-from sim_bridge.sensor_link import SensorLink, battery_module_voltages_mv
+from sim_bridge.sensor_link import (
+    SensorLink,
+    StateLink,
+    battery_module_voltages_mv,
+    quaternion_from_euler,
+)
 from sim_bridge.sensors import (
     BatterySample,
     DvlSample,
@@ -16,6 +22,7 @@ from sim_bridge.sensors import (
     SensorConfig,
     SensorSuite,
     UsblFix,
+    ned_to_geodetic,
 )
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -106,3 +113,31 @@ def test_voltages_above_one_cell_entry_are_split_into_modules():
 def test_a_bad_url_is_refused_with_its_name():
     with pytest.raises(Exception, match="nosuchscheme|sensor link"):
         SensorLink("nosuchscheme:1.2.3.4")
+
+
+def test_true_state_goes_to_the_ground_station_as_hil_state_quaternion():
+    port = _free_udp_port()
+    receiver = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="ardupilotmega")
+    origin = (54.5333, 18.5667)
+    link = StateLink(f"udpout:127.0.0.1:{port}", origin, rate_hz=10.0)
+    try:
+        state = (30.0, -20.0, 7.5, 0.0, 0.0, math.pi / 2, 1.0, 0.0, 0.0, 0.0, 0.0, 0.1)
+        sent = [link.send(k * 25_000, state, (0.0, 0.0, -9.80665)) for k in range(8)]
+        assert sent == [True, False, False, False, True, False, False, False]
+        msg = receiver.recv_match(type="HIL_STATE_QUATERNION", blocking=True, timeout=2.0)
+    finally:
+        link.close()
+        receiver.close()
+    lat, lon = ned_to_geodetic(30.0, -20.0, *origin)
+    assert (msg.lat, msg.lon, msg.alt) == (round(lat * 1e7), round(lon * 1e7), -7500)
+    assert list(msg.attitude_quaternion) == pytest.approx(
+        [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)], abs=1e-6)
+    assert (msg.vx, msg.vy, msg.vz) == (0, 100, 0)  # heading east at 1 m/s
+    assert msg.zacc == -1000 and msg.yawspeed == pytest.approx(0.1)
+
+
+def test_quaternion_of_zyx_euler_angles():
+    assert quaternion_from_euler(0.0, 0.0, 0.0) == pytest.approx((1.0, 0.0, 0.0, 0.0))
+    w, x, y, z = quaternion_from_euler(0.3, -0.2, 1.1)
+    assert w * w + x * x + y * y + z * z == pytest.approx(1.0)
+    assert math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) == pytest.approx(1.1)

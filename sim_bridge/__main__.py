@@ -22,7 +22,7 @@ from sim_bridge.current import CurrentError, SeaCurrent, parse_current
 from sim_bridge.drivers import LockstepDriver, RealTimeDriver, RunStats
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import FaultError, parse_fault
-from sim_bridge.scenario import Scenario, ScenarioError, load_scenario
+from sim_bridge.scenario import Scenario, ScenarioError, available_scenarios, load_scenario
 from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, StateLink
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
 
@@ -105,9 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", default=[], metavar="N:MODE[@TIME_S]",
                    help="inject a thruster fault at a simulated time; N counts thrusters from 1 "
                         "(the paper's numbering); repeatable; modes below")
-    p.add_argument("--scenario", metavar="FILE",
+    p.add_argument("--scenario", metavar="NAME|FILE",
                    help="scenario TOML (start, current, faults, sensors, seed, duration; see "
-                        "sim_bridge/scenario.py); command-line options add to / override it")
+                        "sim_bridge/scenario.py), a path or a shipped one ("
+                        f"{', '.join(available_scenarios())}); command-line options add to / "
+                        "override it")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of every sensor noise stream (default: the scenario's, else 0)")
     p.add_argument("--truth", metavar="FILE",

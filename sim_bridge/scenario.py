@@ -26,6 +26,10 @@ key or a bad value raises :class:`ScenarioError` naming the file and the key. Ex
     [sensors]                # any field of sim_bridge.sensors.SensorConfig
     usbl_noise_m = 0.5
     leak_at_s = 300.0
+
+Shipped scenarios live in ``sim_bridge/scenarios/`` (the paper's section 5 with all thrusters,
+with thruster 3 failed, and with thruster 3 failing midway); :func:`load_scenario` takes their
+name or any path.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -146,9 +151,18 @@ def _list(source: str, key: str, value: Any) -> list[Any]:
     return value
 
 
-def load_scenario(path: str | Path, thruster_count: int) -> Scenario:
-    """Read and validate the scenario file at ``path``."""
-    path = Path(path)
+def available_scenarios() -> list[str]:
+    """Names of the scenarios shipped in ``sim_bridge/scenarios/``."""
+    folder = resources.files(__package__).joinpath("scenarios")
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str | Path, thruster_count: int) -> Scenario:
+    """Read and validate a shipped scenario by name or the scenario file at a path."""
+    path = Path(name_or_path)
+    if str(name_or_path) in available_scenarios() and not path.exists():
+        path = Path(str(resources.files(__package__).joinpath("scenarios",
+                                                              f"{name_or_path}.toml")))
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:

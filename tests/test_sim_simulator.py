@@ -9,7 +9,7 @@ import pytest
 
 from hal.vehicle import load_vehicle
 from sim_bridge.faults import Fault, FaultMode
-from sim_bridge.scenario import ScenarioError, load_scenario
+from sim_bridge.scenario import ScenarioError, available_scenarios, load_scenario
 from sim_bridge.sensors import ImuSample
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
 from sim_bridge.thrusters import ThrusterBank
@@ -173,3 +173,14 @@ def test_bad_scenario_files_are_refused_naming_the_key(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ScenarioError, match=message):
         load_scenario(path, 6)
+
+
+def test_the_paper_scenarios_are_shipped():
+    assert available_scenarios() == ["paper_section5", "paper_section5_thruster3_failed",
+                                     "paper_section5_thruster3_fails_midway"]
+    healthy = load_scenario("paper_section5", 6)
+    assert healthy.eta0 == (10.0, 10.0, 5.0, 0.0, 0.0, 0.0) and healthy.faults == ()
+    assert (healthy.current[0].speed_m_s, healthy.current[0].direction_deg) == (0.3, 135.0)
+    assert load_scenario("paper_section5_thruster3_failed", 6).faults == (
+        Fault(2, FaultMode.DEAD, 0.0),)
+    assert load_scenario("paper_section5_thruster3_fails_midway", 6).faults[0].at_s == 150.0

@@ -177,11 +177,11 @@ class _Normals:
 
 
 class _Period:
-    """Fires every ``1/rate_hz`` seconds of simulated time, first at t = 0."""
+    """Fires every ``1/rate_hz`` seconds of simulated time, first at ``first_s``."""
 
-    def __init__(self, rate_hz: float) -> None:
+    def __init__(self, rate_hz: float, first_s: float = 0.0) -> None:
         self.period_s = 1.0 / rate_hz
-        self.next_s = 0.0
+        self.next_s = first_s
 
     def due(self, t_s: float) -> bool:
         if t_s + 1e-9 < self.next_s:
@@ -223,7 +223,7 @@ class SensorSuite:
         self._usbl_noise = _Normals(streams[4], 3)
         self._mag = _Period(c.mag_rate_hz)
         self._pressure = _Period(c.pressure_rate_hz)
-        self._dvl = _Period(c.dvl_rate_hz)
+        self._dvl = _Period(c.dvl_rate_hz, 1.0 / c.dvl_rate_hz)  # a first delta needs an interval
         self._usbl = _Period(c.usbl_rate_hz)
         self._battery = _Period(c.battery_rate_hz)
         self._leak = _Period(c.leak_rate_hz)

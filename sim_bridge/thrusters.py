@@ -119,6 +119,7 @@ class ThrusterBank:
         self.thrust_n = [0.0] * n
         self.command = [0] * n
         self._stuck_command: list[int | None] = [None] * n
+        self._holding = False
         water_k = self.motor.water_temperature_c + KELVIN_OFFSET
         self.current_a = [0.0] * n
         self.temperature_k = [water_k] * n
@@ -145,6 +146,9 @@ class ThrusterBank:
         tau = [0.0] * 6
         rpm, thrust, held = self.rpm, self.thrust_n, self.command
         healthy = not any(modes)
+        if healthy and self._holding:
+            self._stuck_command = [None] * len(self.thrusters)
+            self._holding = False
         for i, (rpm_per_count, max_rpm, forward_n, reverse_n, column) in enumerate(self._curve):
             cmd = commands[i]
             if not healthy:
@@ -192,6 +196,7 @@ class ThrusterBank:
             stuck = self._stuck_command[i]
             if stuck is None:
                 stuck = self._stuck_command[i] = self.command[i]
+                self._holding = True
             return stuck
         self._stuck_command[i] = None
         return cmd

@@ -163,6 +163,14 @@ def test_stuck_esc_ignores_new_commands(bench_of):
     assert bench.sim.thrusters.command[0] == -3000
 
 
+def test_a_stuck_esc_freed_and_stuck_again_holds_its_new_command(bench_of):
+    bench = bench_of(f"{THIRD + 1}:stuck@0.5", f"{THIRD + 1}:ok@1.0", f"{THIRD + 1}:stuck@2.0")
+    bench.run(1.5)
+    bench.run(1.0, command=-3000)
+    bench.run(1.0, command=5000)
+    assert bench.sim.thrusters.command[THIRD] == -3000
+
+
 def test_ok_clears_a_fault_and_the_esc_obeys_again(bench_of, healthy):
     bench = bench_of(f"{THIRD + 1}:propeller_lost@{FAULT_AT_S}", f"{THIRD + 1}:ok@2.0")
     bench.run(4.0)

@@ -87,7 +87,7 @@ def test_one_second_of_sensors_arrives_as_mavlink2_from_a_companion(link_pair):
         assert msg.fields_updated == sample.fields_updated
     dvl = [s for s in sent if isinstance(s, DvlSample)]
     vpd = by_type["VISION_POSITION_DELTA"]
-    assert len(vpd) == len(dvl) == 5
+    assert len(vpd) == len(dvl) == 4  # at 0.2, 0.4, 0.6, 0.8 s
     assert list(vpd[-1].position_delta) == pytest.approx(dvl[-1].position_delta_m, rel=1e-6)
     assert vpd[-1].time_delta_usec == 200000 and vpd[-1].confidence == 100.0
     fix = next(s for s in sent if isinstance(s, UsblFix))

@@ -112,8 +112,9 @@ def test_dvl_reports_body_frame_displacement_with_its_noise_and_rate():
     def moving(t):
         return (0.0, 0.0, 10.0, 0.0, 0.0, 0.3, *velocity, 0.0, 0.0, 0.05)
 
-    dvl = _collect(SensorSuite(config, seed=5), moving, frames=400 * 200)[DvlSample][1:]
-    assert len(dvl) == 10 * 200 - 1
+    dvl = _collect(SensorSuite(config, seed=5), moving, frames=400 * 200)[DvlSample]
+    assert len(dvl) == 10 * 200 - 1  # at 0.1 … 199.9 s: the first report needs an interval
+    assert dvl[0].time_us == 100000
     interval = 0.1
     assert all(s.time_delta_us == 100000 for s in dvl)
     delta = np.array([s.position_delta_m for s in dvl])

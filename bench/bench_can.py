@@ -40,9 +40,9 @@ from hal.vehicle import load_vehicle
 
 VEHICLE = "bluerov2_heavy"  # 8 ESCs
 LOOP_RATE_HZ = 200.0
-LATENCY_SAMPLES = 600
+LATENCY_SAMPLES = 1000
 STOP_SEQ = 8191
-THROUGHPUT_RATES = (1000, 2000, 5000, 10000, 20000, 40000)
+THROUGHPUT_RATES = (1000, 2000, 5000, 10000, 15000, 20000, 30000, 40000)
 THROUGHPUT_SECONDS = 0.5
 
 
@@ -52,6 +52,11 @@ def _raw_bus() -> can.BusABC:
     bus = can.Bus(interface=spec.interface, channel=spec.channel)
     enlarge_receive_buffer(bus)
     return bus
+
+
+def _row(label: str, figures: str) -> str:
+    """One line of the report: the label in a fixed-width column, then the figures."""
+    return f"{label:<56} {figures}"
 
 
 def _per_call_us(fn: Callable[[], object], repeats: int) -> float:
@@ -74,15 +79,16 @@ def _vehicle_with(escs: int):
 def bench_encode_send(link: CanLink, raw: can.BusABC) -> list[str]:
     frame = can.Message(arbitration_id=0x0704060A, data=bytes(8), is_extended_id=True)
     baseline = _per_call_us(lambda: raw.send(frame), 2000)
-    lines = [f"baseline: python-can send of one pre-built frame      {baseline:8.1f} µs"]
+    lines = [_row("baseline: python-can send of one pre-built frame", f"{baseline:8.1f} µs")]
     for escs in (4, 8):
         sender = EscCommandSender(link, _vehicle_with(escs))
         thrusts = [12.5 * (-1) ** i for i in range(escs)]
         us = _per_call_us(lambda s=sender, t=thrusts: s.send_thrusts(t, armed=True), 2000)
         frames = len(Encoder(10).raw_command([0] * escs))
         verdict = "" if escs != 8 else f"   target ≤ 100 µs: {'PASS' if us <= 100 else 'FAIL'}"
-        lines.append(f"encode+send RawCommand {escs} ESCs ({frames} frame{'s' * (frames > 1)})"
-                     f"         {us:8.1f} µs  ratio {us / baseline:5.1f}×{verdict}")
+        lines.append(_row(f"encode+send RawCommand {escs} ESCs ({frames} frame"
+                          f"{'s' * (frames > 1)})",
+                          f"{us:8.1f} µs  ratio {us / baseline:5.1f}×{verdict}"))
     return lines
 
 
@@ -105,9 +111,9 @@ def bench_decode() -> list[str]:
     baseline = _per_call_us(bare, 1000)
     us = _per_call_us(ours, 1000)
     assert decoder.counters.transfers > 0 and decoder.counters.malformed_frames == 0
-    return [f"baseline: dronecan TransferManager + from_frames      {baseline:8.1f} µs",
-            f"decode one esc.Status (3 frames, validated)          {us:8.1f} µs"
-            f"  ratio {us / baseline:5.1f}×"]
+    return [_row("baseline: dronecan TransferManager + from_frames", f"{baseline:8.1f} µs"),
+            _row("decode one esc.Status (3 frames, validated)",
+                 f"{us:8.1f} µs  ratio {us / baseline:5.1f}×")]
 
 
 def _spawn(*role: str) -> subprocess.Popen[str]:
@@ -166,11 +172,11 @@ def bench_latency(link: CanLink, raw: can.BusABC) -> list[str]:
         figures[mode] = (*_percentiles_us(latencies), len(sent) - len(latencies))
     (rp50, rp99, rlost), (hp50, hp99, hlost) = figures["raw"], figures["hal"]
     verdict = "PASS" if hp99 <= 1000 else "FAIL"
-    return [f"baseline: raw python-can frame, 2 processes          p50 {rp50:7.1f} µs  "
-            f"p99 {rp99:7.1f} µs  lost {rlost}",
-            f"one-way RawCommand 8 ESCs at {LOOP_RATE_HZ:.0f} Hz (encode→ESC node) p50 "
-            f"{hp50:7.1f} µs  p99 {hp99:7.1f} µs  lost {hlost}  ratio p99 {hp99 / rp99:4.1f}×"
-            f"   target p99 ≤ 1000 µs: {verdict}"]
+    return [_row("baseline: one raw python-can frame, 2 processes",
+                 f"p50 {rp50:7.1f} µs  p99 {rp99:7.1f} µs  lost {rlost}"),
+            _row(f"one-way RawCommand 8 ESCs at {LOOP_RATE_HZ:.0f} Hz, encode → ESC node",
+                 f"p50 {hp50:7.1f} µs  p99 {hp99:7.1f} µs  lost {hlost}  "
+                 f"ratio p99 {hp99 / rp99:4.1f}×   target p99 ≤ 1000 µs: {verdict}")]
 
 
 def _throughput_step(mode: str, rate_fps: int, link: CanLink, raw: can.BusABC) -> bool:
@@ -201,10 +207,10 @@ def bench_throughput(link: CanLink, raw: can.BusABC) -> list[str]:
                 break
             best[mode] = rate
     ratio = best["hal"] / best["raw"] if best["raw"] else float("nan")
-    ceiling = f" (highest step tried: {THROUGHPUT_RATES[-1]})"
-    return [f"baseline: raw python-can frames/s without loss       {best['raw']:8d}{ceiling}",
-            f"esc.Status frames/s without loss, decoded (EscTelemetry) {best['hal']:6d}"
-            f"  ratio {ratio:5.2f}×"]
+    steps = f"(steps {', '.join(map(str, THROUGHPUT_RATES))})"
+    return [_row("baseline: raw python-can frames/s without loss", f"{best['raw']:8d}  {steps}"),
+            _row("esc.Status frames/s without loss, decoded by EscTelemetry",
+                 f"{best['hal']:8d}  ratio {ratio:5.2f}×")]
 
 
 def _latency_receiver(mode: str) -> None:
@@ -261,8 +267,10 @@ def _count_receiver(mode: str) -> None:
 def _inside_namespace() -> None:
     link = CanLink(MULTICAST_SPEC)
     raw = _raw_bus()
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"bench_can: python-can {can.__version__}, dronecan {dronecan.__version__}, "
-          f"bus {MULTICAST_SPEC} in a private network namespace, {os.cpu_count()} CPUs")
+          f"bus {MULTICAST_SPEC} in a private network namespace, {os.cpu_count()} CPUs, "
+          f"load average {load}")
     for section in (lambda: bench_encode_send(link, raw), bench_decode,
                     lambda: bench_latency(link, raw), lambda: bench_throughput(link, raw)):
         for line in section():

@@ -79,7 +79,8 @@ _TELEMETRY_FIELDS = ("rpm", "current_a", "voltage_v", "temperature_k", "error_co
 
 
 class EscNodeError(ValueError):
-    """A host was given nodes that clash (same node id or ESC index) or a bad rate."""
+    """A host was given nodes that clash (same node id or ESC index) or a bad rate, or was
+    stepped while its real-time thread runs."""
 
 
 class SimulatedEsc:
@@ -273,7 +274,13 @@ class EscNodeHost:
 
     def service(self, now_s: float) -> None:
         """Lockstep step at ``now_s`` (s, caller's clock): read the frames waiting (without
-        blocking), apply command timeouts, send the Status and NodeStatus due."""
+        blocking), apply command timeouts, send the Status and NodeStatus due.
+
+        Raises :class:`EscNodeError` while the real-time thread runs (one clock at a time).
+        """
+        if self._thread is not None:
+            raise EscNodeError("service() steps the nodes in lockstep; the real-time thread "
+                               "is running (stop() it first)")
         with self._lock:
             self._now_s = now_s
             for _ in range(self.max_frames_per_service):

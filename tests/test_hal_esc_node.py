@@ -179,6 +179,8 @@ def test_real_time_thread_answers_commands_and_sends_status(bus_pair):
         autopilot.send_all(Encoder(10).raw_command([7, 7, 7, 7, 7, 7]))
         assert host.wait_for_command(n, timeout_s=5.0)
         assert host.esc(5).command == 7
+        with pytest.raises(EscNodeError, match="real-time thread"):
+            host.service(0.0)
         decoder = Decoder()
         seen: set[int] = set()
         while len(seen) < 6:

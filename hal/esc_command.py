@@ -6,7 +6,9 @@ Every control loop the autopilot calls :meth:`EscCommandSender.send_thrusts` onc
 each thruster goes through that thruster's curve in the vehicle description
 (``Thruster.command_for_thrust``: thrust ∝ n|n|, command ∝ n) to its RawCommand entry at its ESC
 index, and one RawCommand broadcast carries all entries. Disarmed, every entry is neutral (0).
-Entries for ESC indices no thruster uses are 0.
+Entries for ESC indices no thruster uses are 0. The autopilot's node also owes the bus its
+``NodeStatus`` once a second (every DroneCAN node does):
+:meth:`EscCommandSender.publish_node_status` sends it when due on the caller's clock.
 """
 
 from __future__ import annotations
@@ -16,7 +18,17 @@ from collections.abc import Sequence
 from typing import Any
 
 from hal.can_bus import CanLink
-from hal.dronecan_codec import DEFAULT_AUTOPILOT_NODE_ID, RAW_COMMAND_MAX, Encoder
+from hal.dronecan_codec import (
+    DEFAULT_AUTOPILOT_NODE_ID,
+    HEALTH_OK,
+    MODE_OPERATIONAL,
+    RAW_COMMAND_MAX,
+    Encoder,
+    NodeStatus,
+)
+
+NODE_STATUS_PERIOD_S = 1.0
+"""Period (s) of the autopilot node's NodeStatus."""
 
 
 class EscCommandError(ValueError):
@@ -42,6 +54,8 @@ class EscCommandSender:
         self.last_commands: tuple[int, ...] = (0,) * self.width
         self.transfers_sent = 0
         self.send_failures = 0
+        self._started_s: float | None = None
+        self._node_status_due_s = 0.0
 
     @property
     def node_id(self) -> int:
@@ -86,6 +100,19 @@ class EscCommandSender:
     def send_neutral(self) -> bool:
         """Send a RawCommand with every entry 0 (motors stopped)."""
         return self._send((0,) * self.width)
+
+    def publish_node_status(self, now_s: float, *, health: int = HEALTH_OK,
+                            mode: int = MODE_OPERATIONAL) -> bool:
+        """Send the autopilot's NodeStatus if one is due at ``now_s`` (s, caller's clock; one per
+        second, uptime counted from the first call). Returns True if one was sent."""
+        if self._started_s is None:
+            self._started_s = self._node_status_due_s = now_s
+        if now_s < self._node_status_due_s:
+            return False
+        self._node_status_due_s = max(self._node_status_due_s + NODE_STATUS_PERIOD_S, now_s)
+        frames = self.encoder.node_status(NodeStatus(
+            uptime_s=int(now_s - self._started_s), health=health, mode=mode))
+        return self.link.send_all(frames) == len(frames)
 
     def _send(self, commands: tuple[int, ...]) -> bool:
         frames = self.encoder.raw_command(commands)

@@ -90,3 +90,17 @@ def test_send_failure_is_counted_not_raised(links):
     autopilot.close()
     assert not sender.send_thrusts([0.0] * 6, armed=True)
     assert sender.send_failures == 1 and sender.node_id == 11
+
+
+def test_autopilot_node_status_goes_out_once_a_second_on_the_callers_clock(links):
+    autopilot, listener = links
+    sender = EscCommandSender(autopilot, load_vehicle("ukwial"))
+    sent = [sender.publish_node_status(100.0 + k * 0.01) for k in range(301)]  # 3 s at 100 Hz
+    assert sum(sent) == 4 and sent[0] and sent[100] and sent[300]
+    decoder = Decoder()
+    statuses = []
+    while (msg := listener.recv(0.0)) is not None:
+        received = decoder.feed(msg)
+        if received is not None:
+            statuses.append((received.source_node_id, received.value.uptime_s))
+    assert statuses == [(10, 0), (10, 1), (10, 2), (10, 3)]

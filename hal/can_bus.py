@@ -25,6 +25,7 @@ reopened, sends fail at once (counted) and receives wait at most their timeout.
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import socket
@@ -190,6 +191,28 @@ def enlarge_receive_buffer(bus: can.BusABC, size_bytes: int = RECEIVE_BUFFER_BYT
         return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
 
 
+_WOULD_BLOCK_ERRNOS = frozenset({errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS})
+
+
+def send_would_block(exc: BaseException) -> bool:
+    """True if a failed send means "the transmit queue is full" rather than "the bus is broken".
+
+    python-can reports it in several ways: ``CanTimeoutError``; SocketCAN's
+    ``CanOperationError("Transmit buffer full")``; an ``OSError`` EAGAIN / ENOBUFS, possibly as
+    the cause of a ``CanOperationError`` (udp_multicast with a zero timeout).
+    """
+    if isinstance(exc, (can.CanTimeoutError, BlockingIOError, TimeoutError)):
+        return True
+    if "Transmit buffer full" in str(exc):
+        return True
+    for candidate in (exc, exc.__cause__):
+        if isinstance(candidate, (BlockingIOError, TimeoutError)):
+            return True
+        if isinstance(candidate, OSError) and candidate.errno in _WOULD_BLOCK_ERRNOS:
+            return True
+    return False
+
+
 @dataclass(frozen=True)
 class BusHealth:
     """Counters of a :class:`CanLink` at one moment (frames are CAN frames, not transfers)."""
@@ -284,7 +307,8 @@ class CanLink:
         """Send one frame, waiting at most ``timeout_s`` (default ``send_timeout_s``) seconds.
 
         Returns False (and counts it) if the frame could not be sent; never raises for bus
-        trouble.
+        trouble. A full transmit queue counts in ``send_timeouts`` and reopens the bus only after
+        ``failures_before_reopen`` in a row; any other failure reopens it at once.
         """
         bus = self._bus
         if bus is None:
@@ -292,13 +316,13 @@ class CanLink:
             return False
         try:
             bus.send(msg, timeout=self.send_timeout_s if timeout_s is None else timeout_s)
-        except can.CanTimeoutError as exc:
-            self._count("send_timeouts", f"send timed out: {exc}")
-            self._send_failed(bus, hard=False)
-            return False
         except (can.CanError, OSError, ValueError) as exc:
-            self._count("send_failures", f"send failed: {type(exc).__name__}: {exc}")
-            self._send_failed(bus, hard=True)
+            if send_would_block(exc):
+                self._count("send_timeouts", f"send would block: {type(exc).__name__}: {exc}")
+                self._send_failed(bus, hard=False)
+            else:
+                self._count("send_failures", f"send failed: {type(exc).__name__}: {exc}")
+                self._send_failed(bus, hard=True)
             return False
         with self._lock:
             self._counts["frames_sent"] += 1

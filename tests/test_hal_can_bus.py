@@ -6,6 +6,7 @@ Real python-can buses throughout; the one stand-in is a bus whose transmit queue
 
 from __future__ import annotations
 
+import errno
 import itertools
 
 import can
@@ -120,20 +121,33 @@ def test_error_frames_are_counted_and_bus_off_reopens_the_bus():
 
 
 class _FullTxQueueBus(can.BusABC):
-    """Stands in for a SocketCAN interface whose kernel transmit queue stays full."""
+    """Stands in for an interface whose kernel transmit queue stays full; it reports that the
+    ways python-can's interfaces do."""
 
     def __init__(self, channel: str | None = None, **kwargs: object) -> None:
         super().__init__(channel=channel)
         self.channel_info = "full transmit queue"
+        self.reports = itertools.cycle([
+            can.CanTimeoutError("transmit queue full"),           # generic
+            can.CanOperationError("Transmit buffer full"),        # socketcan
+            _operation_error_from(BlockingIOError(errno.EAGAIN, "would block")),  # udp_multicast
+        ])
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        raise can.CanTimeoutError(f"transmit queue full after {timeout} s")
+        raise next(self.reports)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return None, False
 
 
-def test_a_send_that_would_block_times_out_is_counted_and_reopens_after_repeats():
+def _operation_error_from(cause: OSError) -> can.CanOperationError:
+    try:
+        raise can.CanOperationError("failed to send via socket") from cause
+    except can.CanOperationError as exc:
+        return exc
+
+
+def test_a_send_that_would_block_is_counted_and_reopens_only_after_repeats():
     opened: list[_FullTxQueueBus] = []
 
     def factory(spec: BusSpec) -> can.BusABC:
@@ -149,7 +163,8 @@ def test_a_send_that_would_block_times_out_is_counted_and_reopens_after_repeats(
         assert not link.send(frames[0])  # third in a row
         assert link.wait_ready(5.0)
         health = link.health()
-    assert (health.send_timeouts, health.reopens, len(opened)) == (3, 1, 2)
+    assert (health.send_timeouts, health.send_failures, health.reopens, len(opened)) == (
+        3, 0, 1, 2)
 
 
 def test_closed_link_fails_sends_and_returns_nothing():

@@ -270,6 +270,7 @@ class CanLink:
             ("frames_sent", "frames_received", "send_failures", "send_timeouts",
              "receive_errors", "error_frames", "bus_off_events", "reopens", "reopen_failures"), 0)
         self._failures_in_a_row = 0
+        self._receive_errors_in_a_row = 0
         self._last_error = ""
         self._bus: can.BusABC | None = self._open()
         self._ready.set()
@@ -357,7 +358,9 @@ class CanLink:
     def recv(self, timeout_s: float = 0.0) -> can.Message | None:
         """Next data frame, waiting at most ``timeout_s`` seconds; None if none arrived.
 
-        Error frames are counted (a bus-off one triggers a reopen) and not returned.
+        Error frames are counted (a bus-off one triggers a reopen) and not returned. A receive
+        error (e.g. a datagram that is not a frame) is counted; ``failures_before_reopen`` in a
+        row reopen the bus.
         """
         deadline = time.monotonic() + timeout_s
         while True:
@@ -372,8 +375,11 @@ class CanLink:
             except (can.CanError, OSError, ValueError) as exc:
                 if bus is self._bus:
                     self._count("receive_errors", f"receive failed: {type(exc).__name__}: {exc}")
-                    self._fault(bus)
+                    self._receive_errors_in_a_row += 1
+                    if self._receive_errors_in_a_row >= self.failures_before_reopen:
+                        self._fault(bus)
                 continue
+            self._receive_errors_in_a_row = 0
             if msg is None:
                 return None
             if self._listeners:
@@ -415,7 +421,7 @@ class CanLink:
                     bus.shutdown()
                     return
                 self._bus = bus
-                self._failures_in_a_row = 0
+                self._failures_in_a_row = self._receive_errors_in_a_row = 0
                 self._counts["reopens"] += 1
                 failures = self._counts["reopen_failures"]
             _log.warning("CAN bus %s reopened (reopen failures so far: %d)", self.spec, failures)

@@ -9,13 +9,14 @@ first command, so "nothing lost" is exact: every count received equals the count
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 import time
 
 import can
 
-from hal.can_bus import MULTICAST_SPEC, CanLink
+from hal.can_bus import DEFAULT_MULTICAST_GROUP, MULTICAST_SPEC, CanLink
 from hal.esc_command import EscCommandSender
 from hal.esc_node import EscNodeHost
 from hal.esc_telemetry import EscTelemetry
@@ -24,6 +25,7 @@ from hal.vehicle import load_vehicle
 VEHICLE = "bluerov2_heavy"  # 8 ESCs: RawCommand is a 3-frame transfer with its CRC
 COMMANDS = 200
 COMMAND_RATE_HZ = 100.0
+UDP_MULTICAST_PORT = 43113  # python-can's udp_multicast default
 
 
 def _autopilot_role() -> None:
@@ -94,6 +96,18 @@ def _auto_role() -> None:
                           "receive_buffer_bytes": second.receive_buffer_bytes}))
 
 
+def _garbage_role() -> None:
+    with CanLink(MULTICAST_SPEC) as link, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        udp.sendto(b"\xc1 not a frame", (DEFAULT_MULTICAST_GROUP, UDP_MULTICAST_PORT))
+        first = link.recv(0.5)  # the garbage: counted, no frame
+        link.send(can.Message(arbitration_id=0x42, data=b"ok", is_extended_id=True))
+        second = link.recv(2.0)  # our own frame, looped back
+        health = link.health()
+    print(json.dumps({"first": first is not None,
+                      "second": second.arbitration_id if second else None,
+                      "receive_errors": health.receive_errors, "reopens": health.reopens}))
+
+
 def _start(netns_command, role: str) -> subprocess.Popen[str]:
     proc = subprocess.Popen(netns_command(sys.executable, __file__, role), stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -154,5 +168,15 @@ def test_auto_opens_the_multicast_bus_in_a_namespace_without_kernel_can(netns_co
     assert result["receive_buffer_bytes"] > 0  # a socket bus; the size is capped by rmem_max
 
 
+def test_a_datagram_that_is_not_a_frame_is_counted_and_the_bus_carries_on(netns_command):
+    run = subprocess.run(netns_command(sys.executable, __file__, "garbage"), capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert result == {"first": False, "second": 0x42, "receive_errors": 1, "reopens": 0}
+
+
 if __name__ == "__main__":
-    {"autopilot": _autopilot_role, "escs": _escs_role, "auto": _auto_role}[sys.argv[1]]()
+    roles = {"autopilot": _autopilot_role, "escs": _escs_role, "auto": _auto_role,
+             "garbage": _garbage_role}
+    roles[sys.argv[1]]()

@@ -238,9 +238,11 @@ FrameListener = Callable[[can.Message, bool], None]
 class CanLink:
     """A python-can bus opened from a spec, with health counters and reopen-and-carry-on.
 
-    Thread-safe: one thread may send while another receives. Faults (a send that fails, a
-    receive error, a bus-off error frame, ``failures_before_reopen`` failed sends in a row) close
-    the bus and reopen it from a background thread, retrying every ``reopen_delay_s`` seconds.
+    Thread-safe: one thread may send while another receives. Faults (a send that fails for a
+    reason other than a full queue, a bus-off error frame, ``failures_before_reopen`` sends that
+    would block or receive errors in a row) close the bus and reopen it from a background
+    thread, retrying every ``reopen_delay_s`` seconds. ``receive_buffer_bytes`` is the kernel
+    receive buffer of a socket bus (0 for others).
     """
 
     def __init__(

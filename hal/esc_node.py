@@ -15,7 +15,8 @@ API (times are seconds on the host's clock; commands are RawCommand values −81
     esc = host.esc(2)                                      # node by ESC index (host.nodes: all)
     esc.set_telemetry(rpm=900, current_a=3.2, voltage_v=300.0, temperature_k=305.0,
                       error_count=0, power_rating_pct=40)
-    esc.online = False               # ESC offline: sends nothing, ignores commands
+    esc.online = False               # ESC offline: cut off the bus, sends nothing, hears nothing;
+                                     # its motor stops when its last command times out
     esc.telemetry_enabled = False    # telemetry lost: obeys commands, sends no Status
     esc.health, esc.mode = HEALTH_WARNING, MODE_OPERATIONAL   # what its NodeStatus says
     esc.command, esc.timed_out, esc.last_command_s, esc.commands_received   # read by the owner

@@ -14,6 +14,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+STILL_WATER = (0.0, 0.0, 0.0)
+"""Velocity of still water (NED, m/s)."""
+
 
 class CurrentError(ValueError):
     """A current specification that cannot be used (negative speed, bad text, unsorted times)."""
@@ -63,10 +66,11 @@ class SeaCurrent:
         return cls([CurrentSegment(0.0, speed_m_s, direction_deg)])
 
     def velocity_ned(self, t_s: float) -> tuple[float, float, float]:
-        """Water velocity [north, east, down] (m/s) at simulated time ``t_s``."""
+        """Water velocity [north, east, down] (m/s) at simulated time ``t_s``; the same tuple
+        object for as long as one segment lasts (callers may detect changes with ``is``)."""
         i = bisect.bisect_right(self._starts, t_s) - 1
         if i < 0:
-            return (0.0, 0.0, 0.0)
+            return STILL_WATER
         return self._velocities[i]
 
 

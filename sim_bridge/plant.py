@@ -344,9 +344,18 @@ def _axpy(x: State, h: float, k: State) -> State:
 
 
 def _rk4_combine(x: State, s: float, k1: State, k2: State, k3: State, k4: State) -> State:
-    """x + s·(k1 + 2 k2 + 2 k3 + k4), the RK4 update."""
-    return tuple([a + s * (b + c + c + d + d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4,
-                                                                          strict=True)])
+    """x + s·(k1 + 2 k2 + 2 k3 + k4), the RK4 update, unrolled (the integrator's inner loop)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11 = x
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = k1
+    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11 = k2
+    d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11 = k3
+    e0, e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11 = k4
+    return (a0 + s * (b0 + 2.0 * (c0 + d0) + e0), a1 + s * (b1 + 2.0 * (c1 + d1) + e1),
+            a2 + s * (b2 + 2.0 * (c2 + d2) + e2), a3 + s * (b3 + 2.0 * (c3 + d3) + e3),
+            a4 + s * (b4 + 2.0 * (c4 + d4) + e4), a5 + s * (b5 + 2.0 * (c5 + d5) + e5),
+            a6 + s * (b6 + 2.0 * (c6 + d6) + e6), a7 + s * (b7 + 2.0 * (c7 + d7) + e7),
+            a8 + s * (b8 + 2.0 * (c8 + d8) + e8), a9 + s * (b9 + 2.0 * (c9 + d9) + e9),
+            a10 + s * (b10 + 2.0 * (c10 + d10) + e10), a11 + s * (b11 + 2.0 * (c11 + d11) + e11))
 
 
 def _six(name: str, values: Sequence[float]) -> Sequence[float]:

@@ -230,8 +230,7 @@ class SensorSuite:
         self._last_mag = (0.0, 0.0, 0.0)
         self._last_pressure = (c.atmospheric_pressure_hpa, 0.0, c.water_temperature_c)
         self._prev_nu: Sequence[float] | None = None
-        self._dvl_pos = [0.0, 0.0, 0.0]
-        self._dvl_ang = [0.0, 0.0, 0.0]
+        self._dvl_sum = (0.0,) * 6
         self._dvl_last_us = 0
         self._dvl_lock_lost_until_s = -math.inf
         self._usbl_pending: list[tuple[float, float, float, float]] = []
@@ -289,7 +288,12 @@ class SensorSuite:
             fields |= FIELDS_PRESSURE
         samples: list[Sample] = [ImuSample(time_us, accel, gyro, self._last_mag,
                                            *self._last_pressure, fields)]
-        self._integrate_dvl(nu, prev, dt_s)
+        if prev is not None:  # DVL: trapezoidal ∫ν dt (body frame) since its last report
+            h = 0.5 * dt_s
+            s0, s1, s2, s3, s4, s5 = self._dvl_sum
+            self._dvl_sum = (s0 + h * (u + prev[0]), s1 + h * (v + prev[1]),
+                             s2 + h * (w + prev[2]), s3 + h * (p + prev[3]),
+                             s4 + h * (q + prev[4]), s5 + h * (r + prev[5]))
         if self._dvl.due(t_s):
             samples.append(self._dvl_sample(t_s, time_us))
         if self._usbl.due(t_s):
@@ -303,16 +307,6 @@ class SensorSuite:
         if self._leak.due(t_s):
             samples.append(LeakSample(time_us, t_s >= c.leak_at_s))
         return samples
-
-    def _integrate_dvl(self, nu: Sequence[float], prev: Sequence[float] | None,
-                       dt_s: float) -> None:
-        if prev is None:
-            return
-        h = 0.5 * dt_s
-        pos, ang = self._dvl_pos, self._dvl_ang
-        for k in range(3):
-            pos[k] += h * (nu[k] + prev[k])
-            ang[k] += h * (nu[k + 3] + prev[k + 3])
 
     def _dvl_sample(self, t_s: float, time_us: int) -> DvlSample:
         c = self.config
@@ -328,12 +322,10 @@ class SensorSuite:
             sample = DvlSample(time_us, delta_us, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
         else:
             s = c.dvl_velocity_noise_m_s * interval_s
-            pos, ang = self._dvl_pos, self._dvl_ang
-            sample = DvlSample(time_us, delta_us,
-                               (pos[0] + s * n[0], pos[1] + s * n[1], pos[2] + s * n[2]),
-                               (ang[0], ang[1], ang[2]), 100.0)
-        self._dvl_pos = [0.0, 0.0, 0.0]
-        self._dvl_ang = [0.0, 0.0, 0.0]
+            d = self._dvl_sum
+            sample = DvlSample(time_us, delta_us, (d[0] + s * n[0], d[1] + s * n[1],
+                                                   d[2] + s * n[2]), d[3:], 100.0)
+        self._dvl_sum = (0.0,) * 6
         return sample
 
     def _usbl_fix(self, time_us: int, x: float, y: float, z: float) -> UsblFix:

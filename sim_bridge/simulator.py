@@ -88,13 +88,13 @@ class Simulator:
         self.dt_s = 1.0 / c.physics_rate_hz
         self.frame_s = 1.0 / c.loop_rate_hz
         self._step_count = 0
-        self._frame_count = 0
         self.plant = Plant(PlantParameters.from_vehicle(vehicle), c.eta0, c.nu0)
         self.current = c.current
         self.thrusters = ThrusterBank(vehicle, c.motor)
         self.faults = FaultSchedule(len(vehicle.thrusters), c.faults)
         self.sensors = SensorSuite(c.sensors, c.seed)
         self.tau: tuple[float, ...] = (0.0,) * 6
+        self._current_ned: tuple[float, float, float] | None = None
         self.truth: TruthRecorder | None = None
         if c.record_truth:
             self.truth = TruthRecorder(
@@ -127,9 +127,10 @@ class Simulator:
         return fault
 
     def _apply_due_faults(self) -> None:
-        for fault in self.faults.advance(self.t_s):
-            if self.truth is not None:
-                self.truth.fault_events.append(fault.describe())
+        applied = self.faults.advance(self.t_s)
+        if self.truth is not None and applied:
+            self.truth.fault_events.extend(fault.describe() for fault in applied)
+            self.truth.set_faults(self.faults.modes)
 
     def sense(self) -> list[Sample]:
         """Sensor samples at the present time (call once per loop frame, before :meth:`step`)."""
@@ -144,15 +145,18 @@ class Simulator:
             if self.t_s + 1e-12 >= faults.next_at_s:
                 self._apply_due_faults()
             current = self.current.velocity_ned(self.t_s)
+            if current is not self._current_ned:
+                self._current_ned = current
+                if truth is not None:
+                    truth.set_current(current)
             tau = thrusters.step(commands, faults.modes, faults.factors, dt)
             state = plant.step(tau, current, dt)
             self.tau = tau
             self._step_count += 1
             self.t_s = self._step_count * dt
             if truth is not None:
-                truth.record(self.t_s, state, tau, current, thrusters.thrust_n, thrusters.rpm,
-                             thrusters.command, faults.modes)
-        self._frame_count += 1
+                truth.record(self.t_s, state, tau, thrusters.thrust_n, thrusters.rpm,
+                             thrusters.command)
 
     def run(self, commands: Sequence[int] | None = None, duration_s: float = 1.0,
             controller: Controller | None = None) -> None:

@@ -92,7 +92,6 @@ class EscTelemetry:
     power_rating_pct: int
 
 
-_NO_THRUST = (FaultMode.DEAD, FaultMode.ESC_OFFLINE, FaultMode.STALLED, FaultMode.PROPELLER_LOST)
 _MOTOR_STOPPED = (FaultMode.DEAD, FaultMode.ESC_OFFLINE, FaultMode.STALLED)
 
 
@@ -113,8 +112,8 @@ class ThrusterBank:
         self.B = B
         columns = [tuple((dof, float(B[dof, i])) for dof in range(6) if B[dof, i] != 0.0)
                    for i in range(n)]
-        self._curve = [(t.max_rpm / ESC_COMMAND_MAX, t.max_rpm, t.max_forward_n, t.max_reverse_n,
-                        columns[i]) for i, t in enumerate(self.thrusters)]
+        self._curve = [(t.max_rpm, t.max_forward_n, t.max_reverse_n, columns[i])
+                       for i, t in enumerate(self.thrusters)]
         self.rpm = [0.0] * n
         self.thrust_n = [0.0] * n
         self.command = [0] * n
@@ -126,15 +125,44 @@ class ThrusterBank:
         self.error_count = [0] * n
         self._desync_s = [0.0] * n
         self.bus_voltage_v = vehicle.supply_voltage_v
-        self._alpha: dict[float, list[float]] = {}
+        self._plans: dict[float, list[tuple[float, float, float]]] = {}
         self._since_update_s = 0.0
 
-    def _alphas(self, dt_s: float) -> list[float]:
-        alpha = self._alpha.get(dt_s)
-        if alpha is None:
-            alpha = [1.0 - math.exp(-dt_s / t.time_constant_s) for t in self.thrusters]
-            self._alpha[dt_s] = alpha
-        return alpha
+    def _healthy_plan(self, dt_s: float) -> list[tuple[float, float, float]]:
+        """Per thruster (rpm per command count, first-order gain over ``dt_s``, thrust factor)
+        of a healthy thruster; cached per step length."""
+        plan = self._plans.get(dt_s)
+        if plan is None:
+            plan = [(t.max_rpm / ESC_COMMAND_MAX, 1.0 - math.exp(-dt_s / t.time_constant_s), 1.0)
+                    for t in self.thrusters]
+            self._plans[dt_s] = plan
+        return plan
+
+    def _fault_plan(self, commands: Sequence[int], modes: Sequence[FaultMode],
+                    factors: Sequence[float], dt_s: float,
+                    ) -> tuple[list[int], list[tuple[float, float, float]]]:
+        """The commands the ESCs act on and their plan (as :meth:`_healthy_plan`) under faults:
+        a stuck ESC holds its command, a stopped motor aims at 0 rpm (a jammed one at once), a
+        lost propeller spins up faster, and thrust is 0 or × factor as the mode says."""
+        acted = list(commands)
+        plan = list(self._healthy_plan(dt_s))
+        for i, mode in enumerate(modes):
+            if mode is FaultMode.STUCK:
+                stuck = self._stuck_command[i]
+                if stuck is None:
+                    stuck = self._stuck_command[i] = self.command[i]
+                    self._holding = True
+                acted[i] = stuck
+                continue
+            self._stuck_command[i] = None
+            scale, alpha, _ = plan[i]
+            if mode in _MOTOR_STOPPED:
+                plan[i] = (0.0, 1.0 if mode is FaultMode.STALLED else alpha, 0.0)
+            elif mode is FaultMode.PROPELLER_LOST:
+                plan[i] = (scale, 1.0 - (1.0 - alpha) ** self.motor.propeller_lost_speedup, 0.0)
+            elif mode is FaultMode.DEGRADED:
+                plan[i] = (scale, alpha, factors[i])
+        return acted, plan
 
     def step(self, commands: Sequence[int], modes: Sequence[FaultMode],
              factors: Sequence[float], dt_s: float) -> tuple[float, ...]:
@@ -142,44 +170,29 @@ class ThrusterBank:
         thruster) and fault ``modes``/``factors``; returns τ = B f (body, N and N·m)."""
         if len(commands) != len(self.thrusters):
             raise ValueError(f"expected {len(self.thrusters)} ESC commands, got {len(commands)}")
-        alphas = self._alphas(dt_s)
+        if any(modes):
+            commands, plan = self._fault_plan(commands, modes, factors, dt_s)
+        else:
+            plan = self._healthy_plan(dt_s)
+            if self._holding:
+                self._stuck_command = [None] * len(self.thrusters)
+                self._holding = False
         tau = [0.0] * 6
         rpm, thrust, held = self.rpm, self.thrust_n, self.command
-        healthy = not any(modes)
-        if healthy and self._holding:
-            self._stuck_command = [None] * len(self.thrusters)
-            self._holding = False
-        for i, (rpm_per_count, max_rpm, forward_n, reverse_n, column) in enumerate(self._curve):
+        for i, (max_rpm, forward_n, reverse_n, column) in enumerate(self._curve):
             cmd = commands[i]
-            if not healthy:
-                cmd = self._faulty_command(i, cmd, modes[i])
             cmd = -ESC_COMMAND_MAX if cmd < -ESC_COMMAND_MAX else (
                 ESC_COMMAND_MAX if cmd > ESC_COMMAND_MAX else int(cmd))
             held[i] = cmd
-            n_cmd = rpm_per_count * cmd
-            alpha = alphas[i]
-            if not healthy:
-                mode = modes[i]
-                if mode in _MOTOR_STOPPED:
-                    n_cmd = 0.0
-                    if mode is FaultMode.STALLED:
-                        alpha = 1.0
-                elif mode is FaultMode.PROPELLER_LOST:
-                    alpha = 1.0 - (1.0 - alpha) ** self.motor.propeller_lost_speedup
+            rpm_per_count, alpha, factor = plan[i]
             n = rpm[i]
-            n += (n_cmd - n) * alpha
+            n += (rpm_per_count * cmd - n) * alpha
             rpm[i] = n
             ratio = n / max_rpm
             square = ratio * ratio
             if square > 1.0:
                 square = 1.0
-            f = forward_n * square if ratio >= 0.0 else -reverse_n * square
-            if not healthy:
-                mode = modes[i]
-                if mode in _NO_THRUST:
-                    f = 0.0
-                elif mode is FaultMode.DEGRADED:
-                    f *= factors[i]
+            f = (forward_n if ratio >= 0.0 else -reverse_n) * square * factor
             thrust[i] = f
             if f != 0.0:
                 for dof, coefficient in column:
@@ -189,17 +202,6 @@ class ThrusterBank:
             self._update_motors(modes, self._since_update_s)
             self._since_update_s = 0.0
         return tuple(tau)
-
-    def _faulty_command(self, i: int, cmd: int, mode: FaultMode) -> int:
-        """The command thruster ``i``'s ESC acts on in ``mode``: a stuck ESC holds its last."""
-        if mode is FaultMode.STUCK:
-            stuck = self._stuck_command[i]
-            if stuck is None:
-                stuck = self._stuck_command[i] = self.command[i]
-                self._holding = True
-            return stuck
-        self._stuck_command[i] = None
-        return cmd
 
     def _update_motors(self, modes: Sequence[FaultMode], dt_s: float) -> None:
         """Electrical and thermal state over the last ``dt_s``: currents, bus sag, temperature."""

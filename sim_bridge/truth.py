@@ -58,27 +58,33 @@ class TruthRecorder:
         self.every = every
         self.fault_events: list[str] = []
         n = len(self.thruster_names)
-        self._width = 1 + 12 + 6 + 3 + 4 * n
+        self._width = 1 + 12 + 6 + 3 * n
         self._rows = array.array("d")
         self._skip = 0
+        self._current_changes: list[tuple[int, tuple[float, ...]]] = []
+        self._fault_changes: list[tuple[int, tuple[int, ...]]] = []
 
-    def record(self, t_s: float, state: Sequence[float], tau: Sequence[float],
-               current_ned: Sequence[float], thrust_n: Sequence[float], rpm: Sequence[float],
-               command: Sequence[int], fault: Sequence[int]) -> None:
+    def record(self, t_s: float, state: tuple[float, ...], tau: tuple[float, ...],
+               thrust_n: Sequence[float], rpm: Sequence[float], command: Sequence[int]) -> None:
         """Add the step ending at ``t_s`` (see the module docstring for the quantities)."""
         self._skip += 1
         if self._skip < self.every:
             return
         self._skip = 0
         rows = self._rows
-        rows.append(t_s)
-        rows.extend(state)
-        rows.extend(tau)
-        rows.extend(current_ned)
+        rows.extend((t_s,) + state + tau)
         rows.extend(thrust_n)
         rows.extend(rpm)
         rows.extend(command)
-        rows.extend(fault)
+
+    def set_current(self, current_ned: Sequence[float]) -> None:
+        """The sea current (NED, m/s) from the next recorded step on (it is piecewise constant,
+        so it is kept as changes and expanded per step on save)."""
+        self._current_changes.append((len(self), tuple(float(c) for c in current_ned)))
+
+    def set_faults(self, modes: Sequence[int]) -> None:
+        """The fault mode codes per thruster from the next recorded step on (kept as changes)."""
+        self._fault_changes.append((len(self), tuple(int(m) for m in modes)))
 
     def __len__(self) -> int:
         return len(self._rows) // self._width
@@ -87,8 +93,7 @@ class TruthRecorder:
         """The recorded data as the arrays the file holds."""
         n = len(self.thruster_names)
         table = np.frombuffer(self._rows, dtype=np.float64).reshape(-1, self._width)
-        columns = {"t_s": 1, "eta": 6, "nu": 6, "tau": 6, "current_ned": 3, "thrust_n": n,
-                   "rpm": n, "command": n, "fault": n}
+        columns = {"t_s": 1, "eta": 6, "nu": 6, "tau": 6, "thrust_n": n, "rpm": n, "command": n}
         out: dict[str, np.ndarray] = {}
         start = 0
         for name, width in columns.items():
@@ -96,7 +101,8 @@ class TruthRecorder:
             start += width
             out[name] = block[:, 0] if name == "t_s" else block
         out["command"] = out["command"].astype(np.int16)
-        out["fault"] = out["fault"].astype(np.int8)
+        out["current_ned"] = _expand(self._current_changes, len(table), 3, np.float64)
+        out["fault"] = _expand(self._fault_changes, len(table), n, np.int8)
         out["thruster_names"] = np.array(self.thruster_names)
         out["fault_events"] = np.array(self.fault_events, dtype=str)
         out["meta"] = np.array(json.dumps(self.meta, sort_keys=True))
@@ -105,6 +111,15 @@ class TruthRecorder:
     def save(self, path: str | Path) -> Path:
         """Write the ``.npz`` atomically; returns its path."""
         return write_npz(path, self.arrays())
+
+
+def _expand(changes: Sequence[tuple[int, tuple[Any, ...]]], rows: int, width: int,
+            dtype: Any) -> np.ndarray:
+    """A (rows, width) column from piecewise-constant changes (row, values); zeros before."""
+    out = np.zeros((rows, width), dtype=dtype)
+    for row, values in changes:
+        out[row:] = values
+    return out
 
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> Path:

@@ -42,6 +42,9 @@ def _channel() -> str:
     ("udp_multicast:239.74.163.2,port=43114,fd=false,hop_limit=1",
      BusSpec("udp_multicast", "239.74.163.2", {"port": 43114, "fd": False, "hop_limit": 1})),
     ("pcan:PCAN_USBBUS1,bitrate=1000000", BusSpec("pcan", "PCAN_USBBUS1", {"bitrate": 1000000})),
+    ("slcan:/dev/ttyACM0,bitrate=1000000", BusSpec("slcan", "/dev/ttyACM0", {"bitrate": 1000000})),
+    ("udp_multicast:ff15:7079:7468:6f6e:6465:6d6f:6d63:6173",
+     BusSpec("udp_multicast", "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173", {})),
     ("", BusSpec(None, None)),
     (None, BusSpec(None, None)),
 ])

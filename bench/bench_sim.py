@@ -9,7 +9,8 @@ physics for the Ukwiał plant:
   µs per physics step and simulated seconds per wall second, best of 3 runs (the wall clock is
   1×; target ≥ 100×);
 - lockstep over real links with a trivial controller: one process (python-can ``virtual`` bus,
-  UDP sensor link on 127.0.0.1, controller in a thread), and, as root, two processes
+  UDP sensor link on 127.0.0.1, controller in a thread; at a 400 Hz loop, one exchange per
+  physics step, and at a 100 Hz loop, four physics steps per exchange), and, as root, two processes
   (``python -m sim_bridge --lockstep`` and ``python -m sim_bridge.trivial_controller`` on
   ``udp_multicast`` inside a network namespace this script creates and removes).
 """
@@ -92,14 +93,15 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def bench_lockstep_threads(sim_s: float) -> str:
+def bench_lockstep_threads(sim_s: float, loop_rate_hz: float = 400.0) -> str:
     """Lockstep in one process: virtual CAN, real UDP sensor link, controller thread."""
     channel = f"virtual:bench-sim-{uuid.uuid4().hex[:6]}"
     port = _free_udp_port()
     controller_link = CanLink(channel)
     controller = TrivialController(VEHICLE, controller_link, f"udpin:127.0.0.1:{port}")
     controller.start()
-    sim = Simulator(VEHICLE, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0)))
+    sim = Simulator(VEHICLE, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0),
+                                             loop_rate_hz=loop_rate_hz))
     link = CanLink(channel)
     sensors = SensorLink(f"udpout:127.0.0.1:{port}")
     try:
@@ -109,8 +111,8 @@ def bench_lockstep_threads(sim_s: float) -> str:
         controller_link.close()
         sensors.close()
         link.close()
-    return _lockstep_line("lockstep, 1 process (virtual CAN)   ", stats.sim_s, stats.wall_s,
-                          stats.frames, stats.missed)
+    return _lockstep_line(f"lockstep, 1 process, {loop_rate_hz:3.0f} Hz loop   ", stats.sim_s,
+                          stats.wall_s, stats.frames, stats.missed)
 
 
 def _lockstep_line(label: str, sim_s: float, wall_s: float, frames: int, missed: int) -> str:
@@ -131,12 +133,12 @@ def bench_lockstep_processes(sim_s: float) -> str:
             capture_output=True, text=True, timeout=600)
     controller.communicate(timeout=60)
     found = re.search(r"ran ([\d.]+) s simulated in ([\d.]+) s wall \((\d+) frames, \d+ "
-                      r"answered, (\d+) unanswered\)", sim.stderr)
+                      r"answered, (\d+) unanswered", sim.stderr)
     if sim.returncode != 0 or found is None:
         return f"lockstep, 2 processes: failed\n{sim.stderr}"
     sim_run, wall, frames, missed = (float(found[1]), float(found[2]), int(found[3]),
                                      int(found[4]))
-    return _lockstep_line("lockstep, 2 processes (udp_multicast)", sim_run, wall, frames, missed)
+    return _lockstep_line("lockstep, 2 processes, 400 Hz loop", sim_run, wall, frames, missed)
 
 
 def _in_namespace(argv: list[str]) -> str:
@@ -175,6 +177,7 @@ def main() -> int:
     print("  " + bench_in_process(in_process_s / 3, record_truth=True))
     print("  " + bench_in_process(in_process_s / 3, record_truth=False))
     print("  " + bench_lockstep_threads(lockstep_s))
+    print("  " + bench_lockstep_threads(lockstep_s, loop_rate_hz=100.0))
     print("  " + _in_namespace(extra))
     return 0
 

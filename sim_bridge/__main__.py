@@ -231,8 +231,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if sim.truth is not None:
             sim.truth.save(args.truth)
             log.info("truth: %d steps to %s", len(sim.truth), args.truth)
-    log.info("ran %.2f s simulated in %.2f s wall (%d frames, %d answered, %d unanswered)",
-             stats.sim_s, stats.wall_s, stats.frames, stats.answered, stats.missed)
+    log.info("ran %.2f s simulated in %.2f s wall (%d frames, %d answered, %d unanswered; "
+             "%.2f s waiting for the first answer)", stats.sim_s, stats.wall_s, stats.frames,
+             stats.answered, stats.missed, stats.startup_s)
     return 0
 
 

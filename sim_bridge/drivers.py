@@ -37,13 +37,15 @@ log = logging.getLogger("sim_bridge")
 
 @dataclass
 class RunStats:
-    """What a driver did: frames stepped, frames answered / missed (lockstep), wall time (s)."""
+    """What a driver did: frames stepped, frames answered / missed (lockstep), wall time (s) of
+    the stepping, and (lockstep) wall time spent waiting for the first answer."""
 
     frames: int = 0
     answered: int = 0
     missed: int = 0
     wall_s: float = 0.0
     sim_s: float = 0.0
+    startup_s: float = 0.0
 
 
 def _send_state(state_link: StateLink | None, sim: Simulator) -> None:
@@ -91,9 +93,11 @@ class LockstepDriver:
     def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
         """Run until ``duration_s`` of simulated time has passed or ``stop`` is set."""
         sim, escs, link, stats = self.sim, self.escs, self.link, self.stats
-        start_wall = time.monotonic()
         frames = math.inf if math.isinf(duration_s) else round(duration_s / sim.frame_s)
+        start_wall = time.monotonic()
         answered = self._startup()
+        stats.startup_s = time.monotonic() - start_wall
+        start_wall += stats.startup_s
         while stats.frames < frames:
             if stop is not None and stop.is_set():
                 break

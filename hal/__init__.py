@@ -11,6 +11,8 @@ Modules, one responsibility each:
   package (its DSDL types, Transfer and TransferManager); counts what cannot be decoded.
 - ``esc_command``: autopilot side, thrust (N) → one RawCommand per loop.
 - ``esc_telemetry``: autopilot side, latest Status per ESC and NodeStatus per node, counters.
+- ``thruster_bus``: autopilot side, the one object the autopilot uses (the two above, health,
+  log) on a bus named by a spec.
 - ``esc_node``: ESC side, simulated DroneCAN ESC nodes (simulator, bench emulator).
 - ``can_log``: every frame sent and received, in a format ``can.LogReader`` reads.
 """

@@ -11,7 +11,8 @@ State and frames (Fossen's notation):
   there with :class:`PlantError` rather than integrating garbage.
 - ν = [u, v, w, p, q, r]: velocity over ground in the body frame (m/s; x forward, y right,
   z down) and body angular rate (rad/s).
-- Kinematics η̇ = J(η)ν, with J = diag(R_zyx(φ, θ, ψ), T_zyx(φ, θ)).
+- Kinematics η̇ = J(η)ν, with J = diag(R_zyx(φ, θ, ψ), T_zyx(φ, θ)). After each step ψ is
+  wrapped into (−π, π] (heading; the trigonometry does not care, readers of η do).
 
 Sea current: ν_c = [R(Θ)ᵀ V_c, 0, 0, 0] is the water velocity in the body frame for a current
 V_c (NED, m/s) that is constant in NED over a step (irrotational). The relative velocity is
@@ -64,6 +65,7 @@ DEFAULT_WATERPLANE_STIFFNESS_N_M = 5000.0
 """Loss of net buoyancy per metre the centre of gravity is above z = 0 (ρ g A_wp, A_wp ≈ 0.5 m²)."""
 
 _PITCH_LIMIT_RAD = math.radians(89.0)
+_TWO_PI = 2.0 * math.pi
 
 
 class PlantError(ValueError):
@@ -331,6 +333,8 @@ class Plant:
         if not (abs(new[4]) < _PITCH_LIMIT_RAD and math.isfinite(sum(new))):
             raise PlantError(f"plant state left the model's range (θ near ±90° or not finite): "
                              f"{new}")
+        if not -math.pi < new[5] <= math.pi:
+            new = new[:5] + (math.remainder(new[5], _TWO_PI),) + new[6:]
         self.state = new
         return new
 

@@ -188,6 +188,16 @@ def test_unsorted_current_segments_are_refused():
         SeaCurrent([CurrentSegment(10.0, 0.1, 0.0), CurrentSegment(5.0, 0.1, 0.0)])
 
 
+def test_heading_stays_within_plus_minus_pi_while_turning():
+    plant = Plant(PARAMS, eta=(0.0, 0.0, 20.0, 0.0, 0.0, 3.0), nu=(0.0,) * 5 + (1.0,))
+    headings = []
+    for _ in range(4000):
+        plant.step((0.0, 0.0, 17.0, 0.0, 0.0, 40.0), NO_CURRENT, DT)
+        headings.append(plant.eta[5])
+    assert all(-math.pi < h <= math.pi for h in headings)
+    assert min(headings) < -3.0  # it went through ±180°
+
+
 def test_bad_states_are_refused():
     with pytest.raises(PlantError, match="6 entries"):
         Plant(PARAMS, eta=(0.0,) * 5)

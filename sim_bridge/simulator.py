@@ -22,7 +22,7 @@ from sim_bridge.current import SeaCurrent
 from sim_bridge.faults import Fault, FaultMode, FaultSchedule, parse_fault
 from sim_bridge.plant import Plant, PlantParameters
 from sim_bridge.sensors import Sample, SensorConfig, SensorSuite
-from sim_bridge.thrusters import EscTelemetry, MotorModel, ThrusterBank
+from sim_bridge.thrusters import EscStatusValues, MotorModel, ThrusterBank
 from sim_bridge.truth import TruthRecorder
 
 MIN_PHYSICS_RATE_HZ = 400.0
@@ -167,7 +167,7 @@ class Simulator:
             samples = self.sense()
             self.step(controller(self.t_s, samples) if controller is not None else fixed)
 
-    def telemetry(self, i: int) -> EscTelemetry:
+    def telemetry(self, i: int) -> EscStatusValues:
         """What thruster ``i``'s ESC reports now (see ``sim_bridge.thrusters``)."""
         return self.thrusters.telemetry(i, self.faults.modes[i])
 

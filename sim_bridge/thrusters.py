@@ -81,7 +81,7 @@ class MotorModel:
 
 
 @dataclass(frozen=True)
-class EscTelemetry:
+class EscStatusValues:
     """What thruster i's ESC would put in a ``uavcan.equipment.esc.Status``."""
 
     rpm: int
@@ -235,12 +235,12 @@ class ThrusterBank:
             self.temperature_k[i] += (target_k - self.temperature_k[i]) * beta
         self.bus_voltage_v = v_nominal - m.supply_resistance_ohm * sum(self.current_a)
 
-    def telemetry(self, i: int, mode: FaultMode) -> EscTelemetry:
+    def telemetry(self, i: int, mode: FaultMode) -> EscStatusValues:
         """The Status thruster ``i``'s ESC would send now, in fault ``mode``."""
         t = self.thrusters[i]
         rpm = 0 if mode in _MOTOR_STOPPED else round(self.rpm[i])
         current = self.current_a[i]
-        return EscTelemetry(
+        return EscStatusValues(
             rpm=rpm,
             current_a=current,
             voltage_v=self.bus_voltage_v,

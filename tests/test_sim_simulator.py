@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hal.vehicle import load_vehicle
 from sim_bridge.faults import Fault, FaultMode
@@ -184,3 +186,13 @@ def test_the_paper_scenarios_are_shipped():
     assert load_scenario("paper_section5_thruster3_failed", 6).faults == (
         Fault(2, FaultMode.DEAD, 0.0),)
     assert load_scenario("paper_section5_thruster3_fails_midway", 6).faults[0].at_s == 150.0
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(-8191, 8191))
+def test_thrust_follows_the_description_s_curve_at_every_speed(command):
+    bank = ThrusterBank(UKWIAL)
+    for _ in range(20):
+        bank.step([command] * 6, [FaultMode.OK] * 6, [1.0] * 6, DT)
+    for t, rpm, thrust in zip(UKWIAL.thrusters, bank.rpm, bank.thrust_n, strict=True):
+        assert thrust == pytest.approx(t.thrust_for_rpm(rpm), rel=1e-12, abs=1e-12)

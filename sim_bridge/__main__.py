@@ -18,6 +18,7 @@ from typing import Any
 from hal.can_bus import CanBusError, CanLink
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S
 from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
+from sim_bridge.control import ControlPort
 from sim_bridge.current import CurrentError, SeaCurrent, parse_current
 from sim_bridge.drivers import LockstepDriver, RealTimeDriver, RunStats
 from sim_bridge.esc_bus import EscBus
@@ -119,6 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also send the true state as HIL_STATE_QUATERNION at 10 Hz to this "
                         "pymavlink URL (e.g. udpout:127.0.0.1:14551 for a ground station's "
                         "truth overlay; default: not sent)")
+    p.add_argument("--control", type=int, default=None, metavar="PORT",
+                   help="accept run-time commands on UDP 127.0.0.1:PORT, one per datagram: "
+                        "'fault 3:dead' (any --fault text), 'leak', 'time'; each is answered "
+                        "'ok …' or 'error …' (default: no control port)")
     p.add_argument("--truth-every", type=int, default=1, metavar="N",
                    help="record one physics step in N (default: 1, every step)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -207,13 +212,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = threading.Event()
     previous = {signum: signal.signal(signum, lambda *_: stop.set())
                 for signum in (signal.SIGINT, signal.SIGTERM)}
+    control = None
+    if args.control is not None:
+        try:
+            control = ControlPort(sim, args.control)
+        except OSError as exc:
+            sensors.close()
+            link.close()
+            print(f"ukwial-sim: {exc}", file=sys.stderr)
+            return 2
     escs = EscBus(sim, link, timeout_s=args.esc_timeout)
     driver: LockstepDriver | RealTimeDriver
     if args.lockstep:
         driver = LockstepDriver(sim, escs, sensors, answer_timeout_s=args.answer_timeout,
-                                startup_timeout_s=args.startup_timeout, state_link=state_link)
+                                startup_timeout_s=args.startup_timeout, state_link=state_link,
+                                control=control)
     else:
-        driver = RealTimeDriver(sim, escs, sensors, state_link=state_link)
+        driver = RealTimeDriver(sim, escs, sensors, state_link=state_link, control=control)
     log.info("%s on %s, sensors to %s, %s clock, %g Hz physics, seed %d%s", vehicle.name,
              link.spec, args.sensor_link, "lockstep" if args.lockstep else "real-time",
              config.physics_rate_hz, config.seed,
@@ -227,6 +242,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sensors.close()
         if state_link is not None:
             state_link.close()
+        if control is not None:
+            control.close()
         link.close()
         if sim.truth is not None:
             sim.truth.save(args.truth)

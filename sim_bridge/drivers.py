@@ -1,9 +1,9 @@
 """Clocks that run a Simulator against its links: lockstep (simulated time) and real time.
 
-Imports ``sim_bridge.simulator``, ``sim_bridge.esc_bus`` and ``sim_bridge.sensor_link``; never
-``autopilot``. Both drivers do, per loop frame: telemetry into the ESC nodes, the frame's sensor
-samples out on the sensor link (stamped with simulated time), the ESC nodes' commands into
-:meth:`Simulator.step`.
+Imports ``sim_bridge.simulator``, ``sim_bridge.esc_bus``, ``sim_bridge.sensor_link`` and
+``sim_bridge.control``; never ``autopilot``. Both drivers do, per loop frame: telemetry into
+the ESC nodes, the frame's sensor samples out on the sensor link (stamped with simulated
+time), the ESC nodes' commands into :meth:`Simulator.step`.
 
 Lockstep (DESIGN.md "Clock"): after sending a frame's sensors the driver waits, at most
 ``answer_timeout_s`` of wall-clock time, for the RawCommand that answers it ("the first
@@ -13,7 +13,9 @@ command until the ESC timeout (simulated time), then 0. The first frame is re-se
 ``answer_timeout_s`` until ``startup_timeout_s`` so an autopilot started after the simulator
 still joins in. Lockstep runs are deterministic for a seed as long as every frame is answered.
 
-Optionally, both send the true state as HIL_STATE_QUATERNION on a :class:`StateLink`.
+Optionally, both send the true state as HIL_STATE_QUATERNION on a :class:`StateLink`, and
+take run-time commands (faults, leak) from a :class:`~sim_bridge.control.ControlPort` once per
+frame.
 
 Real time: the ESC nodes run on the wall clock in the HAL's thread; the driver steps once per
 frame period of wall-clock time and never waits for commands. When it falls behind by more than
@@ -28,6 +30,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+from sim_bridge.control import ControlPort
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.sensor_link import SensorLink, StateLink
 from sim_bridge.simulator import Simulator
@@ -48,10 +51,13 @@ class RunStats:
     startup_s: float = 0.0
 
 
-def _send_state(state_link: StateLink | None, sim: Simulator) -> None:
-    """The true state to the ground station, when a state link is given and a message is due."""
+def _after_step(sim: Simulator, state_link: StateLink | None,
+                control: ControlPort | None) -> None:
+    """The true state to the ground station when one is due; run-time commands waiting."""
     if state_link is not None:
         state_link.send(round(sim.t_s * 1e6), sim.plant.state, sim.sensors.specific_force_m_s2)
+    if control is not None:
+        control.poll()
 
 
 class LockstepDriver:
@@ -59,7 +65,8 @@ class LockstepDriver:
 
     def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
                  answer_timeout_s: float = 1.0, startup_timeout_s: float = 30.0,
-                 log_every: int = 100, state_link: StateLink | None = None) -> None:
+                 log_every: int = 100, state_link: StateLink | None = None,
+                 control: ControlPort | None = None) -> None:
         if not answer_timeout_s > 0.0 or not startup_timeout_s >= 0.0:
             raise ValueError("answer and startup timeouts must be > 0 s and >= 0 s")
         self.sim = sim
@@ -69,6 +76,7 @@ class LockstepDriver:
         self.startup_timeout_s = startup_timeout_s
         self.log_every = max(1, log_every)
         self.state_link = state_link
+        self.control = control
         self.stats = RunStats()
 
     def _startup(self) -> bool:
@@ -117,7 +125,7 @@ class LockstepDriver:
                                 "command until their timeout", self.answer_timeout_s, sim.t_s,
                                 stats.missed)
             sim.step(escs.commands())
-            _send_state(self.state_link, sim)
+            _after_step(sim, self.state_link, self.control)
             stats.frames += 1
         stats.wall_s = time.monotonic() - start_wall
         stats.sim_s = sim.t_s
@@ -128,12 +136,15 @@ class RealTimeDriver:
     """Steps ``sim`` at wall-clock pace (see the module docstring)."""
 
     def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
-                 max_lag_s: float = 0.5, state_link: StateLink | None = None) -> None:
+                 max_lag_s: float = 0.5, state_link: StateLink | None = None,
+                 control: ControlPort | None = None) -> None:
         self.sim = sim
         self.escs = escs
         self.link = link
         self.max_lag_s = max_lag_s
         self.state_link = state_link
+        self.control = control
+        self.control = control
         self.stats = RunStats()
 
     def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
@@ -151,7 +162,7 @@ class RealTimeDriver:
                 escs.publish()
                 link.send(sim.sense())
                 sim.step(escs.commands())
-                _send_state(self.state_link, sim)
+                _after_step(sim, self.state_link, self.control)
                 stats.frames += 1
                 lag = time.monotonic() - (origin + sim.t_s)
                 if lag > self.max_lag_s:

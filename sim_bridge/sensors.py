@@ -235,6 +235,8 @@ class SensorSuite:
         self._dvl_lock_lost_until_s = -math.inf
         self._usbl_pending: list[tuple[float, float, float, float]] = []
         self._consumed_mah = 0.0
+        self.leak_at_s = c.leak_at_s
+        """When the leak detector turns wet (s; from the config, changeable at run time)."""
         self.specific_force_m_s2 = (0.0, 0.0, -GRAVITY_M_S2)
         """True specific force (body, m/s²) at the last :meth:`sample`, before noise and bias."""
 
@@ -305,7 +307,7 @@ class SensorSuite:
         if self._battery.due(t_s):
             samples.append(BatterySample(time_us, voltage_v, current_a, self._consumed_mah))
         if self._leak.due(t_s):
-            samples.append(LeakSample(time_us, t_s >= c.leak_at_s))
+            samples.append(LeakSample(time_us, t_s >= self.leak_at_s))
         return samples
 
     def _dvl_sample(self, t_s: float, time_us: int) -> DvlSample:

@@ -60,11 +60,23 @@ def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
     with CanLink("virtual:cli-rt") as autopilot:
         sender = EscCommandSender(autopilot, vehicle)
         stop = threading.Event()
+        control_port = _free_udp_port()
+        replies = []
 
         def keep_commanding():
-            while not stop.is_set():
-                sender.send_commands([2000] * 6, armed=True)
-                stop.wait(0.01)
+            ticks = 0
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as control:
+                control.settimeout(0.01)
+                while not stop.is_set():
+                    sender.send_commands([2000] * 6, armed=True)
+                    ticks += 1
+                    if ticks >= 20 and not replies:  # while the run goes on, stall thruster 3
+                        control.sendto(b"fault 3:stalled", ("127.0.0.1", control_port))
+                        try:
+                            replies.append(control.recv(512).decode())
+                        except OSError:  # not listening yet: try again next tick
+                            pass
+                    stop.wait(0.01)
 
         thread = threading.Thread(target=keep_commanding, daemon=True)
         thread.start()
@@ -72,7 +84,8 @@ def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
             code = main(["--can", "virtual:cli-rt", "--sensor-link",
                          f"udpout:127.0.0.1:{_free_udp_port()}", "--duration", "0.5",
                          "--loop-rate", "100", "--truth", str(truth), "--start", "1,2,3,90",
-                         "--gcs-truth", f"udpout:127.0.0.1:{gcs_port}", "--log-level", "WARNING"])
+                         "--gcs-truth", f"udpout:127.0.0.1:{gcs_port}", "--log-level", "WARNING",
+                         "--control", str(control_port)])
         finally:
             stop.set()
             thread.join()
@@ -81,6 +94,8 @@ def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
     assert data["t_s"][-1] == pytest.approx(0.5)
     assert data["eta"][0, :3] == pytest.approx((1.0, 2.0, 3.0), abs=0.01)
     assert data["command"][-1].tolist() == [2000] * 6
+    assert replies and replies[0].startswith("ok 3:stalled@")
+    assert data["fault"][-1].tolist() == [0, 0, 4, 0, 0, 0]  # FaultMode.STALLED
     states = []
     while (msg := gcs.recv_match(type="HIL_STATE_QUATERNION", blocking=True, timeout=0.5)):
         states.append(msg)

@@ -15,6 +15,7 @@ Modules, one responsibility each:
 - ``simulator``: all of the above as one :class:`~sim_bridge.simulator.Simulator`;
 - ``esc_bus``: one HAL ESC node per thruster;
 - ``drivers``: lockstep and real-time clocks over the links;
+- ``control``: run-time commands (faults, leak) over local UDP;
 - ``scenario``: scenario TOML files (``scenarios/``: the paper's section 5);
 - ``trivial_controller``: a stand-in autopilot for tests and benchmarks;
 - ``__main__``: the command line, ``python -m sim_bridge --help``.

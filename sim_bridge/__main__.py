@@ -50,6 +50,8 @@ fault modes (--fault N:MODE[@TIME_S], N = thruster number counted from 1 as in t
 examples:
   python -m sim_bridge --lockstep --current 0.3@135 --fault 3:dead@120 --truth run.npz
   python -m sim_bridge --can virtual:demo --duration 60 --seed 4
+  python -m sim_bridge --scenario paper_section5 --control 14570 &
+      echo "fault 3:dead" | nc -u -w1 127.0.0.1 14570     # thruster 3 dies now
 """
 
 

@@ -53,7 +53,8 @@ class AnswersUntil(TrivialController):
 
 def _run_in_process(tmp_path, name: str, *, seed: int, duration_s: float = 2.0,
                     controller_class=TrivialController, loop_rate_hz: float = 400.0,
-                    answer_timeout_s: float = 2.0, startup_timeout_s: float = 10.0):
+                    answer_timeout_s: float = 2.0, startup_timeout_s: float = 10.0,
+                    esc_timeout_s: float = 0.5):
     channel = f"virtual:sim-lockstep-{next(_channels)}"
     port = _free_udp_port()
     controller = controller_class(UKWIAL, CanLink(channel), f"udpin:127.0.0.1:{port}")
@@ -65,7 +66,8 @@ def _run_in_process(tmp_path, name: str, *, seed: int, duration_s: float = 2.0,
     link = CanLink(channel)
     sensors = SensorLink(f"udpout:127.0.0.1:{port}")
     try:
-        driver = LockstepDriver(sim, EscBus(sim, link), sensors, answer_timeout_s=answer_timeout_s,
+        driver = LockstepDriver(sim, EscBus(sim, link, timeout_s=esc_timeout_s), sensors,
+                                answer_timeout_s=answer_timeout_s,
                                 startup_timeout_s=startup_timeout_s)
         stats = driver.run(duration_s)
     finally:
@@ -103,18 +105,18 @@ def test_another_seed_gives_other_sensor_noise_but_the_same_commands_path(tmp_pa
 def test_unanswered_frames_keep_the_last_command_until_the_esc_timeout_then_stop(
         tmp_path, caplog):
     caplog.set_level(logging.WARNING, logger="sim_bridge")
-    path, stats = _run_in_process(tmp_path, "missing", seed=1, duration_s=1.0,
+    path, stats = _run_in_process(tmp_path, "missing", seed=1, duration_s=0.4,
                                   controller_class=AnswersUntil, loop_rate_hz=100.0,
-                                  answer_timeout_s=0.01)
-    assert stats.answered == 25 and stats.missed == 75
+                                  answer_timeout_s=0.1, esc_timeout_s=0.05)
+    assert stats.answered == 25 and stats.missed == 15
     truth = load_truth(path)
     t, command = truth["t_s"], truth["command"]
     last = command[t <= 0.25][-1]
     assert np.any(last != 0)
-    held = (t > 0.25) & (t <= 0.25 + 0.5)
-    assert np.all(command[held] == last)  # ESC timeout 0.5 s of simulated time
-    assert np.all(command[t > 0.25 + 0.5 + 0.011] == 0)
-    assert "no RawCommand within 0.010 s after the sensors of t=0.2500 s" in caplog.text
+    held = (t > 0.25) & (t <= 0.25 + 0.05)
+    assert np.all(command[held] == last)  # ESC timeout 0.05 s of simulated time
+    assert np.all(command[t > 0.25 + 0.05 + 0.011] == 0)
+    assert "no RawCommand within 0.100 s after the sensors of t=0.2500 s" in caplog.text
 
 
 def _cli_run(netns_command, tmp_path, name: str) -> bytes:

@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from hal.vehicle import ESC_COMMAND_MAX, VehicleDescription
 from sim_bridge.faults import FaultMode
@@ -80,8 +81,7 @@ class MotorModel:
             raise ValueError("MotorModel time constants must be > 0")
 
 
-@dataclass(frozen=True)
-class EscStatusValues:
+class EscStatusValues(NamedTuple):
     """What thruster i's ESC would put in a ``uavcan.equipment.esc.Status``."""
 
     rpm: int

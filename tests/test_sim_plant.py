@@ -66,6 +66,19 @@ def test_steady_surge_under_constant_x_matches_the_surge_damping(x_n):
     assert plant.nu[1:] == pytest.approx((0.0,) * 5, abs=1e-6)
 
 
+@pytest.mark.parametrize(("dof", "force", "linear", "quadratic"), [
+    (1, 120.0, 0.0, 405.41),   # sway: Y = 405.41 v|v|
+    (5, 30.0, 1.603, 12.937),  # yaw: N = 1.603 r + 12.937 r|r|
+])
+def test_steady_sway_and_yaw_rate_match_their_damping(dof, force, linear, quadratic):
+    tau = [0.0, 0.0, 17.0, 0.0, 0.0, 0.0]
+    tau[dof] = force
+    plant = Plant(PARAMS, eta=(0.0, 0.0, 20.0, 0.0, 0.0, 0.0))
+    _run(plant, tau, 60.0)
+    speed = plant.nu[dof]
+    assert linear * speed + quadratic * speed * abs(speed) == pytest.approx(force, rel=1e-3)
+
+
 def test_reverse_surge_is_symmetric():
     plant = Plant(PARAMS, eta=(0.0, 0.0, 20.0, 0.0, 0.0, 0.0))
     _run(plant, (-200.0, 0.0, 17.0, 0.0, 0.0, 0.0), 60.0)

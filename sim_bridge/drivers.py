@@ -144,7 +144,6 @@ class RealTimeDriver:
         self.max_lag_s = max_lag_s
         self.state_link = state_link
         self.control = control
-        self.control = control
         self.stats = RunStats()
 
     def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:

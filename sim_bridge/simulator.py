@@ -101,6 +101,8 @@ class Simulator:
                 [t.name for t in vehicle.thrusters],
                 {"vehicle": vehicle.name, "seed": c.seed, "physics_rate_hz": c.physics_rate_hz,
                  "loop_rate_hz": c.loop_rate_hz, "eta0": list(c.eta0),
+                 "current_segments": [[g.start_s, g.speed_m_s, g.direction_deg]
+                                      for g in c.current.segments],
                  "fault_modes": {m.name.lower(): int(m) for m in FaultMode}},
                 every=c.truth_every)
         self._apply_due_faults()

@@ -19,7 +19,8 @@ command         (N, n)    ESC command in effect (−8191…8191)
 fault           (N, n)    ``FaultMode`` code per thruster (0 healthy)
 thruster_names  (n,)      names from the vehicle description
 fault_events    (k,)      faults applied, in text form (``3:dead@120``)
-meta            ()        JSON text: vehicle, seed, rates, fault mode names
+meta            ()        JSON text: vehicle, seed, rates, start pose, current segments
+                          ([start_s, speed m/s, toward °]), fault mode names and codes
 =============== ========= ===================================================================
 
 The file is written atomically (temporary file, fsync, rename) with fixed zip timestamps, so two

@@ -89,6 +89,7 @@ def test_two_lockstep_runs_with_one_seed_give_identical_truth_files(tmp_path):
     assert len(truth["t_s"]) == 800
     assert list(truth["fault_events"]) == ["3:dead@1"]
     assert truth["meta"]["seed"] == 7
+    assert truth["meta"]["current_segments"] == [[0.0, 0.3, 135.0]]
     assert np.all(truth["thrust_n"][truth["t_s"] > 1.0, 2] == 0.0)
     assert np.any(truth["command"][:, 0] != 0)  # the controller's commands drove the plant
 

@@ -80,16 +80,27 @@ class LockstepDriver:
         self.stats = RunStats()
 
     def _startup(self) -> bool:
-        """Send frame 0 until it is answered or the startup timeout passes."""
+        """Send frame 0 until it is answered or the startup timeout passes.
+
+        When frame 0 went out more than once, a slow autopilot may answer each copy, its answers
+        coming back to back; the extra ones are awaited here (0.25 s each, at most) so that none
+        of them is taken for the answer to frame 1.
+        """
         sim, escs = self.sim, self.escs
         escs.publish()
         escs.service(sim.t_s)
         samples = sim.sense()
         deadline = time.monotonic() + self.startup_timeout_s
+        copies = 0
         while True:
             count = escs.commands_received
             self.link.send(samples)
+            copies += 1
             if escs.wait_for_command(count, self.answer_timeout_s):
+                for _ in range(copies - 1):
+                    if not escs.wait_for_command(escs.commands_received,
+                                                 min(self.answer_timeout_s, 0.25)):
+                        break
                 return True
             if time.monotonic() >= deadline:
                 log.warning("lockstep: no RawCommand answered the first sensor frame within "

@@ -12,6 +12,7 @@ import logging
 import socket
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import parse_fault
 from sim_bridge.sensor_link import SensorLink
 from sim_bridge.simulator import Simulator, SimulatorConfig
-from sim_bridge.trivial_controller import TrivialController
+from sim_bridge.trivial_controller import TrivialController, surge_and_turn
 from sim_bridge.truth import load_truth
 
 UKWIAL = load_vehicle("ukwial")
@@ -49,6 +50,22 @@ class AnswersUntil(TrivialController):
         self.sender.send_commands(list(self.pattern(msg.time_usec)), armed=True)
         self.answered += 1
         return True
+
+
+class SlowToStart(TrivialController):
+    """Answers its first sensor frame only after 0.15 s, so the simulator re-sends it, and the
+    copy 0.05 s later (still busy starting up): two answers to frame 0."""
+
+    def poll(self, timeout_s: float = 0.1) -> bool:
+        if self.answered < 2:
+            msg = self.connection.recv_match(type="HIL_SENSOR", blocking=True, timeout=timeout_s)
+            if msg is None:
+                return False
+            time.sleep(0.15 if self.answered == 0 else 0.05)
+            self.sender.send_commands(list(self.pattern(msg.time_usec)), armed=True)
+            self.answered += 1
+            return True
+        return super().poll(timeout_s)
 
 
 def _run_in_process(tmp_path, name: str, *, seed: int, duration_s: float = 2.0,
@@ -118,6 +135,18 @@ def test_unanswered_frames_keep_the_last_command_until_the_esc_timeout_then_stop
     assert np.all(command[held] == last)  # ESC timeout 0.05 s of simulated time
     assert np.all(command[t > 0.25 + 0.05 + 0.011] == 0)
     assert "no RawCommand within 0.100 s after the sensors of t=0.2500 s" in caplog.text
+
+
+def test_a_re_sent_first_frame_answered_twice_does_not_shift_the_answers(tmp_path):
+    path, stats = _run_in_process(tmp_path, "slow", seed=1, duration_s=0.1,
+                                  controller_class=SlowToStart, loop_rate_hz=100.0,
+                                  answer_timeout_s=0.1)
+    assert stats.missed == 0
+    truth = load_truth(path)
+    pattern = surge_and_turn(len(UKWIAL.thrusters))
+    frame_start_us = np.floor((truth["t_s"] - 1.0 / 400.0) * 100.0 + 1e-9).astype(int) * 10_000
+    expected = np.array([pattern(int(t)) for t in frame_start_us])
+    np.testing.assert_array_equal(truth["command"], expected)
 
 
 def _cli_run(netns_command, tmp_path, name: str) -> bytes:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import signal
 import socket
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 
@@ -102,3 +104,21 @@ def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
     gcs.close()
     assert len(states) == 6  # 10 Hz of simulated time: after the first step, then 0.1 … 0.5 s
     assert states[0].alt == pytest.approx(-3000, abs=20)
+
+
+def test_sigterm_ends_a_run_cleanly_and_the_truth_is_written(tmp_path):
+    truth = tmp_path / "stopped.npz"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge", "--can", "virtual:cli-term", "--sensor-link",
+         f"udpout:127.0.0.1:{_free_udp_port()}", "--truth", str(truth)],
+        stderr=subprocess.PIPE, text=True)
+    assert process.stderr is not None
+    for line in process.stderr:  # wait until it runs
+        if "real-time clock" in line:
+            break
+    time.sleep(0.3)
+    process.send_signal(signal.SIGTERM)
+    _, rest = process.communicate(timeout=30)
+    assert process.returncode == 0, rest
+    assert "truth:" in rest
+    assert load_truth(truth)["t_s"][-1] > 0.0

@@ -238,3 +238,23 @@ def test_schedule_applies_faults_in_time_order_and_later_ones_replace_earlier():
     assert schedule.modes[1] is FaultMode.OK and math.isinf(schedule.next_at_s)
     with pytest.raises(FaultError, match="4 thrusters"):
         schedule.add(Fault(4, FaultMode.DEAD))
+
+
+@pytest.mark.parametrize("name", ["ukwial", "bluerov2_heavy"])
+def test_one_node_per_thruster_with_the_description_s_node_id_and_esc_index(name):
+    vehicle = load_vehicle(name)
+    sim = Simulator(vehicle, SimulatorConfig(record_truth=False, loop_rate_hz=100.0))
+    channel = f"virtual:sim-faults-{next(_channels)}"
+    with CanLink(channel) as sim_link, CanLink(channel) as autopilot_link:
+        escs = EscBus(sim, sim_link)
+        telemetry = EscTelemetry(autopilot_link, vehicle, clock=lambda: sim.t_s)
+        for _ in range(30):
+            escs.publish()
+            escs.service(sim.t_s)
+            sim.step([0] * len(vehicle.thrusters))
+            telemetry.poll(max_frames=1000)
+        for t in vehicle.thrusters:
+            assert telemetry.status(t.esc_index).node_id == t.node_id
+            assert telemetry.node_status(t.node_id) is not None
+        counters = telemetry.counters()
+        assert counters.wrong_esc_index == 0 and counters.unknown_node_frames == 0

@@ -1,6 +1,10 @@
 """Command line of the simulator (``python -m sim_bridge``, console script ``ukwial-sim``).
 
 Imports ``hal`` (bus, vehicle descriptions) and ``sim_bridge``; never ``autopilot``.
+
+Exit codes: 0 the run ended (duration, Ctrl-C, SIGTERM); 2 bad options or a link that cannot be
+opened; 3 the vehicle left the plant model's range (pitch at ±90°, the ZYX Euler singularity).
+The truth file is written in every case once the run has started.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from sim_bridge.current import CurrentError, SeaCurrent, parse_current
 from sim_bridge.drivers import LockstepDriver, RealTimeDriver, RunStats
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import FaultError, parse_fault
+from sim_bridge.plant import PlantError
 from sim_bridge.scenario import Scenario, ScenarioError, available_scenarios, load_scenario
 from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, StateLink
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
@@ -236,8 +241,12 @@ def main(argv: Sequence[str] | None = None) -> int:
              config.physics_rate_hz, config.seed,
              "".join(f", fault {f.describe()}" for f in config.faults))
     stats = RunStats()
+    code = 0
     try:
         stats = driver.run(duration, stop)
+    except PlantError as exc:
+        log.error("stopped at t=%.3f s: %s", sim.t_s, exc)
+        code = 3
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
@@ -253,7 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.info("ran %.2f s simulated in %.2f s wall (%d frames, %d answered, %d unanswered; "
              "%.2f s waiting for the first answer)", stats.sim_s, stats.wall_s, stats.frames,
              stats.answered, stats.missed, stats.startup_s)
-    return 0
+    return code
 
 
 if __name__ == "__main__":

@@ -122,3 +122,31 @@ def test_sigterm_ends_a_run_cleanly_and_the_truth_is_written(tmp_path):
     assert process.returncode == 0, rest
     assert "truth:" in rest
     assert load_truth(truth)["t_s"][-1] > 0.0
+
+
+def test_a_vehicle_that_pitches_over_stops_the_run_with_exit_3_and_its_truth(tmp_path, caplog):
+    # Full forward thrust on the BlueROV2 Heavy's horizontal thrusters, 4 cm below the centre
+    # of gravity, pitches it over within a second: past the model's range (θ = ±90°).
+    vehicle = load_vehicle("bluerov2_heavy")
+    truth = tmp_path / "flip.npz"
+    with CanLink("virtual:cli-flip") as autopilot:
+        sender = EscCommandSender(autopilot, vehicle)
+        stop = threading.Event()
+
+        def full_ahead():
+            while not stop.is_set():
+                sender.send_commands([8191, 8191, -8191, -8191, 0, 0, 0, 0], armed=True)
+                stop.wait(0.01)
+
+        thread = threading.Thread(target=full_ahead, daemon=True)
+        thread.start()
+        try:
+            code = main(["--vehicle", "bluerov2_heavy", "--can", "virtual:cli-flip",
+                         "--sensor-link", f"udpout:127.0.0.1:{_free_udp_port()}",
+                         "--duration", "5", "--truth", str(truth), "--log-level", "ERROR"])
+        finally:
+            stop.set()
+            thread.join()
+    assert code == 3
+    assert "stopped at t=" in caplog.text and "90°" in caplog.text
+    assert abs(load_truth(truth)["eta"][-1, 4]) > 1.2

@@ -170,8 +170,9 @@ def main() -> int:
     if args.part == "processes":
         print(bench_lockstep_processes(lockstep_s))
         return 0
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
     print(f"bench_sim: {VEHICLE.name}, 400 Hz physics, {len(VEHICLE.thrusters)} thrusters; "
-          f"baseline: wall clock = 1× real time")
+          f"baseline: wall clock = 1× real time; load average {load} on {os.cpu_count()} CPUs")
     for line in bench_plant(round(in_process_s / DT) // 4):
         print("  " + line)
     print("  " + bench_in_process(in_process_s / 3, record_truth=True))

@@ -160,6 +160,7 @@ def _in_namespace(argv: list[str]) -> str:
 
 
 def main() -> int:
+    """Print the figures (or, as ``processes``, only the two-process line, inside a netns)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("part", nargs="?", default="all", choices=["all", "processes"],
                         help=argparse.SUPPRESS)

@@ -222,6 +222,7 @@ def _make_derivative(params: PlantParameters) -> Derivative:
     cos, sin = math.cos, math.sin
 
     def derivative(x: State, tau: Sequence[float], vc: Sequence[float]) -> State:
+        """ẋ for state x = [η; ν], thrust τ (body) and current V_c (NED, m/s)."""
         _, _, z, phi, theta, psi, u, v, w, p, q, r = x
         cphi, sphi = cos(phi), sin(phi)
         cth, sth = cos(theta), sin(theta)

@@ -165,6 +165,7 @@ class _Normals:
         self._next = 0
 
     def draw(self) -> list[float]:
+        """The next ``width`` standard normal numbers."""
         if self._next >= len(self._rows):
             self._rows = self._rng.standard_normal((self._block, self._width)).tolist()
             self._next = 0
@@ -173,6 +174,7 @@ class _Normals:
         return row
 
     def uniform(self) -> float:
+        """A uniform number in [0, 1) from the same stream."""
         return float(self._rng.random())
 
 
@@ -184,6 +186,7 @@ class _Period:
         self.next_s = first_s
 
     def due(self, t_s: float) -> bool:
+        """True (once) when a period boundary has been reached at ``t_s``."""
         if t_s + 1e-9 < self.next_s:
             return False
         while self.next_s <= t_s + 1e-9:

@@ -34,6 +34,7 @@ def surge_and_turn(thruster_count: int) -> CommandPattern:
     """A slowly varying test pattern: every thruster at 1500 ± 1000 with its own phase."""
 
     def pattern(time_usec: int) -> list[int]:
+        """Commands for the frame stamped ``time_usec``."""
         t = time_usec * 1e-6
         return [round(1500 + 1000 * math.sin(0.5 * t + i)) for i in range(thruster_count)]
 

@@ -31,6 +31,7 @@ from sim_bridge.plant import PlantError
 from sim_bridge.scenario import Scenario, ScenarioError, available_scenarios, load_scenario
 from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, StateLink
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
+from sim_bridge.thrusters import MotorModel
 
 log = logging.getLogger("sim_bridge")
 
@@ -148,6 +149,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "Gdynia harbour, 54.5333,18.5667)")
     p.add_argument("--leak-at", type=float, default=None, metavar="S",
                    help="the leak detector turns wet at this simulated time (default: never)")
+    p.add_argument("--battery-mah", type=float, default=None, metavar="MAH",
+                   help="run the thrusters from a battery of this capacity: its voltage falls "
+                        "as charge is used and BATTERY_STATUS reports the charge left (default: "
+                        "a tether supply at the vehicle's supply voltage)")
     p.add_argument("--dvl-dropouts", type=float, default=None, metavar="PER_S",
                    help="mean DVL bottom-lock losses per second (default: 0, none)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
@@ -172,7 +177,11 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
     sensors = dataclasses.replace(sensors, **overrides)
     seed = args.seed if args.seed is not None else (scenario.seed or 0)
     eta0 = args.start or scenario.eta0 or (0.0,) * 6
+    motor = MotorModel()
+    if args.battery_mah is not None:
+        motor = dataclasses.replace(motor, battery_capacity_mah=args.battery_mah)
     return SimulatorConfig(
+        motor=motor,
         physics_rate_hz=args.physics_rate,
         loop_rate_hz=args.loop_rate or args.physics_rate,
         seed=seed, eta0=eta0, current=SeaCurrent(segments), faults=tuple(faults),

@@ -21,7 +21,7 @@ UsblFix              GPS_INPUT             fix_type 3, lat/lon degE7, alt = −d
                                            accuracy flagged ignored (a USBL has none)
 BatterySample        BATTERY_STATUS        bus voltage as equal series modules of ≤ 65.5 V
                                            (a cell entry is uint16 mV), current cA,
-                                           consumed mAh, remaining −1 (tether supply)
+                                           consumed mAh, remaining % (−1: tether supply)
 LeakSample           NAMED_VALUE_FLOAT     name ``LEAK``, 1.0 wet / 0.0 dry (no standard
                                            MAVLink message carries a leak detector)
 ==================== ===================== ================================================
@@ -117,7 +117,8 @@ class SensorLink:
             elif type(s) is BatterySample:
                 mav.battery_status_send(0, 1, 3, 32767, battery_module_voltages_mv(s.voltage_v),
                                         max(-32768, min(32767, round(s.current_a * 100.0))),
-                                        round(s.consumed_mah), -1, -1)
+                                        round(s.consumed_mah), -1,
+                                        round(s.remaining_pct) if s.remaining_pct >= 0 else -1)
             elif type(s) is LeakSample:
                 mav.named_value_float_send(s.time_us // 1000, b"LEAK", 1.0 if s.wet else 0.0)
             else:

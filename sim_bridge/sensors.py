@@ -132,12 +132,14 @@ class UsblFix(NamedTuple):
 
 
 class BatterySample(NamedTuple):
-    """The supply as the vehicle sees it: bus voltage (V), total current (A), charge used (mAh)."""
+    """The supply as the vehicle sees it: bus voltage (V), total current (A), charge used (mAh),
+    charge left (%, −1 unknown: a tether supply)."""
 
     time_us: int
     voltage_v: float
     current_a: float
     consumed_mah: float
+    remaining_pct: float
 
 
 class LeakSample(NamedTuple):
@@ -237,15 +239,16 @@ class SensorSuite:
         self._dvl_last_us = 0
         self._dvl_lock_lost_until_s = -math.inf
         self._usbl_pending: list[tuple[float, float, float, float]] = []
-        self._consumed_mah = 0.0
         self.leak_at_s = c.leak_at_s
         """When the leak detector turns wet (s; from the config, changeable at run time)."""
         self.specific_force_m_s2 = (0.0, 0.0, -GRAVITY_M_S2)
         """True specific force (body, m/s²) at the last :meth:`sample`, before noise and bias."""
 
     def sample(self, t_s: float, state: Sequence[float], dt_s: float,
-               battery: tuple[float, float] = (0.0, 0.0)) -> list[Sample]:
-        """Samples due at ``t_s`` for true state [η; ν]; ``battery`` = (bus V, total A)."""
+               battery: tuple[float, float, float, float] = (0.0, 0.0, 0.0, -1.0),
+               ) -> list[Sample]:
+        """Samples due at ``t_s`` for true state [η; ν]; ``battery`` = (bus V, total A,
+        consumed mAh, remaining % or −1), as the thrusters' supply model says."""
         c = self.config
         time_us = round(t_s * 1e6)
         _, _, z, phi, theta, psi, u, v, w, p, q, r = state
@@ -305,10 +308,8 @@ class SensorSuite:
             self._usbl_pending.append((t_s + c.usbl_latency_s, state[0], state[1], z))
         while self._usbl_pending and self._usbl_pending[0][0] <= t_s + 1e-9:
             samples.append(self._usbl_fix(time_us, *self._usbl_pending.pop(0)[1:]))
-        voltage_v, current_a = battery
-        self._consumed_mah += current_a * dt_s / 3.6
         if self._battery.due(t_s):
-            samples.append(BatterySample(time_us, voltage_v, current_a, self._consumed_mah))
+            samples.append(BatterySample(time_us, *battery))
         if self._leak.due(t_s):
             samples.append(LeakSample(time_us, t_s >= self.leak_at_s))
         return samples

@@ -136,8 +136,10 @@ class Simulator:
 
     def sense(self) -> list[Sample]:
         """Sensor samples at the present time (call once per loop frame, before :meth:`step`)."""
+        bank = self.thrusters
         return self.sensors.sample(self.t_s, self.plant.state, self.frame_s,
-                                   (self.thrusters.bus_voltage_v, self.thrusters.total_current_a))
+                                   (bank.bus_voltage_v, bank.total_current_a, bank.consumed_mah,
+                                    bank.remaining_pct))
 
     def step(self, commands: Sequence[int]) -> None:
         """Advance one loop frame with ESC ``commands`` (one per thruster, vehicle order)."""

@@ -16,7 +16,9 @@ Motor model (our assumptions; the paper has none), updated every ``MotorModel.up
 
 - propeller shaft power ∝ |n|³, so I = I_idle + (I_max − I_idle)(|n|/n_max)³ (V_nom/V_bus),
   I_max the description's ``max_current_a``;
-- the supply sags as V_bus = V_supply − R_supply ΣI;
+- the supply sags as V_bus = V_supply − R_supply ΣI; with a battery of finite capacity its
+  open-circuit voltage V_supply falls linearly with the charge used, to
+  ``empty_voltage_fraction`` of the nominal voltage when empty (a tether supply: constant);
 - the winding temperature is a first-order thermal state, T → T_water + ΔT_full (I/I_max)²
   with time constant τ_th.
 
@@ -72,13 +74,19 @@ class MotorModel:
     """While a dead or stalled motor is commanded to turn, one ESC error per this interval (s)."""
     update_period_s: float = 0.02
     """Period of the electrical and thermal update (s)."""
+    battery_capacity_mah: float = math.inf
+    """Charge of the supply's battery (mAh); inf: a tether supply that never runs down."""
+    empty_voltage_fraction: float = 0.8
+    """Open-circuit voltage of an empty battery as a fraction of the full (nominal) voltage."""
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            if not (math.isfinite(value) and value >= 0.0):
+            finite = math.isfinite(value) or name == "battery_capacity_mah"
+            if not (finite and value >= 0.0):
                 raise ValueError(f"MotorModel.{name} must be a finite number >= 0, got {value}")
-        if self.thermal_time_constant_s <= 0.0 or self.update_period_s <= 0.0:
-            raise ValueError("MotorModel time constants must be > 0")
+        if (self.thermal_time_constant_s <= 0.0 or self.update_period_s <= 0.0
+                or self.battery_capacity_mah <= 0.0):
+            raise ValueError("MotorModel time constants and battery capacity must be > 0")
 
 
 class EscStatusValues(NamedTuple):
@@ -125,6 +133,8 @@ class ThrusterBank:
         self.error_count = [0] * n
         self._desync_s = [0.0] * n
         self.bus_voltage_v = vehicle.supply_voltage_v
+        self.supply_voltage_v = vehicle.supply_voltage_v
+        self.consumed_mah = 0.0
         self._plans: dict[float, list[tuple[float, float, float]]] = {}
         self._since_update_s = 0.0
 
@@ -233,7 +243,11 @@ class ThrusterBank:
                     self.error_count[i] += 1
             target_k = water_k + m.full_load_temperature_rise_k * (current / t.max_current_a) ** 2
             self.temperature_k[i] += (target_k - self.temperature_k[i]) * beta
-        self.bus_voltage_v = v_nominal - m.supply_resistance_ohm * sum(self.current_a)
+        total_a = sum(self.current_a)
+        self.consumed_mah += total_a * dt_s / 3.6
+        used = min(self.consumed_mah / m.battery_capacity_mah, 1.0)
+        self.supply_voltage_v = v_nominal * (1.0 - (1.0 - m.empty_voltage_fraction) * used)
+        self.bus_voltage_v = self.supply_voltage_v - m.supply_resistance_ohm * total_a
 
     def telemetry(self, i: int, mode: FaultMode) -> EscStatusValues:
         """The Status thruster ``i``'s ESC would send now, in fault ``mode``."""
@@ -253,3 +267,11 @@ class ThrusterBank:
     def total_current_a(self) -> float:
         """Sum of all ESC currents (A), what the supply delivers."""
         return sum(self.current_a)
+
+    @property
+    def remaining_pct(self) -> float:
+        """Battery charge left (%), or −1 for a tether supply (unknown / unlimited)."""
+        capacity = self.motor.battery_capacity_mah
+        if math.isinf(capacity):
+            return -1.0
+        return max(0.0, 100.0 * (1.0 - self.consumed_mah / capacity))

@@ -64,7 +64,7 @@ def test_one_second_of_sensors_arrives_as_mavlink2_from_a_companion(link_pair):
     sent, received = [], []
     state = (5.0, -3.0, 8.0, 0.05, -0.02, 0.7, 0.4, 0.1, 0.0, 0.0, 0.0, 0.02)
     for k in range(400):  # frame by frame, as in lockstep (a UDP buffer does not hold a second)
-        samples = suite.sample(k * DT, state, DT, (295.0, 12.5))
+        samples = suite.sample(k * DT, state, DT, (295.0, 12.5, 3.0, 42.0))
         sender.send(samples)
         sent.extend(samples)
         received.extend(_receive_all(receiver, len(samples)))
@@ -98,6 +98,7 @@ def test_one_second_of_sensors_arrives_as_mavlink2_from_a_companion(link_pair):
     battery = by_type["BATTERY_STATUS"][0]
     assert sum(v for v in battery.voltages if v != 65535) == pytest.approx(295000, abs=5)
     assert battery.current_battery == 1250
+    assert (battery.current_consumed, battery.battery_remaining) == (3, 42)
     leak = by_type["NAMED_VALUE_FLOAT"][0]
     assert (leak.name, leak.value) == ("LEAK", 1.0)
     assert not [s for s in sent if isinstance(s, BatterySample | LeakSample)][0].time_us

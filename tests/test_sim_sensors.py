@@ -24,7 +24,7 @@ DT = 1.0 / 400.0
 N = 20000
 
 
-def _collect(suite: SensorSuite, state_at, frames: int = N, battery=(300.0, 5.0)):
+def _collect(suite: SensorSuite, state_at, frames: int = N, battery=(300.0, 5.0, 0.0, -1.0)):
     out: dict[type, list] = {}
     for k in range(frames):
         t = k * DT
@@ -161,12 +161,11 @@ def test_gdynia_is_where_the_origin_is():
 
 def test_battery_and_leak_report_at_their_rates():
     config = SensorConfig(leak_at_s=2.5)
-    out = _collect(SensorSuite(config), _still(), frames=400 * 5, battery=(290.0, 36.0))
+    out = _collect(SensorSuite(config), _still(), frames=400 * 5,
+                   battery=(290.0, 36.0, 120.0, 55.0))
     battery, leak = out[BatterySample], out[LeakSample]
     assert len(battery) == 5 and len(leak) == 5
-    assert battery[-1].voltage_v == 290.0 and battery[-1].current_a == 36.0
-    assert battery[-1].time_us == 4_000_000  # samples at 0, 1, 2, 3, 4 s
-    assert battery[-1].consumed_mah == pytest.approx(36.0 * 4.0 / 3.6, rel=0.01)
+    assert battery[-1] == BatterySample(4_000_000, 290.0, 36.0, 120.0, 55.0)  # at 0, 1, … 4 s
     assert [s.wet for s in leak] == [False, False, False, True, True]
 
 

@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from hal.vehicle import load_vehicle
 from sim_bridge.faults import Fault, FaultMode
 from sim_bridge.scenario import ScenarioError, available_scenarios, load_scenario
-from sim_bridge.sensors import ImuSample
+from sim_bridge.sensors import BatterySample, ImuSample
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
-from sim_bridge.thrusters import ThrusterBank
+from sim_bridge.thrusters import MotorModel, ThrusterBank
 from sim_bridge.truth import load_truth
 
 UKWIAL = load_vehicle("ukwial")
@@ -196,3 +196,21 @@ def test_thrust_follows_the_description_s_curve_at_every_speed(command):
         bank.step([command] * 6, [FaultMode.OK] * 6, [1.0] * 6, DT)
     for t, rpm, thrust in zip(UKWIAL.thrusters, bank.rpm, bank.thrust_n, strict=True):
         assert thrust == pytest.approx(t.thrust_for_rpm(rpm), rel=1e-12, abs=1e-12)
+
+
+def test_a_battery_runs_down_its_voltage_falls_and_the_sensors_report_it():
+    motor = MotorModel(battery_capacity_mah=20.0, supply_resistance_ohm=0.0)
+    sim = Simulator(UKWIAL, SimulatorConfig(motor=motor, record_truth=False))
+    sim.run([8191, 8191, -8191, -8191, 0, 0], 2.0)
+    bank = sim.thrusters
+    # four thrusters near full current, 12 A each: about 48 A for 2 s = 27 mAh > 20 mAh
+    assert bank.consumed_mah > 20.0
+    assert bank.remaining_pct == 0.0
+    assert bank.supply_voltage_v == pytest.approx(0.8 * UKWIAL.supply_voltage_v)
+    [battery] = [s for s in sim.sense() if isinstance(s, BatterySample)]  # 1 Hz: due at 2 s
+    assert battery.remaining_pct == 0.0 and battery.consumed_mah == bank.consumed_mah
+    assert battery.voltage_v == pytest.approx(0.8 * UKWIAL.supply_voltage_v, rel=0.01)
+
+
+def test_a_tether_supply_reports_unknown_charge():
+    assert ThrusterBank(UKWIAL).remaining_pct == -1.0

@@ -48,7 +48,7 @@ fault modes (--fault N:MODE[@TIME_S], N = thruster number counted from 1 as in t
   esc_offline     ESC gone: no thrust, no Status, no NodeStatus
   telemetry_lost  thrust as commanded, Status stops (NodeStatus goes on)
   stalled         rotor jammed: rpm 0, current high, heats up, no thrust
-  propeller_lost  rpm as commanded, no-load current, no thrust
+  propeller_lost  rpm high (unloaded motor), no-load current, no thrust
   degraded=F      thrust x F (0..1), e.g. 3:degraded=0.5@60
   stuck           ESC holds the command it had, ignores new ones
   ok              clears an earlier fault (e.g. 3:ok@200)

@@ -34,7 +34,7 @@ class FaultMode(enum.IntEnum):
     STALLED = 4
     """Rotor jammed: rpm ≈ 0, current high, temperature climbs; no thrust."""
     PROPELLER_LOST = 5
-    """Propeller gone: rpm as commanded, current at no-load level, no thrust."""
+    """Propeller gone: rpm above what the command gives (no load), no-load current, no thrust."""
     DEGRADED = 6
     """Fouled or damaged propeller: thrust × factor (0…1), rpm as commanded."""
     STUCK = 7

@@ -31,7 +31,7 @@ dead            0            0            idle (ESC electronics)    error_count 
 esc_offline     0            —            —                         node offline, no frames
 telemetry_lost  as commanded —            —                         NodeStatus on, Status off
 stalled         0            0            stall: ∝ command, > I_max error_count rises, heats up
-propeller_lost  0            as commanded no-load (≈ 5 % of load)   spins up fast (no prop)
+propeller_lost  0            × 1.3 (high) no-load (≈ 5 % of load)   spins up fast (no prop)
 degraded        × factor     as commanded as healthy
 stuck           as held      as held      as held                   ignores new commands
 =============== ============ ============ ========================= ==========================
@@ -70,6 +70,9 @@ class MotorModel:
     """Water temperature, the thermal state's ambient (°C)."""
     propeller_lost_speedup: float = 4.0
     """Speed-up of the rpm response without a propeller (its inertia gone)."""
+    no_load_overspeed: float = 1.3
+    """Without a propeller the motor runs this much faster at the same RawCommand (a raw
+    command is a throttle, not an rpm demand; the load that held the speed down is gone)."""
     desync_error_interval_s: float = 0.1
     """While a dead or stalled motor is commanded to turn, one ESC error per this interval (s)."""
     update_period_s: float = 0.02
@@ -169,7 +172,9 @@ class ThrusterBank:
             if mode in _MOTOR_STOPPED:
                 plan[i] = (0.0, 1.0 if mode is FaultMode.STALLED else alpha, 0.0)
             elif mode is FaultMode.PROPELLER_LOST:
-                plan[i] = (scale, 1.0 - (1.0 - alpha) ** self.motor.propeller_lost_speedup, 0.0)
+                m = self.motor
+                plan[i] = (scale * m.no_load_overspeed,
+                           1.0 - (1.0 - alpha) ** m.propeller_lost_speedup, 0.0)
             elif mode is FaultMode.DEGRADED:
                 plan[i] = (scale, alpha, factors[i])
         return acted, plan

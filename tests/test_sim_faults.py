@@ -140,7 +140,7 @@ def test_propeller_lost_reports_high_rpm_low_current_and_gives_no_thrust(bench_o
     bench = bench_of(f"{THIRD + 1}:propeller_lost@{FAULT_AT_S}")
     bench.run(3.0)
     status = bench.status().status
-    assert status.rpm == pytest.approx(healthy[0].rpm, abs=2)
+    assert status.rpm == pytest.approx(1.3 * healthy[0].rpm, abs=2)
     assert status.current_a < 0.2 * healthy[0].current_a
     assert bench.telemetry.node_status(bench.node_id).status.health == HEALTH_OK
     assert bench.sim.thrusters.thrust_n[THIRD] == 0.0

@@ -78,7 +78,7 @@ def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfil
         connection = mavutil.mavlink_connection(
             url, source_system=source_system, source_component=source_component,
             dialect="ardupilotmega")
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, OverflowError) as exc:
         raise SensorLinkError(f"MAVLink link {url!r}: {exc}") from exc
     if connection.WIRE_PROTOCOL_VERSION != "2.0":
         connection.close()

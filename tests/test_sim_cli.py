@@ -47,6 +47,8 @@ def test_help_explains_every_option_and_the_thruster_numbering():
     (["--physics-rate", "100"], ">= 400"),
     (["--scenario", "/nonexistent/scenario.toml"], "cannot read"),
     (["--can", "socketcan:vcan0"], "CAN bus"),
+    (["--sensor-link", "udpin:127.0.0.1:99999"], "MAVLink link"),
+    (["--gcs-truth", "nosuchscheme:x"], "--gcs-truth"),
 ])
 def test_bad_options_exit_2_with_a_message(argv, message, capsys):
     bus = [] if "--can" in argv else ["--can", "virtual:cli-bad"]

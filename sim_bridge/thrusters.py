@@ -111,7 +111,9 @@ class ThrusterBank:
 
     Lists are ordered like ``vehicle.thrusters``: ``rpm`` (propeller speed, signed),
     ``thrust_n``, ``command`` (the command in effect, after a stuck ESC), ``current_a``,
-    ``temperature_k``, ``error_count``; ``bus_voltage_v`` is the supply after its sag.
+    ``temperature_k``, ``error_count``; ``bus_voltage_v`` is the supply after its sag,
+    ``supply_voltage_v`` before it, ``consumed_mah`` the charge used; ``B`` is the
+    configuration matrix (6×n) that maps the thrusts into τ.
     """
 
     def __init__(self, vehicle: VehicleDescription, motor: MotorModel | None = None) -> None:

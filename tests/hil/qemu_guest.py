@@ -4,8 +4,9 @@ This machine's kernel has no CAN. Debian's kernel (``linux-image-amd64``, vcan a
 boots under ``qemu-system-x86_64`` with software emulation in a few seconds. The guest's
 initramfs is busybox plus the virtio, 9p and CAN modules; it mounts the host's root read-only
 over 9p, chroots into it (so the guest runs the host's Python and our virtual environment),
-creates ``vcan0`` and runs one shell script from a second, writable 9p share that also receives
-its output. See DESIGN.md, "Real SocketCAN here, in a guest".
+creates ``vcan0`` and runs one shell script from a second, writable 9p share of the job folder,
+mounted over that same folder's path, so paths are the same inside and out. See DESIGN.md,
+"Real SocketCAN here, in a guest".
 
 What it needs, and how it gets it: ``qemu-system-x86_64`` and ``busybox`` (Debian packages
 ``qemu-system-x86``, ``busybox-static``, installed by ``.ci/run``), and a Debian kernel image,
@@ -47,14 +48,14 @@ mount -t 9p -o trans=virtio,version=9p2000.L,ro hostroot /host
 mount -t proc proc /host/proc
 mount -t sysfs sys /host/sys
 mount -t devtmpfs dev /host/dev
-mount -t tmpfs tmp /host/tmp
-mkdir -p /host/tmp/job
-mount -t 9p -o trans=virtio,version=9p2000.L job /host/tmp/job
+job=$(sed -n 's/.*ukwial_job=\([^ ]*\).*/\1/p' /proc/cmdline)
+mount -t 9p -o trans=virtio,version=9p2000.L job "/host$job"
 ip link set lo up
 ip link add dev vcan0 type vcan && ip link set up vcan0
-echo "guest: vcan0 up, running job"
-chroot /host /bin/sh -c "cd /tmp/job && sh ./run.sh" > /host/tmp/job/output.txt 2>&1
-echo $? > /host/tmp/job/rc
+echo "guest: vcan0 up, running job in $job"
+chroot /host /usr/bin/env TMPDIR="$job" /bin/sh -c "cd $job && sh ./run.sh" \
+    > "/host$job/output.txt" 2>&1
+echo $? > "/host$job/rc"
 sync
 poweroff -f
 """
@@ -154,16 +155,19 @@ def run_in_guest(image: GuestImage, script: str, folder: Path,
                  timeout_s: float = 300.0) -> GuestRun:
     """Boot the guest, run ``script`` (sh) in the host root chroot with ``vcan0`` up, power off.
 
-    ``folder`` (host side, writable) is the script's working directory, ``/tmp/job`` in the
-    guest: files the script writes there stay for the caller. The rest of the host's root is
-    read-only in the guest, its ``/tmp`` a tmpfs.
+    ``folder`` is the script's working directory and ``TMPDIR``, writable, at the same path in
+    the guest: files the script writes there stay for the caller. The rest of the host's root
+    is read-only in the guest.
     """
+    folder = folder.resolve()
+    if any(c.isspace() for c in str(folder)):
+        raise ValueError(f"guest job folder must have no spaces in its path: {folder}")
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "run.sh").write_text(script)
     console = subprocess.run(
         ["qemu-system-x86_64", "-accel", "tcg", "-cpu", "max", "-m", "1024", "-smp", "1",
          "-nographic", "-no-reboot", "-nic", "none", "-kernel", str(image.kernel), "-initrd",
-         str(image.initrd), "-append", "console=ttyS0 quiet panic=-1",
+         str(image.initrd), "-append", f"console=ttyS0 quiet panic=-1 ukwial_job={folder}",
          "-virtfs", "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,"
                     "multidevs=remap",
          "-virtfs", f"local,path={folder},mount_tag=job,security_model=none,multidevs=remap"],

@@ -1,4 +1,4 @@
-"""Shared test fixtures: a network namespace for multi-process CAN (udp_multicast) tests.
+"""Shared test fixtures: a network namespace for multi-process CAN tests, and virtual link pairs.
 
 Multicast traffic of the tests stays inside a namespace the test run creates and removes:
 ``lo`` up with multicast on and the route ``224.0.0.0/4 dev lo``, so python-can's
@@ -17,6 +17,7 @@ failure instead.
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import subprocess
@@ -24,6 +25,8 @@ import uuid
 from collections.abc import Callable, Iterator
 
 import pytest
+
+from hal.can_bus import CanLink
 
 _SETUP = (
     ("ip", "link", "set", "lo", "up"),
@@ -74,3 +77,16 @@ def netns_command(can_netns: str) -> Callable[..., list[str]]:
         return ["ip", "netns", "exec", can_netns, *argv]
 
     return command
+
+
+_virtual_channels = itertools.count()
+
+
+@pytest.fixture
+def virtual_link_pair() -> Iterator[tuple[CanLink, CanLink]]:
+    """Two links on one fresh python-can ``virtual`` bus: (autopilot side, ESC side)."""
+    channel = f"virtual:pair-{next(_virtual_channels)}"
+    autopilot, escs = CanLink(channel), CanLink(channel)
+    yield autopilot, escs
+    autopilot.close()
+    escs.close()

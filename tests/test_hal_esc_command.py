@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 
 import pytest
@@ -12,17 +11,6 @@ from hal.can_bus import CanLink
 from hal.dronecan_codec import RAW_COMMAND_ID, Decoder
 from hal.esc_command import EscCommandError, EscCommandSender
 from hal.vehicle import load_vehicle
-
-_channels = itertools.count()
-
-
-@pytest.fixture
-def links():
-    channel = f"virtual:command-{next(_channels)}"
-    autopilot, listener = CanLink(channel), CanLink(channel)
-    yield autopilot, listener
-    autopilot.close()
-    listener.close()
 
 
 def _received_commands(link: CanLink) -> list[tuple[int, ...]]:
@@ -36,8 +24,8 @@ def _received_commands(link: CanLink) -> list[tuple[int, ...]]:
     return out
 
 
-def test_thrust_maps_through_each_thrusters_curve_to_its_esc_index(links):
-    autopilot, listener = links
+def test_thrust_maps_through_each_thrusters_curve_to_its_esc_index(virtual_link_pair):
+    autopilot, listener = virtual_link_pair
     vehicle = load_vehicle("ukwial")
     sender = EscCommandSender(autopilot, vehicle)
     thrusts = [750.0, -750.0, 187.5, -10.0, 0.0, 2000.0]
@@ -50,16 +38,16 @@ def test_thrust_maps_through_each_thrusters_curve_to_its_esc_index(links):
     assert commands[2] == round(8191 * math.sqrt(187.5 / 750.0))
 
 
-def test_disarmed_sends_neutral_for_every_esc(links):
-    autopilot, listener = links
+def test_disarmed_sends_neutral_for_every_esc(virtual_link_pair):
+    autopilot, listener = virtual_link_pair
     sender = EscCommandSender(autopilot, load_vehicle("bluerov2_heavy"))
     assert sender.send_thrusts([30.0] * 8, armed=False)
     assert sender.send_neutral()
     assert _received_commands(listener) == [(0,) * 8, (0,) * 8]
 
 
-def test_one_broadcast_per_call_covers_unused_esc_indices_with_zero(links):
-    autopilot, listener = links
+def test_one_broadcast_per_call_covers_unused_esc_indices_with_zero(virtual_link_pair):
+    autopilot, listener = virtual_link_pair
     vehicle = load_vehicle("ukwial")
     moved = dataclasses.replace(vehicle, thrusters=tuple(
         dataclasses.replace(t, esc_index=t.esc_index + 2 * (t.esc_index >= 3))
@@ -71,8 +59,8 @@ def test_one_broadcast_per_call_covers_unused_esc_indices_with_zero(links):
     assert sender.transfers_sent == 2
 
 
-def test_bad_vectors_are_refused_and_nothing_is_sent(links):
-    autopilot, listener = links
+def test_bad_vectors_are_refused_and_nothing_is_sent(virtual_link_pair):
+    autopilot, listener = virtual_link_pair
     sender = EscCommandSender(autopilot, load_vehicle("ukwial"))
     with pytest.raises(EscCommandError, match="expected 6 values"):
         sender.send_thrusts([1.0] * 5, armed=True)
@@ -84,16 +72,16 @@ def test_bad_vectors_are_refused_and_nothing_is_sent(links):
     assert sender.transfers_sent == 0
 
 
-def test_send_failure_is_counted_not_raised(links):
-    autopilot, _ = links
+def test_send_failure_is_counted_not_raised(virtual_link_pair):
+    autopilot, _ = virtual_link_pair
     sender = EscCommandSender(autopilot, load_vehicle("ukwial"), node_id=11)
     autopilot.close()
     assert not sender.send_thrusts([0.0] * 6, armed=True)
     assert sender.send_failures == 1 and sender.node_id == 11
 
 
-def test_autopilot_node_status_goes_out_once_a_second_on_the_callers_clock(links):
-    autopilot, listener = links
+def test_autopilot_node_status_goes_out_once_a_second_on_the_callers_clock(virtual_link_pair):
+    autopilot, listener = virtual_link_pair
     sender = EscCommandSender(autopilot, load_vehicle("ukwial"))
     sent = [sender.publish_node_status(100.0 + k * 0.01) for k in range(301)]  # 3 s at 100 Hz
     assert sum(sent) == 4 and sent[0] and sent[100] and sent[300]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import subprocess
 import sys
 
@@ -20,18 +19,6 @@ from hal.dronecan_codec import (
 from hal.esc_node import EscNodeError, EscNodeHost, SimulatedEsc
 from hal.vehicle import load_vehicle
 
-_channels = itertools.count()
-
-
-@pytest.fixture
-def bus_pair():
-    """Two links on one fresh virtual bus: (autopilot side, ESC side)."""
-    channel = f"virtual:esc-node-{next(_channels)}"
-    autopilot, escs = CanLink(channel), CanLink(channel)
-    yield autopilot, escs
-    autopilot.close()
-    escs.close()
-
 
 def _drain(link: CanLink, decoder: Decoder) -> list:
     out = []
@@ -42,8 +29,8 @@ def _drain(link: CanLink, decoder: Decoder) -> list:
     return out
 
 
-def test_each_node_takes_its_entry_of_one_raw_command(bus_pair):
-    autopilot, escs = bus_pair
+def test_each_node_takes_its_entry_of_one_raw_command(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("bluerov2_heavy"), escs)
     commands = [100 * (i + 1) * (-1) ** i for i in range(8)]
     before = host.raw_commands_received
@@ -55,14 +42,14 @@ def test_each_node_takes_its_entry_of_one_raw_command(bus_pair):
     assert host.last_raw_command == tuple(commands)
 
 
-def test_wait_for_command_returns_false_when_none_arrives(bus_pair):
-    _, escs = bus_pair
+def test_wait_for_command_returns_false_when_none_arrives(virtual_link_pair):
+    _, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), escs)
     assert not host.wait_for_command(host.raw_commands_received, timeout_s=0.01)
 
 
-def test_command_timeout_stops_the_motor(bus_pair):
-    autopilot, escs = bus_pair
+def test_command_timeout_stops_the_motor(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), escs, timeout_s=0.25)
     encoder = Encoder(10)
     node = host.esc(1)
@@ -80,8 +67,8 @@ def test_command_timeout_stops_the_motor(bus_pair):
     assert node.command == 0 and node.timed_out
 
 
-def test_status_and_node_status_rates_hold_in_simulated_time(bus_pair):
-    autopilot, escs = bus_pair
+def test_status_and_node_status_rates_hold_in_simulated_time(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), escs)
     decoder = Decoder()
     received = []
@@ -103,8 +90,8 @@ def test_status_and_node_status_rates_hold_in_simulated_time(bus_pair):
     assert decoder.counters.malformed_frames == decoder.counters.crc_failures == 0
 
 
-def test_telemetry_values_and_node_health_are_sent(bus_pair):
-    autopilot, escs = bus_pair
+def test_telemetry_values_and_node_health_are_sent(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), escs)
     node = host.esc(3)
     node.set_telemetry(rpm=-1234.4, current_a=3.5, voltage_v=298.0, temperature_k=305.5,
@@ -124,8 +111,8 @@ def test_telemetry_values_and_node_health_are_sent(bus_pair):
         node.set_telemetry(rpms=1)
 
 
-def test_offline_node_sends_nothing_and_ignores_commands(bus_pair):
-    autopilot, escs = bus_pair
+def test_offline_node_sends_nothing_and_ignores_commands(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), escs)
     node = host.esc(0)
     node.online = False
@@ -142,8 +129,8 @@ def test_offline_node_sends_nothing_and_ignores_commands(bus_pair):
     assert host.esc(1).node_id in sources
 
 
-def test_telemetry_lost_node_obeys_commands_but_sends_no_status(bus_pair):
-    autopilot, escs = bus_pair
+def test_telemetry_lost_node_obeys_commands_but_sends_no_status(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), escs)
     node = host.esc(2)
     node.telemetry_enabled = False
@@ -159,8 +146,8 @@ def test_telemetry_lost_node_obeys_commands_but_sends_no_status(bus_pair):
     assert node.status_sent == 0 and node.node_status_sent == 2
 
 
-def test_index_beyond_the_command_keeps_no_command(bus_pair):
-    autopilot, escs = bus_pair
+def test_index_beyond_the_command_keeps_no_command(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("bluerov2_heavy"), escs)
     n = host.raw_commands_received
     autopilot.send_all(Encoder(10).raw_command([500] * 4))
@@ -170,8 +157,8 @@ def test_index_beyond_the_command_keeps_no_command(bus_pair):
     assert host.esc(4).commands_received == 0 and host.esc(4).timed_out
 
 
-def test_real_time_thread_answers_commands_and_sends_status(bus_pair):
-    autopilot, escs = bus_pair
+def test_real_time_thread_answers_commands_and_sends_status(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
     host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), escs)
     host.start()
     try:
@@ -193,8 +180,8 @@ def test_real_time_thread_answers_commands_and_sends_status(bus_pair):
         host.stop()
 
 
-def test_host_refuses_clashing_nodes(bus_pair):
-    _, escs = bus_pair
+def test_host_refuses_clashing_nodes(virtual_link_pair):
+    _, escs = virtual_link_pair
     with pytest.raises(EscNodeError, match="node_id"):
         EscNodeHost(escs, [SimulatedEsc(20, 0), SimulatedEsc(20, 1)])
     with pytest.raises(EscNodeError, match="esc_index"):

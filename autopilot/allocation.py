@@ -262,25 +262,12 @@ class _LineSearch:
 
 def _scale_by_lp(f0: np.ndarray, N: np.ndarray, low: np.ndarray,
                  high: np.ndarray) -> tuple[float, np.ndarray]:
-    """Exact thrusts for the largest λ ≤ 1 with k ≥ 2 redundant thrusters (small LPs, HiGHS).
+    """Largest λ ≤ 1 and exact thrusts λ·f0 + N z within the limits, by one small LP (HiGHS).
 
-    First: can λ = 1 be met? If so, the solution with the smallest peak |fᵢ| (an even spread).
-    If not: maximise λ subject to low ≤ λ f0 + N z ≤ high.
+    For k ≥ 2 redundant thrusters (``N`` is n×k). Variables (z, λ): maximise λ subject to
+    low ≤ λ f0 + N z ≤ high, 0 ≤ λ ≤ 1. λ = 0, z = 0 is always feasible.
     """
     k = N.shape[1]
-    # variables (z, t): minimise t subject to ±(f0 + N z) ≤ t and low ≤ f0 + N z ≤ high
-    ones = np.ones((f0.size, 1))
-    zeros = np.zeros((f0.size, 1))
-    A_ub = np.vstack([np.hstack([N, -ones]), np.hstack([-N, -ones]),
-                      np.hstack([N, zeros]), np.hstack([-N, zeros])])
-    b_ub = np.concatenate([-f0, f0, high - f0, f0 - low])
-    c = np.zeros(k + 1)
-    c[-1] = 1.0
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * k + [(0, None)],
-                  method="highs")
-    if res.status == 0:
-        return 1.0, f0 + N @ res.x[:k]
-    # variables (z, λ): maximise λ subject to low ≤ λ f0 + N z ≤ high, 0 ≤ λ ≤ 1
     f0c = f0[:, None]
     A_ub = np.vstack([np.hstack([N, f0c]), np.hstack([-N, -f0c])])
     b_ub = np.concatenate([high, -low])
@@ -290,6 +277,7 @@ def _scale_by_lp(f0: np.ndarray, N: np.ndarray, low: np.ndarray,
     if res.status != 0:
         return 0.0, np.zeros_like(f0)
     lam = float(res.x[-1])
+    lam = 1.0 if lam > 1.0 - _SCALE_SNAP else lam
     return lam, lam * f0 + N @ res.x[:k]
 
 

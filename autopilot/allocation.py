@@ -30,6 +30,7 @@ Imports from ``hal`` only (the vehicle description).
 from __future__ import annotations
 
 import enum
+import math
 import operator
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -113,8 +114,12 @@ class _BlockSolution:
     high_n: np.ndarray
     lost_directions: np.ndarray
     line_search: _LineSearch | None
+    high_slack_n: np.ndarray
+    low_slack_n: np.ndarray
     high_slack: list[float]
     low_slack: list[float]
+    """The limits plus rounding slack (N), as arrays for vector tests and as lists for the
+    quick per-call fit test (a list compare beats numpy's at this size)."""
 
 
 @dataclass(frozen=True)
@@ -204,7 +209,9 @@ def _block_solution(block: _Block, ready: np.ndarray, weights: np.ndarray,
     line_search = _LineSearch(null_space[:, 0] if k else None, low, high) if k <= 1 else None
     return _BlockSolution(block=block, active=thrusters, T_active=T_active, A=A,
                           null_space=null_space, low_n=low, high_n=high, lost_directions=lost,
-                          line_search=line_search, high_slack=(high + _LIMIT_TOL_N).tolist(),
+                          line_search=line_search, high_slack_n=high + _LIMIT_TOL_N,
+                          low_slack_n=low - _LIMIT_TOL_N,
+                          high_slack=(high + _LIMIT_TOL_N).tolist(),
                           low_slack=(low - _LIMIT_TOL_N).tolist())
 
 
@@ -396,7 +403,7 @@ class ThrustAllocator:
         if all(map(operator.le, stacked.tolist(), sol.bound_rhs)):
             return AllocationResult(stacked[: self.thruster_count], tau, tau, self._none_saturated,
                                     True, 1.0, sol.lost_dofs, sol.lost_directions)
-        if not np.isfinite(tau).all():
+        if not all(map(math.isfinite, tau.tolist())):
             raise AllocationError(f"tau must be finite, got {tau}")
         return self._allocate_saturated(tau, sol, stacked[: self.thruster_count])
 
@@ -463,20 +470,22 @@ class ThrustAllocator:
         linear programme then decides; the cascade can miss attainable demands).
         """
         target = bs.T_active @ f0
-        f = f0.copy()
-        free = np.ones(f.size, dtype=bool)
+        f = f0
+        pinned = np.zeros(f.size, dtype=bool)
         ready = self._readiness.copy()
-        while True:
-            over = f > bs.high_n + _LIMIT_TOL_N
-            under = f < bs.low_n - _LIMIT_TOL_N
-            if not (over.any() or under.any()):
-                break
+        exact = True
+        past = (f > bs.high_slack_n) | (f < bs.low_slack_n)
+        while past.any():
             f = np.minimum(np.maximum(f, bs.low_n), bs.high_n)
-            free &= ~(over | under)
-            if not free.any():
-                return None
-            ready[bs.active[~free]] = False
+            pinned |= past
+            ready[bs.active[pinned]] = False
             smaller = self._mask_solution(ready).blocks[index]
-            f[free] = smaller.A @ (target - bs.T_active[:, ~free] @ f[~free])
+            if smaller.active.size == 0:
+                return None
+            exact = exact and smaller.lost_directions.size == 0
+            f[~pinned] = smaller.A @ (target - bs.T_active[:, pinned] @ f[pinned])
+            past = (f > bs.high_slack_n) | (f < bs.low_slack_n)
+        if exact:
+            return f    # every re-allocation had full rank: T f = target by construction
         error = np.abs(bs.T_active @ f - target).max()
         return f if error <= 1e-9 * (1.0 + np.abs(target).max()) else None

@@ -320,3 +320,59 @@ def test_coverage_of_the_attainable_set_is_complete_healthy_and_with_each_single
     samples = 400 if frame == "ukwial" else 60
     for i, ready in enumerate(masks):
         assert coverage(allocator, ready, samples, seed=i) == 1.0
+
+
+def reference_max_scale(B, low, high, ready, tau) -> float:
+    """The largest λ ≤ 1 with B P f = λ·(attainable part of τ) in the box, by a plain LP on f."""
+    n = B.shape[1]
+    target = B[:, ready] @ (np.linalg.pinv(B[:, ready]) @ tau)
+    bounds = [(lo, hi) if r else (0.0, 0.0) for lo, hi, r in zip(low, high, ready, strict=True)]
+    res = linprog(np.r_[np.zeros(n), -1.0], A_eq=np.hstack([B, -target[:, None]]),
+                  b_eq=np.zeros(6), bounds=bounds + [(0, 1)], method="highs")
+    return float(res.x[-1])
+
+
+@settings(max_examples=120, deadline=None)
+@given(frames(), st.floats(1.5, 6.0))
+def test_scaling_keeps_the_direction_and_reaches_the_largest_attainable_share(frame, overdrive):
+    B, low, high, ready, share, _ = frame
+    f_edge = np.where(share >= 0, share * high, -share * low) * ready
+    tau = overdrive * (B @ f_edge)
+    allocator = ThrustAllocator(B, low, high)
+    allocator.set_readiness(ready)
+    result = allocator.allocate(tau)
+    f = result.thrust_n
+    assert np.all(f <= high + 1e-9) and np.all(f >= low - 1e-9)
+    best = reference_max_scale(B, low, high, ready, tau)
+    achieved = B @ f
+    scale_tol = 1e-6 * (1 + np.abs(tau).max())
+    if len(allocator.blocks) == 1:
+        assert result.scale == pytest.approx(best, abs=1e-6)
+        np.testing.assert_allclose(achieved, result.scale * (B[:, ready] @ np.linalg.pinv(
+            B[:, ready]) @ tau), atol=scale_tol)
+    else:
+        assert result.scale >= best - 1e-6
+
+
+@settings(max_examples=80, deadline=None)
+@given(frames(), st.floats(1.5, 6.0))
+def test_priority_fit_stays_within_limits_and_errs_no_more_than_scaling(frame, overdrive):
+    B, low, high, ready, share, rng = frame
+    f_edge = np.where(share >= 0, share * high, -share * low) * ready
+    tau = overdrive * (B @ f_edge)
+    weights = tuple(rng.uniform(0.5, 20.0, size=6))
+    results = {}
+    for mode in Saturation:
+        allocator = ThrustAllocator(B, low, high, dof_priority=weights, saturation=mode)
+        allocator.set_readiness(ready)
+        results[mode] = allocator.allocate(tau)
+        f = results[mode].thrust_n
+        assert np.all(f <= high + 1e-9) and np.all(f >= low - 1e-9)
+    target = B[:, ready] @ np.linalg.lstsq(
+        np.sqrt(weights)[:, None] * B[:, ready], np.sqrt(weights) * tau, rcond=None)[0]
+
+    def weighted_error(result):
+        return float(np.sum(np.array(weights) * (result.tau_achieved - target) ** 2))
+
+    assert (weighted_error(results[Saturation.PRIORITY])
+            <= weighted_error(results[Saturation.SCALE]) * (1 + 1e-6) + 1e-6)

@@ -246,6 +246,11 @@ def test_blocks_split_only_where_B_allows():
 
 # -- properties over random frames, masks and demands -------------------------------------------
 
+def thrusts_in_box(share, low, high, ready) -> np.ndarray:
+    """Thrusts (N) at ``share`` ∈ [−1, 1] of each thruster's limit (reverse below 0), 0 off."""
+    return np.where(share >= 0, share * high, -share * low) * ready
+
+
 @st.composite
 def frames(draw):
     """A random vehicle: n thrusters (4…8), random positions and unit directions, limits."""
@@ -267,7 +272,7 @@ def frames(draw):
 @given(frames())
 def test_attainable_demands_are_met_exactly_within_limits(frame):
     B, low, high, ready, share, _ = frame
-    f_true = np.where(share >= 0, share * high, -share * low) * ready
+    f_true = thrusts_in_box(share, low, high, ready)
     tau = B @ f_true
     allocator = ThrustAllocator(B, low, high)
     allocator.set_readiness(ready)
@@ -305,7 +310,7 @@ def coverage(allocator: ThrustAllocator, ready: np.ndarray, samples: int, seed: 
     met = 0
     for _ in range(samples):
         share = rng.uniform(-1, 1, size=low.size)
-        f = np.where(share >= 0, share * high, -share * low) * ready
+        f = thrusts_in_box(share, low, high, ready)
         tau = allocator.B @ f
         achieved = allocator.allocate(tau).tau_achieved
         met += np.linalg.norm(achieved - tau) <= 1e-6 * np.linalg.norm(tau)
@@ -336,8 +341,7 @@ def reference_max_scale(B, low, high, ready, tau) -> float:
 @given(frames(), st.floats(1.5, 6.0))
 def test_scaling_keeps_the_direction_and_reaches_the_largest_attainable_share(frame, overdrive):
     B, low, high, ready, share, _ = frame
-    f_edge = np.where(share >= 0, share * high, -share * low) * ready
-    tau = overdrive * (B @ f_edge)
+    tau = overdrive * (B @ thrusts_in_box(share, low, high, ready))
     allocator = ThrustAllocator(B, low, high)
     allocator.set_readiness(ready)
     result = allocator.allocate(tau)
@@ -358,8 +362,7 @@ def test_scaling_keeps_the_direction_and_reaches_the_largest_attainable_share(fr
 @given(frames(), st.floats(1.5, 6.0))
 def test_priority_fit_stays_within_limits_and_errs_no_more_than_scaling(frame, overdrive):
     B, low, high, ready, share, rng = frame
-    f_edge = np.where(share >= 0, share * high, -share * low) * ready
-    tau = overdrive * (B @ f_edge)
+    tau = overdrive * (B @ thrusts_in_box(share, low, high, ready))
     weights = tuple(rng.uniform(0.5, 20.0, size=6))
     results = {}
     for mode in Saturation:

@@ -182,9 +182,10 @@ def _block_solution(block: _Block, ready: np.ndarray, weights: np.ndarray,
     """The paper's decomposition applied to one readiness mask of one block (eqs. 4.6–4.10)."""
     local = np.flatnonzero(ready[block.thrusters])
     m = block.dofs.size
+    T_active = block.T[:, local]
+    U_a, s_a, Vt_a = np.linalg.svd(T_active) if local.size else (np.eye(m), np.zeros(0), None)
+    rank = _rank(s_a)                                     # = rank of S V_f* (U is orthogonal)
     SV = block.S @ block.Vt[:, local]                     # S V_f*, m × (ready count), eq. 4.7
-    sv = np.linalg.svd(SV, compute_uv=False)
-    rank = _rank(sv)
     if rank == m and local.size == block.thrusters.size:
         sigma = np.diag(block.S)[:m]
         S_star = np.zeros((block.thrusters.size, m))
@@ -197,12 +198,9 @@ def _block_solution(block: _Block, ready: np.ndarray, weights: np.ndarray,
     else:
         root_w = np.sqrt(weights[block.dofs])             # rank loss: weighted least squares
         A = np.linalg.pinv(root_w[:, None] * (block.U @ SV)) * root_w[None, :]
-    T_active = block.T[:, local]
-    U_a, s_a, Vt_a = np.linalg.svd(T_active) if local.size else (np.eye(m), np.zeros(0), None)
-    rank_a = _rank(s_a)
-    lost = np.zeros((m - rank_a, 6))
-    lost[:, block.dofs] = U_a[:, rank_a:].T
-    null_space = Vt_a[rank_a:].T if Vt_a is not None else np.zeros((0, 0))
+    lost = np.zeros((m - rank, 6))
+    lost[:, block.dofs] = U_a[:, rank:].T
+    null_space = Vt_a[rank:].T if Vt_a is not None else np.zeros((0, 0))
     thrusters = block.thrusters[local]
     low, high = low_n[thrusters], high_n[thrusters]
     k = null_space.shape[1] if null_space.size else 0

@@ -10,7 +10,9 @@ Imports third-party packages only (python-can), nothing of ours except ``hal`` i
 Spec strings (the model is ``can.Bus(interface=…, channel=…)``)::
 
     socketcan:vcan0                     kernel SocketCAN (Linux with CAN support)
-    udp_multicast:239.74.163.2          python-can's multi-process virtual bus (IPv4 group)
+    udp_multicast:239.74.163.2          python-can's multi-process virtual bus (IPv4 group), kept
+                                        on this host (hal.host_local_multicast); add
+                                        ",leave_host=true" to put it on the network
     virtual:NAME                        python-can's in-process virtual bus
     INTERFACE:CHANNEL[,key=value...]    any python-can interface with its options
     auto                                socketcan:vcan0 if vcan0 exists, else the multicast bus
@@ -37,6 +39,9 @@ from typing import Any
 
 import can
 
+from hal.host_local_multicast import DEFAULT_PORT as DEFAULT_MULTICAST_PORT
+from hal.host_local_multicast import HostLocalUdpMulticastBus
+
 DEFAULT_MULTICAST_GROUP = "239.74.163.2"
 """IPv4 multicast group of the ``udp_multicast`` bus (python-can's default IPv6 group is unused)."""
 
@@ -51,7 +56,7 @@ CAN_ERR_BUSOFF = 0x40
 
 _log = logging.getLogger(__name__)
 
-_ALTERNATIVES = (f"use '{MULTICAST_SPEC}' (multi-process, needs a multicast route) or "
+_ALTERNATIVES = (f"use '{MULTICAST_SPEC}' (multi-process, on this host) or "
                  "'virtual:NAME' (single process)")
 
 
@@ -145,9 +150,9 @@ def _unavailable_message(spec: BusSpec, exc: BaseException) -> str:
             why = "SocketCAN refused the interface"
         return f"cannot open CAN bus '{spec}': {why} ({reason}); {_ALTERNATIVES}"
     if spec.interface == "udp_multicast":
-        return (f"cannot open CAN bus '{spec}': no multicast IP network ({reason}); inside a "
-                "network namespace run 'ip link set lo up', 'ip link set lo multicast on', "
-                "'ip route add 224.0.0.0/4 dev lo', or use 'virtual:NAME' (single process)")
+        return (f"cannot open CAN bus '{spec}': no IPv4 multicast on this host's loopback "
+                f"({reason}); check that 'lo' is up ('ip link set lo up'), or use "
+                "'virtual:NAME' (single process)")
     return f"cannot open CAN bus '{spec}' ({reason}); {_ALTERNATIVES}"
 
 
@@ -161,9 +166,33 @@ def open_bus(spec: str | BusSpec | None) -> can.BusABC:
     try:
         if parsed.interface is None:
             return can.Bus()
+        if parsed.interface == "udp_multicast":
+            return _open_multicast(parsed)
         return can.Bus(interface=parsed.interface, channel=parsed.channel, **parsed.options)
+    except BusSpecError:
+        raise
     except (OSError, can.CanError, ImportError, ValueError, TypeError) as exc:
         raise BusUnavailableError(_unavailable_message(parsed, exc)) from exc
+
+
+def _open_multicast(spec: BusSpec) -> can.BusABC:
+    """The ``udp_multicast`` bus: host-local unless the spec says ``leave_host=true``."""
+    options = dict(spec.options)
+    leave_host = options.pop("leave_host", False)
+    if leave_host is not True and leave_host is not False:
+        raise BusSpecError(f"bus spec '{spec}': leave_host must be true or false")
+    channel = spec.channel or DEFAULT_MULTICAST_GROUP
+    if leave_host:
+        _log.warning("CAN bus %s leaves this host: its frames go out on the network of the "
+                     "default route (TTL %s)", spec, options.get("hop_limit", 1))
+        return can.Bus(interface="udp_multicast", channel=channel, **options)
+    port = options.get("port", DEFAULT_MULTICAST_PORT)
+    if not isinstance(port, int) or not 0 < port < 65536:
+        raise BusSpecError(f"bus spec '{spec}': port {port!r} must be an integer 1..65535")
+    if "hop_limit" in options:
+        raise BusSpecError(f"bus spec '{spec}': hop_limit applies only with leave_host=true "
+                           "(the default bus stays on this host)")
+    return HostLocalUdpMulticastBus(channel, **options)
 
 
 RECEIVE_BUFFER_BYTES = 1 << 20

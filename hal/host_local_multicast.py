@@ -1,0 +1,89 @@
+"""python-can's ``udp_multicast`` bus made host-local: the default multi-process CAN bus.
+
+python-can's own ``udp_multicast`` bus joins its group on the interface of the default route and
+sends with a TTL of 1, so outside a network namespace a simulated thruster bus goes out on the
+LAN (IGMP reports and every CAN frame), and it binds its port on every address, so any host on
+the LAN can inject frames by unicast. A vehicle bus must not appear on a network unless the user
+asks for it. :class:`HostLocalUdpMulticastBus` is the same bus (python-can's wire format, its
+receive path, its timestamps) on a socket that cannot leave the machine:
+
+- the group is joined on the loopback interface (127.0.0.1), so no IGMP goes out on another;
+- multicast is sent through loopback (``IP_MULTICAST_IF``) with TTL 0, which Linux never puts
+  on a wire, and looped back to local members (``IP_MULTICAST_LOOP``);
+- the socket is bound to the group address, not to every address, so unicast datagrams to the
+  port from elsewhere are not taken for frames.
+
+It needs no multicast route: the loopback interface carries it as it is, inside a namespace or
+not. IPv4 only (the group is :data:`hal.can_bus.DEFAULT_MULTICAST_GROUP` by default).
+
+python-can offers no option for the interface a group is joined on, so this module replaces the
+one method that makes the socket (``GeneralPurposeUdpMulticastBus._create_socket``) and builds
+the bus around it (python-can 4.6's layout, hence the pin ``python-can>=4.6,<5``); ``tests/test_hal_host_local_multicast.py`` pins it to python-can's behaviour
+(round trip, interoperation with python-can's own bus inside a namespace) and proves that
+nothing leaves on a non-loopback interface.
+
+Imports third-party packages only (python-can), nothing of ours.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+import struct
+
+import can
+import msgpack  # noqa: F401  (python-can's udp_multicast frames are msgpack)
+from can import CanProtocol
+from can.interfaces.udp_multicast.bus import (
+    SO_TIMESTAMPNS,
+    GeneralPurposeUdpMulticastBus,
+    UdpMulticastBus,
+)
+
+LOOPBACK_ADDRESS = "127.0.0.1"
+"""The interface address the group is joined on and sent through."""
+
+DEFAULT_PORT = 43113
+"""UDP port of python-can's ``udp_multicast`` bus (the same default, so the two interoperate)."""
+
+
+class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
+    """python-can's multicast socket handler with a socket that stays on this host."""
+
+    def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
+        if address_family != socket.AF_INET:
+            raise OSError(errno.EAFNOSUPPORT, "the host-local multicast bus is IPv4 only")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        loopback = socket.inet_aton(LOOPBACK_ADDRESS)
+        try:
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, struct.pack("@I", 0))
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, loopback)
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self.timestamp_nanosecond = True
+            sock.bind((self.group, self.port))
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                            socket.inet_aton(self.group) + loopback)
+        except OSError as exc:
+            sock.close()
+            raise can.CanInitializationError(
+                f"cannot open the host-local multicast group {self.group}:{self.port} on "
+                f"{LOOPBACK_ADDRESS}: {exc}") from exc
+        return sock
+
+
+class HostLocalUdpMulticastBus(UdpMulticastBus):
+    """python-can's ``udp_multicast`` bus whose traffic never leaves this host (see module doc).
+
+    ``channel`` is the IPv4 group, ``port`` the UDP port; frames are python-can's (msgpack), so
+    it interoperates with a python-can ``udp_multicast`` bus on the same host and group.
+    """
+
+    def __init__(self, channel: str, port: int = DEFAULT_PORT, fd: bool = True,
+                 **kwargs: object) -> None:
+        if not 0 < port < 65536:
+            raise ValueError(f"udp_multicast port {port}: must be 1..65535")
+        can.BusABC.__init__(self, channel, **kwargs)
+        self._multicast = _HostLocalGroup(channel, port, 0)
+        self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20

@@ -18,9 +18,9 @@ not. IPv4 only (the group is :data:`hal.can_bus.DEFAULT_MULTICAST_GROUP` by defa
 
 python-can offers no option for the interface a group is joined on, so this module replaces the
 one method that makes the socket (``GeneralPurposeUdpMulticastBus._create_socket``) and builds
-the bus around it (python-can 4.6's layout, hence the pin ``python-can>=4.6,<5``); ``tests/test_hal_host_local_multicast.py`` pins it to python-can's behaviour
-(round trip, interoperation with python-can's own bus inside a namespace) and proves that
-nothing leaves on a non-loopback interface.
+the bus around it (python-can 4.6's layout, hence the pin ``python-can>=4.6,<5``).
+``tests/test_hal_host_local_multicast.py`` pins it: round trips, separate ports, and nothing on a
+non-loopback interface that carries the default route.
 
 Imports third-party packages only (python-can), nothing of ours.
 """

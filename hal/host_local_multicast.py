@@ -30,6 +30,7 @@ from __future__ import annotations
 import errno
 import socket
 import struct
+from typing import Any
 
 import can
 import msgpack  # noqa: F401  (python-can's udp_multicast frames are msgpack)
@@ -81,7 +82,7 @@ class HostLocalUdpMulticastBus(UdpMulticastBus):
     """
 
     def __init__(self, channel: str, port: int = DEFAULT_PORT, fd: bool = True,
-                 **kwargs: object) -> None:
+                 **kwargs: Any) -> None:
         if not 0 < port < 65536:
             raise ValueError(f"udp_multicast port {port}: must be 1..65535")
         can.BusABC.__init__(self, channel, **kwargs)

@@ -1,0 +1,17 @@
+"""pymavlink, imported once with MAVLink 2 selected: every MAVLink user imports it from here.
+
+pymavlink chooses its wire version from the ``MAVLINK20`` environment variable at import time, so
+it must be set before the first ``import pymavlink``; importing ``mavutil`` and the dialect from
+this module guarantees it. The dialect is ardupilotmega (ArduSub's). Imports nothing of ours.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+
+__all__ = ["mavlink2", "mavutil"]

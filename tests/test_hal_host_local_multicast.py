@@ -21,6 +21,7 @@ import pytest
 
 from hal.can_bus import BusSpecError, CanLink
 from hal.host_local_multicast import HostLocalUdpMulticastBus
+from tests.ports import free_udp_port
 
 
 def _run(*argv: str) -> subprocess.CompletedProcess[str]:
@@ -103,8 +104,8 @@ def test_leaving_the_host_is_explicit_and_then_visible_on_the_lan(lan_host: str)
 
 
 def test_host_local_bus_round_trip_without_a_multicast_route() -> None:
-    with CanLink("udp_multicast:239.74.163.2,port=43201") as a, \
-            CanLink("udp_multicast:239.74.163.2,port=43201") as b:
+    spec = f"udp_multicast:239.74.163.2,port={free_udp_port()}"
+    with CanLink(spec) as a, CanLink(spec) as b:
         assert isinstance(a.bus, HostLocalUdpMulticastBus)
         a.send(can.Message(arbitration_id=0x155, data=b"\x01\x02", is_extended_id=True))
         msg = b.recv(1.0)
@@ -112,8 +113,8 @@ def test_host_local_bus_round_trip_without_a_multicast_route() -> None:
 
 
 def test_runs_on_different_ports_do_not_hear_each_other() -> None:
-    with CanLink("udp_multicast:239.74.163.2,port=43202") as a, \
-            CanLink("udp_multicast:239.74.163.2,port=43203") as b:
+    with CanLink(f"udp_multicast:239.74.163.2,port={free_udp_port()}") as a, \
+            CanLink(f"udp_multicast:239.74.163.2,port={free_udp_port()}") as b:
         a.send(can.Message(arbitration_id=0x155, data=b"\x01", is_extended_id=True))
         assert b.recv(0.2) is None
 

@@ -36,6 +36,7 @@ from hal.dronecan_codec import Decoder, Encoder, EscStatus
 from hal.esc_command import EscCommandSender
 from hal.esc_node import EscNodeHost
 from hal.esc_telemetry import EscTelemetry
+from hal.timing import WallClock
 from hal.vehicle import load_vehicle
 
 VEHICLE = "bluerov2_heavy"  # 8 ESCs
@@ -254,7 +255,7 @@ def _count_receiver(mode: str) -> None:
         bus.shutdown()
     else:
         link = CanLink(MULTICAST_SPEC)
-        telemetry = EscTelemetry(link, load_vehicle(VEHICLE))
+        telemetry = EscTelemetry(link, load_vehicle(VEHICLE), clock=WallClock())
         print("ready", flush=True)
         while not done.is_set() or time.monotonic() - idle_since < 0.3:
             if telemetry.poll(timeout_s=0.05):

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 from hal.can_bus import CanLink
 from hal.dronecan_codec import (
@@ -26,6 +25,7 @@ from hal.dronecan_codec import (
     Encoder,
     NodeStatus,
 )
+from hal.vehicle import VehicleDescription
 
 NODE_STATUS_PERIOD_S = 1.0
 """Period (s) of the autopilot node's NodeStatus."""
@@ -43,9 +43,9 @@ class EscCommandSender:
     counted, never raised.
     """
 
-    def __init__(self, link: CanLink, vehicle: Any, *,
+    def __init__(self, link: CanLink, vehicle: VehicleDescription, *,
                  node_id: int = DEFAULT_AUTOPILOT_NODE_ID) -> None:
-        """``link``: the bus; ``vehicle``: a :class:`hal.vehicle.VehicleDescription`;
+        """``link``: the bus; ``vehicle``: the frame (thruster order, curves, ESC indices);
         ``node_id``: the autopilot's DroneCAN node id (default 10, as ArduPilot's)."""
         self.link = link
         self.thrusters = tuple(vehicle.thrusters)
@@ -62,7 +62,7 @@ class EscCommandSender:
         """The autopilot's node id, the source of every RawCommand."""
         return self.encoder.node_id
 
-    def _check_length(self, values: Sequence[Any], what: str) -> None:
+    def _check_length(self, values: Sequence[float], what: str) -> None:
         if len(values) != len(self.thrusters):
             raise EscCommandError(f"{what}: expected {len(self.thrusters)} values (one per "
                                   f"thruster), got {len(values)}")

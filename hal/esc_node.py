@@ -66,7 +66,7 @@ from hal.dronecan_codec import (
     EscStatus,
     NodeStatus,
 )
-from hal.vehicle import VehicleDescriptionError, load_vehicle
+from hal.vehicle import VehicleDescription, VehicleDescriptionError, load_vehicle
 
 DEFAULT_STATUS_RATE_HZ = 50.0
 """Rate (Hz) at which each ESC sends ``esc.Status``."""
@@ -205,10 +205,10 @@ class EscNodeHost:
         self.send_failures = 0
 
     @classmethod
-    def from_vehicle(cls, vehicle: Any, link: CanLink, *,
+    def from_vehicle(cls, vehicle: VehicleDescription, link: CanLink, *,
                      timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S, **options: Any) -> EscNodeHost:
-        """One node per thruster of a :class:`hal.vehicle.VehicleDescription` (its node id and
-        ESC index); ``options`` go to the constructor."""
+        """One node per thruster of ``vehicle`` (its node id and ESC index); ``options`` go to
+        the constructor."""
         escs = [SimulatedEsc(t.node_id, t.esc_index, timeout_s) for t in vehicle.thrusters]
         return cls(link, escs, **options)
 

@@ -5,18 +5,17 @@ Imports third-party packages only, nothing of ours except ``hal`` itself.
 :class:`EscTelemetry` reads the bus either by a bounded :meth:`~EscTelemetry.poll` from the
 control loop or from its own reader thread (:meth:`~EscTelemetry.start`); both are thread-safe.
 It keeps, per ESC index, the latest ``esc.Status`` with its receive time on the caller's clock
-(lockstep: simulated time), and per node the latest ``NodeStatus``. Only the nodes of the vehicle
-description are listened to; a frame from any other node is counted and dropped, even if it
-claims a known ESC index, and so is a known node reporting an ESC index that is not its own.
+(lockstep: simulated time), and per node the latest ``NodeStatus``; both can be read by ESC index
+or node id, or for every thruster at once in the vehicle description's thruster order. Only the
+nodes of the vehicle description are listened to; a frame from any other node is counted and
+dropped, even if it claims a known ESC index, and so is a known node reporting an ESC index that
+is not its own.
 """
 
 from __future__ import annotations
 
 import threading
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 from hal.can_bus import CanLink
 from hal.dronecan_codec import (
@@ -26,8 +25,11 @@ from hal.dronecan_codec import (
     Decoder,
     EscStatus,
     NodeStatus,
+    Received,
     check_node_id,
 )
+from hal.timing import Clock
+from hal.vehicle import VehicleDescription
 
 
 @dataclass(frozen=True)
@@ -73,15 +75,17 @@ class TelemetryCounters:
 class EscTelemetry:
     """Latest ESC telemetry of a vehicle's thrusters from the bus (see the module docstring)."""
 
-    def __init__(self, link: CanLink, vehicle: Any, *,
-                 clock: Callable[[], float] = time.monotonic,
+    def __init__(self, link: CanLink, vehicle: VehicleDescription, *, clock: Clock,
                  own_node_id: int = DEFAULT_AUTOPILOT_NODE_ID) -> None:
-        """``link``: the bus; ``vehicle``: a :class:`hal.vehicle.VehicleDescription`;
-        ``clock``: seconds, stamps every sample (default ``time.monotonic``; lockstep: the
-        simulated clock); ``own_node_id``: the autopilot's node id (its echoes are dropped)."""
+        """``link``: the bus; ``vehicle``: the frame (which nodes and ESC indices to listen
+        to, and the thruster order); ``clock``: stamps every sample (required: the loop's clock,
+        in lockstep the simulated time); ``own_node_id``: the autopilot's node id (its echoes
+        are dropped)."""
         self.link = link
         self.clock = clock
         self._index_of_node = {t.node_id: t.esc_index for t in vehicle.thrusters}
+        self._esc_indices = tuple(t.esc_index for t in vehicle.thrusters)
+        self._node_ids = tuple(t.node_id for t in vehicle.thrusters)
         self._decoder = Decoder(wanted=(ESC_STATUS_ID, NODE_STATUS_ID),
                                 own_node_ids=(check_node_id(own_node_id),),
                                 known_node_ids=tuple(self._index_of_node))
@@ -115,14 +119,14 @@ class EscTelemetry:
                     break
                 wait_s = 0.0
                 count += 1
-                now_s = self.clock()
+                now_s = self.clock.now_s()
                 with self._lock:
                     self._take(self._decoder.feed(msg), now_s)
         finally:
             self._reader.release()
         return count
 
-    def _take(self, received: Any, now_s: float) -> None:
+    def _take(self, received: Received | None, now_s: float) -> None:
         if received is None:
             return
         node = received.source_node_id
@@ -153,6 +157,17 @@ class EscTelemetry:
         """Latest NodeStatus of node ``node_id`` (None if none has arrived)."""
         with self._lock:
             return self._node_status.get(node_id)
+
+    def thruster_statuses(self) -> tuple[EscSample | None, ...]:
+        """Latest Status of each thruster's ESC, in thruster order (None: none yet); one
+        consistent snapshot."""
+        with self._lock:
+            return tuple(self._status.get(i) for i in self._esc_indices)
+
+    def thruster_node_statuses(self) -> tuple[NodeSample | None, ...]:
+        """Latest NodeStatus of each thruster's ESC node, in thruster order (None: none yet)."""
+        with self._lock:
+            return tuple(self._node_status.get(n) for n in self._node_ids)
 
     def status_counts(self) -> dict[int, int]:
         """How many Status messages were accepted per ESC index (e.g. to judge a rate)."""

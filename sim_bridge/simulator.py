@@ -107,6 +107,11 @@ class Simulator:
                 every=c.truth_every)
         self._apply_due_faults()
 
+    def now_s(self) -> float:
+        """The simulated time (s): a simulator is the :class:`hal.timing.Clock` of whoever runs
+        in lockstep with it in the same process."""
+        return self.t_s
+
     @property
     def modes(self) -> list[FaultMode]:
         """Fault mode of each thruster now, ordered like ``vehicle.thrusters``."""

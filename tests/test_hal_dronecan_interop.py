@@ -29,6 +29,7 @@ from hal.dronecan_codec import (
 from hal.esc_command import EscCommandSender
 from hal.esc_node import EscNodeHost
 from hal.esc_telemetry import EscTelemetry
+from hal.timing import LockstepClock
 from hal.vehicle import load_vehicle
 
 _channels = itertools.count()
@@ -134,8 +135,7 @@ def test_status_and_node_status_broadcast_by_dronecan_are_decoded_by_telemetry(p
     vehicle = dataclasses.replace(vehicle, thrusters=tuple(
         dataclasses.replace(t, node_id=99) if t.esc_index == 2 else t
         for t in vehicle.thrusters))
-    now = [5.0]
-    telemetry = EscTelemetry(link, vehicle, clock=lambda: now[0])
+    telemetry = EscTelemetry(link, vehicle, clock=LockstepClock(5.0))
     node.broadcast(dronecan.uavcan.equipment.esc.Status(
         esc_index=2, rpm=-900, current=4.25, voltage=299.5, temperature=310.0, error_count=12,
         power_rating_pct=33))

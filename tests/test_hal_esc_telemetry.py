@@ -17,20 +17,11 @@ from dronecan import transport
 from hal.can_bus import CanLink
 from hal.dronecan_codec import Decoder, Encoder, EscStatus, NodeStatus, node_status_payload
 from hal.esc_telemetry import EscTelemetry
+from hal.timing import LockstepClock
 from hal.vehicle import load_vehicle
 
 _channels = itertools.count()
 VEHICLE = load_vehicle("ukwial")  # ESC indices 0..5 on nodes 20..25
-
-
-class Clock:
-    """A settable clock (s) standing in for the autopilot's lockstep clock."""
-
-    def __init__(self) -> None:
-        self.now_s = 0.0
-
-    def __call__(self) -> float:
-        return self.now_s
 
 
 @pytest.fixture
@@ -38,7 +29,7 @@ def rig():
     """(telemetry on the autopilot's link, a second link to inject frames, the clock)."""
     channel = f"virtual:telemetry-{next(_channels)}"
     autopilot, injector = CanLink(channel), CanLink(channel)
-    clock = Clock()
+    clock = LockstepClock()
     yield EscTelemetry(autopilot, VEHICLE, clock=clock), injector, clock
     autopilot.close()
     injector.close()
@@ -60,12 +51,12 @@ def _with_data(msg: can.Message, data: bytes) -> can.Message:
 def test_latest_status_per_esc_with_receive_time_on_the_callers_clock(rig):
     telemetry, injector, clock = rig
     esc0, esc3 = Encoder(20), Encoder(23)
-    clock.now_s = 12.5
+    clock.set_s(12.5)
     _send(injector, esc0.esc_status(_status(100)))
     _send(injector, esc3.esc_status(_status(-300, esc_index=3)))
     _send(injector, esc3.node_status(NodeStatus(uptime_s=7, health=1, mode=0)))
     assert telemetry.poll(timeout_s=1.0) == 7
-    clock.now_s = 12.52
+    clock.set_s(12.52)
     _send(injector, esc0.esc_status(_status(150)))
     telemetry.poll(timeout_s=1.0)
     first, fourth = telemetry.status(0), telemetry.status(3)
@@ -106,11 +97,11 @@ def test_reader_thread_delivers_status(rig):
 
 
 def _good_baseline(telemetry, injector, clock) -> None:
-    clock.now_s = 1.0
+    clock.set_s(1.0)
     _send(injector, Encoder(20).esc_status(_status(100)))
     _send(injector, Encoder(20).node_status(NodeStatus(uptime_s=3)))
     telemetry.poll(timeout_s=1.0)
-    clock.now_s = 2.0
+    clock.set_s(2.0)
 
 
 def _assert_baseline_unchanged(telemetry) -> None:

@@ -20,6 +20,7 @@ from hal.can_bus import DEFAULT_MULTICAST_GROUP, MULTICAST_SPEC, CanLink
 from hal.esc_command import EscCommandSender
 from hal.esc_node import EscNodeHost
 from hal.esc_telemetry import EscTelemetry
+from hal.timing import WallClock
 from hal.vehicle import load_vehicle
 
 VEHICLE = "bluerov2_heavy"  # 8 ESCs: RawCommand is a 3-frame transfer with its CRC
@@ -31,7 +32,7 @@ UDP_MULTICAST_PORT = 43113  # python-can's udp_multicast default
 def _autopilot_role() -> None:
     vehicle = load_vehicle(VEHICLE)
     link = CanLink(MULTICAST_SPEC)
-    telemetry = EscTelemetry(link, vehicle)
+    telemetry = EscTelemetry(link, vehicle, clock=WallClock())
     sender = EscCommandSender(link, vehicle)
     telemetry.start()
     print("ready", flush=True)

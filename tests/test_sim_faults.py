@@ -34,7 +34,7 @@ class Bench:
         self.sim_link, self.autopilot_link = CanLink(channel), CanLink(channel)
         self.escs = EscBus(self.sim, self.sim_link)
         self.sender = EscCommandSender(self.autopilot_link, UKWIAL)
-        self.telemetry = EscTelemetry(self.autopilot_link, UKWIAL, clock=lambda: self.sim.t_s)
+        self.telemetry = EscTelemetry(self.autopilot_link, UKWIAL, clock=self.sim)
         self.esc_index = UKWIAL.thrusters[THIRD].esc_index
         self.node_id = UKWIAL.thrusters[THIRD].node_id
 
@@ -247,7 +247,7 @@ def test_one_node_per_thruster_with_the_description_s_node_id_and_esc_index(name
     channel = f"virtual:sim-faults-{next(_channels)}"
     with CanLink(channel) as sim_link, CanLink(channel) as autopilot_link:
         escs = EscBus(sim, sim_link)
-        telemetry = EscTelemetry(autopilot_link, vehicle, clock=lambda: sim.t_s)
+        telemetry = EscTelemetry(autopilot_link, vehicle, clock=sim)
         for _ in range(30):
             escs.publish()
             escs.service(sim.t_s)

@@ -21,6 +21,7 @@ from hal.can_log import attach_log
 from hal.esc_command import EscCommandSender
 from hal.esc_node import EscNodeHost
 from hal.esc_telemetry import EscTelemetry
+from hal.timing import LockstepClock
 from hal.vehicle import load_vehicle
 
 LOOP_HZ = 50.0
@@ -36,10 +37,12 @@ def main(vehicle_name: str, log_path: str) -> None:
     log = attach_log(autopilot_link, log_path)
     host = EscNodeHost.from_vehicle(vehicle, esc_link)
     sender = EscCommandSender(autopilot_link, vehicle)
-    telemetry = EscTelemetry(autopilot_link, vehicle)
+    clock = LockstepClock()
+    telemetry = EscTelemetry(autopilot_link, vehicle, clock=clock)
     for step in range(STEPS):
+        clock.set_s(step / LOOP_HZ)
         sender.send_thrusts(thrusts_n, armed=True)
-        host.service(step / LOOP_HZ)
+        host.service(clock.now_s())
         for thruster in vehicle.thrusters:
             esc = host.esc(thruster.esc_index)
             esc.set_telemetry(rpm=round(thruster.rpm_for_command(esc.command)), current_a=2.0,

@@ -25,6 +25,7 @@ from hal.dronecan_codec import (
     Encoder,
     NodeStatus,
 )
+from hal.timing import Periodic
 from hal.vehicle import VehicleDescription
 
 NODE_STATUS_PERIOD_S = 1.0
@@ -55,7 +56,7 @@ class EscCommandSender:
         self.transfers_sent = 0
         self.send_failures = 0
         self._started_s: float | None = None
-        self._node_status_due_s = 0.0
+        self._node_status_tick = Periodic(1.0 / NODE_STATUS_PERIOD_S)
 
     @property
     def node_id(self) -> int:
@@ -104,12 +105,13 @@ class EscCommandSender:
     def publish_node_status(self, now_s: float, *, health: int = HEALTH_OK,
                             mode: int = MODE_OPERATIONAL) -> bool:
         """Send the autopilot's NodeStatus if one is due at ``now_s`` (s, caller's clock; one per
-        second, uptime counted from the first call). Returns True if one was sent."""
+        second on a grid from the first call, which also starts the uptime; see
+        :class:`hal.timing.Periodic`). Returns True if one was sent."""
         if self._started_s is None:
-            self._started_s = self._node_status_due_s = now_s
-        if now_s < self._node_status_due_s:
+            self._started_s = now_s
+            self._node_status_tick.reset(now_s)
+        if not self._node_status_tick.due(now_s):
             return False
-        self._node_status_due_s = max(self._node_status_due_s + NODE_STATUS_PERIOD_S, now_s)
         frames = self.encoder.node_status(NodeStatus(
             uptime_s=int(now_s - self._started_s), health=health, mode=mode))
         return self.link.send_all(frames) == len(frames)

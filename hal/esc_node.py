@@ -66,6 +66,7 @@ from hal.dronecan_codec import (
     EscStatus,
     NodeStatus,
 )
+from hal.timing import Periodic
 from hal.vehicle import VehicleDescription, VehicleDescriptionError, load_vehicle
 
 DEFAULT_STATUS_RATE_HZ = 50.0
@@ -149,22 +150,6 @@ class SimulatedEsc:
             self.command = 0
 
 
-class _Schedule:
-    """Next due time of a periodic send, kept on a fixed grid (no drift, no catch-up burst)."""
-
-    def __init__(self, period_s: float, first_s: float) -> None:
-        self.period_s = period_s
-        self.due_s = first_s
-
-    def take(self, now_s: float) -> bool:
-        if now_s < self.due_s:
-            return False
-        self.due_s += self.period_s
-        if self.due_s <= now_s:
-            self.due_s = now_s + self.period_s
-        return True
-
-
 class EscNodeHost:
     """Hosts simulated ESC nodes on one bus: one receive path, stepped or real-time sending.
 
@@ -196,7 +181,7 @@ class EscNodeHost:
         self._command_arrived = threading.Condition(self._lock)
         self._now_s: float | None = None
         self._started_s: float | None = None
-        self._schedules: dict[int, tuple[_Schedule, _Schedule]] = {}
+        self._schedules: dict[int, tuple[Periodic, Periodic]] = {}
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.raw_commands_received = 0
@@ -229,13 +214,11 @@ class EscNodeHost:
     def _first_time(self, now_s: float) -> None:
         """Start the node clocks; spread the nodes' send phases over one status period."""
         self._started_s = now_s
-        status_period = 1.0 / self.status_rate_hz
-        node_period = 1.0 / self.node_status_rate_hz
         count = max(len(self.nodes), 1)
         for i, node in enumerate(self.nodes):
-            offset = status_period * i / count
-            self._schedules[node.node_id] = (_Schedule(status_period, now_s + offset),
-                                             _Schedule(node_period, now_s + offset))
+            first_s = now_s + (1.0 / self.status_rate_hz) * i / count
+            self._schedules[node.node_id] = (Periodic(self.status_rate_hz, first_s),
+                                             Periodic(self.node_status_rate_hz, first_s))
 
     def _handle(self, msg: can.Message) -> None:
         received = self._decoder.feed(msg)
@@ -264,10 +247,10 @@ class EscNodeHost:
         for node in self.nodes:
             node._check_timeout(now_s)
             status_due, node_status_due = self._schedules[node.node_id]
-            if status_due.take(now_s) and node.online and node.telemetry_enabled:
+            if status_due.due(now_s) and node.online and node.telemetry_enabled:
                 if self._send(node.encoder.esc_status(node.status())):
                     node.status_sent += 1
-            if node_status_due.take(now_s) and node.online:
+            if node_status_due.due(now_s) and node.online:
                 status = NodeStatus(uptime_s=uptime_s, health=node.health, mode=node.mode,
                                     vendor_specific_status_code=node.vendor_specific_status_code)
                 if self._send(node.encoder.node_status(status)):
@@ -326,7 +309,7 @@ class EscNodeHost:
             with self._lock:
                 self._now_s = now_s
                 self._send_due(now_s)
-                next_due = min((s.due_s for pair in self._schedules.values() for s in pair),
+                next_due = min((s.next_s for pair in self._schedules.values() for s in pair),
                                default=now_s + 0.01)
             msg = self.link.recv(min(max(next_due - clock(), 0.0), 0.01))
             if msg is not None:

@@ -68,23 +68,24 @@ class Periodic:
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
             raise ValueError(f"rate {rate_hz!r} Hz: must be a finite number > 0")
         self.period_s = 1.0 / rate_hz
-        self.first_s = first_s
         self.tolerance_s = tolerance_s
-        self._k = 0
+        self.reset(first_s)
 
     @property
     def next_s(self) -> float:
         """The next grid time at which :meth:`due` fires (s)."""
-        return self.first_s + self._k * self.period_s
+        return self._next_s
 
     def due(self, now_s: float) -> bool:
         """True (once) if a grid point has been reached at ``now_s``; then skip to the next one."""
-        if now_s + self.tolerance_s < self.next_s:
+        t_s = now_s + self.tolerance_s
+        if t_s < self._next_s:
             return False
-        self._k = math.floor((now_s + self.tolerance_s - self.first_s) / self.period_s) + 1
+        k = math.floor((t_s - self.first_s) / self.period_s) + 1
+        self._next_s = self.first_s + k * self.period_s
         return True
 
     def reset(self, first_s: float) -> None:
-        """Start the grid again at ``first_s`` (e.g. after a rate change)."""
+        """Start the grid again at ``first_s`` (e.g. after a rate change, or at a first call)."""
         self.first_s = first_s
-        self._k = 0
+        self._next_s = first_s

@@ -38,6 +38,7 @@ import math
 import os
 from collections.abc import Iterable, Sequence
 
+from hal.timing import Periodic
 from sim_bridge.plant import rotation_ned_from_body
 from sim_bridge.sensors import (
     GRAVITY_M_S2,
@@ -148,16 +149,14 @@ class StateLink:
             raise ValueError(f"truth stream rate must be > 0 Hz, got {rate_hz}")
         self.connection = _open(url, source_system, source_component)
         self.origin_deg = origin_deg
-        self.period_us = round(1e6 / rate_hz)
-        self._next_us = 0
+        self._tick = Periodic(rate_hz)
         self.sent = 0
 
     def send(self, time_us: int, state: Sequence[float],
              specific_force_m_s2: Sequence[float]) -> bool:
         """Send the state [η; ν] at ``time_us`` if one is due; True if sent."""
-        if time_us < self._next_us:
+        if not self._tick.due(time_us * 1e-6):
             return False
-        self._next_us = time_us - time_us % self.period_us + self.period_us
         x, y, z, phi, theta, psi, u, v, w, p, q, r = state
         velocity_ned = (rotation_ned_from_body(phi, theta, psi) @ (u, v, w)).tolist()
         lat, lon = ned_to_geodetic(x, y, *self.origin_deg)

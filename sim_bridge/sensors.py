@@ -1,7 +1,7 @@
 """Simulated sensors: IMU, magnetometer, pressure (depth), DVL, USBL/underwater GPS, battery, leak.
 
-Imports numpy only (no links, no plant): it turns true state into noisy samples; the MAVLink
-encoding is ``sim_bridge.sensor_link``'s job. Never imports ``autopilot``.
+Imports numpy and ``hal`` only (no links, no plant): it turns true state into noisy samples; the
+MAVLink encoding is ``sim_bridge.sensor_link``'s job. Never imports ``autopilot``.
 
 Every noise stream is seeded (one ``numpy.random.SeedSequence`` child per sensor, so turning one
 sensor's options does not change another's noise), and sampled on simulated time only, so a run
@@ -32,6 +32,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+
+from hal.timing import Periodic
 
 GRAVITY_M_S2 = 9.80665
 WGS84_A_M = 6378137.0
@@ -180,22 +182,6 @@ class _Normals:
         return float(self._rng.random())
 
 
-class _Period:
-    """Fires every ``1/rate_hz`` seconds of simulated time, first at ``first_s``."""
-
-    def __init__(self, rate_hz: float, first_s: float = 0.0) -> None:
-        self.period_s = 1.0 / rate_hz
-        self.next_s = first_s
-
-    def due(self, t_s: float) -> bool:
-        """True (once) when a period boundary has been reached at ``t_s``."""
-        if t_s + 1e-9 < self.next_s:
-            return False
-        while self.next_s <= t_s + 1e-9:
-            self.next_s += self.period_s
-        return True
-
-
 def ned_to_geodetic(north_m: float, east_m: float, lat0_deg: float,
                     lon0_deg: float) -> tuple[float, float]:
     """Latitude and longitude (degrees) of a point ``north_m``, ``east_m`` from the origin."""
@@ -226,12 +212,12 @@ class SensorSuite:
         self._dvl_noise = _Normals(streams[2], 3)
         self._dvl_dropouts = _Normals(streams[3], 1)
         self._usbl_noise = _Normals(streams[4], 3)
-        self._mag = _Period(c.mag_rate_hz)
-        self._pressure = _Period(c.pressure_rate_hz)
-        self._dvl = _Period(c.dvl_rate_hz, 1.0 / c.dvl_rate_hz)  # a first delta needs an interval
-        self._usbl = _Period(c.usbl_rate_hz)
-        self._battery = _Period(c.battery_rate_hz)
-        self._leak = _Period(c.leak_rate_hz)
+        self._mag = Periodic(c.mag_rate_hz)
+        self._pressure = Periodic(c.pressure_rate_hz)
+        self._dvl = Periodic(c.dvl_rate_hz, 1.0 / c.dvl_rate_hz)  # a first delta needs an interval
+        self._usbl = Periodic(c.usbl_rate_hz)
+        self._battery = Periodic(c.battery_rate_hz)
+        self._leak = Periodic(c.leak_rate_hz)
         self._last_mag = (0.0, 0.0, 0.0)
         self._last_pressure = (c.atmospheric_pressure_hpa, 0.0, c.water_temperature_c)
         self._prev_nu: Sequence[float] | None = None

@@ -158,7 +158,7 @@ class Simulator:
                 self._current_ned = current
                 if truth is not None:
                     truth.set_current(current)
-            tau = thrusters.step(commands, faults.modes, faults.factors, dt)
+            tau = thrusters.step(commands, faults.modes, faults.factors, dt, self.t_s)
             state = plant.step(tau, current, dt)
             self.tau = tau
             self._step_count += 1

@@ -1,6 +1,7 @@
 """Simulated thrusters: propeller speed, thrust, τ = B f, and a motor model for ESC telemetry.
 
-Imports ``hal.vehicle`` (the shared description) and ``sim_bridge.faults``; never ``autopilot``.
+Imports ``hal`` (the shared description, Periodic) and ``sim_bridge.faults``; never
+``autopilot``.
 
 Per thruster i, each physics step of dt:
 
@@ -44,6 +45,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from hal.timing import Periodic
 from hal.vehicle import ESC_COMMAND_MAX, VehicleDescription
 from sim_bridge.faults import FaultMode
 
@@ -141,7 +143,8 @@ class ThrusterBank:
         self.supply_voltage_v = vehicle.supply_voltage_v
         self.consumed_mah = 0.0
         self._plans: dict[float, list[tuple[float, float, float]]] = {}
-        self._since_update_s = 0.0
+        self._motor_tick = Periodic(1.0 / self.motor.update_period_s, self.motor.update_period_s)
+        self._last_update_s = 0.0
 
     def _healthy_plan(self, dt_s: float) -> list[tuple[float, float, float]]:
         """Per thruster (rpm per command count, first-order gain over ``dt_s``, thrust factor)
@@ -182,9 +185,10 @@ class ThrusterBank:
         return acted, plan
 
     def step(self, commands: Sequence[int], modes: Sequence[FaultMode],
-             factors: Sequence[float], dt_s: float) -> tuple[float, ...]:
-        """Advance the propellers by ``dt_s`` under ESC ``commands`` (−8191…8191, one per
-        thruster) and fault ``modes``/``factors``; returns τ = B f (body, N and N·m)."""
+             factors: Sequence[float], dt_s: float, t_s: float) -> tuple[float, ...]:
+        """Advance the propellers from simulated time ``t_s`` by ``dt_s`` (s) under ESC
+        ``commands`` (−8191…8191, one per thruster) and fault ``modes``/``factors``; returns
+        τ = B f (body, N and N·m). The motor model updates on its own grid of simulated time."""
         if len(commands) != len(self.thrusters):
             raise ValueError(f"expected {len(self.thrusters)} ESC commands, got {len(commands)}")
         if any(modes):
@@ -214,10 +218,10 @@ class ThrusterBank:
             if f != 0.0:
                 for dof, coefficient in column:
                     tau[dof] += coefficient * f
-        self._since_update_s += dt_s
-        if self._since_update_s >= self.motor.update_period_s - 1e-12:
-            self._update_motors(modes, self._since_update_s)
-            self._since_update_s = 0.0
+        end_s = t_s + dt_s
+        if self._motor_tick.due(end_s):
+            self._update_motors(modes, end_s - self._last_update_s)
+            self._last_update_s = end_s
         return tuple(tau)
 
     def _update_motors(self, modes: Sequence[FaultMode], dt_s: float) -> None:

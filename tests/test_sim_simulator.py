@@ -48,11 +48,12 @@ def test_propeller_speed_follows_its_command_with_the_thruster_time_constant():
     tau_s = UKWIAL.thrusters[0].time_constant_s
     commands = [8191, 0, 0, 0, 0, 0]
     modes, factors = [FaultMode.OK] * 6, [1.0] * 6
-    for _ in range(round(tau_s / DT)):
-        bank.step(commands, modes, factors, DT)
+    steps = round(tau_s / DT)
+    for k in range(steps):
+        bank.step(commands, modes, factors, DT, k * DT)
     assert bank.rpm[0] == pytest.approx((1 - math.exp(-1)) * UKWIAL.thrusters[0].max_rpm, rel=1e-6)
-    for _ in range(round(10 * tau_s / DT)):
-        tau = bank.step(commands, modes, factors, DT)
+    for k in range(steps, steps + round(10 * tau_s / DT)):
+        tau = bank.step(commands, modes, factors, DT, k * DT)
     assert bank.thrust_n[0] == pytest.approx(750.0, rel=1e-4)
     np.testing.assert_allclose(tau, UKWIAL.configuration_matrix()[:, 0] * bank.thrust_n[0],
                                rtol=1e-4, atol=1e-9)
@@ -60,8 +61,8 @@ def test_propeller_speed_follows_its_command_with_the_thruster_time_constant():
 
 def test_full_reverse_is_limited_to_the_reverse_thrust():
     bank = ThrusterBank(UKWIAL)
-    for _ in range(4000):
-        bank.step([-9000] * 6, [FaultMode.OK] * 6, [1.0] * 6, DT)
+    for k in range(4000):
+        bank.step([-9000] * 6, [FaultMode.OK] * 6, [1.0] * 6, DT, k * DT)
     assert bank.thrust_n == pytest.approx([-750.0] * 6, rel=1e-4)
     assert bank.command == [-8191] * 6
 
@@ -192,8 +193,8 @@ def test_the_paper_scenarios_are_shipped():
 @given(st.integers(-8191, 8191))
 def test_thrust_follows_the_description_s_curve_at_every_speed(command):
     bank = ThrusterBank(UKWIAL)
-    for _ in range(20):
-        bank.step([command] * 6, [FaultMode.OK] * 6, [1.0] * 6, DT)
+    for k in range(20):
+        bank.step([command] * 6, [FaultMode.OK] * 6, [1.0] * 6, DT, k * DT)
     for t, rpm, thrust in zip(UKWIAL.thrusters, bank.rpm, bank.thrust_n, strict=True):
         assert thrust == pytest.approx(t.thrust_for_rpm(rpm), rel=1e-12, abs=1e-12)
 
@@ -214,3 +215,14 @@ def test_a_battery_runs_down_its_voltage_falls_and_the_sensors_report_it():
 
 def test_a_tether_supply_reports_unknown_charge():
     assert ThrusterBank(UKWIAL).remaining_pct == -1.0
+
+
+@pytest.mark.parametrize("physics_rate_hz", [400.0, 420.0, 1000.0])
+def test_the_motor_model_keeps_its_50_hz_grid_at_any_physics_rate(physics_rate_hz):
+    """Idle ESCs draw a constant current, so the charge used after 10 s is exactly that current
+    over 10 s: the motor updates neither drift off their grid nor skip the last interval."""
+    sim = Simulator(UKWIAL, SimulatorConfig(physics_rate_hz=physics_rate_hz,
+                                            loop_rate_hz=physics_rate_hz, record_truth=False))
+    sim.run(duration_s=10.0)
+    idle_a = len(UKWIAL.thrusters) * MotorModel().idle_current_a
+    assert sim.thrusters.consumed_mah == pytest.approx(idle_a * 10.0 / 3.6, rel=1e-9)

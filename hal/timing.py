@@ -64,6 +64,9 @@ class Periodic:
       on it (float time stamps of a 400 Hz frame do not always land exactly).
     """
 
+    first_s: float
+    _next_s: float
+
     def __init__(self, rate_hz: float, first_s: float = 0.0, *, tolerance_s: float = 1e-9) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
             raise ValueError(f"rate {rate_hz!r} Hz: must be a finite number > 0")

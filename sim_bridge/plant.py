@@ -1,6 +1,6 @@
 """The 6-DOF plant of the ROV Ukwiał (Garus, Appendix A): M ν̇_r + C(ν_r)ν_r + D(ν_r)ν_r + g(η) = τ.
 
-Imports only numpy and ``hal.vehicle`` (the shared vehicle description); never ``autopilot``.
+Imports only numpy and ``hal`` (the shared vehicle description and frames); never ``autopilot``.
 
 State and frames (Fossen's notation):
 
@@ -56,6 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hal.frames import euler_rate_matrix, rotation_ned_from_body, wrap_pi
 from hal.vehicle import VehicleDescription
 
 State = tuple[float, ...]
@@ -65,7 +66,6 @@ DEFAULT_WATERPLANE_STIFFNESS_N_M = 5000.0
 """Loss of net buoyancy per metre the centre of gravity is above z = 0 (ρ g A_wp, A_wp ≈ 0.5 m²)."""
 
 _PITCH_LIMIT_RAD = math.radians(89.0)
-_TWO_PI = 2.0 * math.pi
 
 
 class PlantError(ValueError):
@@ -156,14 +156,9 @@ class PlantMatrices:
     def J(eta: np.ndarray) -> np.ndarray:
         """J(η) = diag(R_zyx, T_zyx) (6×6): η̇ = J(η)ν."""
         phi, theta, psi = eta[3], eta[4], eta[5]
-        R = rotation_ned_from_body(phi, theta, psi)
-        cphi, sphi, ctheta, ttheta = math.cos(phi), math.sin(phi), math.cos(theta), math.tan(theta)
-        T = np.array([[1.0, sphi * ttheta, cphi * ttheta],
-                      [0.0, cphi, -sphi],
-                      [0.0, sphi / ctheta, cphi / ctheta]])
         J = np.zeros((6, 6))
-        J[:3, :3] = R
-        J[3:, 3:] = T
+        J[:3, :3] = rotation_ned_from_body(phi, theta, psi)
+        J[3:, 3:] = euler_rate_matrix(phi, theta)
         return J
 
     def derivative(self, state: np.ndarray, tau: np.ndarray, current_ned: np.ndarray) -> np.ndarray:
@@ -194,23 +189,17 @@ def net_buoyancy_at_depth(params: PlantParameters, z_m: float) -> float:
     return params.net_buoyancy_n + params.waterplane_stiffness_n_m * z_m
 
 
-def rotation_ned_from_body(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R_zyx(φ, θ, ψ) (3×3): a body-frame vector v_b is R @ v_b in NED."""
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    return np.array([
-        [cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth],
-        [spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi],
-        [-sth, cth * sphi, cth * cphi],
-    ])
-
-
 Derivative = Callable[[State, Sequence[float], Sequence[float]], State]
 
 
 def _make_derivative(params: PlantParameters) -> Derivative:
-    """The scalar form of :meth:`PlantMatrices.derivative` (same equations, no numpy)."""
+    """The scalar form of :meth:`PlantMatrices.derivative` (same equations, no numpy).
+
+    R_zyx and T_zyx are written out here rather than called from ``hal.frames``: this is the
+    integrator's inner loop (four calls per RK4 step), where the calls would cost more than the
+    arithmetic. ``test_fast_derivative_equals_the_matrix_form`` pins it to the matrix form,
+    which uses ``hal.frames``.
+    """
     m1, m2, m3, m4, m5, m6 = params.mass_diag
     dl1, dl2, dl3, dl4, dl5, dl6 = params.linear_damping
     dq1, dq2, dq3, dq4, dq5, dq6 = params.quadratic_damping
@@ -335,7 +324,7 @@ class Plant:
             raise PlantError(f"plant state left the model's range (θ near ±90° or not finite): "
                              f"{new}")
         if not -math.pi < new[5] <= math.pi:
-            new = new[:5] + (math.remainder(new[5], _TWO_PI),) + new[6:]
+            new = new[:5] + (wrap_pi(new[5]),) + new[6:]
         self.state = new
         return new
 

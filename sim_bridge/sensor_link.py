@@ -1,7 +1,8 @@
 """The MAVLink sensor link: sensor samples out to the autopilot, as a companion computer sends them.
 
-Imports pymavlink, ``sim_bridge.sensors`` (the sample types) and ``sim_bridge.plant`` (the
-rotation); never ``autopilot``.
+Imports ``hal`` (pymavlink through ``hal.mavlink``, rotations and quaternions from
+``hal.frames``, Periodic), pymap3d and ``sim_bridge.sensors`` (the sample types); never
+``autopilot``.
 
 MAVLink 2, ardupilotmega dialect, from system 1 component 191 (MAV_COMP_ID_ONBOARD_COMPUTER,
 a companion computer on the vehicle). The URL is pymavlink's (default
@@ -35,24 +36,21 @@ force (mG).
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterable, Sequence
 
+import pymap3d
+
+from hal.frames import GRAVITY_M_S2, quaternion_from_euler, rotation_ned_from_body
+from hal.mavlink import mavutil
 from hal.timing import Periodic
-from sim_bridge.plant import rotation_ned_from_body
 from sim_bridge.sensors import (
-    GRAVITY_M_S2,
     BatterySample,
     DvlSample,
     ImuSample,
     LeakSample,
     Sample,
     UsblFix,
-    ned_to_geodetic,
 )
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
 
 DEFAULT_SENSOR_LINK = "udpout:127.0.0.1:14560"
 COMPANION_COMPONENT_ID = 191
@@ -131,15 +129,6 @@ class SensorLink:
         self.connection.close()
 
 
-def quaternion_from_euler(phi: float, theta: float, psi: float) -> tuple[float, ...]:
-    """[w, x, y, z] of the ZYX Euler angles (rad), body to NED."""
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
 class StateLink:
     """Sends the true state as HIL_STATE_QUATERNION at ``rate_hz`` of simulated time."""
 
@@ -159,14 +148,14 @@ class StateLink:
             return False
         x, y, z, phi, theta, psi, u, v, w, p, q, r = state
         velocity_ned = (rotation_ned_from_body(phi, theta, psi) @ (u, v, w)).tolist()
-        lat, lon = ned_to_geodetic(x, y, *self.origin_deg)
+        lat, lon, _ = pymap3d.ned2geodetic(x, y, 0.0, *self.origin_deg, 0.0)
         vn, ve, vd = (max(-32768, min(32767, round(100.0 * c))) for c in velocity_ned)
         acc = [max(-32768, min(32767, round(1000.0 * f / GRAVITY_M_S2)))
                for f in specific_force_m_s2]
         speed = min(65535, round(100.0 * math.hypot(*velocity_ned)))
         self.connection.mav.hil_state_quaternion_send(
-            time_us, quaternion_from_euler(phi, theta, psi), p, q, r, round(lat * 1e7),
-            round(lon * 1e7), round(-z * 1000.0), vn, ve, vd, speed, speed, *acc)
+            time_us, quaternion_from_euler(phi, theta, psi), p, q, r, round(float(lat) * 1e7),
+            round(float(lon) * 1e7), round(-z * 1000.0), vn, ve, vd, speed, speed, *acc)
         self.sent += 1
         return True
 

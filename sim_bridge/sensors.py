@@ -15,13 +15,20 @@ where MAVLink wants others (gauss, hPa), which the names say.
   [0, 0, −9.81] as ArduPilot expects), a = ν̇₁ + ω × ν₁ from the change of ν over the frame;
   gyro ω (rad/s).
 - Magnetometer: the Earth field (NED, gauss; default Gdynia) rotated into body.
-- Pressure: p = p_atm + ρ g·depth (hPa), ρ seawater (1025 kg/m³) by default; ``pressure_alt_m``
-  = −depth. Temperature = water temperature (°C).
+- Pressure: p = p_atm + ρ g·depth (hPa, ``hal.frames.pressure_at_depth_hpa``), ρ seawater
+  (1025 kg/m³) by default; ``pressure_alt_m`` = −depth. Temperature = water temperature (°C,
+  ``hal.frames.WATER_TEMPERATURE_C`` by default, the motors' ambient too).
 - DVL (bottom lock): body-frame position delta ∫ν₁dt and angle delta ∫ω dt over the interval,
   with velocity noise σ_v giving σ_v·Δt on the delta; optional random bottom-lock dropouts
   (confidence 0 and zero deltas while lock is lost).
 - USBL / underwater GPS: the true position ``usbl_latency_s`` earlier, plus N(0, σ) per
-  horizontal axis, as latitude/longitude about the origin (flat Earth, WGS-84 radii there).
+  horizontal axis, as latitude/longitude about the origin (``pymap3d.ned2geodetic`` on WGS-84
+  at the origin's height, the inverse of the autopilot's ``geodetic2ned``); depth goes in the
+  altitude (−depth).
+
+The body-to-NED rotation is written out in :meth:`SensorSuite.sample` as scalars (a numpy matrix
+costs ≈ 2 µs a frame, a tenth of the in-process simulator's step); a property test pins it to
+``hal.frames.rotation_ned_from_body``.
 """
 
 from __future__ import annotations
@@ -32,12 +39,17 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+import pymap3d
 
+from hal.frames import (
+    GRAVITY_M_S2,
+    SEAWATER_DENSITY_KG_M3,
+    STANDARD_ATMOSPHERE_HPA,
+    WATER_TEMPERATURE_C,
+    pressure_at_depth_hpa,
+)
 from hal.timing import Periodic
 
-GRAVITY_M_S2 = 9.80665
-WGS84_A_M = 6378137.0
-WGS84_E2 = 6.69437999014e-3
 GDYNIA_HARBOUR = (54.5333, 18.5667)
 """Default origin of the local NED frame (latitude, longitude in degrees)."""
 
@@ -56,9 +68,9 @@ class SensorConfig:
     """Earth field at Gdynia (about 17.3 µT horizontal, 47 µT down, declination +6°)."""
     pressure_noise_hpa: float = 0.2
     pressure_rate_hz: float = 50.0
-    atmospheric_pressure_hpa: float = 1013.25
-    water_density_kg_m3: float = 1025.0
-    water_temperature_c: float = 10.0
+    atmospheric_pressure_hpa: float = STANDARD_ATMOSPHERE_HPA
+    water_density_kg_m3: float = SEAWATER_DENSITY_KG_M3
+    water_temperature_c: float = WATER_TEMPERATURE_C
     temperature_noise_c: float = 0.02
     dvl_rate_hz: float = 5.0
     dvl_velocity_noise_m_s: float = 0.01
@@ -182,18 +194,6 @@ class _Normals:
         return float(self._rng.random())
 
 
-def ned_to_geodetic(north_m: float, east_m: float, lat0_deg: float,
-                    lon0_deg: float) -> tuple[float, float]:
-    """Latitude and longitude (degrees) of a point ``north_m``, ``east_m`` from the origin."""
-    lat0 = math.radians(lat0_deg)
-    s2 = math.sin(lat0) ** 2
-    r_meridian = WGS84_A_M * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2) ** 1.5
-    r_normal = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
-    lat = lat0_deg + math.degrees(north_m / r_meridian)
-    lon = lon0_deg + math.degrees(east_m / (r_normal * math.cos(lat0)))
-    return lat, lon
-
-
 class SensorSuite:
     """All sensors of one vehicle; :meth:`sample` is called once per loop frame.
 
@@ -238,6 +238,7 @@ class SensorSuite:
         c = self.config
         time_us = round(t_s * 1e6)
         _, _, z, phi, theta, psi, u, v, w, p, q, r = state
+        # R = hal.frames.rotation_ned_from_body(φ, θ, ψ), written out (see the module docstring)
         cphi, sphi = math.cos(phi), math.sin(phi)
         cth, sth = math.cos(theta), math.sin(theta)
         cpsi, spsi = math.cos(psi), math.sin(psi)
@@ -275,7 +276,8 @@ class SensorSuite:
             fields |= FIELDS_MAG
         if self._pressure.due(t_s):
             depth = max(z, 0.0)
-            pressure = (c.atmospheric_pressure_hpa + c.water_density_kg_m3 * g * depth / 100.0
+            pressure = (pressure_at_depth_hpa(depth, density_kg_m3=c.water_density_kg_m3,
+                                              surface_hpa=c.atmospheric_pressure_hpa)
                         + c.pressure_noise_hpa * n[9])
             self._last_pressure = (pressure, -depth,
                                    c.water_temperature_c + c.temperature_noise_c * n[10])
@@ -323,10 +325,10 @@ class SensorSuite:
     def _usbl_fix(self, time_us: int, x: float, y: float, z: float) -> UsblFix:
         c = self.config
         n = self._usbl_noise.draw()
-        lat, lon = ned_to_geodetic(x + c.usbl_noise_m * n[0], y + c.usbl_noise_m * n[1],
-                                   c.origin_lat_deg, c.origin_lon_deg)
+        lat, lon, _ = pymap3d.ned2geodetic(x + c.usbl_noise_m * n[0], y + c.usbl_noise_m * n[1],
+                                           0.0, c.origin_lat_deg, c.origin_lon_deg, 0.0)
         week_ms = c.gps_start_week_ms + time_us // 1000
         week_length_ms = 7 * 24 * 3600 * 1000
-        return UsblFix(time_us, lat, lon, -(z + c.usbl_depth_noise_m * n[2]), c.usbl_noise_m,
-                       c.usbl_depth_noise_m, c.gps_start_week + week_ms // week_length_ms,
-                       week_ms % week_length_ms)
+        return UsblFix(time_us, float(lat), float(lon), -(z + c.usbl_depth_noise_m * n[2]),
+                       c.usbl_noise_m, c.usbl_depth_noise_m,
+                       c.gps_start_week + week_ms // week_length_ms, week_ms % week_length_ms)

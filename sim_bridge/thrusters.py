@@ -45,6 +45,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from hal.frames import WATER_TEMPERATURE_C
 from hal.timing import Periodic
 from hal.vehicle import ESC_COMMAND_MAX, VehicleDescription
 from sim_bridge.faults import FaultMode
@@ -68,8 +69,8 @@ class MotorModel:
     """Steady winding temperature rise above the water at ``max_current_a`` (K)."""
     thermal_time_constant_s: float = 120.0
     """Time constant of the winding temperature (s)."""
-    water_temperature_c: float = 10.0
-    """Water temperature, the thermal state's ambient (°C)."""
+    water_temperature_c: float = WATER_TEMPERATURE_C
+    """Water temperature, the thermal state's ambient (°C; the sensors' default too)."""
     propeller_lost_speedup: float = 4.0
     """Speed-up of the rpm response without a propeller (its inertia gone)."""
     no_load_overspeed: float = 1.3

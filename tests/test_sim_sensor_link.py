@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import math
-import os
-import socket
 
+import pymap3d
 import pytest
 
-from sim_bridge.sensor_link import (
-    SensorLink,
-    StateLink,
-    battery_module_voltages_mv,
-    quaternion_from_euler,
-)
+from hal.mavlink import mavutil
+from sim_bridge.sensor_link import SensorLink, StateLink, battery_module_voltages_mv
 from sim_bridge.sensors import (
     BatterySample,
     DvlSample,
@@ -22,24 +17,15 @@ from sim_bridge.sensors import (
     SensorConfig,
     SensorSuite,
     UsblFix,
-    ned_to_geodetic,
 )
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from tests.ports import free_udp_port
 
 DT = 1.0 / 400.0
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def link_pair():
-    port = _free_udp_port()
+    port = free_udp_port()
     receiver = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="ardupilotmega")
     sender = SensorLink(f"udpout:127.0.0.1:{port}")
     yield sender, receiver
@@ -117,7 +103,7 @@ def test_a_bad_url_is_refused_with_its_name():
 
 
 def test_true_state_goes_to_the_ground_station_as_hil_state_quaternion():
-    port = _free_udp_port()
+    port = free_udp_port()
     receiver = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="ardupilotmega")
     origin = (54.5333, 18.5667)
     link = StateLink(f"udpout:127.0.0.1:{port}", origin, rate_hz=10.0)
@@ -129,16 +115,12 @@ def test_true_state_goes_to_the_ground_station_as_hil_state_quaternion():
     finally:
         link.close()
         receiver.close()
-    lat, lon = ned_to_geodetic(30.0, -20.0, *origin)
-    assert (msg.lat, msg.lon, msg.alt) == (round(lat * 1e7), round(lon * 1e7), -7500)
+    north, east, _ = pymap3d.geodetic2ned(msg.lat * 1e-7, msg.lon * 1e-7, 0.0, *origin, 0.0)
+    assert (north, east) == (pytest.approx(30.0, abs=0.01), pytest.approx(-20.0, abs=0.01))
+    assert msg.alt == -7500
     assert list(msg.attitude_quaternion) == pytest.approx(
         [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)], abs=1e-6)
     assert (msg.vx, msg.vy, msg.vz) == (0, 100, 0)  # heading east at 1 m/s
     assert msg.zacc == -1000 and msg.yawspeed == pytest.approx(0.1)
 
 
-def test_quaternion_of_zyx_euler_angles():
-    assert quaternion_from_euler(0.0, 0.0, 0.0) == pytest.approx((1.0, 0.0, 0.0, 0.0))
-    w, x, y, z = quaternion_from_euler(0.3, -0.2, 1.1)
-    assert w * w + x * x + y * y + z * z == pytest.approx(1.0)
-    assert math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) == pytest.approx(1.1)

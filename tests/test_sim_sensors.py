@@ -6,10 +6,13 @@ import dataclasses
 import math
 
 import numpy as np
+import pymap3d
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from hal.frames import GRAVITY_M_S2, rotation_ned_from_body
 from sim_bridge.sensors import (
-    GRAVITY_M_S2,
     BatterySample,
     DvlSample,
     ImuSample,
@@ -17,7 +20,6 @@ from sim_bridge.sensors import (
     SensorConfig,
     SensorSuite,
     UsblFix,
-    ned_to_geodetic,
 )
 
 DT = 1.0 / 400.0
@@ -140,11 +142,10 @@ def test_usbl_fixes_are_noisy_delayed_and_about_the_origin():
     fixes = _collect(SensorSuite(config, seed=4), moving, frames=400 * 60)[UsblFix]
     lat0, lon0 = config.origin_lat_deg, config.origin_lon_deg
     assert (lat0, lon0) == (54.5333, 18.5667)
-    north_per_deg = 1.0 / (ned_to_geodetic(1.0, 0.0, lat0, lon0)[0] - lat0)
-    east_per_deg = 1.0 / (ned_to_geodetic(0.0, 1.0, lat0, lon0)[1] - lon0)
     t = np.array([f.time_us * 1e-6 for f in fixes])
-    north = (np.array([f.lat_deg for f in fixes]) - lat0) * north_per_deg
-    east = (np.array([f.lon_deg for f in fixes]) - lon0) * east_per_deg
+    north, east, _ = pymap3d.geodetic2ned(np.array([f.lat_deg for f in fixes]),
+                                          np.array([f.lon_deg for f in fixes]), 0.0,
+                                          lat0, lon0, 0.0)
     _check_stats(north - (t - 0.5), 0.0, 0.5)  # the fix tells where it was 0.5 s ago
     _check_stats(east, 20.0, 0.5)
     assert fixes[0].time_us == 500000
@@ -152,11 +153,30 @@ def test_usbl_fixes_are_noisy_delayed_and_about_the_origin():
     assert np.mean([f.alt_m for f in fixes]) == pytest.approx(-15.0, abs=0.02)
 
 
-def test_gdynia_is_where_the_origin_is():
-    lat, lon = ned_to_geodetic(1000.0, 1000.0, 54.5333, 18.5667)
-    assert lat == pytest.approx(54.5333 + 1000.0 / 111_330.0, rel=1e-5)
-    assert lon == pytest.approx(18.5667 + 1000.0 / (111_320.0 * math.cos(math.radians(54.5333))),
-                                rel=2e-3)
+def test_gdynia_is_where_the_origin_is_and_a_fix_reads_back_to_the_millimetre():
+    """A noiseless fix 1 km north-east of the origin: near Gdynia's degree lengths, and the
+    autopilot's conversion (pymap3d ``geodetic2ned``, WGS-84) puts it back where it was."""
+    config = SensorConfig(usbl_noise_m=0.0, usbl_latency_s=0.0)
+    suite = SensorSuite(config)
+    state = (1000.0, 1000.0, 30.0) + (0.0,) * 9
+    [fix] = [s for s in suite.sample(0.0, state, DT) if isinstance(s, UsblFix)]
+    assert fix.lat_deg == pytest.approx(54.5333 + 1000.0 / 111_330.0, rel=1e-5)
+    assert fix.lon_deg == pytest.approx(
+        18.5667 + 1000.0 / (111_320.0 * math.cos(math.radians(54.5333))), rel=2e-3)
+    north, east, _ = pymap3d.geodetic2ned(fix.lat_deg, fix.lon_deg, 0.0, 54.5333, 18.5667, 0.0)
+    assert (north, east) == (pytest.approx(1000.0, abs=1e-3), pytest.approx(1000.0, abs=1e-3))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi))
+def test_the_inlined_rotation_is_hal_frames_rotation(phi, theta, psi):
+    """The noiseless IMU at rest reads −Rᵀ g and the magnetometer Rᵀ B with R the shared
+    ``hal.frames.rotation_ned_from_body``: the scalar form in ``sample`` is the same matrix."""
+    config = SensorConfig(accel_noise_m_s2=0.0, accel_bias_sigma_m_s2=0.0, mag_noise_gauss=0.0)
+    [imu, *_] = SensorSuite(config).sample(0.0, (0.0, 0.0, 5.0, phi, theta, psi) + (0.0,) * 6, DT)
+    R = rotation_ned_from_body(phi, theta, psi)
+    np.testing.assert_allclose(imu.accel_m_s2, -R.T @ (0.0, 0.0, GRAVITY_M_S2), atol=1e-12)
+    np.testing.assert_allclose(imu.mag_gauss, R.T @ config.magnetic_field_ned_gauss, atol=1e-12)
 
 
 def test_battery_and_leak_report_at_their_rates():

@@ -69,7 +69,8 @@ def geodetic(north_m: float, east_m: float, down_m: float,
     """(lat_deg, lon_deg, alt_m above mean sea level) of a local NED point about ``origin``.
 
     The inverse of :func:`local_ned` to within 1 µm horizontally (a few Newton steps remove the
-    offset that the tangent plane's height above the ellipsoid causes far from the origin).
+    offset that the tangent plane's height above the ellipsoid causes far from the origin);
+    latitude and longitude are rounded to 1e-12° (0.1 µm), so the origin comes back as itself.
     """
     target_n, target_e = north_m, east_m
     for _ in range(_INVERSE_STEPS):
@@ -80,7 +81,7 @@ def geodetic(north_m: float, east_m: float, down_m: float,
             break
         target_n += north_m - north
         target_e += east_m - east
-    return float(lat), float(lon), origin.alt_m - down_m
+    return round(float(lat), 12), round(float(lon), 12), origin.alt_m - down_m
 
 
 def local_ned_of_item(item: MissionItem, origin: GeodeticOrigin) -> tuple[float, float, float]:

@@ -139,24 +139,32 @@ class MissionStore:
         document = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
                     "items": [item_to_json(item) for item in mission.items]}
         text = json.dumps(document, indent=1, allow_nan=False) + "\n"
-        folder = self.path.parent
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp_name = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
-                                            dir=folder)
-            try:
-                with os.fdopen(fd, "w", encoding="utf-8") as tmp:
-                    tmp.write(text)
-                    tmp.flush()
-                    os.fsync(tmp.fileno())
-                os.replace(tmp_name, self.path)
-            except BaseException:
-                Path(tmp_name).unlink(missing_ok=True)
-                raise
-            dir_fd = os.open(folder, os.O_RDONLY)
-            try:
-                os.fsync(dir_fd)
-            finally:
-                os.close(dir_fd)
+            atomic_write_text(self.path, text)
         except OSError as exc:
             raise MissionStoreError(f"{self.path}: cannot write: {exc}") from exc
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a kill at any moment leaves the old file or the new one.
+
+    A temporary file beside ``path`` is written and fsynced, renamed over ``path``, and the
+    folder fsynced (creating the folder if needed). Raises OSError; the old file then stays.
+    """
+    folder = path.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as tmp:
+            tmp.write(text)
+            tmp.flush()
+            os.fsync(tmp.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+    dir_fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)

@@ -33,6 +33,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from hal.atomic_file import write_atomically
 from hal.mavlink import mavlink2 as mav
 from mission.geodesy import DEFAULT_ORIGIN, GeodeticOrigin, geodetic, local_ned_of_item
 from mission.items import (
@@ -46,7 +47,6 @@ from mission.items import (
     result_name,
     validate_item,
 )
-from mission.store import atomic_write_text
 
 SHIPPED_MISSIONS = ("paper-track-local.waypoints", "paper-track-global.waypoints",
                     "paper-track-local.plan", "paper-track-global.plan")
@@ -365,6 +365,6 @@ def save_plan(path: str | os.PathLike[str], mission: Mission,
 
 def _write(path: Path, text: str) -> None:
     try:
-        atomic_write_text(path, text)
+        write_atomically(path, text.encode("utf-8"))
     except OSError as exc:
         raise MissionFileError(f"{path}: cannot write: {exc}") from exc

@@ -10,9 +10,9 @@ Format (version 1), readable and versioned::
 not this format, or holds an item that :func:`mission.items.validate_mission` refuses, raises
 :class:`MissionStoreError` naming the file and the field, never a half mission. :meth:`save`
 writes a temporary file beside the target, fsyncs it, renames it over the target and fsyncs the
-folder, so a kill at any moment leaves the old mission or the new one.
+folder (``hal.atomic_file``), so a kill at any moment leaves the old mission or the new one.
 
-Imports :mod:`mission.items` only.
+Imports ``hal`` and :mod:`mission.items` only.
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from hal.atomic_file import write_atomically
 from mission.items import (
     ACCEPTED,
     Mission,
@@ -140,31 +140,7 @@ class MissionStore:
                     "items": [item_to_json(item) for item in mission.items]}
         text = json.dumps(document, indent=1, allow_nan=False) + "\n"
         try:
-            atomic_write_text(self.path, text)
+            write_atomically(self.path, text.encode("utf-8"))
         except OSError as exc:
             raise MissionStoreError(f"{self.path}: cannot write: {exc}") from exc
 
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that a kill at any moment leaves the old file or the new one.
-
-    A temporary file beside ``path`` is written and fsynced, renamed over ``path``, and the
-    folder fsynced (creating the folder if needed). Raises OSError; the old file then stays.
-    """
-    folder = path.parent
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as tmp:
-            tmp.write(text)
-            tmp.flush()
-            os.fsync(tmp.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)

@@ -17,7 +17,7 @@ from mission.geodesy import (
     local_ned_of_item,
 )
 from mission.items import MissionError, MissionItem
-from sim_bridge.sensors import GDYNIA_HARBOUR, ned_to_geodetic
+from sim_bridge.sensors import GDYNIA_HARBOUR
 
 WP = mav.MAV_CMD_NAV_WAYPOINT
 FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -44,10 +44,11 @@ def test_horizontal_is_pymap3ds_tangent_plane_and_depth_is_altitude_difference()
     assert local_ned(lat, lon, -3.0, origin) == pytest.approx((n, e, 5.0), abs=1e-9)
 
 
-def test_agrees_with_the_simulators_usbl_conversion_within_a_centimetre_at_100_m():
-    lat, lon = ned_to_geodetic(60.0, 90.0, *GDYNIA_HARBOUR)   # the simulator's linearisation
+def test_agrees_with_the_simulators_usbl_conversion_within_a_micrometre_at_100_m():
+    # the simulator puts its fixes at pymap3d.ned2geodetic(north, east, 0) about the origin
+    lat, lon, _ = pymap3d.ned2geodetic(60.0, 90.0, 0.0, *GDYNIA_HARBOUR, 0.0)
     north, east, _ = local_ned(lat, lon, 0.0, DEFAULT_ORIGIN)
-    assert math.hypot(north - 60.0, east - 90.0) < 1e-2
+    assert math.hypot(north - 60.0, east - 90.0) < 1e-6
 
 
 @given(st.floats(-5e4, 5e4), st.floats(-5e4, 5e4), st.floats(-100, 1000),

@@ -27,6 +27,7 @@ reopened, sends fail at once (counted) and receives wait at most their timeout.
 
 from __future__ import annotations
 
+import enum
 import errno
 import logging
 import os
@@ -242,12 +243,20 @@ def send_would_block(exc: BaseException) -> bool:
     return False
 
 
+class BusState(enum.StrEnum):
+    """Where a :class:`CanLink` is: open, waiting to reopen after a fault, or closed for good."""
+
+    OK = "ok"
+    REOPENING = "reopening"
+    CLOSED = "closed"
+
+
 @dataclass(frozen=True)
 class BusHealth:
     """Counters of a :class:`CanLink` at one moment (frames are CAN frames, not transfers)."""
 
     spec: str
-    state: str
+    state: BusState
     frames_sent: int
     frames_received: int
     send_failures: int
@@ -462,7 +471,8 @@ class CanLink:
     def health(self) -> BusHealth:
         """Snapshot of the counters and state (``ok``, ``reopening`` or ``closed``)."""
         with self._lock:
-            state = "closed" if self._closed else ("ok" if self._bus is not None else "reopening")
+            state = (BusState.CLOSED if self._closed
+                     else BusState.OK if self._bus is not None else BusState.REOPENING)
             return BusHealth(spec=self.spec, state=state, last_error=self._last_error,
                              **self._counts)
 

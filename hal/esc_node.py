@@ -78,6 +78,7 @@ DEFAULT_COMMAND_TIMEOUT_S = 0.5
 
 _TELEMETRY_FIELDS = ("rpm", "current_a", "voltage_v", "temperature_k", "error_count",
                      "power_rating_pct")
+"""The fields of :class:`EscStatus` an owner sets (``esc_index`` is the node's own)."""
 
 
 class EscNodeError(ValueError):
@@ -88,11 +89,12 @@ class EscNodeError(ValueError):
 class SimulatedEsc:
     """One simulated DroneCAN ESC node: its command in, its telemetry out, its fault switches.
 
-    The owner writes the telemetry attributes (``rpm`` signed rev/min, ``current_a`` A,
-    ``voltage_v`` V, ``temperature_k`` K, ``error_count``, ``power_rating_pct`` 0…127), the
-    switches ``online`` and ``telemetry_enabled``, and ``health`` / ``mode`` /
-    ``vendor_specific_status_code`` for NodeStatus; it reads ``command``, ``timed_out``,
-    ``last_command_s`` and ``commands_received``.
+    The owner sets the telemetry, an :class:`EscStatus` (``rpm`` signed rev/min, ``current_a``
+    A, ``voltage_v`` V, ``temperature_k`` K, ``error_count``, ``power_rating_pct`` 0…127): whole
+    as :attr:`telemetry` (e.g. the simulator's thruster model builds one) or field by field with
+    :meth:`set_telemetry`; it sets the switches ``online`` and ``telemetry_enabled``, and
+    ``health`` / ``mode`` / ``vendor_specific_status_code`` for NodeStatus; it reads
+    ``command``, ``timed_out``, ``last_command_s`` and ``commands_received``.
     """
 
     def __init__(self, node_id: int, esc_index: int,
@@ -103,12 +105,7 @@ class SimulatedEsc:
         self.esc_index = esc_index
         self.timeout_s = timeout_s
         self.encoder = Encoder(node_id)
-        self.rpm = 0.0
-        self.current_a = 0.0
-        self.voltage_v = 0.0
-        self.temperature_k = 0.0
-        self.error_count = 0
-        self.power_rating_pct = 0
+        self._telemetry = EscStatus(esc_index)
         self.online = True
         self.telemetry_enabled = True
         self.health = HEALTH_OK
@@ -121,20 +118,33 @@ class SimulatedEsc:
         self.status_sent = 0
         self.node_status_sent = 0
 
+    @property
+    def telemetry(self) -> EscStatus:
+        """The ``esc.Status`` this node sends when one is due."""
+        return self._telemetry
+
+    @telemetry.setter
+    def telemetry(self, status: EscStatus) -> None:
+        if status.esc_index != self.esc_index:
+            raise ValueError(f"telemetry for ESC index {status.esc_index} given to the node of "
+                             f"ESC index {self.esc_index}")
+        self._telemetry = status
+
     def set_telemetry(self, **values: float) -> None:
-        """Set any of rpm, current_a, voltage_v, temperature_k, error_count, power_rating_pct."""
-        for name, value in values.items():
+        """Set any of rpm (rounded), current_a, voltage_v, temperature_k, error_count,
+        power_rating_pct; the others keep their values."""
+        for name in values:
             if name not in _TELEMETRY_FIELDS:
                 raise TypeError(f"unknown telemetry field {name!r}; known: "
                                 f"{', '.join(_TELEMETRY_FIELDS)}")
-            setattr(self, name, value)
-
-    def status(self) -> EscStatus:
-        """The ``esc.Status`` this node would send now."""
-        return EscStatus(
-            esc_index=self.esc_index, rpm=round(self.rpm), current_a=float(self.current_a),
-            voltage_v=float(self.voltage_v), temperature_k=float(self.temperature_k),
-            error_count=int(self.error_count), power_rating_pct=int(self.power_rating_pct))
+        t = self._telemetry
+        self._telemetry = EscStatus(
+            self.esc_index, round(values.get("rpm", t.rpm)),
+            float(values.get("current_a", t.current_a)),
+            float(values.get("voltage_v", t.voltage_v)),
+            float(values.get("temperature_k", t.temperature_k)),
+            int(values.get("error_count", t.error_count)),
+            int(values.get("power_rating_pct", t.power_rating_pct)))
 
     def _take_command(self, commands: tuple[int, ...], now_s: float) -> None:
         if not self.online or self.esc_index >= len(commands):
@@ -248,7 +258,7 @@ class EscNodeHost:
             node._check_timeout(now_s)
             status_due, node_status_due = self._schedules[node.node_id]
             if status_due.due(now_s) and node.online and node.telemetry_enabled:
-                if self._send(node.encoder.esc_status(node.status())):
+                if self._send(node.encoder.esc_status(node.telemetry)):
                     node.status_sent += 1
             if node_status_due.due(now_s) and node.online:
                 status = NodeStatus(uptime_s=uptime_s, health=node.health, mode=node.mode,

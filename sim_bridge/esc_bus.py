@@ -39,13 +39,7 @@ class EscBus:
         sim = self.sim
         for i, node in enumerate(self.nodes):
             mode = sim.modes[i]
-            t = sim.telemetry(i)
-            node.rpm = t.rpm
-            node.current_a = t.current_a
-            node.voltage_v = t.voltage_v
-            node.temperature_k = t.temperature_k
-            node.error_count = t.error_count
-            node.power_rating_pct = t.power_rating_pct
+            node.telemetry = sim.telemetry(i)
             node.online = mode is not FaultMode.ESC_OFFLINE
             node.telemetry_enabled = mode is not FaultMode.TELEMETRY_LOST
             node.health = (HEALTH_WARNING if mode in (FaultMode.DEAD, FaultMode.STALLED)

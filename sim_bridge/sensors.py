@@ -198,8 +198,9 @@ class SensorSuite:
     """All sensors of one vehicle; :meth:`sample` is called once per loop frame.
 
     ``sample(t_s, state, dt_s, battery)`` takes the true plant state [η; ν] at simulated time
-    ``t_s`` (``dt_s`` since the previous call) and returns the samples due now: always one
-    :class:`ImuSample`, and a DVL, USBL, battery or leak sample when theirs is due.
+    ``t_s`` (``dt_s`` since the previous call) and the supply as the thrusters' model sees it
+    now, and returns the samples due now: always one :class:`ImuSample`, and a DVL, USBL,
+    battery or leak sample when theirs is due.
     """
 
     def __init__(self, config: SensorConfig | None = None, seed: int = 0) -> None:
@@ -231,10 +232,9 @@ class SensorSuite:
         """True specific force (body, m/s²) at the last :meth:`sample`, before noise and bias."""
 
     def sample(self, t_s: float, state: Sequence[float], dt_s: float,
-               battery: tuple[float, float, float, float] = (0.0, 0.0, 0.0, -1.0),
-               ) -> list[Sample]:
-        """Samples due at ``t_s`` for true state [η; ν]; ``battery`` = (bus V, total A,
-        consumed mAh, remaining % or −1), as the thrusters' supply model says."""
+               battery: BatterySample | None = None) -> list[Sample]:
+        """Samples due at ``t_s`` for true state [η; ν]; ``battery``: the supply at ``t_s``
+        (reported as it is when the battery's turn comes; None: no supply, no report)."""
         c = self.config
         time_us = round(t_s * 1e6)
         _, _, z, phi, theta, psi, u, v, w, p, q, r = state
@@ -296,8 +296,8 @@ class SensorSuite:
             self._usbl_pending.append((t_s + c.usbl_latency_s, state[0], state[1], z))
         while self._usbl_pending and self._usbl_pending[0][0] <= t_s + 1e-9:
             samples.append(self._usbl_fix(time_us, *self._usbl_pending.pop(0)[1:]))
-        if self._battery.due(t_s):
-            samples.append(BatterySample(time_us, *battery))
+        if self._battery.due(t_s) and battery is not None:
+            samples.append(battery)
         if self._leak.due(t_s):
             samples.append(LeakSample(time_us, t_s >= self.leak_at_s))
         return samples

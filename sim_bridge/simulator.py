@@ -1,6 +1,7 @@
 """The simulated vehicle as one object: plant, current, thrusters, faults, sensors and truth.
 
-Imports the other ``sim_bridge`` model modules and ``hal.vehicle``; no links (CAN, MAVLink) and
+Imports the other ``sim_bridge`` model modules and ``hal`` (the vehicle description, the
+``EscStatus`` record); no links (CAN, MAVLink) and
 never ``autopilot``. The drivers (``sim_bridge.drivers``) connect a :class:`Simulator` to the
 CAN bus and the sensor link; unit tests and the in-process demo call it directly, through the
 same :meth:`Simulator.sense` / :meth:`Simulator.step` the drivers use.
@@ -17,12 +18,13 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from hal.dronecan_codec import EscStatus
 from hal.vehicle import VehicleDescription
 from sim_bridge.current import SeaCurrent
 from sim_bridge.faults import Fault, FaultMode, FaultSchedule, parse_fault
 from sim_bridge.plant import Plant, PlantParameters
-from sim_bridge.sensors import Sample, SensorConfig, SensorSuite
-from sim_bridge.thrusters import EscStatusValues, MotorModel, ThrusterBank
+from sim_bridge.sensors import BatterySample, Sample, SensorConfig, SensorSuite
+from sim_bridge.thrusters import MotorModel, ThrusterBank
 from sim_bridge.truth import TruthRecorder
 
 MIN_PHYSICS_RATE_HZ = 400.0
@@ -142,9 +144,9 @@ class Simulator:
     def sense(self) -> list[Sample]:
         """Sensor samples at the present time (call once per loop frame, before :meth:`step`)."""
         bank = self.thrusters
-        return self.sensors.sample(self.t_s, self.plant.state, self.frame_s,
-                                   (bank.bus_voltage_v, bank.total_current_a, bank.consumed_mah,
-                                    bank.remaining_pct))
+        battery = BatterySample(round(self.t_s * 1e6), bank.bus_voltage_v, bank.total_current_a,
+                                bank.consumed_mah, bank.remaining_pct)
+        return self.sensors.sample(self.t_s, self.plant.state, self.frame_s, battery)
 
     def step(self, commands: Sequence[int]) -> None:
         """Advance one loop frame with ESC ``commands`` (one per thruster, vehicle order)."""
@@ -176,7 +178,7 @@ class Simulator:
             samples = self.sense()
             self.step(controller(self.t_s, samples) if controller is not None else fixed)
 
-    def telemetry(self, i: int) -> EscStatusValues:
-        """What thruster ``i``'s ESC reports now (see ``sim_bridge.thrusters``)."""
+    def telemetry(self, i: int) -> EscStatus:
+        """The ``esc.Status`` thruster ``i``'s ESC reports now (see ``sim_bridge.thrusters``)."""
         return self.thrusters.telemetry(i, self.faults.modes[i])
 

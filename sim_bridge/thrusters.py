@@ -1,7 +1,7 @@
 """Simulated thrusters: propeller speed, thrust, τ = B f, and a motor model for ESC telemetry.
 
-Imports ``hal`` (the shared description, Periodic) and ``sim_bridge.faults``; never
-``autopilot``.
+Imports ``hal`` (the shared description, the ``EscStatus`` record, Periodic) and
+``sim_bridge.faults``; never ``autopilot``.
 
 Per thruster i, each physics step of dt:
 
@@ -43,8 +43,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
 
+from hal.dronecan_codec import EscStatus
 from hal.frames import WATER_TEMPERATURE_C
 from hal.timing import Periodic
 from hal.vehicle import ESC_COMMAND_MAX, VehicleDescription
@@ -93,17 +93,6 @@ class MotorModel:
         if (self.thermal_time_constant_s <= 0.0 or self.update_period_s <= 0.0
                 or self.battery_capacity_mah <= 0.0):
             raise ValueError("MotorModel time constants and battery capacity must be > 0")
-
-
-class EscStatusValues(NamedTuple):
-    """What thruster i's ESC would put in a ``uavcan.equipment.esc.Status``."""
-
-    rpm: int
-    current_a: float
-    voltage_v: float
-    temperature_k: float
-    error_count: int
-    power_rating_pct: int
 
 
 _MOTOR_STOPPED = (FaultMode.DEAD, FaultMode.ESC_OFFLINE, FaultMode.STALLED)
@@ -261,19 +250,14 @@ class ThrusterBank:
         self.supply_voltage_v = v_nominal * (1.0 - (1.0 - m.empty_voltage_fraction) * used)
         self.bus_voltage_v = self.supply_voltage_v - m.supply_resistance_ohm * total_a
 
-    def telemetry(self, i: int, mode: FaultMode) -> EscStatusValues:
-        """The Status thruster ``i``'s ESC would send now, in fault ``mode``."""
+    def telemetry(self, i: int, mode: FaultMode) -> EscStatus:
+        """The ``esc.Status`` thruster ``i``'s ESC would send now, in fault ``mode``."""
         t = self.thrusters[i]
         rpm = 0 if mode in _MOTOR_STOPPED else round(self.rpm[i])
         current = self.current_a[i]
-        return EscStatusValues(
-            rpm=rpm,
-            current_a=current,
-            voltage_v=self.bus_voltage_v,
-            temperature_k=self.temperature_k[i],
-            error_count=self.error_count[i],
-            power_rating_pct=max(0, min(127, round(100.0 * current / t.max_current_a))),
-        )
+        return EscStatus(t.esc_index, rpm, current, self.bus_voltage_v, self.temperature_k[i],
+                         self.error_count[i],
+                         max(0, min(127, round(100.0 * current / t.max_current_a))))
 
     @property
     def total_current_a(self) -> float:

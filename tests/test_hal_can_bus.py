@@ -17,6 +17,7 @@ from hal.can_bus import (
     MULTICAST_SPEC,
     BusSpec,
     BusSpecError,
+    BusState,
     BusUnavailableError,
     CanLink,
     open_bus,
@@ -100,7 +101,7 @@ def test_a_send_that_fails_is_counted_and_the_bus_is_reopened(caplog):
         health = link.health()
     assert received is not None and received.arbitration_id == 2
     assert (health.send_failures, health.reopens, health.frames_sent) == (1, 1, 1)
-    assert health.state == "ok" and "closed bus" in health.last_error
+    assert health.state is BusState.OK and "closed bus" in health.last_error
     warnings = [r.getMessage() for r in caplog.records if r.name == "hal.can_bus"]
     assert any("reopening" in w for w in warnings) and any("reopened" in w for w in warnings)
 
@@ -175,7 +176,7 @@ def test_closed_link_fails_sends_and_returns_nothing():
     link.close()
     assert not link.send(can.Message(arbitration_id=1, data=b"", is_extended_id=True))
     assert link.recv(0.0) is None
-    assert link.health().state == "closed"
+    assert link.health().state is BusState.CLOSED
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".log", ".trc"])

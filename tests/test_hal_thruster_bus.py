@@ -6,7 +6,7 @@ import dataclasses
 
 import can
 
-from hal.can_bus import CanLink
+from hal.can_bus import BusState, CanLink
 from hal.esc_node import EscNodeHost
 from hal.thruster_bus import ThrusterBus, Thrusters
 from hal.timing import LockstepClock
@@ -28,7 +28,8 @@ def test_thrusts_reach_the_escs_and_their_telemetry_comes_back_with_health(tmp_p
             thrusters.publish_node_status(clock.now_s())
             assert host.wait_for_command(n, 5.0)
             for node in host.nodes:
-                node.rpm = vehicle.thrusters[node.esc_index].rpm_for_command(node.command)
+                node.set_telemetry(
+                    rpm=vehicle.thrusters[node.esc_index].rpm_for_command(node.command))
             host.service(clock.now_s())
             thrusters.poll()
         expected = [t.command_for_thrust(f) for t, f in zip(vehicle.thrusters, thrusts,
@@ -41,7 +42,7 @@ def test_thrusts_reach_the_escs_and_their_telemetry_comes_back_with_health(tmp_p
         counters, health = thrusters.counters(), thrusters.health()
     assert counters.unknown_node_frames == counters.malformed_frames == 0
     assert health.send_failures == 0 and health.frames_sent == 20 * 2 + 1
-    assert thrusters.health().state == "closed"
+    assert thrusters.health().state is BusState.CLOSED
     assert len(list(can.LogReader(log_path))) == health.frames_sent + health.frames_received
 
 
@@ -65,7 +66,7 @@ def test_thruster_order_is_the_description_s_whatever_the_wiring():
             assert thrusters.send_commands(commands, armed=True)
             assert host.wait_for_command(count, 5.0)
             for node in host.nodes:
-                node.rpm = node.command
+                node.set_telemetry(rpm=node.command)
             host.service(clock.now_s())
             thrusters.poll()
         statuses = thrusters.thruster_statuses()

@@ -30,7 +30,8 @@ def _collect(suite: SensorSuite, state_at, frames: int = N, battery=(300.0, 5.0,
     out: dict[type, list] = {}
     for k in range(frames):
         t = k * DT
-        for s in suite.sample(t, state_at(t), DT, battery):
+        supply = BatterySample(round(t * 1e6), *battery)
+        for s in suite.sample(t, state_at(t), DT, supply):
             out.setdefault(type(s), []).append(s)
     return out
 

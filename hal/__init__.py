@@ -7,8 +7,11 @@ Modules, one responsibility each:
 - ``vehicle``: vehicle descriptions (``hal/vehicles/*.toml``) and the thrust curve.
 - ``can_bus``: a spec string → python-can bus; ``CanLink`` (health counters, bounded sends,
   reopen after faults).
-- ``dronecan_codec``: RawCommand / esc.Status / NodeStatus ↔ frames with the ``dronecan``
-  package (its DSDL types, Transfer and TransferManager); counts what cannot be decoded.
+- ``dsdl_codec``: packers/unpackers generated at import from the DSDL the ``dronecan`` package
+  parsed; transfer CRC and frames (bit-exact with ``dronecan``, many times faster).
+- ``dronecan_codec``: RawCommand / esc.Status / NodeStatus ↔ frames (through ``dsdl_codec``),
+  reassembly, the shared ranges (command scale, ESC index, node id) and the NodeStatus enums;
+  counts what cannot be decoded.
 - ``esc_command``: autopilot side, thrust (N) → one RawCommand per loop.
 - ``esc_telemetry``: autopilot side, latest Status per ESC and NodeStatus per node, counters.
 - ``thruster_bus``: autopilot side, the one object the autopilot uses (the two above, health,

@@ -19,10 +19,10 @@ from collections.abc import Sequence
 from hal.can_bus import CanLink
 from hal.dronecan_codec import (
     DEFAULT_AUTOPILOT_NODE_ID,
-    HEALTH_OK,
-    MODE_OPERATIONAL,
     RAW_COMMAND_MAX,
     Encoder,
+    Health,
+    Mode,
     NodeStatus,
 )
 from hal.timing import Periodic
@@ -102,8 +102,8 @@ class EscCommandSender:
         """Send a RawCommand with every entry 0 (motors stopped)."""
         return self._send((0,) * self.width)
 
-    def publish_node_status(self, now_s: float, *, health: int = HEALTH_OK,
-                            mode: int = MODE_OPERATIONAL) -> bool:
+    def publish_node_status(self, now_s: float, *, health: Health = Health.OK,
+                            mode: Mode = Mode.OPERATIONAL) -> bool:
         """Send the autopilot's NodeStatus if one is due at ``now_s`` (s, caller's clock; one per
         second on a grid from the first call, which also starts the uptime; see
         :class:`hal.timing.Periodic`). Returns True if one was sent."""

@@ -18,7 +18,7 @@ API (times are seconds on the host's clock; commands are RawCommand values −81
     esc.online = False               # ESC offline: cut off the bus, sends nothing, hears nothing;
                                      # its motor stops when its last command times out
     esc.telemetry_enabled = False    # telemetry lost: obeys commands, sends no Status
-    esc.health, esc.mode = HEALTH_WARNING, MODE_OPERATIONAL   # what its NodeStatus says
+    esc.health, esc.mode = Health.WARNING, Mode.OPERATIONAL   # what its NodeStatus says
     esc.command, esc.timed_out, esc.last_command_s, esc.commands_received   # read by the owner
 
   Lockstep (a caller-supplied clock; nothing runs on its own)::
@@ -57,13 +57,13 @@ import can
 from hal.can_bus import CanBusError, CanLink
 from hal.can_log import attach_log
 from hal.dronecan_codec import (
-    HEALTH_OK,
-    MODE_OPERATIONAL,
     RAW_COMMAND_ID,
     DecodeCounters,
     Decoder,
     Encoder,
     EscStatus,
+    Health,
+    Mode,
     NodeStatus,
 )
 from hal.timing import Periodic
@@ -108,8 +108,8 @@ class SimulatedEsc:
         self._telemetry = EscStatus(esc_index)
         self.online = True
         self.telemetry_enabled = True
-        self.health = HEALTH_OK
-        self.mode = MODE_OPERATIONAL
+        self.health: int = Health.OK
+        self.mode: int = Mode.OPERATIONAL
         self.vendor_specific_status_code = 0
         self.command = 0
         self.timed_out = True

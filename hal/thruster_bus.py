@@ -24,7 +24,7 @@ from typing import Protocol
 
 from hal.can_bus import BusHealth, CanLink
 from hal.can_log import CanLog, attach_log
-from hal.dronecan_codec import DEFAULT_AUTOPILOT_NODE_ID, HEALTH_OK, MODE_OPERATIONAL
+from hal.dronecan_codec import DEFAULT_AUTOPILOT_NODE_ID, Health, Mode
 from hal.esc_command import EscCommandSender
 from hal.esc_telemetry import EscSample, EscTelemetry, NodeSample, TelemetryCounters
 from hal.timing import Clock
@@ -120,8 +120,8 @@ class ThrusterBus:
         """A RawCommand with every entry 0."""
         return self.commands.send_neutral()
 
-    def publish_node_status(self, now_s: float, *, health: int = HEALTH_OK,
-                            mode: int = MODE_OPERATIONAL) -> bool:
+    def publish_node_status(self, now_s: float, *, health: Health = Health.OK,
+                            mode: Mode = Mode.OPERATIONAL) -> bool:
         """The autopilot node's NodeStatus, if due at ``now_s`` (1 Hz)."""
         return self.commands.publish_node_status(now_s, health=health, mode=mode)
 

@@ -15,7 +15,7 @@ desynchronise); everything else shows only in the Status values (``sim_bridge.th
 from __future__ import annotations
 
 from hal.can_bus import CanLink
-from hal.dronecan_codec import HEALTH_OK, HEALTH_WARNING
+from hal.dronecan_codec import Health
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_STATUS_RATE_HZ, EscNodeHost
 from sim_bridge.faults import FaultMode
 from sim_bridge.simulator import Simulator
@@ -42,8 +42,8 @@ class EscBus:
             node.telemetry = sim.telemetry(i)
             node.online = mode is not FaultMode.ESC_OFFLINE
             node.telemetry_enabled = mode is not FaultMode.TELEMETRY_LOST
-            node.health = (HEALTH_WARNING if mode in (FaultMode.DEAD, FaultMode.STALLED)
-                           else HEALTH_OK)
+            node.health = (Health.WARNING if mode in (FaultMode.DEAD, FaultMode.STALLED)
+                           else Health.OK)
 
     def commands(self) -> list[int]:
         """The command each node holds now (0 if timed out), ordered like the thrusters."""

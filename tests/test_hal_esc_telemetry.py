@@ -15,7 +15,7 @@ import pytest
 from dronecan import transport
 
 from hal.can_bus import CanLink
-from hal.dronecan_codec import Decoder, Encoder, EscStatus, NodeStatus, node_status_payload
+from hal.dronecan_codec import Decoder, Encoder, EscStatus, NodeStatus
 from hal.esc_telemetry import EscTelemetry
 from hal.timing import LockstepClock
 from hal.vehicle import load_vehicle
@@ -157,7 +157,7 @@ def test_bad_multi_frame_crc_is_ignored_and_counted(rig):
 def test_unknown_data_type_id_is_ignored_and_counted(rig):
     telemetry, injector, clock = rig
     _good_baseline(telemetry, injector, clock)
-    transfer = transport.Transfer(payload=node_status_payload(NodeStatus(uptime_s=5)),
+    transfer = transport.Transfer(payload=dronecan.uavcan.protocol.NodeStatus(uptime_sec=5),
                                   source_node_id=20, transfer_id=1, transfer_priority=24)
     transfer.data_type_id = 1004
     assert (1004, dronecan.dsdl.CompoundType.KIND_MESSAGE) not in dronecan.DATATYPES

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from hal.can_bus import CanLink
-from hal.dronecan_codec import HEALTH_OK, HEALTH_WARNING
+from hal.dronecan_codec import Health
 from hal.esc_command import EscCommandSender
 from hal.esc_telemetry import EscTelemetry
 from hal.vehicle import load_vehicle
@@ -100,7 +100,7 @@ def test_dead_thruster_reports_rpm_0_idle_current_rising_errors_and_warning(benc
     assert status.rpm == 0
     assert status.current_a < 0.5
     assert status.error_count > errors_then > 0
-    assert bench.telemetry.node_status(bench.node_id).status.health == HEALTH_WARNING
+    assert bench.telemetry.node_status(bench.node_id).status.health == Health.WARNING
     assert bench.sim.thrusters.thrust_n[THIRD] == 0.0
     assert bench.status().received_s > bench.sim.t_s - 0.1  # still reporting
 
@@ -132,7 +132,7 @@ def test_stalled_thruster_reports_rpm_0_high_current_and_heats_up(bench_of, heal
     assert status.current_a > 2.0 * healthy[0].current_a
     assert status.temperature_k > healthy[0].temperature_k
     assert status.error_count > 0
-    assert bench.telemetry.node_status(bench.node_id).status.health == HEALTH_WARNING
+    assert bench.telemetry.node_status(bench.node_id).status.health == Health.WARNING
     assert bench.sim.thrusters.thrust_n[THIRD] == 0.0
 
 
@@ -142,7 +142,7 @@ def test_propeller_lost_reports_high_rpm_low_current_and_gives_no_thrust(bench_o
     status = bench.status().status
     assert status.rpm == pytest.approx(1.3 * healthy[0].rpm, abs=2)
     assert status.current_a < 0.2 * healthy[0].current_a
-    assert bench.telemetry.node_status(bench.node_id).status.health == HEALTH_OK
+    assert bench.telemetry.node_status(bench.node_id).status.health == Health.OK
     assert bench.sim.thrusters.thrust_n[THIRD] == 0.0
 
 

@@ -47,8 +47,8 @@ class Thrusters(Protocol):
         """Every motor stopped (command 0)."""
         ...
 
-    def publish_node_status(self, now_s: float, *, health: int = HEALTH_OK,
-                            mode: int = MODE_OPERATIONAL) -> bool:
+    def publish_node_status(self, now_s: float, *, health: Health = Health.OK,
+                            mode: Mode = Mode.OPERATIONAL) -> bool:
         """The autopilot node's own status, if due at ``now_s``; True if one was sent."""
         ...
 

@@ -1,0 +1,127 @@
+"""Scenario files of the mission tools: a vehicle, a mission, the sea and the faults of one run.
+
+Imports the standard library only. A scenario (``mission/scenarios/NAME.toml``, or any path) names
+
+============== ===================================================================================
+description    one line for tables and plots
+vehicle        a shipped frame (``ukwial``) or a path to a vehicle description
+mission        a shipped mission file (``mission/missions/``) or a path (WPL 110 or ``.plan``)
+seed           the simulator's noise seed (``--seed`` overrides)
+timeout_s      simulated seconds after which an unfinished mission counts as not complete
+thrust_limit_n optional: every thruster's limit (N, both ways) for both the simulator and the
+               autopilot, instead of the description's (the ±75 N runs)
+loop_rate_hz   optional: the lockstep loop rate (default 400)
+[params]       optional: autopilot parameters for the run (``WPNAV_SPEED = 50``)
+[simulator]    the simulator's scenario (start, current, faults, sensors): see
+               ``python -m sim_bridge --help`` and ``sim_bridge/scenario.py``; passed through
+============== ===================================================================================
+
+Errors name the file and the field, as every file reader of ours does.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+SHIPPED = resources.files("mission") / "scenarios"
+_KEYS = {"description", "vehicle", "mission", "seed", "timeout_s", "thrust_limit_n",
+         "loop_rate_hz", "params", "simulator"}
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be read or has a field without meaning; the message names both."""
+
+
+@dataclass(frozen=True)
+class RunScenario:
+    """One run's scenario (see the module doc for the fields)."""
+
+    name: str
+    description: str
+    vehicle: str
+    mission: str
+    seed: int
+    timeout_s: float
+    thrust_limit_n: float | None = None
+    loop_rate_hz: float = 400.0
+    params: dict[str, float] = field(default_factory=dict)
+    simulator: dict[str, Any] = field(default_factory=dict)
+
+    def faults(self) -> list[dict[str, Any]]:
+        """The simulator faults of the scenario (``thruster``, ``mode``, ``at_s``)."""
+        return list(self.simulator.get("fault", []))
+
+
+def available_scenarios() -> list[str]:
+    """Names of the shipped scenarios."""
+    return sorted(p.name.removesuffix(".toml") for p in SHIPPED.iterdir()
+                  if p.name.endswith(".toml"))
+
+
+def _number(source: str, key: str, value: Any, *, positive: bool = True) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ScenarioError(f"{source}: {key}: must be a number, got {value!r}")
+    if positive and value <= 0:
+        raise ScenarioError(f"{source}: {key}: must be > 0, got {value!r}")
+    return float(value)
+
+
+def parse_scenario(data: dict[str, Any], name: str, source: str) -> RunScenario:
+    """A :class:`RunScenario` from parsed TOML ``data`` (``source`` names it in errors)."""
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise ScenarioError(f"{source}: unknown field(s) {', '.join(unknown)} "
+                            f"(allowed: {', '.join(sorted(_KEYS))})")
+    for key in ("vehicle", "mission"):
+        if not isinstance(data.get(key), str) or not data[key]:
+            raise ScenarioError(f"{source}: {key}: must name a {key} (a text), got "
+                                f"{data.get(key)!r}")
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"{source}: seed: must be an integer ≥ 0, got {seed!r}")
+    limit = data.get("thrust_limit_n")
+    params = data.get("params", {})
+    if not isinstance(params, dict):
+        raise ScenarioError(f"{source}: params: must be a table of NAME = value")
+    simulator = data.get("simulator", {})
+    if not isinstance(simulator, dict):
+        raise ScenarioError(f"{source}: simulator: must be a table")
+    return RunScenario(
+        name=name,
+        description=str(data.get("description", name)),
+        vehicle=data["vehicle"],
+        mission=data["mission"],
+        seed=seed,
+        timeout_s=_number(source, "timeout_s", data.get("timeout_s", 1800.0)),
+        thrust_limit_n=None if limit is None else _number(source, "thrust_limit_n", limit),
+        loop_rate_hz=_number(source, "loop_rate_hz", data.get("loop_rate_hz", 400.0)),
+        params={str(k): _number(source, f"params.{k}", v, positive=False)
+                for k, v in params.items()},
+        simulator=simulator,
+    )
+
+
+def load_scenario(name_or_path: str | Path) -> RunScenario:
+    """A shipped scenario by name, or a scenario file by path; :class:`ScenarioError` if not."""
+    text_name = str(name_or_path)
+    path = Path(text_name)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ScenarioError(f"scenario {text_name!r}: no such file")
+        source, name, raw = str(path), path.stem, path.read_bytes()
+    else:
+        shipped = SHIPPED / f"{text_name}.toml"
+        if not shipped.is_file():
+            raise ScenarioError(f"unknown scenario {text_name!r}; shipped: "
+                                f"{', '.join(available_scenarios())} (or give a .toml path)")
+        source, name, raw = f"{text_name}.toml", text_name, shipped.read_bytes()
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    return parse_scenario(data, name, source)

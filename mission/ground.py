@@ -178,7 +178,7 @@ class VehicleLink:
                 mav.mission_request_int_send(self.target_system, self.target_component, seq,
                                              mavlink2.MAV_MISSION_TYPE_MISSION)
                 got = self.wait(("MISSION_ITEM_INT", "MISSION_ITEM"), RETRY_S,
-                                lambda m, s=seq: m.seq == s)
+                                _has_seq(seq))
                 if got is not None:
                     items.append(item_from_wire(got))
                     break
@@ -282,6 +282,10 @@ class VehicleLink:
     def close(self) -> None:
         """Close the connection."""
         self.conn.close()
+
+
+def _has_seq(seq: int) -> Callable[[Any], bool]:
+    return lambda msg: bool(msg.seq == seq)
 
 
 def _command_name(command: int) -> str:

@@ -1,0 +1,108 @@
+"""Plots of a run in the layout of the paper's Fig. 4/5 (matplotlib, PNG), from its truth file.
+
+Imports numpy, matplotlib and ``mission`` only. :func:`plot_run` writes two figures into the run
+folder:
+
+- ``tracking.png``: desired (d) and real (r) x, y, ψ over time; the deviations; the τ inputs X,
+  Y, N; each thruster's thrust — the rows of Fig. 4/5, with the fault times marked;
+- ``track.png``: the x–y plane (x north up, y east right, as the paper draws it) with the
+  waypoints, the path flown and where each fault was injected.
+
+"Desired" is the point of the current leg nearest the vehicle and the leg's heading: the
+reference the track-keeping controller follows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+
+from mission.results import Waypoint, track_errors  # noqa: E402
+
+
+def desired_pose(eta: np.ndarray, track: Sequence[Waypoint]) -> np.ndarray:
+    """N×3 desired (x, y, ψ): the foot of each pose on its leg, and the leg's heading."""
+    errors = track_errors(eta, track)
+    starts = np.array([(p.north_m, p.east_m) for p in track[:-1]])[errors.leg]
+    ends = np.array([(p.north_m, p.east_m) for p in track[1:]])[errors.leg]
+    legs = ends - starts
+    share = np.sum((eta[:, :2] - starts) * legs, axis=1) / np.maximum(
+        np.sum(legs * legs, axis=1), 1e-18)
+    foot = starts + np.clip(share, 0.0, 1.0)[:, None] * legs
+    headings = np.array([p.heading_rad for p in track[1:]])[errors.leg]
+    return np.column_stack([foot, headings])
+
+
+def _wrap_deg(values: np.ndarray) -> np.ndarray:
+    return (values + 180.0) % 360.0 - 180.0
+
+
+def plot_run(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: str,
+             window: tuple[float, float], faults: Sequence[dict[str, Any]] = ()) -> list[Path]:
+    """Write ``tracking.png`` and ``track.png`` for the truth arrays over ``window`` (sim s)."""
+    t_all = truth["t_s"]
+    keep = (t_all >= window[0]) & (t_all <= window[1])
+    t = t_all[keep] - window[0]
+    eta, tau, thrust = truth["eta"][keep], truth["tau"][keep], truth["thrust_n"][keep]
+    names = [str(n) for n in truth["thruster_names"]]
+    desired = desired_pose(eta, track)
+    fault_times = [f["injected_at_s"] - window[0] for f in faults]
+
+    fig, axes = plt.subplots(4, 3, figsize=(14, 11), sharex=True)
+    real = (eta[:, 0], eta[:, 1], np.degrees(eta[:, 5]))
+    wanted = (desired[:, 0], desired[:, 1], np.degrees(desired[:, 2]))
+    for col, (label, unit) in enumerate((("x", "m"), ("y", "m"), ("ψ", "deg"))):
+        axes[0, col].plot(t, wanted[col], "--", label=f"{label}d")
+        axes[0, col].plot(t, real[col], label=f"{label}r")
+        axes[0, col].set_ylabel(f"{label} [{unit}]")
+        axes[0, col].legend(loc="best", fontsize=8)
+        deviation = real[col] - wanted[col]
+        axes[1, col].plot(t, _wrap_deg(deviation) if col == 2 else deviation)
+        axes[1, col].set_ylabel(f"Δ{label} [{unit}]")
+    for col, (index, label, unit) in enumerate(((0, "X", "N"), (1, "Y", "N"), (5, "N", "N·m"))):
+        axes[2, col].plot(t, tau[:, index])
+        axes[2, col].set_ylabel(f"τ {label} [{unit}]")
+    for k in range(thrust.shape[1]):
+        axes[3, k % 3].plot(t, thrust[:, k], label=names[k])
+    for col in range(3):
+        axes[3, col].set_ylabel("thrust [N]")
+        axes[3, col].legend(loc="best", fontsize=8)
+        axes[3, col].set_xlabel("t [s]")
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+        for ft in fault_times:
+            ax.axvline(ft, color="red", alpha=0.5, linewidth=1)
+    fig.suptitle(title)
+    fig.tight_layout()
+    tracking = folder / "tracking.png"
+    fig.savefig(tracking, dpi=90)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.plot([p.east_m for p in track], [p.north_m for p in track], "o--", color="grey",
+            label="waypoints")
+    ax.plot(eta[:, 1], eta[:, 0], label="real")
+    for fault in faults:
+        at = np.searchsorted(t_all, fault["injected_at_s"])
+        if at < len(t_all):
+            north, east = truth["eta"][at, 0], truth["eta"][at, 1]
+            ax.plot(east, north, "x", color="red", markersize=12,
+                    label=f"thruster {fault['thruster']} {fault['mode']}")
+    ax.set_xlabel("y (east) [m]")
+    ax.set_ylabel("x (north) [m]")
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    plane = folder / "track.png"
+    fig.savefig(plane, dpi=90)
+    plt.close(fig)
+    return [tracking, plane]

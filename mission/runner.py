@@ -1,0 +1,399 @@
+"""The scenario runner: one simulator and one autopilot process, a mission flown, its results.
+
+Imports ``hal`` and ``mission`` only; the simulator (``python -m sim_bridge``) and the autopilot
+(``python -m autopilot``) are processes it launches, never modules it imports. One run:
+
+1. the run folder gets what the run is made of: the vehicle description (with the scenario's
+   thrust limit written in, when it has one), the simulator's scenario, the mission;
+2. a CAN bus of the run's own (see :func:`choose_can`) and free loopback ports for the sensor
+   link, the ground-station link and the simulator's control port, so runs side by side never
+   hear each other;
+3. the autopilot, then the simulator, in lockstep (or real time with ``realtime``); their logs go
+   to ``autopilot.log`` and ``simulator.log``;
+4. over MAVLink as a ground station would: wait for the heartbeat, upload the mission, set the
+   scenario's parameters, arm, MISSION_START; follow MISSION_CURRENT / MISSION_ITEM_REACHED and
+   the STATUSTEXTs (a tqdm bar over simulated time) until the last waypoint is reached, the
+   timeout passes in simulated time, or a process dies;
+5. stop cleanly (disarm, SIGTERM to the simulator, which writes its truth file, then to the
+   autopilot) — also on Ctrl-C or when either process crashes (its last log lines are shown);
+6. score the run from the truth file (:mod:`mission.results`) into ``results.json``, plots and a
+   summary.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+from collections.abc import Iterator, Sequence
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from hal.atomic_file import write_atomically
+from hal.can_bus import DEFAULT_MULTICAST_GROUP, socketcan_interface_exists
+from hal.mavlink import mavlink2
+from hal.vehicle import VehicleDescription, load_vehicle, load_vehicle_file
+from mission import results as scoring
+from mission.files import load_mission_file, mission_file_path
+from mission.geodesy import DEFAULT_ORIGIN, local_ned_of_item
+from mission.ground import GroundStationError, VehicleLink
+from mission.items import Mission, has_position
+from mission.scenario import RunScenario
+
+PROCESS_START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 15.0
+LOG_TAIL_LINES = 15
+DEFAULT_WP_RADIUS_M = 2.0
+
+
+class RunError(RuntimeError):
+    """A run that could not be made or finished; the message says what went wrong."""
+
+
+@dataclass
+class RunOptions:
+    """How to run a scenario: output folder, clock, overrides and the CAN bus."""
+
+    out_dir: Path
+    realtime: bool = False
+    faults: Sequence[str] = ()
+    seed: int | None = None
+    can: str = "auto"
+    progress: bool = True
+    python: str = sys.executable
+    extra_env: dict[str, str] = field(default_factory=dict)
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A loopback port nothing is bound to now (UDP by default)."""
+    with socket.socket(socket.AF_INET, kind) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def choose_can(spec: str) -> tuple[str, str]:
+    """The CAN bus of one run and a line saying why: ``auto`` takes SocketCAN ``vcan0`` where it
+    exists, else python-can's multicast bus on this host with a UDP port of the run's own (it
+    needs nothing but the loopback interface; see ``hal/host_local_multicast.py``)."""
+    if spec != "auto":
+        return spec, f"CAN bus {spec} (as asked)"
+    if socketcan_interface_exists("vcan0"):
+        return "socketcan:vcan0", "CAN bus socketcan:vcan0 (auto: vcan0 exists)"
+    chosen = f"udp_multicast:{DEFAULT_MULTICAST_GROUP},port={free_port()}"
+    return chosen, f"CAN bus {chosen} (auto: no vcan0; host-local multicast, a port of its own)"
+
+
+def vehicle_toml(name_or_path: str) -> dict[str, Any]:
+    """The vehicle description file's table (shipped name or path)."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    resource = resources.files("hal").joinpath("vehicles", f"{name_or_path}.toml")
+    if not resource.is_file():
+        load_vehicle(name_or_path)  # raises the loader's error naming the shipped frames
+    return tomllib.loads(resource.read_text(encoding="utf-8"))
+
+
+def write_vehicle(scenario: RunScenario, folder: Path) -> Path:
+    """The run's vehicle description (the scenario's thrust limit written into every thruster)."""
+    data = vehicle_toml(scenario.vehicle)
+    if scenario.thrust_limit_n is not None:
+        limit = scenario.thrust_limit_n
+        data.setdefault("thruster_defaults", {}).update(max_forward_n=limit, max_reverse_n=limit)
+        for thruster in data.get("thrusters", []):
+            for key in ("max_forward_n", "max_reverse_n"):
+                if key in thruster:
+                    thruster[key] = limit
+        data["summary"] = f"{data.get('summary', data.get('name', ''))} (limited to ±{limit:g} N)"
+    path = folder / "vehicle.toml"
+    write_atomically(path, tomli_w.dumps(data).encode("utf-8"))
+    load_vehicle_file(path)
+    return path
+
+
+def write_simulator_scenario(scenario: RunScenario, options: RunOptions, folder: Path) -> Path:
+    """The simulator's scenario for the run (seed and extra faults applied)."""
+    data = json.loads(json.dumps(scenario.simulator))
+    data["seed"] = scenario.seed if options.seed is None else options.seed
+    path = folder / "simulator.toml"
+    write_atomically(path, tomli_w.dumps(data).encode("utf-8"))
+    return path
+
+
+def track_of(mission: Mission, start: dict[str, float]) -> list[scoring.Waypoint]:
+    """The track the run is scored on: the start pose, then every NAV_WAYPOINT's position and
+    heading (param4; NaN keeps the previous one), in local NED about the default origin."""
+    heading = math.radians(start.get("heading_deg", 0.0))
+    track = [scoring.Waypoint(start.get("x_m", 0.0), start.get("y_m", 0.0),
+                              start.get("z_m", 0.0), heading)]
+    for item in mission.items[1:]:
+        if item.command != mavlink2.MAV_CMD_NAV_WAYPOINT or not has_position(item):
+            continue
+        north, east, down = local_ned_of_item(item, DEFAULT_ORIGIN)
+        if math.isfinite(item.param4):
+            heading = math.radians(item.param4)
+        track.append(scoring.Waypoint(north, east, down, heading))
+    return track
+
+
+class Processes:
+    """The run's two processes: started, watched, stopped; their logs kept."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.running: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: dict[str, Path] = {}
+
+    def start(self, name: str, argv: list[str], env: dict[str, str]) -> None:
+        """Start ``argv`` as ``name`` with its output in ``name.log``."""
+        log_path = self.folder / f"{name}.log"
+        self.logs[name] = log_path
+        with open(log_path, "wb") as log:
+            self.running[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                                  env=env, start_new_session=True)
+
+    def crashed(self) -> str | None:
+        """The name of a process that has exited, with its code, or None."""
+        for name, proc in self.running.items():
+            code = proc.poll()
+            if code is not None:
+                return f"{name} exited with code {code}"
+        return None
+
+    def tail(self, name: str) -> str:
+        """The last lines of a process's log."""
+        path = self.logs.get(name)
+        if path is None or not path.exists():
+            return ""
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+        return "\n".join(lines[-LOG_TAIL_LINES:])
+
+    def stop(self, name: str) -> int | None:
+        """SIGTERM ``name``, then SIGKILL after the timeout; its exit code."""
+        proc = self.running.get(name)
+        if proc is None:
+            return None
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        return proc.returncode
+
+
+@contextmanager
+def _processes(folder: Path) -> Iterator[Processes]:
+    procs = Processes(folder)
+    try:
+        yield procs
+    finally:
+        procs.stop("simulator")
+        procs.stop("autopilot")
+
+
+@dataclass
+class FlightLog:
+    """What the ground station saw: sim time of each event, waypoints reached, STATUSTEXTs."""
+
+    sim_time_s: float = 0.0
+    mission_seq: int = 0
+    reached: list[tuple[float, int]] = field(default_factory=list)
+    texts: list[tuple[float, str]] = field(default_factory=list)
+    esc_power: list[tuple[float, float]] = field(default_factory=list)
+    _esc_blocks: dict[int, float] = field(default_factory=dict)
+
+    def take(self, msg: Any) -> None:
+        """Note one message from the vehicle."""
+        kind = msg.get_type()
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None and kind in ("ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME"):
+            self.sim_time_s = boot_ms / 1000.0
+        if kind == "MISSION_CURRENT":
+            self.mission_seq = msg.seq
+        elif kind == "MISSION_ITEM_REACHED":
+            self.reached.append((self.sim_time_s, msg.seq))
+        elif kind == "STATUSTEXT":
+            self.texts.append((self.sim_time_s, msg.text))
+        elif kind.startswith("ESC_TELEMETRY_"):
+            block = int(kind.split("_")[2]) // 4
+            self._esc_blocks[block] = sum(v * c for v, c in zip(msg.voltage, msg.current,
+                                                                 strict=True)) / 1e4
+            self.esc_power.append((self.sim_time_s, sum(self._esc_blocks.values())))
+
+
+def _fault_records(scenario: RunScenario, options: RunOptions,
+                   texts: Sequence[tuple[float, str]]) -> list[dict[str, Any]]:
+    faults = [dict(thruster=int(f["thruster"]), mode=str(f["mode"]),
+                   injected_at_s=float(f.get("at_s", 0.0))) for f in scenario.faults()]
+    for text in options.faults:
+        spec, _, at = text.partition("@")
+        number, _, mode = spec.partition(":")
+        faults.append(dict(thruster=int(number), mode=mode, injected_at_s=float(at or 0.0)))
+    for fault in faults:
+        prefix = f"Thruster {fault['thruster']} failed"
+        seen = [(t, s) for t, s in texts if s.startswith(prefix) and t >= fault["injected_at_s"]]
+        fault["detected_at_s"] = seen[0][0] if seen else None
+        fault["reason"] = seen[0][1] if seen else None
+    return faults
+
+
+def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
+    """Run ``scenario`` (see the module doc); returns the results also written to
+    ``results.json`` in ``options.out_dir``. :class:`RunError` if the run cannot be made."""
+    folder = options.out_dir
+    folder.mkdir(parents=True, exist_ok=True)
+    vehicle_path = write_vehicle(scenario, folder)
+    vehicle = load_vehicle_file(vehicle_path)
+    sim_scenario = write_simulator_scenario(scenario, options, folder)
+    mission = load_mission_file(mission_file_path(scenario.mission))
+    shutil.copyfile(mission_file_path(scenario.mission), folder / Path(
+        mission_file_path(scenario.mission)).name)
+    can, can_note = choose_can(options.can)
+    sensor_port, gcs_port, control_port = free_port(), free_port(), free_port()
+    env = {**os.environ, **options.extra_env}
+    lockstep = [] if options.realtime else ["--lockstep"]
+    autopilot_argv = [options.python, "-m", "autopilot", "--vehicle", str(vehicle_path),
+                      "--can", can, "--sensor-link", f"udpin:127.0.0.1:{sensor_port}",
+                      "--params", str(folder / "params.parm"), "--log-dir", str(folder),
+                      "--gcs", f"udpout:127.0.0.1:{gcs_port}", *lockstep]
+    seed = scenario.seed if options.seed is None else options.seed
+    simulator_argv = [options.python, "-m", "sim_bridge", "--vehicle", str(vehicle_path),
+                      "--can", can, "--sensor-link", f"udpout:127.0.0.1:{sensor_port}",
+                      "--scenario", str(sim_scenario), "--seed", str(seed),
+                      "--truth", str(folder / "truth.npz"), "--control", str(control_port),
+                      "--duration", str(scenario.timeout_s + 60.0),
+                      "--loop-rate", f"{scenario.loop_rate_hz:g}", *lockstep,
+                      *[arg for f in options.faults for arg in ("--fault", f)]]
+    started = time.monotonic()
+    flight = FlightLog()
+    complete = False
+    failure = ""
+    last_nav = len(mission.items) - 1
+    with ExitStack() as stack:
+        procs = stack.enter_context(_processes(folder))
+        link = VehicleLink(f"udpin:127.0.0.1:{gcs_port}", timeout_s=PROCESS_START_TIMEOUT_S,
+                           on_message=flight.take)
+        stack.callback(link.close)
+        link.conn.setup_logfile(str(folder / "ground.tlog"))
+        procs.start("autopilot", autopilot_argv, env)
+        procs.start("simulator", simulator_argv, env)
+        try:
+            link.connect()
+            link.timeout_s = 10.0
+            link.upload(mission)
+            for name, value in scenario.params.items():
+                link.param_set(name, value)
+            link.arm()
+            link.start()
+            mission_start_s = flight.sim_time_s
+        except GroundStationError as exc:
+            crash = procs.crashed()
+            raise RunError(f"{scenario.name}: {exc}"
+                           + (f"; {crash}:\n{procs.tail(crash.split()[0])}" if crash else "")
+                           ) from exc
+        bar = _progress(options.progress, scenario)
+        last_beat = 0.0
+        try:
+            while True:
+                link.pump(0.05)
+                if time.monotonic() - last_beat > 1.0:
+                    link.send_heartbeat()
+                    last_beat = time.monotonic()
+                if bar is not None:
+                    bar.n = min(flight.sim_time_s, scenario.timeout_s)
+                    bar.set_postfix_str(f"wp {flight.mission_seq}/{last_nav}")
+                if any(seq == last_nav for _, seq in flight.reached):
+                    complete = True
+                    break
+                if flight.sim_time_s >= scenario.timeout_s:
+                    failure = f"timeout: {scenario.timeout_s:g} s of simulated time"
+                    break
+                crash = procs.crashed()
+                if crash:
+                    name = crash.split()[0]
+                    failure = f"{crash}; last lines of {name}.log:\n{procs.tail(name)}"
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        try:
+            link.disarm(force=True)
+        except GroundStationError:
+            pass
+        end_sim_s = flight.sim_time_s
+    wall_s = time.monotonic() - started
+    truth_path = folder / "truth.npz"
+    if not truth_path.exists():
+        raise RunError(f"{scenario.name}: no truth file was written; {failure}")
+    results = score_run(scenario, vehicle, mission, truth_path, flight, options,
+                        complete=complete, start_sim_s=mission_start_s, end_sim_s=end_sim_s,
+                        wall_s=wall_s)
+    results["can"] = can_note
+    if failure:
+        results["failure"] = failure
+    write_atomically(folder / "results.json",
+                     (json.dumps(results, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    return results
+
+
+def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Mission,
+              truth_path: Path, flight: FlightLog, options: RunOptions, *, complete: bool,
+              start_sim_s: float, end_sim_s: float, wall_s: float) -> dict[str, Any]:
+    """The run's figures over the mission (MISSION_START to the end), from the truth file (the
+    module doc of :mod:`mission.results` lists them)."""
+    truth = np.load(truth_path)
+    t = truth["t_s"]
+    start = scenario.simulator.get("start", {})
+    track = track_of(mission, start)
+    window = (t >= start_sim_s) & (t <= (end_sim_s or t[-1]))
+    eta = truth["eta"][window]
+    errors = scoring.track_errors(eta, track)
+    lower, upper = vehicle.thrust_limits_n()
+    thrust = truth["thrust_n"][window]
+    power_t = np.array([p[0] for p in flight.esc_power])
+    power_w = np.array([p[1] for p in flight.esc_power])
+    return {
+        "scenario": scenario.name,
+        "description": scenario.description,
+        "vehicle": vehicle.name,
+        "thrust_limit_n": scenario.thrust_limit_n,
+        "seed": scenario.seed if options.seed is None else options.seed,
+        "mission_complete": complete,
+        "waypoints_reached": scoring.waypoints_reached(eta, track, DEFAULT_WP_RADIUS_M),
+        "waypoints_total": len(track) - 1,
+        "sim_duration_s": float(t[window][-1] - t[window][0]) if window.any() else 0.0,
+        "wall_s": wall_s,
+        "rms_cross_track_m": scoring.rms(errors.cross_track_m),
+        "max_cross_track_m": float(np.max(errors.cross_track_m)) if len(eta) else math.nan,
+        "rms_heading_error_deg": math.degrees(scoring.rms(errors.heading_error_rad)),
+        "rms_depth_error_m": scoring.rms(errors.depth_error_m),
+        "max_thrust_n": float(np.max(np.abs(thrust))) if len(thrust) else 0.0,
+        "saturated_fraction": scoring.saturated_fraction(thrust, lower, upper),
+        "energy_wh": scoring.energy_wh(power_t, power_w),
+        "faults": _fault_records(scenario, options, flight.texts),
+        "events": [{"t_s": ts, "text": text} for ts, text in flight.texts],
+    }
+
+
+def _progress(enabled: bool, scenario: RunScenario) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=scenario.timeout_s, desc=scenario.name, unit="sim s",
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s "
+                           "[{elapsed}] {postfix}")

@@ -1,15 +1,282 @@
-"""Command line of the `mission` package (`python -m mission`, console script `ukwial-mission`)."""
+"""Ground-station tools of Ukwiał: missions, modes, parameters, live monitor, scenario runs.
+
+``python -m mission COMMAND …`` (console script ``ukwial-mission``). Vehicle commands reach the
+vehicle over MAVLink at ``--master`` (pymavlink URL, as MAVProxy names it; default
+``udpin:127.0.0.1:14550``, where the autopilot sends). Every failure says what went wrong and
+exits 1; bad usage exits 2; Ctrl-C exits 130.
+
+  upload FILE             send a mission (QGC WPL 110 .waypoints or QGC .plan; global or local)
+  download [FILE]         fetch the vehicle's mission (print it, or save .waypoints/.plan)
+  clear                   clear the vehicle's mission
+  mode NAME               MANUAL, STABILIZE, ALT_HOLD, POSHOLD, GUIDED, AUTO, SURFACE
+  arm [--force] / disarm  arm (the vehicle's pre-arm reason if refused) / disarm
+  start                   MISSION_START (AUTO from the first item)
+  param get NAME | set NAME VALUE | list | save FILE | load FILE
+  monitor                 live: mode, armed, waypoint and distance, cross-track, thrusters
+  fault N:MODE --control PORT   inject a fault into a running simulator (its --control port)
+  run SCENARIO            simulator + autopilot + this ground station: a whole run, scored
+  compare RUN_DIR...      runs side by side (markdown table)
+  campaign                fault campaign on a process pool or a Dask cluster
+  scenarios               the shipped scenarios
+"""
+
+from __future__ import annotations
 
 import argparse
+import math
+import signal
+import socket
 import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hal.mavlink import mavutil
+from mission.compare import load_results, markdown_table
+from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
+from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
+from mission.items import MissionError
+from mission.scenario import ScenarioError, available_scenarios, load_scenario
+
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a number > 0")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: not a port number") from None
+    if not 0 < value < 65536:
+        raise argparse.ArgumentTypeError(f"{value}: a port is 1..65535")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (see the module doc)."""
+    parser = argparse.ArgumentParser(prog="ukwial-mission", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--master", default=DEFAULT_MASTER,
+                        help=f"pymavlink URL of the vehicle (default {DEFAULT_MASTER})")
+    parser.add_argument("--timeout", type=_positive, default=10.0, metavar="S",
+                        help="seconds to wait for the heartbeat and each answer (default 10)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.add_parser("upload", help="send a mission file").add_argument("file", type=Path)
+    sub.add_parser("download", help="fetch the mission").add_argument("file", type=Path,
+                                                                     nargs="?")
+    sub.add_parser("clear", help="clear the mission")
+    sub.add_parser("mode", help="set the mode").add_argument("name")
+    arm = sub.add_parser("arm", help="arm")
+    arm.add_argument("--force", action="store_true", help="past the pre-arm checks")
+    sub.add_parser("disarm", help="disarm")
+    sub.add_parser("start", help="start the mission (AUTO)")
+    param = sub.add_parser("param", help="parameters: get, set, list, save, load")
+    param.add_argument("action", choices=("get", "set", "list", "save", "load"))
+    param.add_argument("args", nargs="*")
+    sub.add_parser("monitor", help="live status")
+    fault = sub.add_parser("fault", help="inject a fault into a running simulator")
+    fault.add_argument("spec", help="N:MODE[@TIME_S], as the simulator's --fault")
+    fault.add_argument("--control", type=_port, required=True, metavar="PORT",
+                       help="the simulator's --control port (UDP on 127.0.0.1)")
+    run = sub.add_parser("run", help="run a scenario end to end")
+    run.add_argument("scenario", help="shipped name or .toml path (see: scenarios)")
+    run.add_argument("--out", type=Path, help="run folder (default runs/SCENARIO)")
+    run.add_argument("--realtime", action="store_true", help="wall clock instead of lockstep")
+    run.add_argument("--fault", action="append", default=[], metavar="N:MODE@T",
+                     help="an extra fault (repeatable)")
+    run.add_argument("--seed", type=int, help="noise seed instead of the scenario's")
+    run.add_argument("--can", default="auto", metavar="SPEC", help="CAN bus (default auto)")
+    compare = sub.add_parser("compare", help="runs side by side")
+    compare.add_argument("runs", nargs="+", type=Path)
+    campaign = sub.add_parser("campaign", help="fault campaign")
+    campaign.add_argument("--quick", action="store_true", help="a few short runs")
+    campaign.add_argument("--scheduler", metavar="ADDRESS",
+                          help="Dask scheduler (tcp://HOST:8786); default a local process pool")
+    campaign.add_argument("--out", type=Path, default=Path("runs/campaign"))
+    campaign.add_argument("--seeds", type=int, default=1, help="seeds per case (default 1)")
+    campaign.add_argument("--workers", type=int, help="local pool size (default: cores)")
+    sub.add_parser("scenarios", help="list the shipped scenarios")
+    return parser
+
+
+def _vehicle(args: argparse.Namespace) -> VehicleLink:
+    link = VehicleLink(args.master, timeout_s=args.timeout)
+    link.connect()
+    return link
+
+
+def _with_vehicle(action: Callable[[VehicleLink, argparse.Namespace], None]
+                  ) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        link = _vehicle(args)
+        try:
+            action(link, args)
+        finally:
+            link.close()
+        return 0
+    return run
+
+
+def _upload(link: VehicleLink, args: argparse.Namespace) -> None:
+    mission = load_mission_file(args.file)
+    link.upload(mission)
+    print(f"uploaded {len(mission.items)} items (home + {len(mission.items) - 1}) from {args.file}")
+
+
+def _download(link: VehicleLink, args: argparse.Namespace) -> None:
+    mission = link.download()
+    if args.file is None:
+        print(wpl_text(mission), end="")
+    elif args.file.suffix == ".plan":
+        save_plan(args.file, mission)
+    else:
+        save_wpl(args.file, mission)
+
+
+def _param(link: VehicleLink, args: argparse.Namespace) -> None:
+    action, rest = args.action, args.args
+    need = {"get": 1, "set": 2, "list": 0, "save": 1, "load": 1}[action]
+    if len(rest) != need:
+        raise GroundStationError(f"param {action} takes {need} argument(s), got {len(rest)}")
+    if action == "get":
+        print(f"{rest[0]} {link.param_get(rest[0]):g}")
+    elif action == "set":
+        print(f"{rest[0]} {link.param_set(rest[0], float(rest[1])):g}")
+    elif action in ("list", "save"):
+        lines = [f"{name} {value:g}" for name, value in link.param_list().items()]
+        if action == "list":
+            print("\n".join(lines))
+        else:
+            Path(rest[0]).write_text("\n".join(lines) + "\n", encoding="utf-8")
+            print(f"saved {len(lines)} parameters to {rest[0]}")
+    else:
+        for number, raw in enumerate(Path(rest[0]).read_text(encoding="utf-8").splitlines(), 1):
+            line = raw.split("#", 1)[0].replace(",", " ").split()
+            if not line:
+                continue
+            if len(line) != 2:
+                raise GroundStationError(f"{rest[0]}:{number}: expected 'NAME VALUE'")
+            link.param_set(line[0], float(line[1]))
+        print(f"loaded {rest[0]}")
+
+
+def _monitor(link: VehicleLink, args: argparse.Namespace) -> None:
+    state: dict[str, Any] = {}
+
+    def take(msg: Any) -> None:
+        state[msg.get_type()] = msg
+    link.on_message = take
+    while True:
+        link.pump(1.0)
+        beat = link.heartbeat
+        mode = mavutil.mode_string_v10(beat) if beat is not None else "?"
+        armed = bool(beat is not None and beat.base_mode & 128)
+        current = state.get("MISSION_CURRENT")
+        nav = state.get("NAV_CONTROLLER_OUTPUT")
+        escs = state.get("ESC_TELEMETRY_1_TO_4")
+        thrusters = " ".join(f"{rpm:>5d}rpm/{cur / 100:.1f}A" for rpm, cur in
+                             zip(escs.rpm, escs.current, strict=True)) if escs else "–"
+        wp = f"wp {current.seq}/{max(current.total - 1, 0)}" if current else "wp –"
+        nav_text = (f"dist {nav.wp_dist} m xtrack {nav.xtrack_error:.2f} m" if nav else "")
+        print(f"{mode:<9} {'ARMED' if armed else 'disarmed':<8} {wp} {nav_text} | {thrusters}")
+        for text in link.statustexts:
+            print(f"  ! {text}")
+        link.statustexts.clear()
+
+
+def _fault(args: argparse.Namespace) -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.settimeout(args.timeout)
+        sock.sendto(f"fault {args.spec}".encode(), ("127.0.0.1", args.control))
+        try:
+            answer = sock.recv(1024).decode(errors="replace").strip()
+        except (TimeoutError, ConnectionRefusedError):
+            raise GroundStationError(
+                f"no simulator answered on control port {args.control}") from None
+    print(answer)
+    return 0 if answer.startswith("ok") else EXIT_FAILED
+
+
+def _run(args: argparse.Namespace) -> int:
+    from mission.report import report_run
+    from mission.runner import RunOptions, run_scenario
+    scenario = load_scenario(args.scenario)
+    out = args.out or Path("runs") / scenario.name
+    results = run_scenario(scenario, RunOptions(out_dir=out, realtime=args.realtime,
+                                                faults=args.fault, seed=args.seed, can=args.can))
+    print(report_run(out, results))
+    return 0 if results["mission_complete"] else EXIT_FAILED
+
+
+def _compare(args: argparse.Namespace) -> int:
+    print(markdown_table(load_results(args.runs)))
+    return 0
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from mission.campaign import campaign_runs, run_campaign
+    runs = campaign_runs(quick=args.quick, seeds=tuple(range(1, args.seeds + 1)))
+    with tqdm(total=len(runs), desc="campaign", unit="run") as bar:
+        results = run_campaign(runs, args.out, scheduler=args.scheduler, workers=args.workers,
+                               progress=lambda done, _total: bar.update(done - bar.n))
+    print(markdown_table(results))
+    print(f"\n{sum(bool(r.get('mission_complete')) for r in results)} of {len(results)} runs "
+          f"completed their mission; table in {args.out / 'campaign.md'}")
+    return 0
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    for name in available_scenarios():
+        print(f"{name:<28} {load_scenario(name).description}")
+    return 0
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "upload": _with_vehicle(_upload),
+    "download": _with_vehicle(_download),
+    "clear": _with_vehicle(lambda link, _: link.clear()),
+    "mode": _with_vehicle(lambda link, a: link.set_mode(a.name)),
+    "arm": _with_vehicle(lambda link, a: link.arm(force=a.force)),
+    "disarm": _with_vehicle(lambda link, _: link.disarm()),
+    "start": _with_vehicle(lambda link, _: link.start()),
+    "param": _with_vehicle(_param),
+    "monitor": _with_vehicle(_monitor),
+    "fault": _fault,
+    "run": _run,
+    "compare": _compare,
+    "campaign": _campaign,
+    "scenarios": _scenarios,
+}
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse the command line; the process itself lands with its own issue."""
-    parser = argparse.ArgumentParser(prog="ukwial-mission", description=__doc__)
-    parser.parse_args(argv)
-    print("ukwial-mission: not built yet; see the open issues", file=sys.stderr)
-    return 2
+    """Run one command (see the module doc); returns the exit code."""
+    args = build_parser().parse_args(argv)
+    previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(EXIT_INTERRUPTED))
+    try:
+        return COMMANDS[args.command](args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (GroundStationError, MissionError, ScenarioError, FileNotFoundError) as exc:
+        print(f"ukwial-mission {args.command}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except RuntimeError as exc:
+        print(f"ukwial-mission {args.command}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

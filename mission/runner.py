@@ -47,10 +47,12 @@ from hal.can_bus import DEFAULT_MULTICAST_GROUP, socketcan_interface_exists
 from hal.mavlink import mavlink2
 from hal.vehicle import VehicleDescription, load_vehicle, load_vehicle_file
 from mission import results as scoring
-from mission.files import load_mission_file, mission_file_path
+from mission.files import load_mission_file, shipped_mission_path
 from mission.geodesy import DEFAULT_ORIGIN, local_ned_of_item
 from mission.ground import GroundStationError, VehicleLink
 from mission.items import Mission, has_position
+from mission.plots import plot_run
+from mission.report import write_summary
 from mission.scenario import RunScenario
 
 PROCESS_START_TIMEOUT_S = 30.0
@@ -131,6 +133,12 @@ def write_simulator_scenario(scenario: RunScenario, options: RunOptions, folder:
     path = folder / "simulator.toml"
     write_atomically(path, tomli_w.dumps(data).encode("utf-8"))
     return path
+
+
+def mission_file(name_or_path: str) -> Path:
+    """A mission file by path, or a shipped one by name (``mission/missions/``)."""
+    path = Path(name_or_path)
+    return path if path.exists() else shipped_mission_path(name_or_path)
 
 
 def track_of(mission: Mission, start: dict[str, float]) -> list[scoring.Waypoint]:
@@ -238,12 +246,14 @@ class FlightLog:
 
 def _fault_records(scenario: RunScenario, options: RunOptions,
                    texts: Sequence[tuple[float, str]]) -> list[dict[str, Any]]:
-    faults = [dict(thruster=int(f["thruster"]), mode=str(f["mode"]),
-                   injected_at_s=float(f.get("at_s", 0.0))) for f in scenario.faults()]
+    faults: list[dict[str, Any]] = [
+        {"thruster": int(f["thruster"]), "mode": str(f["mode"]),
+         "injected_at_s": float(f.get("at_s", 0.0))} for f in scenario.faults()]
     for text in options.faults:
         spec, _, at = text.partition("@")
         number, _, mode = spec.partition(":")
-        faults.append(dict(thruster=int(number), mode=mode, injected_at_s=float(at or 0.0)))
+        faults.append({"thruster": int(number), "mode": mode,
+                       "injected_at_s": float(at or 0.0)})
     for fault in faults:
         prefix = f"Thruster {fault['thruster']} failed"
         seen = [(t, s) for t, s in texts if s.startswith(prefix) and t >= fault["injected_at_s"]]
@@ -260,9 +270,9 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     vehicle_path = write_vehicle(scenario, folder)
     vehicle = load_vehicle_file(vehicle_path)
     sim_scenario = write_simulator_scenario(scenario, options, folder)
-    mission = load_mission_file(mission_file_path(scenario.mission))
-    shutil.copyfile(mission_file_path(scenario.mission), folder / Path(
-        mission_file_path(scenario.mission)).name)
+    mission_path = mission_file(scenario.mission)
+    mission = load_mission_file(mission_path)
+    shutil.copyfile(mission_path, folder / mission_path.name)
     can, can_note = choose_can(options.can)
     sensor_port, gcs_port, control_port = free_port(), free_port(), free_port()
     env = {**os.environ, **options.extra_env}
@@ -348,6 +358,10 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
         results["failure"] = failure
     write_atomically(folder / "results.json",
                      (json.dumps(results, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    plot_run(np.load(truth_path), track_of(mission, scenario.simulator.get("start", {})), folder,
+             title=f"{scenario.name}: {scenario.description}",
+             window=(mission_start_s, end_sim_s), faults=results["faults"])
+    write_summary(folder, results)
     return results
 
 
@@ -363,7 +377,7 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
     window = (t >= start_sim_s) & (t <= (end_sim_s or t[-1]))
     eta = truth["eta"][window]
     errors = scoring.track_errors(eta, track)
-    lower, upper = vehicle.thrust_limits_n()
+    lower, upper = vehicle.thrust_limits_n
     thrust = truth["thrust_n"][window]
     power_t = np.array([p[0] for p in flight.esc_power])
     power_w = np.array([p[1] for p in flight.esc_power])

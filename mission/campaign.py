@@ -1,0 +1,129 @@
+"""Fault campaigns: many scenario runs (faults × thrusters × seeds × thrust limits) and their table.
+
+Imports ``mission`` only (and ``dask.distributed`` when given a scheduler). Each run is
+independent and writes a self-contained folder, so a campaign scales out unchanged: runs go to a
+local process pool (one worker per core) by default, or to a Dask cluster with ``scheduler``
+(``tcp://HOST:8786``; ``dask.distributed``, the ``cluster`` extra), and folders from many
+machines merge by copying.
+
+The full campaign: every fault mode on every single thruster, every pair of horizontal thrusters
+dead, on each thrust-limit level (the vehicle's and ±75 N), for each seed. ``quick``: two fault
+modes on thruster 3 and a pair, one seed, a short timeout — for a test or a first look.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from hal.atomic_file import write_atomically
+from hal.vehicle import load_vehicle
+from mission.compare import markdown_table
+from mission.runner import RunError, RunOptions, run_scenario
+from mission.scenario import RunScenario, load_scenario
+
+FAULT_MODES = ("dead", "esc_offline", "telemetry_lost", "stalled", "propeller_lost",
+               "degraded=0.5", "stuck")
+"""The simulator's fault modes (``python -m sim_bridge --help``)."""
+
+
+@dataclass(frozen=True)
+class CampaignRun:
+    """One run of a campaign: a base scenario, its thrust limit, faults and seed."""
+
+    name: str
+    base: str
+    thrust_limit_n: float | None
+    faults: tuple[tuple[int, str], ...]
+    seed: int
+    timeout_s: float | None = None
+
+    def scenario(self) -> RunScenario:
+        """The run's scenario: the base one with this run's limit, faults (at t = 0 … the base's
+        fault time) and seed."""
+        base = load_scenario(self.base)
+        simulator = dict(base.simulator)
+        at = float(base.faults()[0]["at_s"]) if base.faults() else 0.0
+        simulator["fault"] = [{"thruster": n, **_mode(mode), "at_s": at}
+                              for n, mode in self.faults]
+        return replace(base, name=self.name, seed=self.seed, thrust_limit_n=self.thrust_limit_n,
+                       simulator=simulator,
+                       timeout_s=self.timeout_s if self.timeout_s else base.timeout_s)
+
+
+def _mode(text: str) -> dict[str, Any]:
+    mode, _, factor = text.partition("=")
+    return {"mode": mode, **({"factor": float(factor)} if factor else {})}
+
+
+def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
+                  base: str = "garus-thruster3-fails") -> list[CampaignRun]:
+    """Every run of the campaign (see the module doc)."""
+    vehicle = load_vehicle(load_scenario(base).vehicle)
+    horizontal = [i + 1 for i, t in enumerate(vehicle.thrusters) if abs(t.direction[2]) < 0.5]
+    vertical = [i + 1 for i, t in enumerate(vehicle.thrusters) if abs(t.direction[2]) >= 0.5]
+    if quick:
+        faults: list[tuple[tuple[int, str], ...]] = [((3, "dead"),), ((3, "stalled"),),
+                                                      ((1, "dead"), (3, "dead"))]
+        levels: list[float | None] = [None, 75.0]
+        seeds = seeds[:1]
+    else:
+        faults = [((n, mode),) for n in horizontal + vertical for mode in FAULT_MODES]
+        faults += [((a, "dead"), (b, "dead")) for a, b in itertools.combinations(horizontal, 2)]
+        levels = [None, 75.0]
+    runs = []
+    for limit, fault, seed in itertools.product(levels, faults, seeds):
+        label = "+".join(f"{n}{mode.split('=')[0]}" for n, mode in fault)
+        level = "vehicle" if limit is None else f"{limit:g}n"
+        runs.append(CampaignRun(f"{level}-{label}-s{seed}", base, limit, fault, seed,
+                                120.0 if quick else None))
+    return runs
+
+
+def run_one(run: CampaignRun, out_dir: str) -> dict[str, Any]:
+    """Run one campaign run into ``out_dir/run.name`` (what a worker executes)."""
+    folder = Path(out_dir) / run.name
+    try:
+        result = run_scenario(run.scenario(), RunOptions(out_dir=folder, progress=False))
+    except RunError as exc:
+        result = {"scenario": run.name, "mission_complete": False, "failure": str(exc)}
+    result["faults_injected"] = [f"{n}:{m}" for n, m in run.faults]
+    return result
+
+
+def run_campaign(runs: Sequence[CampaignRun], out_dir: Path, *, scheduler: str | None = None,
+                 workers: int | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """Run every run (process pool, or the Dask cluster at ``scheduler``); write
+    ``campaign.json`` and ``campaign.md`` in ``out_dir``; returns the results in run order."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    done: dict[str, dict[str, Any]] = {}
+
+    def collect(results: Iterable[dict[str, Any]]) -> None:
+        for result in results:
+            done[result["scenario"]] = result
+            if progress is not None:
+                progress(len(done), len(runs))
+
+    if scheduler is not None:
+        from dask.distributed import Client
+        from dask.distributed import as_completed as dask_completed
+        with Client(scheduler) as client:
+            futures = client.map(run_one, runs, out_dir=str(out_dir), pure=False)
+            collect(f.result() for f in dask_completed(futures))
+    else:
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+            pending: list[Future[dict[str, Any]]] = [pool.submit(run_one, r, str(out_dir))
+                                                     for r in runs]
+            collect(f.result() for f in as_completed(pending))
+    results = [done[r.name] for r in runs]
+    write_atomically(out_dir / "campaign.json",
+                     (json.dumps(results, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    write_atomically(out_dir / "campaign.md", (markdown_table(results) + "\n").encode("utf-8"))
+    return results

@@ -1,0 +1,70 @@
+"""Runs side by side: their ``results.json`` as one markdown table.
+
+Imports the standard library only. Columns are the figures a reader compares first; a missing
+figure shows as "–".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("scenario", "run", "{}"),
+    ("thrust_limit_n", "limit N", "{:g}"),
+    ("mission_complete", "complete", "{}"),
+    ("waypoints_reached", "wp", "{}"),
+    ("rms_cross_track_m", "RMS xtrack m", "{:.3f}"),
+    ("max_cross_track_m", "max xtrack m", "{:.2f}"),
+    ("rms_heading_error_deg", "RMS ψ err °", "{:.2f}"),
+    ("rms_depth_error_m", "RMS depth m", "{:.3f}"),
+    ("max_thrust_n", "max thrust N", "{:.0f}"),
+    ("saturated_fraction", "saturated", "{:.1%}"),
+    ("energy_wh", "energy Wh", "{:.1f}"),
+    ("sim_duration_s", "sim s", "{:.0f}"),
+    ("wall_s", "wall s", "{:.0f}"),
+    ("detection", "fault detected after", "{}"),
+)
+
+
+def load_results(folders: Iterable[Path]) -> list[dict[str, Any]]:
+    """``results.json`` of each run folder (a folder without one is an error naming it)."""
+    out = []
+    for folder in folders:
+        path = Path(folder) / "results.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{folder}: no results.json (not a finished run folder)")
+        out.append(json.loads(path.read_text(encoding="utf-8")))
+    return out
+
+
+def detection_text(result: dict[str, Any]) -> str:
+    """"3 dead: 0.08 s" per fault (or "missed"), "–" for none."""
+    parts = []
+    for fault in result.get("faults", []):
+        detected = fault.get("detected_at_s")
+        latency = "missed" if detected is None else f"{detected - fault['injected_at_s']:.2f} s"
+        parts.append(f"{fault['thruster']} {fault['mode']}: {latency}")
+    return "; ".join(parts) or "–"
+
+
+def _cell(result: dict[str, Any], key: str, fmt: str) -> str:
+    value = detection_text(result) if key == "detection" else result.get(key)
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    try:
+        return fmt.format(value)
+    except (ValueError, TypeError):
+        return str(value)
+
+
+def markdown_table(results: Sequence[dict[str, Any]]) -> str:
+    """One row per run, the :data:`COLUMNS` as columns."""
+    header = "| " + " | ".join(title for _, title, _ in COLUMNS) + " |"
+    rule = "|" + "|".join("---" for _ in COLUMNS) + "|"
+    rows = ["| " + " | ".join(_cell(r, key, fmt) for key, _, fmt in COLUMNS) + " |"
+            for r in results]
+    return "\n".join([header, rule, *rows])

@@ -1,0 +1,33 @@
+"""The human side of a run's results: the summary text and where the plots are.
+
+Imports ``mission`` only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from mission.compare import detection_text, markdown_table
+
+
+def report_run(folder: Path, results: dict[str, Any]) -> str:
+    """A few lines on a finished run: the table row, faults, plots, the folder."""
+    lines = [f"{results['scenario']}: {results.get('description', '')}",
+             "", markdown_table([results]), ""]
+    if results.get("faults"):
+        lines.append(f"faults: {detection_text(results)}")
+    if results.get("failure"):
+        lines.append(f"failure: {results['failure']}")
+    plots = sorted(folder.glob("*.png"))
+    if plots:
+        lines.append("plots: " + ", ".join(str(p) for p in plots))
+    lines.append(f"run folder: {folder} (results.json, truth.npz, tlogs, logs)")
+    return "\n".join(lines)
+
+
+def write_summary(folder: Path, results: dict[str, Any]) -> Path:
+    """``summary.md`` in the run folder (the same text as :func:`report_run`)."""
+    path = folder / "summary.md"
+    path.write_text(report_run(folder, results) + "\n", encoding="utf-8")
+    return path

@@ -2,10 +2,12 @@
 
 Imports numpy only, nothing of ours: pure functions of arrays, so a run folder from any machine is
 scored the same way. The track is the mission's polyline of NAV_WAYPOINTs in local NED (x north,
-y east); each truth sample is assigned to a leg causally (the leg index never goes back and moves
-on by at most one leg per sample), its cross-track error is the distance to that leg's line, its
-heading error the difference from the leg's target heading (the waypoint's param4, the paper's
-desired ψ), its depth error the difference from the leg's target depth.
+y east); each truth sample is assigned to a leg causally, as the vehicle switches: the next leg
+starts once the sample is within ``switch_radius_m`` of the leg's end or past it along the leg
+(the index never goes back, and moves on by one leg at a time); its cross-track error is the
+distance to that leg's line, its heading error the difference from the leg's target heading (the
+waypoint's param4, the paper's desired ψ), its depth error the difference from the leg's target
+depth.
 
 ``results.json`` (one object per run; the README documents it) has at least: ``scenario``,
 ``vehicle``, ``seed``, ``mission_complete``, ``waypoints_reached``, ``waypoints_total``,
@@ -51,7 +53,8 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
-def track_errors(eta: np.ndarray, track: Sequence[Waypoint]) -> TrackErrors:
+def track_errors(eta: np.ndarray, track: Sequence[Waypoint], *,
+                 switch_radius_m: float = 1.0) -> TrackErrors:
     """Errors of the truth poses ``eta`` (N×6: x, y, z, φ, θ, ψ) along ``track`` (≥ 2 points:
     the start and the waypoints in order); leg k runs from track[k] to track[k+1]."""
     if len(track) < 2:
@@ -68,9 +71,8 @@ def track_errors(eta: np.ndarray, track: Sequence[Waypoint]) -> TrackErrors:
     for i, point in enumerate(xy):
         if current < last:
             along = float(np.dot(point - starts[current], units[current]))
-            dist_here = _segment_distance(point, starts[current], ends[current])
-            dist_next = _segment_distance(point, starts[current + 1], ends[current + 1])
-            if along >= lengths[current] or dist_next < dist_here:
+            to_end = float(np.linalg.norm(point - ends[current]))
+            if along >= lengths[current] or to_end <= switch_radius_m:
                 current += 1
         leg[i] = current
     rel = xy - starts[leg]
@@ -78,12 +80,6 @@ def track_errors(eta: np.ndarray, track: Sequence[Waypoint]) -> TrackErrors:
     headings = np.array([p.heading_rad for p in track[1:]])
     depths = np.array([p.down_m for p in track[1:]])
     return TrackErrors(cross, _wrap(eta[:, 5] - headings[leg]), eta[:, 2] - depths[leg], leg)
-
-
-def _segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    ab = b - a
-    t = float(np.clip(np.dot(point - a, ab) / max(float(np.dot(ab, ab)), 1e-18), 0.0, 1.0))
-    return float(np.linalg.norm(point - (a + t * ab)))
 
 
 def waypoints_reached(eta: np.ndarray, track: Sequence[Waypoint], radius_m: float) -> int:

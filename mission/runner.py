@@ -143,7 +143,9 @@ def mission_file(name_or_path: str) -> Path:
 
 def track_of(mission: Mission, start: dict[str, float]) -> list[scoring.Waypoint]:
     """The track the run is scored on: the start pose, then every NAV_WAYPOINT's position and
-    heading (param4; NaN keeps the previous one), in local NED about the default origin."""
+    heading (param4; NaN keeps the previous one), in local NED about the default origin. A
+    waypoint where the track already is (the paper's mission starts with its start point) adds
+    no leg."""
     heading = math.radians(start.get("heading_deg", 0.0))
     track = [scoring.Waypoint(start.get("x_m", 0.0), start.get("y_m", 0.0),
                               start.get("z_m", 0.0), heading)]
@@ -153,7 +155,11 @@ def track_of(mission: Mission, start: dict[str, float]) -> list[scoring.Waypoint
         north, east, down = local_ned_of_item(item, DEFAULT_ORIGIN)
         if math.isfinite(item.param4):
             heading = math.radians(item.param4)
-        track.append(scoring.Waypoint(north, east, down, heading))
+        point = scoring.Waypoint(north, east, down, heading)
+        if math.hypot(north - track[-1].north_m, east - track[-1].east_m) < 1e-3:
+            track[-1] = point  # a first waypoint at the start: no leg to score
+        else:
+            track.append(point)
     return track
 
 

@@ -1,0 +1,110 @@
+"""Scoring a run from its truth: track errors along the paper's track, waypoints, saturation,
+energy; the run scenarios and their errors; the comparison table."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mission import results as scoring
+from mission.compare import markdown_table
+from mission.files import load_mission_file, shipped_mission_path
+from mission.runner import track_of, write_vehicle
+from mission.scenario import ScenarioError, available_scenarios, load_scenario
+
+PAPER = [(10, 10, 0), (10, 90, 90), (30, 90, 0), (30, 10, 270), (60, 10, 0), (60, 90, 90)]
+
+
+def _track() -> list[scoring.Waypoint]:
+    return [scoring.Waypoint(x, y, 5.0, math.radians(h)) for x, y, h in PAPER]
+
+
+def _flown(offset_m: float, samples_per_leg: int = 200) -> np.ndarray:
+    """A path along the paper's track, ``offset_m`` to the right of each leg, heading along it."""
+    rows = []
+    for (x0, y0, _), (x1, y1, h) in zip(PAPER, PAPER[1:], strict=False):
+        d = np.array([x1 - x0, y1 - y0], float)
+        d /= np.linalg.norm(d)
+        right = np.array([-d[1], d[0]])
+        for s in np.linspace(0.0, 1.0, samples_per_leg, endpoint=False):
+            p = np.array([x0, y0]) + s * np.array([x1 - x0, y1 - y0]) + offset_m * right
+            rows.append([p[0], p[1], 5.2, 0.0, 0.0, math.radians(h) + 0.01])
+    return np.array(rows)
+
+
+def test_shipped_track_is_the_papers() -> None:
+    mission = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
+    track = track_of(mission, {"x_m": 10.0, "y_m": 10.0, "z_m": 5.0, "heading_deg": 0.0})
+    assert [(round(p.north_m, 3), round(p.east_m, 3), round(math.degrees(p.heading_rad)) % 360)
+            for p in track] == [(x, y, h) for x, y, h in PAPER]
+
+
+def test_cross_track_heading_and_depth_errors_along_the_track() -> None:
+    flown = _flown(0.3)
+    errors = scoring.track_errors(flown, _track())
+    corners = np.array([(x, y) for x, y, _ in PAPER])
+    clear = np.min(np.linalg.norm(flown[:, None, :2] - corners[None], axis=2), axis=1) > 2.0
+    assert np.allclose(errors.cross_track_m[clear], 0.3)
+    assert np.allclose(errors.heading_error_rad[clear], 0.01, atol=1e-9)
+    assert np.allclose(errors.depth_error_m, 0.2)
+    assert list(np.unique(errors.leg)) == [0, 1, 2, 3, 4]
+    assert np.all(np.diff(errors.leg) >= 0)
+
+
+def test_waypoints_reached_in_order_only() -> None:
+    flown = _flown(0.0)
+    assert scoring.waypoints_reached(np.vstack([flown, [[60, 90, 5, 0, 0, 0]]]), _track(),
+                                     1.0) == 5
+    assert scoring.waypoints_reached(flown[: len(flown) // 2], _track(), 1.0) == 2
+
+
+def test_saturation_and_energy() -> None:
+    thrust = np.array([[74.5, 0.0], [10.0, -75.0], [10.0, 10.0], [0.0, 0.0]])
+    low, high = np.array([-75.0, -75.0]), np.array([75.0, 75.0])
+    assert scoring.saturated_fraction(thrust, low, high) == 0.5
+    assert scoring.energy_wh(np.array([0.0, 1800.0, 3600.0]), np.array([100.0] * 3)) == 100.0
+
+
+def test_shipped_scenarios_load_and_75n_writes_the_limit_into_the_vehicle(tmp_path: Path) -> None:
+    names = available_scenarios()
+    assert {"garus-nominal", "garus-thruster3-off", "garus-thruster3-fails", "garus-75n-nominal",
+            "garus-75n-thruster3-off", "garus-75n-thruster3-fails"} <= set(names)
+    scenario = load_scenario("garus-75n-thruster3-off")
+    assert scenario.thrust_limit_n == 75.0 and scenario.faults()[0]["thruster"] == 3
+    from hal.vehicle import load_vehicle_file
+    vehicle = load_vehicle_file(write_vehicle(scenario, tmp_path))
+    assert {t.max_forward_n for t in vehicle.thrusters} == {75.0}
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('vehicle = "ukwial"\nmission = "m"\nspeed = 3\n', "unknown field(s) speed"),
+    ('vehicle = "ukwial"\nmission = "m"\ntimeout_s = -1\n', "timeout_s: must be > 0"),
+    ('mission = "m"\n', "vehicle: must name a vehicle"),
+    ('vehicle = "ukwial"\nmission = "m"\nseed = 1.5\n', "seed: must be an integer"),
+    ("vehicle = [\n", "not valid TOML"),
+])
+def test_bad_scenarios_are_refused_naming_the_field(tmp_path: Path, text: str,
+                                                    message: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load_scenario(path)
+
+
+def test_unknown_scenario_lists_the_shipped_ones() -> None:
+    with pytest.raises(ScenarioError, match="shipped: garus-75n-nominal"):
+        load_scenario("nope")
+
+
+def test_comparison_table_has_a_row_per_run() -> None:
+    rows = [{"scenario": "a", "rms_cross_track_m": 0.1234, "mission_complete": True,
+             "faults": [{"thruster": 3, "mode": "dead", "injected_at_s": 10.0,
+                         "detected_at_s": 10.08}]},
+            {"scenario": "b", "rms_cross_track_m": math.nan, "faults": []}]
+    table = markdown_table(rows).splitlines()
+    assert len(table) == 4
+    assert "| a |" in table[2] and "0.123" in table[2] and "3 dead: 0.08 s" in table[2]
+    assert "| b |" in table[3] and "–" in table[3]

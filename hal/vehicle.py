@@ -320,6 +320,15 @@ def load_vehicle_file(path: str | Path) -> VehicleDescription:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise VehicleDescriptionError(str(path), "(syntax)", str(exc)) from exc
+    except IsADirectoryError:
+        raise VehicleDescriptionError(
+            str(path), "(file)", "is a folder; expected a vehicle description .toml file or a "
+            f"shipped frame ({', '.join(available_vehicles())})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise VehicleDescriptionError(
+            str(path), "(file)", f"cannot read: {reason}; expected a vehicle description .toml "
+            f"file or a shipped frame ({', '.join(available_vehicles())})") from None
     return parse_vehicle(data, str(path))
 
 

@@ -1,30 +1,43 @@
 """Command line of the simulator (``python -m sim_bridge``, console script ``ukwial-sim``).
 
-Imports ``hal`` (bus, vehicle descriptions) and ``sim_bridge``; never ``autopilot``.
+Imports ``hal`` (bus, vehicle descriptions, command-line helpers) and ``sim_bridge``; never
+``autopilot``.
 
-Exit codes: 0 the run ended (duration, Ctrl-C, SIGTERM); 2 bad options or a link that cannot be
-opened; 3 the vehicle left the plant model's range (pitch at ±90°, the ZYX Euler singularity).
-The truth file is written in every case once the run has started.
+Every option is checked before anything is opened: a bad value ends the program with one line
+naming it and what is allowed, and exit status 2. Links are opened on one ``ExitStack``, so every
+way out (a link that fails to open, the run's end, an error) closes each of them and puts the
+signal handlers back. Exit codes (:data:`EXIT_CODES`): 0 the run ended (its duration, or Ctrl-C /
+SIGTERM when it had none); 2 bad options or a link that cannot be opened; 3 the vehicle left the
+plant model's range (pitch at ±90°, the ZYX Euler singularity); 4 lockstep: no autopilot answered
+the first sensor frame within ``--startup-timeout``; 5 the truth file could not be written where
+asked (it was kept elsewhere, and the log says where); 128 + N stopped by signal N before the
+duration ended (130 Ctrl-C, 143 SIGTERM). The truth file is written whenever a frame was
+simulated.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import logging
 import math
+import os
 import signal
 import sys
+import tempfile
 import threading
+import time
 from collections.abc import Sequence
 from typing import Any
 
 from hal.can_bus import CanBusError, CanLink
+from hal.cli import USAGE_EXIT, OneLineParser, integer, number, udp_port, usage_error
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S
 from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
 from sim_bridge.control import ControlPort
 from sim_bridge.current import CurrentError, SeaCurrent, parse_current
-from sim_bridge.drivers import LockstepDriver, RealTimeDriver, RunStats
+from sim_bridge.drivers import LockstepDriver, LockstepStartupError, RealTimeDriver
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import FaultError, parse_fault
 from sim_bridge.plant import PlantError
@@ -32,8 +45,24 @@ from sim_bridge.scenario import Scenario, ScenarioError, available_scenarios, lo
 from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, StateLink
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
 from sim_bridge.thrusters import MotorModel
+from sim_bridge.truth import TruthFileError, check_truth_path
 
 log = logging.getLogger("sim_bridge")
+
+PROG = "ukwial-sim"
+EXIT_MODEL_RANGE = 3
+EXIT_NO_AUTOPILOT = 4
+EXIT_TRUTH_ELSEWHERE = 5
+EXIT_CODES = {
+    0: "the run ended (its duration, or Ctrl-C / SIGTERM when it had none)",
+    USAGE_EXIT: "bad options, or a link that cannot be opened (nothing ran)",
+    EXIT_MODEL_RANGE: "the vehicle left the plant model's range (pitch at ±90°)",
+    EXIT_NO_AUTOPILOT: "lockstep: no autopilot answered the first frame (--startup-timeout)",
+    EXIT_TRUTH_ELSEWHERE: "the truth file could not be written where asked; kept elsewhere",
+    128 + signal.SIGINT: "stopped by Ctrl-C (SIGINT) before the duration ended",
+    128 + signal.SIGTERM: "stopped by SIGTERM before the duration ended",
+}
+"""What each exit status of ``python -m sim_bridge`` means (also in ``--help``)."""
 
 DESCRIPTION = """\
 Simulated ROV: the Ukwiał 6-DOF plant (Garus, Appendix A) with its thrusters, sea current,
@@ -58,16 +87,20 @@ examples:
   python -m sim_bridge --can virtual:demo --duration 60 --seed 4
   python -m sim_bridge --scenario paper_section5 --control 14570 &
       echo "fault 3:dead" | nc -u -w1 127.0.0.1 14570     # thruster 3 dies now
-"""
+
+exit status:
+""" + "\n".join(f"  {code:<3}  {meaning}" for code, meaning in EXIT_CODES.items())
 
 
 def _start_pose(text: str) -> tuple[float, ...]:
     try:
         x, y, z, heading = (float(v) for v in text.split(","))
     except ValueError:
+        x = math.nan
+    if not all(math.isfinite(v) for v in (x, y, z, heading)):
         raise argparse.ArgumentTypeError(
-            f"start {text!r}: expected X,Y,Z,HEADING_DEG (m NED, degrees), e.g. 10,10,5,0"
-        ) from None
+            f"start {text!r}: expected X,Y,Z,HEADING_DEG, finite numbers (m NED, degrees), e.g. "
+            "10,10,5,0")
     return (x, y, z, 0.0, 0.0, math.radians(heading))
 
 
@@ -75,15 +108,18 @@ def _origin(text: str) -> tuple[float, float]:
     try:
         lat, lon = (float(v) for v in text.split(","))
     except ValueError:
+        lat = lon = math.nan
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
         raise argparse.ArgumentTypeError(
-            f"origin {text!r}: expected LAT,LON in degrees, e.g. 54.5333,18.5667") from None
+            f"origin {text!r}: expected LAT,LON in degrees (-90..90, -180..180), e.g. "
+            "54.5333,18.5667")
     return lat, lon
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (every option explained in ``--help``)."""
-    p = argparse.ArgumentParser(prog="ukwial-sim", description=DESCRIPTION, epilog=EPILOG,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=PROG, description=DESCRIPTION, epilog=EPILOG,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--vehicle", default="ukwial",
                    help=f"vehicle description: a shipped frame ({', '.join(available_vehicles())})"
                         " or a path to a .toml file (default: ukwial)")
@@ -98,13 +134,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep clock: after each sensor frame wait for the RawCommand that "
                         "answers it before stepping (deterministic for a seed, faster than real "
                         "time); default is the wall clock")
-    p.add_argument("--answer-timeout", type=float, default=1.0, metavar="S",
+    p.add_argument("--answer-timeout", type=number("s", above=0.0), default=1.0, metavar="S",
                    help="lockstep: wall-clock seconds to wait for each answer before stepping "
                         "on with what the ESCs hold (default: 1.0)")
-    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="S",
+    p.add_argument("--startup-timeout", type=number("s", minimum=0.0, finite=False),
+                   default=30.0, metavar="S",
                    help="lockstep: wall-clock seconds to keep re-sending the first sensor frame "
-                        "until the autopilot answers (default: 30)")
-    p.add_argument("--esc-timeout", type=float, default=DEFAULT_COMMAND_TIMEOUT_S, metavar="S",
+                        "until the autopilot answers; then the run stops with exit status 4 "
+                        "(default: 30; inf waits for ever; Ctrl-C ends the wait at once)")
+    p.add_argument("--esc-timeout", type=number("s", above=0.0),
+                   default=DEFAULT_COMMAND_TIMEOUT_S, metavar="S",
                    help="an ESC stops its motor when its last command is older than this "
                         f"(simulated seconds in lockstep; default: {DEFAULT_COMMAND_TIMEOUT_S})")
     p.add_argument("--current", action="append", default=[], metavar="SPEED@DIR[@START]",
@@ -119,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "sim_bridge/scenario.py), a path or a shipped one ("
                         f"{', '.join(available_scenarios())}); command-line options add to / "
                         "override it")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=integer(0), default=None,
                    help="seed of every sensor noise stream (default: the scenario's, else 0)")
     p.add_argument("--truth", metavar="FILE",
                    help="write ground truth (η, ν, τ, thrust, rpm, commands, faults per step) to "
@@ -128,17 +167,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also send the true state as HIL_STATE_QUATERNION at 10 Hz to this "
                         "pymavlink URL (e.g. udpout:127.0.0.1:14551 for a ground station's "
                         "truth overlay; default: not sent)")
-    p.add_argument("--control", type=int, default=None, metavar="PORT",
-                   help="accept run-time commands on UDP 127.0.0.1:PORT, one per datagram: "
-                        "'fault 3:dead' (any --fault text), 'leak', 'time'; each is answered "
-                        "'ok …' or 'error …' (default: no control port)")
-    p.add_argument("--truth-every", type=int, default=1, metavar="N",
+    p.add_argument("--control", type=udp_port, default=None, metavar="PORT",
+                   help="accept run-time commands on UDP 127.0.0.1:PORT (0: any free port), one "
+                        "per datagram: 'fault 3:dead' (any --fault text), 'leak', 'time'; each "
+                        "is answered 'ok …' or 'error …' and logged; the port bound is printed "
+                        "on stdout as 'control 127.0.0.1:PORT' (default: no control port)")
+    p.add_argument("--truth-every", type=integer(1), default=1, metavar="N",
                    help="record one physics step in N (default: 1, every step)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="simulated seconds to run (default: the scenario's, else until stopped)")
-    p.add_argument("--physics-rate", type=float, default=400.0, metavar="HZ",
+    p.add_argument("--duration", type=number("s", above=0.0, finite=False), default=None,
+                   metavar="S",
+                   help="simulated seconds to run, > 0 (default: the scenario's, else until "
+                        "stopped; inf: until stopped)")
+    p.add_argument("--physics-rate", type=number("Hz", minimum=400.0), default=400.0,
+                   metavar="HZ",
                    help="RK4 steps per simulated second, >= 400 (default: 400)")
-    p.add_argument("--loop-rate", type=float, default=None, metavar="HZ",
+    p.add_argument("--loop-rate", type=number("Hz", above=0.0), default=None, metavar="HZ",
                    help="sensor frames (HIL_SENSOR) and lockstep exchanges per second; divides "
                         "the physics rate (default: the physics rate)")
     p.add_argument("--start", type=_start_pose, default=None, metavar="X,Y,Z,HEADING",
@@ -147,13 +190,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--origin", type=_origin, default=None, metavar="LAT,LON",
                    help="geodetic origin of the local NED frame for GPS_INPUT fixes (default: "
                         "Gdynia harbour, 54.5333,18.5667)")
-    p.add_argument("--leak-at", type=float, default=None, metavar="S",
+    p.add_argument("--leak-at", type=number("s", minimum=0.0), default=None, metavar="S",
                    help="the leak detector turns wet at this simulated time (default: never)")
-    p.add_argument("--battery-mah", type=float, default=None, metavar="MAH",
+    p.add_argument("--battery-mah", type=number("mAh", above=0.0), default=None, metavar="MAH",
                    help="run the thrusters from a battery of this capacity: its voltage falls "
                         "as charge is used and BATTERY_STATUS reports the charge left (default: "
                         "a tether supply at the vehicle's supply voltage)")
-    p.add_argument("--dvl-dropouts", type=float, default=None, metavar="PER_S",
+    p.add_argument("--dvl-dropouts", type=number("per s", minimum=0.0), default=None,
+                   metavar="PER_S",
                    help="mean DVL bottom-lock losses per second (default: 0, none)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                    help="log level of the messages on stderr (default: INFO)")
@@ -183,13 +227,64 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
     return SimulatorConfig(
         motor=motor,
         physics_rate_hz=args.physics_rate,
-        loop_rate_hz=args.loop_rate or args.physics_rate,
+        loop_rate_hz=args.physics_rate if args.loop_rate is None else args.loop_rate,
         seed=seed, eta0=eta0, current=SeaCurrent(segments), faults=tuple(faults),
         sensors=sensors, record_truth=args.truth is not None, truth_every=args.truth_every)
 
 
+def _check_faults_in_run(sim: Simulator, duration_s: float) -> None:
+    """Warn about scheduled faults that come after the run's end (they will not happen)."""
+    late = [f.describe() for f in sim.faults.pending if f.at_s >= duration_s]
+    if late:
+        log.warning("fault %s comes after the run's end (%g s) and will not happen",
+                    ", ".join(late), duration_s)
+
+
+def _save_truth(sim: Simulator, path: str) -> int:
+    """Write the truth file; if ``path`` cannot take it any more, keep it in the temporary
+    folder and say where. Returns 0, or :data:`EXIT_TRUTH_ELSEWHERE`."""
+    truth = sim.truth
+    assert truth is not None
+    if len(truth) == 0:
+        log.warning("truth: nothing was simulated; %s not written", path)
+        return 0
+    try:
+        truth.save(path)
+    except OSError as exc:
+        fd, spare = tempfile.mkstemp(prefix=f"ukwial-truth-{time.strftime('%Y%m%dT%H%M%S')}-",
+                                     suffix=".npz")
+        os.close(fd)
+        try:
+            truth.save(spare)
+        except OSError as again:
+            log.error("truth: cannot write %s (%s) nor %s (%s); the run's truth is lost", path,
+                      exc.strerror or exc, spare, again.strerror or again)
+            return EXIT_TRUTH_ELSEWHERE
+        log.error("truth: cannot write %s (%s); %d steps kept in %s instead", path,
+                  exc.strerror or exc, len(truth), spare)
+        return EXIT_TRUTH_ELSEWHERE
+    log.info("truth: %d steps to %s", len(truth), path)
+    return 0
+
+
+def _stop_on_signals(stack: contextlib.ExitStack) -> tuple[threading.Event, list[int]]:
+    """SIGINT and SIGTERM set the returned event (and record their number) until ``stack``
+    closes, which puts the previous handlers back."""
+    stop = threading.Event()
+    received: list[int] = []
+
+    def handler(signum: int, _frame: object) -> None:
+        received.append(signum)
+        stop.set()
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        stack.callback(signal.signal, signum, signal.signal(signum, handler))
+    return stop, received
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the simulator until its duration ends or it is stopped; returns the exit code."""
+    """Run the simulator until its duration ends or it is stopped; returns the exit code
+    (:data:`EXIT_CODES`)."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s: %(message)s",
                         stream=sys.stderr)
@@ -199,79 +294,76 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = load_scenario(args.scenario, count) if args.scenario else Scenario()
         config = config_from_args(args, count, scenario)
         sim = Simulator(vehicle, config)
+        if args.truth is not None:
+            check_truth_path(args.truth)
     except (VehicleDescriptionError, ScenarioError, CurrentError, FaultError, SimulatorError,
-            ValueError) as exc:
-        print(f"ukwial-sim: {exc}", file=sys.stderr)
-        return 2
+            TruthFileError, ValueError) as exc:
+        return usage_error(PROG, str(exc))
     duration = args.duration if args.duration is not None else scenario.duration_s or math.inf
-    try:
-        link = CanLink(args.can)
-    except CanBusError as exc:
-        print(f"ukwial-sim: CAN bus: {exc}", file=sys.stderr)
-        return 2
-    state_link = None
-    try:
-        sensors = SensorLink(args.sensor_link)
-    except SensorLinkError as exc:
-        link.close()
-        print(f"ukwial-sim: {exc}", file=sys.stderr)
-        return 2
-    if args.gcs_truth:
+    with contextlib.ExitStack() as stack:
         try:
-            state_link = StateLink(args.gcs_truth, (config.sensors.origin_lat_deg,
-                                                    config.sensors.origin_lon_deg))
-        except SensorLinkError as exc:
-            sensors.close()
-            link.close()
-            print(f"ukwial-sim: --gcs-truth: {exc}", file=sys.stderr)
-            return 2
-    stop = threading.Event()
-    previous = {signum: signal.signal(signum, lambda *_: stop.set())
-                for signum in (signal.SIGINT, signal.SIGTERM)}
-    control = None
-    if args.control is not None:
+            link = stack.enter_context(CanLink(args.can))
+        except CanBusError as exc:
+            return usage_error(PROG, f"CAN bus: {exc}")
         try:
-            control = ControlPort(sim, args.control)
-        except OSError as exc:
-            sensors.close()
-            link.close()
-            print(f"ukwial-sim: {exc}", file=sys.stderr)
-            return 2
-    escs = EscBus(sim, link, timeout_s=args.esc_timeout)
-    driver: LockstepDriver | RealTimeDriver
-    if args.lockstep:
-        driver = LockstepDriver(sim, escs, sensors, answer_timeout_s=args.answer_timeout,
-                                startup_timeout_s=args.startup_timeout, state_link=state_link,
-                                control=control)
-    else:
-        driver = RealTimeDriver(sim, escs, sensors, state_link=state_link, control=control)
-    log.info("%s on %s, sensors to %s, %s clock, %g Hz physics, seed %d%s", vehicle.name,
-             link.spec, args.sensor_link, "lockstep" if args.lockstep else "real-time",
-             config.physics_rate_hz, config.seed,
-             "".join(f", fault {f.describe()}" for f in config.faults))
-    stats = RunStats()
-    code = 0
-    try:
-        stats = driver.run(duration, stop)
-    except PlantError as exc:
-        log.error("stopped at t=%.3f s: %s", sim.t_s, exc)
-        code = 3
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-        sensors.close()
-        if state_link is not None:
-            state_link.close()
+            sensors = SensorLink(args.sensor_link)
+            stack.callback(sensors.close)
+            state_link = None
+            if args.gcs_truth is not None:
+                try:
+                    state_link = StateLink(args.gcs_truth, (config.sensors.origin_lat_deg,
+                                                            config.sensors.origin_lon_deg))
+                except SensorLinkError as exc:
+                    raise SensorLinkError(f"--gcs-truth: {exc}") from exc
+                stack.callback(state_link.close)
+            control = None
+            if args.control is not None:
+                control = ControlPort(sim, args.control)
+                stack.callback(control.close)
+        except (SensorLinkError, OSError) as exc:
+            return usage_error(PROG, str(exc))
         if control is not None:
-            control.close()
-        link.close()
-        if sim.truth is not None:
-            sim.truth.save(args.truth)
-            log.info("truth: %d steps to %s", len(sim.truth), args.truth)
+            print(f"control 127.0.0.1:{control.port}", flush=True)
+        stop, signals = _stop_on_signals(stack)
+        escs = EscBus(sim, link, timeout_s=args.esc_timeout)
+        stack.callback(escs.stop)
+        driver: LockstepDriver | RealTimeDriver
+        if args.lockstep:
+            driver = LockstepDriver(sim, escs, sensors, answer_timeout_s=args.answer_timeout,
+                                    startup_timeout_s=args.startup_timeout,
+                                    state_link=state_link, control=control)
+        else:
+            driver = RealTimeDriver(sim, escs, sensors, state_link=state_link, control=control)
+        log.info("%s on %s, sensors to %s, %s clock, %g Hz physics, seed %d%s%s", vehicle.name,
+                 link.spec, args.sensor_link, "lockstep" if args.lockstep else "real-time",
+                 config.physics_rate_hz, config.seed,
+                 "".join(f", fault {f.describe()}" for f in config.faults),
+                 f", control on 127.0.0.1:{control.port}" if control is not None else "")
+        _check_faults_in_run(sim, duration)
+        code = 0
+        try:
+            driver.run(duration, stop)
+        except PlantError as exc:
+            log.error("stopped at t=%.3f s: %s", sim.t_s, exc)
+            code = EXIT_MODEL_RANGE
+        except LockstepStartupError as exc:
+            log.error("%s (CAN bus %s, sensor link %s)", exc, link.spec, args.sensor_link)
+            code = EXIT_NO_AUTOPILOT
+        finally:
+            stack.close()
+            truth_code = _save_truth(sim, args.truth) if sim.truth is not None else 0
+    if sim.faults.pending:
+        log.info("faults not reached by the end of the run (t=%.3f s): %s", sim.t_s,
+                 ", ".join(f.describe() for f in sim.faults.pending))
+    stats = driver.stats
     log.info("ran %.2f s simulated in %.2f s wall (%d frames, %d answered, %d unanswered; "
              "%.2f s waiting for the first answer)", stats.sim_s, stats.wall_s, stats.frames,
              stats.answered, stats.missed, stats.startup_s)
-    return code
+    if code == 0 and signals and sim.t_s < duration - 1e-9 and not math.isinf(duration):
+        code = 128 + signals[0]
+        log.warning("stopped by %s at t=%.3f s of %g s; exit status %d",
+                    signal.Signals(signals[0]).name, sim.t_s, duration, code)
+    return code or truth_code
 
 
 if __name__ == "__main__":

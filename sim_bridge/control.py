@@ -10,16 +10,21 @@ to the sender::
     leak                    the leak detector turns wet now
     time                    replies with the simulated time
 
-Replies are ``ok …`` or ``error …`` with the reason; a bad command changes nothing. For example
+Replies are ``ok …`` or ``error …`` with the reason; a bad command changes nothing. Every
+command is logged (logger ``sim_bridge``) with its sender and reply, and an accepted fault is
+recorded in the truth file when it applies, like one given on the command line. For example
 ``echo "fault 3:dead" | nc -u -w1 127.0.0.1 14570``.
 """
 
 from __future__ import annotations
 
+import logging
 import socket
 
 from sim_bridge.faults import FaultError
 from sim_bridge.simulator import Simulator
+
+log = logging.getLogger("sim_bridge")
 
 
 class ControlPort:
@@ -47,7 +52,11 @@ class ControlPort:
                 return count
             except OSError:  # e.g. ICMP port unreachable from an earlier reply
                 continue
-            reply = self.handle(data.decode("utf-8", "replace").strip())
+            text = data.decode("utf-8", "replace").strip()
+            reply = self.handle(text)
+            log.log(logging.WARNING if reply.startswith("error") else logging.INFO,
+                    "control from %s:%d at t=%.3f s: %r -> %s", sender[0], sender[1],
+                    self.sim.t_s, text, reply)
             try:
                 self.socket.sendto(reply.encode(), sender)
             except OSError:

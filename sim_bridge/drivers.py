@@ -11,7 +11,10 @@ RawCommand after the sensors went out"). A frame without an answer is logged (th
 every ``log_every`` th) and stepped with what the ESC nodes hold, as real ESCs would: the last
 command until the ESC timeout (simulated time), then 0. The first frame is re-sent every
 ``answer_timeout_s`` until ``startup_timeout_s`` so an autopilot started after the simulator
-still joins in. Lockstep runs are deterministic for a seed as long as every frame is answered.
+still joins in; when nobody has answered by then, :meth:`LockstepDriver.run` raises
+:class:`LockstepStartupError` rather than crawl on at one frame per answer timeout. The startup
+wait looks at the ``stop`` event at least every :data:`STOP_POLL_S`, so Ctrl-C ends it at once.
+Lockstep runs are deterministic for a seed as long as every frame is answered.
 
 Optionally, both send the true state as HIL_STATE_QUATERNION on a :class:`StateLink`, and
 take run-time commands (faults, leak) from a :class:`~sim_bridge.control.ControlPort` once per
@@ -36,6 +39,14 @@ from sim_bridge.sensor_link import SensorLink, StateLink
 from sim_bridge.simulator import Simulator
 
 log = logging.getLogger("sim_bridge")
+
+STOP_POLL_S = 0.1
+"""Longest wall-clock wait (s) between two looks at the stop event while waiting for the
+autopilot's first answer."""
+
+
+class LockstepStartupError(RuntimeError):
+    """No RawCommand answered the first sensor frame within the startup timeout."""
 
 
 @dataclass
@@ -79,8 +90,20 @@ class LockstepDriver:
         self.control = control
         self.stats = RunStats()
 
-    def _startup(self) -> bool:
-        """Send frame 0 until it is answered or the startup timeout passes.
+    def _wait_for_first_answer(self, count: int, stop: threading.Event | None) -> bool:
+        """Wait ``answer_timeout_s`` at most for a command after the ``count``-th, looking at
+        ``stop`` every :data:`STOP_POLL_S`; True if one came."""
+        deadline = time.monotonic() + self.answer_timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if self.escs.wait_for_command(count, max(0.0, min(remaining, STOP_POLL_S))):
+                return True
+            if remaining <= STOP_POLL_S or (stop is not None and stop.is_set()):
+                return False
+
+    def _startup(self, stop: threading.Event | None) -> bool:
+        """Send frame 0 until it is answered (True) or ``stop`` is set (False); raises
+        :class:`LockstepStartupError` once the startup timeout has passed.
 
         When frame 0 went out more than once, a slow autopilot may answer each copy, its answers
         coming back to back; the extra ones are awaited here (0.25 s each, at most) so that none
@@ -96,25 +119,32 @@ class LockstepDriver:
             count = escs.commands_received
             self.link.send(samples)
             copies += 1
-            if escs.wait_for_command(count, self.answer_timeout_s):
+            if self._wait_for_first_answer(count, stop):
                 for _ in range(copies - 1):
                     if not escs.wait_for_command(escs.commands_received,
                                                  min(self.answer_timeout_s, 0.25)):
                         break
                 return True
-            if time.monotonic() >= deadline:
-                log.warning("lockstep: no RawCommand answered the first sensor frame within "
-                            "%.1f s; stepping on (ESCs hold 0 until commands come)",
-                            self.startup_timeout_s)
+            if stop is not None and stop.is_set():
                 return False
-            log.info("lockstep: waiting for the autopilot's first RawCommand; re-sending frame 0")
+            if time.monotonic() >= deadline:
+                raise LockstepStartupError(
+                    f"lockstep: no RawCommand answered the first sensor frame within "
+                    f"{self.startup_timeout_s:g} s; start the autopilot (or python -m "
+                    f"sim_bridge.trivial_controller) on the same CAN bus and sensor link, or "
+                    f"give a longer --startup-timeout")
+            if copies == 1:
+                log.info("lockstep: waiting for the autopilot's first RawCommand; re-sending "
+                         "frame 0 every %g s for up to %g s", self.answer_timeout_s,
+                         self.startup_timeout_s)
 
     def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
-        """Run until ``duration_s`` of simulated time has passed or ``stop`` is set."""
+        """Run until ``duration_s`` of simulated time has passed or ``stop`` is set; raises
+        :class:`LockstepStartupError` when nobody answers the first frame in time."""
         sim, escs, link, stats = self.sim, self.escs, self.link, self.stats
         frames = math.inf if math.isinf(duration_s) else round(duration_s / sim.frame_s)
         start_wall = time.monotonic()
-        answered = self._startup()
+        answered = self._startup(stop)
         stats.startup_s = time.monotonic() - start_wall
         start_wall += stats.startup_s
         while stats.frames < frames:

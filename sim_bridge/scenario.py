@@ -160,13 +160,22 @@ def available_scenarios() -> list[str]:
 def load_scenario(name_or_path: str | Path, thruster_count: int) -> Scenario:
     """Read and validate a shipped scenario by name or the scenario file at a path."""
     path = Path(name_or_path)
-    if str(name_or_path) in available_scenarios() and not path.exists():
-        path = Path(str(resources.files(__package__).joinpath("scenarios",
-                                                              f"{name_or_path}.toml")))
+    shipped = available_scenarios()
+    if not path.exists():
+        if str(name_or_path) in shipped:
+            path = Path(str(resources.files(__package__).joinpath("scenarios",
+                                                                  f"{name_or_path}.toml")))
+        elif path.suffix != ".toml":
+            raise ScenarioError(f"{name_or_path}: no such scenario; shipped scenarios: "
+                                f"{', '.join(shipped)} (or a path to a .toml file)")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc}") from exc
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a folder; expected a scenario .toml file or a shipped "
+                            f"scenario ({', '.join(shipped)})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ScenarioError(f"{path}: cannot read: {reason}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: TOML syntax: {exc}") from exc
     return parse_scenario(data, str(path), thruster_count)

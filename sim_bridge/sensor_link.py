@@ -36,6 +36,7 @@ force (mG).
 from __future__ import annotations
 
 import math
+import socket
 from collections.abc import Iterable, Sequence
 
 import pymap3d
@@ -72,17 +73,42 @@ def battery_module_voltages_mv(voltage_v: float) -> list[int]:
     return [round(total_mv / modules)] * modules + [_UINT16_MAX] * (10 - modules)
 
 
+_URL_FORMS = ("udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT (pymavlink "
+              "URLs; a serial device needs pyserial)")
+
+
 def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfile:
+    """Open ``url`` and check that a first send can reach its destination (pymavlink's UDP
+    sender drops send errors silently, so an unusable address is refused here)."""
+    if not url.strip():
+        raise SensorLinkError(f"MAVLink link: the URL is empty; expected {_URL_FORMS}")
     try:
         connection = mavutil.mavlink_connection(
             url, source_system=source_system, source_component=source_component,
             dialect="ardupilotmega")
+    except ImportError:  # no scheme: pymavlink takes it for a serial device
+        raise SensorLinkError(f"MAVLink link {url!r}: not a network URL; expected "
+                              f"{_URL_FORMS}") from None
     except (OSError, ValueError, OverflowError) as exc:
-        raise SensorLinkError(f"MAVLink link {url!r}: {exc}") from exc
+        raise SensorLinkError(f"MAVLink link {url!r}: {exc}; expected {_URL_FORMS}") from exc
     if connection.WIRE_PROTOCOL_VERSION != "2.0":
         connection.close()
         raise SensorLinkError("MAVLink link: pymavlink was imported for MAVLink 1; set "
                               "MAVLINK20=1 before anything imports pymavlink.mavutil")
+    destination = getattr(connection, "destination_addr", None)
+    if isinstance(connection, mavutil.mavudp) and destination is not None:
+        host, port = destination
+        problem = None
+        if not 1 <= port <= 65535:
+            problem = f"port {port} is not 1..65535"
+        else:
+            try:
+                socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+            except OSError as exc:
+                problem = f"host {host!r} does not resolve ({exc.strerror or exc})"
+        if problem is not None:
+            connection.close()
+            raise SensorLinkError(f"MAVLink link {url!r}: {problem}; expected {_URL_FORMS}")
     return connection
 
 

@@ -24,7 +24,9 @@ meta            ()        JSON text: vehicle, seed, rates, start pose, current s
 =============== ========= ===================================================================
 
 The file is written atomically (temporary file, fsync, rename) with fixed zip timestamps, so two
-identical runs give byte-identical files.
+identical runs give byte-identical files. :func:`check_truth_path` says before a run whether a
+path can take the file; :func:`load_truth` raises :class:`TruthFileError` for anything that is
+not a whole truth file (missing, truncated, text, another program's ``.npz``).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -42,6 +45,14 @@ from typing import Any
 import numpy as np
 
 _FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+TRUTH_ARRAYS = ("t_s", "eta", "nu", "tau", "current_ned", "thrust_n", "rpm", "command", "fault",
+                "thruster_names", "fault_events", "meta")
+"""The arrays every truth file holds (the module docstring's table)."""
+
+
+class TruthFileError(ValueError):
+    """A path that cannot take a truth file, or a file that is not a truth file; the message
+    names the path and what is wrong with it."""
 
 
 class TruthRecorder:
@@ -146,9 +157,61 @@ def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> Path:
     return path
 
 
+def check_truth_path(path: str | Path) -> Path:
+    """Check, before a run, that a truth file can be written at ``path``; returns it.
+
+    Refused (:class:`TruthFileError`): an empty path, a folder, a path through a file, a place
+    where no file can be created (tried with a temporary file that is removed at once). Folders
+    missing on the way are fine (:func:`write_npz` creates them); nothing is left behind.
+    """
+    if not str(path).strip():
+        raise TruthFileError("truth file: the path is empty; give a file name such as run.npz")
+    path = Path(path)
+    if path.is_dir():
+        raise TruthFileError(f"truth file {path}: is a folder; give a file name such as "
+                             f"{path / 'run.npz'}")
+    folder = path.parent
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise TruthFileError(f"truth file {path}: {folder} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", dir=folder)
+    except OSError as exc:
+        raise TruthFileError(f"truth file {path}: cannot write in {folder}: "
+                             f"{exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
+    return path
+
+
 def load_truth(path: str | Path) -> dict[str, Any]:
-    """Read a truth file: its arrays, with ``meta`` decoded from JSON into a dict."""
-    with np.load(path, allow_pickle=False) as data:
-        out: dict[str, Any] = {name: data[name] for name in data.files}
-    out["meta"] = json.loads(str(out["meta"]))
+    """Read a truth file: its arrays, with ``meta`` decoded from JSON into a dict.
+
+    Raises :class:`TruthFileError` naming the file for a missing or unreadable file, a file
+    that is not an ``.npz`` (text, a bare ``.npy``), a truncated or damaged one, and an
+    ``.npz`` without the arrays of :data:`TRUTH_ARRAYS`.
+    """
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise TruthFileError(f"{path}: a single .npy array, not a truth .npz file")
+        with data:
+            missing = [name for name in TRUTH_ARRAYS if name not in data.files]
+            if missing:
+                raise TruthFileError(f"{path}: an .npz but not a truth file: it lacks "
+                                     f"{', '.join(missing)}")
+            out: dict[str, Any] = {name: data[name] for name in data.files}
+    except TruthFileError:
+        raise
+    except OSError as exc:
+        raise TruthFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+        raise TruthFileError(f"{path}: truncated or damaged .npz ({exc})") from None
+    except ValueError:
+        raise TruthFileError(f"{path}: not an .npz file (text or another format)") from None
+    try:
+        out["meta"] = json.loads(str(out["meta"]))
+    except json.JSONDecodeError as exc:
+        raise TruthFileError(f"{path}: its meta is not JSON ({exc})") from None
     return out

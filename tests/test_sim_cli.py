@@ -1,4 +1,7 @@
-"""The simulator command line (python -m sim_bridge): help, clear errors, a short real-time run."""
+"""The simulator command line (python -m sim_bridge): help, a short real-time run, exit codes.
+
+Bad values and their one-line answers: ``tests/test_sim_bad_input.py``.
+"""
 
 from __future__ import annotations
 
@@ -37,23 +40,6 @@ def test_help_explains_every_option_and_the_thruster_numbering():
                  "degraded=F", "stuck"):
         assert mode in result.stdout
     assert "counted from 1" in result.stdout
-
-
-@pytest.mark.parametrize(("argv", "message"), [
-    (["--fault", "9:dead@10"], "1..6"),
-    (["--fault", "3:melted"], "unknown mode"),
-    (["--current", "fast"], "SPEED@DIR"),
-    (["--vehicle", "submarine"], "no such vehicle"),
-    (["--physics-rate", "100"], ">= 400"),
-    (["--scenario", "/nonexistent/scenario.toml"], "cannot read"),
-    (["--can", "socketcan:vcan0"], "CAN bus"),
-    (["--sensor-link", "udpin:127.0.0.1:99999"], "MAVLink link"),
-    (["--gcs-truth", "nosuchscheme:x"], "--gcs-truth"),
-])
-def test_bad_options_exit_2_with_a_message(argv, message, capsys):
-    bus = [] if "--can" in argv else ["--can", "virtual:cli-bad"]
-    assert main([*argv, *bus, "--duration", "0.01"]) == 2
-    assert message in capsys.readouterr().err
 
 
 def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):

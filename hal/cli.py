@@ -11,13 +11,20 @@ allowed, and exit status 2 (argparse's), before any work starts.
 
 ``--loop-rate 0`` then ends the program with
 ``ukwial-sim: error: argument --loop-rate: must be > 0 Hz, got 0 (see --help)``.
+
+:func:`stop_on_signals` turns Ctrl-C and SIGTERM into an event the program's loop watches, so
+it ends cleanly (files closed) and can exit with 128 + the signal's number, the shell's
+convention (130 for Ctrl-C, 143 for SIGTERM), when the signal cut a bounded run short.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from typing import NoReturn
 
@@ -97,3 +104,18 @@ def integer(minimum: int | None = None, maximum: int | None = None) -> Callable[
 
 udp_port = integer(0, 65535)
 """An argparse ``type``: a UDP port number 0..65535 (0: any free port, reported once bound)."""
+
+
+def stop_on_signals(stack: contextlib.ExitStack) -> tuple[threading.Event, list[int]]:
+    """Until ``stack`` closes (which puts the previous handlers back), SIGINT and SIGTERM set
+    the returned event and append their number to the returned list. Main thread only."""
+    stop = threading.Event()
+    received: list[int] = []
+
+    def handler(signum: int, _frame: object) -> None:
+        received.append(signum)
+        stop.set()
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        stack.callback(signal.signal, signum, signal.signal(signum, handler))
+    return stop, received

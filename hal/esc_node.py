@@ -47,6 +47,8 @@ source node (as DroneCAN ESCs do); frames from the hosted nodes themselves (loop
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -55,7 +57,8 @@ from typing import Any
 import can
 
 from hal.can_bus import CanBusError, CanLink
-from hal.can_log import attach_log
+from hal.can_log import LOG_SUFFIXES, CanLogError, attach_log, check_log_path
+from hal.cli import OneLineParser, number, stop_on_signals, usage_error
 from hal.dronecan_codec import (
     RAW_COMMAND_ID,
     DecodeCounters,
@@ -336,39 +339,53 @@ class EscNodeHost:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Bench ESC emulator: host one node per thruster of a vehicle on a bus, in real time."""
-    parser = argparse.ArgumentParser(prog="python -m hal.esc_node", description=main.__doc__)
+    """Bench ESC emulator: host one node per thruster of a vehicle on a bus, in real time.
+
+    Exit status: 0 after ``--seconds``, or on Ctrl-C / SIGTERM when no ``--seconds`` was given;
+    2 a bad option (one line naming it, nothing opened); 128 + N when signal N cut a
+    ``--seconds`` run short (130 Ctrl-C, 143 SIGTERM). The CAN log is closed properly on every
+    way out (``.asc`` with its end block, ``.blf`` with its header and objects).
+    """
+    prog = "python -m hal.esc_node"
+    parser = OneLineParser(prog=prog, description=main.__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bus", default="auto", help="bus spec (default: auto)")
     parser.add_argument("--vehicle", default="ukwial", help="frame name or TOML path")
-    parser.add_argument("--timeout", type=float, default=DEFAULT_COMMAND_TIMEOUT_S,
-                        help="command timeout (s)")
-    parser.add_argument("--log", help="CAN log file (.asc, .blf, .log, .trc)")
-    parser.add_argument("--seconds", type=float, help="stop after this long (default: never)")
+    parser.add_argument("--timeout", type=number("s", above=0.0),
+                        default=DEFAULT_COMMAND_TIMEOUT_S, help="command timeout (s)")
+    parser.add_argument("--log", help=f"CAN log file ({', '.join(LOG_SUFFIXES)})")
+    parser.add_argument("--seconds", type=number("s", above=0.0),
+                        help="stop after this long (default: never)")
     args = parser.parse_args(argv)
     try:
         vehicle = load_vehicle(args.vehicle)
-        link = CanLink(args.bus)
-    except (VehicleDescriptionError, CanBusError) as exc:
-        parser.exit(2, f"error: {exc}\n")
-    log = attach_log(link, args.log) if args.log else None
-    host = EscNodeHost.from_vehicle(vehicle, link, timeout_s=args.timeout)
-    host.start()
-    end_s = None if args.seconds is None else time.monotonic() + args.seconds
-    try:
-        while end_s is None or time.monotonic() < end_s:
-            time.sleep(1.0 if end_s is None else max(min(1.0, end_s - time.monotonic()), 0.0))
+        if args.log is not None:
+            check_log_path(args.log)
+    except (VehicleDescriptionError, CanLogError) as exc:
+        return usage_error(prog, str(exc))
+    with contextlib.ExitStack() as stack:
+        try:
+            link = stack.enter_context(CanLink(args.bus))
+        except CanBusError as exc:
+            return usage_error(prog, str(exc))
+        if args.log is not None:
+            try:
+                stack.callback(attach_log(link, args.log).close)
+            except OSError as exc:
+                return usage_error(prog, f"CAN log {args.log}: {exc.strerror or exc}")
+        stop, signals = stop_on_signals(stack)
+        host = EscNodeHost.from_vehicle(vehicle, link, timeout_s=args.timeout)
+        host.start()
+        stack.callback(host.stop)
+        end_s = math.inf if args.seconds is None else time.monotonic() + args.seconds
+        while not stop.wait(max(min(1.0, end_s - time.monotonic()), 0.0)):
             commands = " ".join(f"{n.esc_index}:{'--' if n.timed_out else n.command}"
                                 for n in host.nodes)
             print(f"{link.spec} RawCommands {host.raw_commands_received:7d}  {commands}",
                   flush=True)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        host.stop()
-        if log is not None:
-            log.close()
-        link.close()
-    return 0
+            if time.monotonic() >= end_s:
+                return 0
+    return 128 + signals[0] if args.seconds is not None else 0
 
 
 if __name__ == "__main__":

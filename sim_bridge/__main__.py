@@ -26,13 +26,20 @@ import os
 import signal
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Sequence
 from typing import Any
 
 from hal.can_bus import CanBusError, CanLink
-from hal.cli import USAGE_EXIT, OneLineParser, integer, number, udp_port, usage_error
+from hal.cli import (
+    USAGE_EXIT,
+    OneLineParser,
+    integer,
+    number,
+    stop_on_signals,
+    udp_port,
+    usage_error,
+)
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S
 from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
 from sim_bridge.control import ControlPort
@@ -267,21 +274,6 @@ def _save_truth(sim: Simulator, path: str) -> int:
     return 0
 
 
-def _stop_on_signals(stack: contextlib.ExitStack) -> tuple[threading.Event, list[int]]:
-    """SIGINT and SIGTERM set the returned event (and record their number) until ``stack``
-    closes, which puts the previous handlers back."""
-    stop = threading.Event()
-    received: list[int] = []
-
-    def handler(signum: int, _frame: object) -> None:
-        received.append(signum)
-        stop.set()
-
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        stack.callback(signal.signal, signum, signal.signal(signum, handler))
-    return stop, received
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the simulator until its duration ends or it is stopped; returns the exit code
     (:data:`EXIT_CODES`)."""
@@ -324,7 +316,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return usage_error(PROG, str(exc))
         if control is not None:
             print(f"control 127.0.0.1:{control.port}", flush=True)
-        stop, signals = _stop_on_signals(stack)
+        stop, signals = stop_on_signals(stack)
         escs = EscBus(sim, link, timeout_s=args.esc_timeout)
         stack.callback(escs.stop)
         driver: LockstepDriver | RealTimeDriver

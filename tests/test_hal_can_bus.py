@@ -237,4 +237,5 @@ def test_can_log_marks_direction_by_who_sent_not_by_the_interfaces_flag(tmp_path
     log.close()
     logged = list(can.LogReader(path))
     assert [(m.arbitration_id, m.is_rx) for m in logged] == [(0x10, True), (0x11, False)]
-    assert logged[0].timestamp == 100.0
+    # stamped on the log's one clock (wall, s since the epoch), not the interface's 100.0
+    assert 1e9 < logged[0].timestamp <= logged[1].timestamp

@@ -10,8 +10,8 @@ vehicle is silent), set the mode by name (pymavlink's mode mapping for a submari
 disarm (the vehicle's STATUSTEXT reason in the error), start the mission, get, set and list
 parameters.
 
-Wire form of an item (MISSION_ITEM_INT, as the MAVLink spec gives it): x, y are latitude and
-longitude × 10⁷ in global frames and metres × 10⁴ in local ones; z is a float in metres.
+Items go on the wire as the vehicle side reads them (``mission.protocol``'s converters: x, y
+degrees × 10⁷ in global frames, metres × 10⁴ in LOCAL_NED).
 """
 
 from __future__ import annotations
@@ -22,42 +22,18 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from hal.mavlink import mavlink2, mavutil
-from mission.items import GLOBAL_FRAMES, Mission, MissionItem, result_name
+from mission.items import Mission, MissionItem, result_name
+from mission.protocol import item_from_message, item_int_message
 
 DEFAULT_MASTER = "udpin:127.0.0.1:14550"
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
-LOCAL_SCALE = 1e4
-GLOBAL_SCALE = 1e7
 RETRIES = 5
 RETRY_S = 1.0
 
 
 class GroundStationError(RuntimeError):
     """A ground-station step that failed; the message says which and why."""
-
-
-def item_to_wire(item: MissionItem, seq: int, target_system: int, target_component: int,
-                 *, current: bool = False) -> Any:
-    """MISSION_ITEM_INT for ``item`` at ``seq`` (x, y scaled as the module doc says)."""
-    scale = GLOBAL_SCALE if item.frame in GLOBAL_FRAMES else LOCAL_SCALE
-    return mavlink2.MAVLink_mission_item_int_message(
-        target_system, target_component, seq, item.frame, item.command, int(current),
-        int(item.autocontinue), item.param1, item.param2, item.param3, item.param4,
-        int(round(item.x * scale)), int(round(item.y * scale)), item.z,
-        mavlink2.MAV_MISSION_TYPE_MISSION)
-
-
-def item_from_wire(msg: Any) -> MissionItem:
-    """The :class:`MissionItem` a MISSION_ITEM_INT or MISSION_ITEM carries."""
-    if msg.get_type() == "MISSION_ITEM_INT":
-        scale = GLOBAL_SCALE if msg.frame in GLOBAL_FRAMES else LOCAL_SCALE
-        x, y = msg.x / scale, msg.y / scale
-    else:
-        x, y = float(msg.x), float(msg.y)
-    return MissionItem(command=msg.command, frame=msg.frame, param1=msg.param1,
-                       param2=msg.param2, param3=msg.param3, param4=msg.param4, x=x, y=y,
-                       z=float(msg.z), autocontinue=bool(msg.autocontinue))
 
 
 class VehicleLink:
@@ -156,7 +132,7 @@ class VehicleLink:
             if not 0 <= seq < count:
                 raise GroundStationError(f"the vehicle asked for item {seq} of {count}")
             item = mission.items[seq]
-            mav.send(item_to_wire(item, seq, self.target_system, self.target_component))
+            mav.send(item_int_message(item, seq, self.target_system, self.target_component))
             msg = self.wait(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"),
                             self.timeout_s)
 
@@ -180,7 +156,7 @@ class VehicleLink:
                 got = self.wait(("MISSION_ITEM_INT", "MISSION_ITEM"), RETRY_S,
                                 _has_seq(seq))
                 if got is not None:
-                    items.append(item_from_wire(got))
+                    items.append(item_from_message(got))
                     break
             else:
                 raise GroundStationError(f"item {seq} of {count_msg.count} never came")

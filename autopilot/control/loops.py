@@ -1,0 +1,59 @@
+"""Cascaded hold loops: an outer P on the position/angle error gives a rate, an inner PID on the
+rate error gives an acceleration. One class for depth, heading, pitch, roll and each
+horizontal axis.
+
+Imports ``autopilot.control.pid`` only. Gains are in mass-normalised units (outer 1/s, inner
+1/s and 1/s², limits in m/s² or rad/s²); the caller multiplies the acceleration by the
+vehicle's inertia (with added mass) from the vehicle description, so one set of defaults works
+on frames of very different size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from autopilot.control.pid import PID
+
+
+@dataclass(frozen=True)
+class LoopGains:
+    """Gains of one cascade: ``pos_p`` (1/s), ``rate_p`` (1/s), ``rate_i`` (1/s²), ``rate_d``
+    (1), ``i_limit`` (m/s² or rad/s²), ``rate_limit`` (m/s or rad/s, the outer loop's output)."""
+
+    pos_p: float
+    rate_p: float
+    rate_i: float
+    rate_d: float
+    i_limit: float
+    rate_limit: float
+
+
+class CascadeLoop:
+    """Position (or angle) → rate → acceleration, with the rate limited and the integral kept
+    from winding up (``blocked`` from the allocator, see :mod:`autopilot.control.pid`)."""
+
+    def __init__(self, gains: LoopGains) -> None:
+        self.gains = gains
+        self.rate = PID(gains.rate_p, gains.rate_i, gains.rate_d, i_limit=gains.i_limit)
+        self.rate_target = 0.0
+
+    def reset(self) -> None:
+        """Forget the integral (mode change, disarm)."""
+        self.rate.reset()
+
+    def hold(self, error: float, rate: float, dt_s: float, *, rate_ff: float = 0.0,
+             accel_ff: float = 0.0, blocked: int = 0) -> float:
+        """Acceleration for a position/angle ``error`` (target − measured) at measured ``rate``;
+        ``rate_ff`` is the target's own rate (feed-forward)."""
+        limit = self.gains.rate_limit
+        target = self.gains.pos_p * error + rate_ff
+        self.rate_target = max(-limit, min(limit, target))
+        return self.track_rate(self.rate_target, rate, dt_s, accel_ff=accel_ff, blocked=blocked)
+
+    def track_rate(self, rate_target: float, rate: float, dt_s: float, *,
+                   accel_ff: float = 0.0, blocked: int = 0) -> float:
+        """Acceleration to follow ``rate_target`` (the inner loop only)."""
+        self.rate_target = rate_target
+        err = rate_target - rate
+        return self.rate.update(err, dt_s, feed_forward=accel_ff, blocked=blocked)
+

@@ -250,7 +250,8 @@ class Controller:
             a = self.yaw.hold(wrap_pi(sp.yaw_rad - psi), yaw_rate, dt_s,
                               rate_ff=sp.yaw_rate_rad_s, blocked=blocked[5])
             rt = self.yaw.rate_target
-            tau[5] = m[5] * a + self.config.drag_ff * (self.d_lin[5] + self.d_quad[5] * abs(rt)) * rt
+            drag = (self.d_lin[5] + self.d_quad[5] * abs(rt)) * rt
+            tau[5] = m[5] * a + self.config.drag_ff * drag
         else:
             self.yaw.reset()
             tau[5] = sp.yaw_moment_nm

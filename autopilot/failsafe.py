@@ -1,0 +1,252 @@
+"""Failsafes: each watches one thing on the loop's clock, fires within its timeout, says so (an
+Event) and asks the vehicle for its action; it clears (and says so) when the cause goes away.
+
+Imports ``autopilot.events`` and ``autopilot.params``; never the loop, the modes or
+``sim_bridge`` (inputs are plain values and the estimate's fields). ArduSub's names, values and
+defaults where ArduSub has them:
+
+================ ============================================================================
+FS_GCS_ENABLE    no GCS heartbeat for FS_GCS_TIMEOUT s while armed (after a first one was
+                 heard; the MAVLink layer calls :meth:`Failsafes.gcs_heartbeat`): 0 off, 1 warn,
+                 2 disarm, 3 depth hold (ALT_HOLD), 4 surface
+FS_PILOT_INPUT   no pilot input for FS_PILOT_TIMEOUT s while armed (counted from arming): 0
+                 off, 1 warn and centre the sticks, 2 disarm
+FS_LEAK_ENABLE   the leak detector is wet: 0 off, 1 warn, 2 surface
+BATT_FS_LOW_ACT  voltage below BATT_LOW_VOLT for BATT_LOW_TIMER s, or less than BATT_LOW_MAH
+                 left of BATT_CAPACITY: 0 none, 1 warn, 2 disarm, 3 surface (ArduSub's
+                 Failsafe_Action_*); BATT_FS_CRT_ACT likewise with BATT_CRT_VOLT / _MAH
+FS_EKF_ACTION    the estimate the mode needs is unhealthy for 1 s: a health flag false, or the
+                 position σ above FS_EKF_THRESH × WP_RADIUS (ArduSub's threshold is on the
+                 EKF's normalised variances; ours has the position σ in metres, so the
+                 threshold is taken relative to the acceptance radius): 0 off, 1 warn,
+                 2 disarm, 3 depth hold (ours: keeps depth and heading, which need no position)
+FS_DOF_ACTION    (ours; ArduSub has none) the ready thrusters lost a degree of freedom (the
+                 allocator's ``lost_dofs``): 0 warn, 1 hold (stop and hold what is still
+                 controlled: POSHOLD, else ALT_HOLD), 2 surface
+================ ============================================================================
+
+A failed thruster that costs no DOF is the thruster monitor's event alone: the allocator
+re-distributes and the vehicle carries on.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from autopilot.events import EventQueue, Severity
+from autopilot.params import ParamDef, values_for
+
+PARAMETERS: tuple[ParamDef, ...] = (
+    ParamDef("FS_GCS_ENABLE", 0, 0, 4, "", "GCS failsafe: 0 off, 1 warn, 2 disarm, 3 depth "
+             "hold, 4 surface", integer=True),
+    ParamDef("FS_GCS_TIMEOUT", 5.0, 0.1, 120.0, "s", "GCS heartbeat timeout"),
+    ParamDef("FS_PILOT_INPUT", 1, 0, 2, "", "Pilot input failsafe: 0 off, 1 warn and neutral "
+             "sticks, 2 disarm", integer=True),
+    ParamDef("FS_PILOT_TIMEOUT", 3.0, 0.1, 10.0, "s", "Pilot input timeout"),
+    ParamDef("FS_LEAK_ENABLE", 1, 0, 2, "", "Leak failsafe: 0 off, 1 warn, 2 surface",
+             integer=True),
+    ParamDef("BATT_CAPACITY", 0.0, 0.0, 1e6, "mAh", "Battery capacity (0: unknown)"),
+    ParamDef("BATT_LOW_VOLT", 10.5, 0.0, 1000.0, "V", "Low battery voltage (0: off)"),
+    ParamDef("BATT_LOW_TIMER", 10.0, 0.0, 120.0, "s", "Time below a voltage before it counts"),
+    ParamDef("BATT_LOW_MAH", 0.0, 0.0, 1e6, "mAh", "Low battery charge left (0: off)"),
+    ParamDef("BATT_CRT_VOLT", 0.0, 0.0, 1000.0, "V", "Critical battery voltage (0: off)"),
+    ParamDef("BATT_CRT_MAH", 0.0, 0.0, 1e6, "mAh", "Critical battery charge left (0: off)"),
+    ParamDef("BATT_FS_LOW_ACT", 0, 0, 3, "", "Low battery: 0 none, 1 warn, 2 disarm, "
+             "3 surface", integer=True),
+    ParamDef("BATT_FS_CRT_ACT", 0, 0, 3, "", "Critical battery: 0 none, 1 warn, 2 disarm, "
+             "3 surface", integer=True),
+    ParamDef("FS_EKF_ACTION", 1, 0, 3, "", "Estimator failsafe: 0 off, 1 warn, 2 disarm, "
+             "3 depth hold", integer=True),
+    ParamDef("FS_EKF_THRESH", 0.8, 0.1, 10.0, "", "Position sigma limit, in WP_RADIUS"),
+    ParamDef("FS_DOF_ACTION", 1, 0, 2, "", "Lost DOF: 0 warn, 1 hold, 2 surface", integer=True),
+)
+
+EKF_DEBOUNCE_S = 1.0
+"""An unhealthy estimate must last this long before FS_EKF_ACTION fires (ArduPilot's 1 s)."""
+
+
+class Action(enum.Enum):
+    """What a failsafe asks the vehicle to do (beyond its event)."""
+
+    WARN = "warn"
+    DISARM = "disarm"
+    DEPTH_HOLD = "depth_hold"
+    HOLD = "hold"
+    SURFACE = "surface"
+    NEUTRAL_PILOT = "neutral_pilot"
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    """The failsafe parameters (see :data:`PARAMETERS`), SI units."""
+
+    gcs_enable: int
+    gcs_timeout_s: float
+    pilot_enable: int
+    pilot_timeout_s: float
+    leak_enable: int
+    batt_capacity_mah: float
+    batt_low_volt: float
+    batt_low_timer_s: float
+    batt_low_mah: float
+    batt_crt_volt: float
+    batt_crt_mah: float
+    batt_low_action: int
+    batt_crt_action: int
+    ekf_action: int
+    ekf_sigma_limit_m: float
+    dof_action: int
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, float]) -> FailsafeConfig:
+        """From parameter values (missing names take defaults; WP_RADIUS scales FS_EKF_THRESH)."""
+        v = values_for(PARAMETERS, values)
+        return cls(int(v["FS_GCS_ENABLE"]), v["FS_GCS_TIMEOUT"], int(v["FS_PILOT_INPUT"]),
+                   v["FS_PILOT_TIMEOUT"], int(v["FS_LEAK_ENABLE"]), v["BATT_CAPACITY"],
+                   v["BATT_LOW_VOLT"], v["BATT_LOW_TIMER"], v["BATT_LOW_MAH"],
+                   v["BATT_CRT_VOLT"], v["BATT_CRT_MAH"], int(v["BATT_FS_LOW_ACT"]),
+                   int(v["BATT_FS_CRT_ACT"]), int(v["FS_EKF_ACTION"]),
+                   v["FS_EKF_THRESH"] * float(values.get("WP_RADIUS", 1.0)),
+                   int(v["FS_DOF_ACTION"]))
+
+
+_GCS_ACTIONS = {1: Action.WARN, 2: Action.DISARM, 3: Action.DEPTH_HOLD, 4: Action.SURFACE}
+_PILOT_ACTIONS = {1: Action.NEUTRAL_PILOT, 2: Action.DISARM}
+_LEAK_ACTIONS = {1: Action.WARN, 2: Action.SURFACE}
+_BATT_ACTIONS = {1: Action.WARN, 2: Action.DISARM, 3: Action.SURFACE}
+_EKF_ACTIONS = {1: Action.WARN, 2: Action.DISARM, 3: Action.DEPTH_HOLD}
+_DOF_ACTIONS = {0: Action.WARN, 1: Action.HOLD, 2: Action.SURFACE}
+
+
+class Failsafes:
+    """Every failsafe of the vehicle; :meth:`update` once per loop iteration.
+
+    ``active`` holds the names of the failsafes that have fired and not cleared (``gcs``,
+    ``pilot``, ``leak``, ``battery_low``, ``battery_critical``, ``ekf``, ``dof``).
+    """
+
+    def __init__(self, config: FailsafeConfig, events: EventQueue) -> None:
+        self.config = config
+        self.events = events
+        self.active: set[str] = set()
+        self._last_gcs_s: float | None = None
+        self._last_pilot_s: float | None = None
+        self._armed_s: float | None = None
+        self._low_volt_since: float | None = None
+        self._crt_volt_since: float | None = None
+        self._ekf_bad_since: float | None = None
+        self._wet = False
+        self._battery: Any = None
+
+    # --- inputs between updates
+    def gcs_heartbeat(self, now_s: float) -> None:
+        """A ground-station HEARTBEAT arrived (the MAVLink layer calls this)."""
+        self._last_gcs_s = now_s
+
+    def pilot_input(self, now_s: float) -> None:
+        """A MANUAL_CONTROL arrived."""
+        self._last_pilot_s = now_s
+
+    def battery(self, measurement: Any) -> None:
+        """The latest BatteryMeasurement."""
+        self._battery = measurement
+
+    def leak(self, wet: bool) -> None:
+        """The leak detector's latest reading (latched wet until :meth:`reset_leak`)."""
+        self._wet = self._wet or wet
+
+    def reset_leak(self) -> None:
+        """Forget a wet reading (after the housing was dried)."""
+        self._wet = False
+
+    # --- one iteration
+    def update(self, now_s: float, *, armed: bool, estimate: Any, needs_position: bool,
+               needs_depth: bool, lost_dofs: Sequence[str]) -> list[Action]:
+        """Check every failsafe at ``now_s``; returns the actions that fired now."""
+        c = self.config
+        actions: list[Action] = []
+        if not armed:
+            self._armed_s = None
+        elif self._armed_s is None:
+            self._armed_s = now_s
+
+        gcs_lost = (armed and c.gcs_enable > 0 and self._last_gcs_s is not None
+                    and now_s - self._last_gcs_s > c.gcs_timeout_s)
+        self._edge(now_s, "gcs", gcs_lost, _GCS_ACTIONS.get(c.gcs_enable), actions,
+                   "GCS failsafe: no heartbeat", "GCS heartbeat back")
+
+        since = self._last_pilot_s if self._last_pilot_s is not None else self._armed_s
+        if self._armed_s is not None and since is not None:
+            since = max(since, self._armed_s)
+        pilot_lost = (armed and c.pilot_enable > 0 and since is not None
+                      and now_s - since > c.pilot_timeout_s)
+        self._edge(now_s, "pilot", pilot_lost, _PILOT_ACTIONS.get(c.pilot_enable), actions,
+                   "Pilot input failsafe: no input", "Pilot input back")
+        if pilot_lost and c.pilot_enable == 1:
+            actions.append(Action.NEUTRAL_PILOT)
+
+        self._edge(now_s, "leak", c.leak_enable > 0 and self._wet,
+                   _LEAK_ACTIONS.get(c.leak_enable), actions, "Leak detected!", "Leak cleared")
+
+        low, critical = self._battery_state(now_s)
+        self._edge(now_s, "battery_low", low and c.batt_low_action > 0,
+                   _BATT_ACTIONS.get(c.batt_low_action), actions, "Battery low", "Battery ok")
+        self._edge(now_s, "battery_critical", critical and c.batt_crt_action > 0,
+                   _BATT_ACTIONS.get(c.batt_crt_action), actions, "Battery critical",
+                   "Battery no longer critical")
+
+        unhealthy = (needs_position and (not estimate.position_ok
+                                         or estimate.position_sigma_m > c.ekf_sigma_limit_m)) \
+            or (needs_depth and not estimate.depth_ok)
+        if not unhealthy:
+            self._ekf_bad_since = None
+        elif self._ekf_bad_since is None:
+            self._ekf_bad_since = now_s
+        ekf_bad = (armed and c.ekf_action > 0 and self._ekf_bad_since is not None
+                   and now_s - self._ekf_bad_since >= EKF_DEBOUNCE_S)
+        self._edge(now_s, "ekf", ekf_bad, _EKF_ACTIONS.get(c.ekf_action), actions,
+                   "EKF failsafe: estimate unhealthy", "EKF healthy again")
+
+        lost = tuple(lost_dofs)
+        self._edge(now_s, "dof", armed and bool(lost), _DOF_ACTIONS.get(c.dof_action), actions,
+                   f"Lost DOF {' '.join(lost)}: thrusters"[:50], "DOF control restored")
+        return actions
+
+    def _battery_state(self, now_s: float) -> tuple[bool, bool]:
+        c, b = self.config, self._battery
+        if b is None:
+            return False, False
+        volt = b.voltage_v
+        left = (c.batt_capacity_mah - b.consumed_mah
+                if c.batt_capacity_mah > 0 and b.consumed_mah is not None else math.inf)
+
+        def timed(since: float | None, below: bool) -> float | None:
+            return (since if since is not None else now_s) if below else None
+
+        self._low_volt_since = timed(self._low_volt_since,
+                                     c.batt_low_volt > 0 and volt < c.batt_low_volt)
+        self._crt_volt_since = timed(self._crt_volt_since,
+                                     c.batt_crt_volt > 0 and volt < c.batt_crt_volt)
+        low = ((self._low_volt_since is not None
+                and now_s - self._low_volt_since >= c.batt_low_timer_s)
+               or (c.batt_low_mah > 0 and left < c.batt_low_mah))
+        critical = ((self._crt_volt_since is not None
+                     and now_s - self._crt_volt_since >= c.batt_low_timer_s)
+                    or (c.batt_crt_mah > 0 and left < c.batt_crt_mah))
+        return low, critical
+
+    def _edge(self, now_s: float, name: str, bad: bool, action: Action | None,
+              actions: list[Action], fired_text: str, cleared_text: str) -> None:
+        """Fire ``name`` on its rising edge (event + action), clear it on the falling edge."""
+        if bad and name not in self.active:
+            self.active.add(name)
+            self.events.post(now_s, Severity.CRITICAL, fired_text)
+            if action is not None and action is not Action.NEUTRAL_PILOT:
+                actions.append(action)
+        elif not bad and name in self.active:
+            self.active.discard(name)
+            self.events.post(now_s, Severity.INFO, cleared_text)

@@ -1,0 +1,32 @@
+"""Flight modes, one module each behind :class:`~autopilot.modes.base.Mode`, with ArduSub's
+numbers (``mode_mapping_sub``): STABILIZE 0, ALT_HOLD 2, AUTO 3, GUIDED 4, SURFACE 9,
+POSHOLD 16, MANUAL 19.
+
+Imports ``autopilot.control``, ``autopilot.events``, ``autopilot.params`` and ``hal``; never the
+loop or ``sim_bridge``.
+"""
+
+from __future__ import annotations
+
+from autopilot.modes.alt_hold import AltHold
+from autopilot.modes.auto import Auto
+from autopilot.modes.base import Mode
+from autopilot.modes.guided import Guided
+from autopilot.modes.manual import Manual
+from autopilot.modes.mission_runner import ToLocal
+from autopilot.modes.poshold import PosHold
+from autopilot.modes.stabilize import Stabilize
+from autopilot.modes.surface import Surface
+
+
+def build_modes(to_local: ToLocal) -> dict[int, Mode]:
+    """One instance of every mode, by ArduSub number; AUTO turns items into NED with
+    ``to_local``."""
+    modes: list[Mode] = [Stabilize(), AltHold(), Auto(to_local), Guided(), Surface(), PosHold(),
+                         Manual()]
+    return {m.number: m for m in modes}
+
+
+MODE_NUMBERS = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "SURFACE": 9,
+                "POSHOLD": 16, "MANUAL": 19}
+"""Mode names → ArduSub custom mode numbers (as pymavlink's ``mode_mapping_sub``)."""

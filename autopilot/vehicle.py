@@ -1,0 +1,410 @@
+"""The vehicle process's loop: the stages in order, and the Python API ground stations drive.
+
+Imports ``hal`` and ``autopilot``; never ``sim_bridge``. No maths here: every stage is a call
+into the part that owns it. One iteration (:meth:`Vehicle.step`):
+
+1. read the sensor link (lockstep: wait for the next HIL_SENSOR; its ``time_usec`` sets the
+   clock; wall clock: take what has arrived);
+2. drain the CAN telemetry (``Thrusters.poll``);
+3. estimate (each navigation measurement into the estimator; battery and leak to the
+   failsafes);
+4. mode and guidance → setpoints;
+5. control → τ demanded (zero when disarmed);
+6. allocate with the readiness mask; what was achieved goes back to the controllers;
+7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed);
+8. the thruster monitor on the telemetry; a failed thruster leaves the mask now, so the next τ
+   is allocated without it;
+9. failsafes, and their actions;
+10. the loop log row.
+
+In lockstep every HIL_SENSOR is answered by exactly one RawCommand (the simulator waits for it);
+on the wall clock :meth:`Vehicle.run` paces the loop at ``SCHED_LOOP_RATE`` with
+:class:`hal.timing.Periodic`. Every timer reads the one clock the vehicle is given.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
+from autopilot.control.controller import Controller, ControlConfig, Setpoints
+from autopilot.events import EventQueue, Severity
+from autopilot.failsafe import Action, FailsafeConfig, Failsafes
+from autopilot.modes import MODE_NUMBERS
+from autopilot.modes.auto import Auto
+from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
+from autopilot.params import ParamDef, ParamRegistry
+from autopilot.sensors import BatteryMeasurement, LeakMeasurement
+from hal.thruster_bus import Thrusters
+from hal.timing import Clock, LockstepClock, Periodic
+from hal.vehicle import DOF_NAMES, VehicleDescription
+
+log = logging.getLogger("autopilot")
+
+PARAMETERS: tuple[ParamDef, ...] = (
+    ParamDef("SCHED_LOOP_RATE", 400, 50, 2000, "Hz", "Loop rate on the wall clock",
+             integer=True),
+)
+
+FRAME_TIMEOUT_S = 0.5
+"""Lockstep: wall-clock seconds one :meth:`Vehicle.step` waits for a sensor frame."""
+
+
+class SensorSource(Protocol):
+    """The sensor link as the loop uses it (:class:`autopilot.sensors.SensorLink`)."""
+
+    frame_time_s: float | None
+
+    def poll(self) -> list[Any]: ...
+
+    def wait_for_frame(self, timeout_s: float) -> list[Any]: ...
+
+
+class NavEstimator(Protocol):
+    """The estimator as the loop uses it (:class:`autopilot.estimator.Estimator`)."""
+
+    def process(self, m: Any) -> bool: ...
+
+    def estimate(self) -> Any: ...
+
+
+class Monitor(Protocol):
+    """The thruster monitor as the loop uses it (:class:`autopilot.thruster_monitor`)."""
+
+    def update(self, now_s: float, thrusts_n: Sequence[float], *, armed: bool,
+               statuses: Sequence[Any], node_statuses: Sequence[Any]) -> Any: ...
+
+    def disarmed(self, now_s: float) -> None: ...
+
+
+class LoopRecorder(Protocol):
+    """Where the loop writes one row per iteration (:class:`autopilot.loop_log.LoopLog`)."""
+
+    def record(self, vehicle: Vehicle, setpoints: Setpoints, result: AllocationResult) -> None:
+        ...
+
+
+@dataclass(frozen=True)
+class Result:
+    """The answer to a command: accepted, or refused with the reason."""
+
+    accepted: bool
+    reason: str = ""
+
+
+class Vehicle:
+    """One vehicle's loop and its API (arm, disarm, set_mode, pilot_input, missions, guided).
+
+    Every part is passed in (built by :func:`autopilot.build.build_vehicle`); ``clock`` is the
+    one clock: a :class:`LockstepClock` makes this a lockstep vehicle.
+    """
+
+    def __init__(self, description: VehicleDescription, params: ParamRegistry, clock: Clock, *,
+                 sensors: SensorSource, thrusters: Thrusters, estimator: NavEstimator,
+                 monitor: Monitor, allocator: ThrustAllocator, modes: dict[int, Mode],
+                 events: EventQueue | None = None,
+                 recorder: LoopRecorder | None = None) -> None:
+        self.description = description
+        self.params = params
+        self.clock = clock
+        self.lockstep = isinstance(clock, LockstepClock)
+        self.sensors = sensors
+        self.thrusters = thrusters
+        self.estimator = estimator
+        self.monitor = monitor
+        self.allocator = allocator
+        self.modes = modes
+        self.events = events or EventQueue()
+        self.recorder = recorder
+        controllable = [name not in allocator.uncontrolled_dofs for name in DOF_NAMES]
+        self.controller = Controller(description, ControlConfig.from_params(params),
+                                     controllable)
+        self.failsafes = Failsafes(FailsafeConfig.from_params(params), self.events)
+        self.mode_config = ModeConfig.from_params(params)
+        params.on_change(self._param_changed)
+        self.armed = False
+        self.iterations = 0
+        self.pilot = PilotInput()
+        self.guided: GuidedTarget | None = None
+        self.ready = tuple(bool(r) for r in allocator.readiness)
+        self.thrusts_n: tuple[float, ...] = (0.0,) * allocator.thruster_count
+        self.setpoints = Setpoints()
+        self.result: AllocationResult | None = None
+        self.axis_max = self._axis_max()
+        self._last_s: float | None = None
+        self._estimate = estimator.estimate()
+        self._mode = modes[MODE_NUMBERS["MANUAL"]]
+        self._ctx = ModeContext(clock.now_s(), 0.0, self._estimate, self.pilot,
+                                self.mode_config, self.axis_max, self.events)
+        self._stop = threading.Event()
+
+    # --- state the ground station reads
+    @property
+    def estimate(self) -> Any:
+        """The latest NavEstimate."""
+        return self._estimate
+
+    @property
+    def mode(self) -> Mode:
+        """The mode flown now (``.name``, ``.number`` as ArduSub's)."""
+        return self._mode
+
+    @property
+    def auto(self) -> Auto:
+        """The AUTO mode (its ``runner`` has the mission progress)."""
+        mode = self.modes[MODE_NUMBERS["AUTO"]]
+        assert isinstance(mode, Auto)
+        return mode
+
+    # --- commands (the MAVLink layer calls these)
+    def arm(self, force: bool = False) -> Result:
+        """Arm; refused (unless ``force``) when the mode's estimate is missing or a leak is
+        reported."""
+        if self.armed:
+            return Result(True, "already armed")
+        if not force:
+            reason = self._mode.refusal(self._estimate)
+            if reason is None and "leak" in self.failsafes.active:
+                reason = "leak detected"
+            if reason is not None:
+                self._say(Severity.WARNING, f"Arming refused: {reason}")
+                return Result(False, reason)
+        self.armed = True
+        self.controller.reset()
+        self._enter(self._mode)
+        self._say(Severity.INFO, "Armed")
+        return Result(True)
+
+    def disarm(self) -> Result:
+        """Disarm: thrusters to neutral from this iteration on."""
+        if not self.armed:
+            return Result(True, "already disarmed")
+        self.armed = False
+        self.monitor.disarmed(self.clock.now_s())
+        self.controller.reset()
+        self._say(Severity.INFO, "Disarmed")
+        return Result(True)
+
+    def set_mode(self, mode: int | str) -> Result:
+        """Switch to ``mode`` (ArduSub number or name); refused with the reason when the mode's
+        estimate or mission is missing; the vehicle then stays in its mode."""
+        number = MODE_NUMBERS.get(mode.upper()) if isinstance(mode, str) else mode
+        target = self.modes.get(number) if number is not None else None
+        if target is None:
+            reason = f"no mode {mode!r}"
+            self._say(Severity.WARNING, f"Mode change refused: {reason}"[:50])
+            return Result(False, reason)
+        reason = target.refusal(self._estimate)
+        if reason is not None:
+            self._say(Severity.WARNING, f"{reason}"[:50])
+            return Result(False, reason)
+        self._mode.exit(self._ctx)
+        self._mode = target
+        self.controller.reset()
+        self._enter(target)
+        self._say(Severity.INFO, f"Mode {target.name}")
+        return Result(True)
+
+    def pilot_input(self, x: float, y: float, z: float, r: float, buttons: int = 0) -> None:
+        """MANUAL_CONTROL as ArduSub reads it (x, y, r −1000…1000; z 0…1000, 500 neutral)."""
+        now = self.clock.now_s()
+        self.pilot = PilotInput.from_manual_control(x, y, z, r, buttons, now)
+        self.failsafes.pilot_input(now)
+
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT arrived (FS_GCS_*)."""
+        self.failsafes.gcs_heartbeat(self.clock.now_s())
+
+    def load_mission(self, mission: Any) -> Result:
+        """Store ``mission`` (a ``mission.items.Mission``, item 0 home) for AUTO; every item is
+        validated first and a bad one refuses the whole mission."""
+        from mission.items import validate_item  # the mission package's own rules
+
+        accepted = validate_item(mission.items[0])[0] if mission.items else 0
+        for seq, item in enumerate(mission.items):
+            code, reason = validate_item(item)
+            if code != accepted:
+                text = f"mission item {seq}: {reason}"
+                self._say(Severity.WARNING, f"Mission refused: item {seq}"[:50])
+                return Result(False, text)
+        self.auto.load(mission)
+        self._say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")
+        return Result(True)
+
+    def start_mission(self) -> Result:
+        """MISSION_START: fly the mission from item 1 (enters AUTO, or restarts it)."""
+        if self._mode is self.auto:
+            self.auto.enter(self._ctx)
+            self._say(Severity.INFO, "Mission restarted")
+            return Result(True)
+        return self.set_mode("AUTO")
+
+    def set_guided_target(self, north_m: float, east_m: float, depth_m: float,
+                          yaw_rad: float | None = None) -> Result:
+        """GUIDED's goal (m NED about the origin, heading rad or None to keep)."""
+        values = (north_m, east_m, depth_m) + ((yaw_rad,) if yaw_rad is not None else ())
+        if not all(math.isfinite(v) for v in values) or depth_m < 0.0:
+            return Result(False, f"guided target {values} is not finite or above the surface")
+        self.guided = GuidedTarget(north_m, east_m, depth_m, yaw_rad)
+        return Result(True)
+
+    # --- the loop
+    def step(self) -> bool:
+        """One iteration (see the module docstring); False when no sensor frame came
+        (lockstep only: then nothing is sent)."""
+        sensors = self.sensors
+        if self.lockstep:
+            measurements = sensors.wait_for_frame(FRAME_TIMEOUT_S)
+            if sensors.frame_time_s is None:
+                return False
+            assert isinstance(self.clock, LockstepClock)
+            if sensors.frame_time_s > self.clock.now_s():
+                self.clock.set_s(sensors.frame_time_s)
+        else:
+            measurements = sensors.poll()
+        now = self.clock.now_s()
+        dt = 0.0 if self._last_s is None else max(0.0, now - self._last_s)
+        if self._last_s is None:
+            dt = 1.0 / float(self.params["SCHED_LOOP_RATE"])
+        self._last_s = now
+
+        self.thrusters.poll()
+        self._estimate = self._navigate(measurements)
+
+        ctx = self._ctx
+        ctx.now_s, ctx.dt_s, ctx.estimate = now, dt, self._estimate
+        ctx.pilot, ctx.guided = self.pilot, self.guided
+        self.setpoints = self._mode.run(ctx)
+
+        tau = (self.controller.compute(self.setpoints, self._estimate, dt) if self.armed
+               else [0.0] * 6)
+        result = self._allocate(tau)
+        self.result = result
+        self.controller.feedback(result.tau_demanded, result.tau_achieved)
+        self.thrusters.send_thrusts(result.thrust_n, armed=self.armed)
+        previous, self.thrusts_n = self.thrusts_n, tuple(result.thrust_n.tolist())
+
+        report = self.monitor.update(now, previous, armed=self.armed,
+                                     statuses=self.thrusters.thruster_statuses(),
+                                     node_statuses=self.thrusters.thruster_node_statuses())
+        for ev in report.events:
+            self.events.post(ev.time_s, Severity.CRITICAL if ev.failed else Severity.INFO,
+                             ev.text[:50])
+        if tuple(report.ready) != self.ready:
+            self._set_readiness(tuple(report.ready))
+
+        actions = self.failsafes.update(now, armed=self.armed, estimate=self._estimate,
+                                        needs_position=self._mode.needs_position,
+                                        needs_depth=self._mode.needs_depth,
+                                        lost_dofs=result.lost_dofs)
+        self._apply(actions)
+        self.thrusters.publish_node_status(now)
+        if self.recorder is not None:
+            self.recorder.record(self, self.setpoints, result)
+        self.iterations += 1
+        return True
+
+    def run(self, stop: threading.Event | None = None,
+            until: Callable[[Vehicle], bool] | None = None) -> None:
+        """Iterate until ``stop`` is set (or :meth:`stop`) or ``until(self)`` is true; on the
+        wall clock at SCHED_LOOP_RATE on the loop's own clock."""
+        stop = stop or self._stop
+        periodic = None if self.lockstep else Periodic(float(self.params["SCHED_LOOP_RATE"]),
+                                                       self.clock.now_s())
+        while not stop.is_set() and not (until is not None and until(self)):
+            if periodic is not None:
+                wait = periodic.next_s - self.clock.now_s()
+                if wait > 0.0:
+                    time.sleep(wait)
+                if not periodic.due(self.clock.now_s()):
+                    continue
+            self.step()
+
+    def stop(self) -> None:
+        """Make :meth:`run` return after the iteration under way."""
+        self._stop.set()
+
+    def neutral(self) -> None:
+        """Thrusters to neutral now (shutdown): disarm, and send the neutral command."""
+        if self.armed:
+            self.disarm()
+        self.thrusters.send_neutral()
+
+    # --- stages
+    def _navigate(self, measurements: Iterable[Any]) -> Any:
+        process, failsafes = self.estimator.process, self.failsafes
+        for m in measurements:
+            if isinstance(m, BatteryMeasurement):
+                failsafes.battery(m)
+            elif isinstance(m, LeakMeasurement):
+                failsafes.leak(m.wet)
+            else:
+                process(m)
+        return self.estimator.estimate()
+
+    def _allocate(self, tau: Sequence[float]) -> AllocationResult:
+        try:
+            return self.allocator.allocate(tau)
+        except AllocationError as exc:
+            self._say(Severity.ERROR, "Control output invalid: thrust 0")
+            log.error("allocation refused τ %s: %s", list(tau), exc)
+            self.controller.reset()
+            return self.allocator.allocate([0.0] * 6)
+
+    def _set_readiness(self, ready: tuple[bool, ...]) -> None:
+        self.allocator.set_readiness(list(ready))
+        self.ready = ready
+        self.axis_max = self._axis_max()
+        self._ctx.axis_max = self.axis_max
+
+    def _axis_max(self) -> tuple[float, ...]:
+        """Largest |τ_i| the ready thrusters give on DOF i alone, the weaker direction."""
+        low, high = self.allocator.low_n, self.allocator.high_n
+        big = 10.0 * float(abs(low).sum() + abs(high).sum()) + 1.0
+        out = []
+        for i in range(6):
+            reach = []
+            for sign in (1.0, -1.0):
+                demand = [0.0] * 6
+                demand[i] = sign * big
+                reach.append(abs(float(self.allocator.allocate(demand).tau_achieved[i])))
+            out.append(min(reach))
+        return tuple(out)
+
+    def _apply(self, actions: Sequence[Action]) -> None:
+        for action in actions:
+            if action is Action.DISARM:
+                self.disarm()
+            elif action is Action.SURFACE:
+                self.set_mode("SURFACE")
+            elif action is Action.DEPTH_HOLD:
+                if not self.set_mode("ALT_HOLD").accepted:
+                    self.set_mode("SURFACE")
+            elif action is Action.HOLD:
+                if self._mode.number not in (MODE_NUMBERS["POSHOLD"], MODE_NUMBERS["ALT_HOLD"],
+                                             MODE_NUMBERS["SURFACE"]):
+                    for fallback in ("POSHOLD", "ALT_HOLD", "SURFACE"):
+                        if self.set_mode(fallback).accepted:
+                            break
+            elif action is Action.NEUTRAL_PILOT:
+                self.pilot = self.pilot.neutral()
+
+    def _enter(self, mode: Mode) -> None:
+        ctx = self._ctx
+        ctx.estimate, ctx.now_s = self._estimate, self.clock.now_s()
+        mode.enter(ctx)
+
+    def _say(self, severity: int, text: str) -> None:
+        self.events.post(self.clock.now_s(), severity, text[:50])
+
+    def _param_changed(self, name: str, value: float) -> None:
+        self.controller.configure(ControlConfig.from_params(self.params))
+        self.failsafes.config = FailsafeConfig.from_params(self.params)
+        self.mode_config = ModeConfig.from_params(self.params)
+        self._ctx.config = self.mode_config

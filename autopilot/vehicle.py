@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
-from autopilot.control.controller import Controller, ControlConfig, Setpoints
+from autopilot.control.controller import ControlConfig, Controller, Setpoints
 from autopilot.events import EventQueue, Severity
 from autopilot.failsafe import Action, FailsafeConfig, Failsafes
 from autopilot.modes import MODE_NUMBERS
@@ -44,6 +44,7 @@ from autopilot.sensors import BatteryMeasurement, LeakMeasurement
 from hal.thruster_bus import Thrusters
 from hal.timing import Clock, LockstepClock, Periodic
 from hal.vehicle import DOF_NAMES, VehicleDescription
+from mission.items import ACCEPTED, validate_mission
 
 log = logging.getLogger("autopilot")
 
@@ -64,6 +65,8 @@ class SensorSource(Protocol):
     def poll(self) -> list[Any]: ...
 
     def wait_for_frame(self, timeout_s: float) -> list[Any]: ...
+
+    def close(self) -> None: ...
 
 
 class NavEstimator(Protocol):
@@ -88,6 +91,8 @@ class LoopRecorder(Protocol):
 
     def record(self, vehicle: Vehicle, setpoints: Setpoints, result: AllocationResult) -> None:
         ...
+
+    def close(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -181,8 +186,9 @@ class Vehicle:
         self._say(Severity.INFO, "Armed")
         return Result(True)
 
-    def disarm(self) -> Result:
-        """Disarm: thrusters to neutral from this iteration on."""
+    def disarm(self, force: bool = False) -> Result:
+        """Disarm (always allowed; ``force`` is accepted for the MAVLink call): thrusters to
+        neutral from this iteration on."""
         if not self.armed:
             return Result(True, "already disarmed")
         self.armed = False
@@ -200,10 +206,10 @@ class Vehicle:
             reason = f"no mode {mode!r}"
             self._say(Severity.WARNING, f"Mode change refused: {reason}"[:50])
             return Result(False, reason)
-        reason = target.refusal(self._estimate)
-        if reason is not None:
-            self._say(Severity.WARNING, f"{reason}"[:50])
-            return Result(False, reason)
+        refusal = target.refusal(self._estimate)
+        if refusal is not None:
+            self._say(Severity.WARNING, refusal[:50])
+            return Result(False, refusal)
         self._mode.exit(self._ctx)
         self._mode = target
         self.controller.reset()
@@ -217,28 +223,26 @@ class Vehicle:
         self.pilot = PilotInput.from_manual_control(x, y, z, r, buttons, now)
         self.failsafes.pilot_input(now)
 
-    def gcs_heartbeat(self) -> None:
-        """A ground station's HEARTBEAT arrived (FS_GCS_*)."""
-        self.failsafes.gcs_heartbeat(self.clock.now_s())
+    def gcs_heartbeat(self, now_s: float | None = None) -> None:
+        """A ground station's HEARTBEAT arrived at ``now_s`` (default: now on the loop's clock;
+        FS_GCS_*)."""
+        self.failsafes.gcs_heartbeat(self.clock.now_s() if now_s is None else now_s)
 
     def load_mission(self, mission: Any) -> Result:
         """Store ``mission`` (a ``mission.items.Mission``, item 0 home) for AUTO; every item is
         validated first and a bad one refuses the whole mission."""
-        from mission.items import validate_item  # the mission package's own rules
-
-        accepted = validate_item(mission.items[0])[0] if mission.items else 0
-        for seq, item in enumerate(mission.items):
-            code, reason = validate_item(item)
-            if code != accepted:
-                text = f"mission item {seq}: {reason}"
-                self._say(Severity.WARNING, f"Mission refused: item {seq}"[:50])
-                return Result(False, text)
+        code, reason, index = validate_mission(mission)
+        if code != ACCEPTED or len(mission.items) < 2:
+            text = f"item {index}: {reason}" if code != ACCEPTED else "no items after home"
+            self._say(Severity.WARNING, f"Mission refused: {text}"[:50])
+            return Result(False, text)
         self.auto.load(mission)
         self._say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")
         return Result(True)
 
-    def start_mission(self) -> Result:
-        """MISSION_START: fly the mission from item 1 (enters AUTO, or restarts it)."""
+    def start_mission(self, first_item: int = 0) -> Result:
+        """MISSION_START: fly the mission from item 1 (enters AUTO, or restarts it); the
+        MAVLink ``first_item`` is accepted and the run starts at item 1 as ArduSub's does."""
         if self._mode is self.auto:
             self.auto.enter(self._ctx)
             self._say(Severity.INFO, "Mission restarted")
@@ -286,9 +290,10 @@ class Vehicle:
                else [0.0] * 6)
         result = self._allocate(tau)
         self.result = result
-        self.controller.feedback(result.tau_demanded, result.tau_achieved)
-        self.thrusters.send_thrusts(result.thrust_n, armed=self.armed)
-        previous, self.thrusts_n = self.thrusts_n, tuple(result.thrust_n.tolist())
+        self.controller.feedback(result.tau_demanded.tolist(), result.tau_achieved.tolist())
+        thrusts = result.thrust_n.tolist()
+        self.thrusters.send_thrusts(thrusts, armed=self.armed)
+        previous, self.thrusts_n = self.thrusts_n, tuple(thrusts)
 
         report = self.monitor.update(now, previous, armed=self.armed,
                                      statuses=self.thrusters.thruster_statuses(),
@@ -335,6 +340,14 @@ class Vehicle:
         if self.armed:
             self.disarm()
         self.thrusters.send_neutral()
+
+    def close(self) -> None:
+        """Neutral thrusters, then close the loop log, the sensor link and the thrusters."""
+        self.neutral()
+        if self.recorder is not None:
+            self.recorder.close()
+        self.sensors.close()
+        self.thrusters.close()
 
     # --- stages
     def _navigate(self, measurements: Iterable[Any]) -> Any:

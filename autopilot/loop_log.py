@@ -1,0 +1,89 @@
+"""The compact loop log: one CSV row per logged iteration, and the run's events.
+
+Imports ``autopilot.events`` and the allocator's result type; never ``sim_bridge``. A run folder
+(``--log-dir``) holds ``loop.csv`` (columns below), ``events.csv`` (time_s, severity, text) and
+the HAL's CAN log. Read ``loop.csv`` with ``numpy.genfromtxt(path, delimiter=",", names=True)``
+or :func:`read_loop_log`; ``python -m autopilot.plot_log RUN_DIR`` draws it.
+
+Columns: ``t_s``, ``mode``, ``armed``; the estimate ``north_m east_m depth_m roll pitch yaw``
+(rad) ``u v w`` (m/s) ``r`` (rad/s) ``pos_ok``; setpoints ``sp_depth_m sp_yaw sp_north_m
+sp_east_m sp_vn sp_ve`` (NaN where not held); ``tau_d_X…tau_d_N`` demanded and ``tau_a_X…
+tau_a_N`` achieved (N, N·m, body); ``scale``; ``thrust_1…thrust_n`` (N); ``ready`` (a digit per
+thruster, 1 ready). ``LOG_LOOP_DIV`` logs one iteration in N (default 4: 100 Hz at 400 Hz).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from autopilot.events import Event
+from autopilot.params import ParamDef
+
+PARAMETERS: tuple[ParamDef, ...] = (
+    ParamDef("LOG_LOOP_DIV", 4, 1, 1000, "", "Loop log: one row every N iterations",
+             integer=True),
+)
+
+_DOFS = ("X", "Y", "Z", "K", "M", "N")
+
+
+def _opt(value: float | None) -> float:
+    return math.nan if value is None else value
+
+
+class LoopLog:
+    """Writes ``loop.csv`` and ``events.csv`` in ``folder`` (created); :meth:`close` flushes."""
+
+    def __init__(self, folder: str | Path, thruster_count: int, every: int = 4) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.every = max(1, int(every))
+        self._count = 0
+        self._loop: IO[str] = open(self.folder / "loop.csv", "w", newline="", encoding="utf-8")
+        self._events: IO[str] = open(self.folder / "events.csv", "w", newline="",
+                                     encoding="utf-8")
+        self._rows = csv.writer(self._loop)
+        self._event_rows = csv.writer(self._events)
+        self._rows.writerow(
+            ["t_s", "mode", "armed", "north_m", "east_m", "depth_m", "roll", "pitch", "yaw",
+             "u", "v", "w", "r", "pos_ok", "sp_depth_m", "sp_yaw", "sp_north_m", "sp_east_m",
+             "sp_vn", "sp_ve"] + [f"tau_d_{d}" for d in _DOFS] + [f"tau_a_{d}" for d in _DOFS]
+            + ["scale"] + [f"thrust_{i + 1}" for i in range(thruster_count)] + ["ready"])
+        self._event_rows.writerow(["time_s", "severity", "text"])
+
+    def event(self, event: Event) -> None:
+        """One event row (subscribe this to the vehicle's event queue)."""
+        self._event_rows.writerow([f"{event.time_s:.4f}", event.severity, event.text])
+
+    def record(self, vehicle: Any, setpoints: Any, result: Any) -> None:
+        """One loop row every ``every`` calls."""
+        self._count += 1
+        if (self._count - 1) % self.every:
+            return
+        e, sp = vehicle.estimate, setpoints
+        vn, ve = sp.vel_north_m_s, sp.vel_east_m_s
+        row = [e.time_s, vehicle.mode.number, int(vehicle.armed), e.north_m, e.east_m,
+               e.depth_m, e.roll_rad, e.pitch_rad, e.yaw_rad, e.u_m_s, e.v_m_s, e.w_m_s,
+               e.r_rad_s, int(e.position_ok), _opt(sp.depth_m), _opt(sp.yaw_rad),
+               _opt(sp.north_m), _opt(sp.east_m), vn, ve]
+        row += result.tau_demanded.tolist() + result.tau_achieved.tolist() + [result.scale]
+        row += result.thrust_n.tolist()
+        text = [f"{v:.6g}" if isinstance(v, float) else str(v) for v in row]
+        text.append("".join("1" if r else "0" for r in vehicle.ready))
+        self._rows.writerow(text)
+
+    def close(self) -> None:
+        """Flush and close both files."""
+        self._loop.close()
+        self._events.close()
+
+
+def read_loop_log(folder: str | Path) -> np.ndarray:
+    """``loop.csv`` of a run folder as a numpy structured array (one field per column)."""
+    return np.genfromtxt(Path(folder) / "loop.csv", delimiter=",", names=True,
+                         dtype=None, encoding="utf-8")

@@ -1,0 +1,174 @@
+"""Closed loop in one process: the real simulator (lockstep driver in a thread, simulated ESC
+nodes on a ``virtual`` CAN bus, sensor messages over UDP on 127.0.0.1) and the real vehicle
+loop (its sensor link, ThrusterBus, allocator, modes, controllers, failsafes) on the same
+bus, stepped by the test.
+
+Not a test module: the closed-loop tests import it. ``TruthEstimator`` is a test double of the
+estimator seam that reads the simulator's true state (used where a test is about control, not
+estimation, and says so); everything else is the real part.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from autopilot.build import build_vehicle
+from autopilot.params import ParamRegistry
+from autopilot.sensors import SensorLink as AutopilotSensorLink
+from autopilot.vehicle import Vehicle
+from hal.can_bus import CanLink
+from hal.thruster_bus import ThrusterBus
+from hal.timing import LockstepClock
+from hal.vehicle import load_vehicle
+from sim_bridge.current import SeaCurrent
+from sim_bridge.drivers import LockstepDriver
+from sim_bridge.esc_bus import EscBus
+from sim_bridge.faults import parse_fault
+from sim_bridge.sensor_link import SensorLink as SimSensorLink
+from sim_bridge.sensors import GDYNIA_HARBOUR
+from sim_bridge.simulator import Simulator, SimulatorConfig
+from tests.ports import free_udp_port
+
+_channels = itertools.count()
+
+
+@dataclass(frozen=True)
+class TruthEstimate:
+    """The simulator's true state in NavEstimate's fields (test double)."""
+
+    time_s: float
+    north_m: float
+    east_m: float
+    depth_m: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    u_m_s: float
+    v_m_s: float
+    w_m_s: float
+    p_rad_s: float
+    q_rad_s: float
+    r_rad_s: float
+    current_north_m_s: float
+    current_east_m_s: float
+    position_ok: bool = True
+    depth_ok: bool = True
+    heading_ok: bool = True
+    velocity_ok: bool = True
+    position_sigma_m: float = 0.0
+    depth_sigma_m: float = 0.0
+    heading_sigma_rad: float = 0.0
+    velocity_sigma_m_s: float = 0.0
+
+
+class TruthEstimator:
+    """Estimator seam double: the true state of ``sim`` (the sim thread waits while the vehicle
+    steps, so the state read is the frame's)."""
+
+    def __init__(self, sim: Simulator) -> None:
+        self.sim = sim
+
+    def process(self, m: Any) -> bool:
+        return True
+
+    def estimate(self) -> TruthEstimate:
+        s, t = self.sim.plant.state, self.sim.t_s
+        cn, ce, _ = self.sim.current.velocity_ned(t)
+        return TruthEstimate(t, s[0], s[1], s[2], s[3], s[4], math.remainder(s[5], 2 * math.pi),
+                             s[6], s[7], s[8], s[9], s[10], s[11], cn, ce)
+
+
+@dataclass(frozen=True)
+class _Report:
+    ready: tuple[bool, ...]
+    events: tuple[Any, ...] = ()
+
+
+class AllReadyMonitor:
+    """Thruster monitor seam double: every thruster ready, no events."""
+
+    def __init__(self, count: int) -> None:
+        self.report = _Report((True,) * count)
+
+    def update(self, now_s: float, thrusts_n: Any, **_: Any) -> _Report:
+        return self.report
+
+    def disarmed(self, now_s: float) -> None:
+        pass
+
+
+class ClosedLoop:
+    """A simulator and a vehicle in lockstep in this process; :meth:`run_until` steps it.
+
+    ``truth_estimator``: use :class:`TruthEstimator` instead of the real estimator.
+    """
+
+    def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
+                 start: tuple[float, float, float, float] = (10.0, 10.0, 5.0, 0.0),
+                 current: tuple[float, float] | None = None, faults: Iterable[str] = (),
+                 seed: int = 1, loop_rate_hz: float = 50.0,
+                 params: Mapping[str, float] | None = None, truth_estimator: bool = False,
+                 log: bool = False) -> None:
+        self.description = load_vehicle(vehicle)
+        count = len(self.description.thrusters)
+        x, y, z, heading_deg = start
+        self.sim = Simulator(self.description, SimulatorConfig(
+            seed=seed, eta0=(x, y, z, 0.0, 0.0, math.radians(heading_deg)),
+            loop_rate_hz=loop_rate_hz,
+            current=SeaCurrent.constant(*current) if current else SeaCurrent(),
+            faults=tuple(parse_fault(f, count) for f in faults), record_truth=True))
+        channel = f"virtual:closed-loop-{next(_channels)}"
+        port = free_udp_port()
+        self.clock = LockstepClock()
+        self.sensor_link = AutopilotSensorLink(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+        self.thrusters = ThrusterBus(self.description, link=CanLink(channel), clock=self.clock)
+        registry = ParamRegistry(_all(), tmp_path / "params.parm")
+        for name, value in (params or {}).items():
+            registry.set(name, value)
+        self.vehicle: Vehicle = build_vehicle(
+            self.description, registry, self.clock, sensors=self.sensor_link,
+            thrusters=self.thrusters, origin=GDYNIA_HARBOUR,
+            estimator=TruthEstimator(self.sim) if truth_estimator else None,
+            monitor=AllReadyMonitor(count),
+            log_dir=tmp_path / "log" if log else None)
+        self._esc_link = CanLink(channel)
+        self.escs = EscBus(self.sim, self._esc_link)
+        self._sim_link = SimSensorLink(f"udpout:127.0.0.1:{port}")
+        self.driver = LockstepDriver(self.sim, self.escs, self._sim_link, answer_timeout_s=5.0,
+                                     startup_timeout_s=10.0)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.driver.run, args=(math.inf, self._stop),
+                                        daemon=True)
+        self._thread.start()
+
+    def run_until(self, t_s: float, each: Callable[[Vehicle], None] | None = None) -> None:
+        """Step the vehicle until the simulated time reaches ``t_s``; ``each`` after each step."""
+        v = self.vehicle
+        while self.clock.now_s() < t_s - 1e-9:
+            assert v.step(), "the simulator stopped sending sensor frames"
+            if each is not None:
+                each(v)
+
+    def truth(self) -> dict[str, Any]:
+        """The truth recorded so far (arrays as :mod:`sim_bridge.truth`)."""
+        assert self.sim.truth is not None
+        return self.sim.truth.arrays()
+
+    def close(self) -> None:
+        """Stop the simulator thread, close every link."""
+        self._stop.set()
+        self.vehicle.close()
+        self._thread.join(timeout=10)
+        self._sim_link.close()
+        self._esc_link.close()
+
+
+def _all() -> tuple[Any, ...]:
+    from autopilot.build import all_parameters
+    return all_parameters()

@@ -7,7 +7,6 @@ that reads the registry for the pure modules (each gets its config from
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,17 +25,9 @@ from hal.vehicle import VehicleDescription
 from mission.geodesy import GeodeticOrigin, local_ned
 from mission.items import GLOBAL_FRAMES
 
-_OPTIONAL_PARTS = ("autopilot.estimator", "autopilot.thruster_monitor")
-
-
 def all_parameters() -> tuple[ParamDef, ...]:
     """Every parameter the vehicle process declares (each module's ``PARAMETERS``)."""
     modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors]
-    for name in _OPTIONAL_PARTS:
-        try:
-            modules.append(importlib.import_module(name))
-        except ImportError:
-            pass
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 
@@ -54,18 +45,12 @@ def item_to_local(origin: GeodeticOrigin) -> Any:
 
 def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock: Clock, *,
                   sensors: Any, thrusters: Any, origin: Sequence[float],
-                  estimator: Any = None, monitor: Any = None,
+                  estimator: Any, monitor: Any,
                   log_dir: str | Path | None = None) -> Vehicle:
     """A vehicle on ``sensors`` (a SensorLink) and ``thrusters`` (the Thrusters seam) with
-    the parts configured from ``params``; ``estimator``/``monitor`` default to the real ones;
-    ``log_dir`` gets the loop log (``loop.csv``, ``events.csv``)."""
+    the parts configured from ``params``; ``log_dir`` gets the loop log (``loop.csv``,
+    ``events.csv``)."""
     geo = GeodeticOrigin(float(origin[0]), float(origin[1]))
-    if estimator is None:
-        est = importlib.import_module("autopilot.estimator")
-        estimator = est.Estimator(est.EstimatorConfig.from_params(params))
-    if monitor is None:
-        mon = importlib.import_module("autopilot.thruster_monitor")
-        monitor = mon.ThrusterMonitor(description, mon.MonitorConfig.from_params(params))
     events = EventQueue()
     recorder = None
     if log_dir is not None:

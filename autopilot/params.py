@@ -1,7 +1,7 @@
 """The parameter registry: one typed table of every tunable, persisted atomically.
 
-Imports nothing of ours (pure; the vehicle process builds the registry and gives each module the
-values it declared). Never imports ``sim_bridge``.
+Imports ``hal.atomic_file`` only (the vehicle process builds the registry and gives each module
+the values it declared). Never imports ``sim_bridge``.
 
 Every module with tunables declares them as a module-level ``PARAMETERS: tuple[ParamDef, ...]``
 and builds its typed config with ``XConfig.from_params(values)``. The vehicle process collects
@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import re
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+
+from hal.atomic_file import write_atomically
 
 log = logging.getLogger("autopilot.params")
 
@@ -212,29 +212,12 @@ class ParamRegistry(Mapping[str, float]):
         return problems
 
     def save(self) -> None:
-        """Write the changed values to the file atomically (temp, fsync, rename, fsync folder)."""
+        """Write the changed values to the file atomically (:mod:`hal.atomic_file`)."""
         if self.path is None:
             return
         lines = ["# Ukwiał autopilot parameters: NAME VALUE, values that differ from defaults"]
         lines += [f"{name} {_text(value)}" for name, value in self.changed().items()]
-        data = ("\n".join(lines) + "\n").encode("utf-8")
-        folder = self.path.parent
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                handle.write(data)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        dir_fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+        write_atomically(self.path, ("\n".join(lines) + "\n").encode("utf-8"))
 
 
 def values_for(definitions: Iterable[ParamDef], values: Mapping[str, float]) -> dict[str, float]:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from autopilot.build import build_vehicle
+from autopilot.build import all_parameters, build_vehicle
 from autopilot.params import ParamRegistry
 from autopilot.sensors import SensorLink as AutopilotSensorLink
 from autopilot.vehicle import Vehicle
@@ -106,14 +106,15 @@ class AllReadyMonitor:
 class ClosedLoop:
     """A simulator and a vehicle in lockstep in this process; :meth:`run_until` steps it.
 
-    ``truth_estimator``: use :class:`TruthEstimator` instead of the real estimator.
+    The estimator is :class:`TruthEstimator` and the monitor :class:`AllReadyMonitor`: these
+    tests are about control.
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
                  start: tuple[float, float, float, float] = (10.0, 10.0, 5.0, 0.0),
                  current: tuple[float, float] | None = None, faults: Iterable[str] = (),
                  seed: int = 1, loop_rate_hz: float = 50.0,
-                 params: Mapping[str, float] | None = None, truth_estimator: bool = False,
+                 params: Mapping[str, float] | None = None,
                  log: bool = False) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
@@ -128,13 +129,13 @@ class ClosedLoop:
         self.clock = LockstepClock()
         self.sensor_link = AutopilotSensorLink(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
         self.thrusters = ThrusterBus(self.description, link=CanLink(channel), clock=self.clock)
-        registry = ParamRegistry(_all(), tmp_path / "params.parm")
+        registry = ParamRegistry(all_parameters(), tmp_path / "params.parm")
         for name, value in (params or {}).items():
             registry.set(name, value)
         self.vehicle: Vehicle = build_vehicle(
             self.description, registry, self.clock, sensors=self.sensor_link,
             thrusters=self.thrusters, origin=GDYNIA_HARBOUR,
-            estimator=TruthEstimator(self.sim) if truth_estimator else None,
+            estimator=TruthEstimator(self.sim),
             monitor=AllReadyMonitor(count),
             log_dir=tmp_path / "log" if log else None)
         self._esc_link = CanLink(channel)
@@ -156,19 +157,24 @@ class ClosedLoop:
                 each(v)
 
     def truth(self) -> dict[str, Any]:
-        """The truth recorded so far (arrays as :mod:`sim_bridge.truth`)."""
+        """Stop the simulator and return the truth it recorded (arrays as
+        :mod:`sim_bridge.truth`)."""
+        self._stop_sim()
         assert self.sim.truth is not None
         return self.sim.truth.arrays()
 
+    def _stop_sim(self) -> None:
+        self._stop.set()
+        self.vehicle.step()  # answers the frame the simulator waits on, so it sees the stop
+        self._thread.join(timeout=10)
+        assert not self._thread.is_alive(), "the simulator thread did not stop"
+
     def close(self) -> None:
         """Stop the simulator thread, close every link."""
-        self._stop.set()
+        if self._thread.is_alive():
+            self._stop_sim()
         self.vehicle.close()
-        self._thread.join(timeout=10)
         self._sim_link.close()
         self._esc_link.close()
 
 
-def _all() -> tuple[Any, ...]:
-    from autopilot.build import all_parameters
-    return all_parameters()

@@ -1,0 +1,125 @@
+"""Each failsafe fires within its timeout as configured, takes its action, says so, and clears."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+
+from autopilot.events import EventQueue
+from autopilot.failsafe import EKF_DEBOUNCE_S, Action, FailsafeConfig, Failsafes
+from autopilot.sensors import BatteryMeasurement
+
+
+@dataclass(frozen=True)
+class Health:
+    position_ok: bool = True
+    depth_ok: bool = True
+    position_sigma_m: float = 0.2
+
+
+def _run(fs: Failsafes, start: float, end: float, dt: float = 0.01, **kw) -> dict[float, list]:
+    """Update every ``dt`` from ``start`` to ``end``; the times at which actions fired."""
+    fired: dict[float, list] = {}
+    args = dict(armed=True, estimate=Health(), needs_position=False, needs_depth=False,
+                lost_dofs=())
+    args.update(kw)
+    n = round((end - start) / dt)
+    for k in range(n + 1):
+        t = start + k * dt
+        actions = fs.update(t, **args)
+        if actions:
+            fired[round(t, 6)] = actions
+    return fired
+
+
+def _failsafes(**params: float) -> tuple[Failsafes, EventQueue]:
+    """Failsafes with ``params``; the pilot-input one off unless asked for (it would fire in
+    every test that sends no pilot input)."""
+    events = EventQueue()
+    values = {"FS_PILOT_INPUT": 0, **params}
+    return Failsafes(FailsafeConfig.from_params(values), events), events
+
+
+@pytest.mark.parametrize("enable, action", [(1, Action.WARN), (2, Action.DISARM),
+                                            (3, Action.DEPTH_HOLD), (4, Action.SURFACE)])
+def test_gcs_failsafe_fires_after_its_timeout_with_its_action(enable: int,
+                                                              action: Action) -> None:
+    fs, events = _failsafes(FS_GCS_ENABLE=enable, FS_GCS_TIMEOUT=2.0)
+    assert _run(fs, 0.0, 5.0) == {}                      # never heard a GCS: nothing to lose
+    fs.gcs_heartbeat(5.0)
+    fired = _run(fs, 5.0, 10.0)
+    assert list(fired) == [7.01] and fired[7.01] == [action]
+    assert "GCS failsafe" in events.drain()[-1].text
+    fs.gcs_heartbeat(10.0)
+    _run(fs, 10.0, 10.1)
+    assert "gcs" not in fs.active and events.drain()[-1].text == "GCS heartbeat back"
+
+
+def test_gcs_failsafe_off_and_disarmed_never_fire() -> None:
+    fs, _ = _failsafes(FS_GCS_ENABLE=0)
+    fs.gcs_heartbeat(0.0)
+    assert _run(fs, 0.0, 20.0) == {}
+    fs, _ = _failsafes(FS_GCS_ENABLE=2)
+    fs.gcs_heartbeat(0.0)
+    assert _run(fs, 0.0, 20.0, armed=False) == {}
+
+
+def test_pilot_input_failsafe_counts_from_arming_and_centres_or_disarms() -> None:
+    fs, events = _failsafes(FS_PILOT_INPUT=1, FS_PILOT_TIMEOUT=1.0)
+    fired = _run(fs, 0.0, 3.0)
+    assert min(fired) == pytest.approx(1.01) and fired[min(fired)] == [Action.NEUTRAL_PILOT]
+    assert "Pilot input failsafe" in events.drain()[0].text
+    fs.pilot_input(3.0)
+    assert _run(fs, 3.0, 3.5) == {} and "pilot" not in fs.active
+    fs, _ = _failsafes(FS_PILOT_INPUT=2, FS_PILOT_TIMEOUT=0.5)
+    fs.pilot_input(0.0)
+    fired = _run(fs, 0.0, 2.0)
+    assert list(fired) == [0.51] and fired[0.51] == [Action.DISARM]
+
+
+@pytest.mark.parametrize("enable, expected", [(0, {}), (1, {2.0: [Action.WARN]}),
+                                              (2, {2.0: [Action.SURFACE]})])
+def test_leak_failsafe_fires_on_the_first_wet_reading(enable: int, expected: dict) -> None:
+    fs, events = _failsafes(FS_LEAK_ENABLE=enable)
+    _run(fs, 0.0, 1.99)
+    fs.leak(True)
+    fs.leak(False)                  # latched: a dry reading later does not clear a leak
+    assert _run(fs, 2.0, 3.0) == expected
+    assert ("leak" in fs.active) == bool(enable)
+
+
+def test_battery_failsafes_by_voltage_with_timer_and_by_charge_left() -> None:
+    fs, events = _failsafes(BATT_LOW_VOLT=14.0, BATT_LOW_TIMER=2.0, BATT_FS_LOW_ACT=3,
+                            BATT_CAPACITY=1000.0, BATT_CRT_MAH=100.0, BATT_FS_CRT_ACT=2)
+    fs.battery(BatteryMeasurement(0.0, 13.5, 10.0, 500.0, 50.0))
+    fired = _run(fs, 0.0, 3.0)
+    assert list(fired) == [2.0] and fired[2.0] == [Action.SURFACE]
+    fs.battery(BatteryMeasurement(3.0, 13.5, 10.0, 950.0, 5.0))
+    fired = _run(fs, 3.0, 3.1)
+    assert fired == {3.0: [Action.DISARM]}
+    assert {"battery_low", "battery_critical"} <= fs.active
+    texts = [e.text for e in events.drain()]
+    assert texts == ["Battery low", "Battery critical"]
+
+
+def test_ekf_failsafe_needs_one_second_of_bad_estimate_in_a_mode_that_uses_it() -> None:
+    fs, events = _failsafes(FS_EKF_ACTION=3, FS_EKF_THRESH=0.8, WP_RADIUS=1.0)
+    bad = Health(position_ok=False)
+    assert _run(fs, 0.0, 5.0, estimate=bad, needs_position=False) == {}
+    fired = _run(fs, 5.0, 8.0, estimate=bad, needs_position=True)
+    assert list(fired) == [pytest.approx(5.0 + EKF_DEBOUNCE_S)]
+    assert list(fired.values())[0] == [Action.DEPTH_HOLD]
+    fs, _ = _failsafes(FS_EKF_ACTION=2, FS_EKF_THRESH=0.8, WP_RADIUS=1.0)
+    fired = _run(fs, 0.0, 3.0, estimate=Health(position_sigma_m=0.9), needs_position=True)
+    assert list(fired.values()) == [[Action.DISARM]]
+
+
+@pytest.mark.parametrize("value, action", [(0, Action.WARN), (1, Action.HOLD),
+                                           (2, Action.SURFACE)])
+def test_lost_dof_failsafe_takes_the_configured_action(value: int, action: Action) -> None:
+    fs, events = _failsafes(FS_DOF_ACTION=value)
+    assert _run(fs, 0.0, 1.0) == {}
+    fired = _run(fs, 1.0, 1.5, lost_dofs=("Y", "N"))
+    assert fired == {1.0: [action]}
+    assert events.drain()[-1].text.startswith("Lost DOF Y N")

@@ -1,0 +1,148 @@
+"""Modes and the mission runner without the plant: stick mapping, requirements, item sequencing
+(on a kinematic stand-in for the vehicle that flies exactly the commanded velocity)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import pytest
+
+from autopilot.events import EventQueue
+from autopilot.modes import MODE_NUMBERS, build_modes
+from autopilot.modes.base import ModeConfig, ModeContext, PilotInput
+from autopilot.modes.mission_runner import MissionRunner
+from hal.mavlink import mavutil
+from mission.items import MissionItem
+
+M = mavutil.mavlink
+LOCAL = M.MAV_FRAME_LOCAL_NED
+
+
+@dataclass(frozen=True)
+class Est:
+    time_s: float = 0.0
+    north_m: float = 0.0
+    east_m: float = 0.0
+    depth_m: float = 5.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    position_ok: bool = True
+    depth_ok: bool = True
+    heading_ok: bool = True
+
+
+def _ctx(est: Est | None = None, **config: float) -> ModeContext:
+    return ModeContext(0.0, 0.02, est or Est(), PilotInput(), ModeConfig.from_params(config),
+                       (100.0, 50.0, 80.0, 0.0, 40.0, 30.0), EventQueue())
+
+
+def test_manual_control_units_map_as_ardusub() -> None:
+    p = PilotInput.from_manual_control(1000, -500, 500, 2000, 3, 1.0)
+    assert (p.x, p.y, p.z, p.r, p.buttons) == (1.0, -0.5, 0.0, 1.0, 3)
+    assert PilotInput.from_manual_control(0, 0, 1000, 0, 0, 0.0).z == 1.0     # full up
+    assert PilotInput.from_manual_control(0, 0, 0, 0, 0, 0.0).z == -1.0       # full down
+
+
+def test_manual_mode_is_stick_times_gain_times_axis_authority() -> None:
+    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    ctx = _ctx(JS_GAIN_DEFAULT=0.5)
+    ctx.pilot = PilotInput(x=1.0, y=-1.0, z=1.0, r=0.5)
+    sp = modes[MODE_NUMBERS["MANUAL"]].run(ctx)
+    assert (sp.surge_n, sp.sway_n, sp.heave_n, sp.yaw_moment_nm) == (50.0, -25.0, -40.0, 7.5)
+    assert sp.depth_m is None and sp.yaw_rad is None and sp.pitch_rad is None
+
+
+def test_modes_that_need_a_position_are_refused_without_one_with_the_reason() -> None:
+    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    no_position = Est(position_ok=False)
+    for name in ("POSHOLD", "GUIDED"):
+        assert modes[MODE_NUMBERS[name]].refusal(no_position) == f"{name} needs a position estimate"
+    assert modes[MODE_NUMBERS["AUTO"]].refusal(Est()) == "AUTO needs a mission"
+    for name in ("MANUAL", "STABILIZE", "ALT_HOLD", "SURFACE"):
+        assert modes[MODE_NUMBERS[name]].refusal(no_position) is None
+
+
+def test_alt_hold_stick_changes_depth_at_pilot_speed_and_holds_on_release() -> None:
+    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    mode = modes[MODE_NUMBERS["ALT_HOLD"]]
+    ctx = _ctx(PILOT_SPEED_UP=50.0)
+    mode.enter(ctx)
+    ctx.pilot = PilotInput(z=1.0)
+    sp = mode.run(ctx)
+    assert sp.depth_rate_m_s == pytest.approx(-0.5) and sp.depth_m == pytest.approx(4.99)
+    ctx.pilot = PilotInput()
+    sp = mode.run(ctx)
+    assert sp.depth_rate_m_s == 0.0 and sp.depth_m == pytest.approx(4.99)
+
+
+def _wp(n: float, e: float, d: float = 5.0, hold: float = 0.0, heading: float = math.nan,
+        command: int = M.MAV_CMD_NAV_WAYPOINT, **params: float) -> MissionItem:
+    return MissionItem(command, LOCAL, param1=hold, param4=heading, x=n, y=e, z=d, **params)
+
+
+def _fly(items: list[MissionItem], seconds: float, dt: float = 0.1) -> tuple[MissionRunner,
+                                                                               ModeContext]:
+    """Run the mission on a point that moves at the commanded velocity and jumps to a held
+    position or depth."""
+    ctx = _ctx(WPNAV_SPEED=100.0, WP_RADIUS=0.5)
+    ctx.dt_s = dt
+    runner = MissionRunner(items, lambda item: (item.x, item.y, item.z))
+    runner.start(ctx)
+    est = ctx.estimate
+    for k in range(round(seconds / dt)):
+        ctx.now_s = k * dt
+        sp = runner.run(ctx)
+        n, e, d, yaw = est.north_m, est.east_m, est.depth_m, est.yaw_rad
+        if sp.velocity_hold:
+            n, e = n + sp.vel_north_m_s * dt, e + sp.vel_east_m_s * dt
+        elif sp.north_m is not None:
+            n, e = sp.north_m, sp.east_m
+        d = sp.depth_m if sp.depth_m is not None else d
+        yaw = sp.yaw_rad if sp.yaw_rad is not None else yaw
+        est = replace(est, north_m=n, east_m=e, depth_m=d, yaw_rad=yaw, time_s=ctx.now_s)
+        ctx.estimate = est
+        if runner.finished:
+            break
+    return runner, ctx
+
+
+def test_waypoints_are_reached_in_order_with_their_heading_and_hold_time() -> None:
+    items = [_wp(0, 0), _wp(0, 10, heading=90.0, hold=3.0), _wp(10, 10, heading=0.0)]
+    runner, ctx = _fly(items, 60.0)
+    assert runner.finished and runner.reached == [1, 2]
+    assert ctx.estimate.north_m == pytest.approx(10.0, abs=0.6)
+    texts = [e.text for e in ctx.events.drain()]
+    assert texts == ["Reached command #1", "Reached command #2", "Mission complete"]
+
+
+def test_hold_time_is_spent_at_the_waypoint() -> None:
+    items = [_wp(0, 0), _wp(0, 5, hold=10.0), _wp(0, 6)]
+    runner, ctx = _fly(items, 12.0)
+    assert not runner.finished and runner.current == 1       # still holding after 12 s
+    runner, ctx = _fly(items, 30.0)
+    assert runner.finished
+
+
+def test_do_jump_repeats_change_speed_and_condition_yaw_apply() -> None:
+    items = [_wp(0, 0), _wp(0, 2),
+             MissionItem(M.MAV_CMD_DO_CHANGE_SPEED, LOCAL, param2=0.5),
+             MissionItem(M.MAV_CMD_CONDITION_YAW, LOCAL, param1=45.0),
+             _wp(2, 2),
+             MissionItem(M.MAV_CMD_DO_JUMP, LOCAL, param1=1, param2=2)]
+    runner, ctx = _fly(items, 200.0)
+    assert runner.finished and runner.reached == [1, 4, 1, 4, 1, 4]
+    assert ctx.estimate.yaw_rad == pytest.approx(math.radians(45.0))
+    assert runner._speed_m_s == 0.5
+
+
+def test_delay_land_and_unsupported_items() -> None:
+    items = [_wp(0, 0), MissionItem(M.MAV_CMD_NAV_DELAY, LOCAL, param1=4.0),
+             MissionItem(M.MAV_CMD_DO_SET_RELAY, LOCAL),
+             MissionItem(M.MAV_CMD_NAV_LAND, LOCAL)]
+    runner, ctx = _fly(items, 60.0)
+    assert runner.finished and runner.reached == [1, 3]
+    assert ctx.estimate.depth_m <= 0.3
+    texts = [e.text for e in ctx.events.drain()]
+    assert "Mission item 2: command 181 skipped" in texts

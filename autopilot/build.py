@@ -25,6 +25,7 @@ from hal.vehicle import VehicleDescription
 from mission.geodesy import GeodeticOrigin, local_ned
 from mission.items import GLOBAL_FRAMES
 
+
 def all_parameters() -> tuple[ParamDef, ...]:
     """Every parameter the vehicle process declares (each module's ``PARAMETERS``)."""
     modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors]

@@ -1,0 +1,52 @@
+"""Closed loop in one process (real simulator, real vehicle loop over virtual CAN and UDP), about
+control: depth, heading and pitch held while the pilot surges. The estimate is the simulator's
+true state (the estimator seam's test double, :class:`tests.closed_loop.TruthEstimator`);
+errors are measured on the truth the simulator recorded."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.closed_loop import ClosedLoop
+
+SETTLE_S = 3.0
+
+
+def _surge_run(tmp_path: Path, vehicle: str, depth_m: float, stick_x: int, gain: float,
+               duration_s: float) -> dict[str, np.ndarray]:
+    loop = ClosedLoop(tmp_path, vehicle, start=(0.0, 0.0, depth_m, 0.0),
+                      params={"JS_GAIN_DEFAULT": gain})
+    try:
+        v = loop.vehicle
+        loop.run_until(0.2)
+        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
+        loop.run_until(duration_s, lambda v: v.pilot_input(stick_x, 0, 500, 0))
+        truth = loop.truth()
+    finally:
+        loop.close()
+    m = truth["t_s"] > SETTLE_S
+    return {k: truth[k][m] for k in ("t_s", "eta", "nu")}
+
+
+@pytest.mark.parametrize("vehicle", ["ukwial", "bluerov2_heavy"])
+@pytest.mark.parametrize("depth_m", [5.0, 20.0])
+def test_alt_hold_keeps_depth_within_0_3_m_and_heading_within_2_deg_while_surging(
+        tmp_path: Path, vehicle: str, depth_m: float) -> None:
+    truth = _surge_run(tmp_path, vehicle, depth_m, 500, 0.5, 12.0)
+    eta, nu = truth["eta"], truth["nu"]
+    assert np.max(np.abs(eta[:, 2] - depth_m)) <= 0.3
+    assert np.degrees(np.max(np.abs(eta[:, 5]))) <= 2.0
+    assert np.mean(nu[:, 0]) > 0.3                      # it really was moving forward
+
+
+def test_bluerov2_heavy_keeps_pitch_within_5_deg_at_full_surge(tmp_path: Path) -> None:
+    truth = _surge_run(tmp_path, "bluerov2_heavy", 5.0, 1000, 1.0, 15.0)
+    eta, nu = truth["eta"], truth["nu"]
+    assert np.degrees(np.max(np.abs(eta[:, 4]))) <= 5.0
+    assert np.degrees(np.max(np.abs(eta[:, 5]))) <= 2.0
+    assert np.max(np.abs(eta[:, 2] - 5.0)) <= 0.3
+    # full stick at gain 1 is the frame's full surge: its top speed, about 0.9 m/s
+    assert np.mean(nu[-100:, 0]) > 0.85

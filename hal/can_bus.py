@@ -142,7 +142,7 @@ def _unavailable_message(spec: BusSpec, exc: BaseException) -> str:
     if spec.interface == "socketcan":
         if not hasattr(socket, "AF_CAN"):
             why = "this Python/OS has no SocketCAN (no AF_CAN)"
-        elif isinstance(exc, OSError) and exc.errno == 97:
+        elif isinstance(exc, OSError) and exc.errno == errno.EAFNOSUPPORT:
             why = "this kernel has no CAN support (address family not supported)"
         elif spec.channel and not socketcan_interface_exists(spec.channel):
             why = (f"there is no interface {spec.channel} (create one with "
@@ -266,6 +266,7 @@ class BusHealth:
     bus_off_events: int
     reopens: int
     reopen_failures: int
+    listener_errors: int
     last_error: str
 
 
@@ -308,7 +309,8 @@ class CanLink:
         self._listeners: list[FrameListener] = []
         self._counts = dict.fromkeys(
             ("frames_sent", "frames_received", "send_failures", "send_timeouts",
-             "receive_errors", "error_frames", "bus_off_events", "reopens", "reopen_failures"), 0)
+             "receive_errors", "error_frames", "bus_off_events", "reopens", "reopen_failures",
+             "listener_errors"), 0)
         self._failures_in_a_row = 0
         self._receive_errors_in_a_row = 0
         self._last_error = ""
@@ -331,7 +333,11 @@ class CanLink:
         return self._bus
 
     def add_listener(self, listener: FrameListener) -> None:
-        """Call ``listener(msg, is_rx)`` for every frame sent and received (e.g. a CAN log)."""
+        """Call ``listener(msg, is_rx)`` for every frame sent and received (e.g. a CAN log).
+
+        A listener that raises (a log on a full disk) is counted in ``listener_errors`` and
+        logged once; the frame still counts as sent or received and the others still hear it.
+        """
         self._listeners.append(listener)
 
     def _count(self, name: str, error: str = "") -> None:
@@ -342,7 +348,17 @@ class CanLink:
 
     def _notify(self, msg: can.Message, is_rx: bool) -> None:
         for listener in self._listeners:
-            listener(msg, is_rx)
+            try:
+                listener(msg, is_rx)
+            except Exception as exc:  # foreign code, and send/recv promise never to raise
+                with self._lock:
+                    self._counts["listener_errors"] += 1
+                    first = self._counts["listener_errors"] == 1
+                    self._last_error = f"listener {listener!r} failed: {type(exc).__name__}: {exc}"
+                if first:
+                    _log.warning("CAN bus %s: a frame listener failed (counted in "
+                                 "listener_errors; logged once): %s: %s", self.spec,
+                                 type(exc).__name__, exc)
 
     def send(self, msg: can.Message, timeout_s: float | None = None) -> bool:
         """Send one frame, waiting at most ``timeout_s`` (default ``send_timeout_s``) seconds.
@@ -414,12 +430,11 @@ class CanLink:
                 msg = bus.recv(timeout=remaining)
             except (can.CanError, OSError, ValueError) as exc:
                 if bus is self._bus:
-                    self._count("receive_errors", f"receive failed: {type(exc).__name__}: {exc}")
-                    self._receive_errors_in_a_row += 1
-                    if self._receive_errors_in_a_row >= self.failures_before_reopen:
-                        self._fault(bus)
+                    self._receive_failed(bus, f"receive failed: {type(exc).__name__}: {exc}")
                 continue
-            self._receive_errors_in_a_row = 0
+            if self._receive_errors_in_a_row:
+                with self._lock:
+                    self._receive_errors_in_a_row = 0
             if msg is None:
                 return None
             if self._listeners:
@@ -432,6 +447,15 @@ class CanLink:
                 continue
             self._count("frames_received")
             return msg
+
+    def _receive_failed(self, bus: can.BusABC, error: str) -> None:
+        with self._lock:
+            self._counts["receive_errors"] += 1
+            self._last_error = error
+            self._receive_errors_in_a_row += 1
+            reopen = self._receive_errors_in_a_row >= self.failures_before_reopen
+        if reopen:
+            self._fault(bus)
 
     def _fault(self, bus: can.BusABC) -> None:
         """Take ``bus`` out of service and reopen from a background thread (once per fault)."""

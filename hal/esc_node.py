@@ -61,7 +61,6 @@ from hal.can_log import LOG_SUFFIXES, CanLogError, attach_log, check_log_path
 from hal.cli import OneLineParser, number, stop_on_signals, usage_error
 from hal.dronecan_codec import (
     RAW_COMMAND_ID,
-    DecodeCounters,
     Decoder,
     Encoder,
     EscStatus,
@@ -217,12 +216,6 @@ class EscNodeHost:
         except KeyError:
             raise KeyError(f"no hosted ESC with index {esc_index}; hosted: "
                            f"{sorted(self._by_index)}") from None
-
-    @property
-    def decode_counters(self) -> DecodeCounters:
-        """What the receive path could not use (malformed, CRC, unknown types, …), a copy."""
-        with self._lock:
-            return self._decoder.counters.copy()
 
     def _first_time(self, now_s: float) -> None:
         """Start the node clocks; spread the nodes' send phases over one status period."""

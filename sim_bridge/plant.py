@@ -284,12 +284,6 @@ class Plant:
         self.state: State = (0.0,) * 12
         self.set_state(eta, nu)
 
-    @classmethod
-    def for_vehicle(cls, vehicle: VehicleDescription, eta: Sequence[float] = (0.0,) * 6,
-                    nu: Sequence[float] = (0.0,) * 6) -> Plant:
-        """A plant with ``vehicle``'s coefficients, starting at ``eta`` with velocity ``nu``."""
-        return cls(PlantParameters.from_vehicle(vehicle), eta, nu)
-
     @property
     def eta(self) -> State:
         """η = [x, y, z (m, NED), φ, θ, ψ (rad, ZYX Euler)]."""

@@ -235,26 +235,39 @@ class SensorSuite:
                battery: BatterySample | None = None) -> list[Sample]:
         """Samples due at ``t_s`` for true state [η; ν]; ``battery``: the supply at ``t_s``
         (reported as it is when the battery's turn comes; None: no supply, no report)."""
-        c = self.config
         time_us = round(t_s * 1e6)
+        prev, self._prev_nu = self._prev_nu, state[6:]
+        samples: list[Sample] = [self._imu(t_s, time_us, state, prev, dt_s)]
+        if prev is not None:
+            self._integrate_dvl(state, prev, dt_s)
+        if self._dvl.due(t_s):
+            samples.append(self._dvl_sample(t_s, time_us))
+        if self._usbl.due(t_s):
+            self._usbl_pending.append((t_s + self.config.usbl_latency_s, state[0], state[1],
+                                       state[2]))
+        while self._usbl_pending and self._usbl_pending[0][0] <= t_s + 1e-9:
+            samples.append(self._usbl_fix(time_us, *self._usbl_pending.pop(0)[1:]))
+        if self._battery.due(t_s) and battery is not None:
+            samples.append(battery)
+        if self._leak.due(t_s):
+            samples.append(LeakSample(time_us, t_s >= self.leak_at_s))
+        return samples
+
+    def _imu(self, t_s: float, time_us: int, state: Sequence[float],
+             prev: Sequence[float] | None, dt_s: float) -> ImuSample:
+        """Accelerometer and gyro every frame; magnetometer and pressure when theirs is due
+        (otherwise their last values, unflagged). ``prev``: ν of the previous frame."""
+        c = self.config
         _, _, z, phi, theta, psi, u, v, w, p, q, r = state
         # R = hal.frames.rotation_ned_from_body(φ, θ, ψ), written out (see the module docstring)
         cphi, sphi = math.cos(phi), math.sin(phi)
         cth, sth = math.cos(theta), math.sin(theta)
         cpsi, spsi = math.cos(psi), math.sin(psi)
-        r11, r12 = cpsi * cth, -spsi * cphi + cpsi * sth * sphi
-        r13 = spsi * sphi + cpsi * cphi * sth
-        r21, r22 = spsi * cth, cpsi * cphi + sphi * sth * spsi
-        r23 = -cpsi * sphi + sth * spsi * cphi
         r31, r32, r33 = -sth, cth * sphi, cth * cphi
-
-        prev = self._prev_nu
         if prev is None or dt_s <= 0.0:
             udot = vdot = wdot = 0.0
         else:
             udot, vdot, wdot = (u - prev[0]) / dt_s, (v - prev[1]) / dt_s, (w - prev[2]) / dt_s
-        nu = state[6:]
-        self._prev_nu = nu
         n = self._imu_noise.draw()
         bias_a, bias_g = self.accel_bias_m_s2, self.gyro_bias_rad_s
         sa, sg = c.accel_noise_m_s2, c.gyro_noise_rad_s
@@ -268,41 +281,48 @@ class SensorSuite:
         gyro = (p + bias_g[0] + sg * n[3], q + bias_g[1] + sg * n[4], r + bias_g[2] + sg * n[5])
         fields = FIELDS_IMU
         if self._mag.due(t_s):
-            mn, me, md = c.magnetic_field_ned_gauss
-            sm = c.mag_noise_gauss
-            self._last_mag = (r11 * mn + r21 * me + r31 * md + sm * n[6],
-                              r12 * mn + r22 * me + r32 * md + sm * n[7],
-                              r13 * mn + r23 * me + r33 * md + sm * n[8])
+            rows = (cpsi * cth, -spsi * cphi + cpsi * sth * sphi,
+                    spsi * sphi + cpsi * cphi * sth, spsi * cth,
+                    cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi,
+                    r31, r32, r33)
+            self._last_mag = self._magnetometer(rows, n[6:9])
             fields |= FIELDS_MAG
         if self._pressure.due(t_s):
-            depth = max(z, 0.0)
-            pressure = (pressure_at_depth_hpa(depth, density_kg_m3=c.water_density_kg_m3,
-                                              surface_hpa=c.atmospheric_pressure_hpa)
-                        + c.pressure_noise_hpa * n[9])
-            self._last_pressure = (pressure, -depth,
-                                   c.water_temperature_c + c.temperature_noise_c * n[10])
+            self._last_pressure = self._pressure_sensor(z, n[9], n[10])
             fields |= FIELDS_PRESSURE
-        samples: list[Sample] = [ImuSample(time_us, accel, gyro, self._last_mag,
-                                           *self._last_pressure, fields)]
-        if prev is not None:  # DVL: trapezoidal ∫ν dt (body frame) since its last report
-            h = 0.5 * dt_s
-            s0, s1, s2, s3, s4, s5 = self._dvl_sum
-            self._dvl_sum = (s0 + h * (u + prev[0]), s1 + h * (v + prev[1]),
-                             s2 + h * (w + prev[2]), s3 + h * (p + prev[3]),
-                             s4 + h * (q + prev[4]), s5 + h * (r + prev[5]))
-        if self._dvl.due(t_s):
-            samples.append(self._dvl_sample(t_s, time_us))
-        if self._usbl.due(t_s):
-            self._usbl_pending.append((t_s + c.usbl_latency_s, state[0], state[1], z))
-        while self._usbl_pending and self._usbl_pending[0][0] <= t_s + 1e-9:
-            samples.append(self._usbl_fix(time_us, *self._usbl_pending.pop(0)[1:]))
-        if self._battery.due(t_s) and battery is not None:
-            samples.append(battery)
-        if self._leak.due(t_s):
-            samples.append(LeakSample(time_us, t_s >= self.leak_at_s))
-        return samples
+        return ImuSample(time_us, accel, gyro, self._last_mag, *self._last_pressure, fields)
+
+    def _magnetometer(self, rows: Sequence[float],
+                      noise: Sequence[float]) -> tuple[float, float, float]:
+        """The Earth field in body (gauss): Rᵀ B_ned + noise; ``rows``: R row by row."""
+        r11, r12, r13, r21, r22, r23, r31, r32, r33 = rows
+        mn, me, md = self.config.magnetic_field_ned_gauss
+        sm = self.config.mag_noise_gauss
+        return (r11 * mn + r21 * me + r31 * md + sm * noise[0],
+                r12 * mn + r22 * me + r32 * md + sm * noise[1],
+                r13 * mn + r23 * me + r33 * md + sm * noise[2])
+
+    def _pressure_sensor(self, z: float, noise: float,
+                         temperature_noise: float) -> tuple[float, float, float]:
+        """(absolute pressure hPa, pressure altitude = −depth m, water temperature °C)."""
+        c = self.config
+        depth = max(z, 0.0)
+        pressure = (pressure_at_depth_hpa(depth, density_kg_m3=c.water_density_kg_m3,
+                                          surface_hpa=c.atmospheric_pressure_hpa)
+                    + c.pressure_noise_hpa * noise)
+        return pressure, -depth, c.water_temperature_c + c.temperature_noise_c * temperature_noise
+
+    def _integrate_dvl(self, state: Sequence[float], prev: Sequence[float], dt_s: float) -> None:
+        """Trapezoidal ∫ν dt (body frame) since the DVL's last report."""
+        h = 0.5 * dt_s
+        s0, s1, s2, s3, s4, s5 = self._dvl_sum
+        u, v, w, p, q, r = state[6:]
+        self._dvl_sum = (s0 + h * (u + prev[0]), s1 + h * (v + prev[1]),
+                         s2 + h * (w + prev[2]), s3 + h * (p + prev[3]),
+                         s4 + h * (q + prev[4]), s5 + h * (r + prev[5]))
 
     def _dvl_sample(self, t_s: float, time_us: int) -> DvlSample:
+        """The DVL report of the interval ending now (zero and confidence 0 without lock)."""
         c = self.config
         delta_us = time_us - self._dvl_last_us
         self._dvl_last_us = time_us
@@ -323,6 +343,7 @@ class SensorSuite:
         return sample
 
     def _usbl_fix(self, time_us: int, x: float, y: float, z: float) -> UsblFix:
+        """A fix of the position (x, y, z NED, m) recorded ``usbl_latency_s`` ago, sent now."""
         c = self.config
         n = self._usbl_noise.draw()
         lat, lon, _ = pymap3d.ned2geodetic(x + c.usbl_noise_m * n[0], y + c.usbl_noise_m * n[1],

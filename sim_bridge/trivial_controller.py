@@ -1,11 +1,11 @@
 """A stand-in for the autopilot in tests and benchmarks: answers each sensor frame with RawCommand.
 
-Imports ``hal`` (command sender, bus, vehicle) and pymavlink; never ``autopilot`` (it is not
-one: it neither estimates nor controls). It listens on the sensor link (``udpin:…``) and, for
-every HIL_SENSOR, sends one RawCommand through the HAL's :class:`hal.esc_command.EscCommandSender`
-with commands that are a fixed function of the message's simulated time, so lockstep runs
-driven by it are deterministic. Run it in a thread (:meth:`TrivialController.start`) or as a
-process::
+Imports ``hal`` (command sender, bus, vehicle, pymavlink through ``hal.mavlink``); never
+``autopilot`` (it is not one: it neither estimates nor controls). It listens on the sensor link
+(``udpin:…``) and, for every HIL_SENSOR, sends one RawCommand through the HAL's
+:class:`hal.esc_command.EscCommandSender` with commands that are a fixed function of the
+message's simulated time, so lockstep runs driven by it are deterministic. Run it in a thread
+(:meth:`TrivialController.start`) or as a process::
 
     python -m sim_bridge.trivial_controller --can SPEC --sensor-link udpin:127.0.0.1:14560
 """
@@ -14,17 +14,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import threading
 from collections.abc import Callable, Sequence
 
 from hal.can_bus import CanLink
 from hal.esc_command import EscCommandSender
+from hal.mavlink import mavutil
 from hal.vehicle import VehicleDescription, load_vehicle
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
 
 CommandPattern = Callable[[int], Sequence[int]]
 """Commands (one per thruster) for the sensor frame stamped ``time_usec``."""

@@ -124,6 +124,30 @@ def test_error_frames_are_counted_and_bus_off_reopens_the_bus():
     assert (health.error_frames, health.bus_off_events, health.reopens) == (2, 1, 1)
 
 
+def test_a_failing_listener_never_escapes_send_or_recv_and_is_counted(caplog):
+    """A CAN log on a full disk: the frame still goes out and comes in, the other listeners
+    still hear it, and the failures are counted and logged once."""
+    channel = _channel()
+    heard: list[tuple[int, bool]] = []
+
+    def full_disk(msg: can.Message, is_rx: bool) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with CanLink(f"virtual:{channel}") as link, CanLink(f"virtual:{channel}") as peer:
+        link.add_listener(full_disk)
+        link.add_listener(lambda msg, is_rx: heard.append((msg.arbitration_id, is_rx)))
+        assert link.send(can.Message(arbitration_id=0x10, data=b"a", is_extended_id=True))
+        assert peer.send(can.Message(arbitration_id=0x20, data=b"b", is_extended_id=True))
+        received = link.recv(2.0)
+        health = link.health()
+    assert received is not None and received.arbitration_id == 0x20
+    assert heard == [(0x10, False), (0x20, True)]
+    assert (health.frames_sent, health.frames_received, health.listener_errors) == (1, 1, 2)
+    assert "No space left on device" in health.last_error
+    warnings = [r for r in caplog.records if r.name == "hal.can_bus" and "listener" in r.message]
+    assert len(warnings) == 1
+
+
 class _FullTxQueueBus(can.BusABC):
     """Stands in for an interface whose kernel transmit queue stays full; it reports that the
     ways python-can's interfaces do."""

@@ -256,9 +256,7 @@ def _check_fields(item: MissionItem, seq: int | None,
         if item.param2 not in (-1.0, -2.0):
             checks.append(_check_param(p2, "speed", item.param2, 1e-3, MAX_SPEED_M_S, "m/s"))
     elif c == mav.MAV_CMD_DO_JUMP:
-        checks = [_check_jump(item, seq, count),
-                  None if item.param2 >= -1.0 and float(item.param2).is_integer()
-                  else (p2, f"jump repeat count {item.param2:g} is not an integer ≥ -1")]
+        checks = [_check_jump(item, seq, count), _check_repeat(item.param2)]
     for bad in checks:
         if bad is not None:
             return bad
@@ -276,6 +274,12 @@ def _check_jump(item: MissionItem, seq: int | None, count: int | None) -> tuple[
     if seq is not None and int(target) == seq:
         return code, f"jump target {target:g} is the jump itself"
     return None
+
+
+def _check_repeat(repeat: float) -> tuple[int, str] | None:
+    if math.isfinite(repeat) and repeat.is_integer() and repeat >= -1.0:
+        return None
+    return mav.MAV_MISSION_INVALID_PARAM2, f"jump repeat count {repeat:g} is not an integer ≥ -1"
 
 
 def validate_item(item: MissionItem, *, seq: int | None = None,

@@ -60,4 +60,5 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
     return Vehicle(description, params, clock, sensors=sensors, thrusters=thrusters,
                    estimator=estimator, monitor=monitor,
                    allocator=ThrustAllocator.from_vehicle(description),
-                   modes=build_modes(item_to_local(geo)), events=events, recorder=recorder)
+                   modes=build_modes(item_to_local(geo)), origin=geo, events=events,
+                   recorder=recorder)

@@ -44,6 +44,7 @@ from autopilot.sensors import BatteryMeasurement, LeakMeasurement
 from hal.thruster_bus import Thrusters
 from hal.timing import Clock, LockstepClock, Periodic
 from hal.vehicle import DOF_NAMES, VehicleDescription
+from mission.geodesy import DEFAULT_ORIGIN, GeodeticOrigin, local_ned
 from mission.items import ACCEPTED, validate_mission
 
 log = logging.getLogger("autopilot")
@@ -113,7 +114,7 @@ class Vehicle:
     def __init__(self, description: VehicleDescription, params: ParamRegistry, clock: Clock, *,
                  sensors: SensorSource, thrusters: Thrusters, estimator: NavEstimator,
                  monitor: Monitor, allocator: ThrustAllocator, modes: dict[int, Mode],
-                 events: EventQueue | None = None,
+                 origin: GeodeticOrigin = DEFAULT_ORIGIN, events: EventQueue | None = None,
                  recorder: LoopRecorder | None = None) -> None:
         self.description = description
         self.params = params
@@ -125,6 +126,7 @@ class Vehicle:
         self.monitor = monitor
         self.allocator = allocator
         self.modes = modes
+        self.origin = origin
         self.events = events or EventQueue()
         self.recorder = recorder
         controllable = [name not in allocator.uncontrolled_dofs for name in DOF_NAMES]
@@ -257,6 +259,52 @@ class Vehicle:
             return Result(False, f"guided target {values} is not finite or above the surface")
         self.guided = GuidedTarget(north_m, east_m, depth_m, yaw_rad)
         return Result(True)
+
+    def set_position_target(self, north_m: float | None, east_m: float | None,
+                            depth_m: float | None, yaw_rad: float | None) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED / SET_ATTITUDE_TARGET in GUIDED: each None keeps that
+        part of the present target (or of the estimate); False outside GUIDED or when bad."""
+        if self._mode.number != MODE_NUMBERS["GUIDED"]:
+            return False
+        e, g = self._estimate, self.guided
+        n = north_m if north_m is not None else (g.north_m if g else e.north_m)
+        ea = east_m if east_m is not None else (g.east_m if g else e.east_m)
+        d = depth_m if depth_m is not None else (g.depth_m if g else e.depth_m)
+        yaw = yaw_rad if yaw_rad is not None else (g.yaw_rad if g else None)
+        return self.set_guided_target(n, ea, d, yaw).accepted
+
+    def set_global_target(self, lat_deg: float, lon_deg: float, depth_m: float | None,
+                          yaw_rad: float | None) -> bool:
+        """SET_POSITION_TARGET_GLOBAL_INT in GUIDED (latitude/longitude about the origin)."""
+        if not (math.isfinite(lat_deg) and math.isfinite(lon_deg)):
+            return False
+        north, east, _ = local_ned(lat_deg, lon_deg, 0.0, self.origin)
+        return self.set_position_target(north, east, depth_m, yaw_rad)
+
+    def change_speed(self, speed_m_s: float) -> Result:
+        """DO_CHANGE_SPEED: the speed of AUTO's legs from now on (m/s)."""
+        if not (math.isfinite(speed_m_s) and 0.0 < speed_m_s <= 10.0):
+            return Result(False, f"speed {speed_m_s} m/s not in (0, 10]")
+        runner = self.auto.runner
+        if self._mode is not self.auto or runner is None:
+            return Result(False, "not in AUTO")
+        runner.set_speed(speed_m_s)
+        return Result(True)
+
+    def condition_yaw(self, heading_deg: float, rate_deg_s: float, direction: int,
+                      relative: bool) -> Result:
+        """CONDITION_YAW in AUTO (held until a waypoint gives its heading) or GUIDED."""
+        if not math.isfinite(heading_deg):
+            return Result(False, f"heading {heading_deg} is not finite")
+        turn = math.radians(heading_deg) * (-1.0 if relative and direction == -1 else 1.0)
+        yaw = self._estimate.yaw_rad + turn if relative else math.radians(heading_deg)
+        runner = self.auto.runner
+        if self._mode is self.auto and runner is not None:
+            runner.set_heading(yaw)
+            return Result(True)
+        if self.set_position_target(None, None, None, yaw):
+            return Result(True)
+        return Result(False, "not in AUTO or GUIDED")
 
     # --- the loop
     def step(self) -> bool:

@@ -31,8 +31,9 @@ from sim_bridge.drivers import LockstepDriver
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import parse_fault
 from sim_bridge.sensor_link import SensorLink as SimSensorLink
-from sim_bridge.sensors import GDYNIA_HARBOUR
+from sim_bridge.sensors import GDYNIA_HARBOUR, SensorConfig
 from sim_bridge.simulator import Simulator, SimulatorConfig
+from sim_bridge.thrusters import MotorModel
 from tests.ports import free_udp_port
 
 _channels = itertools.count()
@@ -114,8 +115,8 @@ class ClosedLoop:
                  start: tuple[float, float, float, float] = (10.0, 10.0, 5.0, 0.0),
                  current: tuple[float, float] | None = None, faults: Iterable[str] = (),
                  seed: int = 1, loop_rate_hz: float = 50.0,
-                 params: Mapping[str, float] | None = None,
-                 log: bool = False) -> None:
+                 params: Mapping[str, float] | None = None, log: bool = False,
+                 leak_at_s: float = math.inf, battery_mah: float | None = None) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
         x, y, z, heading_deg = start
@@ -123,7 +124,9 @@ class ClosedLoop:
             seed=seed, eta0=(x, y, z, 0.0, 0.0, math.radians(heading_deg)),
             loop_rate_hz=loop_rate_hz,
             current=SeaCurrent.constant(*current) if current else SeaCurrent(),
-            faults=tuple(parse_fault(f, count) for f in faults), record_truth=True))
+            faults=tuple(parse_fault(f, count) for f in faults), record_truth=True,
+            sensors=SensorConfig(leak_at_s=leak_at_s),
+            motor=MotorModel(battery_capacity_mah=battery_mah) if battery_mah else MotorModel()))
         channel = f"virtual:closed-loop-{next(_channels)}"
         port = free_udp_port()
         self.clock = LockstepClock()

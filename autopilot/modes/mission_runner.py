@@ -96,6 +96,15 @@ class MissionRunner:
                                                            est.depth_m, est.yaw_rad)
         self._begin(ctx)
 
+    def set_speed(self, speed_m_s: float) -> None:
+        """DO_CHANGE_SPEED from the ground station: the speed of the legs from now on (m/s)."""
+        self._speed_m_s = speed_m_s
+
+    def set_heading(self, yaw_rad: float) -> None:
+        """CONDITION_YAW from the ground station: hold this heading (rad) until a waypoint
+        gives its own."""
+        self._yaw_override = wrap_pi(yaw_rad)
+
     # --- item sequencing
     def _say(self, ctx: ModeContext, severity: int, text: str) -> None:
         ctx.events.post(ctx.now_s, severity, text[:50])

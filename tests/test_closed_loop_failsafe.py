@@ -1,0 +1,84 @@
+"""Failsafes in the closed loop (one process, real simulator): each fires on the loop's
+(simulated) clock within its timeout, takes the configured action and says so."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from autopilot.vehicle import Vehicle
+from tests.closed_loop import ClosedLoop
+
+
+def _first(loop: ClosedLoop, until_s: float, condition) -> float | None:
+    """Step until ``condition(vehicle)`` holds (returns that loop time) or ``until_s`` (None)."""
+    v = loop.vehicle
+    while v.clock.now_s() < until_s:
+        assert v.step()
+        if condition(v):
+            return v.clock.now_s()
+    return None
+
+
+def _texts(v: Vehicle) -> list[str]:
+    return [e.text for e in v.events.drain()]
+
+
+def test_leak_surfaces_when_fs_leak_enable_is_2(tmp_path: Path) -> None:
+    loop = ClosedLoop(tmp_path, leak_at_s=2.0, params={"FS_LEAK_ENABLE": 2, "FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        loop.run_until(0.2)
+        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
+        t = _first(loop, 8.0, lambda v: v.mode.name == "SURFACE")
+        # the LEAK message comes at 1 Hz: the first wet one is at most 1 s after the leak
+        assert t is not None and 2.0 <= t <= 3.0 + 0.05
+        assert "Leak detected!" in _texts(v)
+        depth_at_switch = v.estimate.depth_m
+        loop.run_until(t + 4.0)
+        assert v.estimate.depth_m < depth_at_switch - 1.0      # going up
+    finally:
+        loop.close()
+
+
+def test_gcs_loss_enters_depth_hold_after_fs_gcs_timeout(tmp_path: Path) -> None:
+    loop = ClosedLoop(tmp_path, params={"FS_GCS_ENABLE": 3, "FS_GCS_TIMEOUT": 1.5,
+                                        "FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        loop.run_until(0.2)
+        assert v.set_mode("STABILIZE").accepted and v.arm().accepted
+        loop.run_until(1.0, lambda v: v.gcs_heartbeat())
+        t = _first(loop, 5.0, lambda v: v.mode.name == "ALT_HOLD")
+        assert t is not None and 2.5 <= t <= 2.5 + 0.05
+        assert "GCS failsafe: no heartbeat" in _texts(v) and v.armed
+    finally:
+        loop.close()
+
+
+def test_pilot_input_loss_disarms_when_fs_pilot_input_is_2(tmp_path: Path) -> None:
+    loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 2, "FS_PILOT_TIMEOUT": 1.0})
+    try:
+        v = loop.vehicle
+        loop.run_until(0.2)
+        assert v.arm().accepted
+        loop.run_until(2.0, lambda v: v.pilot_input(0, 0, 500, 0))
+        t = _first(loop, 5.0, lambda v: not v.armed)
+        assert t is not None and 3.0 <= t <= 3.0 + 0.05
+        assert "Pilot input failsafe: no input" in _texts(v)
+    finally:
+        loop.close()
+
+
+def test_critical_battery_disarms_when_batt_fs_crt_act_is_2(tmp_path: Path) -> None:
+    loop = ClosedLoop(tmp_path, battery_mah=1000.0,
+                      params={"BATT_CAPACITY": 1000.0, "BATT_CRT_MAH": 999.9,
+                              "BATT_FS_CRT_ACT": 2, "FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        loop.run_until(0.2)
+        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
+        t = _first(loop, 20.0, lambda v: not v.armed)
+        assert t is not None
+        assert "Battery critical" in _texts(v)
+    finally:
+        loop.close()

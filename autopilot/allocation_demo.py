@@ -13,7 +13,8 @@ import sys
 import numpy as np
 
 from autopilot.allocation import ThrustAllocator
-from hal.vehicle import DOF_NAMES, load_vehicle
+from hal.cli import usage_error
+from hal.vehicle import DOF_NAMES, VehicleDescriptionError, load_vehicle
 
 DEMANDS = (
     ("surge 400 N", (400.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
@@ -34,7 +35,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--failed", type=int, default=3,
                         help="thruster number (1-based, as the paper counts) to fail")
     args = parser.parse_args(argv)
-    vehicle = load_vehicle(args.vehicle)
+    try:
+        vehicle = load_vehicle(args.vehicle)
+    except VehicleDescriptionError as exc:  # a folder, a missing file, an unknown name
+        return usage_error(parser.prog, f"argument --vehicle: {exc}")
     if not 1 <= args.failed <= len(vehicle.thrusters):
         parser.error(f"--failed must be 1..{len(vehicle.thrusters)}")
     allocator = ThrustAllocator.from_vehicle(vehicle)

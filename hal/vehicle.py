@@ -8,7 +8,8 @@ Frames and units: positions are metres in the body frame (x forward, y right, z 
 the centre of gravity), directions are unit vectors in that frame (normalised on load), forces are
 newtons, moments newton-metres. Degrees of freedom are ordered as Fossen's τ = [X, Y, Z, K, M, N].
 
-Imports nothing of ours (``hal`` is the bottom layer).
+Imports nothing of ours outside ``hal`` (the bottom layer); the ESC command scale, ESC index
+and node id ranges are ``hal.dronecan_codec``'s (one source, from the DSDL and the spec).
 """
 
 from __future__ import annotations
@@ -22,11 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from hal.dronecan_codec import MAX_ESC_INDEX, MAX_REGULAR_NODE_ID, NODE_ID_MIN, RAW_COMMAND_MAX
+
 DOF_NAMES = ("X", "Y", "Z", "K", "M", "N")
 """Names of the six degrees of freedom, in the order of τ (forces N, moments N·m, body frame)."""
-
-ESC_COMMAND_MAX = 8191
-"""Full scale of a DroneCAN ``uavcan.equipment.esc.RawCommand`` entry (int14)."""
 
 
 class VehicleDescriptionError(ValueError):
@@ -86,12 +86,12 @@ class Thruster:
 
     def command_for_thrust(self, thrust_n: float) -> int:
         """ESC RawCommand value (−8191…8191) for a thrust demand (N)."""
-        return round(ESC_COMMAND_MAX * self.rpm_for_thrust(thrust_n) / self.max_rpm)
+        return round(RAW_COMMAND_MAX * self.rpm_for_thrust(thrust_n) / self.max_rpm)
 
     def rpm_for_command(self, command: int) -> float:
         """Propeller speed (rpm, signed) an ESC holds for a RawCommand value."""
-        clamped = max(-ESC_COMMAND_MAX, min(int(command), ESC_COMMAND_MAX))
-        return self.max_rpm * clamped / ESC_COMMAND_MAX
+        clamped = max(-RAW_COMMAND_MAX, min(int(command), RAW_COMMAND_MAX))
+        return self.max_rpm * clamped / RAW_COMMAND_MAX
 
     def thrust_for_command(self, command: int) -> float:
         """Steady-state thrust (N) for a RawCommand value (inverse of ``command_for_thrust``)."""
@@ -254,8 +254,8 @@ def _thruster(source: str, table: Any, defaults: dict[str, Any], index: int) -> 
         max_rpm=r.number("max_rpm", positive=True),
         time_constant_s=r.number("time_constant_s", positive=True),
         max_current_a=r.number("max_current_a", positive=True),
-        esc_index=r.integer("esc_index", 0, 19),
-        node_id=r.integer("node_id", 1, 125),
+        esc_index=r.integer("esc_index", 0, MAX_ESC_INDEX),
+        node_id=r.integer("node_id", NODE_ID_MIN, MAX_REGULAR_NODE_ID),
     )
 
 

@@ -44,10 +44,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from hal.dronecan_codec import EscStatus
+from hal.dronecan_codec import RAW_COMMAND_MAX, EscStatus
 from hal.frames import WATER_TEMPERATURE_C
 from hal.timing import Periodic
-from hal.vehicle import ESC_COMMAND_MAX, VehicleDescription
+from hal.vehicle import VehicleDescription
 from sim_bridge.faults import FaultMode
 
 KELVIN_OFFSET = 273.15
@@ -141,7 +141,7 @@ class ThrusterBank:
         of a healthy thruster; cached per step length."""
         plan = self._plans.get(dt_s)
         if plan is None:
-            plan = [(t.max_rpm / ESC_COMMAND_MAX, 1.0 - math.exp(-dt_s / t.time_constant_s), 1.0)
+            plan = [(t.max_rpm / RAW_COMMAND_MAX, 1.0 - math.exp(-dt_s / t.time_constant_s), 1.0)
                     for t in self.thrusters]
             self._plans[dt_s] = plan
         return plan
@@ -192,8 +192,8 @@ class ThrusterBank:
         rpm, thrust, held = self.rpm, self.thrust_n, self.command
         for i, (max_rpm, forward_n, reverse_n, column) in enumerate(self._curve):
             cmd = commands[i]
-            cmd = -ESC_COMMAND_MAX if cmd < -ESC_COMMAND_MAX else (
-                ESC_COMMAND_MAX if cmd > ESC_COMMAND_MAX else int(cmd))
+            cmd = -RAW_COMMAND_MAX if cmd < -RAW_COMMAND_MAX else (
+                RAW_COMMAND_MAX if cmd > RAW_COMMAND_MAX else int(cmd))
             held[i] = cmd
             rpm_per_count, alpha, factor = plan[i]
             n = rpm[i]
@@ -231,7 +231,7 @@ class ThrusterBank:
                 current = m.idle_current_a
             elif mode is FaultMode.STALLED:
                 current = (m.idle_current_a + m.stall_current_factor * t.max_current_a
-                           * abs(self.command[i]) / ESC_COMMAND_MAX)
+                           * abs(self.command[i]) / RAW_COMMAND_MAX)
             elif mode is FaultMode.PROPELLER_LOST:
                 current = m.idle_current_a + m.no_load_fraction * load
             else:

@@ -8,8 +8,9 @@ or :func:`read_loop_log`; ``python -m autopilot.plot_log RUN_DIR`` draws it.
 Columns: ``t_s``, ``mode``, ``armed``; the estimate ``north_m east_m depth_m roll pitch yaw``
 (rad) ``u v w`` (m/s) ``r`` (rad/s) ``pos_ok``; setpoints ``sp_depth_m sp_yaw sp_north_m
 sp_east_m sp_vn sp_ve`` (NaN where not held); ``tau_d_X…tau_d_N`` demanded and ``tau_a_X…
-tau_a_N`` achieved (N, N·m, body); ``scale``; ``thrust_1…thrust_n`` (N); ``ready`` (a digit per
-thruster, 1 ready). ``LOG_LOOP_DIV`` logs one iteration in N (default 4: 100 Hz at 400 Hz).
+tau_a_N`` achieved (N, N·m, body); ``scale``; ``thrust_1…thrust_n`` (N); ``ready`` (a letter
+per thruster: R ready, F failed). ``LOG_LOOP_DIV`` logs one iteration in N (default 4: 100 Hz
+at 400 Hz).
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ class LoopLog:
         row += result.tau_demanded.tolist() + result.tau_achieved.tolist() + [result.scale]
         row += result.thrust_n.tolist()
         text = [f"{v:.6g}" if isinstance(v, float) else str(v) for v in row]
-        text.append("".join("1" if r else "0" for r in vehicle.ready))
+        text.append("".join("R" if r else "F" for r in vehicle.ready))
         self._rows.writerow(text)
 
     def close(self) -> None:

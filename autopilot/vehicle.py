@@ -127,7 +127,7 @@ class Vehicle:
         self.allocator = allocator
         self.modes = modes
         self.origin = origin
-        self.events = events or EventQueue()
+        self.events = events if events is not None else EventQueue()
         self.recorder = recorder
         controllable = [name not in allocator.uncontrolled_dofs for name in DOF_NAMES]
         self.controller = Controller(description, ControlConfig.from_params(params),

@@ -1,0 +1,69 @@
+"""Plot a run's loop log: ``python -m autopilot.plot_log RUN_DIR [-o FILE.png]``.
+
+Imports ``autopilot.loop_log`` and matplotlib (Agg backend: no display needed); never
+``sim_bridge``. Four panels: the track (north/east, estimate and position setpoints), depth
+and its setpoint, heading and its setpoint, thrust per thruster with the failed ones marked.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+from autopilot.loop_log import read_loop_log
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
+
+
+def plot(folder: str | Path, output: str | Path) -> Path:
+    """Draw the loop log of ``folder`` into ``output`` (PNG); returns its path."""
+    log = read_loop_log(folder)
+    t = log["t_s"]
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    ax[0, 0].plot(log["east_m"], log["north_m"], label="estimate")
+    ax[0, 0].plot(log["sp_east_m"], log["sp_north_m"], ".", ms=2, label="position setpoint")
+    ax[0, 0].set(xlabel="east (m)", ylabel="north (m)", aspect="equal", title="track")
+    ax[0, 0].legend()
+    ax[0, 1].plot(t, log["depth_m"], label="depth")
+    ax[0, 1].plot(t, log["sp_depth_m"], "--", label="setpoint")
+    ax[0, 1].set(xlabel="t (s)", ylabel="depth (m)", title="depth")
+    ax[0, 1].invert_yaxis()
+    ax[0, 1].legend()
+    ax[1, 0].plot(t, np.degrees(log["yaw"]), label="heading")
+    ax[1, 0].plot(t, np.degrees(log["sp_yaw"]), "--", label="setpoint")
+    ax[1, 0].set(xlabel="t (s)", ylabel="deg", title="heading")
+    ax[1, 0].legend()
+    names = [n for n in log.dtype.names or () if n.startswith("thrust_")]
+    for name in names:
+        ax[1, 1].plot(t, log[name], label=name.replace("thrust_", "thruster "))
+    ax[1, 1].set(xlabel="t (s)", ylabel="N", title="thrust")
+    ax[1, 1].legend(fontsize="small")
+    fig.tight_layout()
+    out = Path(output)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Plot RUN_DIR/loop.csv to RUN_DIR/loop.png (or ``-o``)."""
+    p = argparse.ArgumentParser(prog="python -m autopilot.plot_log", description=__doc__)
+    p.add_argument("run_dir", help="a run folder of --log-dir (holds loop.csv)")
+    p.add_argument("-o", "--output", help="PNG file (default: RUN_DIR/loop.png)")
+    args = p.parse_args(argv)
+    folder = Path(args.run_dir)
+    if not (folder / "loop.csv").is_file():
+        print(f"plot_log: {folder / 'loop.csv'}: no such file", file=sys.stderr)
+        return 2
+    print(plot(folder, args.output or folder / "loop.png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,34 @@
+"""The loop log of a closed-loop run: rows of estimate, setpoints, τ and thrusts; events; plot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.loop_log import read_loop_log
+from autopilot.plot_log import main as plot_main
+from tests.closed_loop import ClosedLoop
+
+
+def test_loop_log_rows_events_and_plot(tmp_path: Path) -> None:
+    loop = ClosedLoop(tmp_path, log=True, params={"LOG_LOOP_DIV": 5, "FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        loop.run_until(0.2)
+        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
+        loop.run_until(3.0)
+    finally:
+        loop.close()
+    folder = tmp_path / "log"
+    log = read_loop_log(folder)
+    assert len(log) == -(-v.iterations // 5) and v.iterations >= 150    # 1 row in 5
+    armed = log[log["armed"] == 1]
+    assert np.all(armed["mode"] == 2)
+    assert np.allclose(armed["sp_depth_m"], armed["sp_depth_m"][0])
+    assert np.allclose(armed["tau_d_Z"], armed["tau_a_Z"])
+    assert set(log["ready"]) == {"RRRRRR"}
+    assert np.all(np.diff(log["t_s"]) > 0)
+    events = (folder / "events.csv").read_text().splitlines()
+    assert events[0] == "time_s,severity,text" and any("Armed" in e for e in events)
+    assert plot_main([str(folder)]) == 0 and (folder / "loop.png").stat().st_size > 10_000

@@ -35,7 +35,9 @@ As ArduPilot's ``GCS_MAVLink/MissionItemProtocol.cpp`` does it:
 - **MISSION_CLEAR_ALL** → the empty mission stored, MISSION_ACK ACCEPTED (DENIED during someone
   else's upload). **MISSION_SET_CURRENT** → the ``set_current`` callback, answered with
   MISSION_CURRENT (the unchanged current item and a STATUSTEXT when refused).
-- Only MAV_MISSION_TYPE_MISSION: fence and rally transfers are answered MAV_MISSION_UNSUPPORTED.
+- Only MAV_MISSION_TYPE_MISSION: fence and rally transfers are answered MAV_MISSION_UNSUPPORTED,
+  and so are MISSION_WRITE_PARTIAL_LIST / MISSION_REQUEST_PARTIAL_LIST (MAVProxy's ``wp move``;
+  upload the whole mission instead).
 
 Coordinates on the wire: MISSION_ITEM_INT x, y are degrees × 1e7 in the global frames and metres
 × 1e4 in MAV_FRAME_LOCAL_NED (the MAVLink definition), unscaled in other frames; a NaN x or y of
@@ -222,6 +224,8 @@ class MissionProtocol:
             "MISSION_CLEAR_ALL": self._clear_all,
             "MISSION_SET_CURRENT": self._set_current_msg,
             "MISSION_ACK": self._ack_in,
+            "MISSION_WRITE_PARTIAL_LIST": self._partial,
+            "MISSION_REQUEST_PARTIAL_LIST": self._partial,
         }
 
     @property
@@ -379,6 +383,11 @@ class MissionProtocol:
             self._upload = None
             self.counters.uploads_cancelled += 1
         return []
+
+    def _partial(self, msg: Any, source: tuple[int, int], now_s: float) -> list[Any]:
+        return [_ack(source, mav.MAV_MISSION_UNSUPPORTED),
+                _statustext(mav.MAV_SEVERITY_WARNING,
+                            "Partial mission lists unsupported: send it all")]
 
     # --- download
     def _request_list(self, msg: Any, source: tuple[int, int], now_s: float) -> list[Any]:

@@ -315,6 +315,15 @@ def test_other_mission_types_are_unsupported(store, proto):
     assert not proto.uploading and store.load() == OLD
 
 
+def test_partial_lists_are_refused_as_unsupported_and_change_nothing(store, proto):
+    gcs = Gcs(proto)
+    for msg in (mav.MAVLink_mission_write_partial_list_message(1, 1, 1, 1, 0),
+                mav.MAVLink_mission_request_partial_list_message(1, 1, 0, 1, 0)):
+        out = gcs.send(msg, 0.0)
+        assert ack_of(out).type == mav.MAV_MISSION_UNSUPPORTED and "Partial" in texts(out)[0]
+    assert not proto.uploading and store.load() == OLD
+
+
 def test_set_current_answers_mission_current_and_refuses_a_missing_item(store):
     asked = []
     refuse = {5}

@@ -14,8 +14,9 @@ Modules, one responsibility each:
   counts what cannot be decoded.
 - ``esc_command``: autopilot side, thrust (N) → one RawCommand per loop.
 - ``esc_telemetry``: autopilot side, latest Status per ESC and NodeStatus per node, counters.
-- ``thruster_bus``: autopilot side, the one object the autopilot uses (the two above, health,
-  log) on a bus named by a spec.
+- ``thruster_bus``: autopilot side, the ``Thrusters`` protocol the vehicle loop talks to and
+  ``ThrusterBus``, its implementation on a bus named by a spec (the two above, health, log).
 - ``esc_node``: ESC side, simulated DroneCAN ESC nodes (simulator, bench emulator).
 - ``can_log``: every frame sent and received, in a format ``can.LogReader`` reads.
+- ``loop_thread``: the one way a HAL reader or real-time thread starts and stops.
 """

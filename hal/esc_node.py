@@ -51,7 +51,7 @@ import contextlib
 import math
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import can
@@ -68,7 +68,8 @@ from hal.dronecan_codec import (
     Mode,
     NodeStatus,
 )
-from hal.timing import Periodic
+from hal.loop_thread import LoopThread
+from hal.timing import Clock, Periodic, WallClock
 from hal.vehicle import VehicleDescription, VehicleDescriptionError, load_vehicle
 
 DEFAULT_STATUS_RATE_HZ = 50.0
@@ -81,6 +82,9 @@ DEFAULT_COMMAND_TIMEOUT_S = 0.5
 _TELEMETRY_FIELDS = ("rpm", "current_a", "voltage_v", "temperature_k", "error_count",
                      "power_rating_pct")
 """The fields of :class:`EscStatus` an owner sets (``esc_index`` is the node's own)."""
+
+
+_WALL_CLOCK = WallClock()
 
 
 class EscNodeError(ValueError):
@@ -194,8 +198,8 @@ class EscNodeHost:
         self._now_s: float | None = None
         self._started_s: float | None = None
         self._schedules: dict[int, tuple[Periodic, Periodic]] = {}
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._clock: Clock = _WALL_CLOCK
+        self._real_time = LoopThread("esc-nodes", self._real_time_step)
         self.raw_commands_received = 0
         self.last_raw_command: tuple[int, ...] = ()
         self.frames_sent = 0
@@ -268,7 +272,7 @@ class EscNodeHost:
 
         Raises :class:`EscNodeError` while the real-time thread runs (one clock at a time).
         """
-        if self._thread is not None:
+        if self._real_time.running:
             raise EscNodeError("service() steps the nodes in lockstep; the real-time thread "
                                "is running (stop() it first)")
         with self._lock:
@@ -284,7 +288,7 @@ class EscNodeHost:
         """Wait at most ``timeout_s`` (wall clock) until more than ``after_count`` RawCommand
         transfers have arrived (compare :attr:`raw_commands_received`); True if they have."""
         deadline = time.monotonic() + timeout_s
-        if self._thread is not None:
+        if self._real_time.running:
             with self._command_arrived:
                 return self._command_arrived.wait_for(
                     lambda: self.raw_commands_received > after_count, timeout_s)
@@ -300,35 +304,32 @@ class EscNodeHost:
                 with self._lock:
                     self._handle(msg)
 
-    def start(self, clock: Callable[[], float] = time.monotonic) -> None:
-        """Run the nodes in real time on ``clock`` (s) in a daemon thread until :meth:`stop`."""
-        if self._thread is not None:
+    def start(self, clock: Clock = _WALL_CLOCK) -> None:
+        """Run the nodes in real time on ``clock`` (default: the wall clock) in a daemon thread
+        until :meth:`stop` (nothing if it runs)."""
+        if self._real_time.running:
             return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, args=(clock,), name="esc-nodes",
-                                        daemon=True)
-        self._thread.start()
+        self._clock = clock
+        self._real_time.start()
 
-    def _run(self, clock: Callable[[], float]) -> None:
-        while not self._stop.is_set():
-            now_s = clock()
+    def _real_time_step(self) -> None:
+        """Send what is due now, then receive until the next send is due (10 ms at most)."""
+        clock = self._clock
+        now_s = clock.now_s()
+        with self._lock:
+            self._now_s = now_s
+            self._send_due(now_s)
+            next_due = min((s.next_s for pair in self._schedules.values() for s in pair),
+                           default=now_s + 0.01)
+        msg = self.link.recv(min(max(next_due - clock.now_s(), 0.0), 0.01))
+        if msg is not None:
             with self._lock:
-                self._now_s = now_s
-                self._send_due(now_s)
-                next_due = min((s.next_s for pair in self._schedules.values() for s in pair),
-                               default=now_s + 0.01)
-            msg = self.link.recv(min(max(next_due - clock(), 0.0), 0.01))
-            if msg is not None:
-                with self._lock:
-                    self._now_s = clock()
-                    self._handle(msg)
+                self._now_s = clock.now_s()
+                self._handle(msg)
 
     def stop(self) -> None:
         """Stop the real-time thread (returns once it has ended)."""
-        thread, self._thread = self._thread, None
-        if thread is not None:
-            self._stop.set()
-            thread.join()
+        self._real_time.stop()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

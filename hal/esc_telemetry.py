@@ -28,6 +28,7 @@ from hal.dronecan_codec import (
     Received,
     check_node_id,
 )
+from hal.loop_thread import LoopThread
 from hal.timing import Clock
 from hal.vehicle import VehicleDescription
 
@@ -98,8 +99,7 @@ class EscTelemetry:
         self._status_counts: dict[int, int] = {}
         self._node_status_counts: dict[int, int] = {}
         self._wrong_esc_index = 0
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._reader_thread = LoopThread("esc-telemetry", lambda: self.poll(timeout_s=0.05))
 
     def poll(self, max_frames: int = 256, timeout_s: float = 0.0) -> int:
         """Process the frames waiting, at most ``max_frames``; returns how many it read.
@@ -196,19 +196,8 @@ class EscTelemetry:
 
     def start(self) -> None:
         """Read the bus in a daemon thread until :meth:`stop` (instead of calling :meth:`poll`)."""
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="esc-telemetry", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.poll(timeout_s=0.05)
+        self._reader_thread.start()
 
     def stop(self) -> None:
         """Stop the reader thread (returns once it has ended, within about 50 ms)."""
-        thread, self._thread = self._thread, None
-        if thread is not None:
-            self._stop.set()
-            thread.join()
+        self._reader_thread.stop()

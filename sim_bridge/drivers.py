@@ -62,16 +62,44 @@ class RunStats:
     startup_s: float = 0.0
 
 
-def _after_step(sim: Simulator, state_link: StateLink | None,
-                control: ControlPort | None) -> None:
-    """The true state to the ground station when one is due; run-time commands waiting."""
-    if state_link is not None:
-        state_link.send(round(sim.t_s * 1e6), sim.plant.state, sim.sensors.specific_force_m_s2)
-    if control is not None:
-        control.poll()
+class _FrameDriver:
+    """The per-frame body both drivers share; they differ in how they keep time."""
+
+    def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink,
+                 state_link: StateLink | None, control: ControlPort | None) -> None:
+        self.sim = sim
+        self.escs = escs
+        self.link = link
+        self.state_link = state_link
+        self.control = control
+        self.stats = RunStats()
+
+    def _send_sensors(self, *, service_escs: bool) -> int:
+        """The thrusters' telemetry into the ESC nodes (``service_escs``, lockstep: and the
+        frames due at the frame's time onto the bus), then the frame's sensor samples out.
+        Returns the RawCommand count before the sensors went out (the answer comes after)."""
+        escs = self.escs
+        escs.publish()
+        if service_escs:
+            escs.service(self.sim.t_s)
+        count = escs.commands_received
+        self.link.send(self.sim.sense())
+        return count
+
+    def _step(self) -> None:
+        """One frame on the commands the ESC nodes hold; then the true state to the ground
+        station when one is due, and the run-time commands waiting."""
+        sim = self.sim
+        sim.step(self.escs.commands())
+        if self.state_link is not None:
+            self.state_link.send(round(sim.t_s * 1e6), sim.plant.state,
+                                 sim.sensors.specific_force_m_s2)
+        if self.control is not None:
+            self.control.poll()
+        self.stats.frames += 1
 
 
-class LockstepDriver:
+class LockstepDriver(_FrameDriver):
     """Steps ``sim`` one frame per answered sensor frame (see the module docstring)."""
 
     def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
@@ -80,15 +108,10 @@ class LockstepDriver:
                  control: ControlPort | None = None) -> None:
         if not answer_timeout_s > 0.0 or not startup_timeout_s >= 0.0:
             raise ValueError("answer and startup timeouts must be > 0 s and >= 0 s")
-        self.sim = sim
-        self.escs = escs
-        self.link = link
+        super().__init__(sim, escs, link, state_link, control)
         self.answer_timeout_s = answer_timeout_s
         self.startup_timeout_s = startup_timeout_s
         self.log_every = max(1, log_every)
-        self.state_link = state_link
-        self.control = control
-        self.stats = RunStats()
 
     def _wait_for_first_answer(self, count: int, stop: threading.Event | None) -> bool:
         """Wait ``answer_timeout_s`` at most for a command after the ``count``-th, looking at
@@ -141,7 +164,7 @@ class LockstepDriver:
     def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
         """Run until ``duration_s`` of simulated time has passed or ``stop`` is set; raises
         :class:`LockstepStartupError` when nobody answers the first frame in time."""
-        sim, escs, link, stats = self.sim, self.escs, self.link, self.stats
+        sim, escs, stats = self.sim, self.escs, self.stats
         frames = math.inf if math.isinf(duration_s) else round(duration_s / sim.frame_s)
         start_wall = time.monotonic()
         answered = self._startup(stop)
@@ -151,10 +174,7 @@ class LockstepDriver:
             if stop is not None and stop.is_set():
                 break
             if stats.frames > 0:
-                escs.publish()
-                escs.service(sim.t_s)
-                count = escs.commands_received
-                link.send(sim.sense())
+                count = self._send_sensors(service_escs=True)
                 answered = escs.wait_for_command(count, self.answer_timeout_s)
             if answered:
                 stats.answered += 1
@@ -165,31 +185,24 @@ class LockstepDriver:
                                 "t=%.4f s (%d frames unanswered so far); ESCs keep the last "
                                 "command until their timeout", self.answer_timeout_s, sim.t_s,
                                 stats.missed)
-            sim.step(escs.commands())
-            _after_step(sim, self.state_link, self.control)
-            stats.frames += 1
+            self._step()
         stats.wall_s = time.monotonic() - start_wall
         stats.sim_s = sim.t_s
         return stats
 
 
-class RealTimeDriver:
+class RealTimeDriver(_FrameDriver):
     """Steps ``sim`` at wall-clock pace (see the module docstring)."""
 
     def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
                  max_lag_s: float = 0.5, state_link: StateLink | None = None,
                  control: ControlPort | None = None) -> None:
-        self.sim = sim
-        self.escs = escs
-        self.link = link
+        super().__init__(sim, escs, link, state_link, control)
         self.max_lag_s = max_lag_s
-        self.state_link = state_link
-        self.control = control
-        self.stats = RunStats()
 
     def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
         """Run until ``duration_s`` of simulated time has passed or ``stop`` is set."""
-        sim, escs, link, stats = self.sim, self.escs, self.link, self.stats
+        sim, escs, stats = self.sim, self.escs, self.stats
         escs.start_real_time()
         start_wall = time.monotonic()
         origin = start_wall - sim.t_s
@@ -199,11 +212,8 @@ class RealTimeDriver:
             while sim.t_s < end_s - 1e-9:
                 if stop is not None and stop.is_set():
                     break
-                escs.publish()
-                link.send(sim.sense())
-                sim.step(escs.commands())
-                _after_step(sim, self.state_link, self.control)
-                stats.frames += 1
+                self._send_sensors(service_escs=False)
+                self._step()
                 lag = time.monotonic() - (origin + sim.t_s)
                 if lag > self.max_lag_s:
                     if not lagging:

@@ -16,16 +16,11 @@ import pytest
 
 from hal.can_bus import CanLink
 from hal.esc_command import EscCommandSender
+from hal.mavlink import mavutil
 from hal.vehicle import load_vehicle
 from sim_bridge.__main__ import build_parser, main
-from sim_bridge.sensor_link import mavutil
 from sim_bridge.truth import load_truth
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.ports import free_udp_port
 
 
 def test_help_explains_every_option_and_the_thruster_numbering():
@@ -45,12 +40,12 @@ def test_help_explains_every_option_and_the_thruster_numbering():
 def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
     vehicle = load_vehicle("ukwial")
     truth = tmp_path / "rt.npz"
-    gcs_port = _free_udp_port()
+    gcs_port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="ardupilotmega")
     with CanLink("virtual:cli-rt") as autopilot:
         sender = EscCommandSender(autopilot, vehicle)
         stop = threading.Event()
-        control_port = _free_udp_port()
+        control_port = free_udp_port()
         replies = []
 
         def keep_commanding():
@@ -72,7 +67,7 @@ def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
         thread.start()
         try:
             code = main(["--can", "virtual:cli-rt", "--sensor-link",
-                         f"udpout:127.0.0.1:{_free_udp_port()}", "--duration", "0.5",
+                         f"udpout:127.0.0.1:{free_udp_port()}", "--duration", "0.5",
                          "--loop-rate", "100", "--truth", str(truth), "--start", "1,2,3,90",
                          "--gcs-truth", f"udpout:127.0.0.1:{gcs_port}", "--log-level", "WARNING",
                          "--control", str(control_port)])
@@ -98,7 +93,7 @@ def test_sigterm_ends_a_run_cleanly_and_the_truth_is_written(tmp_path):
     truth = tmp_path / "stopped.npz"
     process = subprocess.Popen(
         [sys.executable, "-m", "sim_bridge", "--can", "virtual:cli-term", "--sensor-link",
-         f"udpout:127.0.0.1:{_free_udp_port()}", "--truth", str(truth)],
+         f"udpout:127.0.0.1:{free_udp_port()}", "--truth", str(truth)],
         stderr=subprocess.PIPE, text=True)
     assert process.stderr is not None
     for line in process.stderr:  # wait until it runs
@@ -130,7 +125,7 @@ def test_a_vehicle_that_pitches_over_stops_the_run_with_exit_3_and_its_truth(tmp
         thread.start()
         try:
             code = main(["--vehicle", "bluerov2_heavy", "--can", "virtual:cli-flip",
-                         "--sensor-link", f"udpout:127.0.0.1:{_free_udp_port()}",
+                         "--sensor-link", f"udpout:127.0.0.1:{free_udp_port()}",
                          "--duration", "5", "--truth", str(truth), "--log-level", "ERROR"])
         finally:
             stop.set()

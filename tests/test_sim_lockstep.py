@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import socket
 import subprocess
 import sys
 import time
@@ -27,15 +26,12 @@ from sim_bridge.sensor_link import SensorLink
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from sim_bridge.trivial_controller import TrivialController, surge_and_turn
 from sim_bridge.truth import load_truth
+from tests.ports import free_udp_port
 
 UKWIAL = load_vehicle("ukwial")
 _channels = itertools.count()
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class AnswersUntil(TrivialController):
@@ -73,7 +69,7 @@ def _run_in_process(tmp_path, name: str, *, seed: int, duration_s: float = 2.0,
                     answer_timeout_s: float = 2.0, startup_timeout_s: float = 10.0,
                     esc_timeout_s: float = 0.5):
     channel = f"virtual:sim-lockstep-{next(_channels)}"
-    port = _free_udp_port()
+    port = free_udp_port()
     controller = controller_class(UKWIAL, CanLink(channel), f"udpin:127.0.0.1:{port}")
     controller.start()
     config = SimulatorConfig(

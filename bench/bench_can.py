@@ -5,13 +5,18 @@ Not part of the test suite (``make bench-can``). Needs root: it creates a networ
 239.74.163.2 stays inside it, runs itself inside, and removes the namespace at the end. Every
 figure is printed next to a baseline measured in the same run, as a ratio:
 
-- encode+send one RawCommand (4 and 8 ESCs) vs python-can sending one pre-built frame;
-- decode one esc.Status vs dronecan's bare TransferManager + ``from_frames`` on the same frames;
-- one-way latency autopilot → ESC process (RawCommand for 8 ESCs at the loop rate, received
-  by the ESC node host in lockstep) vs a raw python-can frame between the same two processes;
+- encode, and encode+send, of one RawCommand (4 and 8 ESCs) against the ``dronecan`` package
+  doing the same (its ``Transfer(payload=...).to_frames()``) on the same values and bus, and
+  against sending the same number of pre-built frames (the floor python-can sets);
+- decode of one esc.Status (3 frames: reassembly, tail bytes, CRC, values) against dronecan's
+  bare ``TransferManager`` + ``from_frames`` on the same frames;
+- one-way latency autopilot → ESC process (RawCommand for 8 ESCs at 400 Hz, received by the
+  ESC node host in lockstep) against a raw python-can frame between the same two processes,
+  on a quiet machine and with two busy processes beside it;
 - frames/s sustained without loss (Status decoded by EscTelemetry) vs raw python-can frames.
 
-Targets (issue 3): encode+send ≤ 100 µs for 8 ESCs; p99 one-way latency ≤ 1 ms.
+Targets (issue 9): RawCommand for 8 ESCs encoded and sent ≤ 10 µs and one Status decoded
+≤ 10 µs, both ≥ 8× faster than dronecan; one-way p99 ≤ 300 µs at 400 Hz, loaded.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ import dronecan
 from dronecan import transport
 
 from hal.can_bus import MULTICAST_SPEC, CanLink, enlarge_receive_buffer, parse_bus_spec
-from hal.dronecan_codec import Decoder, Encoder, EscStatus
+from hal.dronecan_codec import PRIORITY_RAW_COMMAND, Decoder, Encoder, EscStatus
 from hal.esc_command import EscCommandSender
 from hal.esc_node import EscNodeHost
 from hal.esc_telemetry import EscTelemetry
@@ -40,7 +45,8 @@ from hal.timing import WallClock
 from hal.vehicle import load_vehicle
 
 VEHICLE = "bluerov2_heavy"  # 8 ESCs
-LOOP_RATE_HZ = 200.0
+LOOP_RATE_HZ = 400.0
+BUSY_PROCESSES = 2
 LATENCY_SAMPLES = 1000
 STOP_SEQ = 8191
 THROUGHPUT_RATES = (1000, 2000, 5000, 10000, 15000, 20000, 30000, 40000)
@@ -77,19 +83,50 @@ def _vehicle_with(escs: int):
     return dataclasses.replace(vehicle, thrusters=vehicle.thrusters[:escs])
 
 
-def bench_encode_send(link: CanLink, raw: can.BusABC) -> list[str]:
-    frame = can.Message(arbitration_id=0x0704060A, data=bytes(8), is_extended_id=True)
-    baseline = _per_call_us(lambda: raw.send(frame), 2000)
-    lines = [_row("baseline: python-can send of one pre-built frame", f"{baseline:8.1f} µs")]
+def _verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def _dronecan_frames(commands: list[int], node_id: int) -> list[can.Message]:
+    """What the HAL did before its generated codec: dronecan's Transfer, frame by frame."""
+    transfer = transport.Transfer(
+        payload=dronecan.uavcan.equipment.esc.RawCommand(cmd=commands),
+        source_node_id=node_id, transfer_id=0, transfer_priority=PRIORITY_RAW_COMMAND)
+    return [can.Message(arbitration_id=f.message_id, data=f.bytes, is_extended_id=True)
+            for f in transfer.to_frames()]
+
+
+def bench_encode_send(link: CanLink) -> list[str]:
+    lines = []
     for escs in (4, 8):
+        commands = [(-1) ** i * (1000 + 700 * i) for i in range(escs)]
+        encoder = Encoder(10)
+        prebuilt = encoder.raw_command(commands)
+        assert [(f.arbitration_id, f.data) for f in prebuilt] == [
+            (f.arbitration_id, f.data) for f in _dronecan_frames(commands, 10)]
+        floor = _per_call_us(lambda p=prebuilt: link.send_all(p), 2000)
+        ref_encode = _per_call_us(lambda c=commands: _dronecan_frames(c, 10), 300)
+        encode = _per_call_us(lambda e=encoder, c=commands: e.raw_command(c), 3000)
+        ref_both = _per_call_us(lambda c=commands: link.send_all(_dronecan_frames(c, 10)), 300)
+        both = _per_call_us(lambda e=encoder, c=commands: link.send_all(e.raw_command(c)), 2000)
         sender = EscCommandSender(link, _vehicle_with(escs))
         thrusts = [12.5 * (-1) ** i for i in range(escs)]
-        us = _per_call_us(lambda s=sender, t=thrusts: s.send_thrusts(t, armed=True), 2000)
-        frames = len(Encoder(10).raw_command([0] * escs))
-        verdict = "" if escs != 8 else f"   target ≤ 100 µs: {'PASS' if us <= 100 else 'FAIL'}"
-        lines.append(_row(f"encode+send RawCommand {escs} ESCs ({frames} frame"
-                          f"{'s' * (frames > 1)})",
-                          f"{us:8.1f} µs  ratio {us / baseline:5.1f}×{verdict}"))
+        sender_us = _per_call_us(lambda s=sender, t=thrusts: s.send_thrusts(t, armed=True), 2000)
+        n = len(prebuilt)
+        target = (f"   targets ≤ 10 µs: {_verdict(both <= 10)}, ≥ 8× faster: "
+                  f"{_verdict(ref_both / both >= 8)}") if escs == 8 else ""
+        lines += [
+            _row(f"baseline: send {n} pre-built frames (python-can floor)", f"{floor:8.1f} µs"),
+            _row(f"baseline: dronecan encode RawCommand {escs} ESCs", f"{ref_encode:8.1f} µs"),
+            _row(f"encode RawCommand {escs} ESCs ({n} frames)",
+                 f"{encode:8.1f} µs  {ref_encode / encode:5.1f}× faster than dronecan"),
+            _row(f"baseline: dronecan encode+send RawCommand {escs} ESCs", f"{ref_both:8.1f} µs"),
+            _row(f"encode+send RawCommand {escs} ESCs",
+                 f"{both:8.1f} µs  {ref_both / both:5.1f}× faster than dronecan, "
+                 f"{both - floor:5.1f} µs above the floor{target}"),
+            _row(f"EscCommandSender.send_thrusts {escs} ESCs (thrust curve too)",
+                 f"{sender_us:8.1f} µs"),
+        ]
     return lines
 
 
@@ -109,12 +146,14 @@ def bench_decode() -> list[str]:
         for f in frames:
             decoder.feed(f)
 
-    baseline = _per_call_us(bare, 1000)
-    us = _per_call_us(ours, 1000)
+    baseline = _per_call_us(bare, 500)
+    us = _per_call_us(ours, 3000)
     assert decoder.counters.transfers > 0 and decoder.counters.malformed_frames == 0
+    ratio = baseline / us
     return [_row("baseline: dronecan TransferManager + from_frames", f"{baseline:8.1f} µs"),
-            _row("decode one esc.Status (3 frames, validated)",
-                 f"{us:8.1f} µs  ratio {us / baseline:5.1f}×")]
+            _row(f"decode one esc.Status ({len(frames)} frames, validated)",
+                 f"{us:8.1f} µs  {ratio:5.1f}× faster than dronecan   targets ≤ 10 µs: "
+                 f"{_verdict(us <= 10)}, ≥ 8× faster: {_verdict(ratio >= 8)}")]
 
 
 def _spawn(*role: str) -> subprocess.Popen[str]:
@@ -153,7 +192,13 @@ def _paced(count: int, rate_hz: float, send: Callable[[int], None]) -> list[int]
     return starts
 
 
-def bench_latency(link: CanLink, raw: can.BusABC) -> list[str]:
+def _busy_processes(count: int) -> list[subprocess.Popen[bytes]]:
+    """``count`` processes spinning on a CPU each (the "loaded machine" of the targets)."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+
+
+def _one_way(link: CanLink, raw: can.BusABC) -> dict[str, tuple[float, float, int]]:
+    """p50, p99 (µs) and frames lost: a raw frame, then an 8-ESC RawCommand via the HAL."""
     results = {}
     receiver = _spawn("latency-rx", "raw")
     starts = _paced(LATENCY_SAMPLES, LOOP_RATE_HZ, lambda k: raw.send(can.Message(
@@ -171,13 +216,28 @@ def bench_latency(link: CanLink, raw: can.BusABC) -> list[str]:
     for mode, (sent, got) in results.items():
         latencies = [got[str(k)] - sent[k] for k in range(len(sent)) if str(k) in got]
         figures[mode] = (*_percentiles_us(latencies), len(sent) - len(latencies))
-    (rp50, rp99, rlost), (hp50, hp99, hlost) = figures["raw"], figures["hal"]
-    verdict = "PASS" if hp99 <= 1000 else "FAIL"
-    return [_row("baseline: one raw python-can frame, 2 processes",
-                 f"p50 {rp50:7.1f} µs  p99 {rp99:7.1f} µs  lost {rlost}"),
-            _row(f"one-way RawCommand 8 ESCs at {LOOP_RATE_HZ:.0f} Hz, encode → ESC node",
-                 f"p50 {hp50:7.1f} µs  p99 {hp99:7.1f} µs  lost {hlost}  "
-                 f"ratio p99 {hp99 / rp99:4.1f}×   target p99 ≤ 1000 µs: {verdict}")]
+    return figures
+
+
+def bench_latency(link: CanLink, raw: can.BusABC) -> list[str]:
+    lines = []
+    for busy in (0, BUSY_PROCESSES):
+        load = _busy_processes(busy)
+        try:
+            figures = _one_way(link, raw)
+        finally:
+            for proc in load:
+                proc.kill()
+                proc.wait()
+        (rp50, rp99, rlost), (hp50, hp99, hlost) = figures["raw"], figures["hal"]
+        beside = f"{busy} busy processes beside" if busy else "quiet"
+        verdict = f"   target p99 ≤ 300 µs: {_verdict(hp99 <= 300)}" if busy else ""
+        lines += [_row(f"baseline: one raw python-can frame, 2 processes, {beside}",
+                       f"p50 {rp50:7.1f} µs  p99 {rp99:7.1f} µs  lost {rlost}"),
+                  _row(f"one-way RawCommand 8 ESCs at {LOOP_RATE_HZ:.0f} Hz, {beside}",
+                       f"p50 {hp50:7.1f} µs  p99 {hp99:7.1f} µs  lost {hlost}  "
+                       f"ratio p99 {hp99 / rp99:4.1f}×{verdict}")]
+    return lines
 
 
 def _throughput_step(mode: str, rate_fps: int, link: CanLink, raw: can.BusABC) -> bool:
@@ -272,7 +332,7 @@ def _inside_namespace() -> None:
     print(f"bench_can: python-can {can.__version__}, dronecan {dronecan.__version__}, "
           f"bus {MULTICAST_SPEC} in a private network namespace, {os.cpu_count()} CPUs, "
           f"load average {load}")
-    for section in (lambda: bench_encode_send(link, raw), bench_decode,
+    for section in (lambda: bench_encode_send(link), bench_decode,
                     lambda: bench_latency(link, raw), lambda: bench_throughput(link, raw)):
         for line in section():
             print(line, flush=True)

@@ -18,6 +18,7 @@ physics for the Ukwiał plant:
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import shutil
@@ -27,10 +28,15 @@ import sys
 import tempfile
 import time
 import uuid
+from collections.abc import Callable
 
+import can
+import dronecan
 import numpy as np
+from dronecan import transport
 
 from hal.can_bus import CanLink
+from hal.dronecan_codec import Decoder, Encoder, EscStatus
 from hal.vehicle import load_vehicle
 from sim_bridge.current import SeaCurrent
 from sim_bridge.drivers import LockstepDriver
@@ -115,6 +121,142 @@ def bench_lockstep_threads(sim_s: float, loop_rate_hz: float = 400.0) -> str:
                           stats.wall_s, stats.frames, stats.missed)
 
 
+LOOP_BUDGET_US = 2500.0
+"""One loop iteration at 400 Hz (µs): the shares below are of this."""
+
+
+def _dronecan_codec_us(repeats: int = 300) -> dict[str, float]:
+    """µs the ``dronecan`` package takes for the codec work of the stages below (same values):
+    the baseline the generated codec is measured against in the same run."""
+    commands = [round(1500 + 1000 * math.sin(i)) for i in range(len(VEHICLE.thrusters))]
+    status = dronecan.uavcan.equipment.esc.Status(esc_index=2, rpm=1200, current=3.5,
+                                                  voltage=300.0, temperature=305.0)
+
+    def frames_of(payload: object, node_id: int) -> list[can.Message]:
+        transfer = transport.Transfer(payload=payload, source_node_id=node_id, transfer_id=0,
+                                      transfer_priority=7)
+        return [can.Message(arbitration_id=f.message_id, data=f.bytes, is_extended_id=True)
+                for f in transfer.to_frames()]
+
+    def decode(frames: list[can.Message]) -> None:
+        manager = transport.TransferManager()
+        for f in frames:
+            done = manager.receive_frame(transport.Frame(f.arbitration_id, f.data))
+        transport.Transfer().from_frames(done)
+
+    raw = frames_of(dronecan.uavcan.equipment.esc.RawCommand(cmd=commands), 10)
+    tel = frames_of(status, 21)
+
+    def timed(fn: Callable[[], object]) -> float:
+        start = time.perf_counter()
+        for _ in range(repeats):
+            fn()
+        return (time.perf_counter() - start) / repeats * 1e6
+
+    return {"raw_encode": timed(lambda: frames_of(
+                dronecan.uavcan.equipment.esc.RawCommand(cmd=commands), 10)),
+            "raw_decode": timed(lambda: decode(raw)),
+            "status_encode": timed(lambda: frames_of(status, 21)),
+            "status_decode": timed(lambda: decode(tel))}
+
+
+def _ours_codec_us(repeats: int = 3000) -> dict[str, float]:
+    """The same codec work as :func:`_dronecan_codec_us` through the HAL's generated codec."""
+    commands = [round(1500 + 1000 * math.sin(i)) for i in range(len(VEHICLE.thrusters))]
+    status = EscStatus(esc_index=2, rpm=1200, current_a=3.5, voltage_v=300.0,
+                       temperature_k=305.0)
+    ap, esc, decoder = Encoder(10), Encoder(21), Decoder()
+    raw, tel = ap.raw_command(commands), esc.esc_status(status)
+
+    def timed(fn: Callable[[], object]) -> float:
+        start = time.perf_counter()
+        for _ in range(repeats):
+            fn()
+        return (time.perf_counter() - start) / repeats * 1e6
+
+    return {"raw_encode": timed(lambda: ap.raw_command(commands)),
+            "raw_decode": timed(lambda: [decoder.feed(f) for f in raw]),
+            "status_encode": timed(lambda: esc.esc_status(status)),
+            "status_decode": timed(lambda: [decoder.feed(f) for f in tel])}
+
+
+def bench_lockstep_stages(frames: int) -> list[str]:
+    """Where a 400 Hz lockstep frame's time goes, stage by stage, and the codec's part of it.
+
+    The frame of the one-process lockstep run (virtual CAN, UDP sensor link, the trivial
+    controller), done in one thread: the controller is polled in turn instead of running in
+    its own thread, so no thread hand-off hides in the figures; each stage is timed on its own.
+    """
+    channel = f"virtual:bench-sim-{uuid.uuid4().hex[:6]}"
+    port = _free_udp_port()
+    controller_link = CanLink(channel)
+    controller = TrivialController(VEHICLE, controller_link, f"udpin:127.0.0.1:{port}")
+    sim = Simulator(VEHICLE, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0)))
+    link = CanLink(channel)
+    sensors = SensorLink(f"udpout:127.0.0.1:{port}")
+    escs = EscBus(sim, link)
+    names = ("ESC nodes: telemetry in (publish)",
+             "ESC nodes: Status/NodeStatus encode+send (service)",
+             "sensors: sample (sense)", "sensor link: MAVLink pack+send",
+             "controller: HIL_SENSOR receive+parse", "controller: RawCommand encode+send",
+             "ESC nodes: RawCommand receive+decode", "plant and thrusters: step")
+    spent = dict.fromkeys(names, 0.0)
+    clock = time.perf_counter
+    try:
+        for _ in range(frames):
+            t0 = clock()
+            escs.publish()
+            t1 = clock()
+            escs.service(sim.t_s)
+            t2 = clock()
+            samples = sim.sense()
+            t3 = clock()
+            count = escs.commands_received
+            sensors.send(samples)
+            t4 = clock()
+            msg = controller.connection.recv_match(type="HIL_SENSOR", blocking=True, timeout=1.0)
+            t5 = clock()
+            controller.sender.send_commands(list(controller.pattern(msg.time_usec)), armed=True)
+            t6 = clock()
+            if not escs.wait_for_command(count, 1.0):
+                raise RuntimeError("the RawCommand did not arrive")
+            t7 = clock()
+            sim.step(escs.commands())
+            t8 = clock()
+            for name, (a, b) in zip(names, ((t0, t1), (t1, t2), (t2, t3), (t3, t4), (t4, t5),
+                                            (t5, t6), (t6, t7), (t7, t8)), strict=True):
+                spent[name] += b - a
+    finally:
+        controller.stop()
+        controller_link.close()
+        sensors.close()
+        link.close()
+    total = sum(spent.values()) / frames * 1e6
+    lines = [f"lockstep frame by stage ({frames} frames, one thread; share of a "
+             f"{LOOP_BUDGET_US:.0f} µs loop):"]
+    for name in names:
+        us = spent[name] / frames * 1e6
+        lines.append(f"  {name:<52} {us:7.1f} µs  {us / LOOP_BUDGET_US:6.1%}")
+    lines.append(f"  {'all stages':<52} {total:7.1f} µs  {total / LOOP_BUDGET_US:6.1%}  "
+                 f"→ at most {LOOP_BUDGET_US / total:5.1f}× real time without hand-offs")
+    ours, reference = _ours_codec_us(), _dronecan_codec_us()
+    # Per frame at 400 Hz: one RawCommand each way; each ESC's Status at 50 Hz.
+    status_per_frame = len(VEHICLE.thrusters) * 50.0 / 400.0
+    per_frame = {"raw_encode": 1.0, "raw_decode": 1.0, "status_encode": status_per_frame,
+                 "status_decode": status_per_frame}
+    codec = sum(ours[k] * n for k, n in per_frame.items())
+    codec_ref = sum(reference[k] * n for k, n in per_frame.items())
+    for key, label in (("raw_encode", "RawCommand encode"), ("raw_decode", "RawCommand decode"),
+                       ("status_encode", "esc.Status encode"),
+                       ("status_decode", "esc.Status decode")):
+        lines.append(f"  codec: {label:<45} {ours[key]:7.1f} µs  (dronecan {reference[key]:7.1f}"
+                     f" µs: {reference[key] / ours[key]:5.1f}× faster)")
+    lines.append(f"  codec per frame (1 RawCommand each way, {status_per_frame:.2f} Status "
+                 f"each way) {codec:6.1f} µs = {codec / total:5.1%} of the stages "
+                 f"(dronecan: {codec_ref:6.1f} µs, {codec_ref / codec:4.1f}×)")
+    return lines
+
+
 def _lockstep_line(label: str, sim_s: float, wall_s: float, frames: int, missed: int) -> str:
     return (f"{label} {wall_s / frames * 1e6:8.1f} µs/frame {sim_s / wall_s:7.1f}× real time "
             f"({frames} frames, {missed} unanswered)")
@@ -180,6 +322,8 @@ def main() -> int:
     print("  " + bench_in_process(in_process_s / 3, record_truth=False))
     print("  " + bench_lockstep_threads(lockstep_s))
     print("  " + bench_lockstep_threads(lockstep_s, loop_rate_hz=100.0))
+    for line in bench_lockstep_stages(round(lockstep_s * 400 / 4)):
+        print("  " + line)
     print("  " + _in_namespace(extra))
     return 0
 

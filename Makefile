@@ -24,8 +24,10 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
+# Everything type-checks; the bottom layer (hal) under --strict, as every side builds on it.
 typecheck: $(STAMP)
 	$(PY) -m mypy autopilot hal sim_bridge mission
+	$(PY) -m mypy --strict hal
 
 bench: $(STAMP)
 	$(PY) bench/bench_allocation.py

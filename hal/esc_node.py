@@ -29,7 +29,7 @@ API (times are seconds on the host's clock; commands are RawCommand values −81
     host.wait_for_command(n, timeout_s=1.0)  # True once a RawCommand after the n-th arrived
                                              # (bounded wall-clock wait; reads the bus itself)
 
-  Real time (a thread on ``time.monotonic``)::
+  Real time (a thread on a ``hal.timing.Clock``, the wall clock unless given one)::
 
     host.start(); ...; host.stop()          # wait_for_command then waits for the thread
 

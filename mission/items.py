@@ -93,6 +93,16 @@ SUPPORTED_COMMANDS = POSITION_COMMANDS | {
 
 ACCEPTED = mav.MAV_MISSION_ACCEPTED
 
+FLOAT32_MAX = 3.4028234663852886e38
+"""Largest finite float32: params and z travel as float32 (x, y too in MISSION_ITEM)."""
+
+_FIELD_CODES = (
+    ("param1", mav.MAV_MISSION_INVALID_PARAM1), ("param2", mav.MAV_MISSION_INVALID_PARAM2),
+    ("param3", mav.MAV_MISSION_INVALID_PARAM3), ("param4", mav.MAV_MISSION_INVALID_PARAM4),
+    ("x", mav.MAV_MISSION_INVALID_PARAM5_X), ("y", mav.MAV_MISSION_INVALID_PARAM6_Y),
+    ("z", mav.MAV_MISSION_INVALID_PARAM7),
+)
+
 
 class MissionError(ValueError):
     """Base of the errors of the ``mission`` package (a bad file, store or mission)."""
@@ -290,7 +300,8 @@ def validate_item(item: MissionItem, *, seq: int | None = None,
     item 0 (home) must be a NAV_WAYPOINT, and a DO_JUMP must not target itself nor an item past
     the end. Codes: MAV_MISSION_UNSUPPORTED (command), MAV_MISSION_UNSUPPORTED_FRAME,
     MAV_MISSION_INVALID_PARAM1…4 (the first bad parameter), MAV_MISSION_INVALID_PARAM5_X /
-    PARAM6_Y / PARAM7 (latitude or north / longitude or east / altitude or down).
+    PARAM6_Y / PARAM7 (latitude or north / longitude or east / altitude or down). Any field, used
+    or not, must fit the float32 it travels in.
     """
     if item.command not in SUPPORTED_COMMANDS:
         return mav.MAV_MISSION_UNSUPPORTED, f"{_command_name(item.command)} not supported"
@@ -301,6 +312,10 @@ def validate_item(item: MissionItem, *, seq: int | None = None,
     if item.frame not in frames:
         return (mav.MAV_MISSION_UNSUPPORTED_FRAME,
                 f"frame {_frame_name(item.frame)} not supported for {_command_name(item.command)}")
+    for name, code in _FIELD_CODES:
+        value = getattr(item, name)
+        if math.isfinite(value) and abs(value) > FLOAT32_MAX:
+            return code, f"{name} {value:g} does not fit a float32"
     bad = _check_fields(item, seq, count)
     if bad is not None:
         return bad

@@ -1,6 +1,7 @@
 """Mission items: every supported command accepted, every bad field its own MAV_MISSION_RESULT."""
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -109,6 +110,14 @@ BAD_ITEMS = [
 def test_bad_items_get_their_specific_result_and_a_reason(item, code, words):
     got_code, reason = validate_item(item)
     assert (result_name(got_code), words in reason) == (result_name(code), True), reason
+
+
+def test_every_field_must_fit_the_float32_it_travels_in_even_unused_ones():
+    rtl = MissionItem(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_FRAME_MISSION, param3=1e39)
+    assert validate_item(rtl) == (mav.MAV_MISSION_INVALID_PARAM3,
+                                  "param3 1e+39 does not fit a float32")
+    assert validate_item(replace(rtl, param3=0.0, x=-1e300))[0] == mav.MAV_MISSION_INVALID_PARAM5_X
+    assert validate_item(replace(rtl, param3=math.inf))[0] == ACCEPTED
 
 
 def test_jump_target_must_lie_inside_the_mission_and_not_be_the_jump_itself():

@@ -17,6 +17,7 @@ exits 1; bad usage exits 2; Ctrl-C exits 130.
   run SCENARIO            simulator + autopilot + this ground station: a whole run, scored
   compare RUN_DIR...      runs side by side (markdown table)
   campaign                fault campaign on a process pool or a Dask cluster
+  demo                    the paper's experiment: nominal, thruster 3 off, thruster 3 failing
   scenarios               the shipped scenarios
 """
 
@@ -41,6 +42,7 @@ from mission.scenario import ScenarioError, available_scenarios, load_scenario
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+DEMO_SCENARIOS = ("garus-nominal", "garus-thruster3-off", "garus-thruster3-fails")
 
 
 def _positive(text: str) -> float:
@@ -103,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--out", type=Path, default=Path("runs/campaign"))
     campaign.add_argument("--seeds", type=int, default=1, help="seeds per case (default 1)")
     campaign.add_argument("--workers", type=int, help="local pool size (default: cores)")
+    demo = sub.add_parser("demo", help="the paper's experiment: three runs side by side")
+    demo.add_argument("scenarios", nargs="*", default=list(DEMO_SCENARIOS))
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"))
+    demo.add_argument("--workers", type=int, help="parallel runs (default: cores)")
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return parser
 
@@ -224,15 +230,32 @@ def _compare(args: argparse.Namespace) -> int:
 def _campaign(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from mission.campaign import campaign_runs, run_campaign
-    runs = campaign_runs(quick=args.quick, seeds=tuple(range(1, args.seeds + 1)))
+    from mission.campaign import campaign_runs, run_many
+    runs = [run.scenario() for run in campaign_runs(quick=args.quick,
+                                                    seeds=tuple(range(1, args.seeds + 1)))]
     with tqdm(total=len(runs), desc="campaign", unit="run") as bar:
-        results = run_campaign(runs, args.out, scheduler=args.scheduler, workers=args.workers,
-                               progress=lambda done, _total: bar.update(done - bar.n))
+        results = run_many(runs, args.out, scheduler=args.scheduler, workers=args.workers,
+                           progress=lambda done, _total: bar.update(done - bar.n))
     print(markdown_table(results))
     print(f"\n{sum(bool(r.get('mission_complete')) for r in results)} of {len(results)} runs "
           f"completed their mission; table in {args.out / 'campaign.md'}")
     return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from mission.campaign import run_many
+    scenarios = [load_scenario(name) for name in args.scenarios]
+    with tqdm(total=len(scenarios), desc="demo runs", unit="run") as bar:
+        results = run_many(scenarios, args.out, workers=args.workers, table_name="demo",
+                           progress=lambda done, _total: bar.update(done - bar.n))
+    print(markdown_table(results))
+    for result in results:
+        if result.get("failure"):
+            print(f"\n{result['scenario']} failed: {result['failure']}")
+    print(f"\nplots: {args.out}/*/tracking.png and track.png; table: {args.out / 'demo.md'}")
+    return 0 if all(r.get("mission_complete") for r in results) else EXIT_FAILED
 
 
 def _scenarios(args: argparse.Namespace) -> int:
@@ -255,6 +278,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": _run,
     "compare": _compare,
     "campaign": _campaign,
+    "demo": _demo,
     "scenarios": _scenarios,
 }
 

@@ -86,23 +86,25 @@ def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
     return runs
 
 
-def run_one(run: CampaignRun, out_dir: str) -> dict[str, Any]:
-    """Run one campaign run into ``out_dir/run.name`` (what a worker executes)."""
-    folder = Path(out_dir) / run.name
+def run_one(scenario: RunScenario, out_dir: str) -> dict[str, Any]:
+    """Run one scenario into ``out_dir/scenario.name`` (what a worker executes); a run that
+    cannot be made is a result with ``failure`` set, never an exception."""
+    folder = Path(out_dir) / scenario.name
     try:
-        result = run_scenario(run.scenario(), RunOptions(out_dir=folder, progress=False))
-    except RunError as exc:
-        result = {"scenario": run.name, "mission_complete": False, "failure": str(exc)}
-    result["faults_injected"] = [f"{n}:{m}" for n, m in run.faults]
+        result = run_scenario(scenario, RunOptions(out_dir=folder, progress=False))
+    except (RunError, OSError, ValueError) as exc:
+        result = {"scenario": scenario.name, "mission_complete": False, "failure": str(exc)}
+    result["faults_injected"] = [f"{f['thruster']}:{f['mode']}" for f in scenario.faults()]
     return result
 
 
-def run_campaign(runs: Sequence[CampaignRun], out_dir: Path, *, scheduler: str | None = None,
-                 workers: int | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
-    """Run every run (process pool, or the Dask cluster at ``scheduler``); write
-    ``campaign.json`` and ``campaign.md`` in ``out_dir``; returns the results in run order."""
+def run_many(scenarios: Sequence[RunScenario], out_dir: Path, *, scheduler: str | None = None,
+             workers: int | None = None, table_name: str = "campaign",
+             progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """Run every scenario (a local process pool, or the Dask cluster at ``scheduler``); write
+    ``TABLE.json`` and ``TABLE.md`` in ``out_dir``; returns the results in the given order."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    runs = list(scenarios)
     done: dict[str, dict[str, Any]] = {}
 
     def collect(results: Iterable[dict[str, Any]]) -> None:
@@ -123,7 +125,8 @@ def run_campaign(runs: Sequence[CampaignRun], out_dir: Path, *, scheduler: str |
                                                      for r in runs]
             collect(f.result() for f in as_completed(pending))
     results = [done[r.name] for r in runs]
-    write_atomically(out_dir / "campaign.json",
+    write_atomically(out_dir / f"{table_name}.json",
                      (json.dumps(results, indent=2, sort_keys=True) + "\n").encode("utf-8"))
-    write_atomically(out_dir / "campaign.md", (markdown_table(results) + "\n").encode("utf-8"))
+    write_atomically(out_dir / f"{table_name}.md",
+                     (markdown_table(results) + "\n").encode("utf-8"))
     return results

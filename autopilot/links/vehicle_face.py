@@ -38,6 +38,8 @@ AUTOPILOT_CAPABILITIES = (
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
 """0.1.0, official release (the last byte: FIRMWARE_VERSION_TYPE_OFFICIAL)."""
 
+KELVIN_OFFSET = 273.15
+
 _FAILED_BITS = (mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS,)
 
 
@@ -174,7 +176,8 @@ class VehicleFace:
         result = v.result
         statuses = v.thrusters.thruster_statuses()
         escs = tuple(None if s is None else EscReading(
-            s.status.rpm, s.status.current_a, s.status.voltage_v, s.status.temperature_c,
+            s.status.rpm, s.status.current_a, s.status.voltage_v,
+            s.status.temperature_k - KELVIN_OFFSET,
             s.status.error_count) for s in statuses)
         commands = tuple(t.command_for_thrust(f) if v.armed else 0
                          for t, f in zip(v.description.thrusters, v.thrusts_n, strict=True))

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot import failsafe, loop_log, sensors, vehicle
+from autopilot.links import gcs, streams
 from autopilot.allocation import ThrustAllocator
 from autopilot.control import controller
 from autopilot.events import EventQueue
@@ -28,7 +29,8 @@ from mission.items import GLOBAL_FRAMES
 
 def all_parameters() -> tuple[ParamDef, ...]:
     """Every parameter the vehicle process declares (each module's ``PARAMETERS``)."""
-    modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors]
+    modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors, gcs,
+                          streams]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 

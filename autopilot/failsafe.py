@@ -151,6 +151,11 @@ class Failsafes:
         """A MANUAL_CONTROL arrived."""
         self._last_pilot_s = now_s
 
+    @property
+    def last_battery(self) -> Any:
+        """The latest BatteryMeasurement (None before the first)."""
+        return self._battery
+
     def battery(self, measurement: Any) -> None:
         """The latest BatteryMeasurement."""
         self._battery = measurement

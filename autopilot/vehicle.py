@@ -11,11 +11,13 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
 4. mode and guidance → setpoints;
 5. control → τ demanded (zero when disarmed);
 6. allocate with the readiness mask; what was achieved goes back to the controllers;
-7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed);
+7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed, but for a
+   motor test);
 8. the thruster monitor on the telemetry; a failed thruster leaves the mask now, so the next τ
    is allocated without it;
 9. failsafes, and their actions;
-10. the loop log row.
+10. the loop log row;
+11. the ground-station links (``links``): what arrived is answered, what is due is sent.
 
 In lockstep every HIL_SENSOR is answered by exactly one RawCommand (the simulator waits for it);
 on the wall clock :meth:`Vehicle.run` paces the loop at ``SCHED_LOOP_RATE`` with
@@ -87,6 +89,14 @@ class Monitor(Protocol):
     def disarmed(self, now_s: float) -> None: ...
 
 
+class LinkService(Protocol):
+    """The ground-station links as the loop uses them (:class:`autopilot.links.gcs.GcsStage`)."""
+
+    def service(self, now_s: float) -> None: ...
+
+    def close(self) -> None: ...
+
+
 class LoopRecorder(Protocol):
     """Where the loop writes one row per iteration (:class:`autopilot.loop_log.LoopLog`)."""
 
@@ -150,6 +160,8 @@ class Vehicle:
         self._ctx = ModeContext(clock.now_s(), 0.0, self._estimate, self.pilot,
                                 self.mode_config, self.axis_max, self.events)
         self._stop = threading.Event()
+        self.links: LinkService | None = None
+        self._motor_test: tuple[int, float, float] | None = None
 
     # --- state the ground station reads
     @property
@@ -306,6 +318,33 @@ class Vehicle:
             return Result(True)
         return Result(False, "not in AUTO or GUIDED")
 
+    def motor_test(self, thruster: int, throttle: float, duration_s: float) -> Result:
+        """DO_MOTOR_TEST: thruster ``thruster`` (0-based) at ``throttle`` (−1…1 of its limit
+        that way) for ``duration_s`` on the loop's clock; only while disarmed (arming ends it)."""
+        if self.armed:
+            return Result(False, "vehicle is armed")
+        if not (0 <= thruster < len(self.description.thrusters) and math.isfinite(throttle)
+                and -1.0 <= throttle <= 1.0 and math.isfinite(duration_s) and duration_s > 0):
+            return Result(False, f"thruster {thruster + 1}, throttle {throttle}, "
+                                 f"{duration_s} s out of range")
+        t = self.description.thrusters[thruster]
+        thrust = throttle * (t.max_forward_n if throttle >= 0 else t.max_reverse_n)
+        self._motor_test = (thruster, thrust, self.clock.now_s() + duration_s)
+        self._say(Severity.INFO, f"Motor test: thruster {thruster + 1} {throttle:+.0%}")
+        return Result(True)
+
+    def _send(self, thrusts: list[float], now: float) -> None:
+        """The iteration's one RawCommand: the thrusts, or a motor test's while disarmed."""
+        test = self._motor_test
+        if test is not None and (self.armed or now >= test[2]):
+            self._motor_test = test = None
+        if test is None:
+            self.thrusters.send_thrusts(thrusts, armed=self.armed)
+            return
+        single = [0.0] * len(thrusts)
+        single[test[0]] = test[1]
+        self.thrusters.send_thrusts(single, armed=True)
+
     # --- the loop
     def step(self) -> bool:
         """One iteration (see the module docstring); False when no sensor frame came
@@ -340,7 +379,7 @@ class Vehicle:
         self.result = result
         self.controller.feedback(result.tau_demanded.tolist(), result.tau_achieved.tolist())
         thrusts = result.thrust_n.tolist()
-        self.thrusters.send_thrusts(thrusts, armed=self.armed)
+        self._send(thrusts, now)
         previous, self.thrusts_n = self.thrusts_n, tuple(thrusts)
 
         report = self.monitor.update(now, previous, armed=self.armed,
@@ -360,6 +399,8 @@ class Vehicle:
         self.thrusters.publish_node_status(now)
         if self.recorder is not None:
             self.recorder.record(self, self.setpoints, result)
+        if self.links is not None:
+            self.links.service(now)
         self.iterations += 1
         return True
 
@@ -392,6 +433,8 @@ class Vehicle:
     def close(self) -> None:
         """Neutral thrusters, then close the loop log, the sensor link and the thrusters."""
         self.neutral()
+        if self.links is not None:
+            self.links.close()
         if self.recorder is not None:
             self.recorder.close()
         self.sensors.close()

@@ -134,7 +134,7 @@ class Rig:
         """Advance the loop clock by ``seconds`` in loop steps, serving and collecting."""
         for _ in range(round(seconds / step_s)):
             self.clock.set_s(self.clock.now_s() + step_s)
-            self.gcs_service.service(self.clock.now_s(), self.vehicle.status())
+            self.gcs_service.service(self.clock.now_s(), self.vehicle.status)
             time.sleep(0.0005)
             while (msg := self.gcs.recv_match(blocking=False)) is not None:
                 self.received.append(msg)

@@ -112,9 +112,10 @@ class GroundStations:
                 self._apply_key(key)
 
     # --- the loop's call
-    def service(self, now_s: float, status: VehicleStatus) -> None:
+    def service(self, now_s: float, status: Callable[[], VehicleStatus]) -> None:
         """Read every endpoint, answer what arrived, send what is due (events, heartbeat,
-        streams)."""
+        streams). ``status`` makes the snapshot; it is called only when a message is due (at
+        most once per call), so an iteration with nothing to send costs no snapshot."""
         self._now_s = now_s
         for endpoint in self.endpoints:
             for msg in endpoint.receive():
@@ -124,11 +125,22 @@ class GroundStations:
             self._send([Outgoing(m) for m in self.missions.tick(now_s)], None)
         for event in self.events.drain():
             self._broadcast(statustext(event.severity, event.text))
+        snapshot: list[VehicleStatus] = []
+
+        def current() -> VehicleStatus:
+            if not snapshot:
+                snapshot.append(status())
+            return snapshot[0]
+
         if self._heartbeat.due(now_s):
-            self._broadcast(heartbeat(status))
+            self._broadcast(heartbeat(current()))
         for endpoint in self.endpoints:
-            for msg in self.streams[id(endpoint)].due(now_s, status):
+            for msg in self.streams[id(endpoint)].due(now_s, current):
                 endpoint.send(msg)
+
+    def broadcast(self, msg: Any) -> None:
+        """Send ``msg`` on every link (e.g. MISSION_ITEM_REACHED)."""
+        self._broadcast(msg)
 
     def close(self) -> None:
         """Close every endpoint."""

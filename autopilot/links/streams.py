@@ -159,13 +159,14 @@ class LinkStreams:
         rate = self.rate_hz(msg_id)
         return -1 if rate <= 0 else int(round(1e6 / rate))
 
-    def due(self, now_s: float, status: VehicleStatus) -> list[Any]:
-        """The messages whose time has come at ``now_s``, built from ``status``."""
+    def due(self, now_s: float, status: Callable[[], VehicleStatus]) -> list[Any]:
+        """The messages whose time has come at ``now_s``, built from the snapshot ``status()``
+        (asked for only when one is due)."""
         out: list[Any] = []
         for stream in STREAMS:
             timer = self._timers.get(stream.msg_id)
             if timer is not None and timer.due(now_s):
-                out += stream.build(status)
+                out += stream.build(status())
         return out
 
 

@@ -84,6 +84,7 @@ class MissionRunner:
         self._hold_ne: tuple[float, float] | None = None
         self._hold_depth: float | None = None
         self._hold_yaw: float | None = None
+        self._jump_pending = False
 
     def start(self, ctx: ModeContext) -> None:
         """Begin at item 1 from the vehicle's position."""
@@ -95,6 +96,24 @@ class MissionRunner:
         self._hold_ne, self._hold_depth, self._hold_yaw = ((est.north_m, est.east_m),
                                                            est.depth_m, est.yaw_rad)
         self._begin(ctx)
+
+    @property
+    def target(self) -> tuple[float, float, float] | None:
+        """The position being flown to (north, east, down m), None while holding or surfacing."""
+        return self._target
+
+    @property
+    def leg_start(self) -> tuple[float, float] | None:
+        """Where the present leg starts (north, east m): the cross-track reference."""
+        return self._leg_start
+
+    def set_current(self, seq: int) -> bool:
+        """MISSION_SET_CURRENT: fly item ``seq`` next (from where the vehicle is); False for a
+        sequence number outside 1 … count−1."""
+        if not 1 <= seq < len(self.items):
+            return False
+        self.current, self.finished, self._jump_pending = seq, False, True
+        return True
 
     def set_speed(self, speed_m_s: float) -> None:
         """DO_CHANGE_SPEED from the ground station: the speed of the legs from now on (m/s)."""
@@ -173,6 +192,10 @@ class MissionRunner:
     def run(self, ctx: ModeContext) -> Setpoints:
         """This iteration's setpoints for the item being flown."""
         est, c = ctx.estimate, ctx.config
+        if self._jump_pending:
+            self._jump_pending = False
+            self._leg_start = (est.north_m, est.east_m)
+            self._begin(ctx)
         sp = Setpoints()
         if self.finished or self._holding or (self._target is None and not self._surfacing):
             if self._holding and self._hold_until is not None and ctx.now_s >= self._hold_until:

@@ -1,0 +1,103 @@
+"""The loop's ground-station stage, and the one place that builds it from the command line.
+
+Imports ``hal``, ``mission`` and ``autopilot.links``. :class:`GcsStage` is what
+:class:`autopilot.vehicle.Vehicle` calls once per iteration: MISSION_ITEM_REACHED for every item
+the mission run reached, then :meth:`GroundStations.service` with the vehicle's snapshot.
+:func:`build_links` opens the endpoints (default: DESIGN's ``udpout:127.0.0.1:14550`` and
+``tcpin:127.0.0.1:5760``), the tlog in the run's log folder, the persistent mission store and
+signing key in the state folder, and the mission protocol, whose completed uploads go to the
+vehicle (and a stored mission is loaded at start, so it survives a restart).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from autopilot.links.endpoint import GcsEndpoint
+from autopilot.links.gcs import DEFAULT_GCS_URLS, GroundStations
+from autopilot.links.signing import SigningKeyStore
+from autopilot.links.tlog import Tlog
+from autopilot.links.vehicle_face import VehicleFace
+from hal.mavlink import mavlink2
+from hal.timing import Clock
+from mission.geodesy import GeodeticOrigin
+from mission.items import Mission
+from mission.protocol import MissionProtocol
+from mission.store import MissionStore
+
+MISSION_FILE = "mission.json"
+SIGNING_KEY_FILE = "signing.key"
+
+
+class GcsStage:
+    """The links stage of the loop (see the module doc)."""
+
+    def __init__(self, stations: GroundStations, face: VehicleFace,
+                 tlog: Tlog | None = None) -> None:
+        self.stations = stations
+        self.face = face
+        self.tlog = tlog
+
+    def service(self, now_s: float) -> None:
+        """Announce reached items, then serve every endpoint."""
+        for seq in self.face.newly_reached():
+            self.stations.broadcast(mavlink2.MAVLink_mission_item_reached_message(seq))
+        self.stations.service(now_s, self.face.status)
+
+    def close(self) -> None:
+        """Close the endpoints and the tlog."""
+        self.stations.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+
+def _mission_to_vehicle(vehicle: Any) -> Callable[[Mission], object]:
+    def take(mission: Mission) -> object:
+        if len(mission.items) < 2:
+            vehicle.auto.load(None)
+            return None
+        return vehicle.load_mission(mission)
+    return take
+
+
+def _set_current(vehicle: Any) -> Callable[[int], bool]:
+    def jump(seq: int) -> bool:
+        runner = vehicle.auto.runner
+        return bool(runner is not None and runner.set_current(seq))
+    return jump
+
+
+def build_links(vehicle: Any, urls: Sequence[str], clock: Clock, *, origin: GeodeticOrigin,
+                state_dir: Path, log_dir: Path | None,
+                unix_time_s: Callable[[], float]) -> GcsStage:
+    """The ground-station stage of ``vehicle`` on ``urls`` (none given: the defaults).
+
+    ``state_dir`` keeps the mission and the signing key across restarts; ``log_dir`` (None: no
+    tlog) gets the run's tlog; ``unix_time_s`` is calendar time for the tlog and signing.
+    Raises :class:`autopilot.links.transport.LinkUrlError` for a URL that cannot be opened and
+    ``mission.store.MissionStoreError`` for a corrupt stored mission.
+    """
+    params = vehicle.params
+    system_id = int(params.get("SYSID_THISMAV", 1))
+    tlog = Tlog(log_dir, unix_time_s) if log_dir is not None else None
+    endpoints: list[GcsEndpoint] = []
+    try:
+        for url in urls or DEFAULT_GCS_URLS:
+            endpoints.append(GcsEndpoint(url, clock, system_id=system_id, tlog=tlog))
+    except Exception:
+        for endpoint in endpoints:
+            endpoint.close()
+        raise
+    face = VehicleFace(vehicle, origin, boot_s=clock.now_s())
+    missions = MissionProtocol(MissionStore(state_dir / MISSION_FILE), system_id=system_id,
+                               on_mission=_mission_to_vehicle(vehicle),
+                               set_current=_set_current(vehicle), current_seq=face.current_seq,
+                               home=face.home_item)
+    if len(missions.mission.items) >= 2:
+        vehicle.load_mission(missions.mission)
+    stations = GroundStations(endpoints, face, params, vehicle.events, missions=missions,
+                              signing_store=SigningKeyStore(state_dir / SIGNING_KEY_FILE),
+                              unix_time_s=unix_time_s)
+    return GcsStage(stations, face, tlog)

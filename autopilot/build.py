@@ -12,10 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from autopilot import failsafe, loop_log, sensors, vehicle
-from autopilot.links import gcs, streams
 from autopilot.allocation import ThrustAllocator
 from autopilot.control import controller
 from autopilot.events import EventQueue
+from autopilot.links import gcs, streams
 from autopilot.loop_log import LoopLog
 from autopilot.modes import base as mode_base
 from autopilot.modes import build_modes

@@ -12,16 +12,17 @@ message's simulated time, so lockstep runs driven by it are deterministic. Run i
 
 from __future__ import annotations
 
-import argparse
+import contextlib
 import math
 import sys
 import threading
 from collections.abc import Callable, Sequence
 
-from hal.can_bus import CanLink
+from hal.can_bus import CanBusError, CanLink
+from hal.cli import OneLineParser, number, usage_error
 from hal.esc_command import EscCommandSender
 from hal.mavlink import mavutil
-from hal.vehicle import VehicleDescription, load_vehicle
+from hal.vehicle import VehicleDescription, VehicleDescriptionError, load_vehicle
 
 CommandPattern = Callable[[int], Sequence[int]]
 """Commands (one per thruster) for the sensor frame stamped ``time_usec``."""
@@ -86,25 +87,46 @@ class TrivialController:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run a trivial controller process until the sensor frames stop (``--idle-timeout``)."""
-    p = argparse.ArgumentParser(prog="python -m sim_bridge.trivial_controller",
-                                description=__doc__.splitlines()[0])
+    """Run a trivial controller process until the sensor frames stop (``--idle-timeout``).
+
+    Exit status: 0 when the frames stopped (or none came within ``--first-timeout``); 2 a bad
+    option, vehicle, bus or sensor link (one line naming it); 130 Ctrl-C.
+    """
+    prog = "python -m sim_bridge.trivial_controller"
+    p = OneLineParser(prog=prog, description=__doc__.splitlines()[0])
     p.add_argument("--vehicle", default="ukwial", help="vehicle description (default: ukwial)")
     p.add_argument("--can", default="auto", metavar="SPEC", help="CAN bus spec (default: auto)")
     p.add_argument("--sensor-link", default="udpin:127.0.0.1:14560", metavar="URL",
                    help="pymavlink URL to hear the simulator on (default: udpin:127.0.0.1:14560)")
-    p.add_argument("--idle-timeout", type=float, default=2.0, metavar="S",
-                   help="exit this many seconds after the last sensor frame (default: 2)")
-    p.add_argument("--first-timeout", type=float, default=30.0, metavar="S",
-                   help="exit if no sensor frame came within this many seconds (default: 30)")
+    p.add_argument("--idle-timeout", type=number("s", above=0.0, finite=False), default=2.0,
+                   metavar="S", help="exit this many seconds after the last sensor frame "
+                                     "(default: 2)")
+    p.add_argument("--first-timeout", type=number("s", above=0.0, finite=False), default=30.0,
+                   metavar="S", help="exit if no sensor frame came within this many seconds "
+                                     "(default: 30)")
     args = p.parse_args(argv)
-    link = CanLink(args.can)
-    controller = TrivialController(load_vehicle(args.vehicle), link, args.sensor_link)
     try:
-        controller.run(args.idle_timeout, args.first_timeout)
-    finally:
-        controller.connection.close()
-        link.close()
+        vehicle = load_vehicle(args.vehicle)
+    except VehicleDescriptionError as exc:
+        return usage_error(prog, str(exc))
+    with contextlib.ExitStack() as stack:
+        try:
+            link = stack.enter_context(CanLink(args.can))
+        except CanBusError as exc:
+            return usage_error(prog, str(exc))
+        try:
+            controller = TrivialController(vehicle, link, args.sensor_link)
+        except ImportError:  # no scheme: pymavlink takes it for a serial device
+            return usage_error(prog, f"--sensor-link {args.sensor_link!r}: not a network URL; "
+                                     "expected udpin:HOST:PORT")
+        except (OSError, ValueError, OverflowError) as exc:
+            return usage_error(prog, f"--sensor-link {args.sensor_link!r}: cannot listen there "
+                                     f"({exc}); expected udpin:HOST:PORT")
+        stack.callback(controller.connection.close)
+        try:
+            controller.run(args.idle_timeout, args.first_timeout)
+        except KeyboardInterrupt:
+            return 130
     print(f"answered {controller.answered} sensor frames", file=sys.stderr)
     return 0
 

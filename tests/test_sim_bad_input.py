@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from hal.vehicle import load_vehicle
+from sim_bridge.__main__ import main
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from sim_bridge.truth import TruthFileError, load_truth
 
@@ -260,3 +261,43 @@ def test_load_truth_names_the_file_and_what_is_wrong(make, expected, tmp_path):
     assert str(caught.value).startswith(f"{bad}: ")
     assert expected in str(caught.value)
     assert len(load_truth(whole)["t_s"]) == 40  # the whole file still reads
+
+
+def _open_fds() -> set[str]:
+    return set(os.listdir("/proc/self/fd"))
+
+
+@pytest.mark.parametrize("case", ["control port taken", "sensor link fails", "a whole run"])
+def test_every_way_out_of_main_closes_each_link_and_restores_the_signal_handlers(case, listener):
+    sensor = f"udpout:127.0.0.1:{listener.getsockname()[1]}"
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        argv = {"control port taken": ["--control", str(taken.getsockname()[1]),
+                                       "--gcs-truth", sensor],
+                "sensor link fails": ["--gcs-truth", "udpout:127.0.0.1:0"],
+                "a whole run": ["--control", "0", "--gcs-truth", sensor]}[case]
+        before = _open_fds()
+        code = main(["--can", "virtual:bad-input-exits", "--sensor-link", sensor,
+                     "--duration", "0.05", "--log-level", "ERROR", *argv])
+        after = _open_fds()
+    assert code == (0 if case == "a whole run" else 2)
+    assert after == before
+    assert {s: signal.getsignal(s) for s in handlers} == handlers
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["--vehicle", "/"], "/: (file): is a folder"),
+    (["--idle-timeout", "0"], "argument --idle-timeout: must be > 0 s, got 0"),
+    (["--first-timeout", "nan"], "argument --first-timeout: must be > 0 s, got nan"),
+    (["--sensor-link", "garbage"], "--sensor-link 'garbage': not a network URL"),
+    (["--sensor-link", "udpin:127.0.0.1:99999"], "cannot listen there"),
+])
+def test_the_trivial_controller_answers_a_bad_value_in_one_line(argv, expected):
+    result = subprocess.run([sys.executable, "-m", "sim_bridge.trivial_controller", "--can",
+                             "virtual:bad-input-trivial", *argv], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], result.stderr
+    assert lines[0].startswith("python -m sim_bridge.trivial_controller: error: ")

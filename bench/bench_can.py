@@ -83,6 +83,11 @@ def _vehicle_with(escs: int):
     return dataclasses.replace(vehicle, thrusters=vehicle.thrusters[:escs])
 
 
+def _share(us: float) -> str:
+    """``us`` as a share of one 400 Hz loop iteration (2.5 ms)."""
+    return f"{us / (1e6 / LOOP_RATE_HZ):.1%} of a loop"
+
+
 def _verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
 
@@ -123,7 +128,7 @@ def bench_encode_send(link: CanLink) -> list[str]:
             _row(f"baseline: dronecan encode+send RawCommand {escs} ESCs", f"{ref_both:8.1f} µs"),
             _row(f"encode+send RawCommand {escs} ESCs",
                  f"{both:8.1f} µs  {ref_both / both:5.1f}× faster than dronecan, "
-                 f"{both - floor:5.1f} µs above the floor{target}"),
+                 f"{both - floor:5.1f} µs above the floor, {_share(both)}{target}"),
             _row(f"EscCommandSender.send_thrusts {escs} ESCs (thrust curve too)",
                  f"{sender_us:8.1f} µs"),
         ]
@@ -152,7 +157,8 @@ def bench_decode() -> list[str]:
     ratio = baseline / us
     return [_row("baseline: dronecan TransferManager + from_frames", f"{baseline:8.1f} µs"),
             _row(f"decode one esc.Status ({len(frames)} frames, validated)",
-                 f"{us:8.1f} µs  {ratio:5.1f}× faster than dronecan   targets ≤ 10 µs: "
+                 f"{us:8.1f} µs  {ratio:5.1f}× faster than dronecan, {_share(us)}   "
+                 f"targets ≤ 10 µs: "
                  f"{_verdict(us <= 10)}, ≥ 8× faster: {_verdict(ratio >= 8)}")]
 
 

@@ -117,6 +117,7 @@ def _check_enum_against_dsdl(enum_type: type[enum.IntEnum], prefix: str) -> None
 _check_enum_against_dsdl(Health, "HEALTH_")
 _check_enum_against_dsdl(Mode, "MODE_")
 _MODES: dict[int, int] = {int(m): m for m in Mode}
+_monotonic = time.monotonic
 _HEALTHS = tuple(Health)
 
 
@@ -328,14 +329,15 @@ class Decoder:
         self._codecs = {dtid: _CODECS[dtid] for dtid in self.wanted}
         self._filtered = bool(self.own_node_ids) or self.known_node_ids is not None
         self._active: dict[tuple[int, int], tuple[list[float], list[bytearray]]] = {}
+        self._expiry_period_s = stale_after_s / 4
         self._last_expiry = time.monotonic()
 
     def feed(self, msg: can.Message) -> Received | None:
         """Take one frame; return the decoded transfer it completes, or None."""
         c = self.counters
         c.frames += 1
-        now = time.monotonic()
-        if now - self._last_expiry >= self.stale_after_s / 4:
+        now = _monotonic()
+        if now - self._last_expiry >= self._expiry_period_s:
             self._expire(now)
         data = msg.data
         if (not msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
@@ -353,20 +355,21 @@ class Decoder:
                 return None
         tail = data[-1]
         key = (can_id, tail & TAIL_TRANSFER_ID)
+        active = self._active
         if tail & TAIL_START:
             if tail & TAIL_END:
-                self._active.pop(key, None)
+                active.pop(key, None)
                 return self._complete(can_id, tail, (data,))
-            self._active[key] = ([now], [data])
+            active[key] = ([now], [data])
             return None
-        entry = self._active.get(key)
+        entry = active.get(key)
         if entry is None:
             c.malformed_frames += 1
             return None
         entry[0][0] = now
         entry[1].append(data)
         if tail & TAIL_END:
-            del self._active[key]
+            del active[key]
             return self._complete(can_id, tail, entry[1])
         return None
 

@@ -1,0 +1,699 @@
+"""The navigation filter: filterpy's extended Kalman filter over the vehicle's horizontal and
+vertical position, heading and body velocity, fed by the sensor link's measurements.
+
+Imports ``hal.frames``, ``autopilot.params``, ``autopilot.sensors`` (the measurement types),
+``autopilot.attitude`` and filterpy; never ``sim_bridge``.
+
+State x (11), NED about the origin and body frame FRD, SI units:
+
+====  =============  ==========================================================================
+ i    name           meaning
+====  =============  ==========================================================================
+ 0-2  N, E, D        position of the vehicle (m; D = depth, positive down)
+ 3    ψ              heading (rad, ZYX yaw, wrapped into (−π, π])
+ 4-6  u, v, w        body velocity over ground (m/s)
+ 7    r              yaw rate (rad/s, body z)
+ 8    b_r            gyro z bias (rad/s): the gyro reads r + b_r
+ 9-10 c_N, c_E       horizontal velocity bias (m/s, NED): over-ground motion the USBL sees
+                     and the DVL does not (see "current" below)
+====  =============  ==========================================================================
+
+Roll φ and pitch θ come from :class:`autopilot.attitude.AttitudeFilter` (a complementary filter
+with its own gyro biases) and enter the EKF as known values of each step.
+
+**EKF, not UKF**: the model is nearly linear over one 2.5 ms step (the only non-linear terms are
+the rotation R(φ, θ, ψ) in the position kinematics and the heading residual), so its Jacobian is
+exact to first order and cheap to write down; a UKF would need 2n + 1 = 23 sigma points through
+the same model at 400 Hz, an order of magnitude more work inside a 300 µs budget for no accuracy
+an ROV's slow motion would show.
+
+Model (one step dt, the IMU sample's gyro as input): Ṅ, Ė, Ḋ = R(φ, θ, ψ) [u v w]ᵀ + [c_N c_E 0]ᵀ;
+ψ̇ = (q sin φ + r cos φ) / cos θ; u, v, w, r random walks (unmodelled acceleration
+``EK3_ACC_P_NSE``, ``EK3_ANGACC_P_NSE``); b_r, c random walks. F is the Jacobian of one step
+(I + A dt), Q is diagonal on the driven states; filterpy's ``predict`` does P = F P Fᵀ + Q after our
+``predict_x`` (the non-linear step, as filterpy's docstring says to override).
+
+Updates, each filterpy's EKF update (our leaner copy of its equations, see
+:meth:`NavEKF.gated_update`) after a Mahalanobis gate d² = yᵀ S⁻¹ y ≤ gate² (S = H P Hᵀ + R):
+
+- gyro z every IMU sample: z = ω_z, h = r + b_r (σ ``EK3_GYRO_P_NSE``);
+- magnetometer (tilt-compensated with φ, θ, plus the declination ``COMPASS_DEC``): z = ψ_mag,
+  h = ψ, the residual wrapped into (−π, π] (σ = ``COMPASS_M_NSE`` / horizontal field);
+- depth from pressure: z = depth, h = D (σ ``EK3_ALT_M_NSE``);
+- DVL: z = body velocity, h = [u v w] at the middle of the DVL's averaging interval (σ from the
+  confidence between ``EK3_VIS_VERR_MIN`` and ``EK3_VIS_VERR_MAX``, as ArduPilot maps visual
+  odometry quality); below ``VISO_QUAL_MIN`` % (bottom lock lost) it is refused;
+- USBL: z = [N E], h = [N E] at the fix's time, ``GPS_DELAY_MS`` before its stamp (its depth,
+  when given, is not used: the pressure sensor's is better by two orders of magnitude).
+
+**Latency (the USBL, and the DVL's averaging)**: a short history of the estimated position and
+velocity (``_HISTORY_S`` seconds, one entry per predict) gives the estimate at the measurement's
+time t_m; the innovation is formed there, y = z − H x(t_m), and applied to the present state with
+the present covariance, i.e. the fix is carried forward by the displacement the filter estimates
+since t_m (z' = z + H (x_now − x(t_m))). This is the delayed-innovation method: exact when no
+other update moved the states between t_m and now, and slightly conservative otherwise (P now is
+larger than P then). A full re-run from t_m (EKF3's delayed horizon) would cost 200 predicts per
+fix. A fix older than the history is refused as implausible.
+
+Rejections, counted per sensor (``imu``, ``mag``, ``depth``, ``dvl``, ``usbl``): non-finite
+values; implausible ones (out of range, out of time order, no bottom lock); gated out. A state or
+covariance that would turn non-finite is never kept. After ``EK3_POS_RST_S`` seconds of USBL fixes
+all gated out the position is reset to the fix (the filter, not the USBL, was wrong: EKF3 resets
+on its GPS the same way).
+
+**Current**: with a bottom-locked DVL (the simulator's, most work-class ROVs') the velocity over
+ground is measured and the water current is not observable without a thrust and drag model; the
+filter estimates instead the horizontal velocity bias c between the DVL and the USBL, reported in
+``NavEstimate.current_north_m_s`` / ``current_east_m_s``. With a bottom-locked DVL it stays near
+zero (the DVL's own error); with a DVL tracking the water it is the current. Controllers reject the
+current by integral action.
+
+Health (as ArduSub's ``position_ok()``): position_ok once a fix has been taken and the position's
+1σ (the larger principal axis) is within ``EK3_POS_OK_M``; depth_ok, heading_ok, velocity_ok
+likewise from their variances and thresholds. Without USBL the position is dead-reckoned on the
+DVL and its covariance grows with the velocity, heading and bias uncertainty; without DVL too it
+grows as the integral of a random walk and position_ok goes false.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from autopilot.attitude import AttitudeFilter
+from autopilot.params import ParamDef
+from autopilot.sensors import (
+    DvlMeasurement,
+    ImuMeasurement,
+    Measurement,
+    UsblMeasurement,
+)
+from hal.frames import wrap_pi
+
+N, E, D, PSI, U, V, W, R_, BR, CN, CE = range(11)
+DIM_X = 11
+SENSORS = ("imu", "mag", "depth", "dvl", "usbl")
+"""The sensors whose measurements the estimator counts."""
+
+_HISTORY_S = 2.0
+_MAX_PREDICT_S = 0.05
+"""A gap between measurements is predicted in steps no longer than this (linearisation)."""
+_TIME_SLACK_S = 0.01
+"""A measurement may be this much older than the filter's time (same frame, other order)."""
+_ACCEL_SMOOTHING_S = 0.5
+"""Time constant (s) of the smoothed body acceleration ν̇ the attitude filter removes from f."""
+_DEPTH_RANGE_M = (-5.0, 11000.0)
+_DVL_SPEED_MAX_M_S = 10.0
+_POSITION_RANGE_M = 1.0e6
+# The velocity bias starts at 5 mm/s, a bottom-locked DVL's own error: with a wider prior it
+# learns the USBL's noise and dead-reckons on it (in the tests' run, 0.1 m/s gave 1.1 m error
+# after a 30 s USBL outage, 5 mm/s gave 0.5 m).
+_INITIAL_SIGMA = {N: 1.0e3, E: 1.0e3, D: 1.0e2, PSI: math.pi, U: 1.0, V: 1.0, W: 1.0, R_: 0.5,
+                  BR: 0.01, CN: 0.005, CE: 0.005}
+GDYNIA_DECLINATION_RAD = math.atan2(0.018, 0.172)
+"""Declination of the Earth field at Gdynia (about +6°), the default origin of the simulator and
+the autopilot: ``COMPASS_DEC``'s default. Set it for another site."""
+
+PARAMETERS: tuple[ParamDef, ...] = (
+    ParamDef("EK3_ACC_P_NSE", 0.2, 0.01, 2.0, "m/s/s",
+             "Unmodelled acceleration: process noise of the body velocity random walk"),
+    ParamDef("EK3_ANGACC_P_NSE", 0.5, 0.01, 5.0, "rad/s/s",
+             "Unmodelled angular acceleration: process noise of the yaw rate"),
+    ParamDef("EK3_GYRO_P_NSE", 0.005, 0.0001, 0.1, "rad/s", "Gyro z noise (1 sigma)"),
+    ParamDef("EK3_GBIAS_P_NSE", 1.0e-4, 1.0e-6, 1.0e-2, "rad/s/s",
+             "Process noise of the gyro z bias"),
+    ParamDef("EK3_VBIAS_P_NSE", 1.0e-4, 0.0, 0.1, "m/s/s",
+             "Process noise of the horizontal velocity bias (DVL vs USBL)"),
+    ParamDef("COMPASS_M_NSE", 0.01, 0.0005, 0.5, "gauss", "Magnetometer noise (1 sigma)"),
+    ParamDef("COMPASS_DEC", GDYNIA_DECLINATION_RAD, -math.pi, math.pi, "rad",
+             "Magnetic declination, east positive (default: Gdynia's)"),
+    ParamDef("EK3_ALT_M_NSE", 0.05, 0.001, 5.0, "m", "Depth (pressure) noise (1 sigma)"),
+    ParamDef("EK3_POSNE_M_NSE", 0.5, 0.05, 20.0, "m",
+             "USBL horizontal noise (1 sigma); a larger reported accuracy is used instead"),
+    ParamDef("EK3_VIS_VERR_MIN", 0.05, 0.001, 1.0, "m/s",
+             "DVL velocity noise (1 sigma) at full confidence"),
+    ParamDef("EK3_VIS_VERR_MAX", 0.5, 0.01, 5.0, "m/s",
+             "DVL velocity noise (1 sigma) at the lowest accepted confidence"),
+    ParamDef("VISO_QUAL_MIN", 10, 0, 100, "%",
+             "DVL confidence below which it is ignored (bottom lock lost)", integer=True),
+    ParamDef("GPS_DELAY_MS", 500, 0, 1500, "ms",
+             "USBL latency: a fix describes the position this long before its time stamp",
+             integer=True),
+    ParamDef("VISO_DELAY_MS", 0, 0, 500, "ms",
+             "DVL latency beyond the middle of its averaging interval", integer=True),
+    ParamDef("EK3_POS_I_GATE", 500, 100, 1000, "",
+             "USBL gate in standard deviations x 100", integer=True),
+    ParamDef("EK3_VEL_I_GATE", 500, 100, 1000, "",
+             "DVL gate in standard deviations x 100", integer=True),
+    ParamDef("EK3_HGT_I_GATE", 500, 100, 1000, "",
+             "Depth gate in standard deviations x 100", integer=True),
+    ParamDef("EK3_MAG_I_GATE", 500, 100, 1000, "",
+             "Magnetometer gate in standard deviations x 100", integer=True),
+    ParamDef("EK3_RATE_I_GATE", 500, 100, 1000, "",
+             "Gyro z gate in standard deviations x 100", integer=True),
+    ParamDef("EK3_POS_RST_S", 10.0, 1.0, 120.0, "s",
+             "USBL fixes all gated out for this long reset the position to the fix"),
+    ParamDef("EK3_POS_OK_M", 2.0, 0.1, 50.0, "m", "position_ok: largest position 1 sigma"),
+    ParamDef("EK3_HGT_OK_M", 0.3, 0.01, 10.0, "m", "depth_ok: depth 1 sigma"),
+    ParamDef("EK3_YAW_OK_DEG", 5.0, 0.5, 45.0, "deg", "heading_ok: heading 1 sigma"),
+    ParamDef("EK3_VEL_OK_M_S", 0.2, 0.01, 2.0, "m/s", "velocity_ok: largest velocity 1 sigma"),
+    ParamDef("AHRS_RP_P", 0.5, 0.01, 5.0, "1/s",
+             "Roll/pitch: how fast the accelerometer corrects the gyro (1/time constant)"),
+    ParamDef("AHRS_RP_I", 0.02, 0.0, 1.0, "1/s/s", "Roll/pitch gyro bias learning rate"),
+)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The filter's tunables in SI units (see :data:`PARAMETERS` for names and meaning)."""
+
+    accel_noise_m_s2: float = 0.2
+    angular_accel_noise_rad_s2: float = 0.5
+    gyro_noise_rad_s: float = 0.005
+    gyro_bias_noise_rad_s2: float = 1.0e-4
+    velocity_bias_noise_m_s2: float = 1.0e-4
+    mag_noise_gauss: float = 0.01
+    declination_rad: float = GDYNIA_DECLINATION_RAD
+    depth_noise_m: float = 0.05
+    usbl_noise_m: float = 0.5
+    dvl_noise_min_m_s: float = 0.05
+    dvl_noise_max_m_s: float = 0.5
+    dvl_confidence_min: float = 0.1
+    usbl_latency_s: float = 0.5
+    dvl_latency_s: float = 0.0
+    usbl_gate_sigma: float = 5.0
+    dvl_gate_sigma: float = 5.0
+    depth_gate_sigma: float = 5.0
+    mag_gate_sigma: float = 5.0
+    rate_gate_sigma: float = 5.0
+    position_reset_s: float = 10.0
+    position_ok_m: float = 2.0
+    depth_ok_m: float = 0.3
+    heading_ok_rad: float = math.radians(5.0)
+    velocity_ok_m_s: float = 0.2
+    attitude_k_p: float = 0.5
+    attitude_k_i: float = 0.02
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, float]) -> EstimatorConfig:
+        """From parameter values (missing names take their defaults; see :data:`PARAMETERS`)."""
+        v = {p.name: float(values.get(p.name, p.default)) for p in PARAMETERS}
+        return cls(
+            accel_noise_m_s2=v["EK3_ACC_P_NSE"], angular_accel_noise_rad_s2=v["EK3_ANGACC_P_NSE"],
+            gyro_noise_rad_s=v["EK3_GYRO_P_NSE"], gyro_bias_noise_rad_s2=v["EK3_GBIAS_P_NSE"],
+            velocity_bias_noise_m_s2=v["EK3_VBIAS_P_NSE"], mag_noise_gauss=v["COMPASS_M_NSE"],
+            declination_rad=v["COMPASS_DEC"], depth_noise_m=v["EK3_ALT_M_NSE"],
+            usbl_noise_m=v["EK3_POSNE_M_NSE"], dvl_noise_min_m_s=v["EK3_VIS_VERR_MIN"],
+            dvl_noise_max_m_s=max(v["EK3_VIS_VERR_MAX"], v["EK3_VIS_VERR_MIN"]),
+            dvl_confidence_min=v["VISO_QUAL_MIN"] / 100.0,
+            usbl_latency_s=v["GPS_DELAY_MS"] / 1000.0, dvl_latency_s=v["VISO_DELAY_MS"] / 1000.0,
+            usbl_gate_sigma=v["EK3_POS_I_GATE"] / 100.0, dvl_gate_sigma=v["EK3_VEL_I_GATE"] / 100.0,
+            depth_gate_sigma=v["EK3_HGT_I_GATE"] / 100.0,
+            mag_gate_sigma=v["EK3_MAG_I_GATE"] / 100.0,
+            rate_gate_sigma=v["EK3_RATE_I_GATE"] / 100.0, position_reset_s=v["EK3_POS_RST_S"],
+            position_ok_m=v["EK3_POS_OK_M"], depth_ok_m=v["EK3_HGT_OK_M"],
+            heading_ok_rad=math.radians(v["EK3_YAW_OK_DEG"]),
+            velocity_ok_m_s=v["EK3_VEL_OK_M_S"], attitude_k_p=v["AHRS_RP_P"],
+            attitude_k_i=v["AHRS_RP_I"])
+
+
+@dataclass(frozen=True)
+class NavEstimate:
+    """The estimate at ``time_s``: position (m, NED about the origin; depth positive down), ZYX
+    attitude (rad, yaw in (−π, π]), body velocity over ground (m/s), bias-corrected body rates
+    (rad/s), the horizontal velocity bias / current (m/s, NED; see the module docstring), health
+    flags and the 1σ behind them."""
+
+    time_s: float
+    north_m: float
+    east_m: float
+    depth_m: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    u_m_s: float
+    v_m_s: float
+    w_m_s: float
+    p_rad_s: float
+    q_rad_s: float
+    r_rad_s: float
+    current_north_m_s: float
+    current_east_m_s: float
+    position_ok: bool
+    depth_ok: bool
+    heading_ok: bool
+    velocity_ok: bool
+    position_sigma_m: float
+    depth_sigma_m: float
+    heading_sigma_rad: float
+    velocity_sigma_m_s: float
+
+
+@dataclass(frozen=True)
+class SensorCounters:
+    """What became of one sensor's measurements."""
+
+    accepted: int = 0
+    rejected_nonfinite: int = 0
+    rejected_implausible: int = 0
+    rejected_gate: int = 0
+
+
+class _Counts:
+    """Mutable counters of one sensor (snapshotted into :class:`SensorCounters`)."""
+
+    __slots__ = ("accepted", "rejected_nonfinite", "rejected_implausible", "rejected_gate")
+
+    def __init__(self) -> None:
+        self.accepted = 0
+        self.rejected_nonfinite = 0
+        self.rejected_implausible = 0
+        self.rejected_gate = 0
+
+    def snapshot(self) -> SensorCounters:
+        return SensorCounters(self.accepted, self.rejected_nonfinite, self.rejected_implausible,
+                              self.rejected_gate)
+
+
+def _heading_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z − h(x) for a heading, wrapped into (−π, π]."""
+    return np.array([[wrap_pi(float(a[0, 0]) - float(b[0, 0]))]])
+
+
+def _selection(*indices: int) -> np.ndarray:
+    H = np.zeros((len(indices), DIM_X))
+    for row, index in enumerate(indices):
+        H[row, index] = 1.0
+    return H
+
+
+class NavEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with this model's non-linear step (:meth:`predict_x`) and a gated update.
+
+    ``phi``, ``theta`` (rad) and ``q`` (rad/s) are the attitude filter's values for the step;
+    ``dt`` (s) its length. F, Q are rebuilt by :meth:`set_step` before each ``predict``.
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+    F: np.ndarray
+    Q: np.ndarray
+    _I: np.ndarray
+
+    def __init__(self) -> None:
+        super().__init__(dim_x=DIM_X, dim_z=1)
+        self.phi = 0.0
+        self.theta = 0.0
+        self.q = 0.0
+        self.dt = 0.0
+        self.q_diag = np.zeros(DIM_X)
+
+    def set_step(self, dt: float) -> None:
+        """F (Jacobian of one step of ``dt`` s at the present x) and Q for the next predict."""
+        x = self.x
+        psi = float(x[PSI, 0])
+        u, v, w = float(x[U, 0]), float(x[V, 0]), float(x[W, 0])
+        cphi, sphi = math.cos(self.phi), math.sin(self.phi)
+        cth, sth = math.cos(self.theta), math.sin(self.theta)
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        # rows N, E of R(φ, θ, ψ); row D does not depend on ψ
+        a, b, c = cth, sth * sphi, sth * cphi
+        F = self.F
+        F[:] = self._I
+        r11, r12, r13 = cpsi * a, -spsi * cphi + cpsi * b, spsi * sphi + cpsi * c
+        r21, r22, r23 = spsi * a, cpsi * cphi + spsi * b, -cpsi * sphi + spsi * c
+        F[N, PSI] = -dt * (r21 * u + r22 * v + r23 * w)  # ∂R/∂ψ: row N is −row E, row E is row N
+        F[E, PSI] = dt * (r11 * u + r12 * v + r13 * w)
+        F[N, U], F[N, V], F[N, W] = dt * r11, dt * r12, dt * r13
+        F[E, U], F[E, V], F[E, W] = dt * r21, dt * r22, dt * r23
+        F[D, U], F[D, V], F[D, W] = -dt * sth, dt * cth * sphi, dt * cth * cphi
+        F[N, CN] = F[E, CE] = dt
+        F[PSI, R_] = dt * cphi / cth
+        self.dt = dt
+        np.multiply(self.q_diag, dt, out=self.Q.reshape(-1)[:: DIM_X + 1])
+
+    def predict_x(self, u: object = 0) -> None:
+        """The non-linear step: position by the rotated body velocity plus the velocity bias,
+        heading by the Euler yaw rate; the other states are random walks."""
+        x, dt = self.x, self.dt
+        F = self.F
+        cphi, cth = math.cos(self.phi), math.cos(self.theta)
+        vel = x[U:W + 1, 0]
+        # F's velocity columns hold dt · R, so dt · R ν is one small product
+        x[N:D + 1, 0] += F[N:D + 1, U:W + 1] @ vel
+        x[N, 0] += dt * x[CN, 0]
+        x[E, 0] += dt * x[CE, 0]
+        psi_rate = (self.q * math.sin(self.phi) + float(x[R_, 0]) * cphi) / cth
+        x[PSI, 0] = wrap_pi(float(x[PSI, 0]) + dt * psi_rate)
+
+    def gated_update(self, z: np.ndarray, H: np.ndarray, R: np.ndarray, gate_sigma: float,
+                     residual: Callable[[np.ndarray, np.ndarray], np.ndarray] = np.subtract,
+                     ) -> bool:
+        """The EKF update for a linear h = H x (filterpy's ``update`` equations, Joseph form:
+        S = H P Hᵀ + R, K = P Hᵀ S⁻¹, x += K y, P = (I − K H) P (I − K H)ᵀ + K R Kᵀ), if the
+        innovation's Mahalanobis distance √(yᵀ S⁻¹ y) is within ``gate_sigma``; False (and
+        nothing changed) if it is not, or if the result would not be finite.
+
+        Why not ``ExtendedKalmanFilter.update`` itself: profiled over the tests' run it took
+        135 µs of the 265 µs a 400 Hz frame cost (scipy's checked ``inv``, a ``deepcopy`` of z,
+        Jacobian callbacks, copies of x and P), and it computes S only after we need it for the
+        gate. Same equations and attributes (``y``, ``S``, ``SI``, ``K``, ``x_post``,
+        ``P_post``), a third of the time; see ``bench/bench_autopilot.py``.
+        """
+        x, P = self.x, self.P
+        y = residual(z, H @ x)
+        PHT = P @ H.T
+        S = H @ PHT + R
+        if S.shape == (1, 1):
+            s = S[0, 0]
+            if not s > 0.0:
+                return False
+            SI = np.array([[1.0 / s]])
+        else:
+            try:
+                SI = np.linalg.inv(S)
+            except np.linalg.LinAlgError:
+                return False
+        d2 = (y.T @ SI @ y).item()
+        if not d2 <= gate_sigma * gate_sigma:
+            return False
+        K = PHT @ SI
+        x_new = x + K @ y
+        I_KH = self._I - K @ H
+        P_new = I_KH @ P @ I_KH.T + K @ R @ K.T
+        if not (np.isfinite(x_new).all() and np.isfinite(P_new).all()):
+            return False
+        x_new[PSI, 0] = wrap_pi(float(x_new[PSI, 0]))
+        self.y, self.S, self.SI, self.K, self.R = y, S, SI, K, R
+        self.x = self.x_post = x_new
+        self.P = self.P_post = P_new
+        self._mahalanobis = math.sqrt(d2)
+        return True
+
+
+_H_RATE = _selection(R_) + _selection(BR)
+_H_HEADING = _selection(PSI)
+_H_DEPTH = _selection(D)
+_H_DVL = _selection(U, V, W)
+_H_USBL = _selection(N, E)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class Estimator:
+    """The vehicle's navigation estimate from its sensors (see the module docstring).
+
+    :meth:`process` takes measurements in time order (as the sensor link delivers them);
+    :meth:`estimate` reads the present state. Nothing here reads a clock: time is the
+    measurements' own.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        self.config = c = config or EstimatorConfig()
+        self.kf = kf = NavEKF()
+        kf.P = np.diag([_INITIAL_SIGMA[i] ** 2 for i in range(DIM_X)])
+        kf.q_diag = np.zeros(DIM_X)
+        kf.q_diag[[U, V, W]] = c.accel_noise_m_s2 ** 2
+        kf.q_diag[R_] = c.angular_accel_noise_rad_s2 ** 2
+        kf.q_diag[BR] = c.gyro_bias_noise_rad_s2 ** 2
+        kf.q_diag[[CN, CE]] = c.velocity_bias_noise_m_s2 ** 2
+        self.attitude = AttitudeFilter(c.attitude_k_p, c.attitude_k_i)
+        self.time_s: float | None = None
+        self.p_rad_s = 0.0
+        self.q_rad_s = 0.0
+        self._velocity = (0.0, 0.0, 0.0)
+        self._velocity_rate = (0.0, 0.0, 0.0)
+        self._R_rate = np.array([[c.gyro_noise_rad_s ** 2]])
+        self._R_depth = np.array([[c.depth_noise_m ** 2]])
+        self._counts = {name: _Counts() for name in SENSORS}
+        self._have_heading = False
+        self._have_depth = False
+        self._have_position = False
+        self._usbl_rejected_since_s: float | None = None
+        self._hist_t: list[float] = []
+        self._hist_x: list[tuple[float, ...]] = []
+
+    # ----------------------------------------------------------------------------- time update
+
+    def _predict_to(self, t_s: float) -> None:
+        kf = self.kf
+        if self.time_s is None:
+            self.time_s = t_s
+            self._remember()
+            return
+        remaining = t_s - self.time_s
+        while remaining > 1e-9:
+            dt = min(remaining, _MAX_PREDICT_S)
+            kf.set_step(dt)
+            kf.predict()
+            remaining -= dt
+        self.time_s = t_s
+        self._remember()
+
+    def _not_before(self, t_s: float) -> float:
+        """``t_s``, or the filter's time if ``t_s`` is (slightly) older: time never goes back."""
+        return t_s if self.time_s is None else max(t_s, self.time_s)
+
+    def _remember(self) -> None:
+        x = self.kf.x
+        t, hx = self._hist_t, self._hist_x
+        t.append(self.time_s or 0.0)
+        hx.append((float(x[N, 0]), float(x[E, 0]), float(x[U, 0]), float(x[V, 0]),
+                   float(x[W, 0])))
+        if t[-1] - t[0] > 2.0 * _HISTORY_S:
+            cut = bisect.bisect_left(t, t[-1] - _HISTORY_S)
+            del t[:cut]
+            del hx[:cut]
+
+    def _past(self, t_s: float) -> tuple[float, ...] | None:
+        """The remembered (N, E, u, v, w) at ``t_s`` (linear between entries), None if older
+        than the history."""
+        t, hx = self._hist_t, self._hist_x
+        if not t or t_s < t[0] - 1e-9:
+            return None
+        i = bisect.bisect_left(t, t_s)
+        if i >= len(t):
+            return hx[-1]
+        if i == 0 or t[i] - t_s < 1e-9:
+            return hx[i]
+        a = (t_s - t[i - 1]) / (t[i] - t[i - 1])
+        return tuple(p + a * (q - p) for p, q in zip(hx[i - 1], hx[i], strict=True))
+
+    # ---------------------------------------------------------------------------- measurements
+
+    def process(self, m: Measurement) -> bool:
+        """Predict to ``m.time_s``, then update with ``m``. False if it was rejected (counted
+        per sensor). Measurements the filter does not use (battery, leak) are ignored: True."""
+        if isinstance(m, ImuMeasurement):
+            return self._imu(m)
+        if isinstance(m, DvlMeasurement):
+            return self._dvl(m)
+        if isinstance(m, UsblMeasurement):
+            return self._usbl(m)
+        return True
+
+    def _in_time(self, count: _Counts, t_s: float) -> bool:
+        if not math.isfinite(t_s):
+            count.rejected_nonfinite += 1
+            return False
+        if self.time_s is not None and t_s < self.time_s - _TIME_SLACK_S:
+            count.rejected_implausible += 1
+            return False
+        return True
+
+    def _imu(self, m: ImuMeasurement) -> bool:
+        count = self._counts["imu"]
+        if not _finite(*m.accel_m_s2, *m.gyro_rad_s):
+            count.rejected_nonfinite += 1
+            return False
+        if not self._in_time(count, m.time_s):
+            return False
+        kf, x = self.kf, self.kf.x
+        dt = 0.0 if self.time_s is None else max(0.0, m.time_s - self.time_s)
+        r = float(x[R_, 0])
+        velocity = (float(x[U, 0]), float(x[V, 0]), float(x[W, 0]))
+        if dt > 0.0:  # ν̇ for the attitude filter: the estimate's velocity change, smoothed
+            a = min(1.0, dt / _ACCEL_SMOOTHING_S)
+            (ru, rv, rw), (u0, v0, w0) = self._velocity_rate, self._velocity
+            self._velocity_rate = (ru + a * ((velocity[0] - u0) / dt - ru),
+                                   rv + a * ((velocity[1] - v0) / dt - rv),
+                                   rw + a * ((velocity[2] - w0) / dt - rw))
+        self._velocity = velocity
+        p, q = self.attitude.update(dt, m.gyro_rad_s, m.accel_m_s2, r, velocity,
+                                    self._velocity_rate)
+        kf.phi, kf.theta, kf.q = self.attitude.phi, self.attitude.theta, q
+        self.p_rad_s, self.q_rad_s = p, q
+        self._predict_to(self._not_before(m.time_s))
+        gz = m.gyro_rad_s[2]
+        if kf.gated_update(np.array([[gz]]), _H_RATE, self._R_rate, self.config.rate_gate_sigma):
+            count.accepted += 1
+        else:
+            count.rejected_gate += 1
+        if m.mag_gauss is not None:
+            self._mag(m.mag_gauss)
+        if m.depth_m is not None:
+            self._depth(m.depth_m)
+        return True
+
+    def _mag(self, mag: tuple[float, float, float]) -> None:
+        count = self._counts["mag"]
+        if not _finite(*mag):
+            count.rejected_nonfinite += 1
+            return
+        mx, my, mz = mag
+        phi, theta = self.attitude.phi, self.attitude.theta
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        # the field levelled by roll and pitch (R_y(θ) R_x(φ) m): its heading is ψ − declination
+        hx = mx * math.cos(theta) + (my * sphi + mz * cphi) * math.sin(theta)
+        hy = my * cphi - mz * sphi
+        horizontal = math.hypot(hx, hy)
+        if horizontal < 1e-3:
+            count.rejected_implausible += 1
+            return
+        heading = wrap_pi(math.atan2(-hy, hx) + self.config.declination_rad)
+        sigma = self.config.mag_noise_gauss / horizontal
+        kf = self.kf
+        if not self._have_heading:
+            self._reset(PSI, heading, sigma)
+            self._have_heading = True
+            count.accepted += 1
+            return
+        if kf.gated_update(np.array([[heading]]), _H_HEADING, np.array([[sigma * sigma]]),
+                           self.config.mag_gate_sigma, residual=_heading_residual):
+            count.accepted += 1
+        else:
+            count.rejected_gate += 1
+
+    def _depth(self, depth_m: float) -> None:
+        count = self._counts["depth"]
+        if not math.isfinite(depth_m):
+            count.rejected_nonfinite += 1
+            return
+        if not _DEPTH_RANGE_M[0] <= depth_m <= _DEPTH_RANGE_M[1]:
+            count.rejected_implausible += 1
+            return
+        if not self._have_depth:
+            self._reset(D, depth_m, self.config.depth_noise_m)
+            self._have_depth = True
+            count.accepted += 1
+            return
+        if self.kf.gated_update(np.array([[depth_m]]), _H_DEPTH, self._R_depth,
+                                self.config.depth_gate_sigma):
+            count.accepted += 1
+        else:
+            count.rejected_gate += 1
+
+    def _dvl(self, m: DvlMeasurement) -> bool:
+        count = self._counts["dvl"]
+        c = self.config
+        if not _finite(*m.velocity_m_s, m.dt_s, m.confidence):
+            count.rejected_nonfinite += 1
+            return False
+        if not self._in_time(count, m.time_s):
+            return False
+        if (not 0.0 < m.dt_s <= 10.0 or not c.dvl_confidence_min <= m.confidence <= 1.0
+                or max(abs(v) for v in m.velocity_m_s) > _DVL_SPEED_MAX_M_S):
+            count.rejected_implausible += 1
+            return False
+        self._predict_to(self._not_before(m.time_s))
+        past = self._past(m.time_s - 0.5 * m.dt_s - c.dvl_latency_s)
+        if past is None:
+            count.rejected_implausible += 1
+            return False
+        quality = (m.confidence - c.dvl_confidence_min) / max(1e-9, 1.0 - c.dvl_confidence_min)
+        sigma = c.dvl_noise_max_m_s + (c.dvl_noise_min_m_s - c.dvl_noise_max_m_s) * quality
+        kf = self.kf
+        x = kf.x
+        # carry the velocity seen at the interval's middle forward by the filter's change since
+        z = np.array([[m.velocity_m_s[0] + float(x[U, 0]) - past[2]],
+                      [m.velocity_m_s[1] + float(x[V, 0]) - past[3]],
+                      [m.velocity_m_s[2] + float(x[W, 0]) - past[4]]])
+        if kf.gated_update(z, _H_DVL, np.eye(3) * sigma * sigma, c.dvl_gate_sigma):
+            count.accepted += 1
+            return True
+        count.rejected_gate += 1
+        return False
+
+    def _usbl(self, m: UsblMeasurement) -> bool:
+        count = self._counts["usbl"]
+        c = self.config
+        if not _finite(m.north_m, m.east_m, m.horizontal_accuracy_m):
+            count.rejected_nonfinite += 1
+            return False
+        if not self._in_time(count, m.time_s):
+            return False
+        if (max(abs(m.north_m), abs(m.east_m)) > _POSITION_RANGE_M
+                or m.horizontal_accuracy_m < 0.0):
+            count.rejected_implausible += 1
+            return False
+        self._predict_to(self._not_before(m.time_s))
+        sigma = max(m.horizontal_accuracy_m, c.usbl_noise_m)
+        if not self._have_position:
+            self._reset(N, m.north_m, sigma)
+            self._reset(E, m.east_m, sigma)
+            self._have_position = True
+            count.accepted += 1
+            return True
+        past = self._past(m.time_s - c.usbl_latency_s)
+        if past is None:
+            count.rejected_implausible += 1
+            return False
+        kf = self.kf
+        x = kf.x
+        z = np.array([[m.north_m + float(x[N, 0]) - past[0]],
+                      [m.east_m + float(x[E, 0]) - past[1]]])
+        if kf.gated_update(z, _H_USBL, np.eye(2) * sigma * sigma, c.usbl_gate_sigma):
+            self._usbl_rejected_since_s = None
+            count.accepted += 1
+            return True
+        count.rejected_gate += 1
+        if self._usbl_rejected_since_s is None:
+            self._usbl_rejected_since_s = m.time_s
+        elif m.time_s - self._usbl_rejected_since_s >= c.position_reset_s:
+            self._reset(N, float(z[0, 0]), sigma)
+            self._reset(E, float(z[1, 0]), sigma)
+            self._usbl_rejected_since_s = None
+        return False
+
+    def _reset(self, index: int, value: float, sigma: float) -> None:
+        """Set one state to a measured value with its variance, uncorrelated with the rest."""
+        kf = self.kf
+        kf.x[index, 0] = value
+        kf.P[index, :] = 0.0
+        kf.P[:, index] = 0.0
+        kf.P[index, index] = sigma * sigma
+
+    # ----------------------------------------------------------------------------------- output
+
+    def estimate(self) -> NavEstimate:
+        """The present estimate and its health (see the module docstring)."""
+        c = self.config
+        x, P = self.kf.x[:, 0], self.kf.P
+        a, b, d = P[N, N], P[N, E], P[E, E]
+        position_sigma = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
+        depth_sigma = math.sqrt(max(0.0, P[D, D]))
+        heading_sigma = math.sqrt(max(0.0, P[PSI, PSI]))
+        velocity_sigma = math.sqrt(max(0.0, P[U, U], P[V, V], P[W, W]))
+        return NavEstimate(
+            time_s=self.time_s or 0.0, north_m=float(x[N]), east_m=float(x[E]),
+            depth_m=float(x[D]), roll_rad=self.attitude.phi, pitch_rad=self.attitude.theta,
+            yaw_rad=float(x[PSI]), u_m_s=float(x[U]), v_m_s=float(x[V]), w_m_s=float(x[W]),
+            p_rad_s=self.p_rad_s, q_rad_s=self.q_rad_s, r_rad_s=float(x[R_]),
+            current_north_m_s=float(x[CN]), current_east_m_s=float(x[CE]),
+            position_ok=self._have_position and position_sigma <= c.position_ok_m,
+            depth_ok=self._have_depth and depth_sigma <= c.depth_ok_m,
+            heading_ok=self._have_heading and heading_sigma <= c.heading_ok_rad,
+            velocity_ok=velocity_sigma <= c.velocity_ok_m_s,
+            position_sigma_m=position_sigma, depth_sigma_m=depth_sigma,
+            heading_sigma_rad=heading_sigma, velocity_sigma_m_s=velocity_sigma)
+
+    def counters(self) -> dict[str, SensorCounters]:
+        """Per sensor (:data:`SENSORS`): accepted and rejected measurements by reason."""
+        return {name: count.snapshot() for name, count in self._counts.items()}

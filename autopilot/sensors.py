@@ -1,8 +1,9 @@
 """The sensor link in: MAVLink messages → typed measurements (SI units, body frame FRD / NED).
 
-Imports ``hal`` (pymavlink through ``hal.mavlink``, water physics from ``hal.frames``), pymap3d
-and ``autopilot.params``; never ``sim_bridge`` (the simulator is one sender among others: a
-companion computer with a DVL and an underwater GPS sends the same messages).
+Imports ``hal`` (pymavlink through ``hal.mavlink``, water physics from ``hal.frames``),
+``mission.geodesy`` (lat/lon → local NED, pymap3d on WGS-84) and ``autopilot.params``; never
+``sim_bridge`` (the simulator is one sender among others: a companion computer with a DVL and
+an underwater GPS sends the same messages).
 
 =================== ===================== ===================================================
 message             measurement           what is taken
@@ -13,8 +14,8 @@ HIL_SENSOR          :class:`ImuMeasurement` specific force (m/s², body), gyro (
                                           ``fields_updated`` bits say they are fresh
 VISION_POSITION_DELTA :class:`DvlMeasurement` velocity = ``position_delta`` / dt (body),
                                           dt = ``time_delta_usec``, confidence % → 0..1
-GPS_INPUT           :class:`UsblMeasurement` lat/lon → north/east about the origin (pymap3d,
-                                          WGS-84), depth = −alt unless ignored,
+GPS_INPUT           :class:`UsblMeasurement` lat/lon → north/east about the origin
+                                          (``mission.geodesy``), depth = −alt unless ignored,
                                           ``horiz_accuracy`` (0 = not given)
 BATTERY_STATUS      :class:`BatteryMeasurement` voltage (sum of the modules), current, mAh,
                                           remaining % (None where the sender says unknown)
@@ -39,11 +40,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import pymap3d
-
 from autopilot.params import ParamDef
 from hal.frames import STANDARD_ATMOSPHERE_HPA, depth_from_pressure_m
 from hal.mavlink import mavutil
+from mission.geodesy import GeodeticOrigin, local_ned
 
 DEFAULT_SENSOR_LINK = "udpin:127.0.0.1:14560"
 """Where the autopilot listens for the simulator's (or a companion's) sensor messages."""
@@ -184,25 +184,7 @@ def _triple(kind: str, name: str, values: tuple[float, float, float],
     return values
 
 
-@dataclass(frozen=True)
-class Origin:
-    """The origin of the local NED frame (degrees, WGS-84; height 0 at the surface)."""
-
-    lat_deg: float
-    lon_deg: float
-
-    def __post_init__(self) -> None:
-        if not (-90.0 <= self.lat_deg <= 90.0 and -180.0 <= self.lon_deg <= 180.0):
-            raise ValueError(f"origin ({self.lat_deg}, {self.lon_deg}) is not a latitude and "
-                             f"longitude in degrees")
-
-    def north_east_m(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        """North and east (m) of a point from the origin (pymap3d ``geodetic2ned``, WGS-84)."""
-        n, e, _ = pymap3d.geodetic2ned(lat_deg, lon_deg, 0.0, self.lat_deg, self.lon_deg, 0.0)
-        return float(n), float(e)
-
-
-def parse_sensor_message(msg: Any, origin: Origin, config: SensorsConfig, now_s: float,
+def parse_sensor_message(msg: Any, origin: GeodeticOrigin, config: SensorsConfig, now_s: float,
                          rejects: dict[str, int] | None = None) -> Measurement | None:
     """The measurement a MAVLink message carries, or None (not a sensor message, or rejected).
 
@@ -278,7 +260,7 @@ def _dvl(msg: Any) -> DvlMeasurement:
                                                  delta[2] / dt_s), dt_s, msg.confidence / 100.0)
 
 
-def _usbl(msg: Any, origin: Origin) -> UsblMeasurement:
+def _usbl(msg: Any, origin: GeodeticOrigin) -> UsblMeasurement:
     kind = "GPS_INPUT"
     if msg.fix_type < _GPS_FIX_3D:
         raise _Reject(kind, f"{kind}.fix_type {msg.fix_type}: no 3D fix")
@@ -295,7 +277,7 @@ def _usbl(msg: Any, origin: Origin) -> UsblMeasurement:
         if msg.horiz_accuracy < 0.0:
             raise _Reject(kind, f"{kind}.horiz_accuracy {msg.horiz_accuracy} is negative")
         accuracy = float(msg.horiz_accuracy)
-    north, east = origin.north_east_m(lat_deg, lon_deg)
+    north, east, _ = local_ned(lat_deg, lon_deg, 0.0, origin)
     return UsblMeasurement(msg.time_usec / 1e6, north, east, depth, accuracy)
 
 
@@ -345,7 +327,7 @@ class SensorLink:
 
     def __init__(self, url: str = DEFAULT_SENSOR_LINK, origin_lat_deg: float = 0.0,
                  origin_lon_deg: float = 0.0, *, config: SensorsConfig | None = None) -> None:
-        self.origin = Origin(origin_lat_deg, origin_lon_deg)
+        self.origin = GeodeticOrigin(origin_lat_deg, origin_lon_deg)
         self.config = config or SensorsConfig()
         try:
             self.connection = mavutil.mavlink_connection(url, dialect="ardupilotmega")

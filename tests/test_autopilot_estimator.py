@@ -37,9 +37,10 @@ from autopilot.sensors import (
 )
 from hal.frames import wrap_pi
 from hal.vehicle import load_vehicle
+from mission.geodesy import GeodeticOrigin, geodetic, local_ned
 from sim_bridge import sensor_link as sim_link
 from sim_bridge.current import SeaCurrent
-from sim_bridge.sensors import DvlSample, ImuSample, UsblFix, ned_to_geodetic
+from sim_bridge.sensors import DvlSample, ImuSample, UsblFix
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from tests.ports import free_udp_port
 
@@ -150,7 +151,7 @@ def simulate() -> Run:
                     continue
                 if isinstance(s, UsblFix) and abs(t - OUTLIER_AT_S) < 0.5:
                     north, east = _usbl_north_east(s)
-                    lat, lon = ned_to_geodetic(north + 20.0, east, *ORIGIN)
+                    lat, lon, _ = geodetic(north + 20.0, east, 0.0, GeodeticOrigin(*ORIGIN))
                     s = s._replace(lat_deg=lat, lon_deg=lon)
                 count += 1
                 kinds = [c for c in _CORRUPTIONS if isinstance(s, c[0])]
@@ -187,8 +188,8 @@ def simulate() -> Run:
 
 
 def _usbl_north_east(fix: UsblFix) -> tuple[float, float]:
-    from autopilot.sensors import Origin
-    return Origin(*ORIGIN).north_east_m(fix.lat_deg, fix.lon_deg)
+    north, east, _ = local_ned(fix.lat_deg, fix.lon_deg, 0.0, GeodeticOrigin(*ORIGIN))
+    return north, east
 
 
 def test_position_depth_and_heading_follow_the_truth_in_a_current(run):

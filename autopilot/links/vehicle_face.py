@@ -66,9 +66,45 @@ class VehicleFace:
         self.reboot_requested = False
         self._reported: int = 0
 
-    # --- the flight API, passed through
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.vehicle, name)
+    # --- the flight API: the vehicle's own calls
+    def disarm(self, force: bool = False) -> Any:
+        """Disarm (the vehicle's)."""
+        return self.vehicle.disarm(force=force)
+
+    def set_mode(self, mode: int) -> Any:
+        """Switch mode by ArduSub number (the vehicle's checks and reasons)."""
+        return self.vehicle.set_mode(mode)
+
+    def start_mission(self, first_item: int = 0) -> Any:
+        """MISSION_START."""
+        return self.vehicle.start_mission(first_item)
+
+    def change_speed(self, speed_m_s: float) -> Any:
+        """DO_CHANGE_SPEED (m/s)."""
+        return self.vehicle.change_speed(speed_m_s)
+
+    def condition_yaw(self, heading_deg: float, rate_deg_s: float, direction: int,
+                      relative: bool) -> Any:
+        """CONDITION_YAW."""
+        return self.vehicle.condition_yaw(heading_deg, rate_deg_s, direction, relative)
+
+    def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int) -> None:
+        """MANUAL_CONTROL axes as ArduSub reads them."""
+        self.vehicle.pilot_input(x, y, z, r, buttons)
+
+    def gcs_heartbeat(self, now_s: float) -> None:
+        """A heartbeat of the pilot's ground station (the GCS failsafe)."""
+        self.vehicle.gcs_heartbeat(now_s)
+
+    def set_position_target(self, north_m: float | None, east_m: float | None,
+                            depth_m: float | None, yaw_rad: float | None) -> bool:
+        """GUIDED target, local NED (m, rad; None keeps that part)."""
+        return bool(self.vehicle.set_position_target(north_m, east_m, depth_m, yaw_rad))
+
+    def set_global_target(self, lat_deg: float, lon_deg: float, depth_m: float | None,
+                          yaw_rad: float | None) -> bool:
+        """GUIDED target by latitude/longitude."""
+        return bool(self.vehicle.set_global_target(lat_deg, lon_deg, depth_m, yaw_rad))
 
     def arm(self, force: bool = False) -> Any:
         """Arm (the vehicle's checks); home is set here the first time, as ArduPilot does."""

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import replace
 from typing import Any, Protocol
 
 from autopilot.events import EventQueue
@@ -129,7 +130,8 @@ class GroundStations:
 
         def current() -> VehicleStatus:
             if not snapshot:
-                snapshot.append(status())
+                drops, errors = self.link_errors()
+                snapshot.append(replace(status(), comm_drops=drops, comm_errors=errors))
             return snapshot[0]
 
         if self._heartbeat.due(now_s):
@@ -137,6 +139,14 @@ class GroundStations:
         for endpoint in self.endpoints:
             for msg in self.streams[id(endpoint)].due(now_s, current):
                 endpoint.send(msg)
+
+    def link_errors(self) -> tuple[int, int]:
+        """(packets dropped on send, packets refused on receipt: bad CRC, garbage, bad or missing
+        signature, unknown ids) over every endpoint: SYS_STATUS's drop and error counts."""
+        drops = sum(ep.transport_counters.send_drops for ep in self.endpoints)
+        errors = sum(ep.counters.parse_errors + ep.counters.signature_rejects
+                     + ep.counters.unknown_messages for ep in self.endpoints)
+        return drops, errors
 
     def broadcast(self, msg: Any) -> None:
         """Send ``msg`` on every link (e.g. MISSION_ITEM_REACHED)."""

@@ -1,0 +1,492 @@
+"""Thruster monitor: fault detection from ESC telemetry → the allocator's readiness mask, events.
+
+Imports ``hal`` (the vehicle description, the telemetry samples, NodeStatus codes) and
+``autopilot.params`` only; never ``sim_bridge``. Pure: times are the loop's clock (simulated
+time in lockstep), nothing here reads a clock or the bus.
+
+Each :meth:`ThrusterMonitor.update` takes the thrusts commanded over the interval that ends now
+and the latest ``esc.Status`` / ``NodeStatus`` of every thruster, and returns the readiness mask
+P (thruster order) with the events of this call. A thruster found failed is out of the mask in
+the same call, so the next τ is allocated without it.
+
+The expected propeller speed of thruster i is the command's rpm (the description's thrust
+curve: thrust → RawCommand → rpm) through a first-order lag with the thruster's
+``time_constant_s``; disarmed, the command is 0. A Status is compared with the expected speeds
+over the ``THR_FD_SKEW`` seconds before it arrived (its values are that old at most), and its
+current with the load model I = I_max (|n|/n_max)³ V_nom/V (shaft power ∝ n³ at the measured
+bus voltage V). The rules, in the order they name a failure (parameters ``THR_FD_*``):
+
+===================== =================================================== ====================
+rule                  condition (debounce)                                sim fault it names
+===================== =================================================== ====================
+``telemetry_timeout`` no Status for > ``TLM_TO`` s (0.07 s: 3.5 periods    telemetry_lost,
+                      at 50 Hz)                                           esc_offline
+``node_status``       NodeStatus silent > ``NODE_TO`` s, or health ERROR   (ESC's own verdict)
+                      / CRITICAL (at once)
+``under_current``     commanded load ≥ ``UC_MIN``·I_max and current <      dead (rpm 0),
+                      ``UC_FRAC`` of it (``CUR_TIME``)                     propeller_lost (rpm>0)
+``rpm_not_following`` rpm outside the expected band ± (``RPM_ABS``·n_max +  stalled ("jammed":
+                      ``RPM_REL``·|n|) (``RPM_TIME``)                      rpm 0 with current),
+                                                                          stuck
+``over_current``      current > ``OC_FRAC``·model + ``OC_MIN``·I_max while  (fouling, overload)
+                      the rpm follows (``CUR_TIME``)
+``over_temperature``  ESC temperature > ``TEMP_MAX`` °C (``TEMP_TIME``)     (any overheating)
+``error_count``       ≥ ``ERR_N`` new ESC errors within ``ERR_WIN`` s       (desync, ESC faults)
+===================== =================================================== ====================
+
+The three rpm/current rules are exclusive on each Status: under-current explains an rpm
+anomaly (a lost propeller overspeeds, a dead motor reads 0), and an rpm anomaly explains a
+current anomaly (a jammed rotor draws stall current), so each fault is named once. A dead motor
+commanded so little that its load is below ``UC_MIN`` (its current then equals a healthy one's)
+is named by the rpm rule ("not turning").
+
+Not detected: ``degraded`` (thrust × F with rpm, current and temperature of a healthy thruster:
+no rule here sees a fouled or damaged propeller that still loads the motor normally; a later
+issue compares τ demanded with the motion). A ``stuck`` ESC shows only once the command moves
+away from the one it holds; ``esc_offline`` and ``telemetry_lost`` both look like
+``telemetry_timeout`` within 100 ms (NodeStatus, at 1 Hz, tells them apart only seconds later).
+
+Recovery: by default a failure is latched until :meth:`ThrusterMonitor.disarmed`, which clears
+every automatic failure (a fault still present is found again). With ``THR_FD_RECOVER`` = 1 a
+failed thruster is re-admitted after ``REC_TIME`` s in which no rule saw anything; the period
+doubles at each re-admission of that thruster until disarm, because a thruster out of the mask
+is commanded 0 and a fault that only shows under load looks healthy there.
+:meth:`ThrusterMonitor.set_manual` (and the bit masks ``THR_FD_OUT`` / ``THR_FD_IN`` at start)
+forces a thruster out or in; detection goes on underneath and takes over again on ``None``.
+Events are changes of the mask only; their ``text`` fits one STATUSTEXT (≤ 50 characters).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+
+from autopilot.params import ParamDef
+from hal.dronecan_codec import HEALTH_CRITICAL, HEALTH_ERROR
+from hal.esc_telemetry import EscSample, NodeSample
+from hal.vehicle import Thruster, VehicleDescription
+
+KELVIN_OFFSET = 273.15
+
+TELEMETRY_TIMEOUT = "telemetry_timeout"
+NODE_STATUS = "node_status"
+UNDER_CURRENT = "under_current"
+RPM_NOT_FOLLOWING = "rpm_not_following"
+OVER_CURRENT = "over_current"
+OVER_TEMPERATURE = "over_temperature"
+ERROR_COUNT = "error_count"
+RULES = (TELEMETRY_TIMEOUT, NODE_STATUS, UNDER_CURRENT, RPM_NOT_FOLLOWING, OVER_CURRENT,
+         OVER_TEMPERATURE, ERROR_COUNT)
+"""The detection rules, in the order they name a failure found in the same call."""
+MANUAL = "manual"
+"""Rule of an event caused by :meth:`ThrusterMonitor.set_manual`."""
+DISARMED = "disarmed"
+"""Rule of the recovery event of a latched failure cleared by :meth:`ThrusterMonitor.disarmed`."""
+RECOVERED = "recovered"
+"""Rule of a re-admission after a healthy period (``THR_FD_RECOVER`` = 1)."""
+
+_MAX_THRUSTERS = 20
+_HEALTH_NAMES = {HEALTH_ERROR: "ERROR", HEALTH_CRITICAL: "CRITICAL"}
+
+PARAMETERS: tuple[ParamDef, ...] = (
+    ParamDef("THR_FD_ENABLE", 1, 0, 1, "", "Thruster fault detection: 0 off (only manual "
+             "in/out), 1 on", integer=True),
+    ParamDef("THR_FD_TLM_TO", 0.07, 0.02, 2.0, "s", "Telemetry timeout: a thruster whose ESC "
+             "sent no Status for this long fails"),
+    ParamDef("THR_FD_NODE_TO", 3.0, 1.0, 30.0, "s", "NodeStatus timeout: an ESC node silent "
+             "this long fails (DroneCAN's offline timeout is 3 s)"),
+    ParamDef("THR_FD_SKEW", 0.03, 0.0, 0.2, "s", "Most a Status's values may lag its receive "
+             "time; expected values over this window are accepted"),
+    ParamDef("THR_FD_RPM_ABS", 0.1, 0.01, 1.0, "", "rpm tolerance, fraction of max rpm; also "
+             "the speed below which a rotor counts as stopped"),
+    ParamDef("THR_FD_RPM_REL", 0.1, 0.0, 1.0, "", "rpm tolerance added per unit of the "
+             "expected rpm (fraction)"),
+    ParamDef("THR_FD_RPM_TIME", 0.1, 0.0, 5.0, "s", "Debounce of the rpm rule"),
+    ParamDef("THR_FD_UC_FRAC", 0.4, 0.01, 1.0, "", "Under-current: current below this fraction "
+             "of the commanded load fails"),
+    ParamDef("THR_FD_UC_MIN", 0.08, 0.01, 1.0, "", "Under-current is judged only when the "
+             "commanded load is at least this fraction of max current"),
+    ParamDef("THR_FD_OC_FRAC", 1.5, 1.0, 10.0, "", "Over-current: current above this multiple "
+             "of the load model (plus THR_FD_OC_MIN) fails"),
+    ParamDef("THR_FD_OC_MIN", 0.1, 0.0, 2.0, "", "Over-current margin, fraction of max current"),
+    ParamDef("THR_FD_CUR_TIME", 0.1, 0.0, 5.0, "s", "Debounce of the current rules"),
+    ParamDef("THR_FD_TEMP_MAX", 90.0, 20.0, 200.0, "degC", "Over-temperature: ESC temperature "
+             "above this fails"),
+    ParamDef("THR_FD_TEMP_TIME", 1.0, 0.0, 60.0, "s", "Debounce of the temperature rule"),
+    ParamDef("THR_FD_ERR_N", 3, 1, 1000, "", "ESC error count: this many new errors within "
+             "THR_FD_ERR_WIN fail", integer=True),
+    ParamDef("THR_FD_ERR_WIN", 1.0, 0.05, 60.0, "s", "Window of the error-count rule"),
+    ParamDef("THR_FD_RECOVER", 0, 0, 1, "", "Recovery: 0 latched until disarm, 1 re-admit "
+             "after THR_FD_REC_TIME healthy", integer=True),
+    ParamDef("THR_FD_REC_TIME", 5.0, 0.5, 600.0, "s", "Healthy period before re-admission "
+             "(doubles at each re-admission until disarm)"),
+    ParamDef("THR_FD_OUT", 0, 0, 2 ** _MAX_THRUSTERS - 1, "", "Bit mask of thrusters marked out "
+             "by hand (bit 0 = thruster 1)", integer=True),
+    ParamDef("THR_FD_IN", 0, 0, 2 ** _MAX_THRUSTERS - 1, "", "Bit mask of thrusters forced in by "
+             "hand, whatever the rules say (bit 0 = thruster 1)", integer=True),
+)
+_DEFS = {p.name: p for p in PARAMETERS}
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    """The monitor's parameters (see :data:`PARAMETERS` for units and meaning); fields are the
+    parameter names after ``THR_FD_``, lower case."""
+
+    enable: bool = True
+    tlm_to: float = 0.07
+    node_to: float = 3.0
+    skew: float = 0.03
+    rpm_abs: float = 0.1
+    rpm_rel: float = 0.1
+    rpm_time: float = 0.1
+    uc_frac: float = 0.4
+    uc_min: float = 0.08
+    oc_frac: float = 1.5
+    oc_min: float = 0.1
+    cur_time: float = 0.1
+    temp_max: float = 90.0
+    temp_time: float = 1.0
+    err_n: int = 3
+    err_win: float = 1.0
+    recover: bool = False
+    rec_time: float = 5.0
+    out: int = 0
+    in_: int = 0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            _DEFS[_param_name(f.name)].check(float(value) if isinstance(value, bool) else value)
+        if self.out & self.in_:
+            raise ValueError(f"THR_FD_OUT ({self.out}) and THR_FD_IN ({self.in_}) both name "
+                             f"thrusters {_bits(self.out & self.in_)}")
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, float]) -> MonitorConfig:
+        """The config from parameter values by name (missing names take their defaults)."""
+        kwargs: dict[str, float | int | bool] = {}
+        for f in fields(cls):
+            definition = _DEFS[_param_name(f.name)]
+            value = definition.check(values.get(definition.name, definition.default))
+            kwargs[f.name] = (bool(value) if f.type == "bool"
+                              else int(value) if definition.integer else value)
+        return cls(**kwargs)  # type: ignore[arg-type]
+
+
+def _param_name(field_name: str) -> str:
+    return "THR_FD_" + field_name.rstrip("_").upper()
+
+
+def _bits(mask: int) -> str:
+    return ", ".join(str(i + 1) for i in range(_MAX_THRUSTERS) if mask >> i & 1)
+
+
+@dataclass(frozen=True)
+class ThrusterEvent:
+    """A change of thruster ``thruster``'s readiness (0-based; 1-based in ``text``) at ``time_s``
+    (s): ``failed`` True when it left the mask, False when it came back; ``rule`` says why."""
+
+    time_s: float
+    thruster: int
+    failed: bool
+    rule: str
+    text: str
+
+
+@dataclass(frozen=True)
+class MonitorReport:
+    """The readiness mask P for the allocator (thruster order) and the events of one update."""
+
+    ready: tuple[bool, ...]
+    events: tuple[ThrusterEvent, ...]
+
+
+class _Debounce:
+    """A condition that must hold on every Status for ``hold_s`` before it confirms."""
+
+    __slots__ = ("hold_s", "since_s")
+
+    def __init__(self, hold_s: float) -> None:
+        self.hold_s = hold_s
+        self.since_s: float | None = None
+
+    def feed(self, bad: bool, t_s: float) -> bool:
+        """The condition at Status time ``t_s``; True once it has held for ``hold_s``."""
+        if not bad:
+            self.since_s = None
+            return False
+        if self.since_s is None:
+            self.since_s = t_s
+        return t_s - self.since_s >= self.hold_s - 1e-9
+
+
+class _Channel:
+    """Everything the monitor keeps about one thruster."""
+
+    def __init__(self, thruster: Thruster, config: MonitorConfig, start_s: float) -> None:
+        self.thruster = thruster
+        self.rpm_expected = 0.0
+        self.history: deque[tuple[float, float]] = deque([(start_s, 0.0)], maxlen=128)
+        self.last_sample_s: float | None = None
+        self.started_s = start_s
+        self.rpm_rule = _Debounce(config.rpm_time)
+        self.under_rule = _Debounce(config.cur_time)
+        self.over_rule = _Debounce(config.cur_time)
+        self.temp_rule = _Debounce(config.temp_time)
+        self.errors: deque[tuple[float, int]] = deque()
+        self.failure: tuple[str, str] | None = None
+        self.healthy_since_s: float | None = None
+        self.rec_time_s = config.rec_time
+        self.manual: bool | None = None
+
+    def reset_rules(self) -> None:
+        for rule in (self.rpm_rule, self.under_rule, self.over_rule, self.temp_rule):
+            rule.since_s = None
+        self.errors.clear()
+
+    @property
+    def ready(self) -> bool:
+        return self.manual if self.manual is not None else self.failure is None
+
+    def expected_band(self, t_s: float, skew_s: float) -> tuple[float, float]:
+        """Lowest and highest expected rpm (signed) over [t − skew, t]."""
+        low = high = None
+        for when, rpm in reversed(self.history):
+            if when > t_s + 1e-9:
+                continue
+            low = rpm if low is None else min(low, rpm)
+            high = rpm if high is None else max(high, rpm)
+            if when <= t_s - skew_s:
+                break
+        if low is None or high is None:
+            first = self.history[0][1]
+            return first, first
+        return low, high
+
+
+class ThrusterMonitor:
+    """Fault detection on a vehicle's thrusters (see the module docstring)."""
+
+    def __init__(self, vehicle: VehicleDescription, config: MonitorConfig) -> None:
+        """``vehicle``: the frame (thruster order, curves, time constants, currents);
+        ``config``: the ``THR_FD_*`` parameters."""
+        if len(vehicle.thrusters) > _MAX_THRUSTERS:
+            raise ValueError(f"{vehicle.name}: at most {_MAX_THRUSTERS} thrusters, got "
+                             f"{len(vehicle.thrusters)}")
+        self.vehicle = vehicle
+        self.config = config
+        self._channels: list[_Channel] | None = None
+        self._now_s: float | None = None
+        self._pending: list[ThrusterEvent] = []
+        self._manual_at_start = [True if config.in_ >> i & 1 else False if config.out >> i & 1
+                                 else None for i in range(len(vehicle.thrusters))]
+
+    @property
+    def thruster_count(self) -> int:
+        """Number of thrusters (the length of every per-thruster sequence)."""
+        return len(self.vehicle.thrusters)
+
+    def _start(self, now_s: float) -> list[_Channel]:
+        channels = [_Channel(t, self.config, now_s) for t in self.vehicle.thrusters]
+        for channel, manual in zip(channels, self._manual_at_start, strict=True):
+            if channel.manual is None:
+                channel.manual = manual
+        self._channels = channels
+        return channels
+
+    def update(self, now_s: float, thrusts_n: Sequence[float], *, armed: bool,
+               statuses: Sequence[EscSample | None],
+               node_statuses: Sequence[NodeSample | None]) -> MonitorReport:
+        """One loop iteration at ``now_s`` (s, the loop's clock).
+
+        ``thrusts_n``: the thrusts (N) commanded over the interval ending now (what the previous
+        iteration sent), thruster order; ``armed``: whether they were sent armed (disarmed the
+        ESCs get 0); ``statuses`` / ``node_statuses``: the latest samples in thruster order
+        (None before the first). Raises ``ValueError`` (and changes nothing) for sequences of the
+        wrong length, a non-finite thrust or a time before the previous call.
+        """
+        n = self.thruster_count
+        for name, values in (("thrusts_n", thrusts_n), ("statuses", statuses),
+                             ("node_statuses", node_statuses)):
+            if len(values) != n:
+                raise ValueError(f"{name}: expected {n} entries (one per thruster), got "
+                                 f"{len(values)}")
+        if not math.isfinite(now_s) or (self._now_s is not None and now_s < self._now_s):
+            raise ValueError(f"now_s {now_s!r} is before the previous update ({self._now_s} s) "
+                             "or not finite")
+        for i, thrust in enumerate(thrusts_n):
+            if not math.isfinite(thrust):
+                raise ValueError(f"thrusts_n[{i}] is not finite: {thrust!r}")
+        channels = self._channels if self._channels is not None else self._start(now_s)
+        dt_s = now_s - (self._now_s if self._now_s is not None else now_s)
+        self._now_s = now_s
+        events, self._pending = self._pending, []
+        for i, channel in enumerate(channels):
+            self._advance(channel, thrusts_n[i] if armed else 0.0, dt_s, now_s)
+            was_ready = channel.ready
+            change = self._check(i, channel, now_s, statuses[i], node_statuses[i])
+            if change is not None and channel.ready != was_ready:
+                events.append(ThrusterEvent(now_s, i, not channel.ready, *change))
+        return MonitorReport(tuple(c.ready for c in channels), tuple(events))
+
+    def _advance(self, channel: _Channel, thrust_n: float, dt_s: float, now_s: float) -> None:
+        """The expected rpm after ``dt_s`` of the command for ``thrust_n`` (first-order lag)."""
+        t = channel.thruster
+        target = t.rpm_for_command(t.command_for_thrust(thrust_n))
+        if dt_s > 0.0:
+            channel.rpm_expected += ((target - channel.rpm_expected)
+                                     * (1.0 - math.exp(-dt_s / t.time_constant_s)))
+            channel.history.append((now_s, channel.rpm_expected))
+
+    def _check(self, i: int, channel: _Channel, now_s: float, sample: EscSample | None,
+               node: NodeSample | None) -> tuple[str, str] | None:
+        """Run the rules on thruster ``i``; fail or re-admit it. Returns (rule, text) of a
+        change of its automatic state, None when it stays as it was."""
+        if not self.config.enable:
+            return None
+        finding = self._timeouts(i, channel, now_s, sample, node)
+        if finding is None and sample is not None and (
+                channel.last_sample_s is None or sample.received_s > channel.last_sample_s):
+            channel.last_sample_s = sample.received_s
+            finding, anomaly = self._judge(i, channel, sample)
+            if anomaly:
+                channel.healthy_since_s = None
+        if finding is not None:
+            channel.healthy_since_s = None
+            if channel.failure is not None:
+                return None
+            channel.failure = finding
+            return finding
+        if channel.healthy_since_s is None:
+            channel.healthy_since_s = now_s
+        healthy_s = now_s - channel.healthy_since_s
+        if (channel.failure is None or not self.config.recover
+                or healthy_s < channel.rec_time_s - 1e-9):
+            return None
+        channel.failure = None
+        channel.rec_time_s *= 2.0
+        channel.reset_rules()
+        return RECOVERED, f"Thruster {i + 1} back: healthy for {healthy_s:.1f} s"
+
+    def _timeouts(self, i: int, channel: _Channel, now_s: float, sample: EscSample | None,
+                  node: NodeSample | None) -> tuple[str, str] | None:
+        """The telemetry rules: Status silent, NodeStatus silent or reporting ERROR/CRITICAL."""
+        c = self.config
+        last_s = sample.received_s if sample is not None else channel.started_s
+        if now_s - last_s > c.tlm_to + 1e-9:
+            return TELEMETRY_TIMEOUT, (f"Thruster {i + 1} failed: no telemetry for "
+                                       f"{now_s - last_s:.2f} s")
+        node_s = node.received_s if node is not None else channel.started_s
+        if now_s - node_s > c.node_to + 1e-9:
+            return NODE_STATUS, f"Thruster {i + 1} failed: node silent for {now_s - node_s:.1f} s"
+        if node is not None and node.status.health in _HEALTH_NAMES:
+            return NODE_STATUS, (f"Thruster {i + 1} failed: ESC health "
+                                 f"{_HEALTH_NAMES[node.status.health]}")
+        return None
+
+    def _judge(self, i: int, channel: _Channel, sample: EscSample
+               ) -> tuple[tuple[str, str] | None, bool]:
+        """The Status rules on a new sample: (a confirmed finding or None, any condition bad)."""
+        c, t, s = self.config, channel.thruster, sample.status
+        at_s = sample.received_s
+        low, high = channel.expected_band(at_s, c.skew)
+        rpm = float(s.rpm)
+        current = s.current_a
+        finite = math.isfinite(current) and math.isfinite(s.voltage_v)
+        stop_rpm = c.rpm_abs * t.max_rpm
+        stopped = abs(rpm) < stop_rpm
+        slowest = 0.0 if low <= 0.0 <= high else min(abs(low), abs(high))
+        fastest = max(abs(low), abs(high))
+        volts = s.voltage_v if finite and s.voltage_v > 0.0 else self.vehicle.supply_voltage_v
+        need_low = self._load_a(t, slowest if stopped else min(abs(rpm), slowest), volts)
+        need_high = self._load_a(t, max(abs(rpm), fastest), volts)
+        tolerance = stop_rpm + c.rpm_rel * fastest
+        under = finite and need_low >= c.uc_min * t.max_current_a and current < c.uc_frac * need_low
+        off_band = not (low - tolerance <= rpm <= high + tolerance)
+        over = (finite and not off_band
+                and current > c.oc_frac * need_high + c.oc_min * t.max_current_a)
+        hot = math.isfinite(s.temperature_k) and s.temperature_k - KELVIN_OFFSET > c.temp_max
+        name = f"Thruster {i + 1} failed:"
+        finding: tuple[str, str] | None = None
+        if channel.under_rule.feed(under, at_s):
+            kind = "dead motor: rpm 0," if stopped else f"propeller lost: {s.rpm} rpm"
+            finding = UNDER_CURRENT, f"{name} {kind} {current:.1f} A"
+        if channel.rpm_rule.feed(off_band and not under, at_s) and finding is None:
+            want = round(high if abs(high) >= abs(low) else low)
+            if stopped and current >= c.uc_min * t.max_current_a:
+                finding = RPM_NOT_FOLLOWING, f"{name} jammed, rpm {s.rpm} at {current:.1f} A"
+            elif stopped:
+                finding = RPM_NOT_FOLLOWING, f"{name} not turning, want {want} rpm"
+            else:
+                finding = RPM_NOT_FOLLOWING, f"{name} stuck, rpm {s.rpm} want {want}"
+        if channel.over_rule.feed(over and not under, at_s) and finding is None:
+            finding = OVER_CURRENT, f"{name} over-current {current:.1f} A"
+        if channel.temp_rule.feed(hot, at_s) and finding is None:
+            finding = OVER_TEMPERATURE, (f"{name} over-temperature "
+                                         f"{s.temperature_k - KELVIN_OFFSET:.0f} C")
+        errors = self._new_errors(channel, at_s, s.error_count)
+        if errors >= c.err_n and finding is None:
+            finding = ERROR_COUNT, f"{name} {errors} ESC errors in {c.err_win:g} s"
+        return finding, under or off_band or over or hot or errors > 0
+
+    def _new_errors(self, channel: _Channel, t_s: float, count: int) -> int:
+        """ESC errors counted within the last ``THR_FD_ERR_WIN`` s (a count that went down, an
+        ESC reboot, starts the window again)."""
+        window = channel.errors
+        if window and count < window[-1][1]:
+            window.clear()
+        window.append((t_s, count))
+        while len(window) >= 2 and window[1][0] <= t_s - self.config.err_win:
+            window.popleft()
+        return count - window[0][1]
+
+    def _load_a(self, t: Thruster, rpm: float, volts: float) -> float:
+        """Current (A) the propeller load draws at ``rpm``: I_max (|n|/n_max)³ V_nom / V."""
+        ratio = min(abs(rpm) / t.max_rpm, 1.0)
+        nominal = self.vehicle.supply_voltage_v
+        return t.max_current_a * ratio ** 3 * nominal / max(volts, 0.5 * nominal)
+
+    def set_manual(self, thruster: int, ready: bool | None) -> None:
+        """Force thruster ``thruster`` (0-based) in (True) or out (False), or give it back to
+        the rules (None). Takes effect in the next :meth:`update`, with an event if the mask
+        changes. Raises ``IndexError`` for a thruster the vehicle does not have."""
+        if not 0 <= thruster < self.thruster_count:
+            raise IndexError(f"thruster {thruster} (0-based): this vehicle has "
+                             f"{self.thruster_count} (0..{self.thruster_count - 1})")
+        if self._channels is None:
+            self._manual_at_start[thruster] = ready
+            return
+        channel = self._channels[thruster]
+        was_ready = channel.ready
+        channel.manual = ready
+        if channel.ready == was_ready:
+            return
+        number = thruster + 1
+        if ready is None:
+            text = (f"Thruster {number} automatic: ready" if channel.ready else
+                    f"Thruster {number} automatic: failed")
+        else:
+            text = f"Thruster {number} {'in' if ready else 'out'} by hand"
+        self._pending.append(ThrusterEvent(self._now_s or 0.0, thruster, not channel.ready,
+                                           MANUAL, text))
+
+    def disarmed(self, now_s: float) -> None:
+        """The vehicle disarmed at ``now_s``: clear every automatic failure (a fault still there
+        is found again) and restart the re-admission periods. Events come with the next
+        :meth:`update`."""
+        if self._channels is None:
+            return
+        for i, channel in enumerate(self._channels):
+            channel.rec_time_s = self.config.rec_time
+            channel.reset_rules()
+            channel.healthy_since_s = None
+            if channel.failure is None:
+                continue
+            was_ready = channel.ready
+            channel.failure = None
+            if channel.ready != was_ready:
+                self._pending.append(ThrusterEvent(now_s, i, False, DISARMED,
+                                                   f"Thruster {i + 1} cleared on disarm"))

@@ -1,0 +1,289 @@
+"""Thruster monitor: every simulated fault found, named and out of the mask in time; no false
+alarm; recovery and manual in/out as configured.
+
+Real parts in one process (``tests/monitor_rig.py``): the simulator's thrusters and fault
+injection behind HAL ESC nodes on a python-can ``virtual`` bus, read by the HAL's
+``ThrusterBus``, stepped in lockstep at 400 Hz with a varying command profile.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from autopilot.params import ParamError
+from autopilot.thruster_monitor import (
+    DISARMED,
+    ERROR_COUNT,
+    MANUAL,
+    NODE_STATUS,
+    OVER_CURRENT,
+    OVER_TEMPERATURE,
+    PARAMETERS,
+    RECOVERED,
+    TELEMETRY_TIMEOUT,
+    MonitorConfig,
+    ThrusterMonitor,
+)
+from hal.dronecan_codec import HEALTH_ERROR
+from hal.esc_node import SimulatedEsc
+from hal.vehicle import load_vehicle
+from tests.monitor_rig import (
+    EXPECTED,
+    LOOP_RATE_HZ,
+    TELEMETRY_MODES,
+    Rig,
+    motor_for,
+    random_profile,
+    run_fault_case,
+    sine_profile,
+)
+
+UKWIAL = load_vehicle("ukwial")
+BLUEROV = load_vehicle("bluerov2_heavy")
+HORIZONTAL = (0, 1, 2, 3)  # the horizontal thrusters of both frames (thruster order)
+HEALTHY_MINUTES = 30.0
+STATUSTEXT_CHARS = 50
+
+
+def _limit_s(mode: str) -> float:
+    return 0.1 if mode in TELEMETRY_MODES else 0.3
+
+
+def _check_case(vehicle, thruster: int, mode: str) -> None:
+    case = run_fault_case(vehicle, thruster, mode)
+    rule, fragment = EXPECTED[mode]
+    assert case.event is not None, f"{mode} on thruster {thruster + 1} not detected"
+    assert case.onset_s is not None and case.latency_s is not None
+    assert (case.event.thruster, case.event.rule) == (thruster, rule), case.event
+    assert fragment in case.event.text and case.event.text.startswith(
+        f"Thruster {thruster + 1} failed: "), case.event.text
+    assert len(case.event.text) <= STATUSTEXT_CHARS
+    assert 0.0 <= case.latency_s <= _limit_s(mode), (mode, thruster, case.latency_s)
+    assert not case.ready[thruster], "a failed thruster stays in the mask of its own report"
+    assert sum(case.ready) == len(vehicle.thrusters) - 1
+    assert [e.thruster for e in case.events] == [thruster]
+
+
+@pytest.mark.parametrize("mode", sorted(EXPECTED))
+@pytest.mark.parametrize("thruster", HORIZONTAL)
+def test_every_fault_on_each_horizontal_ukwial_thruster_is_found_named_and_masked(thruster,
+                                                                                  mode):
+    _check_case(UKWIAL, thruster, mode)
+
+
+@pytest.mark.parametrize("mode", sorted(EXPECTED))
+@pytest.mark.parametrize("thruster", (0, 3))
+def test_bluerov2_heavy_spot_checks(thruster, mode):
+    _check_case(BLUEROV, thruster, mode)
+
+
+@pytest.mark.parametrize("thruster", HORIZONTAL)
+def test_degraded_thrust_with_normal_telemetry_goes_undetected(thruster):
+    """The documented blind spot: thrust × 0.5 with a healthy thruster's rpm and current."""
+    case = run_fault_case(UKWIAL, thruster, "degraded=0.5", window_s=4.0)
+    assert case.event is None and case.events == []
+    assert all(case.ready)
+
+
+def test_no_false_alarm_over_a_long_healthy_run_with_varying_commands():
+    """30 simulated minutes of holds at full forward/reverse and idle, ramps, steps and sines
+    through zero on every thruster: not one event."""
+    rig = Rig(UKWIAL, random_profile(UKWIAL, seed=7))
+    seen = {"full_forward": 0, "full_reverse": 0, "idle": 0, "reversals": 0}
+    previous = [0.0] * len(UKWIAL.thrusters)
+    try:
+        for _ in range(round(HEALTHY_MINUTES * 60.0 * LOOP_RATE_HZ)):
+            report = rig.step()
+            assert report.events == (), report.events
+            for i, (f, t) in enumerate(zip(rig.thrusts, UKWIAL.thrusters, strict=True)):
+                seen["full_forward"] += f >= t.max_forward_n
+                seen["full_reverse"] += f <= -t.max_reverse_n
+                seen["idle"] += f == 0.0
+                seen["reversals"] += f * previous[i] < 0.0
+            previous = list(rig.thrusts)
+    finally:
+        rig.close()
+    assert all(report.ready)
+    frames_per_minute = 60.0 * LOOP_RATE_HZ
+    assert min(seen["full_forward"], seen["full_reverse"], seen["idle"]) > frames_per_minute
+    assert seen["reversals"] > 100
+
+
+def test_bluerov2_heavy_healthy_and_disarmed_raise_no_alarm():
+    rig = Rig(BLUEROV, sine_profile(BLUEROV, amplitude=0.9), motor=motor_for(BLUEROV))
+    try:
+        rig.armed = False
+        rig.run(5.0)
+        rig.armed = True
+        rig.run(20.0)
+    finally:
+        rig.close()
+    assert rig.events == [] and all(rig.ready)
+
+
+def _node_fault(thruster: int, at_s: float, **change: float) -> object:
+    """A node hook: from ``at_s`` thruster ``thruster``'s ESC reports ``change`` (attribute:
+    value), or for ``error_rate`` an error count climbing at that many per second."""
+    def hook(now_s: float, nodes: list[SimulatedEsc]) -> None:
+        if now_s < at_s:
+            return
+        node = nodes[thruster]
+        for name, value in change.items():
+            if name == "error_rate":
+                node.error_count += math.floor((now_s - at_s) * value)
+            elif name == "current_factor":
+                node.current_a *= value
+            else:
+                setattr(node, name, value)
+    return hook
+
+
+@pytest.mark.parametrize(("change", "rule", "fragment"), [
+    ({"current_factor": 2.5}, OVER_CURRENT, "over-current"),
+    ({"temperature_k": 273.15 + 95.0}, OVER_TEMPERATURE, "over-temperature 95 C"),
+    ({"error_rate": 5.0}, ERROR_COUNT, "3 ESC errors in 1 s"),
+    ({"health": HEALTH_ERROR}, NODE_STATUS, "ESC health ERROR"),
+])
+def test_rules_no_simulated_fault_exercises(change, rule, fragment):
+    """Over-current (fouling), over-temperature, a climbing error count and an ESC that says
+    ERROR, put into the real ESC node's telemetry from 2 s on."""
+    thruster = 2
+    rig = Rig(UKWIAL, sine_profile(UKWIAL), node_hook=_node_fault(thruster, 2.0, **change))
+    try:
+        rig.run(6.0, until=lambda report: bool(report.events))
+    finally:
+        rig.close()
+    assert len(rig.events) == 1, rig.events
+    event = rig.events[0]
+    assert (event.thruster, event.failed, event.rule) == (thruster, True, rule)
+    assert fragment in event.text and len(event.text) <= STATUSTEXT_CHARS
+    assert event.time_s >= 2.0
+    assert not rig.ready[thruster]
+
+
+def test_failure_latched_until_disarm_then_cleared_and_found_again_if_still_there():
+    rig = Rig(UKWIAL, sine_profile(UKWIAL))
+    try:
+        rig.run(1.0)
+        rig.sim.inject_fault("2:telemetry_lost")
+        rig.sim.inject_fault("3:esc_offline")
+        rig.run(0.5)
+        assert rig.ready[1:3] == (False, False)
+        rig.sim.inject_fault("2:ok")
+        rig.run(10.0)
+        assert rig.ready[1:3] == (False, False), "latched: telemetry back is not enough"
+        assert [e.rule for e in rig.events] == [TELEMETRY_TIMEOUT] * 2
+        rig.monitor.disarmed(rig.sim.t_s)
+        rig.run(0.2)
+    finally:
+        rig.close()
+    cleared = [e for e in rig.events if e.rule == DISARMED]
+    assert sorted(e.thruster for e in cleared) == [1, 2]
+    assert all(not e.failed and e.text == f"Thruster {e.thruster + 1} cleared on disarm"
+               for e in cleared)
+    assert rig.ready[1] and not rig.ready[2], "the offline ESC is found again"
+    again = rig.events[-1]
+    assert (again.thruster, again.failed, again.rule) == (2, True, TELEMETRY_TIMEOUT)
+
+
+def test_readmission_after_a_healthy_period_doubles_each_time():
+    rig = Rig(UKWIAL, sine_profile(UKWIAL), MonitorConfig(recover=True, rec_time=1.0))
+    waits = []
+    try:
+        for _ in range(2):
+            rig.run(1.0)
+            rig.sim.inject_fault("1:telemetry_lost")
+            rig.run(0.5)
+            assert not rig.ready[0]
+            rig.sim.inject_fault("1:ok")
+            back_s = rig.sim.t_s
+            rig.run(3.0, until=lambda report: bool(report.events))
+            event = rig.events[-1]
+            assert (event.thruster, event.failed, event.rule) == (0, False, RECOVERED)
+            assert "back: healthy for" in event.text and len(event.text) <= STATUSTEXT_CHARS
+            assert rig.ready[0]
+            waits.append(event.time_s - back_s)
+    finally:
+        rig.close()
+    assert waits == [pytest.approx(1.0, abs=0.03), pytest.approx(2.0, abs=0.03)]
+    assert [e.failed for e in rig.events] == [True, False, True, False]
+
+
+def test_manual_out_and_in_and_back_to_automatic():
+    rig = Rig(UKWIAL, sine_profile(UKWIAL),
+              MonitorConfig.from_params({"THR_FD_OUT": 0b100}))
+    try:
+        rig.run(0.1)
+        assert rig.ready == (True, True, False, True, True, True)
+        rig.monitor.set_manual(0, False)
+        rig.run(0.1)
+        assert not rig.ready[0]
+        rig.sim.inject_fault("4:dead")
+        rig.run(1.0)
+        assert not rig.ready[3]
+        rig.monitor.set_manual(3, True)
+        rig.run(1.0)
+        assert rig.ready[3], "forced in whatever the rules say"
+        rig.monitor.set_manual(3, None)
+        rig.monitor.set_manual(2, None)
+        rig.run(0.1)
+    finally:
+        rig.close()
+    assert rig.ready == (False, True, True, False, True, True)
+    manual = [(e.thruster, e.failed, e.text) for e in rig.events if e.rule == MANUAL]
+    assert manual == [
+        (0, True, "Thruster 1 out by hand"),
+        (3, False, "Thruster 4 in by hand"),
+        (3, True, "Thruster 4 automatic: failed"),
+        (2, False, "Thruster 3 automatic: ready"),
+    ]
+    with pytest.raises(IndexError, match="thruster 6"):
+        rig.monitor.set_manual(6, True)
+
+
+def test_parameters_are_one_documented_thr_fd_group():
+    names = [p.name for p in PARAMETERS]
+    assert len(set(names)) == len(names)
+    assert all(n.startswith("THR_FD_") and len(n) <= 16 for n in names)
+    assert all(p.description for p in PARAMETERS)
+    assert MonitorConfig.from_params({}) == MonitorConfig()
+    config = MonitorConfig.from_params({"THR_FD_TLM_TO": 0.1, "THR_FD_RECOVER": 1,
+                                        "THR_FD_ERR_N": 5})
+    assert (config.tlm_to, config.recover, config.err_n) == (0.1, True, 5)
+
+
+@pytest.mark.parametrize(("values", "message"), [
+    ({"THR_FD_TLM_TO": 5.0}, "THR_FD_TLM_TO: value 5 is outside"),
+    ({"THR_FD_ERR_N": 2.5}, "THR_FD_ERR_N: value 2.5 is not an integer"),
+    ({"THR_FD_RPM_ABS": float("nan")}, "THR_FD_RPM_ABS: value nan is not finite"),
+])
+def test_config_refuses_a_bad_value_naming_it(values, message):
+    with pytest.raises(ParamError, match=message):
+        MonitorConfig.from_params(values)
+
+
+def test_config_refuses_a_thruster_both_out_and_in():
+    with pytest.raises(ValueError, match="both name thrusters 2"):
+        MonitorConfig.from_params({"THR_FD_OUT": 0b11, "THR_FD_IN": 0b10})
+
+
+def test_update_refuses_bad_input_and_changes_nothing():
+    monitor = ThrusterMonitor(UKWIAL, MonitorConfig())
+    none6 = (None,) * 6
+    first = monitor.update(1.0, [0.0] * 6, armed=True, statuses=none6, node_statuses=none6)
+    with pytest.raises(ValueError, match="thrusts_n: expected 6"):
+        monitor.update(1.01, [0.0] * 5, armed=True, statuses=none6, node_statuses=none6)
+    with pytest.raises(ValueError, match=r"thrusts_n\[2\] is not finite"):
+        monitor.update(1.01, [0.0, 0.0, math.inf, 0, 0, 0], armed=True, statuses=none6,
+                       node_statuses=none6)
+    with pytest.raises(ValueError, match="before the previous update"):
+        monitor.update(0.5, [0.0] * 6, armed=True, statuses=none6, node_statuses=none6)
+    assert first.ready == (True,) * 6
+    later = monitor.update(1.05, [0.0] * 6, armed=True, statuses=none6, node_statuses=none6)
+    assert later.events == () and all(later.ready)
+    silent = monitor.update(1.08, [0.0] * 6, armed=True, statuses=none6, node_statuses=none6)
+    assert not any(silent.ready)
+    assert {e.text for e in silent.events} == {f"Thruster {i} failed: no telemetry for 0.08 s"
+                                               for i in range(1, 7)}

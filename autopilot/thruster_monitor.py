@@ -46,14 +46,17 @@ issue compares τ demanded with the motion). A ``stuck`` ESC shows only once the
 away from the one it holds; ``esc_offline`` and ``telemetry_lost`` both look like
 ``telemetry_timeout`` within 100 ms (NodeStatus, at 1 Hz, tells them apart only seconds later).
 
-Recovery: by default a failure is latched until :meth:`ThrusterMonitor.disarmed`, which clears
-every automatic failure (a fault still present is found again). With ``THR_FD_RECOVER`` = 1 a
-failed thruster is re-admitted after ``REC_TIME`` s in which no rule saw anything; the period
-doubles at each re-admission of that thruster until disarm, because a thruster out of the mask
-is commanded 0 and a fault that only shows under load looks healthy there.
-:meth:`ThrusterMonitor.set_manual` (and the bit masks ``THR_FD_OUT`` / ``THR_FD_IN`` at start)
-forces a thruster out or in; detection goes on underneath and takes over again on ``None``.
-Events are changes of the mask only; their ``text`` fits one STATUSTEXT (≤ 50 characters).
+Recovery: by default a failure found while armed is latched until
+:meth:`ThrusterMonitor.disarmed`, which clears every automatic failure (a fault still present is
+found again). While disarmed nothing is latched: a thruster is back at the first Status on which
+no rule sees anything (an ESC that boots late is ready when it appears). With
+``THR_FD_RECOVER`` = 1 a failed thruster is re-admitted after ``REC_TIME`` s in which no rule
+saw anything; the period doubles at each re-admission of that thruster until disarm, because a
+thruster out of the mask is commanded 0 and a fault that only shows under load looks healthy
+there. :meth:`ThrusterMonitor.set_manual` (and the bit masks ``THR_FD_OUT`` / ``THR_FD_IN`` at
+start) forces a thruster out or in; detection goes on underneath and takes over again on
+``None``. Events are changes of the mask only; their ``text`` fits one STATUSTEXT (≤ 50
+characters).
 """
 
 from __future__ import annotations
@@ -229,6 +232,8 @@ class _Channel:
     def __init__(self, thruster: Thruster, config: MonitorConfig, start_s: float) -> None:
         self.thruster = thruster
         self.rpm_expected = 0.0
+        self.gain_dt_s = 0.0
+        self.gain = 0.0
         self.history: deque[tuple[float, float]] = deque([(start_s, 0.0)], maxlen=128)
         self.last_sample_s: float | None = None
         self.started_s = start_s
@@ -304,8 +309,9 @@ class ThrusterMonitor:
 
         ``thrusts_n``: the thrusts (N) commanded over the interval ending now (what the previous
         iteration sent), thruster order; ``armed``: whether they were sent armed (disarmed the
-        ESCs get 0); ``statuses`` / ``node_statuses``: the latest samples in thruster order
-        (None before the first). Raises ``ValueError`` (and changes nothing) for sequences of the
+        ESCs get 0 and no failure is latched); ``statuses`` / ``node_statuses``: the latest
+        samples in thruster order (None before the first). Raises ``ValueError`` (and changes
+        nothing) for sequences of the
         wrong length, a non-finite thrust or a time before the previous call.
         """
         n = self.thruster_count
@@ -327,24 +333,30 @@ class ThrusterMonitor:
         for i, channel in enumerate(channels):
             self._advance(channel, thrusts_n[i] if armed else 0.0, dt_s, now_s)
             was_ready = channel.ready
-            change = self._check(i, channel, now_s, statuses[i], node_statuses[i])
+            change = self._check(i, channel, now_s, statuses[i], node_statuses[i], armed)
             if change is not None and channel.ready != was_ready:
                 events.append(ThrusterEvent(now_s, i, not channel.ready, *change))
         return MonitorReport(tuple(c.ready for c in channels), tuple(events))
 
     def _advance(self, channel: _Channel, thrust_n: float, dt_s: float, now_s: float) -> None:
         """The expected rpm after ``dt_s`` of the command for ``thrust_n`` (first-order lag)."""
+        if dt_s <= 0.0:
+            return
         t = channel.thruster
         target = t.rpm_for_command(t.command_for_thrust(thrust_n))
-        if dt_s > 0.0:
-            channel.rpm_expected += ((target - channel.rpm_expected)
-                                     * (1.0 - math.exp(-dt_s / t.time_constant_s)))
-            channel.history.append((now_s, channel.rpm_expected))
+        if dt_s != channel.gain_dt_s:
+            channel.gain_dt_s = dt_s
+            channel.gain = 1.0 - math.exp(-dt_s / t.time_constant_s)
+        channel.rpm_expected += (target - channel.rpm_expected) * channel.gain
+        channel.history.append((now_s, channel.rpm_expected))
 
     def _check(self, i: int, channel: _Channel, now_s: float, sample: EscSample | None,
-               node: NodeSample | None) -> tuple[str, str] | None:
+               node: NodeSample | None, armed: bool) -> tuple[str, str] | None:
         """Run the rules on thruster ``i``; fail or re-admit it. Returns (rule, text) of a
-        change of its automatic state, None when it stays as it was."""
+        change of its automatic state, None when it stays as it was.
+
+        The healthy period starts at a Status on which no rule saw anything (with fresh
+        telemetry) and ends at any finding or anomaly."""
         if not self.config.enable:
             return None
         finding = self._timeouts(i, channel, now_s, sample, node)
@@ -352,7 +364,9 @@ class ThrusterMonitor:
                 channel.last_sample_s is None or sample.received_s > channel.last_sample_s):
             channel.last_sample_s = sample.received_s
             finding, anomaly = self._judge(i, channel, sample)
-            if anomaly:
+            if not anomaly and channel.healthy_since_s is None:
+                channel.healthy_since_s = now_s
+            elif anomaly:
                 channel.healthy_since_s = None
         if finding is not None:
             channel.healthy_since_s = None
@@ -360,16 +374,19 @@ class ThrusterMonitor:
                 return None
             channel.failure = finding
             return finding
-        if channel.healthy_since_s is None:
-            channel.healthy_since_s = now_s
+        if channel.failure is None or channel.healthy_since_s is None:
+            return None
         healthy_s = now_s - channel.healthy_since_s
-        if (channel.failure is None or not self.config.recover
-                or healthy_s < channel.rec_time_s - 1e-9):
+        if not armed:
+            text = f"Thruster {i + 1} back: healthy while disarmed"
+        elif self.config.recover and healthy_s >= channel.rec_time_s - 1e-9:
+            text = f"Thruster {i + 1} back: healthy for {healthy_s:.1f} s"
+            channel.rec_time_s *= 2.0
+        else:
             return None
         channel.failure = None
-        channel.rec_time_s *= 2.0
         channel.reset_rules()
-        return RECOVERED, f"Thruster {i + 1} back: healthy for {healthy_s:.1f} s"
+        return RECOVERED, text
 
     def _timeouts(self, i: int, channel: _Channel, now_s: float, sample: EscSample | None,
                   node: NodeSample | None) -> tuple[str, str] | None:

@@ -188,6 +188,25 @@ def test_failure_latched_until_disarm_then_cleared_and_found_again_if_still_ther
     assert (again.thruster, again.failed, again.rule) == (2, True, TELEMETRY_TIMEOUT)
 
 
+def test_disarmed_nothing_is_latched():
+    """An ESC that drops out while disarmed is out while it is silent and back with its
+    telemetry, without a disarm transition."""
+    rig = Rig(UKWIAL, sine_profile(UKWIAL), armed=False)
+    try:
+        rig.run(1.0)
+        rig.sim.inject_fault("5:esc_offline")
+        rig.run(0.5)
+        assert not rig.ready[4]
+        rig.sim.inject_fault("5:ok")
+        rig.run(0.1)
+    finally:
+        rig.close()
+    assert all(rig.ready)
+    assert [(e.thruster, e.failed, e.rule) for e in rig.events] == [
+        (4, True, TELEMETRY_TIMEOUT), (4, False, RECOVERED)]
+    assert rig.events[1].text == "Thruster 5 back: healthy while disarmed"
+
+
 def test_readmission_after_a_healthy_period_doubles_each_time():
     rig = Rig(UKWIAL, sine_profile(UKWIAL), MonitorConfig(recover=True, rec_time=1.0))
     waits = []

@@ -67,7 +67,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 
 from autopilot.params import ParamDef
-from hal.dronecan_codec import HEALTH_CRITICAL, HEALTH_ERROR
+from hal.dronecan_codec import Health
 from hal.esc_telemetry import EscSample, NodeSample
 from hal.vehicle import Thruster, VehicleDescription
 
@@ -91,7 +91,7 @@ RECOVERED = "recovered"
 """Rule of a re-admission after a healthy period (``THR_FD_RECOVER`` = 1)."""
 
 _MAX_THRUSTERS = 20
-_HEALTH_NAMES = {HEALTH_ERROR: "ERROR", HEALTH_CRITICAL: "CRITICAL"}
+_FAILED_HEALTH = (Health.ERROR, Health.CRITICAL)
 
 PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("THR_FD_ENABLE", 1, 0, 1, "", "Thruster fault detection: 0 off (only manual "
@@ -399,9 +399,9 @@ class ThrusterMonitor:
         node_s = node.received_s if node is not None else channel.started_s
         if now_s - node_s > c.node_to + 1e-9:
             return NODE_STATUS, f"Thruster {i + 1} failed: node silent for {now_s - node_s:.1f} s"
-        if node is not None and node.status.health in _HEALTH_NAMES:
+        if node is not None and node.status.health in _FAILED_HEALTH:
             return NODE_STATUS, (f"Thruster {i + 1} failed: ESC health "
-                                 f"{_HEALTH_NAMES[node.status.health]}")
+                                 f"{Health(node.status.health).name}")
         return None
 
     def _judge(self, i: int, channel: _Channel, sample: EscSample

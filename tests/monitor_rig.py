@@ -175,7 +175,7 @@ class Rig:
         commands = escs.commands()
         sim.step(commands)
         n = len(commands)
-        self.twin.step(commands, [FaultMode.OK] * n, [1.0] * n, sim.frame_s)
+        self.twin.step(commands, [FaultMode.OK] * n, [1.0] * n, sim.frame_s, now_s)
         return report
 
     def run(self, seconds: float, until: Callable[[MonitorReport], bool] | None = None) -> bool:

@@ -26,13 +26,14 @@ from autopilot.thruster_monitor import (
     MonitorConfig,
     ThrusterMonitor,
 )
-from hal.dronecan_codec import HEALTH_ERROR
+from hal.dronecan_codec import Health
 from hal.esc_node import SimulatedEsc
 from hal.vehicle import load_vehicle
 from tests.monitor_rig import (
     EXPECTED,
     LOOP_RATE_HZ,
     TELEMETRY_MODES,
+    NodeHook,
     Rig,
     motor_for,
     random_profile,
@@ -123,20 +124,24 @@ def test_bluerov2_heavy_healthy_and_disarmed_raise_no_alarm():
     assert rig.events == [] and all(rig.ready)
 
 
-def _node_fault(thruster: int, at_s: float, **change: float) -> object:
-    """A node hook: from ``at_s`` thruster ``thruster``'s ESC reports ``change`` (attribute:
-    value), or for ``error_rate`` an error count climbing at that many per second."""
+def _node_fault(thruster: int, at_s: float, **change: float) -> NodeHook:
+    """A node hook: from ``at_s`` thruster ``thruster``'s ESC reports ``change``: ``health``,
+    a telemetry field's value, ``current_factor`` (its current × factor) or ``error_rate``
+    (an error count climbing at that many per second)."""
     def hook(now_s: float, nodes: list[SimulatedEsc]) -> None:
         if now_s < at_s:
             return
         node = nodes[thruster]
         for name, value in change.items():
-            if name == "error_rate":
-                node.error_count += math.floor((now_s - at_s) * value)
+            if name == "health":
+                node.health = int(value)
+            elif name == "error_rate":
+                node.set_telemetry(error_count=node.telemetry.error_count
+                                   + math.floor((now_s - at_s) * value))
             elif name == "current_factor":
-                node.current_a *= value
+                node.set_telemetry(current_a=node.telemetry.current_a * value)
             else:
-                setattr(node, name, value)
+                node.set_telemetry(**{name: value})
     return hook
 
 
@@ -144,7 +149,7 @@ def _node_fault(thruster: int, at_s: float, **change: float) -> object:
     ({"current_factor": 2.5}, OVER_CURRENT, "over-current"),
     ({"temperature_k": 273.15 + 95.0}, OVER_TEMPERATURE, "over-temperature 95 C"),
     ({"error_rate": 5.0}, ERROR_COUNT, "3 ESC errors in 1 s"),
-    ({"health": HEALTH_ERROR}, NODE_STATUS, "ESC health ERROR"),
+    ({"health": Health.ERROR}, NODE_STATUS, "ESC health ERROR"),
 ])
 def test_rules_no_simulated_fault_exercises(change, rule, fragment):
     """Over-current (fouling), over-temperature, a climbing error count and an ESC that says

@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck bench bench-can bench-sim clean
+.PHONY: demo test lint typecheck bench bench-can bench-sim bench-autopilot clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,10 @@ bench-can: $(STAMP)
 # Simulator figures (in-process and lockstep); the two-process part needs root (own netns).
 bench-sim: $(STAMP)
 	$(PY) bench/bench_sim.py
+
+# Vehicle-process figures (estimator; the loop's stages add theirs) against the 400 Hz budget.
+bench-autopilot: $(STAMP)
+	$(PY) bench/bench_autopilot.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

@@ -359,11 +359,13 @@ class NavEKF(ExtendedKalmanFilter):
         innovation's Mahalanobis distance √(yᵀ S⁻¹ y) is within ``gate_sigma``; False (and
         nothing changed) if it is not, or if the result would not be finite.
 
-        Why not ``ExtendedKalmanFilter.update`` itself: profiled over the tests' run it took
-        135 µs of the 265 µs a 400 Hz frame cost (scipy's checked ``inv``, a ``deepcopy`` of z,
-        Jacobian callbacks, copies of x and P), and it computes S only after we need it for the
-        gate. Same equations and attributes (``y``, ``S``, ``SI``, ``K``, ``x_post``,
-        ``P_post``), a third of the time; see ``bench/bench_autopilot.py``.
+        Why not ``ExtendedKalmanFilter.update`` itself: it computes S only after we need it for
+        the gate (so S and its inverse twice), inverts a 1×1 S through scipy's checked ``inv``,
+        ``deepcopy``s z and calls Jacobian callbacks. Replaying the tests' run, a 400 Hz frame
+        (predict, gyro update, and the mag/depth/DVL/USBL updates due) took 61 µs at the median
+        with the gate plus filterpy's ``update``, 38 µs with this; ``bench/bench_autopilot.py``
+        prints both. Same equations and attributes (``y``, ``S``, ``SI``, ``K``, ``x_post``,
+        ``P_post``).
         """
         x, P = self.x, self.P
         y = residual(z, H @ x)

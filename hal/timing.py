@@ -66,6 +66,7 @@ class Periodic:
 
     first_s: float
     _next_s: float
+    _fires_from_s: float
 
     def __init__(self, rate_hz: float, first_s: float = 0.0, *, tolerance_s: float = 1e-9) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
@@ -81,14 +82,17 @@ class Periodic:
 
     def due(self, now_s: float) -> bool:
         """True (once) if a grid point has been reached at ``now_s``; then skip to the next one."""
-        t_s = now_s + self.tolerance_s
-        if t_s < self._next_s:
+        if now_s < self._fires_from_s:  # the common answer, one comparison (a 400 Hz loop path)
             return False
-        k = math.floor((t_s - self.first_s) / self.period_s) + 1
-        self._next_s = self.first_s + k * self.period_s
+        k = math.floor((now_s + self.tolerance_s - self.first_s) / self.period_s) + 1
+        self._set_next(self.first_s + k * self.period_s)
         return True
 
     def reset(self, first_s: float) -> None:
         """Start the grid again at ``first_s`` (e.g. after a rate change, or at a first call)."""
         self.first_s = first_s
-        self._next_s = first_s
+        self._set_next(first_s)
+
+    def _set_next(self, next_s: float) -> None:
+        self._next_s = next_s
+        self._fires_from_s = next_s - self.tolerance_s

@@ -36,10 +36,10 @@ class EscBus:
 
     def publish(self) -> None:
         """Put each thruster's telemetry and fault switches into its node."""
-        sim = self.sim
+        modes, bank = self.sim.modes, self.sim.thrusters
         for i, node in enumerate(self.nodes):
-            mode = sim.modes[i]
-            node.telemetry = sim.telemetry(i)
+            mode = modes[i]
+            node.telemetry = bank.telemetry(i, mode)
             node.online = mode is not FaultMode.ESC_OFFLINE
             node.telemetry_enabled = mode is not FaultMode.TELEMETRY_LOST
             node.health = (Health.WARNING if mode in (FaultMode.DEAD, FaultMode.STALLED)

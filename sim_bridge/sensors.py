@@ -34,7 +34,7 @@ costs ≈ 2 µs a frame, a tenth of the in-process simulator's step); a property
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -165,6 +165,10 @@ class LeakSample(NamedTuple):
 
 Sample = ImuSample | DvlSample | UsblFix | BatterySample | LeakSample
 
+BatteryMonitor = Callable[[int], BatterySample]
+"""The supply's report at a time (µs): e.g. the simulated thrusters'
+``ThrusterBank.battery``."""
+
 FIELDS_IMU = 0x3F
 FIELDS_MAG = 0x1C0
 FIELDS_PRESSURE = 0x200 | 0x800 | 0x1000
@@ -198,9 +202,9 @@ class SensorSuite:
     """All sensors of one vehicle; :meth:`sample` is called once per loop frame.
 
     ``sample(t_s, state, dt_s, battery)`` takes the true plant state [η; ν] at simulated time
-    ``t_s`` (``dt_s`` since the previous call) and the supply as the thrusters' model sees it
-    now, and returns the samples due now: always one :class:`ImuSample`, and a DVL, USBL,
-    battery or leak sample when theirs is due.
+    ``t_s`` (``dt_s`` since the previous call) and the supply's battery monitor (asked for its
+    :class:`BatterySample` only when one is due), and returns the samples due now: always one
+    :class:`ImuSample`, and a DVL, USBL, battery or leak sample when theirs is due.
     """
 
     def __init__(self, config: SensorConfig | None = None, seed: int = 0) -> None:
@@ -232,9 +236,9 @@ class SensorSuite:
         """True specific force (body, m/s²) at the last :meth:`sample`, before noise and bias."""
 
     def sample(self, t_s: float, state: Sequence[float], dt_s: float,
-               battery: BatterySample | None = None) -> list[Sample]:
-        """Samples due at ``t_s`` for true state [η; ν]; ``battery``: the supply at ``t_s``
-        (reported as it is when the battery's turn comes; None: no supply, no report)."""
+               battery: BatteryMonitor | None = None) -> list[Sample]:
+        """Samples due at ``t_s`` for true state [η; ν]; ``battery(time_us)``: the supply's
+        report at that time, asked when the battery's turn comes (None: no supply, no report)."""
         time_us = round(t_s * 1e6)
         prev, self._prev_nu = self._prev_nu, state[6:]
         samples: list[Sample] = [self._imu(t_s, time_us, state, prev, dt_s)]
@@ -248,7 +252,7 @@ class SensorSuite:
         while self._usbl_pending and self._usbl_pending[0][0] <= t_s + 1e-9:
             samples.append(self._usbl_fix(time_us, *self._usbl_pending.pop(0)[1:]))
         if self._battery.due(t_s) and battery is not None:
-            samples.append(battery)
+            samples.append(battery(time_us))
         if self._leak.due(t_s):
             samples.append(LeakSample(time_us, t_s >= self.leak_at_s))
         return samples

@@ -23,7 +23,7 @@ from hal.vehicle import VehicleDescription
 from sim_bridge.current import SeaCurrent
 from sim_bridge.faults import Fault, FaultMode, FaultSchedule, parse_fault
 from sim_bridge.plant import Plant, PlantParameters
-from sim_bridge.sensors import BatterySample, Sample, SensorConfig, SensorSuite
+from sim_bridge.sensors import Sample, SensorConfig, SensorSuite
 from sim_bridge.thrusters import MotorModel, ThrusterBank
 from sim_bridge.truth import TruthRecorder
 
@@ -143,10 +143,8 @@ class Simulator:
 
     def sense(self) -> list[Sample]:
         """Sensor samples at the present time (call once per loop frame, before :meth:`step`)."""
-        bank = self.thrusters
-        battery = BatterySample(round(self.t_s * 1e6), bank.bus_voltage_v, bank.total_current_a,
-                                bank.consumed_mah, bank.remaining_pct)
-        return self.sensors.sample(self.t_s, self.plant.state, self.frame_s, battery)
+        return self.sensors.sample(self.t_s, self.plant.state, self.frame_s,
+                                   self.thrusters.battery)
 
     def step(self, commands: Sequence[int]) -> None:
         """Advance one loop frame with ESC ``commands`` (one per thruster, vehicle order)."""

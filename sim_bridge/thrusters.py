@@ -1,7 +1,8 @@
 """Simulated thrusters: propeller speed, thrust, τ = B f, and a motor model for ESC telemetry.
 
-Imports ``hal`` (the shared description, the ``EscStatus`` record, Periodic) and
-``sim_bridge.faults``; never ``autopilot``.
+Imports ``hal`` (the shared description, the ``EscStatus`` record, Periodic),
+``sim_bridge.faults`` and ``sim_bridge.sensors`` (the ``BatterySample`` record); never
+``autopilot``.
 
 Per thruster i, each physics step of dt:
 
@@ -49,6 +50,7 @@ from hal.frames import WATER_TEMPERATURE_C
 from hal.timing import Periodic
 from hal.vehicle import VehicleDescription
 from sim_bridge.faults import FaultMode
+from sim_bridge.sensors import BatterySample
 
 KELVIN_OFFSET = 273.15
 
@@ -258,6 +260,12 @@ class ThrusterBank:
         return EscStatus(t.esc_index, rpm, current, self.bus_voltage_v, self.temperature_k[i],
                          self.error_count[i],
                          max(0, min(127, round(100.0 * current / t.max_current_a))))
+
+    def battery(self, time_us: int) -> BatterySample:
+        """The supply as the vehicle's battery monitor reports it at ``time_us`` (µs): bus
+        voltage after the sag, total current, charge used, charge left (−1: a tether)."""
+        return BatterySample(time_us, self.bus_voltage_v, self.total_current_a, self.consumed_mah,
+                             self.remaining_pct)
 
     @property
     def total_current_a(self) -> float:

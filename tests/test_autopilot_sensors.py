@@ -60,7 +60,7 @@ def test_every_simulated_sensor_arrives_as_its_measurement(link_pair):
         t = k * DT
         state = _moving_state(t)
         truth[round(t * 1e6)] = state
-        samples = suite.sample(t, state, DT, BatterySample(round(t * 1e6), 16.0, 4.2, 12.0, -1.0))
+        samples = suite.sample(t, state, DT, lambda us: BatterySample(us, 16.0, 4.2, 12.0, -1.0))
         sender.send(samples)
         frame = receiver.wait_for_frame(2.0)
         # lockstep framing: the previous frame's trailing messages, then this frame's HIL_SENSOR

@@ -51,7 +51,7 @@ def test_one_second_of_sensors_arrives_as_mavlink2_from_a_companion(link_pair):
     state = (5.0, -3.0, 8.0, 0.05, -0.02, 0.7, 0.4, 0.1, 0.0, 0.0, 0.0, 0.02)
     for k in range(400):  # frame by frame, as in lockstep (a UDP buffer does not hold a second)
         samples = suite.sample(k * DT, state, DT,
-                               BatterySample(round(k * DT * 1e6), 295.0, 12.5, 3.0, 42.0))
+                               lambda us: BatterySample(us, 295.0, 12.5, 3.0, 42.0))
         sender.send(samples)
         sent.extend(samples)
         received.extend(_receive_all(receiver, len(samples)))

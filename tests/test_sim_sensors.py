@@ -28,9 +28,12 @@ N = 20000
 
 def _collect(suite: SensorSuite, state_at, frames: int = N, battery=(300.0, 5.0, 0.0, -1.0)):
     out: dict[type, list] = {}
+
+    def supply(time_us: int) -> BatterySample:
+        return BatterySample(time_us, *battery)
+
     for k in range(frames):
         t = k * DT
-        supply = BatterySample(round(t * 1e6), *battery)
         for s in suite.sample(t, state_at(t), DT, supply):
             out.setdefault(type(s), []).append(s)
     return out

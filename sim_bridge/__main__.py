@@ -90,6 +90,7 @@ fault modes (--fault N:MODE[@TIME_S], N = thruster number counted from 1 as in t
   ok              clears an earlier fault (e.g. 3:ok@200)
 
 examples:
+  python -m sim_bridge.trivial_controller &      # or the autopilot: answers each frame
   python -m sim_bridge --lockstep --current 0.3@135 --fault 3:dead@120 --truth run.npz
   python -m sim_bridge --can virtual:demo --duration 60 --seed 4
   python -m sim_bridge --scenario paper_section5 --control 14570 &

@@ -259,14 +259,18 @@ def _save_truth(sim: Simulator, path: str) -> int:
     try:
         truth.save(path)
     except OSError as exc:
-        fd, spare = tempfile.mkstemp(prefix=f"ukwial-truth-{time.strftime('%Y%m%dT%H%M%S')}-",
-                                     suffix=".npz")
-        os.close(fd)
+        spare = ""
         try:
+            fd, spare = tempfile.mkstemp(
+                prefix=f"ukwial-truth-{time.strftime('%Y%m%dT%H%M%S')}-", suffix=".npz")
+            os.close(fd)
             truth.save(spare)
         except OSError as again:
-            log.error("truth: cannot write %s (%s) nor %s (%s); the run's truth is lost", path,
-                      exc.strerror or exc, spare, again.strerror or again)
+            if spare:
+                os.unlink(spare)
+            log.error("truth: cannot write %s (%s) nor keep it in the temporary folder (%s); "
+                      "the run's truth is lost", path, exc.strerror or exc,
+                      again.strerror or again)
             return EXIT_TRUTH_ELSEWHERE
         log.error("truth: cannot write %s (%s); %d steps kept in %s instead", path,
                   exc.strerror or exc, len(truth), spare)

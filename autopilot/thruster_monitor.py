@@ -43,8 +43,9 @@ is named by the rpm rule ("not turning").
 Not detected: ``degraded`` (thrust × F with rpm, current and temperature of a healthy thruster:
 no rule here sees a fouled or damaged propeller that still loads the motor normally; a later
 issue compares τ demanded with the motion). A ``stuck`` ESC shows only once the command moves
-away from the one it holds; ``esc_offline`` and ``telemetry_lost`` both look like
-``telemetry_timeout`` within 100 ms (NodeStatus, at 1 Hz, tells them apart only seconds later).
+away from the one it holds. ``esc_offline`` and ``telemetry_lost`` both look like
+``telemetry_timeout`` within 100 ms (NodeStatus comes at 1 Hz); once the NodeStatus has been
+silent for ``NODE_TO`` s as well, a second event (rule ``node_status``, "ESC offline") says so.
 
 Recovery: by default a failure found while armed is latched until
 :meth:`ThrusterMonitor.disarmed`, which clears every automatic failure (a fault still present is
@@ -55,8 +56,8 @@ saw anything; the period doubles at each re-admission of that thruster until dis
 thruster out of the mask is commanded 0 and a fault that only shows under load looks healthy
 there. :meth:`ThrusterMonitor.set_manual` (and the bit masks ``THR_FD_OUT`` / ``THR_FD_IN`` at
 start) forces a thruster out or in; detection goes on underneath and takes over again on
-``None``. Events are changes of the mask only; their ``text`` fits one STATUSTEXT (≤ 50
-characters).
+``None``. Events are changes of the mask, and that one "ESC offline"; their ``text`` fits one
+STATUSTEXT (≤ 50 characters).
 """
 
 from __future__ import annotations
@@ -334,8 +335,8 @@ class ThrusterMonitor:
             self._advance(channel, thrusts_n[i] if armed else 0.0, dt_s, now_s)
             was_ready = channel.ready
             change = self._check(i, channel, now_s, statuses[i], node_statuses[i], armed)
-            if change is not None and channel.ready != was_ready:
-                events.append(ThrusterEvent(now_s, i, not channel.ready, *change))
+            if change is not None and (channel.ready != was_ready or change[2]):
+                events.append(ThrusterEvent(now_s, i, not channel.ready, change[0], change[1]))
         return MonitorReport(tuple(c.ready for c in channels), tuple(events))
 
     def _advance(self, channel: _Channel, thrust_n: float, dt_s: float, now_s: float) -> None:
@@ -351,12 +352,14 @@ class ThrusterMonitor:
         channel.history.append((now_s, channel.rpm_expected))
 
     def _check(self, i: int, channel: _Channel, now_s: float, sample: EscSample | None,
-               node: NodeSample | None, armed: bool) -> tuple[str, str] | None:
-        """Run the rules on thruster ``i``; fail or re-admit it. Returns (rule, text) of a
-        change of its automatic state, None when it stays as it was.
+               node: NodeSample | None, armed: bool) -> tuple[str, str, bool] | None:
+        """Run the rules on thruster ``i``; fail or re-admit it. Returns (rule, text, news)
+        of a change of its automatic state (``news``: worth an event even with the mask
+        unchanged), None when it stays as it was.
 
         The healthy period starts at a Status on which no rule saw anything (with fresh
-        telemetry) and ends at any finding or anomaly."""
+        telemetry) and ends at any finding or anomaly. A telemetry timeout whose NodeStatus
+        then goes silent too is told once more, as the ESC being offline."""
         if not self.config.enable:
             return None
         finding = self._timeouts(i, channel, now_s, sample, node)
@@ -370,10 +373,16 @@ class ThrusterMonitor:
                 channel.healthy_since_s = None
         if finding is not None:
             channel.healthy_since_s = None
-            if channel.failure is not None:
+            if channel.failure is None:
+                channel.failure = finding
+                return finding[0], finding[1], False
+            silent_s = now_s - (node.received_s if node is not None else channel.started_s)
+            if (channel.failure[0] != TELEMETRY_TIMEOUT or finding[0] != TELEMETRY_TIMEOUT
+                    or silent_s <= self.config.node_to + 1e-9):
                 return None
-            channel.failure = finding
-            return finding
+            channel.failure = (NODE_STATUS,
+                               f"Thruster {i + 1} failed: ESC offline, silent {silent_s:.1f} s")
+            return channel.failure[0], channel.failure[1], channel.manual is None
         if channel.failure is None or channel.healthy_since_s is None:
             return None
         healthy_s = now_s - channel.healthy_since_s
@@ -386,7 +395,7 @@ class ThrusterMonitor:
             return None
         channel.failure = None
         channel.reset_rules()
-        return RECOVERED, text
+        return RECOVERED, text, False
 
     def _timeouts(self, i: int, channel: _Channel, now_s: float, sample: EscSample | None,
                   node: NodeSample | None) -> tuple[str, str] | None:

@@ -238,9 +238,10 @@ class FaultCase:
 
 def run_fault_case(vehicle: VehicleDescription, thruster: int, mode: str, *,
                    config: MonitorConfig | None = None, window_s: float = 3.0,
-                   settle_s: float = 1.0) -> FaultCase:
+                   settle_s: float = 1.0, until_first: bool = True) -> FaultCase:
     """Fly :func:`sine_profile`, inject ``mode`` on ``thruster`` (0-based) as its thrust rises
-    through 88 % of the amplitude, and run until the first failure event (or ``window_s``).
+    through 88 % of the amplitude, and run until the first failure event (``until_first``) or
+    for ``window_s``.
 
     The onset of the signature is the injection for every mode but ``stuck``, whose telemetry is
     normal until the command moves away from the held one: its onset is the first frame at which
@@ -262,12 +263,13 @@ def run_fault_case(vehicle: VehicleDescription, thruster: int, mode: str, *,
                 if abs(healthy - rig.sim.thrusters.rpm[thruster]) > (
                         config.rpm_abs * max_rpm + config.rpm_rel * abs(healthy)):
                     onset.append(rig.sim.t_s)
-            return any(e.failed for e in report.events)
+            return until_first and any(e.failed for e in report.events)
 
         rig.run(window_s, until=failed)
         first = next((e for e in rig.events if e.failed), None)
         assert rig.report is not None
-        return FaultCase(mode, thruster, injected_s, onset[0] if onset else None, first,
-                         rig.report.ready if first is not None else rig.ready, list(rig.events))
+        ready = rig.report.ready if first is not None and until_first else rig.ready
+        return FaultCase(mode, thruster, injected_s, onset[0] if onset else None, first, ready,
+                         list(rig.events))
     finally:
         rig.close()

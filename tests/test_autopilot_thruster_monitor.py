@@ -145,6 +145,19 @@ def _node_fault(thruster: int, at_s: float, **change: float) -> NodeHook:
     return hook
 
 
+@pytest.mark.parametrize("thruster", HORIZONTAL)
+def test_an_offline_esc_is_told_apart_from_lost_telemetry_once_its_node_is_silent(thruster):
+    offline = run_fault_case(UKWIAL, thruster, "esc_offline", window_s=5.0, until_first=False)
+    lost = run_fault_case(UKWIAL, thruster, "telemetry_lost", window_s=5.0, until_first=False)
+    assert [e.rule for e in lost.events] == [TELEMETRY_TIMEOUT]
+    assert [(e.thruster, e.failed, e.rule) for e in offline.events] == [
+        (thruster, True, TELEMETRY_TIMEOUT), (thruster, True, NODE_STATUS)]
+    told = offline.events[1]
+    assert f"Thruster {thruster + 1} failed: ESC offline, silent 3." in told.text
+    assert 2.0 < told.time_s - offline.injected_s <= 3.0 + 0.01  # NodeStatus is 1 Hz
+    assert not offline.ready[thruster] and not lost.ready[thruster]
+
+
 @pytest.mark.parametrize(("change", "rule", "fragment"), [
     ({"current_factor": 2.5}, OVER_CURRENT, "over-current"),
     ({"temperature_k": 273.15 + 95.0}, OVER_TEMPERATURE, "over-temperature 95 C"),
@@ -179,18 +192,19 @@ def test_failure_latched_until_disarm_then_cleared_and_found_again_if_still_ther
         rig.sim.inject_fault("2:ok")
         rig.run(10.0)
         assert rig.ready[1:3] == (False, False), "latched: telemetry back is not enough"
-        assert [e.rule for e in rig.events] == [TELEMETRY_TIMEOUT] * 2
+        assert [(e.thruster, e.rule) for e in rig.events] == [
+            (1, TELEMETRY_TIMEOUT), (2, TELEMETRY_TIMEOUT), (2, NODE_STATUS)]
         rig.monitor.disarmed(rig.sim.t_s)
+        before = len(rig.events)
         rig.run(0.2)
     finally:
         rig.close()
-    cleared = [e for e in rig.events if e.rule == DISARMED]
-    assert sorted(e.thruster for e in cleared) == [1, 2]
-    assert all(not e.failed and e.text == f"Thruster {e.thruster + 1} cleared on disarm"
-               for e in cleared)
-    assert rig.ready[1] and not rig.ready[2], "the offline ESC is found again"
-    again = rig.events[-1]
-    assert (again.thruster, again.failed, again.rule) == (2, True, TELEMETRY_TIMEOUT)
+    after = rig.events[before:]
+    assert [(e.thruster, e.failed, e.rule) for e in after] == [
+        (1, False, DISARMED), (2, False, DISARMED),
+        (2, True, TELEMETRY_TIMEOUT), (2, True, NODE_STATUS)], "the offline ESC found again"
+    assert after[0].text == "Thruster 2 cleared on disarm"
+    assert rig.ready[1] and not rig.ready[2]
 
 
 def test_disarmed_nothing_is_latched():

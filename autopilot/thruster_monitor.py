@@ -38,7 +38,8 @@ The three rpm/current rules are exclusive on each Status: under-current explains
 anomaly (a lost propeller overspeeds, a dead motor reads 0), and an rpm anomaly explains a
 current anomaly (a jammed rotor draws stall current), so each fault is named once. A dead motor
 commanded so little that its load is below ``UC_MIN`` (its current then equals a healthy one's)
-is named by the rpm rule ("not turning").
+is named by the rpm rule ("not turning"). The rpm is signed, as DroneCAN's ``esc.Status``
+specifies (an ESC that reports |rpm| would look stuck in reverse).
 
 Not detected: ``degraded`` (thrust × F with rpm, current and temperature of a healthy thruster:
 no rule here sees a fouled or damaged propeller that still loads the motor normally; a later

@@ -238,17 +238,18 @@ class FaultCase:
 
 def run_fault_case(vehicle: VehicleDescription, thruster: int, mode: str, *,
                    config: MonitorConfig | None = None, window_s: float = 3.0,
-                   settle_s: float = 1.0, until_first: bool = True) -> FaultCase:
-    """Fly :func:`sine_profile`, inject ``mode`` on ``thruster`` (0-based) as its thrust rises
-    through 88 % of the amplitude, and run until the first failure event (``until_first``) or
-    for ``window_s``.
+                   settle_s: float = 1.0, until_first: bool = True,
+                   amplitude: float = 0.8) -> FaultCase:
+    """Fly :func:`sine_profile` (``amplitude``), inject ``mode`` on ``thruster`` (0-based)
+    as its thrust rises through 88 % of the amplitude, and run until the first failure event
+    (``until_first``) or for ``window_s``.
 
     The onset of the signature is the injection for every mode but ``stuck``, whose telemetry is
     normal until the command moves away from the held one: its onset is the first frame at which
     the held rpm differs from the healthy twin's by the rpm rule's tolerance.
     """
     config = config or MonitorConfig()
-    rig = Rig(vehicle, sine_profile(vehicle), config, motor_for(vehicle))
+    rig = Rig(vehicle, sine_profile(vehicle, amplitude), config, motor_for(vehicle))
     try:
         inject_s = sine_phase_time(vehicle, thruster, math.pi / 2 - 0.5, settle_s)
         rig.run(inject_s - rig.sim.t_s + 0.5 / LOOP_RATE_HZ)

@@ -22,6 +22,7 @@ from autopilot.thruster_monitor import (
     OVER_TEMPERATURE,
     PARAMETERS,
     RECOVERED,
+    RPM_NOT_FOLLOWING,
     TELEMETRY_TIMEOUT,
     MonitorConfig,
     ThrusterMonitor,
@@ -78,6 +79,16 @@ def test_every_fault_on_each_horizontal_ukwial_thruster_is_found_named_and_maske
 @pytest.mark.parametrize("thruster", (0, 3))
 def test_bluerov2_heavy_spot_checks(thruster, mode):
     _check_case(BLUEROV, thruster, mode)
+
+
+def test_a_dead_motor_commanded_too_little_to_judge_its_current_is_not_turning():
+    """At 9 % thrust the load current is below THR_FD_UC_MIN (a healthy motor draws no more
+    than a dead one): the rpm rule names it, and says it is not turning, not jammed."""
+    case = run_fault_case(UKWIAL, 1, "dead", amplitude=0.1)
+    assert case.event is not None and case.latency_s is not None
+    assert case.event.rule == RPM_NOT_FOLLOWING
+    assert case.event.text.startswith("Thruster 2 failed: not turning, want ")
+    assert case.latency_s <= 0.3
 
 
 @pytest.mark.parametrize("thruster", HORIZONTAL)

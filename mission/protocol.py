@@ -131,11 +131,17 @@ def item_float_message(item: MissionItem, seq: int, target_system: int, target_c
         item.x, item.y, item.z, MISSION_TYPE)
 
 
-def mission_current_message(seq: int, mission: Mission,
+def mission_current_message(seq: int, total: int | None,
                             state: int = mav.MISSION_STATE_UNKNOWN) -> Any:
-    """MISSION_CURRENT: item ``seq`` being run; ``total`` excludes home (UINT16_MAX: no mission)."""
-    total = len(mission.items) - 1 if mission.items else UINT16_MAX
-    return mav.MAVLink_mission_current_message(seq, total, state, 0)
+    """MISSION_CURRENT: item ``seq`` being run of ``total`` items after home (None: no mission,
+    sent as UINT16_MAX); the one builder of this message, for the protocol and the streams."""
+    return mav.MAVLink_mission_current_message(seq, UINT16_MAX if total is None else total,
+                                               state, 0)
+
+
+def items_after_home(mission: Mission) -> int | None:
+    """How many items follow home (None for a mission without even a home)."""
+    return len(mission.items) - 1 if mission.items else None
 
 
 def _ack(target: tuple[int, int], result: int, mission_type: int = MISSION_TYPE) -> Any:
@@ -426,7 +432,7 @@ class MissionProtocol:
         if accepted and self._set_current is not None:
             accepted = self._set_current(seq)
         if not accepted:
-            return [mission_current_message(self.current(), self.mission),
+            return [mission_current_message(self.current(), items_after_home(self.mission)),
                     _statustext(mav.MAV_SEVERITY_WARNING, f"Mission item {seq} not set current")]
         self._current = seq
-        return [mission_current_message(self.current(), self.mission)]
+        return [mission_current_message(self.current(), items_after_home(self.mission))]

@@ -1,8 +1,9 @@
 """Telemetry messages built from one snapshot of the vehicle: what ground stations display.
 
-Imports ``hal`` and ``autopilot.links`` only; pure functions of a :class:`VehicleStatus`, so every
-field's units and frame are pinned here once. The vehicle process fills the snapshot each loop
-(estimate, mode, outputs, telemetry) and the stream scheduler asks for the messages that are due.
+Imports ``hal``, ``mission.protocol`` and ``autopilot.links`` only; pure functions of a
+:class:`VehicleStatus`, so every field's units and frame are pinned here once. The vehicle
+process fills the snapshot each loop (estimate, mode, outputs, telemetry) and the stream
+scheduler asks for the messages that are due.
 
 Conventions, as ArduSub sends them: angles in rad (ATTITUDE) or cdeg (GLOBAL_POSITION_INT hdg),
 positions NED in m (LOCAL_POSITION_NED) or 1e7 deg and mm (GLOBAL_POSITION_INT: ``alt`` and
@@ -18,6 +19,7 @@ from typing import Any
 
 from hal.frames import rotation_ned_from_body
 from hal.mavlink import mavlink2
+from mission.protocol import mission_current_message
 
 PWM_NEUTRAL_US = 1500
 PWM_SPAN_US = 400
@@ -210,8 +212,8 @@ def esc_telemetry(s: VehicleStatus) -> list[Any]:
 
 def mission_current(s: VehicleStatus) -> Any:
     """MISSION_CURRENT: the item being run, the mission's size and state."""
-    return mavlink2.MAVLink_mission_current_message(s.mission_seq, s.mission_total,
-                                                    s.mission_state)
+    total = None if s.mission_state == mavlink2.MISSION_STATE_NO_MISSION else s.mission_total
+    return mission_current_message(s.mission_seq, total, s.mission_state)
 
 
 def nav_controller_output(s: VehicleStatus) -> Any:

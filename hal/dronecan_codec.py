@@ -30,6 +30,7 @@ kelvin, uptime seconds. Priorities are DroneCAN's 5-bit transfer priority (0 hig
 from __future__ import annotations
 
 import enum
+import operator
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
@@ -193,22 +194,26 @@ for _codec, _names in ((ESC_STATUS_CODEC, _STATUS_FIELDS),
         raise ImportError(f"{_codec.full_name} fields {_codec.field_names} are not {_names}")
 _STATUS_ATTRS = tuple(_STATUS_FIELDS[n] for n in ESC_STATUS_CODEC.field_names)
 _NODE_STATUS_ATTRS = tuple(_NODE_STATUS_FIELDS[n] for n in NODE_STATUS_CODEC.field_names)
-# Where each record field (in the record's order) sits in the DSDL's field order.
-_STATUS_ORDER = tuple(_STATUS_ATTRS.index(f.name) for f in fields(EscStatus))
-_NODE_STATUS_ORDER = tuple(_NODE_STATUS_ATTRS.index(f.name) for f in fields(NodeStatus))
+# The record's fields (in the record's order) picked from the values in the DSDL's order.
+_STATUS_PICK = operator.itemgetter(*(_STATUS_ATTRS.index(f.name) for f in fields(EscStatus)))
+_NODE_STATUS_PICK = operator.itemgetter(
+    *(_NODE_STATUS_ATTRS.index(f.name) for f in fields(NodeStatus)))
+# A record's values in the DSDL's field order.
+_STATUS_VALUES = operator.attrgetter(*_STATUS_ATTRS)
+_NODE_STATUS_VALUES = operator.attrgetter(*_NODE_STATUS_ATTRS)
 _HEALTH_AT = _NODE_STATUS_ATTRS.index("health")
 _MODE_AT = _NODE_STATUS_ATTRS.index("mode")
 
 
 def _esc_status_of(values: tuple[Any, ...]) -> EscStatus:
-    return EscStatus(*map(values.__getitem__, _STATUS_ORDER))
+    return EscStatus(*_STATUS_PICK(values))
 
 
 def _node_status_of(values: tuple[Any, ...]) -> NodeStatus:
     typed = list(values)
     typed[_HEALTH_AT] = _HEALTHS[values[_HEALTH_AT]]
     typed[_MODE_AT] = _MODES.get(values[_MODE_AT], values[_MODE_AT])
-    return NodeStatus(*map(typed.__getitem__, _NODE_STATUS_ORDER))
+    return NodeStatus(*_NODE_STATUS_PICK(typed))
 
 
 class Encoder:
@@ -252,12 +257,12 @@ class Encoder:
         if not 0 <= status.esc_index <= MAX_STATUS_ESC_INDEX:
             raise CodecError(f"esc_index must be in 0..{MAX_STATUS_ESC_INDEX}, "
                              f"got {status.esc_index!r}")
-        payload = ESC_STATUS_CODEC.pack(*(getattr(status, a) for a in _STATUS_ATTRS))
+        payload = ESC_STATUS_CODEC.pack(*_STATUS_VALUES(status))
         return self._frames(ESC_STATUS_ID, payload)
 
     def node_status(self, status: NodeStatus) -> list[can.Message]:
         """Frames of one ``NodeStatus``."""
-        payload = NODE_STATUS_CODEC.pack(*(getattr(status, a) for a in _NODE_STATUS_ATTRS))
+        payload = NODE_STATUS_CODEC.pack(*_NODE_STATUS_VALUES(status))
         return self._frames(NODE_STATUS_ID, payload)
 
     def _frames(self, data_type_id: int, payload: bytes) -> list[can.Message]:

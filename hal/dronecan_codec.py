@@ -257,12 +257,19 @@ class Encoder:
         if not 0 <= status.esc_index <= MAX_STATUS_ESC_INDEX:
             raise CodecError(f"esc_index must be in 0..{MAX_STATUS_ESC_INDEX}, "
                              f"got {status.esc_index!r}")
-        payload = ESC_STATUS_CODEC.pack(*_STATUS_VALUES(status))
+        try:
+            payload = ESC_STATUS_CODEC.pack(*_STATUS_VALUES(status))
+        except TypeError as exc:
+            raise CodecError(f"esc.Status: integer fields need integers: {status!r}: "
+                             f"{exc}") from None
         return self._frames(ESC_STATUS_ID, payload)
 
     def node_status(self, status: NodeStatus) -> list[can.Message]:
         """Frames of one ``NodeStatus``."""
-        payload = NODE_STATUS_CODEC.pack(*_NODE_STATUS_VALUES(status))
+        try:
+            payload = NODE_STATUS_CODEC.pack(*_NODE_STATUS_VALUES(status))
+        except TypeError as exc:
+            raise CodecError(f"NodeStatus: fields must be integers: {status!r}: {exc}") from None
         return self._frames(NODE_STATUS_ID, payload)
 
     def _frames(self, data_type_id: int, payload: bytes) -> list[can.Message]:

@@ -80,3 +80,12 @@ def test_a_received_minus_8192_and_reserved_modes_decode_as_sent():
                                      is_extended_id=True)).value
     assert value.health is codec.Health.CRITICAL and value.mode == 5
     assert not isinstance(value.mode, codec.Mode)
+
+
+def test_a_record_with_a_float_where_the_dsdl_has_an_integer_is_a_codec_error():
+    with pytest.raises(codec.CodecError, match="esc.Status"):
+        codec.Encoder(7).esc_status(codec.EscStatus(esc_index=1, rpm=12.5))
+    with pytest.raises(codec.CodecError, match="NodeStatus"):
+        codec.Encoder(7).node_status(codec.NodeStatus(uptime_s=1.5))
+    with pytest.raises(codec.CodecError, match="integers"):
+        codec.Encoder(7).raw_command([1.5])

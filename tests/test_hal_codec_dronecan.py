@@ -155,6 +155,12 @@ def test_float16_rounding_is_libcanards_as_dronecan_has_it(x):
     assert float16_bits(x) == transport.f16_from_f32(x)
 
 
+@pytest.mark.parametrize("x, bits", [(0.0, 0x0000), (1.0, 0x3C00), (-2.0, 0xC000),
+                                     (999999.0, 0x7C00), (-65519.0, 0xFBFF)])
+def test_float16_matches_libcanards_own_reference_values(x, bits):
+    assert float16_bits(x) == bits  # libcanard's canardDSDLFloat16Serialize test table
+
+
 def test_float16_differs_from_structs_e_only_where_libcanard_rounds_otherwise():
     assert float16_bits(2049.0) == 0x6801 and struct.pack("<e", 2049.0) == b"\x00\x68"
     assert float16_bits(math.nan) == 0x7FFF and struct.pack("<e", math.nan) == b"\x00\x7e"

@@ -5,6 +5,7 @@ errors are measured on the truth the simulator recorded."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -50,3 +51,27 @@ def test_bluerov2_heavy_keeps_pitch_within_5_deg_at_full_surge(tmp_path: Path) -
     assert np.max(np.abs(eta[:, 2] - 5.0)) <= 0.3
     # full stick at gain 1 is the frame's full surge: its top speed, about 0.9 m/s
     assert np.mean(nu[-100:, 0]) > 0.85
+
+
+def test_guided_goes_straight_to_its_target_and_holds_there_with_its_heading(
+        tmp_path: Path) -> None:
+    loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        loop.run_until(0.2)
+        assert not v.set_position_target(20.0, 15.0, 8.0, None)    # only in GUIDED
+        assert v.set_mode("GUIDED").accepted and v.arm().accepted
+        assert v.set_position_target(20.0, 15.0, 8.0, math.radians(45.0))
+        loop.run_until(40.0)
+        truth = loop.truth()
+    finally:
+        loop.close()
+    eta, t = truth["eta"], truth["t_s"]
+    end = t > 35.0
+    assert np.max(np.hypot(eta[end, 0] - 20.0, eta[end, 1] - 15.0)) < 0.2
+    assert np.max(np.abs(eta[end, 2] - 8.0)) < 0.1
+    assert np.degrees(np.max(np.abs(eta[end, 5] - math.radians(45.0)))) < 1.0
+    # on the way: never more than 0.5 m off the straight line from (10, 10) to (20, 15)
+    d = np.array([10.0, 5.0]) / math.hypot(10.0, 5.0)
+    rel = eta[:, :2] - np.array([10.0, 10.0])
+    assert np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])) < 0.5

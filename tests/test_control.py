@@ -89,7 +89,11 @@ def test_heading_hold_turns_the_short_way_across_north() -> None:
     assert tau[5] > 0.0                                            # right turn through 180°
     config = replace(ControlConfig.from_params({"ATC_RATE_Y_MAX": 10.0}))
     ctl.configure(config)
+    ctl.reset()
     ctl.compute(Setpoints(yaw_rad=math.radians(90)), Est(), 0.02)
+    assert ctl.yaw.rate_target == pytest.approx(math.radians(90 * 0.02))   # ATC_ACCEL_Y_MAX
+    for _ in range(50):
+        ctl.compute(Setpoints(yaw_rad=math.radians(90)), Est(), 0.02)
     assert ctl.yaw.rate_target == pytest.approx(math.radians(10))  # the rate limit holds
 
 

@@ -64,6 +64,12 @@ PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("PILOT_SPEED_UP", 50.0, 5.0, 500.0, "cm/s", "Largest climb rate (depth loops)"),
     ParamDef("PILOT_SPEED_DN", 50.0, 5.0, 500.0, "cm/s", "Largest descent rate (depth loops)"),
     ParamDef("WPNAV_SPEED", 100.0, 5.0, 500.0, "cm/s", "Horizontal speed of AUTO/GUIDED legs"),
+    ParamDef("WPNAV_ACCEL", 100.0, 10.0, 1000.0, "cm/s/s", "Horizontal acceleration limit of "
+             "the velocity target"),
+    ParamDef("PILOT_ACCEL_Z", 100.0, 10.0, 1000.0, "cm/s/s", "Vertical acceleration limit of "
+             "the climb rate target"),
+    ParamDef("ATC_ACCEL_Y_MAX", 9000.0, 100.0, 72000.0, "cdeg/s/s", "Yaw acceleration limit "
+             "of the yaw rate target"),
     ParamDef("CTL_DRAG_FF", 1.0, 0.0, 1.5, "", "Share of the hull drag fed forward"),
 )
 
@@ -80,6 +86,7 @@ class ControlConfig:
     climb_rate_max_m_s: float
     descent_rate_max_m_s: float
     speed_m_s: float
+    accel_m_s2: float
     drag_ff: float
 
     @classmethod
@@ -89,21 +96,24 @@ class ControlConfig:
         rp_max = math.radians(v["ATC_RATE_RP_MAX"])
         descent = v["PILOT_SPEED_DN"] / 100.0
 
-        def att(axis: str, rate_limit: float) -> LoopGains:
+        def att(axis: str, rate_limit: float, slew: float = math.inf) -> LoopGains:
             return LoopGains(v[f"ATC_ANG_{axis}_P"], v[f"ATC_RAT_{axis}_P"],
-                             v[f"ATC_RAT_{axis}_I"], 0.0, v[f"ATC_RAT_{axis}_IMAX"], rate_limit)
+                             v[f"ATC_RAT_{axis}_I"], 0.0, v[f"ATC_RAT_{axis}_IMAX"], rate_limit,
+                             slew)
 
         return cls(
             depth=LoopGains(v["PSC_POSZ_P"], v["PSC_VELZ_P"], v["PSC_VELZ_I"], 0.0,
-                            v["PSC_VELZ_IMAX"], descent),
+                            v["PSC_VELZ_IMAX"], descent, v["PILOT_ACCEL_Z"] / 100.0),
             horizontal=LoopGains(v["PSC_POSXY_P"], v["PSC_VELXY_P"], v["PSC_VELXY_I"], 0.0,
                                  v["PSC_VELXY_IMAX"], v["WPNAV_SPEED"] / 100.0),
-            yaw=att("YAW", math.radians(v["ATC_RATE_Y_MAX"])),
+            yaw=att("YAW", math.radians(v["ATC_RATE_Y_MAX"]),
+                    math.radians(v["ATC_ACCEL_Y_MAX"] / 100.0)),
             pitch=att("PIT", rp_max),
             roll=att("RLL", rp_max),
             climb_rate_max_m_s=v["PILOT_SPEED_UP"] / 100.0,
             descent_rate_max_m_s=descent,
             speed_m_s=v["WPNAV_SPEED"] / 100.0,
+            accel_m_s2=v["WPNAV_ACCEL"] / 100.0,
             drag_ff=v["CTL_DRAG_FF"],
         )
 
@@ -139,8 +149,8 @@ class Setpoints:
 
 def _limit_norm(a: float, b: float, limit: float) -> tuple[float, float]:
     norm = math.hypot(a, b)
-    if norm > limit > 0.0:
-        return a * limit / norm, b * limit / norm
+    if norm > limit:
+        return (a * limit / norm, b * limit / norm) if limit > 0.0 else (0.0, 0.0)
     return a, b
 
 
@@ -165,6 +175,7 @@ class Controller:
         self.roll = CascadeLoop(config.roll)
         self._loops = (self.depth, self.north, self.east, self.yaw, self.pitch, self.roll)
         self.velocity_target_ne = (0.0, 0.0)
+        self._horizontal_engaged = False
 
     def configure(self, config: ControlConfig) -> None:
         """New gains (parameters changed); integrals are kept."""
@@ -180,6 +191,7 @@ class Controller:
         """Forget every integral (disarm, mode change)."""
         for loop in self._loops:
             loop.reset()
+        self._horizontal_engaged = False
 
     def feedback(self, tau_demanded: Sequence[float], tau_achieved: Sequence[float]) -> None:
         """What the allocator delivered of the last demand (anti-windup for the next step)."""
@@ -219,7 +231,12 @@ class Controller:
                 te += g.pos_p * (sp.east_m - est.east_m)  # type: ignore[operator]
             tn, te = _limit_norm(tn, te, max(g.rate_limit, math.hypot(sp.vel_north_m_s,
                                                                        sp.vel_east_m_s)))
+            # the target velocity changes at most WPNAV_ACCEL (from the velocity on engaging)
+            pn, pe = self.velocity_target_ne if self._horizontal_engaged else (vn, ve)
+            dn, de = _limit_norm(tn - pn, te - pe, self.config.accel_m_s2 * dt_s)
+            tn, te = pn + dn, pe + de
             self.velocity_target_ne = (tn, te)
+            self._horizontal_engaged = True
             bx = blocked[0] if ctl[0] else 0
             by = blocked[1] if ctl[1] else 0
             bn, be = cp * bx - sp_ * by, sp_ * bx + cp * by
@@ -236,6 +253,7 @@ class Controller:
             self.north.reset()
             self.east.reset()
             self.velocity_target_ne = (0.0, 0.0)
+            self._horizontal_engaged = False
             tau[0] += sp.surge_n
             tau[1] += sp.sway_n
 

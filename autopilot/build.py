@@ -11,7 +11,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from autopilot import failsafe, loop_log, sensors, vehicle
+from autopilot import estimator as estimator_module
+from autopilot import failsafe, loop_log, vehicle
+from autopilot import sensors as sensors_module
 from autopilot.allocation import ThrustAllocator
 from autopilot.control import controller
 from autopilot.events import EventQueue
@@ -29,8 +31,8 @@ from mission.items import GLOBAL_FRAMES
 
 def all_parameters() -> tuple[ParamDef, ...]:
     """Every parameter the vehicle process declares (each module's ``PARAMETERS``)."""
-    modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors, gcs,
-                          streams]
+    modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors_module,
+                          estimator_module, gcs, streams]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 

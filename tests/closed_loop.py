@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.build import all_parameters, build_vehicle
+from autopilot.estimator import Estimator, EstimatorConfig
 from autopilot.params import ParamRegistry
 from autopilot.sensors import SensorLink as AutopilotSensorLink
 from autopilot.vehicle import Vehicle
@@ -107,8 +108,9 @@ class AllReadyMonitor:
 class ClosedLoop:
     """A simulator and a vehicle in lockstep in this process; :meth:`run_until` steps it.
 
-    The estimator is :class:`TruthEstimator` and the monitor :class:`AllReadyMonitor`: these
-    tests are about control.
+    ``truth_estimator``: the estimate is the true state (:class:`TruthEstimator`), for tests
+    about control alone; otherwise the real estimator on the simulator's noisy sensors. The
+    thruster monitor is :class:`AllReadyMonitor`.
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
@@ -116,7 +118,8 @@ class ClosedLoop:
                  current: tuple[float, float] | None = None, faults: Iterable[str] = (),
                  seed: int = 1, loop_rate_hz: float = 50.0,
                  params: Mapping[str, float] | None = None, log: bool = False,
-                 leak_at_s: float = math.inf, battery_mah: float | None = None) -> None:
+                 leak_at_s: float = math.inf, battery_mah: float | None = None,
+                 truth_estimator: bool = False) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
         x, y, z, heading_deg = start
@@ -138,7 +141,8 @@ class ClosedLoop:
         self.vehicle: Vehicle = build_vehicle(
             self.description, registry, self.clock, sensors=self.sensor_link,
             thrusters=self.thrusters, origin=GDYNIA_HARBOUR,
-            estimator=TruthEstimator(self.sim),
+            estimator=(TruthEstimator(self.sim) if truth_estimator
+                       else Estimator(EstimatorConfig.from_params(registry))),
             monitor=AllReadyMonitor(count),
             log_dir=tmp_path / "log" if log else None)
         self._esc_link = CanLink(channel)
@@ -158,6 +162,17 @@ class ClosedLoop:
             assert v.step(), "the simulator stopped sending sensor frames"
             if each is not None:
                 each(v)
+
+    def settle(self, limit_s: float = 20.0, sigma_m: float = 0.3) -> float:
+        """Step until the estimate is healthy (position, depth, heading) with a position σ below
+        ``sigma_m`` (a fresh filter says ok at 2 m); returns that time."""
+        v = self.vehicle
+        while True:
+            assert v.step(), "the simulator stopped sending sensor frames"
+            e = v.estimate
+            if e.position_ok and e.depth_ok and e.heading_ok and e.position_sigma_m < sigma_m:
+                return self.clock.now_s()
+            assert self.clock.now_s() < limit_s, f"estimate not healthy after {limit_s} s: {e}"
 
     def truth(self) -> dict[str, Any]:
         """Stop the simulator and return the truth it recorded (arrays as

@@ -1,7 +1,6 @@
-"""Closed loop in one process (real simulator, real vehicle loop over virtual CAN and UDP), about
-control: depth, heading and pitch held while the pilot surges. The estimate is the simulator's
-true state (the estimator seam's test double, :class:`tests.closed_loop.TruthEstimator`);
-errors are measured on the truth the simulator recorded."""
+"""Closed loop in one process (real simulator, real vehicle loop and estimator over virtual CAN
+and UDP): depth, heading and pitch held while the pilot surges; GUIDED. Errors are measured on
+the truth the simulator recorded."""
 
 from __future__ import annotations
 
@@ -17,38 +16,43 @@ SETTLE_S = 3.0
 
 
 def _surge_run(tmp_path: Path, vehicle: str, depth_m: float, stick_x: int, gain: float,
-               duration_s: float) -> dict[str, np.ndarray]:
+               duration_s: float) -> tuple[dict[str, np.ndarray], float, float]:
+    """ALT_HOLD entered as soon as the estimate allows, the pilot surging; the truth from
+    SETTLE_S after the entry, with the depth and heading targets taken on entry."""
     loop = ClosedLoop(tmp_path, vehicle, start=(0.0, 0.0, depth_m, 0.0),
-                      params={"JS_GAIN_DEFAULT": gain})
+                      params={"JS_GAIN_DEFAULT": gain, "FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.run_until(0.2)
+        entry_s = loop.settle(sigma_m=math.inf)
         assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
-        loop.run_until(duration_s, lambda v: v.pilot_input(stick_x, 0, 500, 0))
+        loop.run_until(entry_s + duration_s, lambda v: v.pilot_input(stick_x, 0, 500, 0))
+        target_depth, target_yaw = v.setpoints.depth_m, v.setpoints.yaw_rad
         truth = loop.truth()
     finally:
         loop.close()
-    m = truth["t_s"] > SETTLE_S
-    return {k: truth[k][m] for k in ("t_s", "eta", "nu")}
+    assert target_depth is not None and target_yaw is not None
+    m = truth["t_s"] > entry_s + SETTLE_S
+    return {k: truth[k][m] for k in ("t_s", "eta", "nu")}, target_depth, target_yaw
 
 
 @pytest.mark.parametrize("vehicle", ["ukwial", "bluerov2_heavy"])
 @pytest.mark.parametrize("depth_m", [5.0, 20.0])
 def test_alt_hold_keeps_depth_within_0_3_m_and_heading_within_2_deg_while_surging(
         tmp_path: Path, vehicle: str, depth_m: float) -> None:
-    truth = _surge_run(tmp_path, vehicle, depth_m, 500, 0.5, 12.0)
+    truth, depth, yaw = _surge_run(tmp_path, vehicle, depth_m, 500, 0.5, 12.0)
     eta, nu = truth["eta"], truth["nu"]
-    assert np.max(np.abs(eta[:, 2] - depth_m)) <= 0.3
-    assert np.degrees(np.max(np.abs(eta[:, 5]))) <= 2.0
+    assert abs(depth - depth_m) < 0.5                   # held where ALT_HOLD was entered
+    assert np.max(np.abs(eta[:, 2] - depth)) <= 0.3
+    assert np.degrees(np.max(np.abs(eta[:, 5] - yaw))) <= 2.0
     assert np.mean(nu[:, 0]) > 0.3                      # it really was moving forward
 
 
 def test_bluerov2_heavy_keeps_pitch_within_5_deg_at_full_surge(tmp_path: Path) -> None:
-    truth = _surge_run(tmp_path, "bluerov2_heavy", 5.0, 1000, 1.0, 15.0)
+    truth, depth, yaw = _surge_run(tmp_path, "bluerov2_heavy", 5.0, 1000, 1.0, 15.0)
     eta, nu = truth["eta"], truth["nu"]
     assert np.degrees(np.max(np.abs(eta[:, 4]))) <= 5.0
-    assert np.degrees(np.max(np.abs(eta[:, 5]))) <= 2.0
-    assert np.max(np.abs(eta[:, 2] - 5.0)) <= 0.3
+    assert np.degrees(np.max(np.abs(eta[:, 5] - yaw))) <= 2.0
+    assert np.max(np.abs(eta[:, 2] - depth)) <= 0.3
     # full stick at gain 1 is the frame's full surge: its top speed, about 0.9 m/s
     assert np.mean(nu[-100:, 0]) > 0.85
 
@@ -58,9 +62,10 @@ def test_guided_goes_straight_to_its_target_and_holds_there_with_its_heading(
     loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.run_until(0.2)
+        loop.settle()
         assert not v.set_position_target(20.0, 15.0, 8.0, None)    # only in GUIDED
         assert v.set_mode("GUIDED").accepted and v.arm().accepted
+        entry_s = v.clock.now_s()
         assert v.set_position_target(20.0, 15.0, 8.0, math.radians(45.0))
         loop.run_until(40.0)
         truth = loop.truth()
@@ -71,7 +76,8 @@ def test_guided_goes_straight_to_its_target_and_holds_there_with_its_heading(
     assert np.max(np.hypot(eta[end, 0] - 20.0, eta[end, 1] - 15.0)) < 0.2
     assert np.max(np.abs(eta[end, 2] - 8.0)) < 0.1
     assert np.degrees(np.max(np.abs(eta[end, 5] - math.radians(45.0)))) < 1.0
-    # on the way: never more than 0.5 m off the straight line from (10, 10) to (20, 15)
-    d = np.array([10.0, 5.0]) / math.hypot(10.0, 5.0)
-    rel = eta[:, :2] - np.array([10.0, 10.0])
+    # on the way: never more than 0.5 m off the straight line from where GUIDED began
+    start = eta[np.searchsorted(t, entry_s), :2]
+    d = (np.array([20.0, 15.0]) - start) / np.hypot(*(np.array([20.0, 15.0]) - start))
+    rel = eta[t >= entry_s, :2] - start
     assert np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])) < 0.5

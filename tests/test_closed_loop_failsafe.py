@@ -27,7 +27,7 @@ def test_leak_surfaces_when_fs_leak_enable_is_2(tmp_path: Path) -> None:
     loop = ClosedLoop(tmp_path, leak_at_s=2.0, params={"FS_LEAK_ENABLE": 2, "FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.run_until(0.2)
+        loop.settle()
         assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
         t = _first(loop, 8.0, lambda v: v.mode.name == "SURFACE")
         # the LEAK message comes at 1 Hz: the first wet one is at most 1 s after the leak
@@ -45,7 +45,7 @@ def test_gcs_loss_enters_depth_hold_after_fs_gcs_timeout(tmp_path: Path) -> None
                                         "FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.run_until(0.2)
+        loop.settle()
         assert v.set_mode("STABILIZE").accepted and v.arm().accepted
         loop.run_until(1.0, lambda v: v.gcs_heartbeat())
         t = _first(loop, 5.0, lambda v: v.mode.name == "ALT_HOLD")
@@ -59,7 +59,7 @@ def test_pilot_input_loss_disarms_when_fs_pilot_input_is_2(tmp_path: Path) -> No
     loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 2, "FS_PILOT_TIMEOUT": 1.0})
     try:
         v = loop.vehicle
-        loop.run_until(0.2)
+        loop.settle()
         assert v.arm().accepted
         loop.run_until(2.0, lambda v: v.pilot_input(0, 0, 500, 0))
         t = _first(loop, 5.0, lambda v: not v.armed)
@@ -75,7 +75,7 @@ def test_critical_battery_disarms_when_batt_fs_crt_act_is_2(tmp_path: Path) -> N
                               "BATT_FS_CRT_ACT": 2, "FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.run_until(0.2)
+        loop.settle()
         assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
         t = _first(loop, 20.0, lambda v: not v.armed)
         assert t is not None

@@ -15,7 +15,7 @@ def test_loop_log_rows_events_and_plot(tmp_path: Path) -> None:
     loop = ClosedLoop(tmp_path, log=True, params={"LOG_LOOP_DIV": 5, "FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.run_until(0.2)
+        loop.settle()
         assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
         loop.run_until(3.0)
     finally:

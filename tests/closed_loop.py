@@ -22,6 +22,7 @@ from autopilot.build import all_parameters, build_vehicle
 from autopilot.estimator import Estimator, EstimatorConfig
 from autopilot.params import ParamRegistry
 from autopilot.sensors import SensorLink as AutopilotSensorLink
+from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.vehicle import Vehicle
 from hal.can_bus import CanLink
 from hal.thruster_bus import ThrusterBus
@@ -86,31 +87,12 @@ class TruthEstimator:
                              s[6], s[7], s[8], s[9], s[10], s[11], cn, ce)
 
 
-@dataclass(frozen=True)
-class _Report:
-    ready: tuple[bool, ...]
-    events: tuple[Any, ...] = ()
-
-
-class AllReadyMonitor:
-    """Thruster monitor seam double: every thruster ready, no events."""
-
-    def __init__(self, count: int) -> None:
-        self.report = _Report((True,) * count)
-
-    def update(self, now_s: float, thrusts_n: Any, **_: Any) -> _Report:
-        return self.report
-
-    def disarmed(self, now_s: float) -> None:
-        pass
-
-
 class ClosedLoop:
     """A simulator and a vehicle in lockstep in this process; :meth:`run_until` steps it.
 
     ``truth_estimator``: the estimate is the true state (:class:`TruthEstimator`), for tests
     about control alone; otherwise the real estimator on the simulator's noisy sensors. The
-    thruster monitor is :class:`AllReadyMonitor`.
+    thruster monitor is the real one.
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
@@ -143,7 +125,7 @@ class ClosedLoop:
             thrusters=self.thrusters, origin=GDYNIA_HARBOUR,
             estimator=(TruthEstimator(self.sim) if truth_estimator
                        else Estimator(EstimatorConfig.from_params(registry))),
-            monitor=AllReadyMonitor(count),
+            monitor=ThrusterMonitor(self.description, MonitorConfig.from_params(registry)),
             log_dir=tmp_path / "log" if log else None)
         self._esc_link = CanLink(channel)
         self.escs = EscBus(self.sim, self._esc_link)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from autopilot.vehicle import Vehicle
@@ -24,14 +25,15 @@ def _texts(v: Vehicle) -> list[str]:
 
 
 def test_leak_surfaces_when_fs_leak_enable_is_2(tmp_path: Path) -> None:
-    loop = ClosedLoop(tmp_path, leak_at_s=2.0, params={"FS_LEAK_ENABLE": 2, "FS_PILOT_INPUT": 0})
+    loop = ClosedLoop(tmp_path, leak_at_s=4.0, params={"FS_LEAK_ENABLE": 2, "FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.settle()
+        loop.settle(sigma_m=math.inf)
         assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
-        t = _first(loop, 8.0, lambda v: v.mode.name == "SURFACE")
+        assert v.clock.now_s() < 4.0
+        t = _first(loop, 10.0, lambda v: v.mode.name == "SURFACE")
         # the LEAK message comes at 1 Hz: the first wet one is at most 1 s after the leak
-        assert t is not None and 2.0 <= t <= 3.0 + 0.05
+        assert t is not None and 4.0 <= t <= 5.0 + 0.05
         assert "Leak detected!" in _texts(v)
         depth_at_switch = v.estimate.depth_m
         loop.run_until(t + 4.0)
@@ -45,11 +47,12 @@ def test_gcs_loss_enters_depth_hold_after_fs_gcs_timeout(tmp_path: Path) -> None
                                         "FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.settle()
+        loop.settle(sigma_m=math.inf)
         assert v.set_mode("STABILIZE").accepted and v.arm().accepted
-        loop.run_until(1.0, lambda v: v.gcs_heartbeat())
-        t = _first(loop, 5.0, lambda v: v.mode.name == "ALT_HOLD")
-        assert t is not None and 2.5 <= t <= 2.5 + 0.05
+        last = v.clock.now_s() + 1.0
+        loop.run_until(last, lambda v: v.gcs_heartbeat())
+        t = _first(loop, last + 5.0, lambda v: v.mode.name == "ALT_HOLD")
+        assert t is not None and last + 1.5 <= t <= last + 1.5 + 0.05
         assert "GCS failsafe: no heartbeat" in _texts(v) and v.armed
     finally:
         loop.close()
@@ -59,11 +62,12 @@ def test_pilot_input_loss_disarms_when_fs_pilot_input_is_2(tmp_path: Path) -> No
     loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 2, "FS_PILOT_TIMEOUT": 1.0})
     try:
         v = loop.vehicle
-        loop.settle()
+        loop.settle(sigma_m=math.inf)
         assert v.arm().accepted
-        loop.run_until(2.0, lambda v: v.pilot_input(0, 0, 500, 0))
-        t = _first(loop, 5.0, lambda v: not v.armed)
-        assert t is not None and 3.0 <= t <= 3.0 + 0.05
+        last = v.clock.now_s() + 2.0
+        loop.run_until(last, lambda v: v.pilot_input(0, 0, 500, 0))
+        t = _first(loop, last + 5.0, lambda v: not v.armed)
+        assert t is not None and last + 1.0 <= t <= last + 1.0 + 0.05
         assert "Pilot input failsafe: no input" in _texts(v)
     finally:
         loop.close()
@@ -75,7 +79,7 @@ def test_critical_battery_disarms_when_batt_fs_crt_act_is_2(tmp_path: Path) -> N
                               "BATT_FS_CRT_ACT": 2, "FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        loop.settle()
+        loop.settle(sigma_m=math.inf)
         assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
         t = _first(loop, 20.0, lambda v: not v.armed)
         assert t is not None

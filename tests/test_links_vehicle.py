@@ -32,7 +32,8 @@ class Flying:
     """The closed loop stepped by a thread, with links on a udpin endpoint."""
 
     def __init__(self, tmp_path: Path) -> None:
-        self.loop = ClosedLoop(tmp_path, loop_rate_hz=50.0)
+        # the true state as the estimate (as when this test was written): it is about the links
+        self.loop = ClosedLoop(tmp_path, loop_rate_hz=50.0, truth_estimator=True)
         self.port = free_udp_port()
         self.state = tmp_path / "state"
         self.attach()

@@ -1,0 +1,96 @@
+"""Thruster faults in the closed loop (one process: real simulator with fault injection, real
+estimator, monitor, allocator and vehicle loop): a fault mid-track is detected, the thruster
+leaves the allocation and the track is kept; two failed thrusters lose a DOF and the
+configured action is taken. Errors against the simulator's truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hal.mavlink import mavutil
+from mission.items import Mission, MissionItem
+from tests.closed_loop import ClosedLoop
+from tests.test_closed_loop_navigation import CURRENT, cross_track_m
+
+M = mavutil.mavlink
+
+
+def _mission(points: list[tuple[float, float, float]]) -> Mission:
+    home = MissionItem(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_LOCAL_NED)
+    return Mission((home,) + tuple(
+        MissionItem(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_LOCAL_NED, param2=1.0, param4=heading,
+                    x=n, y=e, z=5.0) for n, e, heading in points))
+
+
+# Each fault mode on a horizontal thruster (the four take turns), and the latest time after
+# the fault by which it must be out of the allocation: telemetry loss 100 ms, the others 300 ms
+# where the signature starts with the fault. A lost propeller and a stuck ESC show only once
+# the command moves away from what the ESC does (here 2 s and 15 s into the fault); their
+# latency from the signature is pinned by the monitor's own tests, here only that they are
+# caught before the leg ends. `degraded` is not here: its telemetry is normal, these rules do
+# not see it (a later issue).
+FAULTS = [("dead", 3, 0.3), ("esc_offline", 1, 0.1), ("telemetry_lost", 2, 0.1),
+          ("stalled", 4, 0.3), ("propeller_lost", 3, None), ("stuck", 1, None)]
+
+
+@pytest.mark.parametrize("mode, thruster, latency_s", FAULTS)
+def test_fault_mid_track_is_detected_reallocated_and_the_track_kept(
+        tmp_path: Path, mode: str, thruster: int, latency_s: float | None) -> None:
+    track = [(10.0, 10.0, 90.0), (10.0, 50.0, 90.0)]
+    fault_s = 25.0
+    loop = ClosedLoop(tmp_path, current=CURRENT, faults=[f"{thruster}:{mode}@{fault_s}"],
+                      params={"FS_PILOT_INPUT": 0})
+    out_at: list[float] = []
+    try:
+        v = loop.vehicle
+        assert v.load_mission(_mission(track)).accepted
+        start_s = loop.settle()
+        assert start_s < fault_s - 10.0
+        assert v.arm().accepted and v.set_mode("AUTO").accepted
+        runner = v.auto.runner
+        assert runner is not None
+
+        def watch(v) -> None:
+            if not out_at and not v.ready[thruster - 1]:
+                out_at.append(v.clock.now_s())
+
+        while not runner.finished:
+            assert v.clock.now_s() < 120.0, f"mission stuck at item {runner.current}"
+            loop.run_until(v.clock.now_s() + 1.0, watch)
+        texts = [e.text for e in v.events.drain()]
+        ready = v.ready
+        truth = loop.truth()
+    finally:
+        loop.close()
+    assert out_at and fault_s <= out_at[0]
+    if latency_s is not None:
+        assert out_at[0] <= fault_s + latency_s + 1e-6
+    assert not ready[thruster - 1] and sum(ready) == len(ready) - 1      # only that one
+    assert any(t.startswith(f"Thruster {thruster} failed") for t in texts)
+    assert runner.reached == [1, 2]
+    t, eta = truth["t_s"], truth["eta"]
+    after = t >= fault_s
+    xtrack = cross_track_m(eta[after, :2], [(n, e) for n, e, _ in track])
+    assert np.sqrt(np.mean(xtrack ** 2)) <= 0.25
+
+
+@pytest.mark.parametrize("action, mode", [(0, "POSHOLD"), (1, "POSHOLD"), (2, "SURFACE")])
+def test_two_horizontal_thrusters_failed_lose_a_dof_and_take_fs_dof_action(
+        tmp_path: Path, action: int, mode: str) -> None:
+    loop = ClosedLoop(tmp_path, current=CURRENT, faults=["1:dead@12", "2:dead@12"],
+                      params={"FS_PILOT_INPUT": 0, "FS_DOF_ACTION": action})
+    try:
+        v = loop.vehicle
+        loop.settle()
+        assert v.arm().accepted and v.set_mode("POSHOLD").accepted
+        loop.run_until(14.0)
+        texts = [e.text for e in v.events.drain()]
+        assert v.result is not None and set(v.result.lost_dofs) == {"Y", "N"}
+        assert v.ready[:2] == (False, False)
+        assert any(t.startswith("Lost DOF Y N") for t in texts)
+        assert v.mode.name == mode and v.armed
+    finally:
+        loop.close()

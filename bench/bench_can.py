@@ -236,7 +236,8 @@ def bench_latency(link: CanLink, raw: can.BusABC) -> list[str]:
                 proc.kill()
                 proc.wait()
         (rp50, rp99, rlost), (hp50, hp99, hlost) = figures["raw"], figures["hal"]
-        beside = f"{busy} busy processes beside" if busy else "quiet"
+        beside = (f"+{busy} busy processes" if busy else "no load added") + \
+            f" (load {os.getloadavg()[0]:.1f})"
         verdict = f"   target p99 ≤ 300 µs: {_verdict(hp99 <= 300)}" if busy else ""
         lines += [_row(f"baseline: one raw python-can frame, 2 processes, {beside}",
                        f"p50 {rp50:7.1f} µs  p99 {rp99:7.1f} µs  lost {rlost}"),

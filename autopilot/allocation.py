@@ -15,14 +15,32 @@ What the paper gives, and what we add:
   minimum-norm form f′ = (S V_f*)ᵀ [(S V_f*)(S V_f*)ᵀ]⁻¹ Uᵀ τ, which equals eq. 4.10 at m = 3.
 * Rank loss (the ready thrusters cannot span the block's DOFs): the DOF-weighted least-squares
   best, minimum norm among those; the lost directions are reported.
-* Saturation (not in the paper): when the unconstrained answer breaks a thruster's asymmetric
-  limits we move along the null space of T P, closed-form for one redundant thruster and a small
-  linear programme beyond that, so an attainable demand is still met exactly. An unattainable one
-  is scaled down along its own direction as little as possible (``Saturation.SCALE``), or
-  solved as a DOF-weighted bounded least-squares problem (``Saturation.PRIORITY``). The result
-  always says what was achieved; nothing is clipped silently.
+* Saturation (not in the paper), decided per block when the answer above breaks a limit:
 
-Every matrix that depends on the readiness mask is computed once per mask and cached.
+  - Whether the demand is attainable, and the largest share λ of it that is, come from the
+    attainable set itself: the ready thrusters within their limits produce a zonotope in τ
+    space, whose facets are spanned by (rank − 1) of their columns. Its facets are enumerated
+    once per readiness mask (C(n, rank − 1) subsets: 56 for an 8-thruster 6-DOF frame), so the
+    gauge ρ(τ) = maxᵢ cᵢ·τ / dᵢ (facet normal cᵢ, support dᵢ) is one small matrix-vector product
+    and λ = min(1, 1/ρ) is exact — the "direct allocation" of Durham (1993), with the facet
+    search replaced by that product. This is the largest λ a linear programme would find.
+  - The thrusts are then the minimum-norm ones that meet λ·τ within the limits,
+    min ‖f‖² subject to T f = λ τ and low ≤ f ≤ high, a strictly convex QP of at most a few
+    dozen variables, solved by DAQP (Arnström, Bemporad, Axehill 2022), a dual active-set
+    solver written for embedded MPC: a few µs here, where scipy's HiGHS took milliseconds
+    through its Python layer. The answer is the nearest point to the paper's minimum-norm
+    f0 = A τ among those that fit (‖f‖² = ‖f0‖² + ‖f − f0‖² on T f = τ), so it is continuous in
+    τ across the edge of the unsaturated region. With no redundant thruster the only answer is
+    λ·f0 and no QP is needed.
+  - ``Saturation.SCALE`` (default) keeps the demand's direction and scales it by λ;
+    ``Saturation.PRIORITY`` instead minimises the DOF-priority-weighted squared error
+    ‖W^½ (T f − τ)‖² within the limits (the same DAQP solver, a semi-definite Hessian, handled by
+    its proximal iterations). An attainable demand is met exactly in both; the result always
+    says what was achieved, and nothing is clipped silently.
+
+Every matrix that depends on the readiness mask is computed once per mask and cached; the masks
+with at most one failed thruster are computed when the allocator is built, so the first
+allocation after a single failure costs no more than any other.
 
 Imports from ``hal`` only (the vehicle description).
 """
@@ -30,15 +48,22 @@ Imports from ``hal`` only (the vehicle description).
 from __future__ import annotations
 
 import enum
+import itertools
 import math
 import operator
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
+import daqp
 import numpy as np
-from scipy.optimize import linprog, lsq_linear
+import numpy.typing as npt
 
 from hal.vehicle import DOF_NAMES, VehicleDescription
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IndexArray = npt.NDArray[np.intp]
 
 _STRUCTURE_EPS = 1e-9
 """Entries of B smaller than this (in magnitude) are structural zeros when finding blocks."""
@@ -52,6 +77,35 @@ _SCALE_SNAP = 1e-9
 _LIMIT_TOL_N = 1e-9
 """Slack (N, N·m) for rounding in the fast-path check of limits and of unreachable directions."""
 
+_BOX_RTOL = 1e-9
+"""Without redundancy, a thrust past its limit by less than this share of the block's largest
+is rounding, not a reason to scale the demand down."""
+
+_AT_LIMIT_N = 1e-6
+"""A thrust this close (N) to one of its limits is reported as saturated."""
+
+_MET_RTOL = 1e-7
+"""A demand is met when every component of B f − τ is within this share of 1 + max |τ|."""
+
+_LOST_DOF_EPS = 1e-9
+"""A DOF whose column in the lost directions has a larger norm than this is reported lost."""
+
+_BOUNDARY_SHRINK = 1e-9
+"""An unattainable demand's share λ is taken this fraction below the attainable set's boundary,
+so the QP that finds its thrusts has a feasible set of positive width despite rounding."""
+
+_SUPPORT_FLOOR = 1e-12
+"""A facet whose support is below this share of the largest passes through 0 (one-sided
+thrusters): a demand on its far side is blocked (λ = 0) rather than divided by ≈ 0."""
+
+_BLOCKED_RTOL = 1e-9
+"""A demand y is on the far side of a facet through 0 when c·y exceeds this share of 1 + max |y|
+(below it, rounding)."""
+
+_QP_SETTINGS = {"primal_tol": 1e-9}
+"""DAQP settings (see https://darnstrom.github.io/daqp/parameters); the bound tolerance is
+tightened from 1e-6 so thrusts leave the solver within a nanonewton of their limits."""
+
 
 class Saturation(enum.Enum):
     """What the allocator does with a demand no thrust vector within the limits can meet."""
@@ -63,8 +117,17 @@ class Saturation(enum.Enum):
     """Minimise the DOF-priority-weighted squared error within the limits (bounded LSQ)."""
 
 
+class Form(enum.Enum):
+    """Which of the paper's equations (or our extension) gives a block's unsaturated thrusts."""
+
+    EQ_4_6 = "eq. 4.6 (all thrusters ready)"
+    EQ_4_10 = "eq. 4.10 (as many ready thrusters as DOFs)"
+    MINIMUM_NORM = "minimum-norm form of eq. 4.8 (more ready thrusters than DOFs)"
+    WEIGHTED_LEAST_SQUARES = "DOF-weighted least squares (rank loss)"
+
+
 class AllocationError(ValueError):
-    """A demand or readiness mask the allocator cannot take (wrong shape, NaN, infinite)."""
+    """A demand or readiness mask the allocator cannot take (wrong shape, type, NaN, infinite)."""
 
 
 class AllocationResult(NamedTuple):
@@ -79,67 +142,99 @@ class AllocationResult(NamedTuple):
     τ space (rows) that no combination of the ready thrusters produces.
     """
 
-    thrust_n: np.ndarray
-    tau_demanded: np.ndarray
-    tau_achieved: np.ndarray
-    saturated: np.ndarray
+    thrust_n: FloatArray
+    tau_demanded: FloatArray
+    tau_achieved: FloatArray
+    saturated: BoolArray
     attainable: bool
     scale: float
     lost_dofs: tuple[str, ...]
-    lost_directions: np.ndarray
+    lost_directions: FloatArray
 
 
 @dataclass(frozen=True)
-class _Block:
-    """An independent part of B: the DOF rows and thruster columns that touch only each other."""
+class Block:
+    """An independent part of B: the DOF rows and thruster columns that touch only each other.
 
-    dofs: np.ndarray
-    thrusters: np.ndarray
-    T: np.ndarray
-    U: np.ndarray
-    S: np.ndarray
-    Vt: np.ndarray
+    ``dofs``/``thrusters``: indices into τ and into the vehicle's thrusters. ``T``: the block's
+    configuration matrix (DOFs × thrusters), the paper's T for Ukwiał's horizontal subsystem.
+    ``U``, ``singular_values``, ``Vt``: its decomposition T = U S Vᵀ (eq. 4.2).
+    """
+
+    dofs: IndexArray
+    thrusters: IndexArray
+    T: FloatArray
+    U: FloatArray
+    singular_values: FloatArray
+    Vt: FloatArray
+
+    @property
+    def S(self) -> FloatArray:
+        """The m×n matrix S = [S_T | 0] of eq. 4.2."""
+        S = np.zeros(self.T.shape)
+        S[: self.singular_values.size, : self.singular_values.size] = np.diag(
+            self.singular_values)
+        return S
 
 
 @dataclass(frozen=True)
 class _BlockSolution:
-    """One block's allocation for one readiness mask: eq. 4.6 / 4.10 / min-norm / weighted LS."""
+    """One block's allocation for one readiness mask: eq. 4.6 / 4.10 / min-norm / weighted LS.
 
-    block: _Block
-    active: np.ndarray
-    T_active: np.ndarray
-    A: np.ndarray
-    null_space: np.ndarray
-    low_n: np.ndarray
-    high_n: np.ndarray
-    lost_directions: np.ndarray
-    line_search: _LineSearch | None
-    high_slack_n: np.ndarray
-    low_slack_n: np.ndarray
+    ``gauge`` (facets×k, k ready thrusters): rows cᵢᵀ G / dᵢ with G the ready columns in an
+    orthonormal basis of their range (see :func:`facet_gauge`), so ρ = max(gauge @ f0) is the
+    attainable set's gauge of the block's attainable part of a demand (≤ 1: attainable);
+    ``blocking``: rows cᵢᵀ G of its facets through 0 (none without one-sided thrusters).
+    ``null_space`` (k×(k − rank)): orthonormal, T_active N = 0; ``redundancy`` = k − rank;
+    ``null_space_qp``: a DAQP workspace set up for min ‖z‖² over N z within bounds (None when
+    there is no redundancy), so a call only updates the bounds. ``G``, ``priority_H`` = Gᵀ W_y G,
+    ``priority_Q`` = Gᵀ W_y: the weighted fit of ``Saturation.PRIORITY`` in that basis (W_y the
+    DOF weights there), over f with y = G f0 the target; ``no_rows``: its empty A (bounds only).
+    """
+
+    block: Block
+    form: Form
+    active: IndexArray
+    A: FloatArray
+    low_n: FloatArray
+    high_n: FloatArray
+    lost_directions: FloatArray
+    gauge: FloatArray
+    blocking: FloatArray
+    null_space: FloatArray
+    redundancy: int
+    null_space_qp: Any
+    G: FloatArray
+    priority_H: FloatArray
+    priority_Q: FloatArray
+    no_rows: FloatArray
+    high_list: list[float]
+    low_list: list[float]
     high_slack: list[float]
     low_slack: list[float]
-    """The limits plus rounding slack (N), as arrays for vector tests and as lists for the
-    quick per-call fit test (a list compare beats numpy's at this size)."""
+    """The limits, and the limits plus rounding slack (N), as lists for the quick per-call tests
+    (a list compare beats numpy's at this size)."""
 
 
 @dataclass(frozen=True)
 class _MaskSolution:
     """The whole vehicle's allocation for one readiness mask, with the fast-path matrices.
 
-    ``bound_check @ τ <= bound_rhs`` holds exactly when f = A τ is within every limit and τ has
-    no component the ready thrusters cannot produce (lost or uncontrolled directions): then
-    A τ is the answer and the demand is met; otherwise the slow path decides.
+    ``bound_check @ τ <= bound_rhs`` holds exactly when f = A τ is within every limit (no
+    slack: the fast path never passes a limit) and τ has no component the ready thrusters cannot
+    produce (lost or uncontrolled directions, to rounding): then A τ is the answer and the
+    demand is met; otherwise the slow path decides.
     """
 
-    A: np.ndarray
-    bound_check: np.ndarray
+    A: FloatArray
+    bound_check: FloatArray
     bound_rhs: list[float]
     blocks: tuple[_BlockSolution, ...]
     lost_dofs: tuple[str, ...]
-    lost_directions: np.ndarray
+    lost_directions: FloatArray
 
 
-def find_blocks(B: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+def find_blocks(B: FloatArray) -> list[tuple[IndexArray, IndexArray]]:
     """Split B (6×n) into independent (DOF rows, thruster columns) blocks.
 
     Two DOFs share a block when a thruster acts on both; rows of B that are all zero (DOFs no
@@ -162,157 +257,168 @@ def find_blocks(B: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     return blocks
 
 
-def _rank(singular_values: np.ndarray) -> int:
+def _rank(singular_values: FloatArray) -> int:
     if singular_values.size == 0 or singular_values[0] == 0.0:
         return 0
     return int(np.sum(singular_values > _RANK_RTOL * singular_values[0]))
 
 
-def _decompose(dofs: np.ndarray, thrusters: np.ndarray, B: np.ndarray) -> _Block:
-    """T = U S Vᵀ (eq. 4.2) for one block, S the m×n matrix [S_T | 0]."""
+def _decompose(dofs: IndexArray, thrusters: IndexArray, B: FloatArray) -> Block:
+    """T = U S Vᵀ (eq. 4.2) for one block."""
     T = B[np.ix_(dofs, thrusters)]
     U, sigma, Vt = np.linalg.svd(T)
-    S = np.zeros(T.shape)
-    S[: sigma.size, : sigma.size] = np.diag(sigma)
-    return _Block(dofs=dofs, thrusters=thrusters, T=T, U=U, S=S, Vt=Vt)
+    return Block(dofs=dofs, thrusters=thrusters, T=T, U=U, singular_values=sigma, Vt=Vt)
 
 
-def _block_solution(block: _Block, ready: np.ndarray, weights: np.ndarray,
-                    low_n: np.ndarray, high_n: np.ndarray) -> _BlockSolution:
+def facet_gauge(G: FloatArray, low_n: FloatArray,
+                high_n: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The attainable set Z = {G f : low ≤ f ≤ high} as (gauge rows, blocking rows).
+
+    ``G`` (r×k) has rank r, so Z is a zonotope with non-empty interior in Rʳ; each facet is
+    parallel to r − 1 independent columns of G, so the unit normals cᵢ of all such subsets (both
+    signs, duplicates removed) with supports dᵢ = max over the box of cᵢ·G f give
+    Z = {y : cᵢ·y ≤ dᵢ for all i}. Facets with dᵢ > 0 become gauge rows cᵢ / dᵢ: λ y ∈ Z for
+    λ ≤ 1 / maxᵢ (cᵢ·y / dᵢ). Facets through 0 (dᵢ = 0, from one-sided thrusters) are returned as
+    blocking rows cᵢ: a y with cᵢ·y > 0 has no positive multiple in Z.
+    """
+    r, k = G.shape
+    if r == 1:
+        normals = np.ones((1, 1))
+    else:
+        subsets = np.array(list(itertools.combinations(range(k), r - 1)))
+        U, sigma, _ = np.linalg.svd(G[:, subsets].transpose(1, 0, 2))   # (subsets, r, r − 1)
+        spans = sigma[:, -1] > _RANK_RTOL * np.linalg.norm(G, 2)
+        normals = U[spans, :, -1]
+        first = np.argmax(np.abs(normals) > 1e-6, axis=1)
+        normals *= np.sign(normals[np.arange(normals.shape[0]), first])[:, None]
+        _, unique = np.unique(np.round(normals, 9), axis=0, return_index=True)
+        normals = normals[np.sort(unique)]
+    normals = np.vstack([normals, -normals])
+    along = normals @ G
+    support = np.maximum(along * high_n, along * low_n).sum(axis=1)
+    through_zero = support <= _SUPPORT_FLOOR * support.max()
+    gauge: FloatArray = normals[~through_zero] / support[~through_zero, None]
+    blocking: FloatArray = normals[through_zero]
+    return gauge, blocking
+
+
+def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
+                    low_n: FloatArray, high_n: FloatArray) -> _BlockSolution:
     """The paper's decomposition applied to one readiness mask of one block (eqs. 4.6–4.10)."""
     local = np.flatnonzero(ready[block.thrusters])
     m = block.dofs.size
     T_active = block.T[:, local]
-    U_a, s_a, Vt_a = np.linalg.svd(T_active) if local.size else (np.eye(m), np.zeros(0), None)
+    if local.size:
+        U_a, s_a, Vt_a = np.linalg.svd(T_active)
+    else:
+        U_a, s_a = np.eye(m), np.zeros(0)
     rank = _rank(s_a)                                     # = rank of S V_f* (U is orthogonal)
     SV = block.S @ block.Vt[:, local]                     # S V_f*, m × (ready count), eq. 4.7
+    A: FloatArray
     if rank == m and local.size == block.thrusters.size:
-        sigma = np.diag(block.S)[:m]
         S_star = np.zeros((block.thrusters.size, m))
-        S_star[:m, :m] = np.diag(1.0 / sigma)
-        A = block.Vt.T @ S_star @ block.U.T               # eq. 4.6
+        S_star[:m, :m] = np.diag(1.0 / block.singular_values[:m])
+        A, form = block.Vt.T @ S_star @ block.U.T, Form.EQ_4_6
     elif rank == m and local.size == m:
-        A = np.linalg.inv(SV) @ block.U.T                 # eq. 4.10
-    elif rank == m:
-        A = SV.T @ np.linalg.inv(SV @ SV.T) @ block.U.T   # eq. 4.8 in its minimum-norm form
-    else:
-        root_w = np.sqrt(weights[block.dofs])             # rank loss: weighted least squares
-        A = np.linalg.pinv(root_w[:, None] * (block.U @ SV)) * root_w[None, :]
+        A, form = np.linalg.inv(SV) @ block.U.T, Form.EQ_4_10
+    elif rank == m:                                       # eq. 4.8 in its minimum-norm form
+        A, form = SV.T @ np.linalg.inv(SV @ SV.T) @ block.U.T, Form.MINIMUM_NORM
+    else:                                                 # rank loss: weighted least squares
+        root_w = np.sqrt(weights[block.dofs])
+        A = np.asarray(np.linalg.pinv(root_w[:, None] * (block.U @ SV)) * root_w[None, :],
+                       dtype=np.float64)
+        form = Form.WEIGHTED_LEAST_SQUARES
     lost = np.zeros((m - rank, 6))
     lost[:, block.dofs] = U_a[:, rank:].T
-    null_space = Vt_a[rank:].T if Vt_a is not None else np.zeros((0, 0))
     thrusters = block.thrusters[local]
     low, high = low_n[thrusters], high_n[thrusters]
-    k = null_space.shape[1] if null_space.size else 0
-    line_search = _LineSearch(null_space[:, 0] if k else None, low, high) if k <= 1 else None
-    return _BlockSolution(block=block, active=thrusters, T_active=T_active, A=A,
-                          null_space=null_space, low_n=low, high_n=high, lost_directions=lost,
-                          line_search=line_search, high_slack_n=high + _LIMIT_TOL_N,
-                          low_slack_n=low - _LIMIT_TOL_N,
-                          high_slack=(high + _LIMIT_TOL_N).tolist(),
-                          low_slack=(low - _LIMIT_TOL_N).tolist())
+    basis = U_a[:, :rank]                                 # orthonormal basis of T_active's range
+    G = basis.T @ T_active
+    W_y = basis.T @ (weights[block.dofs][:, None] * basis)
+    redundancy = local.size - rank
+    null_space = np.ascontiguousarray(Vt_a[rank:].T) if redundancy else np.zeros((0, 0))
+    no_facets = np.zeros((0, rank))                      # no redundancy: λ from the box alone
+    gauge, blocking = facet_gauge(G, low, high) if redundancy else (no_facets, no_facets)
+    return _BlockSolution(
+        block=block, form=form, active=thrusters, A=A, low_n=low, high_n=high,
+        lost_directions=lost,
+        gauge=gauge @ G, blocking=blocking @ G,
+        null_space=null_space, redundancy=redundancy,
+        null_space_qp=_qp_model(null_space, high, low) if redundancy else None,
+        G=G, priority_H=np.ascontiguousarray(G.T @ W_y @ G), priority_Q=G.T @ W_y,
+        no_rows=np.zeros((0, local.size)),
+        high_list=high.tolist(), low_list=low.tolist(),
+        high_slack=(high + _LIMIT_TOL_N).tolist(), low_slack=(low - _LIMIT_TOL_N).tolist())
 
 
-class _LineSearch:
-    """Closed-form saturation handling for a block with at most one redundant thruster.
+def _qp_model(N: FloatArray, high_n: FloatArray, low_n: FloatArray) -> Any:
+    """A DAQP workspace for min ½‖z‖² subject to low ≤ N z ≤ high (bounds updated per call)."""
+    model = daqp.Model()
+    redundancy = N.shape[1]
+    model.setup(np.eye(redundancy), np.zeros(redundancy), N, high_n, low_n)
+    model.settings = _QP_SETTINGS
+    return model
 
-    Finds the largest λ ≤ 1 and a z with low ≤ λ·f0 + z·n ≤ high (n the null-space vector of
-    the ready thrusters, or none), z nearest 0 so the answer stays closest to minimum norm.
-    Each thruster i with nᵢ ≠ 0 bounds z between two lines in λ:
-    lowerᵢ(λ) = lower_pᵢ + slopeᵢ·λ ≤ z ≤ upperᵢ(λ), slopeᵢ = −f0ᵢ/nᵢ; the set is non-empty while
-    every lower line stays below every upper line, so each pair (i, j) whose gap closes as λ
-    grows caps λ at gap_roomᵢⱼ / gap_slopeᵢⱼ. A thruster with nᵢ = 0 caps λ at its limit / f0ᵢ.
-    λ = 0, z = 0 is always feasible (0 is within every thruster's limits).
-    Everything that does not depend on τ is computed here, once per readiness mask.
+
+def _qp(H: FloatArray, q: FloatArray, A: FloatArray, upper: FloatArray,
+        lower: FloatArray) -> FloatArray | None:
+    """DAQP's solution of min ½ xᵀHx + qᵀx subject to lower ≤ A x ≤ upper.
+
+    With more bounds than rows of A the first ones bound x itself (DAQP's convention). None
+    when DAQP reports no solution (the caller falls back to a feasible answer).
     """
-
-    def __init__(self, n: np.ndarray | None, low: np.ndarray, high: np.ndarray) -> None:
-        n = np.zeros(low.size) if n is None else n
-        self.n = n
-        self.moving = np.abs(n) > _STRUCTURE_EPS
-        self.fixed = ~self.moving
-        self.has_fixed = bool(self.fixed.any())
-        safe = np.where(self.moving, n, 1.0)
-        self.lower_p = np.where(n > 0, low / safe, high / safe)[self.moving]
-        self.upper_p = np.where(n > 0, high / safe, low / safe)[self.moving]
-        self.neg_inv_n = (-1.0 / safe)[self.moving]
-        self.gap_room = self.upper_p[None, :] - self.lower_p[:, None]
-        self.low_fixed, self.high_fixed = low[self.fixed], high[self.fixed]
-
-    def solve(self, f0: np.ndarray) -> tuple[float, np.ndarray]:
-        """(λ, f) with f = λ·f0 + z·n inside the limits, λ as large as possible (≤ 1)."""
-        lam = 1.0
-        if self.has_fixed:
-            g = f0[self.fixed]
-            safe = np.where(g == 0.0, 1.0, g)
-            caps = np.where(g > 0, self.high_fixed / safe,
-                            np.where(g < 0, self.low_fixed / safe, np.inf))
-            lam = min(lam, float(caps.min()))
-        if self.lower_p.size == 0:
-            lam = 1.0 if lam > 1.0 - _SCALE_SNAP else lam
-            return lam, lam * f0
-        slope = f0[self.moving] * self.neg_inv_n
-        lo_z = float((self.lower_p + slope * lam).max())
-        hi_z = float((self.upper_p + slope * lam).min())
-        if lo_z > hi_z + _LIMIT_TOL_N:
-            gap_slope = slope[:, None] - slope[None, :]
-            rising = gap_slope > 0
-            lam = min(lam, float(np.min(self.gap_room[rising] / gap_slope[rising])))
-            lam = 1.0 if lam > 1.0 - _SCALE_SNAP else max(lam, 0.0)
-            lo_z = float((self.lower_p + slope * lam).max())
-            hi_z = float((self.upper_p + slope * lam).min())
-        z = min(max(0.0, lo_z), max(lo_z, hi_z))
-        return lam, lam * f0 + z * self.n
+    x: Any
+    x, _, flag, _ = daqp.solve(H, q, A, upper, lower, **_QP_SETTINGS)
+    return np.asarray(x, dtype=float) if flag >= 1 else None
 
 
-def _scale_by_lp(f0: np.ndarray, N: np.ndarray, low: np.ndarray,
-                 high: np.ndarray) -> tuple[float, np.ndarray]:
-    """Largest λ ≤ 1 and exact thrusts λ·f0 + N z within the limits, by one small LP (HiGHS).
+def _scaled_into_box(f0: FloatArray, bs: _BlockSolution) -> tuple[FloatArray, float]:
+    """(λ·f0, λ) with λ ≤ 1 the largest share of f0 within the block's limits (low ≤ 0 ≤ high).
 
-    For k ≥ 2 redundant thrusters (``N`` is n×k). Variables (z, λ): maximise λ subject to
-    low ≤ λ f0 + N z ≤ high, 0 ≤ λ ≤ 1. λ = 0, z = 0 is always feasible.
+    A thrust past a limit by less than ``_BOX_RTOL`` of the largest is rounding (an ill-
+    conditioned T turns an exact 0 into ±1e-9 N) and caps nothing; the caller clips it.
     """
-    k = N.shape[1]
-    f0c = f0[:, None]
-    A_ub = np.vstack([np.hstack([N, f0c]), np.hstack([-N, -f0c])])
-    b_ub = np.concatenate([high, -low])
-    c = np.zeros(k + 1)
-    c[-1] = -1.0
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * k + [(0, 1)], method="highs")
-    if res.status != 0:
-        return 0.0, np.zeros_like(f0)
-    lam = float(res.x[-1])
+    values = f0.tolist()
+    slack = _BOX_RTOL * (1.0 + max(map(abs, values)))
+    lam = 1.0
+    for value, lo, hi in zip(values, bs.low_list, bs.high_list, strict=True):
+        if value > hi + slack:
+            lam = min(lam, hi / value)
+        elif value < lo - slack:
+            lam = min(lam, lo / value)
     lam = 1.0 if lam > 1.0 - _SCALE_SNAP else lam
-    return lam, lam * f0 + N @ res.x[:k]
+    return lam * f0, lam
 
 
 class ThrustAllocator:
     """Distributes a demanded τ among the thrusters by Garus's SVD method (see module docstring).
 
     ``B``: configuration matrix (6×n, rows X Y Z K M N, columns thrusters). ``low_n``/``high_n``:
-    per-thruster thrust limits (N, low ≤ 0 ≤ high). ``dof_priority``: six weights (X…N) for rank
-    loss and for ``Saturation.PRIORITY``; larger is more important. The readiness mask starts
-    all-ready; change it with :meth:`set_readiness`.
+    per-thruster thrust limits (N, low ≤ 0 ≤ high, low < high). ``dof_priority``: six weights
+    (X…N) for rank loss and for ``Saturation.PRIORITY``; larger is more important. The readiness
+    mask starts all-ready; change it with :meth:`set_readiness`.
     """
 
-    def __init__(self, B: np.ndarray, low_n: np.ndarray, high_n: np.ndarray, *,
-                 dof_priority: tuple[float, ...] = (1.0,) * 6,
+    def __init__(self, B: npt.ArrayLike, low_n: npt.ArrayLike, high_n: npt.ArrayLike, *,
+                 dof_priority: Sequence[float] = (1.0,) * 6,
                  saturation: Saturation = Saturation.SCALE) -> None:
         B = np.array(B, dtype=float)
         if B.ndim != 2 or B.shape[0] != 6 or B.shape[1] < 1 or not np.isfinite(B).all():
             raise AllocationError(f"B must be a finite 6×n matrix, got shape {B.shape}")
         n = B.shape[1]
-        self.low_n = np.array(low_n, dtype=float).reshape(-1)
-        self.high_n = np.array(high_n, dtype=float).reshape(-1)
+        self.low_n: FloatArray = np.array(low_n, dtype=float).reshape(-1)
+        self.high_n: FloatArray = np.array(high_n, dtype=float).reshape(-1)
         if self.low_n.shape != (n,) or self.high_n.shape != (n,):
             raise AllocationError(f"limits must have {n} entries, one per thruster")
-        if not (np.all(self.low_n <= 0.0) and np.all(self.high_n >= 0.0)):
-            raise AllocationError("limits must satisfy low ≤ 0 ≤ high for every thruster")
+        if not (np.all(self.low_n <= 0.0) and np.all(self.high_n >= 0.0)
+                and np.all(self.low_n < self.high_n)):
+            raise AllocationError("limits must satisfy low ≤ 0 ≤ high and low < high for every "
+                                  "thruster (one that cannot push is a failed one: not ready)")
         weights = np.array(dof_priority, dtype=float)
         if weights.shape != (6,) or not np.all(weights > 0) or not np.isfinite(weights).all():
             raise AllocationError("dof_priority must be six positive finite weights (X Y Z K M N)")
-        self.B = B
-        self.dof_priority = weights
+        self.B: FloatArray = B
+        self.dof_priority: FloatArray = weights
         self.saturation = Saturation(saturation)
         self.blocks = tuple(_decompose(d, t, B) for d, t in find_blocks(B))
         controlled = np.zeros(6, dtype=bool)
@@ -321,36 +427,48 @@ class ThrustAllocator:
         self._controlled = controlled
         self.uncontrolled_dofs = tuple(DOF_NAMES[i] for i in np.flatnonzero(~controlled))
         self._cache: dict[bytes, _MaskSolution] = {}
-        self._readiness = np.ones(n, dtype=bool)
         self._none_saturated = np.zeros(n, dtype=bool)
         self._none_saturated.flags.writeable = False
-        self._high_at_limit = self.high_n - 1e-6
-        self._low_at_limit = self.low_n + 1e-6
-        self._solution = self._solve_mask(self._readiness)
+        self._high_at_limit = self.high_n - _AT_LIMIT_N
+        self._low_at_limit = self.low_n + _AT_LIMIT_N
+        for failed in range(n):
+            self._mask_solution(np.arange(n) != failed)
+        self._readiness = np.ones(n, dtype=bool)
+        self._solution = self._mask_solution(self._readiness)
 
     @classmethod
-    def from_vehicle(cls, vehicle: VehicleDescription, **options) -> ThrustAllocator:
+    def from_vehicle(cls, vehicle: VehicleDescription, *,
+                     dof_priority: Sequence[float] = (1.0,) * 6,
+                     saturation: Saturation = Saturation.SCALE) -> ThrustAllocator:
         """An allocator for a vehicle description's B and thrust limits."""
         low, high = vehicle.thrust_limits_n
-        return cls(vehicle.configuration_matrix(), low, high, **options)
+        return cls(vehicle.configuration_matrix(), low, high, dof_priority=dof_priority,
+                   saturation=saturation)
 
     @property
     def thruster_count(self) -> int:
         """Number of thrusters n (columns of B)."""
-        return self.B.shape[1]
+        return int(self.B.shape[1])
 
     @property
-    def readiness(self) -> np.ndarray:
+    def readiness(self) -> BoolArray:
         """The current readiness mask P (True: thruster ready), a copy."""
         return self._readiness.copy()
 
-    def set_readiness(self, ready) -> None:
+    @property
+    def forms(self) -> tuple[Form, ...]:
+        """Per block (as :attr:`blocks`), the equation that gives its thrusts under this mask."""
+        return tuple(bs.form for bs in self._solution.blocks)
+
+    def set_readiness(self, ready: Sequence[bool] | npt.NDArray[np.bool_]) -> None:
         """Set the readiness mask P: one bool per thruster, False for a failed one.
 
-        The decomposition for each mask is computed on its first use and cached.
+        The decomposition for each mask is computed on its first use and cached. A bad mask
+        raises :class:`AllocationError` and changes nothing.
         """
         mask = np.asarray(ready)
-        if mask.shape != (self.thruster_count,) or mask.dtype.kind not in "bi":
+        if (mask.shape != (self.thruster_count,) or mask.dtype.kind not in "bi"
+                or (mask.dtype.kind == "i" and not ((mask == 0) | (mask == 1)).all())):
             raise AllocationError(
                 f"readiness must be {self.thruster_count} booleans, got {np.asarray(ready)!r}")
         mask = mask.astype(bool)
@@ -358,12 +476,12 @@ class ThrustAllocator:
         self._readiness = mask
         self._solution = solution
 
-    def _mask_solution(self, ready: np.ndarray) -> _MaskSolution:
+    def _mask_solution(self, ready: BoolArray) -> _MaskSolution:
         """The cached solution for a readiness mask, computed on first use."""
         solution = self._cache.get(ready.tobytes())
         return self._solve_mask(ready) if solution is None else solution
 
-    def _solve_mask(self, ready: np.ndarray) -> _MaskSolution:
+    def _solve_mask(self, ready: BoolArray) -> _MaskSolution:
         n = self.thruster_count
         blocks = tuple(_block_solution(b, ready, self.dof_priority, self.low_n, self.high_n)
                        for b in self.blocks)
@@ -372,13 +490,13 @@ class ThrustAllocator:
             A[np.ix_(bs.active, bs.block.dofs)] = bs.A
         lost = np.vstack([np.zeros((0, 6))] + [bs.lost_directions for bs in blocks])
         lost_dofs = tuple(DOF_NAMES[j] for j in range(6)
-                          if lost.size and np.linalg.norm(lost[:, j]) > 1e-9)
+                          if lost.size and np.linalg.norm(lost[:, j]) > _LOST_DOF_EPS)
         unreachable = np.vstack([lost, np.eye(6)[~self._controlled]])
-        bounds = np.concatenate([self.high_n, -self.low_n, np.zeros(2 * unreachable.shape[0])])
+        rounding = np.full(2 * unreachable.shape[0], _LIMIT_TOL_N)
         solution = _MaskSolution(
             A=A,
             bound_check=np.vstack([A, -A, unreachable, -unreachable]),
-            bound_rhs=(bounds + _LIMIT_TOL_N).tolist(),
+            bound_rhs=np.concatenate([self.high_n, -self.low_n, rounding]).tolist(),
             blocks=blocks,
             lost_dofs=lost_dofs,
             lost_directions=lost,
@@ -386,14 +504,17 @@ class ThrustAllocator:
         self._cache[ready.tobytes()] = solution
         return solution
 
-    def allocate(self, tau) -> AllocationResult:
+    def allocate(self, tau: npt.ArrayLike) -> AllocationResult:
         """Thrusts (N) for the demand ``tau`` = [X Y Z K M N] (N, N·m, body frame).
 
-        Raises :class:`AllocationError` for a demand that is not six finite numbers.
+        Raises :class:`AllocationError` for a demand that is not six finite real numbers.
         """
-        tau = np.array(tau, dtype=float)
-        if tau.shape != (6,):
-            raise AllocationError(f"tau must be 6 numbers [X Y Z K M N], got shape {tau.shape}")
+        try:
+            tau = np.array(tau)
+        except (TypeError, ValueError) as exc:       # ragged nesting, unconvertible objects
+            raise AllocationError(f"tau must be 6 real numbers [X Y Z K M N], got {tau!r}") from exc
+        if tau.dtype.kind != "f" or tau.shape != (6,):
+            tau = self._checked(tau, "tau", (6,))
         sol = self._solution
         stacked = np.dot(sol.bound_check, tau)
         # every row within its bound (a list compare is faster than numpy's at this size):
@@ -405,85 +526,85 @@ class ThrustAllocator:
             raise AllocationError(f"tau must be finite, got {tau}")
         return self._allocate_saturated(tau, sol, stacked[: self.thruster_count])
 
-    def allocate_batch(self, taus) -> np.ndarray:
+    @staticmethod
+    def _checked(values: FloatArray, name: str, shape: tuple[int | None, ...]) -> FloatArray:
+        """``values`` as float64 of ``shape`` (None: any length), or AllocationError naming it."""
+        wanted = "×".join("k" if s is None else str(s) for s in shape)
+        if values.dtype.kind not in "fiu":
+            raise AllocationError(f"{name} must be real numbers ({wanted}), got "
+                                  f"{values.dtype} values {values!r}")
+        if values.ndim != len(shape) or any(
+                s is not None and s != got for s, got in zip(shape, values.shape, strict=True)):
+            raise AllocationError(f"{name} must be {wanted} numbers [X Y Z K M N], got shape "
+                                  f"{values.shape}")
+        return values.astype(np.float64)
+
+    def allocate_batch(self, taus: npt.ArrayLike) -> FloatArray:
         """Thrusts (k×n, N) for k demands (k×6): rows follow the same rules as :meth:`allocate`."""
-        taus = np.asarray(taus, dtype=float)
-        if taus.ndim != 2 or taus.shape[1] != 6:
-            raise AllocationError(f"taus must be k×6, got shape {taus.shape}")
+        try:
+            taus = np.array(taus)
+        except (TypeError, ValueError) as exc:
+            raise AllocationError(f"taus must be k×6 real numbers, got {taus!r}") from exc
+        taus = self._checked(taus, "taus", (None, 6))
         sol = self._solution
         stacked = taus @ sol.bound_check.T
         within = (stacked <= np.array(sol.bound_rhs)).all(axis=1)
-        thrusts = stacked[:, : self.thruster_count].copy()
+        thrusts: FloatArray = stacked[:, : self.thruster_count].copy()
         for row in np.flatnonzero(~within):
             thrusts[row] = self.allocate(taus[row]).thrust_n
         return thrusts
 
-    def _allocate_saturated(self, tau: np.ndarray, sol: _MaskSolution,
-                            f_min_norm: np.ndarray) -> AllocationResult:
+    def _allocate_saturated(self, tau: FloatArray, sol: _MaskSolution,
+                            f_min_norm: FloatArray) -> AllocationResult:
         """Per block: keep the minimum-norm answer where it fits, else search (SCALE/PRIORITY)."""
-        f = np.zeros(self.thruster_count)
+        f = f_min_norm                          # zero where not ready; ours to change
         scale = 1.0
-        for index, bs in enumerate(sol.blocks):
+        for bs in sol.blocks:
             f0 = f_min_norm[bs.active]
             values = f0.tolist()
             if (all(map(operator.le, values, bs.high_slack))
                     and all(map(operator.ge, values, bs.low_slack))):
-                f[bs.active] = f0
                 continue
-            f_b, lam = self._saturated_block(index, bs, f0)
-            f[bs.active] = np.minimum(np.maximum(f_b, bs.low_n), bs.high_n)
+            f[bs.active], lam = self._saturated_block(bs, f0)
             scale = min(scale, lam)
+        f = np.minimum(np.maximum(f, self.low_n), self.high_n)   # rounding never passes a limit
         achieved = self.B @ f
         error = max(map(abs, (achieved - tau).tolist()))
-        met = error <= 1e-7 * (1.0 + max(map(abs, tau.tolist())))
+        met = error <= _MET_RTOL * (1.0 + max(map(abs, tau.tolist())))
         at_limit = (f >= self._high_at_limit) | (f <= self._low_at_limit)
         return AllocationResult(f, tau, achieved, at_limit, met, scale, sol.lost_dofs,
                                 sol.lost_directions)
 
-    def _saturated_block(self, index: int, bs: _BlockSolution,
-                         f0: np.ndarray) -> tuple[np.ndarray, float]:
-        """Thrusts for block ``index`` whose minimum-norm answer ``f0`` breaks a limit, and λ."""
-        if bs.line_search is not None:
-            lam, f_b = bs.line_search.solve(f0)
-        else:
-            cascaded = self._cascade(index, bs, f0)
-            if cascaded is not None:
-                return cascaded, 1.0
-            lam, f_b = _scale_by_lp(f0, bs.null_space, bs.low_n, bs.high_n)
-        if lam >= 1.0 or self.saturation is Saturation.SCALE:
-            return f_b, lam
-        target = bs.T_active @ f0
-        root_w = np.sqrt(self.dof_priority[bs.block.dofs])
-        fit = lsq_linear(root_w[:, None] * bs.T_active, root_w * target,
-                         bounds=(bs.low_n, bs.high_n), method="bvls")
-        along = float(target @ (bs.T_active @ fit.x) / max(target @ target, 1e-300))
-        return fit.x, along
+    def _saturated_block(self, bs: _BlockSolution, f0: FloatArray) -> tuple[FloatArray, float]:
+        """Thrusts for a block whose minimum-norm answer ``f0`` breaks a limit, and λ.
 
-    def _cascade(self, index: int, bs: _BlockSolution, f0: np.ndarray) -> np.ndarray | None:
-        """Cascaded generalised inverse: a quick exact answer for k ≥ 2 redundant thrusters.
-
-        Thrusters past a limit are fixed at it and the rest of the demand is re-allocated among
-        the others with the cached solution for that smaller mask, until all fit. Returns the
-        block's thrusts when they meet the demand exactly within the limits, else None (the
-        linear programme then decides; the cascade can miss attainable demands).
+        With no redundant thruster T f = λ T f0 has the one answer λ f0, and λ comes from the
+        limits alone. Otherwise λ comes from the gauge, then f = λ f0 + N z with z the smallest
+        that brings f inside the limits: f0 is in the row space of T_active, so
+        ‖f‖² = λ²‖f0‖² + ‖z‖² and this is the minimum-norm f with T f = λ T f0, a QP in the
+        null-space coordinates only. PRIORITY replaces both, for an unattainable demand, by the
+        weighted fit over all of f. Should DAQP report no solution (it has not in any test),
+        λ f0 scaled into the box is the answer: within the limits, and reported as it is.
         """
-        target = bs.T_active @ f0
-        f = f0
-        pinned = np.zeros(f.size, dtype=bool)
-        ready = self._readiness.copy()
-        exact = True
-        past = (f > bs.high_slack_n) | (f < bs.low_slack_n)
-        while past.any():
-            f = np.minimum(np.maximum(f, bs.low_n), bs.high_n)
-            pinned |= past
-            ready[bs.active[pinned]] = False
-            smaller = self._mask_solution(ready).blocks[index]
-            if smaller.active.size == 0:
-                return None
-            exact = exact and smaller.lost_directions.size == 0
-            f[~pinned] = smaller.A @ (target - bs.T_active[:, pinned] @ f[pinned])
-            past = (f > bs.high_slack_n) | (f < bs.low_slack_n)
-        if exact:
-            return f    # every re-allocation had full rank: T f = target by construction
-        error = np.abs(bs.T_active @ f - target).max()
-        return f if error <= 1e-9 * (1.0 + np.abs(target).max()) else None
+        if not bs.redundancy:
+            base, lam = _scaled_into_box(f0, bs)
+        else:
+            rho = float(np.dot(bs.gauge, f0).max())
+            lam = 1.0 if rho <= 1.0 + _SCALE_SNAP else (1.0 - _BOUNDARY_SHRINK) / rho
+            if bs.blocking.size and float(np.dot(bs.blocking, f0).max()) > _BLOCKED_RTOL * (
+                    1.0 + float(np.abs(np.dot(bs.G, f0)).max())):
+                lam = 0.0
+            base = lam * f0
+        if lam < 1.0 and self.saturation is Saturation.PRIORITY:
+            y = np.dot(bs.G, f0)
+            fit = _qp(bs.priority_H, -np.dot(bs.priority_Q, y), bs.no_rows, bs.high_n,
+                      bs.low_n)
+            if fit is not None:
+                return fit, float(y @ (bs.G @ fit) / (y @ y))
+        if not bs.redundancy:
+            return base, lam
+        bs.null_space_qp.update(bupper=bs.high_n - base, blower=bs.low_n - base)
+        z, _, flag, _ = bs.null_space_qp.solve()
+        if flag >= 1:
+            return base + np.dot(bs.null_space, z), lam
+        return _scaled_into_box(f0, bs)

@@ -1,28 +1,56 @@
-"""Benchmark of the SVD thrust allocator against the usual baselines, measured in one run.
+"""Benchmark of the SVD thrust allocator against today's code and the usual baselines, one run.
 
-Run with ``make bench`` (or ``python bench/bench_allocation.py [--quick]``). For each frame it
-prints µs per call (median and p99) for: a healthy unsaturated demand, an attainable demand that
-saturates the minimum-norm answer, an unattainable one, a change to a mask already seen, and the
-first use of a new mask; batch throughput; and the same per-call figures for numpy ``pinv`` per
-call, ``scipy.optimize.lsq_linear`` with bounds per call, pseudo-inverse + clip, and uniform
-scaling of the pseudo-inverse answer (as ArduSub's motor mixer and uuv_simulator do). Last, the
-share of the attainable set (healthy and each single failure) each method meets exactly.
-Speed-ups are ratios against ``pinv`` per call measured in the same run.
+Run with ``make bench`` (or ``python bench/bench_allocation.py [--quick]``). For each shipped
+frame it prints µs per call (median and p99) and the share of a 2.5 ms loop (400 Hz) for every
+case the loop meets: healthy unsaturated, an attainable demand that saturates the minimum-norm
+answer, an unattainable one, the same three with each single thruster failed (the allocations
+after a mask change), a switch to a mask already seen, and the first use of a new mask. The same
+cases run on the allocator as it was before the bounded-worst-case work (``BASELINE_REV``, read
+from git, with its HiGHS linear programme) and numpy ``pinv`` per call; ratios are against both,
+measured in the same run. Then batch throughput, the per-call cost of pseudo-inverse + clip,
+uniform scaling (ArduSub's motor mixer) and ``scipy.optimize.lsq_linear``, and the share of the
+attainable set each method meets exactly.
 """
 
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 import time
+import types
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from autopilot.allocation import ThrustAllocator
+from autopilot.allocation import Saturation, ThrustAllocator
 from hal.vehicle import load_vehicle
 
-TARGETS = {"healthy": 5.0, "saturated": 20.0, "speedup": 10.0}
+LOOP_US = 2500.0
+"""One loop at 400 Hz (µs)."""
+
+TARGETS = {"median": 20.0, "p99": 100.0, "healthy": 2.0}
+"""Every case: median ≤ 20 µs and p99 ≤ 100 µs; healthy unsaturated median ≤ 2 µs."""
+
+BASELINE_REV = "d0522e99499a348fda925047008942a58690c453"
+"""The allocator with the cascade and the HiGHS linear programme (main before this work)."""
+
+
+def baseline_module() -> types.ModuleType | None:
+    """``autopilot/allocation.py`` at ``BASELINE_REV`` as a module, or None without git."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        source = subprocess.run(["git", "show", f"{BASELINE_REV}:autopilot/allocation.py"],
+                                cwd=root, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    module = types.ModuleType("allocation_baseline")
+    sys.modules[module.__name__] = module       # dataclasses look their module up there
+    exec(compile(source, f"{BASELINE_REV[:7]}:autopilot/allocation.py", "exec"), module.__dict__)
+    return module
 
 
 def time_calls(call: Callable[[np.ndarray], object], inputs: np.ndarray) -> np.ndarray:
@@ -38,12 +66,39 @@ def time_calls(call: Callable[[np.ndarray], object], inputs: np.ndarray) -> np.n
     return out
 
 
-def attainable_samples(allocator: ThrustAllocator, ready: np.ndarray, count: int,
-                       rng: np.random.Generator) -> np.ndarray:
+def box_samples(B: np.ndarray, low: np.ndarray, high: np.ndarray, ready: np.ndarray, count: int,
+                rng: np.random.Generator) -> np.ndarray:
     """Demands τ = B P f for f uniform in the thrust box: inside the attainable set."""
-    share = rng.uniform(-1, 1, size=(count, allocator.thruster_count))
-    f = np.where(share >= 0, share * allocator.high_n, -share * allocator.low_n) * ready
-    return f @ allocator.B.T
+    share = rng.uniform(-1, 1, size=(count, B.shape[1]))
+    f = np.where(share >= 0, share * high, -share * low) * ready
+    return f @ B.T
+
+
+def demand_cases(allocator: ThrustAllocator, ready: np.ndarray, count: int,
+                 rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Up to ``count`` demands of each kind for a mask: unsaturated, saturating, unattainable.
+
+    A mask with no redundant thruster in any block has no saturating attainable demand (the
+    minimum-norm answer is the only one): that kind stays empty.
+    """
+    allocator.set_readiness(ready)
+    B, low, high = allocator.B, allocator.low_n, allocator.high_n
+    kinds: dict[str, list[np.ndarray]] = {"unsaturated": [], "saturating": [],
+                                          "unattainable": []}
+    for _ in range(10):
+        for tau in box_samples(B, low, high, ready, 2 * count, rng):
+            result = allocator.allocate(tau)
+            kinds["saturating" if result.saturated.any() else "unsaturated"].append(tau)
+            over = rng.uniform(1.5, 4.0) * tau
+            if not allocator.allocate(over).attainable:
+                kinds["unattainable"].append(over)
+        if min(len(v) for v in kinds.values()) >= count:
+            break
+    return {kind: np.array(taus[:count]).reshape(-1, 6) for kind, taus in kinds.items()}
+
+
+def summary(us: np.ndarray) -> tuple[float, float]:
+    return float(np.median(us)), float(np.percentile(us, 99))
 
 
 class Baselines:
@@ -75,74 +130,102 @@ class Baselines:
         return f
 
 
-def summary(us: np.ndarray) -> tuple[float, float]:
-    return float(np.median(us)), float(np.percentile(us, 99))
+def case_timings(allocator: Any, cases: dict[str, dict[str, np.ndarray]],
+                 masks: list[np.ndarray], calls: int) -> dict[str, np.ndarray]:
+    """µs per call for each case on one allocator (ours or the baseline), same demands."""
+    n = len(masks[0])
+    healthy = masks[-1]
+    out: dict[str, np.ndarray] = {}
+    allocator.set_readiness(healthy)
+    for kind, taus in cases["healthy"].items():
+        if len(taus):
+            out[f"healthy, {kind}"] = time_calls(allocator.allocate, taus)
+    for kind in ("unsaturated", "saturating", "unattainable"):
+        pooled = []
+        for k in range(n):
+            allocator.set_readiness(masks[k])
+            if len(cases[f"T{k + 1}"][kind]):
+                pooled.append(time_calls(allocator.allocate, cases[f"T{k + 1}"][kind]))
+        if pooled:
+            out[f"one failed, {kind}"] = np.concatenate(pooled)
+    allocator.set_readiness(healthy)
+
+    def switch_cached(row: np.ndarray) -> None:
+        allocator.set_readiness(masks[int(row[0]) % len(masks)])
+        allocator.allocate(row[1:])
+
+    picks = np.hstack([np.arange(calls)[:, None],
+                       np.resize(cases["healthy"]["unsaturated"], (calls, 6)) * 0.2])
+    out["mask switch (cached) + allocate"] = time_calls(switch_cached, picks)
+
+    def first_use(row: np.ndarray) -> None:
+        allocator._cache.clear()
+        allocator.set_readiness(masks[int(row[0]) % len(masks)])
+        allocator.allocate(row[1:])
+
+    out["first use of a new mask"] = time_calls(first_use, picks[: max(calls // 20, 30)])
+    allocator.set_readiness(healthy)
+    return out
 
 
-def bench_frame(name: str, calls: int, coverage_samples: int) -> dict[str, float]:
+def bench_frame(name: str, calls: int, coverage_samples: int,
+                baseline: types.ModuleType | None) -> list[tuple[str, float, float]]:
     vehicle = load_vehicle(name)
     allocator = ThrustAllocator.from_vehicle(vehicle)
     base = Baselines(allocator)
     rng = np.random.default_rng(7)
     n = allocator.thruster_count
     healthy = np.ones(n, dtype=bool)
-    inside = attainable_samples(allocator, healthy, 20 * calls, rng)
-    min_norm = inside @ allocator._solution.A.T
-    fits = np.all((min_norm <= allocator.high_n) & (min_norm >= allocator.low_n), axis=1)
-    unsaturated, saturating = inside[fits][:calls], inside[~fits][:calls]
-    unattainable = 3.0 * unsaturated[:calls]
-    unattainable = unattainable[[not allocator.allocate(t).attainable for t in unattainable]]
-
-    rows: list[tuple[str, np.ndarray]] = [
-        ("ours: healthy, unsaturated", time_calls(allocator.allocate, unsaturated)),
-        ("ours: attainable, saturating", time_calls(allocator.allocate, saturating)),
-        ("ours: unattainable (scaled)", time_calls(allocator.allocate, unattainable)),
-    ]
     masks = [np.arange(n) != k for k in range(n)] + [healthy]
+    per_mask = max(calls // n, 50)
+    cases = {f"T{k + 1}": demand_cases(allocator, masks[k], per_mask, rng) for k in range(n)}
+    cases["healthy"] = demand_cases(allocator, healthy, calls, rng)
 
-    def switch_cached(tau: np.ndarray) -> None:
-        allocator.set_readiness(masks[int(tau[0]) % len(masks)])
-        allocator.allocate(tau[1:])
+    ours = case_timings(allocator, cases, masks, calls)
+    today = (case_timings(baseline.ThrustAllocator.from_vehicle(vehicle), cases, masks, calls)
+             if baseline is not None else {})
+    pinv_us = time_calls(base.pinv, cases["healthy"]["unsaturated"][: calls // 4])
+    pinv_median = summary(pinv_us)[0]
 
-    picks = np.hstack([np.arange(calls)[:, None], unsaturated[:calls] * 0.2])
-    rows.append(("ours: mask change (cached)", time_calls(switch_cached, picks)))
+    print(f"\n=== {name}: {n} thrusters, blocks "
+          + ", ".join(str(len(b.thrusters)) for b in allocator.blocks))
+    print(f"{'case':34} {'median µs':>9} {'p99 µs':>8} {'% loop':>7} {'today med':>9} "
+          f"{'today p99':>9} {'× today':>8} {'× pinv':>7}")
+    results = []
+    for label, us in ours.items():
+        med, p99 = summary(us)
+        line = f"{label:34} {med:9.2f} {p99:8.2f} {100 * med / LOOP_US:6.2f}%"
+        if label in today:
+            t_med, t_p99 = summary(today[label])
+            line += f" {t_med:9.2f} {t_p99:9.2f} {t_med / med:8.1f}"
+        else:
+            line += f" {'—':>9} {'—':>9} {'—':>8}"
+        print(line + f" {pinv_median / med:7.1f}")
+        results.append((label, med, p99))
+    if baseline is None:
+        print("(today's code not measured: no git history here)")
 
-    def first_use(tau: np.ndarray) -> None:
-        allocator._cache.clear()
-        allocator.set_readiness(masks[int(tau[0]) % len(masks)])
-        allocator.allocate(tau[1:])
-
-    rows.append(("ours: first call of a new mask", time_calls(first_use, picks[: calls // 5])))
-    allocator.set_readiness(healthy)
+    priority = ThrustAllocator.from_vehicle(vehicle, saturation=Saturation.PRIORITY)
+    med, p99 = summary(time_calls(priority.allocate, cases["healthy"]["unattainable"]))
+    print(f"{'PRIORITY, unattainable':34} {med:9.2f} {p99:8.2f} {100 * med / LOOP_US:6.2f}%")
     for label, method in (("numpy pinv per call", base.pinv),
                           ("pinv + clip", base.pinv_clip),
                           ("uniform scaling (ArduSub)", base.uniform_scaling),
                           ("scipy lsq_linear bounded", base.lsq_linear)):
-        rows.append((label, time_calls(method, unsaturated[: calls // 4])))
+        med, p99 = summary(time_calls(method, cases["healthy"]["unsaturated"][: calls // 4]))
+        print(f"{label:34} {med:9.2f} {p99:8.2f} {100 * med / LOOP_US:6.2f}%")
 
-    batch = np.resize(unsaturated, (20 * calls, 6))
+    inside = box_samples(allocator.B, allocator.low_n, allocator.high_n, healthy, 2 * calls, rng)
+    batch = np.resize(cases["healthy"]["unsaturated"], (20 * calls, 6))
     start = time.perf_counter()
     allocator.allocate_batch(batch)
     batch_rate = len(batch) / (time.perf_counter() - start)
     start = time.perf_counter()
-    allocator.allocate_batch(inside[: 2 * calls])
-    mixed_rate = 2 * calls / (time.perf_counter() - start)
-    start = time.perf_counter()
-    for tau in batch[:2000]:
-        base.pinv(tau)
-    pinv_rate = 2000 / (time.perf_counter() - start)
-
-    pinv_median = summary(dict(rows)["numpy pinv per call"])[0]
-    print(f"\n=== {name}: {n} thrusters, blocks "
-          + ", ".join(str(len(b.thrusters)) for b in allocator.blocks))
-    print(f"{'method':34} {'median µs':>10} {'p99 µs':>10} {'× pinv':>8}")
-    for label, us in rows:
-        med, p99 = summary(us)
-        print(f"{label:34} {med:10.2f} {p99:10.2f} {pinv_median / med:8.1f}")
-    print(f"{'batch, unsaturated demands':34} {batch_rate:10.0f} /s "
-          f"({batch_rate / pinv_rate:.0f}× pinv per call at {pinv_rate:.0f} /s)")
-    print(f"{'batch, uniform in the thrust box':34} {mixed_rate:10.0f} /s "
-          f"({100 * (1 - fits.mean()):.0f} % of these saturate the minimum-norm answer)")
+    allocator.allocate_batch(inside)
+    mixed_rate = len(inside) / (time.perf_counter() - start)
+    print(f"{'batch, unsaturated demands':34} {batch_rate:9.0f} /s "
+          f"({batch_rate * pinv_median / 1e6:.0f}× pinv per call)")
+    print(f"{'batch, uniform in the thrust box':34} {mixed_rate:9.0f} /s")
 
     print(f"\ncoverage: share of {coverage_samples} demands inside the attainable set met to "
           "1e-6 relative")
@@ -158,7 +241,8 @@ def bench_frame(name: str, calls: int, coverage_samples: int) -> dict[str, float
                                                    for k in range(n)]:
         allocator.set_readiness(ready)
         base.ready = ready
-        taus = attainable_samples(allocator, ready, coverage_samples, rng)
+        taus = box_samples(allocator.B, allocator.low_n, allocator.high_n, ready,
+                           coverage_samples, rng)
         shares = []
         for method in methods.values():
             met = sum(np.linalg.norm(allocator.B @ method(t) - t) <= 1e-6 * np.linalg.norm(t)
@@ -167,23 +251,32 @@ def bench_frame(name: str, calls: int, coverage_samples: int) -> dict[str, float
         worst = min(worst, shares[0])
         print(f"{label:14}" + "".join(f"{100 * s:16.1f}%" for s in shares))
     allocator.set_readiness(healthy)
-    return {"healthy": summary(rows[0][1])[0], "saturated": summary(rows[1][1])[0],
-            "speedup": pinv_median / summary(rows[0][1])[0], "coverage": worst}
+    results.append(("coverage", worst, worst))
+    return results
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer calls, for a smoke run")
     args = parser.parse_args()
-    calls, samples = (400, 200) if args.quick else (4000, 1000)
-    results = {name: bench_frame(name, calls, samples) for name in ("ukwial", "bluerov2_heavy")}
-    print("\ntargets: healthy ≤ 5 µs median, saturated ≤ 20 µs median, ≥ 10× pinv, 100 % coverage")
-    for name, r in results.items():
-        print(f"  {name:15} healthy {r['healthy']:.2f} µs {'ok' if r['healthy'] <= 5 else 'MISS'}"
-              f" | saturated {r['saturated']:.2f} µs "
-              f"{'ok' if r['saturated'] <= 20 else 'MISS'}"
-              f" | {r['speedup']:.1f}× pinv {'ok' if r['speedup'] >= 10 else 'MISS'}"
-              f" | coverage {100 * r['coverage']:.1f} % {'ok' if r['coverage'] == 1 else 'MISS'}")
+    calls, samples = (400, 100) if args.quick else (4000, 500)
+    baseline = baseline_module()
+    results = {name: bench_frame(name, calls, samples, baseline)
+               for name in ("ukwial", "bluerov2_heavy")}
+    print(f"\ntargets: every loop case median ≤ {TARGETS['median']:.0f} µs and p99 ≤ "
+          f"{TARGETS['p99']:.0f} µs; healthy unsaturated median ≤ {TARGETS['healthy']:.0f} µs; "
+          "100 % coverage (first use of a new mask is outside the loop targets)")
+    for name, rows in results.items():
+        for label, med, p99 in rows:
+            if label == "coverage":
+                verdict = "ok" if med == 1.0 else "MISS"
+                print(f"  {name:15} {label:34} {100 * med:.1f} % {verdict}")
+                continue
+            if label == "first use of a new mask":
+                continue
+            limit = TARGETS["healthy"] if label == "healthy, unsaturated" else TARGETS["median"]
+            verdict = "ok" if med <= limit and p99 <= TARGETS["p99"] else "MISS"
+            print(f"  {name:15} {label:34} median {med:6.2f} µs  p99 {p99:6.2f} µs  {verdict}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,251 @@
+"""The allocator's saturated path pinned to independent references, and its input contract.
+
+References (off the loop path, here only): scipy's HiGHS linear programme for the largest
+attainable share λ, ``lsq_linear`` (BVLS) for the priority-weighted fit, SLSQP for the
+minimum-norm thrusts within the limits.
+"""
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog, lsq_linear, minimize
+
+from autopilot.allocation import (
+    AllocationError,
+    Form,
+    Saturation,
+    ThrustAllocator,
+    facet_gauge,
+)
+from hal.vehicle import load_vehicle
+
+FRAMES = ("ukwial", "bluerov2_heavy")
+
+
+def block_targets(allocator: ThrustAllocator, tau: np.ndarray):
+    """Per block with a ready thruster: (dofs, ready columns, T, the attainable part of τ)."""
+    ready = allocator.readiness
+    root_w = np.sqrt(allocator.dof_priority)
+    for block in allocator.blocks:
+        cols = block.thrusters[ready[block.thrusters]]
+        if cols.size == 0:
+            continue
+        T = allocator.B[np.ix_(block.dofs, cols)]
+        w = root_w[block.dofs]
+        target = T @ (np.linalg.pinv(w[:, None] * T) @ (w * tau[block.dofs]))
+        yield block.dofs, cols, T, target
+
+
+def lp_scale(T: np.ndarray, low: np.ndarray, high: np.ndarray, target: np.ndarray) -> float:
+    """HiGHS: the largest λ ≤ 1 with T f = λ·target for some low ≤ f ≤ high."""
+    k = T.shape[1]
+    res = linprog(np.r_[np.zeros(k), -1.0], A_eq=np.hstack([T, -target[:, None]]),
+                  b_eq=np.zeros(T.shape[0]), bounds=list(zip(low, high, strict=True)) + [(0, 1)],
+                  method="highs")
+    assert res.status == 0
+    return float(res.x[-1])
+
+
+def assert_within_limits(allocator: ThrustAllocator, f: np.ndarray) -> None:
+    assert np.all(f <= allocator.high_n) and np.all(f >= allocator.low_n)
+    assert np.all(f[~allocator.readiness] == 0.0)
+
+
+def assert_scale_matches_the_lp(allocator: ThrustAllocator, tau: np.ndarray) -> None:
+    """SCALE: per block λ within 1e-6 of HiGHS's and the block's achieved τ = λ·target."""
+    result = allocator.allocate(tau)
+    assert_within_limits(allocator, result.thrust_n)
+    scales = []
+    for dofs, cols, T, target in block_targets(allocator, tau):
+        best = lp_scale(T, allocator.low_n[cols], allocator.high_n[cols], target)
+        achieved = T @ result.thrust_n[cols]
+        tol = 1e-6 * (1.0 + np.abs(target).max())
+        np.testing.assert_allclose(achieved, best * target, atol=tol)
+        np.testing.assert_allclose(result.tau_achieved[dofs], achieved, atol=1e-9)
+        scales.append(best)
+    assert result.scale == pytest.approx(min(scales, default=1.0), abs=1e-6)
+
+
+def thrust_box_demand(allocator, rng, overdrive):
+    """τ = overdrive · B P f for f uniform in the box (inside the attainable set at ≤ 1)."""
+    share = rng.uniform(-1, 1, size=allocator.thruster_count)
+    f = np.where(share >= 0, share * allocator.high_n, -share * allocator.low_n)
+    return overdrive * (allocator.B @ (f * allocator.readiness))
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_every_readiness_mask_of_the_shipped_frames_scales_as_the_lp(frame):
+    allocator = ThrustAllocator.from_vehicle(load_vehicle(frame))
+    n = allocator.thruster_count
+    rng = np.random.default_rng(11)
+    for ready in itertools.product((True, False), repeat=n):
+        allocator.set_readiness(np.array(ready))
+        for overdrive in (0.7, 1.3, 4.0):
+            assert_scale_matches_the_lp(allocator, thrust_box_demand(allocator, rng, overdrive))
+        assert_scale_matches_the_lp(allocator, rng.normal(scale=5e3, size=6))
+
+
+@st.composite
+def random_frames(draw):
+    """A random vehicle (4…10 thrusters, random geometry and asymmetric limits), a mask, a seed.
+
+    About one thruster in five is one-sided (no reverse). Half the frames put every thruster in
+    the horizontal plane or vertical, so B splits into blocks as Ukwiał's does.
+    """
+    n = draw(st.integers(4, 10))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    positions = rng.uniform(-0.5, 0.5, size=(n, 3))
+    directions = rng.normal(size=(n, 3))
+    if draw(st.booleans()):
+        vertical = rng.random(n) < 0.35
+        directions[vertical, :2] = 0.0
+        directions[~vertical, 2] = 0.0
+        positions[~vertical, 2] = 0.0
+        directions[vertical, 2] = np.where(directions[vertical, 2] == 0, 1.0,
+                                           directions[vertical, 2])
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    B = np.vstack([directions.T, np.cross(positions, directions).T])
+    high = rng.uniform(20.0, 800.0, size=n)
+    low = np.where(rng.random(n) < 0.2, 0.0, -high * rng.uniform(0.0, 1.0, size=n))
+    ready = rng.random(n) > 0.25
+    return B, low, high, ready, rng
+
+
+@settings(max_examples=200, deadline=None)
+@given(random_frames(), st.floats(0.3, 8.0))
+def test_scale_equals_the_lp_on_random_frames_masks_and_demands(frame, overdrive):
+    B, low, high, ready, rng = frame
+    allocator = ThrustAllocator(B, low, high)
+    allocator.set_readiness(ready)
+    assert_scale_matches_the_lp(allocator, thrust_box_demand(allocator, rng, overdrive))
+
+
+def weighted_error(weights: np.ndarray, B: np.ndarray, f: np.ndarray, tau: np.ndarray) -> float:
+    return float(np.sum(weights * (B @ f - tau) ** 2))
+
+
+@settings(max_examples=150, deadline=None)
+@given(random_frames(), st.floats(0.5, 8.0))
+def test_priority_is_no_worse_than_bounded_least_squares(frame, overdrive):
+    B, low, high, ready, rng = frame
+    weights = rng.uniform(0.5, 20.0, size=6)
+    allocator = ThrustAllocator(B, low, high, dof_priority=tuple(weights),
+                                saturation=Saturation.PRIORITY)
+    allocator.set_readiness(ready)
+    tau = thrust_box_demand(allocator, rng, overdrive)
+    result = allocator.allocate(tau)
+    assert_within_limits(allocator, result.thrust_n)
+    root_w = np.sqrt(weights)
+    reference = lsq_linear(root_w[:, None] * B[:, ready], root_w * tau,
+                           bounds=(low[ready], high[ready]), method="bvls").x
+    f_ref = np.zeros(B.shape[1])
+    f_ref[ready] = reference
+    ours, best = weighted_error(weights, B, result.thrust_n, tau), weighted_error(
+        weights, B, f_ref, tau)
+    assert ours <= best * (1 + 1e-6) + 1e-6 * (1.0 + np.abs(tau).max())
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_frames())
+def test_attainable_saturating_demands_get_the_minimum_norm_thrusts_within_limits(frame):
+    B, low, high, ready, rng = frame
+    allocator = ThrustAllocator(B, low, high)
+    allocator.set_readiness(ready)
+    tau = thrust_box_demand(allocator, rng, 0.95)
+    result = allocator.allocate(tau)
+    assert result.attainable and result.scale == 1.0
+    assert_within_limits(allocator, result.thrust_n)
+    np.testing.assert_allclose(result.tau_achieved, tau, atol=1e-6 * (1 + np.abs(tau).max()))
+    cols = np.flatnonzero(ready)
+    start = result.thrust_n[cols]
+    reference = minimize(lambda f: f @ f, np.clip(start * 0.9, low[cols], high[cols]),
+                         jac=lambda f: 2 * f, method="SLSQP",
+                         bounds=list(zip(low[cols], high[cols], strict=True)),
+                         constraints=[{"type": "eq", "fun": lambda f: B[:, cols] @ f - tau,
+                                       "jac": lambda f: B[:, cols]}],
+                         options={"ftol": 1e-12, "maxiter": 500})
+    if reference.success:
+        assert start @ start <= reference.x @ reference.x * (1 + 1e-6) + 1e-6
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_thrusts_change_continuously_as_a_demand_crosses_into_saturation(frame):
+    """Along a ray through the edge of the unsaturated region the thrusts have no jump."""
+    allocator = ThrustAllocator.from_vehicle(load_vehicle(frame))
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        direction = thrust_box_demand(allocator, rng, 1.0)
+        shares = np.linspace(0.05, 3.0, 600)
+        thrusts = np.array([allocator.allocate(s * direction).thrust_n for s in shares])
+        steps = np.abs(np.diff(thrusts, axis=0)).max(axis=1)
+        # f0 grows by max|A τ|·Δs per step; a saturated step never moves a thruster more than
+        # a few times that (the unsaturated step bounds the scale of the geometry)
+        unsaturated_step = np.abs(allocator.allocate(direction).thrust_n).max() * (
+            shares[1] - shares[0])
+        assert steps.max() <= 20.0 * max(unsaturated_step, 1e-9)
+
+
+def test_the_gauge_is_exact_on_a_box_and_a_one_sided_thruster_blocks():
+    """Three orthogonal thrusters: the attainable set is the box itself."""
+    G = np.eye(3)
+    gauge, blocking = facet_gauge(G, np.array([-1.0, -2.0, -3.0]), np.array([4.0, 5.0, 6.0]))
+    assert blocking.size == 0
+    for y, expected in (([4.0, 0, 0], 1.0), ([-2.0, 0, 0], 2.0), ([2.0, 5.0, -1.5], 1.0),
+                        ([0, 0, 0.6], 0.1)):
+        assert np.max(gauge @ np.array(y)) == pytest.approx(expected)
+    gauge, blocking = facet_gauge(G, np.array([0.0, -2.0, -3.0]), np.array([4.0, 5.0, 6.0]))
+    np.testing.assert_allclose(blocking, [[-1.0, 0.0, 0.0]])
+    assert np.max(gauge @ np.array([2.0, -1.0, 0.0])) == pytest.approx(0.5)
+
+
+def test_the_forms_name_the_equation_that_applies():
+    ukwial = ThrustAllocator.from_vehicle(load_vehicle("ukwial"))
+    assert ukwial.forms == (Form.EQ_4_6, Form.EQ_4_6)
+    ukwial.set_readiness([True, True, False, True, True, True])
+    assert ukwial.forms == (Form.EQ_4_10, Form.EQ_4_6)
+    heavy = ThrustAllocator.from_vehicle(load_vehicle("bluerov2_heavy"))
+    assert heavy.forms == (Form.EQ_4_6,)
+    heavy.set_readiness(np.arange(8) != 2)
+    assert heavy.forms == (Form.MINIMUM_NORM,)
+    heavy.set_readiness(np.arange(8) >= 4)          # only the vertical thrusters
+    assert heavy.forms == (Form.WEIGHTED_LEAST_SQUARES,)
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("bad", [
+    "abc", [1j, 0, 0, 0, 0, 0], np.array([0, 0, 2 + 1j, 0, 0, 0]), ["1"] * 6, [None] * 6,
+    {"X": 1.0}, [True] * 6, [[1.0, 2.0]] * 6, [[1.0], [1.0, 2.0]], 5.0, [1.0] * 7,
+])
+def test_a_demand_that_is_not_six_real_numbers_is_refused_with_a_clear_message(bad):
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("ukwial"))
+    with pytest.raises(AllocationError, match="tau must be"):
+        allocator.allocate(bad)
+    with pytest.raises(AllocationError, match="taus must be"):
+        allocator.allocate_batch([bad, bad])
+
+
+def test_integer_demands_are_taken_as_numbers():
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("ukwial"))
+    ints = allocator.allocate([100, 0, 50, 0, 0, 10])
+    floats = allocator.allocate([100.0, 0.0, 50.0, 0.0, 0.0, 10.0])
+    np.testing.assert_array_equal(ints.thrust_n, floats.thrust_n)
+    np.testing.assert_array_equal(allocator.allocate_batch([[100, 0, 50, 0, 0, 10]])[0],
+                                  floats.thrust_n)
+
+
+@pytest.mark.parametrize("bad", [[2, 1, 1, 1, 1, 1], [1j] * 6, "abcdef", [0.5] * 6])
+def test_a_readiness_mask_that_is_not_booleans_is_refused_and_changes_nothing(bad):
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("ukwial"))
+    allocator.set_readiness([True, False, True, True, True, True])
+    with pytest.raises(AllocationError, match="readiness must be 6 booleans"):
+        allocator.set_readiness(bad)
+    assert list(allocator.readiness) == [True, False, True, True, True, True]
+
+
+def test_a_thruster_that_cannot_push_is_refused():
+    B = load_vehicle("ukwial").configuration_matrix()
+    with pytest.raises(AllocationError, match="low < high"):
+        ThrustAllocator(B, [-1.0, 0, -1, -1, -1, -1], [1.0, 0, 1, 1, 1, 1])

@@ -65,6 +65,9 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 IndexArray = npt.NDArray[np.intp]
 
+_FLOAT64 = np.dtype(np.float64)
+"""What a demand is computed in (builtin dtypes are singletons: an identity test suffices)."""
+
 _STRUCTURE_EPS = 1e-9
 """Entries of B smaller than this (in magnitude) are structural zeros when finding blocks."""
 
@@ -405,7 +408,7 @@ class ThrustAllocator:
         B = np.array(B, dtype=float)
         if B.ndim != 2 or B.shape[0] != 6 or B.shape[1] < 1 or not np.isfinite(B).all():
             raise AllocationError(f"B must be a finite 6×n matrix, got shape {B.shape}")
-        n = B.shape[1]
+        n = int(B.shape[1])
         self.low_n: FloatArray = np.array(low_n, dtype=float).reshape(-1)
         self.high_n: FloatArray = np.array(high_n, dtype=float).reshape(-1)
         if self.low_n.shape != (n,) or self.high_n.shape != (n,):
@@ -418,6 +421,7 @@ class ThrustAllocator:
         if weights.shape != (6,) or not np.all(weights > 0) or not np.isfinite(weights).all():
             raise AllocationError("dof_priority must be six positive finite weights (X Y Z K M N)")
         self.B: FloatArray = B
+        self._n: int = n
         self.dof_priority: FloatArray = weights
         self.saturation = Saturation(saturation)
         self.blocks = tuple(_decompose(d, t, B) for d, t in find_blocks(B))
@@ -448,7 +452,7 @@ class ThrustAllocator:
     @property
     def thruster_count(self) -> int:
         """Number of thrusters n (columns of B)."""
-        return int(self.B.shape[1])
+        return self._n
 
     @property
     def readiness(self) -> BoolArray:
@@ -513,18 +517,18 @@ class ThrustAllocator:
             tau = np.array(tau)
         except (TypeError, ValueError) as exc:       # ragged nesting, unconvertible objects
             raise AllocationError(f"tau must be 6 real numbers [X Y Z K M N], got {tau!r}") from exc
-        if tau.dtype.kind != "f" or tau.shape != (6,):
+        if tau.dtype is not _FLOAT64 or tau.shape != (6,):
             tau = self._checked(tau, "tau", (6,))
         sol = self._solution
         stacked = np.dot(sol.bound_check, tau)
         # every row within its bound (a list compare is faster than numpy's at this size):
         # limits kept and no unreachable component, so A τ meets τ (to rounding) — achieved is τ
         if all(map(operator.le, stacked.tolist(), sol.bound_rhs)):
-            return AllocationResult(stacked[: self.thruster_count], tau, tau, self._none_saturated,
-                                    True, 1.0, sol.lost_dofs, sol.lost_directions)
+            return AllocationResult(stacked[: self._n], tau, tau, self._none_saturated, True, 1.0,
+                                    sol.lost_dofs, sol.lost_directions)
         if not all(map(math.isfinite, tau.tolist())):
             raise AllocationError(f"tau must be finite, got {tau}")
-        return self._allocate_saturated(tau, sol, stacked[: self.thruster_count])
+        return self._allocate_saturated(tau, sol, stacked[: self._n])
 
     @staticmethod
     def _checked(values: FloatArray, name: str, shape: tuple[int | None, ...]) -> FloatArray:

@@ -160,6 +160,8 @@ def test_attainable_saturating_demands_get_the_minimum_norm_thrusts_within_limit
     assert_within_limits(allocator, result.thrust_n)
     np.testing.assert_allclose(result.tau_achieved, tau, atol=1e-6 * (1 + np.abs(tau).max()))
     cols = np.flatnonzero(ready)
+    if cols.size == 0:
+        return
     start = result.thrust_n[cols]
     reference = minimize(lambda f: f @ f, np.clip(start * 0.9, low[cols], high[cols]),
                          jac=lambda f: 2 * f, method="SLSQP",

@@ -23,6 +23,7 @@ import os
 import re
 import shutil
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -125,6 +126,18 @@ LOOP_BUDGET_US = 2500.0
 """One loop iteration at 400 Hz (µs): the shares below are of this."""
 
 
+def _typical_us(fn: Callable[[], object], repeats: int, batches: int = 9) -> float:
+    """µs of one call: the median over ``batches`` batches of their mean (a preempted batch on
+    the shared machine does not count), as the stages below are medians."""
+    means = []
+    for _ in range(batches):
+        start = time.perf_counter()
+        for _ in range(max(1, repeats // batches)):
+            fn()
+        means.append((time.perf_counter() - start) / max(1, repeats // batches) * 1e6)
+    return statistics.median(means)
+
+
 def _dronecan_codec_us(repeats: int = 300) -> dict[str, float]:
     """µs the ``dronecan`` package takes for the codec work of the stages below (same values):
     the baseline the generated codec is measured against in the same run."""
@@ -148,10 +161,7 @@ def _dronecan_codec_us(repeats: int = 300) -> dict[str, float]:
     tel = frames_of(status, 21)
 
     def timed(fn: Callable[[], object]) -> float:
-        start = time.perf_counter()
-        for _ in range(repeats):
-            fn()
-        return (time.perf_counter() - start) / repeats * 1e6
+        return _typical_us(fn, repeats)
 
     return {"raw_encode": timed(lambda: frames_of(
                 dronecan.uavcan.equipment.esc.RawCommand(cmd=commands), 10)),
@@ -169,10 +179,7 @@ def _ours_codec_us(repeats: int = 3000) -> dict[str, float]:
     raw, tel = ap.raw_command(commands), esc.esc_status(status)
 
     def timed(fn: Callable[[], object]) -> float:
-        start = time.perf_counter()
-        for _ in range(repeats):
-            fn()
-        return (time.perf_counter() - start) / repeats * 1e6
+        return _typical_us(fn, repeats)
 
     return {"raw_encode": timed(lambda: ap.raw_command(commands)),
             "raw_decode": timed(lambda: [decoder.feed(f) for f in raw]),
@@ -200,7 +207,7 @@ def bench_lockstep_stages(frames: int) -> list[str]:
              "sensors: sample (sense)", "sensor link: MAVLink pack+send",
              "controller: HIL_SENSOR receive+parse", "controller: RawCommand encode+send",
              "ESC nodes: RawCommand receive+decode", "plant and thrusters: step")
-    spent = dict.fromkeys(names, 0.0)
+    spent: dict[str, list[float]] = {name: [] for name in names}
     clock = time.perf_counter
     try:
         for _ in range(frames):
@@ -225,17 +232,18 @@ def bench_lockstep_stages(frames: int) -> list[str]:
             t8 = clock()
             for name, (a, b) in zip(names, ((t0, t1), (t1, t2), (t2, t3), (t3, t4), (t4, t5),
                                             (t5, t6), (t6, t7), (t7, t8)), strict=True):
-                spent[name] += b - a
+                spent[name].append(b - a)
     finally:
         controller.stop()
         controller_link.close()
         sensors.close()
         link.close()
-    total = sum(spent.values()) / frames * 1e6
-    lines = [f"lockstep frame by stage ({frames} frames, one thread; share of a "
+    typical = {name: statistics.median(spent[name]) * 1e6 for name in names}
+    total = sum(typical.values())
+    lines = [f"lockstep frame by stage (median of {frames} frames, one thread; share of a "
              f"{LOOP_BUDGET_US:.0f} µs loop):"]
     for name in names:
-        us = spent[name] / frames * 1e6
+        us = typical[name]
         lines.append(f"  {name:<52} {us:7.1f} µs  {us / LOOP_BUDGET_US:6.1%}")
     lines.append(f"  {'all stages':<52} {total:7.1f} µs  {total / LOOP_BUDGET_US:6.1%}  "
                  f"→ at most {LOOP_BUDGET_US / total:5.1f}× real time without hand-offs")
@@ -322,7 +330,7 @@ def main() -> int:
     print("  " + bench_in_process(in_process_s / 3, record_truth=False))
     print("  " + bench_lockstep_threads(lockstep_s))
     print("  " + bench_lockstep_threads(lockstep_s, loop_rate_hz=100.0))
-    for line in bench_lockstep_stages(round(lockstep_s * 400 / 4)):
+    for line in bench_lockstep_stages(max(1000, round(lockstep_s * 400 / 2))):
         print("  " + line)
     print("  " + _in_namespace(extra))
     return 0

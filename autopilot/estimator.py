@@ -637,20 +637,21 @@ class Estimator:
             return False
         self._predict_to(self._not_before(m.time_s))
         sigma = max(m.horizontal_accuracy_m, c.usbl_noise_m)
-        if not self._have_position:
-            self._reset(N, m.north_m, sigma)
-            self._reset(E, m.east_m, sigma)
-            self._have_position = True
-            count.accepted += 1
-            return True
         past = self._past(m.time_s - c.usbl_latency_s)
         if past is None:
             count.rejected_implausible += 1
             return False
         kf = self.kf
         x = kf.x
+        # the fix carried forward by the displacement estimated since its time
         z = np.array([[m.north_m + float(x[N, 0]) - past[0]],
                       [m.east_m + float(x[E, 0]) - past[1]]])
+        if not self._have_position:
+            self._reset(N, float(z[0, 0]), sigma)
+            self._reset(E, float(z[1, 0]), sigma)
+            self._have_position = True
+            count.accepted += 1
+            return True
         if kf.gated_update(z, _H_USBL, np.eye(2) * sigma * sigma, c.usbl_gate_sigma):
             self._usbl_rejected_since_s = None
             count.accepted += 1

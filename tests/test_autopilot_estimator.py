@@ -373,3 +373,29 @@ def test_parameters_are_ardupilot_style_and_build_the_config():
     assert c.usbl_latency_s == 0.25 and c.usbl_gate_sigma == 3.0
     assert c.heading_ok_rad == pytest.approx(math.radians(10.0))
     assert c.dvl_confidence_min == 0.5
+
+
+def _straight_run(config: EstimatorConfig, seconds: float = 20.0) -> tuple[float, float]:
+    """1 m/s north at heading 0 (DVL), USBL fixes of where the vehicle was 0.5 s before their
+    stamp; returns (estimated north − true north, velocity bias north) at the end."""
+    est = Estimator(config)
+    k = 0
+    t = 0.0
+    while t < seconds:
+        t = k / 400.0
+        est.process(_level_imu(t))
+        if k % 80 == 0 and k:
+            est.process(DvlMeasurement(t, (1.0, 0.0, 0.0), 0.2, 1.0))
+        if k % 400 == 200:
+            est.process(UsblMeasurement(t, t - 0.5, 0.0, None, 0.5))
+        k += 1
+    e = est.estimate()
+    return e.north_m - t, e.current_north_m_s
+
+
+def test_usbl_latency_is_compensated_by_applying_the_fix_at_its_time():
+    error, bias = _straight_run(EstimatorConfig.from_params({}))
+    assert abs(error) < 0.02 and abs(bias) < 0.005
+    # told the fixes are current, the same filter lags the truth by most of the 0.5 m
+    error, _ = _straight_run(EstimatorConfig.from_params({"GPS_DELAY_MS": 0}))
+    assert error < -0.45

@@ -87,9 +87,6 @@ is rounding, not a reason to scale the demand down."""
 _AT_LIMIT_N = 1e-6
 """A thrust this close (N) to one of its limits is reported as saturated."""
 
-_MET_RTOL = 1e-7
-"""A demand is met when every component of B f − τ is within this share of 1 + max |τ|."""
-
 _LOST_DOF_EPS = 1e-9
 """A DOF whose column in the lost directions has a larger norm than this is reported lost."""
 
@@ -226,12 +223,14 @@ class _MaskSolution:
     ``bound_check @ τ <= bound_rhs`` holds exactly when f = A τ is within every limit (no
     slack: the fast path never passes a limit) and τ has no component the ready thrusters cannot
     produce (lost or uncontrolled directions, to rounding): then A τ is the answer and the
-    demand is met; otherwise the slow path decides.
+    demand is met; otherwise the slow path decides. ``reach_rhs``: the bounds of the rows after
+    the 2n thrust rows (the unreachable directions) alone.
     """
 
     A: FloatArray
     bound_check: FloatArray
     bound_rhs: list[float]
+    reach_rhs: list[float]
     blocks: tuple[_BlockSolution, ...]
     lost_dofs: tuple[str, ...]
     lost_directions: FloatArray
@@ -501,6 +500,7 @@ class ThrustAllocator:
             A=A,
             bound_check=np.vstack([A, -A, unreachable, -unreachable]),
             bound_rhs=np.concatenate([self.high_n, -self.low_n, rounding]).tolist(),
+            reach_rhs=rounding.tolist(),
             blocks=blocks,
             lost_dofs=lost_dofs,
             lost_directions=lost,
@@ -523,12 +523,14 @@ class ThrustAllocator:
         stacked = np.dot(sol.bound_check, tau)
         # every row within its bound (a list compare is faster than numpy's at this size):
         # limits kept and no unreachable component, so A τ meets τ (to rounding) — achieved is τ
-        if all(map(operator.le, stacked.tolist(), sol.bound_rhs)):
+        rows = stacked.tolist()
+        if all(map(operator.le, rows, sol.bound_rhs)):
             return AllocationResult(stacked[: self._n], tau, tau, self._none_saturated, True, 1.0,
                                     sol.lost_dofs, sol.lost_directions)
         if not all(map(math.isfinite, tau.tolist())):
             raise AllocationError(f"tau must be finite, got {tau}")
-        return self._allocate_saturated(tau, sol, stacked[: self._n])
+        reachable = all(map(operator.le, rows[2 * self._n:], sol.reach_rhs))
+        return self._allocate_saturated(tau, sol, stacked[: self._n], reachable)
 
     @staticmethod
     def _checked(values: FloatArray, name: str, shape: tuple[int | None, ...]) -> FloatArray:
@@ -558,9 +560,14 @@ class ThrustAllocator:
             thrusts[row] = self.allocate(taus[row]).thrust_n
         return thrusts
 
-    def _allocate_saturated(self, tau: FloatArray, sol: _MaskSolution,
-                            f_min_norm: FloatArray) -> AllocationResult:
-        """Per block: keep the minimum-norm answer where it fits, else search (SCALE/PRIORITY)."""
+    def _allocate_saturated(self, tau: FloatArray, sol: _MaskSolution, f_min_norm: FloatArray,
+                            reachable: bool) -> AllocationResult:
+        """Per block: keep the minimum-norm answer where it fits, else search (SCALE/PRIORITY).
+
+        The demand is met when every block met its share exactly (λ = 1: the QP's equality holds
+        to its tolerance, far inside a µN) and it has no unreachable component (``reachable``,
+        from the fast path's rows for the lost and uncontrolled directions).
+        """
         f = f_min_norm                          # zero where not ready; ours to change
         scale = 1.0
         for bs in sol.blocks:
@@ -572,12 +579,9 @@ class ThrustAllocator:
             f[bs.active], lam = self._saturated_block(bs, f0)
             scale = min(scale, lam)
         f = np.minimum(np.maximum(f, self.low_n), self.high_n)   # rounding never passes a limit
-        achieved = self.B @ f
-        error = max(map(abs, (achieved - tau).tolist()))
-        met = error <= _MET_RTOL * (1.0 + max(map(abs, tau.tolist())))
         at_limit = (f >= self._high_at_limit) | (f <= self._low_at_limit)
-        return AllocationResult(f, tau, achieved, at_limit, met, scale, sol.lost_dofs,
-                                sol.lost_directions)
+        return AllocationResult(f, tau, np.dot(self.B, f), at_limit, reachable and scale == 1.0,
+                                scale, sol.lost_dofs, sol.lost_directions)
 
     def _saturated_block(self, bs: _BlockSolution, f0: FloatArray) -> tuple[FloatArray, float]:
         """Thrusts for a block whose minimum-norm answer ``f0`` breaks a limit, and λ.
@@ -593,12 +597,12 @@ class ThrustAllocator:
         if not bs.redundancy:
             base, lam = _scaled_into_box(f0, bs)
         else:
-            rho = float(np.dot(bs.gauge, f0).max())
+            rho = max(np.dot(bs.gauge, f0).tolist())
             lam = 1.0 if rho <= 1.0 + _SCALE_SNAP else (1.0 - _BOUNDARY_SHRINK) / rho
             if bs.blocking.size and float(np.dot(bs.blocking, f0).max()) > _BLOCKED_RTOL * (
                     1.0 + float(np.abs(np.dot(bs.G, f0)).max())):
                 lam = 0.0
-            base = lam * f0
+            base = f0 if lam == 1.0 else lam * f0
         if lam < 1.0 and self.saturation is Saturation.PRIORITY:
             y = np.dot(bs.G, f0)
             fit = _qp(bs.priority_H, -np.dot(bs.priority_Q, y), bs.no_rows, bs.high_n,

@@ -1,15 +1,219 @@
-"""Command line of the autopilot (`python -m autopilot`, console script `ukwial-autopilot`)."""
+"""Command line of the autopilot (``python -m autopilot``, console script ``ukwial-autopilot``).
+
+Imports ``hal``, ``mission`` and ``autopilot``; never ``sim_bridge``. With no options it finds a
+simulator started with no options (``python -m sim_bridge``): CAN ``auto`` and the sensor link
+``udpin:127.0.0.1:14560``.
+
+Exit codes: 0 stopped (SIGINT, SIGTERM, ``--duration``): thrusters neutral, bus closed, logs
+flushed; 2 bad options, or a bus, link or file that cannot be opened (one line on stderr).
+"""
+
+from __future__ import annotations
 
 import argparse
+import contextlib
+import datetime
+import logging
+import math
+import os
+import signal
 import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+from autopilot.build import all_parameters, build_vehicle
+from autopilot.estimator import Estimator, EstimatorConfig
+from autopilot.modes import MODE_NUMBERS
+from autopilot.params import ParamError, ParamRegistry
+from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, SensorsConfig
+from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
+from hal.can_bus import CanBusError
+from hal.thruster_bus import ThrusterBus
+from hal.timing import Clock, LockstepClock, WallClock
+from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
+from mission.files import load_mission_file
+from mission.geodesy import DEFAULT_ORIGIN
+from mission.items import MissionError
+
+log = logging.getLogger("autopilot")
+
+PROG = "ukwial-autopilot"
+DEFAULT_PARAMS = Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) \
+    / "ukwial" / "params.parm"
+
+DESCRIPTION = """\
+The Ukwiał vehicle process: reads the sensor link (HIL_SENSOR, VISION_POSITION_DELTA,
+GPS_INPUT, BATTERY_STATUS, LEAK), estimates, runs the mode's control, allocates thrust and drives
+the thrusters over DroneCAN; detects failed thrusters and runs the failsafes."""
+
+EPILOG = """\
+examples:
+  python -m sim_bridge & python -m autopilot                  # find each other, wall clock
+  python -m sim_bridge --lockstep --scenario paper_section5 --truth run.npz &
+  python -m autopilot --lockstep --mission mission/missions/paper-track-local.waypoints \\
+      --mode AUTO --arm --log-dir runs
+"""
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Parse the command line; the process itself lands with its own issue."""
-    parser = argparse.ArgumentParser(prog="ukwial-autopilot", description=__doc__)
-    parser.parse_args(argv)
-    print("ukwial-autopilot: not built yet; see the open issues", file=sys.stderr)
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (and exit 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message}\n")
+
+
+def _origin(text: str) -> tuple[float, float]:
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"origin {text!r}: expected LAT,LON in degrees, e.g. 54.5333,18.5667") from None
+    if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
+        raise argparse.ArgumentTypeError(f"origin {text!r}: not a latitude,longitude")
+    return lat, lon
+
+
+def _mode(text: str) -> int:
+    name = text.upper()
+    if name not in MODE_NUMBERS:
+        raise argparse.ArgumentTypeError(
+            f"mode {text!r}: one of {', '.join(MODE_NUMBERS)}")
+    return MODE_NUMBERS[name]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (every option explained in ``--help``)."""
+    p = _Parser(prog=PROG, description=DESCRIPTION, epilog=EPILOG,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--vehicle", default="ukwial", metavar="NAME|FILE",
+                   help=f"vehicle description: a shipped frame ({', '.join(available_vehicles())})"
+                        " or a .toml file (default: ukwial)")
+    p.add_argument("--can", default="auto", metavar="SPEC",
+                   help="CAN bus: socketcan:vcan0, udp_multicast:239.74.163.2, virtual:NAME, or "
+                        "auto (vcan0 if it exists, else the udp_multicast group; default: auto)")
+    p.add_argument("--sensor-link", default=DEFAULT_SENSOR_LINK, metavar="URL",
+                   help=f"pymavlink URL of the sensor link (default: {DEFAULT_SENSOR_LINK}, "
+                        "where the simulator sends by default)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="run one iteration per HIL_SENSOR on its time_usec and answer each with "
+                        "exactly one RawCommand (the simulator's --lockstep); default: the wall "
+                        "clock at SCHED_LOOP_RATE")
+    p.add_argument("--params", default=str(DEFAULT_PARAMS), metavar="FILE",
+                   help=f"parameter file, read at start, rewritten atomically on every change "
+                        f"(default: {DEFAULT_PARAMS})")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a parameter at start (stored in the parameter file); repeatable")
+    p.add_argument("--log-dir", metavar="DIR",
+                   help="write this run's logs (CAN log, loop.csv, events.csv) to a new folder "
+                        "DIR/YYYYmmdd-HHMMSS (default: no logs)")
+    p.add_argument("--mission", metavar="FILE",
+                   help="load a mission (QGC WPL 110 .waypoints or .plan) for AUTO at start")
+    p.add_argument("--gcs", action="append", default=[], metavar="URL",
+                   help="ground-station endpoint (pymavlink URL); repeatable; taken now, served "
+                        "by the MAVLink layer")
+    p.add_argument("--origin", type=_origin, default=(DEFAULT_ORIGIN.lat_deg,
+                                                      DEFAULT_ORIGIN.lon_deg),
+                   metavar="LAT,LON",
+                   help="geodetic origin of the local NED frame (default: the simulator's, "
+                        f"{DEFAULT_ORIGIN.lat_deg},{DEFAULT_ORIGIN.lon_deg})")
+    p.add_argument("--mode", type=_mode, default=None, metavar="MODE",
+                   help="mode to enter once the estimate allows it (e.g. ALT_HOLD, AUTO; "
+                        "default: MANUAL)")
+    p.add_argument("--arm", action="store_true",
+                   help="arm once the mode is entered (scenario runs without a ground station)")
+    p.add_argument("--duration", type=float, default=math.inf, metavar="S",
+                   help="stop after this many seconds on the loop's clock (default: until "
+                        "stopped)")
+    p.add_argument("--log-level", default="INFO",
+                   choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+                   help="level of the messages on stderr (default: INFO)")
+    return p
+
+
+def _fail(message: str) -> int:
+    print(f"{PROG}: {message}", file=sys.stderr)
     return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the vehicle until stopped; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+    try:
+        description = load_vehicle(args.vehicle)
+        params = ParamRegistry(all_parameters(), args.params)
+        params.load()
+        for text in args.set:
+            name, _, value = text.partition("=")
+            params.set(name.strip(), float(value))
+        mission = load_mission_file(args.mission) if args.mission else None
+    except (VehicleDescriptionError, ParamError, MissionError, OSError, ValueError) as exc:
+        return _fail(str(exc))
+
+    stop = threading.Event()
+    with contextlib.ExitStack() as stack:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous = signal.signal(signum, lambda *_: stop.set())
+            stack.callback(signal.signal, signum, previous)
+        clock: Clock = LockstepClock() if args.lockstep else WallClock()
+        run_dir = None
+        if args.log_dir:
+            stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
+            run_dir = Path(args.log_dir) / stamp
+            run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            sensors = stack.enter_context(contextlib.closing(SensorLink(
+                args.sensor_link, *args.origin, config=SensorsConfig.from_params(params))))
+            thrusters = stack.enter_context(ThrusterBus(
+                description, args.can, clock=clock,
+                log_path=run_dir / "can.asc" if run_dir else None))
+        except (SensorLinkError, CanBusError, OSError, ValueError) as exc:
+            return _fail(str(exc))
+        vehicle = build_vehicle(
+            description, params, clock, sensors=sensors, thrusters=thrusters,
+            origin=args.origin,
+            estimator=Estimator(EstimatorConfig.from_params(params)),
+            monitor=ThrusterMonitor(description, MonitorConfig.from_params(params)),
+            log_dir=run_dir)
+        stack.callback(vehicle.neutral)
+        if vehicle.recorder is not None:
+            stack.callback(vehicle.recorder.close)
+        if mission is not None:
+            result = vehicle.load_mission(mission)
+            if not result.accepted:
+                return _fail(f"--mission {args.mission}: {result.reason}")
+        log.info("%s on %s, sensors %s, %s clock, params %s (%d changed), log %s, GCS %s",
+                 description.name, thrusters.link.spec, args.sensor_link,
+                 "lockstep" if args.lockstep else "wall", args.params, len(params.changed()),
+                 run_dir or "off", ", ".join(args.gcs) or "none")
+        _run(vehicle, stop, args.mode, args.arm, args.duration)
+        log.info("stopped at t=%.3f s after %d iterations", clock.now_s(), vehicle.iterations)
+    return 0
+
+
+def _run(vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float) -> None:
+    """Iterate until stopped; enter ``mode`` and arm as soon as the estimate allows."""
+    pending_mode, pending_arm = mode, arm
+    start_s: float | None = None
+
+    def until(v) -> bool:
+        nonlocal pending_mode, pending_arm, start_s
+        now = v.clock.now_s()
+        if start_s is None and v.iterations:
+            start_s = now
+        if pending_mode is not None and v.iterations \
+                and v.modes[pending_mode].refusal(v.estimate) is None:
+            if v.set_mode(pending_mode).accepted:
+                pending_mode = None
+        if pending_arm and pending_mode is None and v.mode.refusal(v.estimate) is None:
+            if v.arm().accepted:
+                pending_arm = False
+        return start_s is not None and now - start_s >= duration_s
+
+    vehicle.run(stop, until)
 
 
 if __name__ == "__main__":

@@ -19,12 +19,16 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
 from autopilot.build import all_parameters, build_vehicle
 from autopilot.estimator import Estimator, EstimatorConfig
+from autopilot.links.gcs import DEFAULT_GCS_URLS
+from autopilot.links.stage import build_links
+from autopilot.links.transport import LinkUrlError
 from autopilot.modes import MODE_NUMBERS
 from autopilot.params import ParamError, ParamRegistry
 from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, SensorsConfig
@@ -34,8 +38,9 @@ from hal.thruster_bus import ThrusterBus
 from hal.timing import Clock, LockstepClock, WallClock
 from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
 from mission.files import load_mission_file
-from mission.geodesy import DEFAULT_ORIGIN
+from mission.geodesy import DEFAULT_ORIGIN, GeodeticOrigin
 from mission.items import MissionError
+from mission.store import MissionStoreError
 
 log = logging.getLogger("autopilot")
 
@@ -111,8 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mission", metavar="FILE",
                    help="load a mission (QGC WPL 110 .waypoints or .plan) for AUTO at start")
     p.add_argument("--gcs", action="append", default=[], metavar="URL",
-                   help="ground-station endpoint (pymavlink URL); repeatable; taken now, served "
-                        "by the MAVLink layer")
+                   help="ground-station endpoint (pymavlink URL: udpout:, udpin:, tcpin:, tcp:); "
+                        "repeatable (default: udpout:127.0.0.1:14550 and tcpin:127.0.0.1:5760, "
+                        "where QGroundControl, MAVProxy and MAVSDK look)")
+    p.add_argument("--state-dir", metavar="DIR",
+                   help="where the stored mission and the signing key live (default: the "
+                        "parameter file's folder)")
     p.add_argument("--origin", type=_origin, default=(DEFAULT_ORIGIN.lat_deg,
                                                       DEFAULT_ORIGIN.lon_deg),
                    metavar="LAT,LON",
@@ -178,9 +187,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             estimator=Estimator(EstimatorConfig.from_params(params)),
             monitor=ThrusterMonitor(description, MonitorConfig.from_params(params)),
             log_dir=run_dir)
-        stack.callback(vehicle.neutral)
         if vehicle.recorder is not None:
-            stack.callback(vehicle.recorder.close)
+            stack.callback(vehicle.recorder.close)      # last: it logs the disarm
+        stack.callback(vehicle.neutral)
+        try:
+            vehicle.links = build_links(
+                vehicle, args.gcs, clock,
+                origin=GeodeticOrigin(args.origin[0], args.origin[1]),
+                state_dir=Path(args.state_dir) if args.state_dir else Path(args.params).parent,
+                log_dir=run_dir, unix_time_s=time.time)
+        except (LinkUrlError, MissionStoreError, OSError) as exc:
+            return _fail(f"--gcs: {exc}")
+        stack.callback(vehicle.links.close)
         if mission is not None:
             result = vehicle.load_mission(mission)
             if not result.accepted:
@@ -188,7 +206,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         log.info("%s on %s, sensors %s, %s clock, params %s (%d changed), log %s, GCS %s",
                  description.name, thrusters.link.spec, args.sensor_link,
                  "lockstep" if args.lockstep else "wall", args.params, len(params.changed()),
-                 run_dir or "off", ", ".join(args.gcs) or "none")
+                 run_dir or "off", ", ".join(args.gcs or DEFAULT_GCS_URLS))
         _run(vehicle, stop, args.mode, args.arm, args.duration)
         log.info("stopped at t=%.3f s after %d iterations", clock.now_s(), vehicle.iterations)
     return 0

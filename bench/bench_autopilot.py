@@ -12,6 +12,15 @@ and, as the baseline measured in the same run, the same updates done the generic
 Mahalanobis gate, then filterpy's ``ExtendedKalmanFilter.update`` (what ``NavEKF.gated_update``
 replaces), for one update and for the whole iteration.
 
+Loop section (:func:`bench_loop`): the whole vehicle (sensor link, estimator, ALT_HOLD,
+controllers, allocator, ThrusterBus on a ``virtual`` bus, thruster monitor, failsafes) at
+SCHED_LOOP_RATE 400 Hz on the wall clock against the simulator in real time in a thread of the
+same process. Printed: µs per stage (each part behind a timing proxy of its seam), loop period
+p50/p99 and its error against 2.5 ms (target p99 ≤ 1 ms), CPU of the loop's own thread as a
+share of one core (target ≤ 40 %); then the lockstep factor, simulated over wall time, of
+``python -m sim_bridge --lockstep`` and ``python -m autopilot --lockstep`` as two processes at
+400 Hz over udp_multicast in a network namespace (root; target ≥ 10×).
+
 The machine is shared: medians are the figures to compare; p99 and max show preemption by other
 processes (the load average is printed).
 """
@@ -22,6 +31,7 @@ import argparse
 import math
 import os
 import socket
+import sys
 import time
 from collections.abc import Callable
 
@@ -202,12 +212,183 @@ def bench_estimator(duration_s: float = 60.0, repeat: int = 5000) -> dict[str, f
     return figures
 
 
+# --- the vehicle loop (core) -------------------------------------------------------------------
+
+class _Timed:
+    """A proxy that adds the wall time (µs) of each call of ``methods`` to ``sink[stage]``."""
+
+    def __init__(self, target, sink: dict, stages: dict[str, str],
+                 starts: list[float] | None = None) -> None:
+        self._target, self._sink, self._stages = target, sink, stages
+        self.starts = starts
+
+    def __getattr__(self, name: str):
+        attr = getattr(self._target, name)
+        stage = self._stages.get(name)
+        if stage is None or not callable(attr):
+            return attr
+        sink = self._sink
+
+        starts = self.starts
+
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            if starts is not None:
+                starts.append(t0)
+            try:
+                return attr(*args, **kwargs)
+            finally:
+                sink.setdefault(stage, []).append((time.perf_counter() - t0) * 1e6)
+
+        return timed
+
+
+def bench_loop(duration_s: float = 10.0) -> None:
+    """The vehicle loop at 400 Hz on the wall clock against the simulator in real time (one
+    process; the simulator's thread shares the machine, as a loaded computer would): µs per
+    stage, loop period p50/p99, CPU % of one core of the loop's thread; then the lockstep factor
+    with sim and autopilot as two processes (udp_multicast in a network namespace; root)."""
+    import statistics
+    import threading
+
+    from autopilot.build import all_parameters, build_vehicle
+    from autopilot.estimator import EstimatorConfig
+    from autopilot.params import ParamRegistry
+    from autopilot.sensors import SensorLink as ApSensorLink
+    from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
+    from hal.can_bus import CanLink
+    from hal.thruster_bus import ThrusterBus
+    from hal.timing import WallClock
+    from hal.vehicle import load_vehicle
+    from sim_bridge.drivers import RealTimeDriver
+    from sim_bridge.esc_bus import EscBus
+    from sim_bridge.sensor_link import SensorLink as SimSensorLink
+    from sim_bridge.sensors import GDYNIA_HARBOUR
+    from sim_bridge.simulator import Simulator, SimulatorConfig
+
+    print(f"\n== vehicle loop: 400 Hz wall clock, {duration_s:g} s, ukwial in ALT_HOLD ==")
+    desc = load_vehicle("ukwial")
+    port = _free_udp_port()
+    clock = WallClock()
+    channel = "virtual:bench-loop"
+    sim = Simulator(desc, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0),
+                                          record_truth=False))
+    escs = EscBus(sim, CanLink(channel))
+    sim_link = SimSensorLink(f"udpout:127.0.0.1:{port}")
+    sensors = ApSensorLink(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+    thrusters = ThrusterBus(desc, link=CanLink(channel), clock=clock)
+    params = ParamRegistry(all_parameters())
+    params.set("FS_PILOT_INPUT", 0)
+    stage: dict[str, list[float]] = {}
+    starts: list[float] = []
+    est = Estimator(EstimatorConfig.from_params(params))
+    v = build_vehicle(desc, params, clock, origin=GDYNIA_HARBOUR,
+                      sensors=_Timed(sensors, stage, {"poll": "sensor parse"}, starts),
+                      thrusters=_Timed(thrusters, stage, {"poll": "telemetry decode",
+                                                          "send_thrusts": "CAN send"}),
+                      estimator=_Timed(est, stage, {"process": "estimator update",
+                                                    "estimate": "estimator predict/estimate"}),
+                      monitor=_Timed(ThrusterMonitor(desc, MonitorConfig.from_params(params)),
+                                     stage, {"update": "thruster monitor"}))
+    v.allocator = _Timed(v.allocator, stage, {"allocate": "allocation"})
+    v.controller = _Timed(v.controller, stage, {"compute": "control"})
+    v.failsafes = _Timed(v.failsafes, stage, {"update": "failsafes"})
+    stop = threading.Event()
+    driver = RealTimeDriver(sim, escs, sim_link)
+    thread = threading.Thread(target=driver.run, args=(duration_s + 3.0, stop), daemon=True)
+    thread.start()
+    deadline = clock.now_s() + 1.0
+    v.run(until=lambda v: clock.now_s() >= deadline)
+    v.set_mode("ALT_HOLD")
+    v.arm()
+    starts.clear()
+    stage.clear()
+    cpu0, wall0 = time.thread_time(), time.perf_counter()
+    deadline = clock.now_s() + duration_s
+    v.run(until=lambda v: clock.now_s() >= deadline)
+    cpu, wall = time.thread_time() - cpu0, time.perf_counter() - wall0
+    stop.set()
+    thread.join()
+    v.close()
+    sim_link.close()
+    escs.link.close()
+    per_iter = len(starts)
+    print(f"{'stage':28s} {'calls/iter':>10s} {'µs p50':>8s} {'µs p99':>8s} {'µs/iter':>8s}")
+    total = 0.0
+    for name, values in sorted(stage.items(), key=lambda kv: -sum(kv[1])):
+        values.sort()
+        share = sum(values) / per_iter
+        total += share
+        print(f"{name:28s} {len(values) / per_iter:10.2f} {values[len(values) // 2]:8.1f} "
+              f"{values[int(len(values) * 0.99)]:8.1f} {share:8.1f}")
+    print(f"{'all stages':28s} {'':10s} {'':8s} {'':8s} {total:8.1f}")
+    periods = sorted((b - a) * 1e3 for a, b in zip(starts, starts[1:], strict=False))
+    errors = sorted(abs(p - 2.5) for p in periods)
+    print(f"loop period ms: p50 {periods[len(periods) // 2]:.3f}  p99 "
+          f"{periods[int(len(periods) * 0.99)]:.3f}  (target 2.500); |error| p99 "
+          f"{errors[int(len(errors) * 0.99)]:.3f} ms (target ≤ 1)")
+    print(f"iterations {per_iter} in {wall:.2f} s ({per_iter / wall:.1f} Hz); CPU of the loop's "
+          f"thread {100 * cpu / wall:.1f} % of one core (target ≤ 40 %); mean "
+          f"{statistics.mean(periods):.3f} ms")
+    _lockstep_two_processes()
+
+
+def _lockstep_two_processes(sim_s: float = 20.0) -> None:
+    """Simulated/wall time of ``python -m sim_bridge --lockstep`` with ``python -m autopilot
+    --lockstep`` (400 Hz frames) over udp_multicast in a fresh network namespace."""
+    import os
+    import re
+    import signal
+    import subprocess
+    import tempfile
+    import uuid
+
+    print(f"\n== lockstep, two processes, 400 Hz, {sim_s:g} s simulated ==")
+    if os.geteuid() != 0:
+        print("skipped: needs root for a network namespace (udp_multicast stays inside it)")
+        return
+    ns = f"ukwial-bench-{uuid.uuid4().hex[:6]}"
+    run = ["ip", "netns", "exec", ns]
+    subprocess.run(["ip", "netns", "add", ns], check=True)
+    try:
+        for step in (["ip", "link", "set", "lo", "up"],
+                     ["ip", "link", "set", "lo", "multicast", "on"],
+                     ["ip", "route", "add", "224.0.0.0/4", "dev", "lo"]):
+            subprocess.run(run + step, check=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            can = "udp_multicast:239.74.163.2"
+            ap = subprocess.Popen(run + [sys.executable, "-m", "autopilot", "--lockstep",
+                                         "--can", can, "--params", f"{tmp}/p.parm",
+                                         "--mode", "ALT_HOLD", "--arm",
+                                         "--set", "FS_PILOT_INPUT=0", "--log-level", "WARNING"],
+                                  stderr=subprocess.PIPE, text=True)
+            sim = subprocess.run(run + [sys.executable, "-m", "sim_bridge", "--lockstep",
+                                        "--can", can, "--start", "10,10,5,0",
+                                        "--duration", str(sim_s)],
+                                 capture_output=True, text=True, timeout=600)
+            ap.send_signal(signal.SIGTERM)
+            ap.wait(timeout=30)
+        m = re.search(r"ran ([\d.]+) s simulated in ([\d.]+) s wall \((\d+) frames, (\d+) "
+                      r"answered, (\d+) unanswered; ([\d.]+) s waiting", sim.stderr)
+        if m is None:
+            print("no result:", sim.stderr.strip().splitlines()[-3:])
+            return
+        simulated, wall, frames, answered, missed, startup = m.groups()
+        factor = float(simulated) / float(wall)
+        print(f"{simulated} s simulated in {wall} s wall (after {startup} s start-up): "
+              f"{factor:.2f}x real time (target ≥ 10x); {answered}/{frames} frames answered, "
+              f"{missed} unanswered; autopilot exit {ap.returncode}")
+    finally:
+        subprocess.run(["ip", "netns", "delete", ns], check=False)
+
+
 def main() -> None:
     """Run every section."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10 s of flight, fewer repeats")
     args = parser.parse_args()
     bench_estimator(10.0, 1000) if args.quick else bench_estimator()
+    bench_loop(5.0 if args.quick else 20.0)
 
 
 if __name__ == "__main__":

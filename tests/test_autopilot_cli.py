@@ -1,0 +1,82 @@
+"""The autopilot's command line: one-line errors, and ``python -m sim_bridge --lockstep`` with
+``python -m autopilot --lockstep`` as two processes (their default links: CAN ``auto`` →
+udp_multicast inside the test's network namespace, sensor link on 127.0.0.1:14560) holding
+depth, every frame answered, a clean stop on SIGTERM / SIGINT with the run's logs written."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim_bridge.truth import load_truth
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _env(tmp_path: Path) -> dict[str, str]:
+    """The environment of a child: our tree first, parameters and state under ``tmp_path``."""
+    return {**os.environ, "PYTHONPATH": str(ROOT), "XDG_STATE_HOME": str(tmp_path / "state")}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--vehicle", "nope"], "no such vehicle"),
+    (["--origin", "91,0"], "not a latitude,longitude"),
+    (["--mode", "ACRO"], "mode 'ACRO'"),
+    (["--set", "WPNAV_SPEED=0"], "WPNAV_SPEED: value 0 is outside 5..500"),
+    (["--set", "NO_SUCH=1"], "unknown parameter 'NO_SUCH'"),
+    (["--mission", "/nonexistent.waypoints"], "nonexistent"),
+    (["--sensor-link", "udpin:127.0.0.1:99999"], "sensor link"),
+    (["--frobnicate"], "unrecognized arguments"),
+])
+def test_bad_options_are_one_line_and_exit_2(tmp_path: Path, argv: list[str],
+                                             message: str) -> None:
+    result = subprocess.run([sys.executable, "-m", "autopilot", "--can", "virtual:cli", *argv],
+                            capture_output=True, text=True, env=_env(tmp_path), timeout=60,
+                            cwd=tmp_path)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ukwial-autopilot: ") and message in lines[0]
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGTERM, signal.SIGINT])
+def test_two_processes_in_lockstep_hold_depth_and_stop_cleanly(
+        tmp_path: Path, netns_command, stop_signal: int) -> None:
+    env = _env(tmp_path)
+    autopilot = subprocess.Popen(
+        netns_command(sys.executable, "-m", "autopilot", "--lockstep", "--mode", "ALT_HOLD",
+                      "--arm", "--set", "FS_PILOT_INPUT=0", "--log-dir", str(tmp_path / "logs")),
+        stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    try:
+        sim = subprocess.run(
+            netns_command(sys.executable, "-m", "sim_bridge", "--lockstep", "--loop-rate", "100",
+                          "--start", "10,10,5,0", "--duration", "8",
+                          "--truth", str(tmp_path / "truth.npz")),
+            capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+        assert sim.returncode == 0, sim.stderr
+        assert "800 frames, 800 answered, 0 unanswered" in sim.stderr
+        time.sleep(0.5)
+        autopilot.send_signal(stop_signal)
+        _, err = autopilot.communicate(timeout=30)
+    finally:
+        if autopilot.poll() is None:
+            autopilot.kill()
+    assert autopilot.returncode == 0, err
+    first = err.splitlines()[0]
+    for part in ("ukwial on udp_multicast:239.74.163.2", "sensors udpin:127.0.0.1:14560",
+                 "lockstep clock", "GCS udpout:127.0.0.1:14550"):
+        assert part in first
+    truth = load_truth(tmp_path / "truth.npz")
+    held = truth["t_s"] > 3.0
+    assert np.max(np.abs(truth["eta"][held, 2] - truth["eta"][held, 2][0])) <= 0.3
+    (run,) = (tmp_path / "logs").iterdir()
+    assert (run / "can.asc").stat().st_size > 0 and (run / "loop.csv").stat().st_size > 0
+    events = (run / "events.csv").read_text()
+    assert "Armed" in events and "Disarmed" in events               # neutral on the way out
+    assert any(p.suffix == ".tlog" for p in run.iterdir())

@@ -34,6 +34,7 @@ import socket
 import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -243,11 +244,56 @@ class _Timed:
         return timed
 
 
+_NETNS_SETUP = (["ip", "link", "set", "lo", "up"], ["ip", "link", "set", "lo", "multicast", "on"],
+                ["ip", "route", "add", "224.0.0.0/4", "dev", "lo"])
+_GROUP = "udp_multicast:239.74.163.2"
+
+
+def _netns() -> str | None:
+    """A fresh network namespace with multicast on lo (None without root)."""
+    import subprocess
+    import uuid
+
+    if os.geteuid() != 0:
+        return None
+    name = f"ukwial-bench-{uuid.uuid4().hex[:6]}"
+    subprocess.run(["ip", "netns", "add", name], check=True)
+    for step in _NETNS_SETUP:
+        subprocess.run(["ip", "netns", "exec", name, *step], check=True)
+    return name
+
+
 def bench_loop(duration_s: float = 10.0) -> None:
-    """The vehicle loop at 400 Hz on the wall clock against the simulator in real time (one
-    process; the simulator's thread shares the machine, as a loaded computer would): µs per
-    stage, loop period p50/p99, CPU % of one core of the loop's thread; then the lockstep factor
-    with sim and autopilot as two processes (udp_multicast in a network namespace; root)."""
+    """The vehicle loop at 400 Hz on the wall clock against the simulator in real time: as its
+    own process over udp_multicast in a network namespace when run as root, else in a thread of
+    this process (whose share of the interpreter then shows in the figures); µs per stage, loop
+    period p50/p99, CPU % of one core of the loop's thread; then the lockstep factor with sim
+    and autopilot as two processes."""
+    import subprocess
+
+    ns = _netns()
+    if ns is None:
+        _measure_loop(duration_s, None)
+    else:
+        run = ["ip", "netns", "exec", ns]
+        try:
+            port = 14600
+            sim = subprocess.Popen(run + [sys.executable, "-m", "sim_bridge", "--can", _GROUP,
+                                          "--sensor-link", f"udpout:127.0.0.1:{port}",
+                                          "--start", "10,10,5,0", "--log-level", "WARNING",
+                                          "--duration", str(duration_s + 10.0)])
+            subprocess.run(run + [sys.executable, __file__, "--loop-child", str(duration_s),
+                                  "--port", str(port)], check=False)
+            sim.terminate()
+            sim.wait(timeout=30)
+        finally:
+            subprocess.run(["ip", "netns", "delete", ns], check=False)
+    _lockstep_two_processes()
+
+
+def _measure_loop(duration_s: float, port: int | None) -> None:
+    """The loop's figures; ``port``: the sensor link of a simulator running elsewhere (on
+    udp_multicast), None: run one in a thread here on a virtual bus."""
     import statistics
     import threading
 
@@ -266,17 +312,28 @@ def bench_loop(duration_s: float = 10.0) -> None:
     from sim_bridge.sensors import GDYNIA_HARBOUR
     from sim_bridge.simulator import Simulator, SimulatorConfig
 
-    print(f"\n== vehicle loop: 400 Hz wall clock, {duration_s:g} s, ukwial in ALT_HOLD ==")
+    where = "simulator in its own process" if port is not None else "simulator in a thread"
+    print(f"\n== vehicle loop: 400 Hz wall clock, {duration_s:g} s, ukwial in ALT_HOLD, "
+          f"{where} ==")
     desc = load_vehicle("ukwial")
-    port = _free_udp_port()
     clock = WallClock()
-    channel = "virtual:bench-loop"
-    sim = Simulator(desc, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0),
-                                          record_truth=False))
-    escs = EscBus(sim, CanLink(channel))
-    sim_link = SimSensorLink(f"udpout:127.0.0.1:{port}")
+    stop = threading.Event()
+    thread = None
+    if port is None:
+        port = _free_udp_port()
+        channel = "virtual:bench-loop"
+        sim = Simulator(desc, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0),
+                                              record_truth=False))
+        escs = EscBus(sim, CanLink(channel))
+        sim_link = SimSensorLink(f"udpout:127.0.0.1:{port}")
+        driver = RealTimeDriver(sim, escs, sim_link)
+        thread = threading.Thread(target=driver.run, args=(duration_s + 3.0, stop), daemon=True)
+    else:
+        channel = _GROUP
     sensors = ApSensorLink(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
-    thrusters = ThrusterBus(desc, link=CanLink(channel), clock=clock)
+    thrusters = ThrusterBus(desc, channel, clock=clock)
+    if thread is not None:
+        thread.start()
     params = ParamRegistry(all_parameters())
     params.set("FS_PILOT_INPUT", 0)
     stage: dict[str, list[float]] = {}
@@ -290,13 +347,13 @@ def bench_loop(duration_s: float = 10.0) -> None:
                                                     "estimate": "estimator predict/estimate"}),
                       monitor=_Timed(ThrusterMonitor(desc, MonitorConfig.from_params(params)),
                                      stage, {"update": "thruster monitor"}))
-    v.allocator = _Timed(v.allocator, stage, {"allocate": "allocation"})
-    v.controller = _Timed(v.controller, stage, {"compute": "control"})
-    v.failsafes = _Timed(v.failsafes, stage, {"update": "failsafes"})
-    stop = threading.Event()
-    driver = RealTimeDriver(sim, escs, sim_link)
-    thread = threading.Thread(target=driver.run, args=(duration_s + 3.0, stop), daemon=True)
-    thread.start()
+    # the loop's own parts behind the same proxies (typed as what they stand in for)
+    proxies: dict[str, Any] = {
+        "allocator": _Timed(v.allocator, stage, {"allocate": "allocation"}),
+        "controller": _Timed(v.controller, stage, {"compute": "control"}),
+        "failsafes": _Timed(v.failsafes, stage, {"update": "failsafes"})}
+    v.allocator, v.controller, v.failsafes = (proxies["allocator"], proxies["controller"],
+                                              proxies["failsafes"])
     deadline = clock.now_s() + 1.0
     v.run(until=lambda v: clock.now_s() >= deadline)
     v.set_mode("ALT_HOLD")
@@ -308,10 +365,11 @@ def bench_loop(duration_s: float = 10.0) -> None:
     v.run(until=lambda v: clock.now_s() >= deadline)
     cpu, wall = time.thread_time() - cpu0, time.perf_counter() - wall0
     stop.set()
-    thread.join()
     v.close()
-    sim_link.close()
-    escs.link.close()
+    if thread is not None:
+        thread.join()
+        sim_link.close()
+        escs.link.close()
     per_iter = len(starts)
     print(f"{'stage':28s} {'calls/iter':>10s} {'µs p50':>8s} {'µs p99':>8s} {'µs/iter':>8s}")
     total = 0.0
@@ -330,33 +388,25 @@ def bench_loop(duration_s: float = 10.0) -> None:
     print(f"iterations {per_iter} in {wall:.2f} s ({per_iter / wall:.1f} Hz); CPU of the loop's "
           f"thread {100 * cpu / wall:.1f} % of one core (target ≤ 40 %); mean "
           f"{statistics.mean(periods):.3f} ms")
-    _lockstep_two_processes()
 
 
 def _lockstep_two_processes(sim_s: float = 20.0) -> None:
     """Simulated/wall time of ``python -m sim_bridge --lockstep`` with ``python -m autopilot
     --lockstep`` (400 Hz frames) over udp_multicast in a fresh network namespace."""
-    import os
     import re
     import signal
     import subprocess
     import tempfile
-    import uuid
 
     print(f"\n== lockstep, two processes, 400 Hz, {sim_s:g} s simulated ==")
-    if os.geteuid() != 0:
+    ns = _netns()
+    if ns is None:
         print("skipped: needs root for a network namespace (udp_multicast stays inside it)")
         return
-    ns = f"ukwial-bench-{uuid.uuid4().hex[:6]}"
     run = ["ip", "netns", "exec", ns]
-    subprocess.run(["ip", "netns", "add", ns], check=True)
     try:
-        for step in (["ip", "link", "set", "lo", "up"],
-                     ["ip", "link", "set", "lo", "multicast", "on"],
-                     ["ip", "route", "add", "224.0.0.0/4", "dev", "lo"]):
-            subprocess.run(run + step, check=True)
         with tempfile.TemporaryDirectory() as tmp:
-            can = "udp_multicast:239.74.163.2"
+            can = _GROUP
             ap = subprocess.Popen(run + [sys.executable, "-m", "autopilot", "--lockstep",
                                          "--can", can, "--params", f"{tmp}/p.parm",
                                          "--mode", "ALT_HOLD", "--arm",
@@ -386,7 +436,12 @@ def main() -> None:
     """Run every section."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10 s of flight, fewer repeats")
+    parser.add_argument("--loop-child", type=float, metavar="S", help=argparse.SUPPRESS)
+    parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.loop_child is not None:        # the loop section's measuring process (in a netns)
+        _measure_loop(args.loop_child, args.port)
+        return
     bench_estimator(10.0, 1000) if args.quick else bench_estimator()
     bench_loop(5.0 if args.quick else 20.0)
 

@@ -27,8 +27,10 @@ What the paper gives, and what we add:
   - The thrusts are then the minimum-norm ones that meet λ·τ within the limits,
     min ‖f‖² subject to T f = λ τ and low ≤ f ≤ high, a strictly convex QP of at most a few
     dozen variables, solved by DAQP (Arnström, Bemporad, Axehill 2022), a dual active-set
-    solver written for embedded MPC: a few µs here, where scipy's HiGHS took milliseconds
-    through its Python layer. The answer is the nearest point to the paper's minimum-norm
+    solver written for embedded MPC: a few µs here. (The linear programme this replaced, HiGHS
+    through ``scipy.optimize.linprog``, took 1.4 ms at the median on BlueROV2 Heavy; its profile
+    put 93 % of the call in linprog, mostly scipy's option checks and input cleaning, with
+    HiGHS's own solve at 0.3 ms.) The answer is the nearest point to the paper's minimum-norm
     f0 = A τ among those that fit (‖f‖² = ‖f0‖² + ‖f − f0‖² on T f = τ), so it is continuous in
     τ across the edge of the unsaturated region. With no redundant thruster the only answer is
     λ·f0 and no QP is needed.
@@ -98,6 +100,11 @@ _SUPPORT_FLOOR = 1e-12
 """A facet whose support is below this share of the largest passes through 0 (one-sided
 thrusters): a demand on its far side is blocked (λ = 0) rather than divided by ≈ 0."""
 
+_NORMAL_SIGN_EPS = 1e-6
+_NORMAL_DECIMALS = 9
+"""Facet normals from different column subsets are the same facet when they agree to this many
+decimals once signed alike (first entry larger than ``_NORMAL_SIGN_EPS`` positive)."""
+
 _BLOCKED_RTOL = 1e-9
 """A demand y is on the far side of a facet through 0 when c·y exceeds this share of 1 + max |y|
 (below it, rounding)."""
@@ -105,6 +112,11 @@ _BLOCKED_RTOL = 1e-9
 _QP_SETTINGS = {"primal_tol": 1e-9}
 """DAQP settings (see https://darnstrom.github.io/daqp/parameters); the bound tolerance is
 tightened from 1e-6 so thrusts leave the solver within a nanonewton of their limits."""
+
+
+_new_tuple = tuple.__new__
+"""Builds the fast path's AllocationResult without the NamedTuple's Python-level ``__new__``
+(what ``_make`` does too): 0.1 µs of the 2 µs that path takes."""
 
 
 class Saturation(enum.Enum):
@@ -289,11 +301,11 @@ def facet_gauge(G: FloatArray, low_n: FloatArray,
     else:
         subsets = np.array(list(itertools.combinations(range(k), r - 1)))
         U, sigma, _ = np.linalg.svd(G[:, subsets].transpose(1, 0, 2))   # (subsets, r, r − 1)
-        spans = sigma[:, -1] > _RANK_RTOL * np.linalg.norm(G, 2)
+        spans = sigma[:, -1] > _RANK_RTOL * np.linalg.norm(G)           # Frobenius: no SVD
         normals = U[spans, :, -1]
-        first = np.argmax(np.abs(normals) > 1e-6, axis=1)
+        first = np.argmax(np.abs(normals) > _NORMAL_SIGN_EPS, axis=1)
         normals *= np.sign(normals[np.arange(normals.shape[0]), first])[:, None]
-        _, unique = np.unique(np.round(normals, 9), axis=0, return_index=True)
+        _, unique = np.unique(np.round(normals, _NORMAL_DECIMALS), axis=0, return_index=True)
         normals = normals[np.sort(unique)]
     normals = np.vstack([normals, -normals])
     along = normals @ G
@@ -525,8 +537,9 @@ class ThrustAllocator:
         # limits kept and no unreachable component, so A τ meets τ (to rounding) — achieved is τ
         rows = stacked.tolist()
         if all(map(operator.le, rows, sol.bound_rhs)):
-            return AllocationResult(stacked[: self._n], tau, tau, self._none_saturated, True, 1.0,
-                                    sol.lost_dofs, sol.lost_directions)
+            return _new_tuple(AllocationResult, (stacked[: self._n], tau, tau,
+                                                 self._none_saturated, True, 1.0, sol.lost_dofs,
+                                                 sol.lost_directions))
         if not all(map(math.isfinite, tau.tolist())):
             raise AllocationError(f"tau must be finite, got {tau}")
         reachable = all(map(operator.le, rows[2 * self._n:], sol.reach_rhs))

@@ -101,6 +101,19 @@ class VehicleLink:
                                      f"{self.timeout_s:g} s")
         return beat
 
+    def wait_estimate(self, timeout_s: float) -> None:
+        """Wait until the vehicle's EKF_STATUS_REPORT says attitude, horizontal position and
+        depth are good (what AUTO and POSHOLD need); :class:`GroundStationError` if not in time."""
+        needed = (mavlink2.EKF_ATTITUDE | mavlink2.EKF_POS_HORIZ_ABS | mavlink2.EKF_POS_VERT_ABS)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.send_heartbeat()
+            report = self.wait(("EKF_STATUS_REPORT",), min(1.0, deadline - time.monotonic()))
+            if report is not None and report.flags & needed == needed:
+                return
+        raise GroundStationError(f"the vehicle's estimate was not ready within {timeout_s:g} s "
+                                 "(no position, depth or heading yet)")
+
     def send_heartbeat(self) -> None:
         """Our GCS heartbeat (the vehicle's GCS failsafe listens for it)."""
         self.conn.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID,

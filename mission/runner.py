@@ -59,6 +59,8 @@ PROCESS_START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 15.0
 LOG_TAIL_LINES = 15
 DEFAULT_WP_RADIUS_M = 2.0
+ESTIMATE_TIMEOUT_S = 60.0
+"""Wall seconds to wait for the vehicle's position estimate before arming."""
 
 
 class RunError(RuntimeError):
@@ -314,6 +316,7 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
             link.upload(mission)
             for name, value in scenario.params.items():
                 link.param_set(name, value)
+            link.wait_estimate(ESTIMATE_TIMEOUT_S)
             link.arm()
             link.start()
             mission_start_s = flight.sim_time_s

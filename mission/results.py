@@ -3,7 +3,8 @@
 Imports numpy only, nothing of ours: pure functions of arrays, so a run folder from any machine is
 scored the same way. The track is the mission's polyline of NAV_WAYPOINTs in local NED (x north,
 y east); each truth sample is assigned to a leg causally, as the vehicle switches: the next leg
-starts once the sample is within ``switch_radius_m`` of the leg's end or past it along the leg
+starts once the sample is within ``switch_radius_m`` (2 m: the vehicle switches on its estimate,
+a little before the truth gets there) of the leg's end, or that close to it along the leg
 (the index never goes back, and moves on by one leg at a time); its cross-track error is the
 distance to that leg's line, its heading error the difference from the leg's target heading (the
 waypoint's param4, the paper's desired ψ), its depth error the difference from the leg's target
@@ -54,7 +55,7 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
 
 
 def track_errors(eta: np.ndarray, track: Sequence[Waypoint], *,
-                 switch_radius_m: float = 1.0) -> TrackErrors:
+                 switch_radius_m: float = 2.0) -> TrackErrors:
     """Errors of the truth poses ``eta`` (N×6: x, y, z, φ, θ, ψ) along ``track`` (≥ 2 points:
     the start and the waypoints in order); leg k runs from track[k] to track[k+1]."""
     if len(track) < 2:
@@ -72,7 +73,7 @@ def track_errors(eta: np.ndarray, track: Sequence[Waypoint], *,
         if current < last:
             along = float(np.dot(point - starts[current], units[current]))
             to_end = float(np.linalg.norm(point - ends[current]))
-            if along >= lengths[current] or to_end <= switch_radius_m:
+            if along >= lengths[current] - switch_radius_m or to_end <= switch_radius_m:
                 current += 1
         leg[i] = current
     rel = xy - starts[leg]

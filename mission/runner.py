@@ -333,9 +333,9 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
                 if time.monotonic() - last_beat > 1.0:
                     link.send_heartbeat()
                     last_beat = time.monotonic()
-                if bar is not None:
-                    bar.n = min(flight.sim_time_s, scenario.timeout_s)
-                    bar.set_postfix_str(f"wp {flight.mission_seq}/{last_nav}")
+                if bar is not None and flight.sim_time_s - bar.n >= 1.0:
+                    bar.set_postfix_str(f"wp {flight.mission_seq}/{last_nav}", refresh=False)
+                    bar.update(min(flight.sim_time_s, scenario.timeout_s) - bar.n)
                 if any(seq == last_nav for _, seq in flight.reached):
                     complete = True
                     break
@@ -417,6 +417,6 @@ def _progress(enabled: bool, scenario: RunScenario) -> Any:
     if not enabled:
         return None
     from tqdm import tqdm
-    return tqdm(total=scenario.timeout_s, desc=scenario.name, unit="sim s",
+    return tqdm(total=scenario.timeout_s, desc=scenario.name, unit="sim s", mininterval=2.0,
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s "
                            "[{elapsed}] {postfix}")

@@ -46,7 +46,7 @@ def test_cross_track_heading_and_depth_errors_along_the_track() -> None:
     flown = _flown(0.3)
     errors = scoring.track_errors(flown, _track())
     corners = np.array([(x, y) for x, y, _ in PAPER])
-    clear = np.min(np.linalg.norm(flown[:, None, :2] - corners[None], axis=2), axis=1) > 2.0
+    clear = np.min(np.linalg.norm(flown[:, None, :2] - corners[None], axis=2), axis=1) > 3.0
     assert np.allclose(errors.cross_track_m[clear], 0.3)
     assert np.allclose(errors.heading_error_rad[clear], 0.01, atol=1e-9)
     assert np.allclose(errors.depth_error_m, 0.2)

@@ -5,10 +5,11 @@ scored the same way. The track is the mission's polyline of NAV_WAYPOINTs in loc
 y east); each truth sample is assigned to a leg causally, as the vehicle switches: the next leg
 starts once the sample is within ``switch_radius_m`` (2 m: the vehicle switches on its estimate,
 a little before the truth gets there) of the leg's end, or that close to it along the leg
-(the index never goes back, and moves on by one leg at a time); its cross-track error is the
-distance to that leg's line, its heading error the difference from the leg's target heading (the
-waypoint's param4, the paper's desired ψ), its depth error the difference from the leg's target
-depth.
+(the index never goes back, and moves on by one leg at a time); its cross-track error is its
+distance from the path (the nearer of that leg and the one before it, so cutting a corner inside
+the switching radius is not counted as being off the new leg), its heading error the difference
+from the leg's target heading (the waypoint's param4, the paper's desired ψ), its depth error the
+difference from the leg's target depth.
 
 ``results.json`` (one object per run; the README documents it) has at least: ``scenario``,
 ``vehicle``, ``seed``, ``mission_complete``, ``waypoints_reached``, ``waypoints_total``,
@@ -76,11 +77,21 @@ def track_errors(eta: np.ndarray, track: Sequence[Waypoint], *,
             if along >= lengths[current] - switch_radius_m or to_end <= switch_radius_m:
                 current += 1
         leg[i] = current
-    rel = xy - starts[leg]
-    cross = np.abs(rel[:, 0] * units[leg, 1] - rel[:, 1] * units[leg, 0])
+    cross = _segment_distances(xy, starts[leg], ends[leg])
+    behind = np.maximum(leg - 1, 0)
+    cross = np.where(leg > 0, np.minimum(cross, _segment_distances(xy, starts[behind],
+                                                                   ends[behind])), cross)
     headings = np.array([p.heading_rad for p in track[1:]])
     depths = np.array([p.down_m for p in track[1:]])
     return TrackErrors(cross, _wrap(eta[:, 5] - headings[leg]), eta[:, 2] - depths[leg], leg)
+
+
+def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of each point to its segment a→b (rows)."""
+    ab = b - a
+    share = np.sum((points - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-18)
+    foot = a + np.clip(share, 0.0, 1.0)[:, None] * ab
+    return np.linalg.norm(points - foot, axis=1)
 
 
 def waypoints_reached(eta: np.ndarray, track: Sequence[Waypoint], radius_m: float) -> int:

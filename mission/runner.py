@@ -173,11 +173,12 @@ class Processes:
         self.running: dict[str, subprocess.Popen[bytes]] = {}
         self.logs: dict[str, Path] = {}
 
-    def start(self, name: str, argv: list[str], env: dict[str, str]) -> None:
-        """Start ``argv`` as ``name`` with its output in ``name.log``."""
+    def start(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> None:
+        """Start ``argv`` as ``name`` with its output appended to ``name.log`` (``env``: the
+        environment, default this process's)."""
         log_path = self.folder / f"{name}.log"
         self.logs[name] = log_path
-        with open(log_path, "wb") as log:
+        with open(log_path, "ab") as log:
             self.running[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                                   env=env, start_new_session=True)
 

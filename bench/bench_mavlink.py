@@ -1,0 +1,165 @@
+"""Benchmark of the ground-station path: pilot input to thrust, and the loop under a busy link.
+
+Run with ``make bench-mavlink`` (or ``python bench/bench_mavlink.py [--quick]``). Starts the real
+autopilot process on the wall clock at 400 Hz (``python -m autopilot``, no simulator: MANUAL
+needs no estimate) on a host-local CAN bus of its own, and from this process:
+
+- sends MANUAL_CONTROL over UDP as a ground station (alternating full forward and full reverse
+  every 50 ms) and times each one to the first RawCommand on the CAN bus that carries it:
+  p50 / p99 in µs, and as a ratio to the loop period (2.5 ms; target p99 ≤ 5 ms);
+- records the RawCommand arrival times (one per loop iteration) for a few seconds, first with
+  every stream off (SRn_* = 0) and then with every stream at its highest rate (50 Hz) and the
+  ground station asking for the parameter list: p50 / p99 of |period − 2.5 ms| in each case and
+  the ratio between them (target: p99 within 1 ms), with the autopilot's CPU % of one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hal.can_bus import CanLink
+from hal.dronecan_codec import RAW_COMMAND_ID, Decoder
+from hal.mavlink import mavlink2, mavutil
+from mission.runner import free_port
+
+LOOP_HZ = 400.0
+PERIOD_S = 1.0 / LOOP_HZ
+STREAM_GROUPS = ("EXT_STAT", "POSITION", "RC_CHAN", "EXTRA1", "EXTRA2", "EXTRA3")
+
+
+def _cpu_ticks(pid: int) -> int:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])
+
+
+class Autopilot:
+    """The autopilot process on the wall clock, its CAN bus and a ground station."""
+
+    def __init__(self, folder: Path, rate_hz: float) -> None:
+        self.can = f"udp_multicast:239.74.163.2,port={free_port()}"
+        gcs_port = free_port()
+        sets = [f"SR0_{g}={rate_hz:g}" for g in STREAM_GROUPS]
+        argv = [sys.executable, "-m", "autopilot", "--can", self.can, "--sensor-link",
+                f"udpin:127.0.0.1:{free_port()}", "--params", str(folder / "params.parm"),
+                "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--log-level", "WARNING",
+                *[a for s in sets for a in ("--set", s)]]
+        self.bus = CanLink(self.can)
+        self.gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
+        self.proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        if self.gcs.wait_heartbeat(timeout=30) is None:
+            self.close()
+            raise SystemExit("bench_mavlink: the autopilot sent no heartbeat within 30 s")
+        self.decoder = Decoder(wanted=(RAW_COMMAND_ID,))
+        self.gcs.mav.command_long_send(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                       1, 21196, 0, 0, 0, 0, 0)
+
+    def next_command(self, timeout_s: float = 1.0) -> tuple[float, tuple[int, ...]] | None:
+        """The next RawCommand on the bus: (arrival time, commands)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = self.bus.recv(max(deadline - time.monotonic(), 0.0))
+            if msg is None:
+                return None
+            got = self.decoder.feed(msg)
+            if got is not None:
+                return time.monotonic(), got.value
+        return None
+
+    def pilot(self, x: int) -> None:
+        """MANUAL_CONTROL forward ``x`` (−1000 … 1000), sticks otherwise neutral."""
+        self.gcs.mav.manual_control_send(1, x, 0, 500, 0, 0)
+
+    def drain_gcs(self) -> None:
+        while self.gcs.recv_match(blocking=False) is not None:
+            pass
+
+    def close(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(10)
+        self.bus.close()
+        self.gcs.close()
+
+
+def latency(ap: Autopilot, samples: int) -> np.ndarray:
+    """µs from each MANUAL_CONTROL to the first RawCommand whose thruster 1 has its sign."""
+    out = []
+    for i in range(samples):
+        x = 1000 if i % 2 == 0 else -1000
+        ap.drain_gcs()
+        while ap.next_command(0.0) is not None:
+            pass
+        sent = time.monotonic()
+        ap.pilot(x)
+        while True:
+            got = ap.next_command(1.0)
+            if got is None:
+                break
+            arrived, commands = got
+            if commands and (commands[0] > 0) == (x > 0) and commands[0] != 0:
+                out.append((arrived - sent) * 1e6)
+                break
+        time.sleep(0.05)
+    return np.array(out)
+
+
+def periods(ap: Autopilot, seconds: float, ask_params: bool) -> tuple[np.ndarray, float]:
+    """|period − 2.5 ms| of the RawCommands over ``seconds`` (µs), and the CPU % meanwhile."""
+    if ask_params:
+        ap.gcs.mav.param_request_list_send(1, 1)
+    ticks0, wall0 = _cpu_ticks(ap.proc.pid), time.monotonic()
+    arrivals = []
+    last_pilot = 0.0
+    while time.monotonic() - wall0 < seconds:
+        if time.monotonic() - last_pilot > 0.2:
+            ap.pilot(300)
+            last_pilot = time.monotonic()
+            ap.drain_gcs()
+        got = ap.next_command(0.5)
+        if got is not None:
+            arrivals.append(got[0])
+    cpu = 100.0 * (_cpu_ticks(ap.proc.pid) - ticks0) / os.sysconf("SC_CLK_TCK") / (
+        time.monotonic() - wall0)
+    return np.abs(np.diff(arrivals) - PERIOD_S) * 1e6, cpu
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer samples")
+    args = parser.parse_args()
+    samples, seconds = (40, 2.0) if args.quick else (200, 6.0)
+    print(f"bench_mavlink: autopilot at {LOOP_HZ:.0f} Hz on the wall clock, {os.cpu_count()} "
+          f"CPUs, load {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        quiet = Autopilot(Path(tmp) / "quiet", 0.0)
+        try:
+            lat = latency(quiet, samples)
+            quiet_err, quiet_cpu = periods(quiet, seconds, ask_params=False)
+        finally:
+            quiet.close()
+        busy = Autopilot(Path(tmp) / "busy", 50.0)
+        try:
+            busy_err, busy_cpu = periods(busy, seconds, ask_params=True)
+        finally:
+            busy.close()
+    p50, p99 = np.percentile(lat, [50, 99])
+    print(f"MANUAL_CONTROL → RawCommand ({len(lat)} samples): p50 {p50:.0f} µs, p99 {p99:.0f} µs"
+          f" = {p99 / (PERIOD_S * 1e6):.2f} loop periods (target p99 ≤ 5000 µs)")
+    for name, err, cpu in (("streams off", quiet_err, quiet_cpu),
+                           ("all streams 50 Hz + param list", busy_err, busy_cpu)):
+        e50, e99 = np.percentile(err, [50, 99])
+        print(f"loop period error, {name}: p50 {e50:.0f} µs, p99 {e99:.0f} µs, "
+              f"{len(err) + 1} iterations, CPU {cpu:.0f} % of a core")
+    ratio = np.percentile(busy_err, 99) / max(np.percentile(quiet_err, 99), 1.0)
+    print(f"period error p99 busy / quiet: {ratio:.2f}× (target: busy p99 ≤ 1000 µs)")
+
+
+if __name__ == "__main__":
+    main()

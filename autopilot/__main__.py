@@ -5,7 +5,9 @@ simulator started with no options (``python -m sim_bridge``): CAN ``auto`` and t
 ``udpin:127.0.0.1:14560``.
 
 Exit codes: 0 stopped (SIGINT, SIGTERM, ``--duration``): thrusters neutral, bus closed, logs
-flushed; 2 bad options, or a bus, link or file that cannot be opened (one line on stderr).
+flushed; 2 bad options, or a bus, link or file that cannot be opened (one line on stderr). A
+ground station's PREFLIGHT_REBOOT_SHUTDOWN (accepted only while disarmed) stops the same way and
+starts the process again with the same arguments.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -191,14 +193,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             stack.callback(vehicle.recorder.close)      # last: it logs the disarm
         stack.callback(vehicle.neutral)
         try:
-            vehicle.links = build_links(
+            links = build_links(
                 vehicle, args.gcs, clock,
                 origin=GeodeticOrigin(args.origin[0], args.origin[1]),
                 state_dir=Path(args.state_dir) if args.state_dir else Path(args.params).parent,
                 log_dir=run_dir, unix_time_s=time.time)
         except (LinkUrlError, MissionStoreError, OSError) as exc:
             return _fail(f"--gcs: {exc}")
-        stack.callback(vehicle.links.close)
+        vehicle.links = links
+        stack.callback(links.close)
         if mission is not None:
             result = vehicle.load_mission(mission)
             if not result.accepted:
@@ -207,13 +210,21 @@ def main(argv: Sequence[str] | None = None) -> int:
                  description.name, thrusters.link.spec, args.sensor_link,
                  "lockstep" if args.lockstep else "wall", args.params, len(params.changed()),
                  run_dir or "off", ", ".join(args.gcs or DEFAULT_GCS_URLS))
-        _run(vehicle, stop, args.mode, args.arm, args.duration)
+        _run(vehicle, stop, args.mode, args.arm, args.duration,
+             lambda: links.face.reboot_requested)
         log.info("stopped at t=%.3f s after %d iterations", clock.now_s(), vehicle.iterations)
+        rebooting = links.face.reboot_requested
+    if rebooting:
+        log.info("restarting on the ground station's PREFLIGHT_REBOOT_SHUTDOWN")
+        os.execv(sys.executable, [sys.executable, "-m", "autopilot",
+                                  *(sys.argv[1:] if argv is None else argv)])
     return 0
 
 
-def _run(vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float) -> None:
-    """Iterate until stopped; enter ``mode`` and arm as soon as the estimate allows."""
+def _run(vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float,
+         rebooting: Callable[[], bool]) -> None:
+    """Iterate until stopped (or a ground station asked for a reboot); enter ``mode`` and arm as
+    soon as the estimate allows."""
     pending_mode, pending_arm = mode, arm
     start_s: float | None = None
 
@@ -229,7 +240,7 @@ def _run(vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s
         if pending_arm and pending_mode is None and v.mode.refusal(v.estimate) is None:
             if v.arm().accepted:
                 pending_arm = False
-        return start_s is not None and now - start_s >= duration_s
+        return rebooting() or (start_s is not None and now - start_s >= duration_s)
 
     vehicle.run(stop, until)
 

@@ -188,3 +188,23 @@ def test_the_tlog_reads_back_message_for_message(stack: Stack) -> None:
     assert kinds.get("HEARTBEAT", 0) >= 1 and kinds.get("PARAM_REQUEST_READ") == 1
     assert kinds.get("PARAM_VALUE", 0) >= 1 and kinds.get("ATTITUDE", 0) >= 5
     assert "BAD_DATA" not in kinds
+
+
+def test_reboot_refused_armed_and_restarts_the_process_disarmed(stack: Stack) -> None:
+    gcs = stack.gcs
+    gcs.set_mode("ALT_HOLD")
+    gcs.arm()
+    with pytest.raises(GroundStationError, match="disarm first"):
+        gcs.command(mavlink2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
+    gcs.disarm()
+    gcs.param_set("WPNAV_SPEED", 42.0)
+    pid = stack.procs.running["autopilot"].pid
+    gcs.command(mavlink2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
+    deadline = time.monotonic() + 20.0
+    while "restarting" not in stack.procs.tail("autopilot") and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert "restarting" in stack.procs.tail("autopilot")
+    stack.gcs.connect()
+    assert stack.procs.running["autopilot"].pid == pid and stack.procs.crashed() is None
+    assert gcs.param_get("WPNAV_SPEED") == 42.0
+    assert mavutil.mode_string_v10(gcs.heartbeat) == "MANUAL"

@@ -192,7 +192,8 @@ def _bits(mask: int) -> str:
 @dataclass(frozen=True)
 class ThrusterEvent:
     """A change of thruster ``thruster``'s readiness (0-based; 1-based in ``text``) at ``time_s``
-    (s): ``failed`` True when it left the mask, False when it came back; ``rule`` says why."""
+    (s): ``failed`` True when it left the mask, False when it came back; ``rule`` says why. One
+    event tells more without a change: a timed-out ESC found offline (``node_status``)."""
 
     time_s: float
     thruster: int
@@ -299,8 +300,7 @@ class ThrusterMonitor:
     def _start(self, now_s: float) -> list[_Channel]:
         channels = [_Channel(t, self.config, now_s) for t in self.vehicle.thrusters]
         for channel, manual in zip(channels, self._manual_at_start, strict=True):
-            if channel.manual is None:
-                channel.manual = manual
+            channel.manual = manual
         self._channels = channels
         return channels
 

@@ -6,7 +6,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck bench bench-can bench-sim bench-autopilot clean
+.PHONY: demo allocation-demo test lint typecheck bench bench-can bench-sim bench-autopilot \
+	bench-mavlink bench-scenario clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,7 +15,13 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# The paper's experiment flown end to end: simulator + autopilot + ground station per run,
+# nominal / thruster 3 off / thruster 3 failing mid-track side by side (runs/demo/).
 demo: $(STAMP)
+	$(PY) -m mission demo --out runs/demo
+
+# The paper's allocation example alone (T, its SVD, thrusts with and without thruster 3).
+allocation-demo: $(STAMP)
 	$(PY) -m autopilot.allocation_demo
 
 test: $(STAMP)
@@ -44,5 +51,13 @@ bench-sim: $(STAMP)
 bench-autopilot: $(STAMP)
 	$(PY) bench/bench_autopilot.py
 
+# Ground-station figures: MANUAL_CONTROL → RawCommand latency, loop period under busy streams.
+bench-mavlink: $(STAMP)
+	$(PY) bench/bench_mavlink.py
+
+# Scenario figures: garus-nominal's wall time and simulated/wall factor, campaign runs a minute.
+bench-scenario: $(STAMP)
+	$(PY) bench/bench_scenario.py
+
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache runs

@@ -80,3 +80,29 @@ def test_two_processes_in_lockstep_hold_depth_and_stop_cleanly(
     events = (run / "events.csv").read_text()
     assert "Armed" in events and "Disarmed" in events               # neutral on the way out
     assert any(p.suffix == ".tlog" for p in run.iterdir())
+
+
+def test_two_processes_on_the_wall_clock_hold_depth(tmp_path: Path, netns_command) -> None:
+    env = _env(tmp_path)
+    autopilot = subprocess.Popen(
+        netns_command(sys.executable, "-m", "autopilot", "--mode", "ALT_HOLD", "--arm",
+                      "--set", "FS_PILOT_INPUT=0"),
+        stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    try:
+        sim = subprocess.run(
+            netns_command(sys.executable, "-m", "sim_bridge", "--start", "10,10,5,0",
+                          "--duration", "8", "--truth", str(tmp_path / "truth.npz")),
+            capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+        assert sim.returncode == 0, sim.stderr
+        autopilot.send_signal(signal.SIGTERM)
+        _, err = autopilot.communicate(timeout=30)
+    finally:
+        if autopilot.poll() is None:
+            autopilot.kill()
+    assert autopilot.returncode == 0, err
+    assert "wall clock" in err.splitlines()[0]
+    truth = load_truth(tmp_path / "truth.npz")
+    held = truth["t_s"] > 4.0
+    depth = truth["eta"][held, 2]
+    assert np.max(np.abs(depth - depth[0])) <= 0.3
+    assert np.max(np.abs(truth["command"][held])) > 0         # the autopilot was driving it

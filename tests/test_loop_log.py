@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,13 @@ def test_loop_log_rows_events_and_plot(tmp_path: Path) -> None:
         loop.settle()
         assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
         loop.run_until(3.0)
+        # lockstep: exactly one RawCommand answered each sensor frame, armed or not (the last
+        # one may still be on its way into the simulator's thread)
+        deadline = time.monotonic() + 5.0
+        while loop.escs.commands_received < v.iterations and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.1)
+        assert loop.escs.commands_received == v.iterations
     finally:
         loop.close()
     folder = tmp_path / "log"

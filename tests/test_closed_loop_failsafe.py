@@ -86,3 +86,21 @@ def test_critical_battery_disarms_when_batt_fs_crt_act_is_2(tmp_path: Path) -> N
         assert "Battery critical" in _texts(v)
     finally:
         loop.close()
+
+
+def test_ekf_failsafe_leaves_poshold_for_depth_hold_when_the_position_is_too_uncertain(
+        tmp_path: Path) -> None:
+    # FS_EKF_THRESH 0.1 × WP_RADIUS 0.5 m = 0.05 m: the filter's σ of ~0.15 m on the simulated
+    # USBL is "too uncertain" here, so the failsafe's whole path runs on the real estimator
+    loop = ClosedLoop(tmp_path, params={"FS_EKF_ACTION": 3, "FS_EKF_THRESH": 0.1,
+                                        "WP_RADIUS": 0.5, "FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        loop.settle()
+        assert v.set_mode("POSHOLD").accepted and v.arm().accepted
+        entered = v.clock.now_s()
+        t = _first(loop, entered + 5.0, lambda v: v.mode.name == "ALT_HOLD")
+        assert t is not None and entered + 1.0 <= t <= entered + 1.0 + 0.05
+        assert "EKF failsafe: estimate unhealthy" in _texts(v) and v.armed
+    finally:
+        loop.close()

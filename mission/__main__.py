@@ -175,27 +175,33 @@ def _param(link: VehicleLink, args: argparse.Namespace) -> None:
 
 
 def _monitor(link: VehicleLink, args: argparse.Namespace) -> None:
+    from tqdm import tqdm
     state: dict[str, Any] = {}
 
     def take(msg: Any) -> None:
         state[msg.get_type()] = msg
     link.on_message = take
-    while True:
-        link.pump(1.0)
-        beat = link.heartbeat
-        mode = mavutil.mode_string_v10(beat) if beat is not None else "?"
-        armed = bool(beat is not None and beat.base_mode & 128)
-        current = state.get("MISSION_CURRENT")
-        nav = state.get("NAV_CONTROLLER_OUTPUT")
-        escs = state.get("ESC_TELEMETRY_1_TO_4")
-        thrusters = " ".join(f"{rpm:>5d}rpm/{cur / 100:.1f}A" for rpm, cur in
-                             zip(escs.rpm, escs.current, strict=True)) if escs else "–"
-        wp = f"wp {current.seq}/{max(current.total - 1, 0)}" if current else "wp –"
-        nav_text = (f"dist {nav.wp_dist} m xtrack {nav.xtrack_error:.2f} m" if nav else "")
-        print(f"{mode:<9} {'ARMED' if armed else 'disarmed':<8} {wp} {nav_text} | {thrusters}")
-        for text in link.statustexts:
-            print(f"  ! {text}")
-        link.statustexts.clear()
+    with tqdm(total=1, desc="mission", unit="wp", bar_format="{desc} {n}/{total} |{bar}| "
+              "{postfix}") as bar:
+        while True:
+            link.pump(1.0)
+            link.send_heartbeat()
+            beat = link.heartbeat
+            mode = mavutil.mode_string_v10(beat) if beat is not None else "?"
+            armed = bool(beat is not None and beat.base_mode & 128)
+            current, nav = state.get("MISSION_CURRENT"), state.get("NAV_CONTROLLER_OUTPUT")
+            if current is not None and current.total != 65535:
+                bar.total, bar.n = max(current.total, 1), min(current.seq, current.total)
+            escs = [state[k] for k in ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8")
+                    if k in state]
+            thrusters = " ".join(f"{rpm}rpm/{cur / 100:.1f}A" for e in escs
+                                 for rpm, cur in zip(e.rpm, e.current, strict=True))
+            nav_text = f"dist {nav.wp_dist} m xtrack {nav.xtrack_error:.2f} m " if nav else ""
+            bar.set_postfix_str(f"{mode} {'ARMED' if armed else 'disarmed'} {nav_text}"
+                                f"| {thrusters or '–'}")
+            for text in link.statustexts:
+                bar.write(f"! {text}")
+            link.statustexts.clear()
 
 
 def _fault(args: argparse.Namespace) -> int:

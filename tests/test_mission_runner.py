@@ -137,6 +137,15 @@ def test_ground_station_cli_against_the_real_autopilot(tmp_path: Path) -> None:
         assert _cli("disarm", master=master).returncode == 0
         bad = _cli("mode", "WARP", master=master)
         assert bad.returncode == 1 and "unknown mode 'WARP'" in bad.stderr
+        monitor = subprocess.Popen([sys.executable, "-m", "mission", "--master", master,
+                                    "monitor"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
+        try:
+            _, shown = monitor.communicate(timeout=6)
+        except subprocess.TimeoutExpired:
+            monitor.terminate()
+            _, shown = monitor.communicate(timeout=10)
+        assert "ALT_HOLD disarmed" in shown and "rpm/" in shown and "mission" in shown
         nobody = _cli("--timeout", "1", "arm", master=f"udpin:127.0.0.1:{free_port()}")
         assert nobody.returncode == 1 and "no heartbeat" in nobody.stderr
     finally:

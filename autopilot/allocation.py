@@ -199,9 +199,10 @@ class _BlockSolution:
     ``blocking``: rows cᵢᵀ G of its facets through 0 (none without one-sided thrusters).
     ``null_space`` (k×(k − rank)): orthonormal, T_active N = 0; ``redundancy`` = k − rank;
     ``null_space_qp``: a DAQP workspace set up for min ‖z‖² over N z within bounds (None when
-    there is no redundancy), so a call only updates the bounds. ``G``, ``priority_H`` = Gᵀ W_y G,
-    ``priority_Q`` = Gᵀ W_y: the weighted fit of ``Saturation.PRIORITY`` in that basis (W_y the
-    DOF weights there), over f with y = G f0 the target; ``no_rows``: its empty A (bounds only).
+    there is no redundancy), so a call only updates the bounds. ``G``, ``priority_Q`` = Gᵀ W_y
+    and ``priority_qp`` (a DAQP workspace with Hessian Gᵀ W_y G and the limits as bounds): the
+    weighted fit of ``Saturation.PRIORITY`` in that basis (W_y the DOF weights there), over f
+    with y = G f0 the target and linear term −Gᵀ W_y y.
     """
 
     block: Block
@@ -217,9 +218,8 @@ class _BlockSolution:
     redundancy: int
     null_space_qp: Any
     G: FloatArray
-    priority_H: FloatArray
     priority_Q: FloatArray
-    no_rows: FloatArray
+    priority_qp: Any
     high_list: list[float]
     low_list: list[float]
     high_slack: list[float]
@@ -358,32 +358,24 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
         lost_directions=lost,
         gauge=gauge @ G, blocking=blocking @ G,
         null_space=null_space, redundancy=redundancy,
-        null_space_qp=_qp_model(null_space, high, low) if redundancy else None,
-        G=G, priority_H=np.ascontiguousarray(G.T @ W_y @ G), priority_Q=G.T @ W_y,
-        no_rows=np.zeros((0, local.size)),
+        null_space_qp=_qp_model(np.eye(redundancy), null_space, high, low) if redundancy else None,
+        G=G, priority_Q=G.T @ W_y,
+        priority_qp=_qp_model(np.ascontiguousarray(G.T @ W_y @ G), np.zeros((0, local.size)), high,
+                              low) if rank else None,
         high_list=high.tolist(), low_list=low.tolist(),
         high_slack=(high + _LIMIT_TOL_N).tolist(), low_slack=(low - _LIMIT_TOL_N).tolist())
 
 
-def _qp_model(N: FloatArray, high_n: FloatArray, low_n: FloatArray) -> Any:
-    """A DAQP workspace for min ½‖z‖² subject to low ≤ N z ≤ high (bounds updated per call)."""
+def _qp_model(H: FloatArray, A: FloatArray, high_n: FloatArray, low_n: FloatArray) -> Any:
+    """A DAQP workspace for min ½ xᵀHx + qᵀx subject to low ≤ A x ≤ high (q = 0 until updated).
+
+    With more bounds than rows of A the first ones bound x itself (DAQP's convention). A call
+    then only updates q or the bounds and solves: no setup on the loop path.
+    """
     model = daqp.Model()
-    redundancy = N.shape[1]
-    model.setup(np.eye(redundancy), np.zeros(redundancy), N, high_n, low_n)
+    model.setup(H, np.zeros(H.shape[0]), A, high_n, low_n)
     model.settings = _QP_SETTINGS
     return model
-
-
-def _qp(H: FloatArray, q: FloatArray, A: FloatArray, upper: FloatArray,
-        lower: FloatArray) -> FloatArray | None:
-    """DAQP's solution of min ½ xᵀHx + qᵀx subject to lower ≤ A x ≤ upper.
-
-    With more bounds than rows of A the first ones bound x itself (DAQP's convention). None
-    when DAQP reports no solution (the caller falls back to a feasible answer).
-    """
-    x: Any
-    x, _, flag, _ = daqp.solve(H, q, A, upper, lower, **_QP_SETTINGS)
-    return np.asarray(x, dtype=float) if flag >= 1 else None
 
 
 def _scaled_into_box(f0: FloatArray, bs: _BlockSolution) -> tuple[FloatArray, float]:
@@ -410,7 +402,8 @@ class ThrustAllocator:
     ``B``: configuration matrix (6×n, rows X Y Z K M N, columns thrusters). ``low_n``/``high_n``:
     per-thruster thrust limits (N, low ≤ 0 ≤ high, low < high). ``dof_priority``: six weights
     (X…N) for rank loss and for ``Saturation.PRIORITY``; larger is more important. The readiness
-    mask starts all-ready; change it with :meth:`set_readiness`.
+    mask starts all-ready; change it with :meth:`set_readiness`. One allocator serves one loop
+    thread: the cached DAQP workspaces are reused call after call.
     """
 
     def __init__(self, B: npt.ArrayLike, low_n: npt.ArrayLike, high_n: npt.ArrayLike, *,
@@ -618,9 +611,9 @@ class ThrustAllocator:
             base = f0 if lam == 1.0 else lam * f0
         if lam < 1.0 and self.saturation is Saturation.PRIORITY:
             y = np.dot(bs.G, f0)
-            fit = _qp(bs.priority_H, -np.dot(bs.priority_Q, y), bs.no_rows, bs.high_n,
-                      bs.low_n)
-            if fit is not None:
+            bs.priority_qp.update(f=-np.dot(bs.priority_Q, y))
+            fit, _, flag, _ = bs.priority_qp.solve()
+            if flag >= 1:
                 return fit, float(y @ (bs.G @ fit) / (y @ y))
         if not bs.redundancy:
             return base, lam

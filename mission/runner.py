@@ -409,6 +409,7 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
         "max_thrust_n": float(np.max(np.abs(thrust))) if len(thrust) else 0.0,
         "saturated_fraction": scoring.saturated_fraction(thrust, lower, upper),
         "energy_wh": scoring.energy_wh(power_t, power_w),
+        "items_reached": sorted({seq for _, seq in flight.reached}),
         "faults": _fault_records(scenario, options, flight.texts),
         "events": [{"t_s": ts, "text": text} for ts, text in flight.texts],
     }

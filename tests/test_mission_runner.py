@@ -70,6 +70,7 @@ def test_a_short_run_end_to_end_writes_results_plots_and_logs(tmp_path: Path) ->
         assert isinstance(on_disk[key], kind), (key, on_disk[key])
     assert on_disk["mission_complete"] and on_disk["waypoints_reached"] == 1
     assert on_disk["waypoints_total"] == 1
+    assert on_disk["items_reached"] == [1, 2]  # MISSION_ITEM_REACHED for the start and the leg
     assert 0.0 <= on_disk["rms_cross_track_m"] < 1.0 and on_disk["rms_depth_error_m"] < 0.3
     assert 0 < on_disk["max_thrust_n"] <= 750.0 and on_disk["energy_wh"] > 0
     fault = on_disk["faults"][0]

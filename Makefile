@@ -31,10 +31,11 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
-# Everything type-checks; the bottom layer (hal) under --strict, as every side builds on it.
+# Everything type-checks; the bottom layer (hal) and the vehicle process (autopilot) under
+# --strict: every side builds on the first, and the second is what flies.
 typecheck: $(STAMP)
 	$(PY) -m mypy autopilot hal sim_bridge mission
-	$(PY) -m mypy --strict hal
+	$(PY) -m mypy --strict hal autopilot
 
 bench: $(STAMP)
 	$(PY) bench/bench_allocation.py

@@ -35,6 +35,7 @@ from autopilot.modes import MODE_NUMBERS
 from autopilot.params import ParamError, ParamRegistry
 from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, SensorsConfig
 from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
+from autopilot.vehicle import Vehicle
 from hal.can_bus import CanBusError
 from hal.thruster_bus import ThrusterBus
 from hal.timing import Clock, LockstepClock, WallClock
@@ -221,14 +222,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _run(vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float,
+def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float,
          rebooting: Callable[[], bool]) -> None:
     """Iterate until stopped (or a ground station asked for a reboot); enter ``mode`` and arm as
     soon as the estimate allows."""
     pending_mode, pending_arm = mode, arm
     start_s: float | None = None
 
-    def until(v) -> bool:
+    def until(v: Vehicle) -> bool:
         nonlocal pending_mode, pending_arm, start_s
         now = v.clock.now_s()
         if start_s is None and v.iterations:

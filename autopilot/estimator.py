@@ -292,7 +292,7 @@ def _selection(*indices: int) -> np.ndarray:
     return H
 
 
-class NavEKF(ExtendedKalmanFilter):
+class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no type hints
     """filterpy's EKF with this model's non-linear step (:meth:`predict_x`) and a gated update.
 
     ``phi``, ``theta`` (rad) and ``q`` (rad/s) are the attitude filter's values for the step;

@@ -41,7 +41,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from autopilot.params import ParamDef
-from hal.frames import STANDARD_ATMOSPHERE_HPA, depth_from_pressure_m
+from hal.frames import (
+    GRAVITY_M_S2,
+    SEAWATER_DENSITY_KG_M3,
+    STANDARD_ATMOSPHERE_HPA,
+    depth_from_pressure_m,
+)
 from hal.mavlink import mavutil
 from mission.geodesy import GeodeticOrigin, local_ned
 
@@ -70,7 +75,7 @@ _GPS_IGNORE_ALT = 1
 _GPS_IGNORE_HORIZONTAL_ACCURACY = 64
 _GPS_FIX_3D = 3
 _UINT16_UNUSED = 65535
-_ACCEL_LIMIT_M_S2 = 16.0 * 9.80665
+_ACCEL_LIMIT_M_S2 = 16.0 * GRAVITY_M_S2
 """Beyond ±16 g a MEMS accelerometer has saturated: the sample says nothing."""
 _GYRO_LIMIT_RAD_S = math.radians(2000.0)
 _MAG_LIMIT_GAUSS = 8.0
@@ -81,7 +86,7 @@ _DVL_DT_MAX_S = 10.0
 class SensorsConfig:
     """How raw sensor values become measurements: water density and surface pressure."""
 
-    water_density_kg_m3: float = 1025.0
+    water_density_kg_m3: float = SEAWATER_DENSITY_KG_M3
     surface_pressure_hpa: float = STANDARD_ATMOSPHERE_HPA
 
     @classmethod
@@ -355,7 +360,7 @@ class SensorLink:
         if measurement is not None:
             c.measurements += 1
             out.append(measurement)
-        return is_frame
+        return bool(is_frame)
 
     def poll(self, max_messages: int = 1000) -> list[Measurement]:
         """Measurements from everything that has arrived (never waits)."""

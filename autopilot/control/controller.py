@@ -227,8 +227,8 @@ class Controller:
             g = self.config.horizontal
             tn, te = sp.vel_north_m_s, sp.vel_east_m_s
             if not sp.velocity_hold:
-                tn += g.pos_p * (sp.north_m - est.north_m)  # type: ignore[operator]
-                te += g.pos_p * (sp.east_m - est.east_m)  # type: ignore[operator]
+                tn += g.pos_p * (sp.north_m - est.north_m)
+                te += g.pos_p * (sp.east_m - est.east_m)
             tn, te = _limit_norm(tn, te, max(g.rate_limit, math.hypot(sp.vel_north_m_s,
                                                                        sp.vel_east_m_s)))
             # the target velocity changes at most WPNAV_ACCEL (from the velocity on engaging)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from autopilot.links import telemetry
+from autopilot.links.commands import Result
 from autopilot.links.streams import STREAMS
 from autopilot.links.telemetry import EscReading, VehicleStatus
 from hal.mavlink import mavlink2
@@ -134,12 +135,13 @@ class VehicleFace:
                 and abs(lon_deg - self.origin.lon_deg) < 1e-7)
         return Answer(True) if same else Answer(False, "origin fixed at start (--origin)")
 
-    def motor_test(self, thruster: int, throttle: float, duration_s: float) -> Answer:
+    def motor_test(self, thruster: int, throttle: float, duration_s: float) -> Result:
         """DO_MOTOR_TEST: one thruster (0-based) at ``throttle`` (−1…1) for ``duration_s``."""
         count = len(self.vehicle.description.thrusters)
         if not 0 <= thruster < count:
             return Answer(False, f"no thruster {thruster + 1} (1..{count})")
-        return self.vehicle.motor_test(thruster, throttle, duration_s)
+        result: Result = self.vehicle.motor_test(thruster, throttle, duration_s)
+        return result
 
     def reboot(self) -> Answer:
         """PREFLIGHT_REBOOT_SHUTDOWN: refused while armed; else the process restarts itself."""
@@ -288,11 +290,13 @@ class VehicleFace:
 
 def _mission_state(vehicle: Any, runner: Any) -> int:
     if vehicle.auto.mission is None:
-        return mavlink2.MISSION_STATE_NO_MISSION
-    if runner is None:
-        return mavlink2.MISSION_STATE_NOT_STARTED
-    if runner.finished:
-        return mavlink2.MISSION_STATE_COMPLETE
-    if vehicle.mode is not vehicle.auto:
-        return mavlink2.MISSION_STATE_PAUSED
-    return mavlink2.MISSION_STATE_ACTIVE
+        state = mavlink2.MISSION_STATE_NO_MISSION
+    elif runner is None:
+        state = mavlink2.MISSION_STATE_NOT_STARTED
+    elif runner.finished:
+        state = mavlink2.MISSION_STATE_COMPLETE
+    elif vehicle.mode is not vehicle.auto:
+        state = mavlink2.MISSION_STATE_PAUSED
+    else:
+        state = mavlink2.MISSION_STATE_ACTIVE
+    return int(state)

@@ -2,10 +2,14 @@
 
 Run with ``make bench-mavlink`` (or ``python bench/bench_mavlink.py [--quick]``). Starts the real
 autopilot process on the wall clock at 400 Hz (``python -m autopilot``, no simulator: MANUAL
-needs no estimate) on a host-local CAN bus of its own, and from this process:
+needs no estimate) and the bench ESC emulator (``python -m hal.esc_node``: the thrusters'
+telemetry traffic) on a host-local CAN bus of their own, and from this process. The emulator's
+ESCs report no rpm, so the thruster monitor is off here (``THR_FD_ENABLE=0``): this measures the
+ground-station path, not fault detection.
 
 - sends MANUAL_CONTROL over UDP as a ground station (alternating full forward and full reverse
-  every 50 ms) and times each one to the first RawCommand on the CAN bus that carries it:
+  every 0.2 s) and times each one to the first RawCommand on the CAN bus in which it shows
+  (thruster 1 moving its way; the acceleration limits then ramp it):
   p50 / p99 in µs, and as a ratio to the loop period (2.5 ms; target p99 ≤ 5 ms);
 - records the RawCommand arrival times (one per loop iteration) for a few seconds, first with
   every stream off (SRn_* = 0) and then with every stream at its highest rate (50 Hz) and the
@@ -46,20 +50,26 @@ class Autopilot:
     def __init__(self, folder: Path, rate_hz: float) -> None:
         self.can = f"udp_multicast:239.74.163.2,port={free_port()}"
         gcs_port = free_port()
-        sets = [f"SR0_{g}={rate_hz:g}" for g in STREAM_GROUPS]
+        sets = [f"SR0_{g}={rate_hz:g}" for g in STREAM_GROUPS] + ["THR_FD_ENABLE=0"]
         argv = [sys.executable, "-m", "autopilot", "--can", self.can, "--sensor-link",
                 f"udpin:127.0.0.1:{free_port()}", "--params", str(folder / "params.parm"),
                 "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--log-level", "WARNING",
                 *[a for s in sets for a in ("--set", s)]]
         self.bus = CanLink(self.can)
         self.gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
-        self.proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        self.escs = subprocess.Popen([sys.executable, "-m", "hal.esc_node", "--bus", self.can,
+                                      "--vehicle", "ukwial"], stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         if self.gcs.wait_heartbeat(timeout=30) is None:
             self.close()
             raise SystemExit("bench_mavlink: the autopilot sent no heartbeat within 30 s")
         self.decoder = Decoder(wanted=(RAW_COMMAND_ID,))
         self.gcs.mav.command_long_send(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                        1, 21196, 0, 0, 0, 0, 0)
+        if self.gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=10) is None:
+            self.close()
+            raise SystemExit("bench_mavlink: the autopilot did not answer the arm command")
 
     def next_command(self, timeout_s: float = 1.0) -> tuple[float, tuple[int, ...]] | None:
         """The next RawCommand on the bus: (arrival time, commands)."""
@@ -82,31 +92,38 @@ class Autopilot:
             pass
 
     def close(self) -> None:
-        self.proc.terminate()
-        self.proc.wait(10)
+        for proc in (self.proc, self.escs):
+            proc.terminate()
+            proc.wait(10)
         self.bus.close()
         self.gcs.close()
 
 
 def latency(ap: Autopilot, samples: int) -> np.ndarray:
-    """µs from each MANUAL_CONTROL to the first RawCommand whose thruster 1 has its sign."""
+    """µs from each MANUAL_CONTROL to the first RawCommand in which thruster 1 moves its way
+    (the controllers' acceleration limits then ramp it: that is control, not the link)."""
     out = []
+    last = 0
     for i in range(samples):
         x = 1000 if i % 2 == 0 else -1000
         ap.drain_gcs()
-        while ap.next_command(0.0) is not None:
-            pass
+        while (got := ap.next_command(0.0)) is not None:
+            last = got[1][0]
+        got = ap.next_command(0.1)
+        if got is not None:
+            last = got[1][0]
         sent = time.monotonic()
         ap.pilot(x)
-        while True:
+        while time.monotonic() - sent < 1.0:
             got = ap.next_command(1.0)
             if got is None:
                 break
             arrived, commands = got
-            if commands and (commands[0] > 0) == (x > 0) and commands[0] != 0:
+            if (commands[0] - last) * x > 0:
                 out.append((arrived - sent) * 1e6)
                 break
-        time.sleep(0.05)
+            last = commands[0]
+        time.sleep(0.2)
     return np.array(out)
 
 
@@ -149,6 +166,8 @@ def main() -> None:
             busy_err, busy_cpu = periods(busy, seconds, ask_params=True)
         finally:
             busy.close()
+    if len(lat) == 0:
+        raise SystemExit("bench_mavlink: no MANUAL_CONTROL ever reached the thrusters")
     p50, p99 = np.percentile(lat, [50, 99])
     print(f"MANUAL_CONTROL → RawCommand ({len(lat)} samples): p50 {p50:.0f} µs, p99 {p99:.0f} µs"
           f" = {p99 / (PERIOD_S * 1e6):.2f} loop periods (target p99 ≤ 5000 µs)")

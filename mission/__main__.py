@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from hal.mavlink import mavutil
+from mission.campaign import FAULT_MODES
 from mission.compare import load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
@@ -105,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--out", type=Path, default=Path("runs/campaign"))
     campaign.add_argument("--seeds", type=int, default=1, help="seeds per case (default 1)")
     campaign.add_argument("--workers", type=int, help="local pool size (default: cores)")
+    campaign.add_argument("--modes", default=",".join(FAULT_MODES), metavar="M1,M2",
+                          help="single-thruster fault modes to run (default: all: "
+                               f"{','.join(FAULT_MODES)})")
     demo = sub.add_parser("demo", help="the paper's experiment: three runs side by side")
     demo.add_argument("scenarios", nargs="*", default=list(DEMO_SCENARIOS))
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))
@@ -237,8 +241,12 @@ def _campaign(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from mission.campaign import campaign_runs, run_many
-    runs = [run.scenario() for run in campaign_runs(quick=args.quick,
-                                                    seeds=tuple(range(1, args.seeds + 1)))]
+    try:
+        plan = campaign_runs(quick=args.quick, seeds=tuple(range(1, args.seeds + 1)),
+                             modes=[m for m in args.modes.split(",") if m])
+    except ValueError as exc:
+        raise GroundStationError(str(exc)) from None
+    runs = [run.scenario() for run in plan]
     with tqdm(total=len(runs), desc="campaign", unit="run") as bar:
         results = run_many(runs, args.out, scheduler=args.scheduler, workers=args.workers,
                            progress=lambda done, _total: bar.update(done - bar.n))

@@ -63,8 +63,14 @@ def _mode(text: str) -> dict[str, Any]:
 
 
 def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
-                  base: str = "garus-thruster3-fails") -> list[CampaignRun]:
-    """Every run of the campaign (see the module doc)."""
+                  base: str = "garus-thruster3-fails",
+                  modes: Sequence[str] = FAULT_MODES) -> list[CampaignRun]:
+    """Every run of the campaign (see the module doc); ``modes`` limits the single-thruster
+    faults to those modes (the pairs are always both dead)."""
+    unknown = sorted(set(modes) - set(FAULT_MODES))
+    if unknown:
+        raise ValueError(f"unknown fault mode(s) {', '.join(unknown)}; the simulator's: "
+                         f"{', '.join(FAULT_MODES)}")
     vehicle = load_vehicle(load_scenario(base).vehicle)
     horizontal = [i + 1 for i, t in enumerate(vehicle.thrusters) if abs(t.direction[2]) < 0.5]
     vertical = [i + 1 for i, t in enumerate(vehicle.thrusters) if abs(t.direction[2]) >= 0.5]
@@ -74,7 +80,7 @@ def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
         levels: list[float | None] = [None, 75.0]
         seeds = seeds[:1]
     else:
-        faults = [((n, mode),) for n in horizontal + vertical for mode in FAULT_MODES]
+        faults = [((n, mode),) for n in horizontal + vertical for mode in modes]
         faults += [((a, "dead"), (b, "dead")) for a, b in itertools.combinations(horizontal, 2)]
         levels = [None, 75.0]
     runs = []

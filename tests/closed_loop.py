@@ -14,12 +14,11 @@ import itertools
 import math
 import threading
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from autopilot.build import all_parameters, build_vehicle
-from autopilot.estimator import Estimator, EstimatorConfig
+from autopilot.estimator import Estimator, EstimatorConfig, NavEstimate
 from autopilot.params import ParamRegistry
 from autopilot.sensors import SensorLink as AutopilotSensorLink
 from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
@@ -41,35 +40,6 @@ from tests.ports import free_udp_port
 _channels = itertools.count()
 
 
-@dataclass(frozen=True)
-class TruthEstimate:
-    """The simulator's true state in NavEstimate's fields (test double)."""
-
-    time_s: float
-    north_m: float
-    east_m: float
-    depth_m: float
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-    u_m_s: float
-    v_m_s: float
-    w_m_s: float
-    p_rad_s: float
-    q_rad_s: float
-    r_rad_s: float
-    current_north_m_s: float
-    current_east_m_s: float
-    position_ok: bool = True
-    depth_ok: bool = True
-    heading_ok: bool = True
-    velocity_ok: bool = True
-    position_sigma_m: float = 0.0
-    depth_sigma_m: float = 0.0
-    heading_sigma_rad: float = 0.0
-    velocity_sigma_m_s: float = 0.0
-
-
 class TruthEstimator:
     """Estimator seam double: the true state of ``sim`` (the sim thread waits while the vehicle
     steps, so the state read is the frame's)."""
@@ -80,11 +50,15 @@ class TruthEstimator:
     def process(self, m: Any) -> bool:
         return True
 
-    def estimate(self) -> TruthEstimate:
+    def estimate(self) -> NavEstimate:
+        """The true state as the estimator's record, every health flag set, every σ 0."""
         s, t = self.sim.plant.state, self.sim.t_s
         cn, ce, _ = self.sim.current.velocity_ned(t)
-        return TruthEstimate(t, s[0], s[1], s[2], s[3], s[4], math.remainder(s[5], 2 * math.pi),
-                             s[6], s[7], s[8], s[9], s[10], s[11], cn, ce)
+        return NavEstimate(t, s[0], s[1], s[2], s[3], s[4], math.remainder(s[5], 2 * math.pi),
+                           s[6], s[7], s[8], s[9], s[10], s[11], cn, ce, position_ok=True,
+                           depth_ok=True, heading_ok=True, velocity_ok=True,
+                           position_sigma_m=0.0, depth_sigma_m=0.0, heading_sigma_rad=0.0,
+                           velocity_sigma_m_s=0.0)
 
 
 class ClosedLoop:

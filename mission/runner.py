@@ -13,7 +13,8 @@ Imports ``hal`` and ``mission`` only; the simulator (``python -m sim_bridge``) a
 4. over MAVLink as a ground station would: wait for the heartbeat, upload the mission, set the
    scenario's parameters, arm, MISSION_START; follow MISSION_CURRENT / MISSION_ITEM_REACHED and
    the STATUSTEXTs (a tqdm bar over simulated time) until the last waypoint is reached, the
-   timeout passes in simulated time, or a process dies;
+   vehicle leaves AUTO (a failsafe took over: the mission is over, not complete), the timeout
+   passes in simulated time, or a process dies;
 5. stop cleanly (disarm, SIGTERM to the simulator, which writes its truth file, then to the
    autopilot) — also on Ctrl-C or when either process crashes (its last log lines are shown);
 6. score the run from the truth file (:mod:`mission.results`) into ``results.json``, plots and a
@@ -44,7 +45,7 @@ import tomli_w
 
 from hal.atomic_file import write_atomically
 from hal.can_bus import DEFAULT_MULTICAST_GROUP, socketcan_interface_exists
-from hal.mavlink import mavlink2
+from hal.mavlink import mavlink2, mavutil
 from hal.vehicle import VehicleDescription, load_vehicle, load_vehicle_file
 from mission import results as scoring
 from mission.files import load_mission_file, shipped_mission_path
@@ -59,6 +60,8 @@ PROCESS_START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 15.0
 LOG_TAIL_LINES = 15
 DEFAULT_WP_RADIUS_M = 2.0
+AUTO_MODE = 3
+"""ArduSub's AUTO: a run ends when the vehicle leaves it (a failsafe took over)."""
 ESTIMATE_TIMEOUT_S = 60.0
 """Wall seconds to wait for the vehicle's position estimate before arming."""
 
@@ -229,6 +232,7 @@ class FlightLog:
 
     sim_time_s: float = 0.0
     mission_seq: int = 0
+    mode: int | None = None
     reached: list[tuple[float, int]] = field(default_factory=list)
     texts: list[tuple[float, str]] = field(default_factory=list)
     esc_power: list[tuple[float, float]] = field(default_factory=list)
@@ -240,7 +244,9 @@ class FlightLog:
         boot_ms = getattr(msg, "time_boot_ms", None)
         if boot_ms is not None and kind in ("ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME"):
             self.sim_time_s = boot_ms / 1000.0
-        if kind == "MISSION_CURRENT":
+        if kind == "HEARTBEAT" and msg.type == mavlink2.MAV_TYPE_SUBMARINE:
+            self.mode = msg.custom_mode
+        elif kind == "MISSION_CURRENT":
             self.mission_seq = msg.seq
         elif kind == "MISSION_ITEM_REACHED":
             self.reached.append((self.sim_time_s, msg.seq))
@@ -321,6 +327,7 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
             link.arm()
             link.start()
             mission_start_s = flight.sim_time_s
+            flight.mode = None  # the next heartbeat says AUTO, or what a failsafe chose
         except GroundStationError as exc:
             crash = procs.crashed()
             raise RunError(f"{scenario.name}: {exc}"
@@ -342,6 +349,12 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
                     break
                 if flight.sim_time_s >= scenario.timeout_s:
                     failure = f"timeout: {scenario.timeout_s:g} s of simulated time"
+                    break
+                if flight.mode is not None and flight.mode != AUTO_MODE:
+                    said = flight.texts[-1][1] if flight.texts else ""
+                    failure = (f"the vehicle left AUTO at {flight.sim_time_s:.1f} s "
+                               f"(mode {mavutil.mode_mapping_sub.get(flight.mode, flight.mode)}"
+                               f"{'; ' + said if said else ''})")
                     break
                 crash = procs.crashed()
                 if crash:

@@ -84,6 +84,15 @@ def test_a_short_run_end_to_end_writes_results_plots_and_logs(tmp_path: Path) ->
     assert "a 15 m leg east" in (out / "summary.md").read_text()
 
 
+def test_a_run_ends_when_a_failsafe_takes_the_vehicle_out_of_auto(tmp_path: Path) -> None:
+    scenario = load_scenario(_short_scenario(tmp_path, fault="5:dead:3.0"))  # a vertical one
+    results = run_scenario(scenario, RunOptions(out_dir=tmp_path / "run", progress=False))
+    assert not results["mission_complete"]
+    assert "left AUTO" in results["failure"] and "POSHOLD" in results["failure"]
+    assert results["sim_duration_s"] < 30.0
+    assert results["faults"][0]["detected_at_s"] is not None
+
+
 def test_a_run_that_cannot_start_says_why_and_leaves_no_process(tmp_path: Path) -> None:
     scenario = load_scenario(_short_scenario(tmp_path, extra="[params]\nNO_SUCH_PARAM = 1\n"))
     out = tmp_path / "run"

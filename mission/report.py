@@ -17,6 +17,8 @@ def report_run(folder: Path, results: dict[str, Any]) -> str:
              "", markdown_table([results]), ""]
     if results.get("faults"):
         lines.append(f"faults: {detection_text(results)}")
+    if results.get("can"):
+        lines.append(results["can"])
     if results.get("failure"):
         lines.append(f"failure: {results['failure']}")
     plots = sorted(folder.glob("*.png"))

@@ -71,9 +71,8 @@ from dataclasses import dataclass, fields
 from autopilot.params import ParamDef
 from hal.dronecan_codec import Health
 from hal.esc_telemetry import EscSample, NodeSample
+from hal.frames import KELVIN_OFFSET
 from hal.vehicle import Thruster, VehicleDescription
-
-KELVIN_OFFSET = 273.15
 
 TELEMETRY_TIMEOUT = "telemetry_timeout"
 NODE_STATUS = "node_status"

@@ -27,6 +27,9 @@ FRESHWATER_DENSITY_KG_M3 = 997.0
 STANDARD_ATMOSPHERE_HPA = 1013.25
 """Standard atmospheric pressure at the surface (hPa)."""
 
+KELVIN_OFFSET = 273.15
+"""0 °C in kelvin (DroneCAN's esc.Status carries temperatures in K)."""
+
 WATER_TEMPERATURE_C = 10.0
 """Default water temperature (°C) of the simulated sea, shared by sensors and motors."""
 

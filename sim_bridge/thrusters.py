@@ -46,13 +46,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from hal.dronecan_codec import RAW_COMMAND_MAX, EscStatus
-from hal.frames import WATER_TEMPERATURE_C
+from hal.frames import KELVIN_OFFSET, WATER_TEMPERATURE_C
 from hal.timing import Periodic
 from hal.vehicle import VehicleDescription
 from sim_bridge.faults import FaultMode
 from sim_bridge.sensors import BatterySample
-
-KELVIN_OFFSET = 273.15
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from autopilot.links import telemetry
 from autopilot.links.commands import Result
 from autopilot.links.streams import STREAMS
 from autopilot.links.telemetry import EscReading, VehicleStatus
+from hal.frames import KELVIN_OFFSET
 from hal.mavlink import mavlink2
 from mission.geodesy import GeodeticOrigin, geodetic, local_ned
 from mission.items import MissionItem
@@ -38,8 +39,6 @@ AUTOPILOT_CAPABILITIES = (
 
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
 """0.1.0, official release (the last byte: FIRMWARE_VERSION_TYPE_OFFICIAL)."""
-
-KELVIN_OFFSET = 273.15
 
 _FAILED_BITS = (mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS,)
 

@@ -24,7 +24,6 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
 
 from autopilot.build import all_parameters, build_vehicle
 from autopilot.estimator import Estimator, EstimatorConfig
@@ -37,6 +36,7 @@ from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, 
 from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.vehicle import Vehicle
 from hal.can_bus import CanBusError
+from hal.cli import OneLineParser
 from hal.thruster_bus import ThrusterBus
 from hal.timing import Clock, LockstepClock, WallClock
 from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
@@ -65,13 +65,6 @@ examples:
 """
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (and exit 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: {message}\n")
-
-
 def _origin(text: str) -> tuple[float, float]:
     try:
         lat, lon = (float(v) for v in text.split(","))
@@ -93,7 +86,7 @@ def _mode(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (every option explained in ``--help``)."""
-    p = _Parser(prog=PROG, description=DESCRIPTION, epilog=EPILOG,
+    p = OneLineParser(prog=PROG, description=DESCRIPTION, epilog=EPILOG,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--vehicle", default="ukwial", metavar="NAME|FILE",
                    help=f"vehicle description: a shipped frame ({', '.join(available_vehicles())})"

@@ -24,7 +24,6 @@ exits 1; bad usage exits 2; Ctrl-C exits 130.
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import socket
 import sys
@@ -32,6 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from hal.cli import OneLineParser, integer, number
 from hal.mavlink import mavutil
 from mission.campaign import FAULT_MODES
 from mission.compare import load_results, markdown_table
@@ -46,30 +46,13 @@ EXIT_INTERRUPTED = 130
 DEMO_SCENARIOS = ("garus-nominal", "garus-thruster3-off", "garus-thruster3-fails")
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: must be a number > 0")
-    return value
-
-
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: not a port number") from None
-    if not 0 < value < 65536:
-        raise argparse.ArgumentTypeError(f"{value}: a port is 1..65535")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The command line (see the module doc)."""
-    parser = argparse.ArgumentParser(prog="ukwial-mission", description=__doc__,
+    parser = OneLineParser(prog="ukwial-mission", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--master", default=DEFAULT_MASTER,
                         help=f"pymavlink URL of the vehicle (default {DEFAULT_MASTER})")
-    parser.add_argument("--timeout", type=_positive, default=10.0, metavar="S",
+    parser.add_argument("--timeout", type=number("s", above=0.0), default=10.0, metavar="S",
                         help="seconds to wait for the heartbeat and each answer (default 10)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("upload", help="send a mission file").add_argument("file", type=Path)
@@ -87,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("monitor", help="live status")
     fault = sub.add_parser("fault", help="inject a fault into a running simulator")
     fault.add_argument("spec", help="N:MODE[@TIME_S], as the simulator's --fault")
-    fault.add_argument("--control", type=_port, required=True, metavar="PORT",
+    fault.add_argument("--control", type=integer(1, 65535), required=True, metavar="PORT",
                        help="the simulator's --control port (UDP on 127.0.0.1)")
     run = sub.add_parser("run", help="run a scenario end to end")
     run.add_argument("scenario", help="shipped name or .toml path (see: scenarios)")
@@ -95,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="wall clock instead of lockstep")
     run.add_argument("--fault", action="append", default=[], metavar="N:MODE@T",
                      help="an extra fault (repeatable)")
-    run.add_argument("--seed", type=int, help="noise seed instead of the scenario's")
+    run.add_argument("--seed", type=integer(minimum=0), help="noise seed instead of the scenario's")
     run.add_argument("--can", default="auto", metavar="SPEC", help="CAN bus (default auto)")
     compare = sub.add_parser("compare", help="runs side by side")
     compare.add_argument("runs", nargs="+", type=Path)
@@ -104,15 +87,17 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--scheduler", metavar="ADDRESS",
                           help="Dask scheduler (tcp://HOST:8786); default a local process pool")
     campaign.add_argument("--out", type=Path, default=Path("runs/campaign"))
-    campaign.add_argument("--seeds", type=int, default=1, help="seeds per case (default 1)")
-    campaign.add_argument("--workers", type=int, help="local pool size (default: cores)")
+    campaign.add_argument("--seeds", type=integer(minimum=1), default=1,
+                          help="seeds per case (default 1)")
+    campaign.add_argument("--workers", type=integer(minimum=1),
+                          help="local pool size (default: cores)")
     campaign.add_argument("--modes", default=",".join(FAULT_MODES), metavar="M1,M2",
                           help="single-thruster fault modes to run (default: all: "
                                f"{','.join(FAULT_MODES)})")
     demo = sub.add_parser("demo", help="the paper's experiment: three runs side by side")
     demo.add_argument("scenarios", nargs="*", default=list(DEMO_SCENARIOS))
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))
-    demo.add_argument("--workers", type=int, help="parallel runs (default: cores)")
+    demo.add_argument("--workers", type=integer(minimum=1), help="parallel runs (default: cores)")
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return parser
 
@@ -168,12 +153,12 @@ def _param(link: VehicleLink, args: argparse.Namespace) -> None:
             Path(rest[0]).write_text("\n".join(lines) + "\n", encoding="utf-8")
             print(f"saved {len(lines)} parameters to {rest[0]}")
     else:
-        for number, raw in enumerate(Path(rest[0]).read_text(encoding="utf-8").splitlines(), 1):
+        for lineno, raw in enumerate(Path(rest[0]).read_text(encoding="utf-8").splitlines(), 1):
             line = raw.split("#", 1)[0].replace(",", " ").split()
             if not line:
                 continue
             if len(line) != 2:
-                raise GroundStationError(f"{rest[0]}:{number}: expected 'NAME VALUE'")
+                raise GroundStationError(f"{rest[0]}:{lineno}: expected 'NAME VALUE'")
             link.param_set(line[0], float(line[1]))
         print(f"loaded {rest[0]}")
 
@@ -307,10 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except (GroundStationError, MissionError, ScenarioError, FileNotFoundError) as exc:
-        print(f"ukwial-mission {args.command}: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    except RuntimeError as exc:
+    except (RuntimeError, MissionError, ScenarioError, FileNotFoundError) as exc:
+        # RuntimeError: GroundStationError and the runner's RunError
         print(f"ukwial-mission {args.command}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     finally:

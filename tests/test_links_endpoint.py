@@ -17,15 +17,9 @@ from autopilot.links.tlog import Tlog
 from autopilot.links.transport import LinkUrlError, parse_link_url
 from hal.mavlink import mavlink2, mavutil
 from hal.timing import WallClock
-from tests.ports import free_udp_port
+from tests.ports import free_tcp_port, free_udp_port
 
 KEY = bytes(range(32))
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _heartbeat() -> Any:
@@ -87,7 +81,7 @@ def test_udpout_endpoint_reaches_a_listening_ground_station(clock: WallClock) ->
 
 
 def test_tcp_clients_connect_drop_and_reconnect(clock: WallClock) -> None:
-    port = _free_tcp_port()
+    port = free_tcp_port()
     endpoint = GcsEndpoint(f"tcpin:127.0.0.1:{port}", clock)
     try:
         for attempt in range(3):
@@ -106,7 +100,7 @@ def test_tcp_clients_connect_drop_and_reconnect(clock: WallClock) -> None:
 
 
 def test_two_tcp_clients_interleaved_each_parsed_whole(clock: WallClock) -> None:
-    port = _free_tcp_port()
+    port = free_tcp_port()
     endpoint = GcsEndpoint(f"tcpin:127.0.0.1:{port}", clock)
     a = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=201)
     b = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=202)
@@ -124,7 +118,7 @@ def test_two_tcp_clients_interleaved_each_parsed_whole(clock: WallClock) -> None
 
 
 def test_tcp_client_endpoint_reconnects_to_a_server(clock: WallClock) -> None:
-    port = _free_tcp_port()
+    port = free_tcp_port()
     server = GcsEndpoint(f"tcpin:127.0.0.1:{port}", clock)
     client = GcsEndpoint(f"tcp:127.0.0.1:{port}", clock)
     try:

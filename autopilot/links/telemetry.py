@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 from hal.frames import rotation_ned_from_body
@@ -118,8 +119,10 @@ class VehicleStatus:
         """``time_boot_s`` in ms, wrapped to 32 bits as MAVLink carries it."""
         return int(self.time_boot_s * 1000) & 0xFFFFFFFF
 
+    @cached_property
     def velocity_ned_m_s(self) -> tuple[float, float, float]:
-        """Velocity over ground in NED (m/s) from the body velocity and the attitude."""
+        """Velocity over ground in NED (m/s) from the body velocity and the attitude (computed
+        once per snapshot; three messages use it)."""
         v = rotation_ned_from_body(self.roll_rad, self.pitch_rad, self.yaw_rad) @ (
             self.u_m_s, self.v_m_s, self.w_m_s)
         return float(v[0]), float(v[1]), float(v[2])
@@ -147,14 +150,14 @@ def attitude(s: VehicleStatus) -> Any:
 
 def local_position_ned(s: VehicleStatus) -> Any:
     """LOCAL_POSITION_NED: position (m) and velocity (m/s) about the origin, NED."""
-    vn, ve, vd = s.velocity_ned_m_s()
+    vn, ve, vd = s.velocity_ned_m_s
     return mavlink2.MAVLink_local_position_ned_message(s.time_boot_ms, s.north_m, s.east_m,
                                                        s.depth_m, vn, ve, vd)
 
 
 def global_position_int(s: VehicleStatus) -> Any:
     """GLOBAL_POSITION_INT: lat/lon (1e7 deg), alt = relative_alt = −depth (mm), cm/s, cdeg."""
-    vn, ve, vd = s.velocity_ned_m_s()
+    vn, ve, vd = s.velocity_ned_m_s
     alt_mm = int(round(-s.depth_m * 1000))
     hdg = int(round(math.degrees(s.yaw_rad) * 100)) % 36000
     return mavlink2.MAVLink_global_position_int_message(
@@ -164,7 +167,7 @@ def global_position_int(s: VehicleStatus) -> Any:
 
 def vfr_hud(s: VehicleStatus) -> Any:
     """VFR_HUD: speed over ground (m/s), heading (deg), throttle (%), alt = −depth, climb (m/s)."""
-    vn, ve, vd = s.velocity_ned_m_s()
+    vn, ve, vd = s.velocity_ned_m_s
     speed = math.hypot(vn, ve)
     heading = int(round(math.degrees(s.yaw_rad))) % 360
     return mavlink2.MAVLink_vfr_hud_message(speed, speed, heading, s.throttle_pct, -s.depth_m, -vd)

@@ -40,9 +40,6 @@ AUTOPILOT_CAPABILITIES = (
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
 """0.1.0, official release (the last byte: FIRMWARE_VERSION_TYPE_OFFICIAL)."""
 
-_FAILED_BITS = (mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS,)
-
-
 @dataclass(frozen=True)
 class Answer:
     """A refusal or an acceptance of a MAVLink-only command, with the reason."""
@@ -228,8 +225,7 @@ class VehicleFace:
         if not e.velocity_ok:
             healthy &= ~mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
         if not all(v.ready):
-            for bit in _FAILED_BITS:
-                healthy &= ~bit
+            healthy &= ~mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         failsafes = v.failsafes.active
         lost = tuple(result.lost_dofs) if result is not None else ()
         if lost or "leak" in failsafes:

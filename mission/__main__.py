@@ -33,12 +33,11 @@ from typing import Any
 
 from hal.cli import OneLineParser, integer, number
 from hal.mavlink import mavutil
-from mission.campaign import FAULT_MODES
 from mission.compare import load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
 from mission.items import MissionError
-from mission.scenario import ScenarioError, available_scenarios, load_scenario
+from mission.scenario import FAULT_MODES, ScenarioError, available_scenarios, load_scenario
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2

@@ -26,11 +26,7 @@ from hal.atomic_file import write_atomically
 from hal.vehicle import load_vehicle
 from mission.compare import markdown_table
 from mission.runner import RunError, RunOptions, run_scenario
-from mission.scenario import RunScenario, load_scenario
-
-FAULT_MODES = ("dead", "esc_offline", "telemetry_lost", "stalled", "propeller_lost",
-               "degraded=0.5", "stuck")
-"""The simulator's fault modes (``python -m sim_bridge --help``)."""
+from mission.scenario import FAULT_MODES, RunScenario, load_scenario
 
 
 @dataclass(frozen=True)

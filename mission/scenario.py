@@ -33,6 +33,11 @@ _KEYS = {"description", "vehicle", "mission", "seed", "timeout_s", "thrust_limit
          "loop_rate_hz", "params", "simulator"}
 
 
+FAULT_MODES = ("dead", "esc_offline", "telemetry_lost", "stalled", "propeller_lost",
+               "degraded=0.5", "stuck")
+"""The simulator's fault modes (``python -m sim_bridge --help``)."""
+
+
 class ScenarioError(ValueError):
     """A scenario that cannot be read or has a field without meaning; the message names both."""
 

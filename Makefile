@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: demo allocation-demo test lint typecheck bench bench-can bench-sim bench-autopilot \
-	bench-mavlink bench-scenario clean
+	bench-mavlink bench-scenario reliability clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,11 @@ allocation-demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest
+
+# The long versions of the reliability runs (fuzz, lossy link, crash safety, soak, partial faults):
+# the tests marked `long`, which `make test` leaves out; RELIABILITY.md reports their figures.
+reliability: $(STAMP)
+	$(PY) -m pytest -m long
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

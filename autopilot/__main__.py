@@ -28,13 +28,15 @@ from pathlib import Path
 from autopilot.build import all_parameters, build_vehicle
 from autopilot.estimator import Estimator, EstimatorConfig
 from autopilot.links.gcs import DEFAULT_GCS_URLS
-from autopilot.links.stage import build_links
+from autopilot.links.signing import SigningKeyError
+from autopilot.links.stage import MISSION_FILE, SIGNING_KEY_FILE, build_links
 from autopilot.links.transport import LinkUrlError
 from autopilot.modes import MODE_NUMBERS
 from autopilot.params import ParamError, ParamRegistry
 from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, SensorsConfig
 from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.vehicle import Vehicle
+from hal.atomic_file import remove_leftovers
 from hal.can_bus import CanBusError
 from hal.cli import OneLineParser
 from hal.thruster_bus import ThrusterBus
@@ -147,6 +149,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s: %(message)s",
                         stream=sys.stderr)
+    state_dir = Path(args.state_dir) if args.state_dir else Path(args.params).parent
+    _clear_interrupted_saves((Path(args.params), state_dir / MISSION_FILE,
+                              state_dir / SIGNING_KEY_FILE))
     try:
         description = load_vehicle(args.vehicle)
         params = ParamRegistry(all_parameters(), args.params)
@@ -164,11 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             previous = signal.signal(signum, lambda *_: stop.set())
             stack.callback(signal.signal, signum, previous)
         clock: Clock = LockstepClock() if args.lockstep else WallClock()
-        run_dir = None
-        if args.log_dir:
-            stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
-            run_dir = Path(args.log_dir) / stamp
-            run_dir.mkdir(parents=True, exist_ok=True)
+        run_dir = _new_run_dir(Path(args.log_dir)) if args.log_dir else None
         try:
             sensors = stack.enter_context(contextlib.closing(SensorLink(
                 args.sensor_link, *args.origin, config=SensorsConfig.from_params(params))))
@@ -190,9 +191,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             links = build_links(
                 vehicle, args.gcs, clock,
                 origin=GeodeticOrigin(args.origin[0], args.origin[1]),
-                state_dir=Path(args.state_dir) if args.state_dir else Path(args.params).parent,
-                log_dir=run_dir, unix_time_s=time.time)
-        except (LinkUrlError, MissionStoreError, OSError) as exc:
+                state_dir=state_dir, log_dir=run_dir, unix_time_s=time.time)
+        except (LinkUrlError, MissionStoreError, SigningKeyError, OSError) as exc:
             return _fail(f"--gcs: {exc}")
         vehicle.links = links
         stack.callback(links.close)
@@ -213,6 +213,36 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.execv(sys.executable, [sys.executable, "-m", "autopilot",
                                   *(sys.argv[1:] if argv is None else argv)])
     return 0
+
+
+def _clear_interrupted_saves(paths: Sequence[Path]) -> None:
+    """Remove what a save killed half-way left of the state files (their temporary files; the
+    files themselves are always whole: ``hal.atomic_file``), saying so."""
+    for path in paths:
+        try:
+            removed = remove_leftovers(path)
+        except OSError as exc:
+            log.warning("cannot remove what an interrupted save of %s left: %s", path, exc)
+            continue
+        for leftover in removed:
+            log.warning("removed %s, left by a save that was interrupted (%s is whole)",
+                        leftover, path.name)
+
+
+def _new_run_dir(log_dir: Path) -> Path:
+    """A new folder ``log_dir/YYYYmmdd-HHMMSS`` for this run's logs; ``-2``, ``-3``, … when a
+    run of the same second has one (a restart after a crash or a reboot must not overwrite the
+    logs of the run before)."""
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
+    log_dir.mkdir(parents=True, exist_ok=True)
+    run_dir, attempt = log_dir / stamp, 1
+    while True:
+        try:
+            run_dir.mkdir()
+            return run_dir
+        except FileExistsError:
+            attempt += 1
+            run_dir = log_dir / f"{stamp}-{attempt}"
 
 
 def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float,

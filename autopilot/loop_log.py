@@ -45,9 +45,12 @@ class LoopLog:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.every = max(1, int(every))
         self._count = 0
-        self._loop: IO[str] = open(self.folder / "loop.csv", "w", newline="", encoding="utf-8")
+        # Line-buffered: each row reaches the file whole in one write, so a run that is killed
+        # leaves a log that reads to its last iteration (no lost buffer, no half row).
+        self._loop: IO[str] = open(self.folder / "loop.csv", "w", newline="", encoding="utf-8",
+                                   buffering=1)
         self._events: IO[str] = open(self.folder / "events.csv", "w", newline="",
-                                     encoding="utf-8")
+                                     encoding="utf-8", buffering=1)
         self._rows = csv.writer(self._loop)
         self._event_rows = csv.writer(self._events)
         self._rows.writerow(

@@ -49,7 +49,9 @@ class Tlog:
     def _open(self) -> BinaryIO:
         while self._path().exists():  # two runs in one second, or a restart: never overwrite
             self._part += 1
-        handle = open(self._path(), "ab")
+        # Unbuffered: each record goes to the file in one write, so a killed process leaves a
+        # tlog that reads to its last packet (a buffer would lose the last seconds, or all).
+        handle = open(self._path(), "ab", buffering=0)
         self._prune()
         return handle
 
@@ -74,7 +76,7 @@ class Tlog:
             self._file = self._open()
 
     def flush(self) -> None:
-        """Push what is buffered to the operating system."""
+        """Push what is buffered to the operating system (nothing is: writes are unbuffered)."""
         self._file.flush()
 
     def close(self) -> None:

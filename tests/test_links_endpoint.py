@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from autopilot.links.endpoint import GcsEndpoint
+from autopilot.links.endpoint import GcsEndpoint, signing_timestamp
 from autopilot.links.tlog import Tlog
 from autopilot.links.transport import LinkUrlError, parse_link_url
 from hal.mavlink import mavlink2, mavutil
@@ -219,3 +219,87 @@ def test_tlog_rotates_by_size_and_keeps_the_newest(tmp_path: Path) -> None:
 def test_bad_link_urls_are_refused_with_the_reason(url: str, message: str) -> None:
     with pytest.raises(LinkUrlError, match=message):
         parse_link_url(url)
+
+
+def test_a_datagram_cut_short_does_not_swallow_the_next_one(clock: WallClock) -> None:
+    port = free_udp_port()
+    endpoint = GcsEndpoint(f"udpin:127.0.0.1:{port}", clock)
+    packer = mavlink2.MAVLink(None, 9, 0)
+    frames = [bytes(mavlink2.MAVLink_ping_message(i, i, 0, 0).pack(packer)) for i in range(3)]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+        raw.sendto(frames[0][:9], ("127.0.0.1", port))
+        raw.sendto(frames[1], ("127.0.0.1", port))
+        raw.sendto(frames[2] + frames[0][:5], ("127.0.0.1", port))
+        got = _until(endpoint.receive, count=2)
+    assert [m.seq for m in got] == [1, 2]
+    assert endpoint.counters.parse_errors == 2
+    endpoint.close()
+
+
+def _signed_ping(key: bytes, system: int, component: int, link_id: int, stamp: int) -> bytes:
+    packer = mavlink2.MAVLink(None, system, component)
+    packer.signing.secret_key, packer.signing.sign_outgoing = key, True
+    packer.signing.link_id, packer.signing.timestamp = link_id, stamp
+    return bytes(mavlink2.MAVLink_ping_message(stamp, 0, 0, 0).pack(packer))
+
+
+def test_a_wrong_key_from_the_future_cannot_lock_the_ground_station_out(
+        clock: WallClock) -> None:
+    port = free_udp_port()
+    endpoint = GcsEndpoint(f"udpin:127.0.0.1:{port}", clock)
+    endpoint.set_signing_key(KEY, time.time())
+    now = signing_timestamp(time.time())
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.sendto(_signed_ping(KEY, 255, 190, 3, now), ("127.0.0.1", port))
+        assert len(_until(endpoint.receive)) == 1
+        # the ground station's own stream (link 3, 255/190), a year ahead, without the key
+        gcs.sendto(_signed_ping(bytes(32), 255, 190, 3, now + 100_000 * 86400 * 365),
+                   ("127.0.0.1", port))
+        gcs.sendto(_signed_ping(KEY, 255, 190, 3, now + 1), ("127.0.0.1", port))
+        got = _until(endpoint.receive)
+    assert [m.time_usec for m in got] == [now + 1]
+    assert endpoint.counters.signature_rejects == 1
+    endpoint.close()
+
+
+def test_replays_from_another_address_or_link_and_stale_new_streams_are_refused(
+        clock: WallClock) -> None:
+    ports = free_udp_port(), free_udp_port()
+    endpoints = [GcsEndpoint(f"udpin:127.0.0.1:{p}", clock) for p in ports]
+    shared = mavlink2.MAVLinkSigning()
+    for endpoint in endpoints:
+        endpoint.share_verification(shared)
+        endpoint.set_signing_key(KEY, time.time())
+    now = signing_timestamp(time.time())
+    packet = _signed_ping(KEY, 255, 190, 0, now)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as attacker:
+        gcs.sendto(packet, ("127.0.0.1", ports[0]))
+        assert len(_until(endpoints[0].receive)) == 1
+        attacker.sendto(packet, ("127.0.0.1", ports[0]))   # the same bytes, another address
+        attacker.sendto(packet, ("127.0.0.1", ports[1]))   # and on the other link
+        # a stream never heard, signed with the key, but two minutes old
+        attacker.sendto(_signed_ping(KEY, 200, 1, 0, now - 12_000_000), ("127.0.0.1", ports[1]))
+        time.sleep(0.2)
+        assert endpoints[0].receive() == [] and endpoints[1].receive() == []
+    assert sum(e.counters.signature_rejects for e in endpoints) == 3
+    for endpoint in endpoints:
+        endpoint.close()
+
+
+def test_our_signing_time_stamp_follows_the_calendar(clock: WallClock) -> None:
+    port = free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    endpoint = GcsEndpoint(f"udpout:127.0.0.1:{port}", clock)
+    start = time.time()
+    endpoint.set_signing_key(KEY, start)
+    endpoint.keep_time(start + 3600.0)   # an hour later, few packets sent meanwhile
+    gcs.setup_signing(KEY, sign_outgoing=False)   # a ground station that connects now
+    gcs.mav.signing.timestamp = signing_timestamp(start + 3600.0)
+    try:
+        endpoint.send(_heartbeat())
+        got = _until(_gcs_messages(gcs))
+        assert got and got[0].get_type() == "HEARTBEAT" and got[0].get_signed()
+    finally:
+        endpoint.close()
+        gcs.close()

@@ -4,6 +4,8 @@ parameters, streams and their rates, pilot input, GUIDED targets, TIMESYNC, PING
 
 from __future__ import annotations
 
+import math
+import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -301,3 +303,43 @@ def test_signing_setup_then_unsigned_commands_refused(rig: Rig, tmp_path: Path) 
     rig.gcs.set_mode("STABILIZE")
     rig.run(0.1)
     assert rig.vehicle.mode == 0
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_commands_with_non_finite_parameters_are_denied_and_change_nothing(rig: Rig,
+                                                                           bad: float) -> None:
+    """Found by the fuzz test (test_links_fuzz.py): these used to raise in int()."""
+    commands = (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, mavlink2.MAV_CMD_DO_SET_MODE,
+                mavlink2.MAV_CMD_CONDITION_YAW, mavlink2.MAV_CMD_DO_MOTOR_TEST,
+                mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+                mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_CMD_DO_CHANGE_SPEED,
+                mavlink2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN)
+    for command in commands:
+        rig.gcs.mav.command_long_send(1, 1, command, 0, *[bad] * 7)
+    rig.run(0.2)
+    acks = {a.command: a.result for a in rig.of("COMMAND_ACK")}
+    assert acks == dict.fromkeys(commands, mavlink2.MAV_RESULT_DENIED)
+    assert (rig.vehicle.mode, rig.vehicle.armed, rig.vehicle.calls) == (19, False, [])
+
+
+def test_get_message_interval_of_an_id_outside_uint16_is_denied(rig: Rig) -> None:
+    for msg_id in (-1, 70000, 1e12):
+        rig.gcs.mav.command_long_send(1, 1, mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, 0, msg_id,
+                                      0, 0, 0, 0, 0, 0)
+    rig.run(0.2)
+    assert [a.result for a in rig.of("COMMAND_ACK")] == [mavlink2.MAV_RESULT_DENIED] * 3
+    assert not rig.of("MESSAGE_INTERVAL")
+
+
+def test_sys_status_counts_what_the_links_refused(rig: Rig) -> None:
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    good = bytes(mavlink2.MAVLink_ping_message(1, 2, 0, 0).pack(mavlink2.MAVLink(None, 9, 0)))
+    unknown = bytes.fromhex("fd0300000009010bcdab") + b"abc" + b"\x00\x00"
+    for datagram in (good[:-1] + bytes([good[-1] ^ 1]), good[:7], b"noise", unknown):
+        raw.sendto(datagram, ("127.0.0.1", rig.port))
+    raw.close()
+    rig.run(1.1)
+    status = rig.of("SYS_STATUS")[-1]
+    assert (status.errors_count1, status.errors_count3, status.errors_comm) == (3, 1, 4)
+    received = rig.gcs_service.link_errors().received
+    assert status.drop_rate_comm == round(10000 * 4 / (4 + received))

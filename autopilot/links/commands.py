@@ -7,7 +7,8 @@ pure functions of a message, the vehicle and the link the command came from.
 
 Results: ACCEPTED when done; FAILED when the vehicle refused (the reason goes out as a STATUSTEXT
 too, e.g. "PreArm: no position estimate"); DENIED for a command not allowed now (motor test while
-armed); DENIED for a parameter without meaning (a NaN latitude, an unknown mode); UNSUPPORTED for
+armed); DENIED for a parameter without meaning (a NaN latitude, an unknown mode; a command whose
+parameters are NaN or infinite where it reads them is denied, never converted); UNSUPPORTED for
 anything we do not implement (the global origin is set by the SET_GPS_GLOBAL_ORIGIN message: this
 dialect has no command for it); a command addressed to another system or component is ignored
 (``target_component`` 0 is a broadcast, as pymavlink and MAVProxy send it).
@@ -24,6 +25,9 @@ from hal.mavlink import mavlink2
 
 FORCE_ARM_MAGIC = 21196
 """COMPONENT_ARM_DISARM param2 that forces arming/disarming past the checks (ArduPilot's)."""
+
+MAX_MESSAGE_ID = 65535
+"""The largest message id MESSAGE_INTERVAL carries (uint16)."""
 
 
 class Result(Protocol):
@@ -147,7 +151,7 @@ class CommandHandler:
 
     # --- handlers
     def _arm_disarm(self, c: _Command, link: object) -> list[Outgoing]:
-        force = int(c.p[1]) == FORCE_ARM_MAGIC
+        force = c.p[1] == FORCE_ARM_MAGIC
         if c.p[0] == 1:
             return self._answer(c, self.vehicle.arm(force=force), link, "PreArm: ")
         if c.p[0] == 0:
@@ -155,6 +159,8 @@ class CommandHandler:
         return self._denied(c, link, f"Arm: param1 {c.p[0]} must be 0 or 1")
 
     def _do_set_mode(self, c: _Command, link: object) -> list[Outgoing]:
+        if not (math.isfinite(c.p[0]) and math.isfinite(c.p[1])):
+            return self._denied(c, link, "Mode: base and custom mode must be numbers")
         if not int(c.p[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return self._denied(c, link, "Mode: only custom modes (ArduSub numbers)")
         return self._answer(c, self.vehicle.set_mode(int(c.p[1])), link, "Mode change: ")
@@ -174,7 +180,9 @@ class CommandHandler:
         return [self._ack(c.id, mavlink2.MAV_RESULT_ACCEPTED, link)]
 
     def _get_message_interval(self, c: _Command, link: object) -> list[Outgoing]:
-        msg_id = int(c.p[0]) if math.isfinite(c.p[0]) else -1
+        if not (math.isfinite(c.p[0]) and 0 <= c.p[0] <= MAX_MESSAGE_ID):
+            return self._denied(c, link, f"Interval: no message {c.p[0]}")
+        msg_id = int(c.p[0])
         interval = self._get_interval(link, msg_id)
         return [self._ack(c.id, mavlink2.MAV_RESULT_ACCEPTED, link),
                 Outgoing(mavlink2.MAVLink_message_interval_message(msg_id, interval), link)]
@@ -211,13 +219,15 @@ class CommandHandler:
         return self._answer(c, self.vehicle.change_speed(speed), link, "Speed: ")
 
     def _condition_yaw(self, c: _Command, link: object) -> list[Outgoing]:
-        heading, rate, direction, relative = c.p[0], c.p[1], int(c.p[2]), c.p[3] == 1
+        heading, rate, direction, relative = c.p[0], c.p[1], c.p[2], c.p[3] == 1
         if not (math.isfinite(heading) and math.isfinite(rate)) or direction not in (-1, 0, 1):
             return self._denied(c, link, "Yaw: heading/rate/direction out of range")
-        return self._answer(c, self.vehicle.condition_yaw(heading, rate, direction, relative),
-                            link, "Yaw: ")
+        return self._answer(c, self.vehicle.condition_yaw(heading, rate, int(direction),
+                                                          relative), link, "Yaw: ")
 
     def _motor_test(self, c: _Command, link: object) -> list[Outgoing]:
+        if not (math.isfinite(c.p[0]) and math.isfinite(c.p[1])):
+            return self._denied(c, link, "Motor test: thruster and throttle type must be numbers")
         thruster, throttle_type, throttle, duration = int(c.p[0]), int(c.p[1]), c.p[2], c.p[3]
         if throttle_type == mavlink2.MOTOR_TEST_THROTTLE_PERCENT:
             fraction = throttle / 100.0

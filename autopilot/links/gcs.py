@@ -34,7 +34,7 @@ from autopilot.links.outgoing import Outgoing, statustext
 from autopilot.links.param_protocol import ParamProtocol
 from autopilot.links.signing import SigningKeyStore
 from autopilot.links.streams import LinkStreams
-from autopilot.links.telemetry import VehicleStatus, heartbeat
+from autopilot.links.telemetry import LinkErrors, VehicleStatus, heartbeat
 from autopilot.params import ParamDef, ParamRegistry
 from hal.mavlink import mavlink2
 from hal.timing import Periodic
@@ -106,6 +106,10 @@ class GroundStations:
         self._now_s = 0.0
         self._rc = [1500] * 8
         self.ignored = 0
+        self._signing = False
+        verify = mavlink2.MAVLinkSigning()  # one replay table for every link (endpoint.py)
+        for endpoint in self.endpoints:
+            endpoint.share_verification(verify)
         params.on_change(self._param_changed)
         if signing_store is not None:
             key = signing_store.load()
@@ -130,23 +134,27 @@ class GroundStations:
 
         def current() -> VehicleStatus:
             if not snapshot:
-                drops, errors = self.link_errors()
-                snapshot.append(replace(status(), comm_drops=drops, comm_errors=errors))
+                snapshot.append(replace(status(), links=self.link_errors()))
             return snapshot[0]
 
         if self._heartbeat.due(now_s):
+            if self._signing:
+                unix_now = self._unix_time_s()
+                for endpoint in self.endpoints:
+                    endpoint.keep_time(unix_now)
             self._broadcast(heartbeat(current()))
         for endpoint in self.endpoints:
             for msg in self.streams[id(endpoint)].due(now_s, current):
                 endpoint.send(msg)
 
-    def link_errors(self) -> tuple[int, int]:
-        """(packets dropped on send, packets refused on receipt: bad CRC, garbage, bad or missing
-        signature, unknown ids) over every endpoint: SYS_STATUS's drop and error counts."""
-        drops = sum(ep.transport_counters.send_drops for ep in self.endpoints)
-        errors = sum(ep.counters.parse_errors + ep.counters.signature_rejects
-                     + ep.counters.unknown_messages for ep in self.endpoints)
-        return drops, errors
+    def link_errors(self) -> LinkErrors:
+        """What every endpoint refused and dropped since start (SYS_STATUS's error counts)."""
+        eps = self.endpoints
+        return LinkErrors(bad=sum(ep.counters.parse_errors for ep in eps),
+                          signature=sum(ep.counters.signature_rejects for ep in eps),
+                          unknown=sum(ep.counters.unknown_messages for ep in eps),
+                          send_drops=sum(ep.transport_counters.send_drops for ep in eps),
+                          received=sum(ep.counters.messages_in for ep in eps))
 
     def broadcast(self, msg: Any) -> None:
         """Send ``msg`` on every link (e.g. MISSION_ITEM_REACHED)."""
@@ -304,6 +312,7 @@ class GroundStations:
 
     def _apply_key(self, key: bytes | None) -> None:
         now = self._unix_time_s()
+        self._signing = key is not None
         for endpoint in self.endpoints:
             endpoint.set_signing_key(key, now)
 

@@ -54,6 +54,29 @@ class EscReading:
 
 
 @dataclass(frozen=True)
+class LinkErrors:
+    """What the ground-station links refused or lost since start, over every endpoint.
+
+    ``bad``: bad data (bad CRC, wrong length, cut short, garbage: once per UDP datagram, once per
+    stretch of bytes on TCP); ``signature``: frames refused while signing is on (unsigned, wrong
+    key, replayed); ``unknown``: whole frames of message ids this dialect does not have;
+    ``send_drops``: our packets dropped on send (full buffer, no peer); ``received``: valid
+    messages taken.
+    """
+
+    bad: int = 0
+    signature: int = 0
+    unknown: int = 0
+    send_drops: int = 0
+    received: int = 0
+
+    @property
+    def refused(self) -> int:
+        """Every packet refused on receipt."""
+        return self.bad + self.signature + self.unknown
+
+
+@dataclass(frozen=True)
 class VehicleStatus:
     """Everything the streams report, at one loop time. Units in the names; frames NED/body FRD.
 
@@ -110,8 +133,7 @@ class VehicleStatus:
     allocation_scale: float = 1.0
     saturated_count: int = 0
     lost_dof_count: int = 0
-    comm_drops: int = 0
-    comm_errors: int = 0
+    links: LinkErrors = LinkErrors()
     extra: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -174,14 +196,23 @@ def vfr_hud(s: VehicleStatus) -> Any:
 
 
 def sys_status(s: VehicleStatus) -> Any:
-    """SYS_STATUS: sensor bits (present, enabled, healthy), load, battery, comm drops/errors."""
+    """SYS_STATUS: sensor bits (present, enabled, healthy), load, battery, and the links' errors
+    since start (:class:`LinkErrors`; every count saturates at 65535):
+
+    ``drop_rate_comm`` the share of received packets refused (c%: 10000 is all), ``errors_comm``
+    every refused packet, ``errors_count1`` bad data, ``errors_count2`` signature refusals,
+    ``errors_count3`` unknown message ids, ``errors_count4`` our packets dropped on send.
+    """
     voltage_mv = 0xFFFF if math.isnan(s.battery_voltage_v) else int(s.battery_voltage_v * 1000)
     current_ca = -1 if math.isnan(s.battery_current_a) else _i16(s.battery_current_a * 100)
+    links = s.links
+    heard = links.refused + links.received
+    drop_rate = round(10000 * links.refused / heard) if heard else 0
     return mavlink2.MAVLink_sys_status_message(
         SENSORS_PRESENT, SENSORS_PRESENT, s.sensors_healthy & SENSORS_PRESENT,
         min(1000, int(s.load_pct * 10)), min(voltage_mv, 0xFFFF), current_ca,
-        s.battery_remaining_pct, 0, min(s.comm_drops, 0xFFFF), min(s.comm_errors, 0xFFFF), 0, 0,
-        0, 0)
+        s.battery_remaining_pct, drop_rate, _u16(links.refused), _u16(links.bad),
+        _u16(links.signature), _u16(links.unknown), _u16(links.send_drops))
 
 
 def servo_output_raw(s: VehicleStatus) -> Any:

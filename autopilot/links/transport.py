@@ -62,6 +62,9 @@ class Transport(Protocol):
 
     url: str
     counters: TransportCounters
+    datagrams: bool
+    """True for UDP: each chunk is one datagram holding whole frames (a partial frame at its end
+    is refused, never joined to the next datagram); False for TCP's byte stream."""
 
     def receive(self) -> list[tuple[Source, bytes]]:
         """Every chunk that has arrived since the last call, with where it came from (a UDP
@@ -121,6 +124,7 @@ class _Datagrams:
 
     sock: socket.socket
     counters: TransportCounters
+    datagrams = True
 
     def _drain(self) -> list[tuple[bytes, tuple[str, int]]]:
         got: list[tuple[bytes, tuple[str, int]]] = []
@@ -253,6 +257,8 @@ class _Stream:
 class TcpIn:
     """``tcpin:HOST:PORT``: a TCP server; clients come and go, each gets every packet."""
 
+    datagrams = False
+
     def __init__(self, url: str, address: tuple[str, int]) -> None:
         self.url = url
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -305,6 +311,8 @@ class TcpIn:
 
 class TcpOut:
     """``tcp:HOST:PORT``: a TCP client that reconnects (at most every ``retry_s``) when dropped."""
+
+    datagrams = False
 
     def __init__(self, url: str, peer: tuple[str, int], clock: Clock, retry_s: float = 1.0) -> None:
         self.url = url

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import datetime
 import logging
 import math
@@ -207,12 +208,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         _run(vehicle, stop, args.mode, args.arm, args.duration,
              lambda: links.face.reboot_requested)
         log.info("stopped at t=%.3f s after %d iterations", clock.now_s(), vehicle.iterations)
+        _log_counters(thrusters, sensors, vehicle.estimator)
         rebooting = links.face.reboot_requested
     if rebooting:
         log.info("restarting on the ground station's PREFLIGHT_REBOOT_SHUTDOWN")
         os.execv(sys.executable, [sys.executable, "-m", "autopilot",
                                   *(sys.argv[1:] if argv is None else argv)])
     return 0
+
+
+def _log_counters(thrusters: ThrusterBus, sensors: SensorLink, estimator: object) -> None:
+    """What the run received and refused, one line per source (the figures fault tests and
+    people read after a run): CAN telemetry, sensor link, estimator by sensor."""
+    log.info("CAN telemetry: %s", ", ".join(
+        f"{name} {count}" for name, count in dataclasses.asdict(thrusters.counters()).items()))
+    link = sensors.counters()
+    log.info("sensor link: messages %d, measurements %d, bad_data %d, rejected %s",
+             link.messages, link.measurements, link.bad_data,
+             " ".join(f"{k}={v}" for k, v in sorted(link.rejected.items())) or "none")
+    if isinstance(estimator, Estimator):
+        log.info("estimator: %s", "; ".join(
+            f"{name} " + ", ".join(f"{k} {v}" for k, v in dataclasses.asdict(c).items())
+            for name, c in estimator.counters().items()))
 
 
 def _clear_interrupted_saves(paths: Sequence[Path]) -> None:

@@ -54,7 +54,8 @@ class NodeSample:
 class TelemetryCounters:
     """Counts since start. Frames are CAN frames; transfers whole DroneCAN messages.
 
-    ``send_failures`` counts frames the link could not send (failed or timed out), from
+    ``send_failures`` counts frames the link could not send (failed or timed out),
+    ``error_frames`` the CAN error frames the link received (never decoded), both from
     :meth:`hal.can_bus.CanLink.health`.
     """
 
@@ -71,6 +72,7 @@ class TelemetryCounters:
     own_frames: int
     send_failures: int
     bus_reopens: int
+    error_frames: int
 
 
 class EscTelemetry:
@@ -192,7 +194,7 @@ class EscTelemetry:
                 unassemblable_transfers=c.unassemblable_transfers, crc_failures=c.crc_failures,
                 unknown_data_type=c.unknown_data_type, ignored_transfers=c.ignored_transfers,
                 own_frames=c.own_frames, send_failures=health.send_failures + health.send_timeouts,
-                bus_reopens=health.reopens)
+                bus_reopens=health.reopens, error_frames=health.error_frames)
 
     def start(self) -> None:
         """Read the bus in a daemon thread until :meth:`stop` (instead of calling :meth:`poll`)."""

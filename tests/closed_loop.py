@@ -66,7 +66,8 @@ class ClosedLoop:
 
     ``truth_estimator``: the estimate is the true state (:class:`TruthEstimator`), for tests
     about control alone; otherwise the real estimator on the simulator's noisy sensors. The
-    thruster monitor is the real one.
+    thruster monitor is the real one. ``thruster_bus``: the vehicle's ThrusterBus class (a
+    subclass may put frames on the bus, :attr:`channel`, before each poll).
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
@@ -75,7 +76,8 @@ class ClosedLoop:
                  seed: int = 1, loop_rate_hz: float = 50.0,
                  params: Mapping[str, float] | None = None, log: bool = False,
                  leak_at_s: float = math.inf, battery_mah: float | None = None,
-                 truth_estimator: bool = False) -> None:
+                 truth_estimator: bool = False,
+                 thruster_bus: Callable[..., ThrusterBus] = ThrusterBus) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
         x, y, z, heading_deg = start
@@ -86,11 +88,11 @@ class ClosedLoop:
             faults=tuple(parse_fault(f, count) for f in faults), record_truth=True,
             sensors=SensorConfig(leak_at_s=leak_at_s),
             motor=MotorModel(battery_capacity_mah=battery_mah) if battery_mah else MotorModel()))
-        channel = f"virtual:closed-loop-{next(_channels)}"
+        self.channel = channel = f"virtual:closed-loop-{next(_channels)}"
         port = free_udp_port()
         self.clock = LockstepClock()
         self.sensor_link = AutopilotSensorLink(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
-        self.thrusters = ThrusterBus(self.description, link=CanLink(channel), clock=self.clock)
+        self.thrusters = thruster_bus(self.description, link=CanLink(channel), clock=self.clock)
         registry = ParamRegistry(all_parameters(), tmp_path / "params.parm")
         for name, value in (params or {}).items():
             registry.set(name, value)

@@ -2,7 +2,12 @@
 
 Given the demanded body-frame forces and moments τ = [X, Y, Z, K, M, N] (N, N·m) this module
 finds the thrusts f (N) with B P f = τ, B the 6×n configuration matrix of the vehicle
-description and P the diagonal readiness matrix (pᵢᵢ = 0 for a failed thruster).
+description and P the diagonal readiness matrix (pᵢᵢ = 0 for a failed thruster). Beyond the
+paper, pᵢᵢ may be a thruster's effectiveness eᵢ ∈ (0, 1) (a fouled or damaged propeller gives
+eᵢ times the thrust asked of it; ``autopilot.effectiveness`` estimates it): the allocation is
+then the same method on the weighted matrix T·diag(e) with the commanded thrusts within the
+thrusters' own limits, i.e. the effective thrusts eᵢfᵢ within limits scaled by eᵢ, so a thruster
+at e = 0.5 is still used, for half of what it gives when healthy.
 
 What the paper gives, and what we add:
 
@@ -42,7 +47,12 @@ What the paper gives, and what we add:
 
 Every matrix that depends on the readiness mask is computed once per mask and cached; the masks
 with at most one failed thruster are computed when the allocator is built, so the first
-allocation after a single failure costs no more than any other.
+allocation after a single failure costs no more than any other. With effectiveness, P is keyed
+on e quantised to ``EFFECTIVENESS_STEP`` (0.05) with a hysteresis of one step (a thruster's
+level moves only when its estimate is more than a step away from it), so an estimate that
+wanders does not recompute the decomposition every loop: a new level costs one decomposition
+of the blocks it touches (≈ 1 ms for BlueROV2 Heavy's 6×8 block), then it is cached. For a
+binary P (every eᵢ 0 or 1) nothing changes: the paper's eqs. 4.6–4.10 on T itself.
 
 Imports from ``hal`` only (the vehicle description).
 """
@@ -108,6 +118,16 @@ decimals once signed alike (first entry larger than ``_NORMAL_SIGN_EPS`` positiv
 _BLOCKED_RTOL = 1e-9
 """A demand y is on the far side of a facet through 0 when c·y exceeds this share of 1 + max |y|
 (below it, rounding)."""
+
+EFFECTIVENESS_STEP = 0.05
+"""Quantum of the effectiveness levels the allocator decomposes for (and its hysteresis)."""
+
+_LEVELS = round(1.0 / EFFECTIVENESS_STEP)
+"""Effectiveness levels per unit: a weight is the integer level / ``_LEVELS``."""
+
+_WEIGHTED_CACHE_MAX = 256
+"""Most cached solutions of weighted (non-binary) P kept; beyond it they are dropped (the
+binary ones stay)."""
 
 _QP_SETTINGS = {"primal_tol": 1e-9}
 """DAQP settings (see https://darnstrom.github.io/daqp/parameters); the bound tolerance is
@@ -236,10 +256,12 @@ class _MaskSolution:
     slack: the fast path never passes a limit) and τ has no component the ready thrusters cannot
     produce (lost or uncontrolled directions, to rounding): then A τ is the answer and the
     demand is met; otherwise the slow path decides. ``reach_rhs``: the bounds of the rows after
-    the 2n thrust rows (the unreachable directions) alone.
+    the 2n thrust rows (the unreachable directions) alone. ``B_effective`` = B P (what the
+    commanded thrusts produce).
     """
 
     A: FloatArray
+    B_effective: FloatArray
     bound_check: FloatArray
     bound_rhs: list[float]
     reach_rhs: list[float]
@@ -435,14 +457,17 @@ class ThrustAllocator:
         self._controlled = controlled
         self.uncontrolled_dofs = tuple(DOF_NAMES[i] for i in np.flatnonzero(~controlled))
         self._cache: dict[bytes, _MaskSolution] = {}
+        self._weighted_keys: list[bytes] = []
         self._none_saturated = np.zeros(n, dtype=bool)
         self._none_saturated.flags.writeable = False
         self._high_at_limit = self.high_n - _AT_LIMIT_N
         self._low_at_limit = self.low_n + _AT_LIMIT_N
+        full = np.full(n, _LEVELS, dtype=np.int16)
         for failed in range(n):
-            self._mask_solution(np.arange(n) != failed)
+            self._mask_solution(np.where(np.arange(n) != failed, full, 0))
         self._readiness = np.ones(n, dtype=bool)
-        self._solution = self._mask_solution(self._readiness)
+        self._levels = full
+        self._solution = self._mask_solution(full)
 
     @classmethod
     def from_vehicle(cls, vehicle: VehicleDescription, *,
@@ -464,6 +489,17 @@ class ThrustAllocator:
         return self._readiness.copy()
 
     @property
+    def effectiveness(self) -> FloatArray:
+        """The effectiveness levels P is built with (multiples of ``EFFECTIVENESS_STEP``), a
+        copy; 1.0 for every thruster until :meth:`set_effectiveness`."""
+        return self._levels / float(_LEVELS)
+
+    @property
+    def P(self) -> FloatArray:
+        """The diagonal of P in use: readiness × effectiveness level (0 for a failed thruster)."""
+        return np.where(self._readiness, self._levels / float(_LEVELS), 0.0)
+
+    @property
     def forms(self) -> tuple[Form, ...]:
         """Per block (as :attr:`blocks`), the equation that gives its thrusts under this mask."""
         return tuple(bs.form for bs in self._solution.blocks)
@@ -480,19 +516,55 @@ class ThrustAllocator:
             raise AllocationError(
                 f"readiness must be {self.thruster_count} booleans, got {np.asarray(ready)!r}")
         mask = mask.astype(bool)
-        solution = self._mask_solution(mask)
+        solution = self._mask_solution(np.where(mask, self._levels, 0))
         self._readiness = mask
         self._solution = solution
 
-    def _mask_solution(self, ready: BoolArray) -> _MaskSolution:
-        """The cached solution for a readiness mask, computed on first use."""
-        solution = self._cache.get(ready.tobytes())
-        return self._solve_mask(ready) if solution is None else solution
+    def set_effectiveness(self, effectiveness: Sequence[float] | FloatArray) -> bool:
+        """Set each thruster's effectiveness eᵢ ∈ [0, 1] (1 healthy): P = diag(ready · e).
 
-    def _solve_mask(self, ready: BoolArray) -> _MaskSolution:
+        e is held in levels of ``EFFECTIVENESS_STEP``: a thruster's level moves (to the nearest
+        level) only when its eᵢ is more than one step away from it, so P and its cached
+        decomposition change only when an estimate really moves. Returns True when P changed.
+        Values that are not n finite numbers in [0, 1] raise :class:`AllocationError` and
+        change nothing.
+        """
+        try:
+            e = np.array(effectiveness, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise AllocationError(f"effectiveness must be {self.thruster_count} numbers in "
+                                  f"[0, 1], got {effectiveness!r}") from exc
+        if (e.shape != (self.thruster_count,) or not np.isfinite(e).all()
+                or not ((e >= 0.0) & (e <= 1.0)).all()):
+            raise AllocationError(f"effectiveness must be {self.thruster_count} numbers in "
+                                  f"[0, 1], got {effectiveness!r}")
+        current = self._levels / float(_LEVELS)
+        moved = np.abs(e - current) > EFFECTIVENESS_STEP + 1e-12
+        if not moved.any():
+            return False
+        levels = np.where(moved, np.rint(e * _LEVELS), self._levels).astype(np.int16)
+        solution = self._mask_solution(np.where(self._readiness, levels, 0))
+        self._levels = levels
+        self._solution = solution
+        return True
+
+    def _mask_solution(self, levels: npt.NDArray[np.int16]) -> _MaskSolution:
+        """The cached solution for P = diag(levels / _LEVELS), computed on first use."""
+        key = levels.astype(np.int16).tobytes()
+        solution = self._cache.get(key)
+        return self._solve_mask(levels, key) if solution is None else solution
+
+    def _solve_mask(self, levels: npt.NDArray[np.int16], key: bytes) -> _MaskSolution:
         n = self.thruster_count
-        blocks = tuple(_block_solution(b, ready, self.dof_priority, self.low_n, self.high_n)
-                       for b in self.blocks)
+        ready = levels > 0
+        weights = levels / float(_LEVELS)
+        binary = bool(np.all((levels == 0) | (levels == _LEVELS)))
+        B_effective = self.B * weights[None, :]
+        blocks = tuple(
+            _block_solution(b if np.all(weights[b.thrusters] % 1.0 == 0.0)
+                            else _decompose(b.dofs, b.thrusters, B_effective),
+                            ready, self.dof_priority, self.low_n, self.high_n)
+            for b in self.blocks)
         A = np.zeros((n, 6))
         for bs in blocks:
             A[np.ix_(bs.active, bs.block.dofs)] = bs.A
@@ -503,6 +575,7 @@ class ThrustAllocator:
         rounding = np.full(2 * unreachable.shape[0], _LIMIT_TOL_N)
         solution = _MaskSolution(
             A=A,
+            B_effective=B_effective,
             bound_check=np.vstack([A, -A, unreachable, -unreachable]),
             bound_rhs=np.concatenate([self.high_n, -self.low_n, rounding]).tolist(),
             reach_rhs=rounding.tolist(),
@@ -510,7 +583,11 @@ class ThrustAllocator:
             lost_dofs=lost_dofs,
             lost_directions=lost,
         )
-        self._cache[ready.tobytes()] = solution
+        if not binary:
+            self._weighted_keys.append(key)
+            if len(self._weighted_keys) > _WEIGHTED_CACHE_MAX:
+                del self._cache[self._weighted_keys.pop(0)]
+        self._cache[key] = solution
         return solution
 
     def allocate(self, tau: npt.ArrayLike) -> AllocationResult:
@@ -586,8 +663,9 @@ class ThrustAllocator:
             scale = min(scale, lam)
         f = np.minimum(np.maximum(f, self.low_n), self.high_n)   # rounding never passes a limit
         at_limit = (f >= self._high_at_limit) | (f <= self._low_at_limit)
-        return AllocationResult(f, tau, np.dot(self.B, f), at_limit, reachable and scale == 1.0,
-                                scale, sol.lost_dofs, sol.lost_directions)
+        return AllocationResult(f, tau, np.dot(sol.B_effective, f), at_limit,
+                                reachable and scale == 1.0, scale, sol.lost_dofs,
+                                sol.lost_directions)
 
     def _saturated_block(self, bs: _BlockSolution, f0: FloatArray) -> tuple[FloatArray, float]:
         """Thrusts for a block whose minimum-norm answer ``f0`` breaks a limit, and λ.

@@ -204,6 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the thrusters from a battery of this capacity: its voltage falls "
                         "as charge is used and BATTERY_STATUS reports the charge left (default: "
                         "a tether supply at the vehicle's supply voltage)")
+    p.add_argument("--damping-scale", type=number("", above=0.0), default=None, metavar="K",
+                   help="the plant's damping is the vehicle description's times K (1.1: 10 %% "
+                        "more than the autopilot's model, a mis-calibration test; default: the "
+                        "scenario's, else 1)")
     p.add_argument("--dvl-dropouts", type=number("per s", minimum=0.0), default=None,
                    metavar="PER_S",
                    help="mean DVL bottom-lock losses per second (default: 0, none)")
@@ -229,6 +233,8 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
     sensors = dataclasses.replace(sensors, **overrides)
     seed = args.seed if args.seed is not None else (scenario.seed or 0)
     eta0 = args.start or scenario.eta0 or (0.0,) * 6
+    damping = args.damping_scale if args.damping_scale is not None else (
+        scenario.damping_scale or 1.0)
     motor = MotorModel()
     if args.battery_mah is not None:
         motor = dataclasses.replace(motor, battery_capacity_mah=args.battery_mah)
@@ -237,7 +243,8 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
         physics_rate_hz=args.physics_rate,
         loop_rate_hz=args.physics_rate if args.loop_rate is None else args.loop_rate,
         seed=seed, eta0=eta0, current=SeaCurrent(segments), faults=tuple(faults),
-        sensors=sensors, record_truth=args.truth is not None, truth_every=args.truth_every)
+        sensors=sensors, record_truth=args.truth is not None, truth_every=args.truth_every,
+        damping_scale=damping)
 
 
 def _check_faults_in_run(sim: Simulator, duration_s: float) -> None:

@@ -50,6 +50,7 @@ written in scalar arithmetic for speed (a 400 Hz plant must run ≥ 100× real t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -107,6 +108,17 @@ class PlantParameters:
             righting_moment_nm=rb.righting_moment_nm,
             waterplane_stiffness_n_m=waterplane_stiffness_n_m,
         )
+
+
+    def with_damping_scale(self, scale: float) -> PlantParameters:
+        """These coefficients with the linear and quadratic damping times ``scale`` (> 0)."""
+        if not (math.isfinite(scale) and scale > 0.0):
+            raise PlantError(f"damping scale must be a finite number > 0, got {scale}")
+        if scale == 1.0:
+            return self
+        return dataclasses.replace(
+            self, linear_damping=tuple(scale * d for d in self.linear_damping),
+            quadratic_damping=tuple(scale * d for d in self.quadratic_damping))
 
 
 def _skew(k: np.ndarray) -> np.ndarray:

@@ -5,6 +5,7 @@ key or a bad value raises :class:`ScenarioError` naming the file and the key. Ex
 
     seed = 7
     duration_s = 600.0
+    damping_scale = 1.1      # the plant's damping × this (default 1): a mis-calibrated model
 
     [start]                  # NED metres, heading in degrees from north
     x_m = 10.0
@@ -61,13 +62,14 @@ class Scenario:
     current: tuple[CurrentSegment, ...] = ()
     faults: tuple[Fault, ...] = ()
     sensor_overrides: dict[str, Any] = field(default_factory=dict)
+    damping_scale: float | None = None
 
     def sensors(self, base: SensorConfig | None = None) -> SensorConfig:
         """``base`` (default settings) with this scenario's ``[sensors]`` values."""
         return dataclasses.replace(base or SensorConfig(), **self.sensor_overrides)
 
 
-_TOP = {"seed", "duration_s", "start", "current", "fault", "sensors"}
+_TOP = {"seed", "duration_s", "start", "current", "fault", "sensors", "damping_scale"}
 _START = {"x_m", "y_m", "z_m", "heading_deg"}
 _CURRENT = {"speed_m_s", "direction_deg", "start_s"}
 _FAULT = {"thruster", "mode", "at_s", "factor"}
@@ -101,6 +103,12 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
         duration = _number(source, "duration_s", duration)
         if duration <= 0.0:
             raise ScenarioError(f"{source}: duration_s: must be > 0, got {duration}")
+    damping = data.get("damping_scale")
+    if damping is not None:
+        damping = _number(source, "damping_scale", damping)
+        if not (math.isfinite(damping) and damping > 0.0):
+            raise ScenarioError(f"{source}: damping_scale: must be a finite number > 0, got "
+                                f"{damping}")
     eta0 = None
     if "start" in data:
         start = _table(source, "start", data["start"], _START)
@@ -142,7 +150,7 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
         SensorConfig(**overrides)
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{source}: sensors: {exc}") from exc
-    return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides)
+    return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides, damping)
 
 
 def _list(source: str, key: str, value: Any) -> list[Any]:

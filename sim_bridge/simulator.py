@@ -56,6 +56,9 @@ class SimulatorConfig:
     record_truth: bool = True
     truth_every: int = 1
     """Record one physics step in this many."""
+    damping_scale: float = 1.0
+    """The plant's damping (linear and quadratic) is the description's times this: a plant that
+    differs from the model the autopilot reads (mis-calibration tests: 1.1 is 10 % more)."""
 
     def __post_init__(self) -> None:
         rate = self.physics_rate_hz
@@ -64,6 +67,9 @@ class SimulatorConfig:
                                  f"{self.physics_rate_hz}")
         if not 0.0 < self.loop_rate_hz <= self.physics_rate_hz:
             raise SimulatorError(f"loop rate must be in (0, physics rate], got {self.loop_rate_hz}")
+        if not (math.isfinite(self.damping_scale) and self.damping_scale > 0.0):
+            raise SimulatorError(f"damping scale must be a finite number > 0, got "
+                                 f"{self.damping_scale}")
         ratio = self.physics_rate_hz / self.loop_rate_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise SimulatorError(f"physics rate {self.physics_rate_hz:g} Hz must be an integer "
@@ -90,7 +96,8 @@ class Simulator:
         self.dt_s = 1.0 / c.physics_rate_hz
         self.frame_s = 1.0 / c.loop_rate_hz
         self._step_count = 0
-        self.plant = Plant(PlantParameters.from_vehicle(vehicle), c.eta0, c.nu0)
+        self.plant = Plant(PlantParameters.from_vehicle(vehicle).with_damping_scale(
+            c.damping_scale), c.eta0, c.nu0)
         self.current = c.current
         self.thrusters = ThrusterBank(vehicle, c.motor)
         self.faults = FaultSchedule(len(vehicle.thrusters), c.faults)
@@ -103,6 +110,7 @@ class Simulator:
                 [t.name for t in vehicle.thrusters],
                 {"vehicle": vehicle.name, "seed": c.seed, "physics_rate_hz": c.physics_rate_hz,
                  "loop_rate_hz": c.loop_rate_hz, "eta0": list(c.eta0),
+                 "damping_scale": c.damping_scale,
                  "current_segments": [[g.start_s, g.speed_m_s, g.direction_deg]
                                       for g in c.current.segments],
                  "fault_modes": {m.name.lower(): int(m) for m in FaultMode}},

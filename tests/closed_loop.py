@@ -67,7 +67,9 @@ class ClosedLoop:
     ``truth_estimator``: the estimate is the true state (:class:`TruthEstimator`), for tests
     about control alone; otherwise the real estimator on the simulator's noisy sensors. The
     thruster monitor is the real one. ``thruster_bus``: the vehicle's ThrusterBus class (a
-    subclass may put frames on the bus, :attr:`channel`, before each poll).
+    subclass may put frames on the bus, :attr:`channel`, before each poll). ``damping_scale``:
+    the simulated plant's damping is the description's times this (the autopilot's model is not
+    changed: a mis-calibration run).
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
@@ -77,7 +79,8 @@ class ClosedLoop:
                  params: Mapping[str, float] | None = None, log: bool = False,
                  leak_at_s: float = math.inf, battery_mah: float | None = None,
                  truth_estimator: bool = False,
-                 thruster_bus: Callable[..., ThrusterBus] = ThrusterBus) -> None:
+                 thruster_bus: Callable[..., ThrusterBus] = ThrusterBus,
+                 damping_scale: float = 1.0) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
         x, y, z, heading_deg = start
@@ -87,7 +90,8 @@ class ClosedLoop:
             current=SeaCurrent.constant(*current) if current else SeaCurrent(),
             faults=tuple(parse_fault(f, count) for f in faults), record_truth=True,
             sensors=SensorConfig(leak_at_s=leak_at_s),
-            motor=MotorModel(battery_capacity_mah=battery_mah) if battery_mah else MotorModel()))
+            motor=MotorModel(battery_capacity_mah=battery_mah) if battery_mah else MotorModel(),
+            damping_scale=damping_scale))
         self.channel = channel = f"virtual:closed-loop-{next(_channels)}"
         port = free_udp_port()
         self.clock = LockstepClock()

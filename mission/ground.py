@@ -10,6 +10,17 @@ vehicle is silent), set the mode by name (pymavlink's mode mapping for a submari
 disarm (the vehicle's STATUSTEXT reason in the error), start the mission, get, set and list
 parameters.
 
+Lossy links: every request that goes unanswered for ``retry_s`` is sent again (commands with
+their ``confirmation`` counted up, as MAVLink asks), until ``timeout_s`` passes without an
+answer; then the step fails with a :class:`GroundStationError` saying which answer never came.
+An upload sends its last item again when the vehicle goes quiet (its MISSION_ACK may have been
+lost; the vehicle answers a repeated last item with the ACK again), a download or a clear that
+the vehicle refuses as busy (another upload in progress) is asked again until the timeout, an
+upload given up is cancelled (MISSION_ACK OPERATION_CANCELLED: the vehicle keeps its old mission
+and stops waiting for items, if it hears it), and a parameter list re-reads the indices it lacks
+once the list goes quiet. Messages left over from earlier exchanges are read away before an
+upload, a download or a clear starts, so a late MISSION_ACK cannot end it.
+
 Items go on the wire as the vehicle side reads them (``mission.protocol``'s converters: x, y
 degrees × 10⁷ in global frames, metres × 10⁴ in LOCAL_NED).
 """
@@ -19,6 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable
+from functools import partial
 from typing import Any
 
 from hal.mavlink import mavlink2, mavutil
@@ -28,8 +40,8 @@ from mission.protocol import item_from_message, item_int_message
 DEFAULT_MASTER = "udpin:127.0.0.1:14550"
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
-RETRIES = 5
 RETRY_S = 1.0
+"""Seconds without an answer before a request is sent again (QGC and MAVProxy: about 1 s)."""
 
 
 class GroundStationError(RuntimeError):
@@ -39,15 +51,17 @@ class GroundStationError(RuntimeError):
 class VehicleLink:
     """One vehicle reached over MAVLink (see the module doc).
 
-    ``timeout_s`` bounds the wait for the heartbeat and for each answer. ``on_message`` sees
-    every message received while waiting (e.g. a progress display).
+    ``timeout_s`` bounds the wait for the heartbeat and for each answer; ``retry_s`` is the
+    silence after which a request goes out again. ``on_message`` sees every message received
+    while waiting (e.g. a progress display).
     """
 
     def __init__(self, url: str = DEFAULT_MASTER, *, timeout_s: float = 10.0,
-                 source_system: int = GCS_SYSTEM_ID,
+                 retry_s: float = RETRY_S, source_system: int = GCS_SYSTEM_ID,
                  on_message: Callable[[Any], None] | None = None) -> None:
         self.url = url
         self.timeout_s = timeout_s
+        self.retry_s = retry_s
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                    source_component=GCS_COMPONENT_ID)
@@ -90,6 +104,23 @@ class VehicleLink:
         """Receive (and hand to ``on_message``) for ``seconds``."""
         self.wait((), seconds)
 
+    def drain(self) -> None:
+        """Read away (to ``on_message``) every message that has already arrived."""
+        while self._receive(0.0) is not None:
+            pass
+
+    def ask(self, send: Callable[[], None], kinds: Iterable[str],
+            condition: Callable[[Any], bool] = lambda m: True) -> Any | None:
+        """``send()`` a request, again after every ``retry_s`` without an answer, until one of
+        ``kinds`` meeting ``condition`` comes (returned) or ``timeout_s`` passes (None)."""
+        deadline = time.monotonic() + self.timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            send()
+            answer = self.wait(kinds, min(self.retry_s, left), condition)
+            if answer is not None:
+                return answer
+        return None
+
     def connect(self) -> Any:
         """Wait for the vehicle's heartbeat; :class:`GroundStationError` if none comes."""
         self.conn.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID,
@@ -121,78 +152,100 @@ class VehicleLink:
 
     # --- missions
     def upload(self, mission: Mission) -> None:
-        """Send ``mission`` (item 0 home); :class:`GroundStationError` naming the refused item."""
+        """Send ``mission`` (item 0 home); :class:`GroundStationError` naming the refused item,
+        or the answer that never came."""
         count = len(mission.items)
         mav = self.conn.mav
-        for _ in range(RETRIES):
-            mav.mission_count_send(self.target_system, self.target_component, count,
-                                   mavlink2.MAV_MISSION_TYPE_MISSION)
-            msg = self.wait(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), RETRY_S)
-            if msg is not None:
-                break
-        else:
-            raise GroundStationError(f"the vehicle did not answer MISSION_COUNT ({RETRIES} tries)")
-        while True:
-            if msg is None:
-                raise GroundStationError("the vehicle stopped requesting items mid-upload")
-            if msg.get_type() == "MISSION_ACK":
-                if msg.type != mavlink2.MAV_MISSION_ACCEPTED:
-                    reason = self.statustexts[-1] if self.statustexts else ""
-                    raise GroundStationError(f"mission refused: {result_name(msg.type)}"
-                                             f"{' (' + reason + ')' if reason else ''}")
-                return
+        answers = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+        self.drain()
+        msg = self.ask(lambda: mav.mission_count_send(
+            self.target_system, self.target_component, count,
+            mavlink2.MAV_MISSION_TYPE_MISSION), answers, _mission_type_ok)
+        if msg is None:
+            raise GroundStationError(f"the vehicle did not answer MISSION_COUNT within "
+                                     f"{self.timeout_s:g} s")
+        while msg.get_type() != "MISSION_ACK":
             seq = msg.seq
             if not 0 <= seq < count:
                 raise GroundStationError(f"the vehicle asked for item {seq} of {count}")
-            item = mission.items[seq]
-            mav.send(item_int_message(item, seq, self.target_system, self.target_component))
-            msg = self.wait(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"),
-                            self.timeout_s)
+            item = item_int_message(mission.items[seq], seq, self.target_system,
+                                    self.target_component)
+            msg = self.ask(partial(mav.send, item), answers, _mission_type_ok)
+            if msg is None:
+                mav.mission_ack_send(self.target_system, self.target_component,
+                                     mavlink2.MAV_MISSION_OPERATION_CANCELLED,
+                                     mavlink2.MAV_MISSION_TYPE_MISSION)
+                raise GroundStationError(f"the vehicle stopped answering after item {seq} of "
+                                         f"{count} ({self.timeout_s:g} s); upload cancelled")
+        if msg.type != mavlink2.MAV_MISSION_ACCEPTED:
+            reason = self.statustexts[-1] if self.statustexts else ""
+            raise GroundStationError(f"mission refused: {result_name(msg.type)}"
+                                     f"{' (' + reason + ')' if reason else ''}")
 
     def download(self) -> Mission:
         """The vehicle's mission, item 0 its home."""
         mav = self.conn.mav
-        count_msg = None
-        for _ in range(RETRIES):
-            mav.mission_request_list_send(self.target_system, self.target_component,
-                                          mavlink2.MAV_MISSION_TYPE_MISSION)
-            count_msg = self.wait(("MISSION_COUNT",), RETRY_S)
-            if count_msg is not None:
-                break
-        if count_msg is None:
-            raise GroundStationError(f"no MISSION_COUNT after {RETRIES} requests")
+        count_msg = self._until_not_busy(
+            lambda: mav.mission_request_list_send(self.target_system, self.target_component,
+                                                  mavlink2.MAV_MISSION_TYPE_MISSION),
+            "MISSION_COUNT", "mission download")
         items: list[MissionItem] = []
         for seq in range(count_msg.count):
-            for _ in range(RETRIES):
-                mav.mission_request_int_send(self.target_system, self.target_component, seq,
-                                             mavlink2.MAV_MISSION_TYPE_MISSION)
-                got = self.wait(("MISSION_ITEM_INT", "MISSION_ITEM"), RETRY_S,
-                                _has_seq(seq))
-                if got is not None:
-                    items.append(item_from_message(got))
-                    break
-            else:
-                raise GroundStationError(f"item {seq} of {count_msg.count} never came")
+            got = self.ask(partial(mav.mission_request_int_send, self.target_system,
+                                   self.target_component, seq,
+                                   mavlink2.MAV_MISSION_TYPE_MISSION),
+                           ("MISSION_ITEM_INT", "MISSION_ITEM"), _has_seq(seq))
+            if got is None:
+                raise GroundStationError(f"item {seq} of {count_msg.count} never came "
+                                         f"({self.timeout_s:g} s)")
+            items.append(item_from_message(got))
         mav.mission_ack_send(self.target_system, self.target_component,
                              mavlink2.MAV_MISSION_ACCEPTED, mavlink2.MAV_MISSION_TYPE_MISSION)
         return Mission(tuple(items))
 
+    def _until_not_busy(self, send: Callable[[], None], kind: str, what: str) -> Any:
+        """``ask`` for ``kind`` (MISSION_COUNT, or MISSION_ACK ACCEPTED), asking again while
+        the vehicle answers MISSION_ACK DENIED (busy with an upload) and passing over the ACKs
+        of earlier exchanges (a late ACCEPTED, the OPERATION_CANCELLED that ends an abandoned
+        upload); :class:`GroundStationError` with the vehicle's last refusal at the end."""
+        self.drain()
+        deadline = time.monotonic() + self.timeout_s
+        refusal = None
+        while time.monotonic() < deadline:
+            send()
+            got = self.wait((kind, "MISSION_ACK"), self.retry_s, _mission_type_ok)
+            if got is None:
+                continue
+            if got.get_type() == kind and (kind != "MISSION_ACK"
+                                           or got.type == mavlink2.MAV_MISSION_ACCEPTED):
+                return got
+            if got.type == mavlink2.MAV_MISSION_DENIED:
+                refusal = got.type
+            elif kind == "MISSION_ACK" and got.type != mavlink2.MAV_MISSION_OPERATION_CANCELLED:
+                refusal = got.type
+                break
+        if refusal is None:
+            raise GroundStationError(f"{what}: no answer within {self.timeout_s:g} s")
+        reason = self.statustexts[-1] if self.statustexts else ""
+        raise GroundStationError(f"{what} refused: {result_name(refusal)}"
+                                 f"{' (' + reason + ')' if reason else ''}")
+
     def clear(self) -> None:
         """Clear the vehicle's mission (home stays)."""
-        self.conn.mav.mission_clear_all_send(self.target_system, self.target_component,
-                                             mavlink2.MAV_MISSION_TYPE_MISSION)
-        ack = self.wait(("MISSION_ACK",))
-        if ack is None or ack.type != mavlink2.MAV_MISSION_ACCEPTED:
-            raise GroundStationError("mission clear not acknowledged"
-                                     if ack is None else f"clear refused: {result_name(ack.type)}")
+        self._until_not_busy(
+            lambda: self.conn.mav.mission_clear_all_send(self.target_system,
+                                                         self.target_component,
+                                                         mavlink2.MAV_MISSION_TYPE_MISSION),
+            "MISSION_ACK", "mission clear")
 
     # --- commands
     def command(self, command: int, *params: float) -> None:
         """COMMAND_LONG ``command`` with up to seven params; waits for its ACCEPTED ack."""
         values = [*params, *([0.0] * (7 - len(params)))]
-        self.conn.mav.command_long_send(self.target_system, self.target_component, command, 0,
-                                        *values)
-        ack = self.wait(("COMMAND_ACK",), condition=lambda m: m.command == command)
+        confirmation = iter(range(256))
+        ack = self.ask(lambda: self.conn.mav.command_long_send(
+            self.target_system, self.target_component, command, next(confirmation, 255),
+            *values), ("COMMAND_ACK",), lambda m: m.command == command)
         if ack is None:
             raise GroundStationError(f"no COMMAND_ACK for command {command}")
         if ack.result != mavlink2.MAV_RESULT_ACCEPTED:
@@ -227,9 +280,9 @@ class VehicleLink:
     # --- parameters
     def param_get(self, name: str) -> float:
         """The value of parameter ``name``."""
-        self.conn.mav.param_request_read_send(self.target_system, self.target_component,
-                                              name.encode(), -1)
-        value = self.wait(("PARAM_VALUE",), condition=lambda m: m.param_id == name)
+        value = self.ask(lambda: self.conn.mav.param_request_read_send(
+            self.target_system, self.target_component, name.encode(), -1), ("PARAM_VALUE",),
+            lambda m: m.param_id == name)
         if value is None:
             raise GroundStationError(f"no value for parameter {name} (unknown name?)")
         return float(value.param_value)
@@ -237,9 +290,9 @@ class VehicleLink:
     def param_set(self, name: str, value: float) -> float:
         """Set ``name`` to ``value``; :class:`GroundStationError` with the reason if refused."""
         self.statustexts.clear()
-        self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(),
-                                     float(value), mavlink2.MAV_PARAM_TYPE_REAL32)
-        answer = self.wait(("PARAM_VALUE",), condition=lambda m: m.param_id == name)
+        answer = self.ask(lambda: self.conn.mav.param_set_send(
+            self.target_system, self.target_component, name.encode(), float(value),
+            mavlink2.MAV_PARAM_TYPE_REAL32), ("PARAM_VALUE",), lambda m: m.param_id == name)
         if answer is None:
             raise GroundStationError(f"parameter {name} not answered (unknown name?)"
                                      + (f": {self.statustexts[-1]}" if self.statustexts else ""))
@@ -250,27 +303,43 @@ class VehicleLink:
         return float(answer.param_value)
 
     def param_list(self) -> dict[str, float]:
-        """Every parameter by name (the list request, with re-reads of any missing index)."""
-        self.conn.mav.param_request_list_send(self.target_system, self.target_component)
-        values: dict[int, tuple[str, float]] = {}
-        total: int | None = None
-        while total is None or len(values) < total:
-            msg = self.wait(("PARAM_VALUE",), 2.0)
-            if msg is None:
-                missing = [i for i in range(total or 0) if i not in values]
-                if total is None or not missing:
-                    raise GroundStationError("no parameter list from the vehicle")
-                for index in missing:
-                    self.conn.mav.param_request_read_send(self.target_system,
-                                                          self.target_component, b"", index)
+        """Every parameter by name: the list request (asked again until the first value comes),
+        then, whenever the list goes quiet for ``retry_s``, a read of each missing index; fails
+        after ``timeout_s`` without a new value."""
+        mav = self.conn.mav
+        first = self.ask(lambda: mav.param_request_list_send(self.target_system,
+                                                             self.target_component),
+                         ("PARAM_VALUE",))
+        if first is None:
+            raise GroundStationError(f"no parameter list from the vehicle within "
+                                     f"{self.timeout_s:g} s")
+        total = first.param_count
+        values = {first.param_index: (first.param_id, float(first.param_value))}
+        progress = time.monotonic()
+        while len(values) < total:
+            msg = self.wait(("PARAM_VALUE",), self.retry_s)
+            if msg is not None and msg.param_count == total and 0 <= msg.param_index < total:
+                if msg.param_index not in values:
+                    progress = time.monotonic()
+                values[msg.param_index] = (msg.param_id, float(msg.param_value))
                 continue
-            total = msg.param_count
-            values[msg.param_index] = (msg.param_id, float(msg.param_value))
+            if time.monotonic() - progress > self.timeout_s:
+                raise GroundStationError(f"parameter list: {total - len(values)} of {total} "
+                                         f"never came ({self.timeout_s:g} s)")
+            for index in (i for i in range(total) if i not in values):
+                mav.param_request_read_send(self.target_system, self.target_component, b"",
+                                            index)
         return dict(sorted(values.values()))
 
     def close(self) -> None:
         """Close the connection."""
         self.conn.close()
+
+
+def _mission_type_ok(msg: Any) -> bool:
+    """A mission-protocol answer about the mission (not a fence or rally transfer)."""
+    return getattr(msg, "mission_type", mavlink2.MAV_MISSION_TYPE_MISSION) \
+        == mavlink2.MAV_MISSION_TYPE_MISSION
 
 
 def _has_seq(seq: int) -> Callable[[Any], bool]:

@@ -19,10 +19,15 @@ As ArduPilot's ``GCS_MAVLink/MissionItemProtocol.cpp`` does it:
   station that answers with MISSION_ITEM gets MISSION_REQUEST for the rest of its upload, and
   until the first item arrives the retries alternate the two (an old ground station that ignores
   MISSION_REQUEST_INT is served within a second). A duplicate of an item already received is
-  ignored; an item ahead of the one expected gets the expected one requested again. One upload
+  ignored when it comes right after our request (a link that doubled it), and answered with the
+  request again when it comes :data:`DUPLICATE_RESEND_S` or more after it (the ground station is
+  sending its last item again because our request was lost: it need not wait for our retry);
+  an item ahead of the one expected gets the expected one requested again. One upload
   at a time: MISSION_COUNT (and items) from another ground station are refused with
   MAV_MISSION_DENIED, a new MISSION_COUNT from the uploader restarts its upload, and a
-  MISSION_ACK from the uploader cancels it. Every item is checked with
+  MISSION_ACK from the uploader with anything but ACCEPTED (OPERATION_CANCELLED, an error)
+  cancels it; an ACCEPTED one is the end of a download (a link that reorders may deliver it
+  after the next upload's MISSION_COUNT) and leaves the upload alone. Every item is checked with
   :func:`mission.items.validate_item`; a bad one ends the upload with its own MAV_MISSION_RESULT
   (and a STATUSTEXT saying why), the stored mission unchanged. The new mission replaces the
   stored one (saved through the store first) only when the last item arrived; then the
@@ -69,6 +74,10 @@ UPLOAD_TIMEOUT_S = 8.0
 
 REQUEST_RETRY_S = 1.0
 """An item request not answered for this long is sent again (ArduPilot's 1000 ms)."""
+
+DUPLICATE_RESEND_S = 0.25
+"""A duplicate item this long after our last request means the request was lost: send it again
+(a duplicate sooner is the link doubling a datagram, and answering it would double the rest)."""
 
 MISSION_TYPE = mav.MAV_MISSION_TYPE_MISSION
 UINT16_MAX = 65535
@@ -360,6 +369,9 @@ class MissionProtocol:
             return self._deny(source, "Mission item")
         expected = len(up.items)
         if msg.seq < expected:
+            if now_s - up.last_request_s >= DUPLICATE_RESEND_S:
+                self.counters.requests_resent += 1
+                return [self._request_next(up, now_s)]
             self.counters.duplicates_ignored += 1
             return []
         if msg.seq > expected:
@@ -385,7 +397,8 @@ class MissionProtocol:
         return out
 
     def _ack_in(self, msg: Any, source: tuple[int, int], now_s: float) -> list[Any]:
-        if self._upload is not None and self._upload.source == source:
+        if self._upload is not None and self._upload.source == source \
+                and msg.type != ACCEPTED:
             self._upload = None
             self.counters.uploads_cancelled += 1
         return []

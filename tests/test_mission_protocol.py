@@ -10,6 +10,7 @@ from hal.mavlink import mavlink2 as mav
 from mission.files import load_mission_file, shipped_mission_path
 from mission.items import MAX_ITEMS, Mission, MissionItem
 from mission.protocol import (
+    DUPLICATE_RESEND_S,
     REQUEST_RETRY_S,
     UPLOAD_TIMEOUT_S,
     MissionProtocol,
@@ -275,6 +276,18 @@ def test_duplicate_items_are_ignored_and_an_item_ahead_re_requests_the_expected_
     assert (proto.counters.duplicates_ignored, proto.counters.out_of_order) == (1, 1)
 
 
+def test_a_duplicate_item_long_after_our_request_gets_the_request_again(proto):
+    """The ground station repeats its last item when our request was lost: answer at once."""
+    gcs = Gcs(proto)
+    gcs.count(len(LOCAL_TRACK.items))
+    gcs.item(LOCAL_TRACK.items[0], 0, now_s=0.0)
+    assert gcs.item(LOCAL_TRACK.items[0], 0, now_s=0.01) == []     # doubled by the link
+    (again,) = gcs.item(LOCAL_TRACK.items[0], 0, now_s=DUPLICATE_RESEND_S + 0.01)
+    assert (again.get_type(), again.seq) == ("MISSION_REQUEST_INT", 1)
+    assert gcs.item(LOCAL_TRACK.items[0], 0, now_s=DUPLICATE_RESEND_S + 0.02) == []
+    assert (proto.counters.duplicates_ignored, proto.counters.requests_resent) == (2, 1)
+
+
 def test_a_lost_final_ack_is_sent_again_when_the_last_item_comes_again(proto):
     gcs = Gcs(proto)
     gcs.upload(LOCAL_TRACK)
@@ -291,6 +304,17 @@ def test_the_uploader_cancels_with_mission_ack(store, proto):
     assert gcs.send(mav.MAVLink_mission_ack_message(1, 1, mav.MAV_MISSION_OPERATION_CANCELLED,
                                                     0), 0.0) == []
     assert not proto.uploading and store.load() == OLD and proto.counters.uploads_cancelled == 1
+
+
+def test_a_late_download_ack_does_not_cancel_the_next_upload(store, proto):
+    """A lossy link that reorders delivers the ACK ending a download after the next COUNT."""
+    gcs = Gcs(proto)
+    gcs.count(len(LOCAL_TRACK.items))
+    assert gcs.send(mav.MAVLink_mission_ack_message(1, 1, mav.MAV_MISSION_ACCEPTED, 0),
+                    0.0) == []
+    assert proto.uploading
+    out = gcs.upload(LOCAL_TRACK)
+    assert ack_of(out).type == mav.MAV_MISSION_ACCEPTED and store.load() == LOCAL_TRACK
 
 
 def test_an_empty_upload_and_clear_all_store_the_empty_mission(store, proto, changes):

@@ -39,7 +39,8 @@ from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.vehicle import Vehicle
 from hal.atomic_file import remove_leftovers
 from hal.can_bus import CanBusError
-from hal.cli import OneLineParser
+from hal.cli import OneLineParser, integer
+from hal.realtime import DEFAULT_PRIORITY, enter_realtime
 from hal.thruster_bus import ThrusterBus
 from hal.timing import Clock, LockstepClock, WallClock
 from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
@@ -134,6 +135,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=math.inf, metavar="S",
                    help="stop after this many seconds on the loop's clock (default: until "
                         "stopped)")
+    p.add_argument("--priority", type=integer(0, 99), default=DEFAULT_PRIORITY, metavar="N",
+                   help="SCHED_FIFO priority of the wall-clock loop, with its memory locked, as "
+                        f"ArduPilot's Linux HAL runs its main loop (default: {DEFAULT_PRIORITY}; "
+                        "0: normal scheduling; needs root or CAP_SYS_NICE, else it says so and "
+                        "runs normally; lockstep runs keep normal scheduling: the simulator sets "
+                        "the pace)")
     p.add_argument("--log-level", default="INFO",
                    choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                    help="level of the messages on stderr (default: INFO)")
@@ -205,6 +212,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                  description.name, thrusters.link.spec, args.sensor_link,
                  "lockstep" if args.lockstep else "wall", args.params, len(params.changed()),
                  run_dir or "off", ", ".join(args.gcs or DEFAULT_GCS_URLS))
+        if args.priority and not args.lockstep:
+            log.info("loop scheduling: %s", enter_realtime(args.priority))
         _run(vehicle, stop, args.mode, args.arm, args.duration,
              lambda: links.face.reboot_requested)
         log.info("stopped at t=%.3f s after %d iterations", clock.now_s(), vehicle.iterations)

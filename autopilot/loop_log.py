@@ -5,7 +5,8 @@ Imports ``autopilot.events`` and the allocator's result type; never ``sim_bridge
 the HAL's CAN log. Read ``loop.csv`` with ``numpy.genfromtxt(path, delimiter=",", names=True)``
 or :func:`read_loop_log`; ``python -m autopilot.plot_log RUN_DIR`` draws it.
 
-Columns: ``t_s``, ``mode``, ``armed``; the estimate ``north_m east_m depth_m roll pitch yaw``
+Columns: ``t_s`` (the loop clock at the iteration's start, µs resolution), ``mode``,
+``armed``; the estimate ``north_m east_m depth_m roll pitch yaw``
 (rad) ``u v w`` (m/s) ``r`` (rad/s) ``pos_ok``; setpoints ``sp_depth_m sp_yaw sp_north_m
 sp_east_m sp_vn sp_ve`` (NaN where not held); ``tau_d_X…tau_d_N`` demanded and ``tau_a_X…
 tau_a_N`` achieved (N, N·m, body); ``scale``; ``thrust_1…thrust_n`` (N); ``ready`` (a letter
@@ -71,13 +72,14 @@ class LoopLog:
             return
         e, sp = vehicle.estimate, setpoints
         vn, ve = sp.vel_north_m_s, sp.vel_east_m_s
-        row = [e.time_s, vehicle.mode.number, int(vehicle.armed), e.north_m, e.east_m,
+        row = [vehicle.mode.number, int(vehicle.armed), e.north_m, e.east_m,
                e.depth_m, e.roll_rad, e.pitch_rad, e.yaw_rad, e.u_m_s, e.v_m_s, e.w_m_s,
                e.r_rad_s, int(e.position_ok), _opt(sp.depth_m), _opt(sp.yaw_rad),
                _opt(sp.north_m), _opt(sp.east_m), vn, ve]
         row += result.tau_demanded.tolist() + result.tau_achieved.tolist() + [result.scale]
         row += result.thrust_n.tolist()
-        text = [f"{v:.6g}" if isinstance(v, float) else str(v) for v in row]
+        text = [f"{vehicle.time_s:.6f}"]
+        text += [f"{v:.6g}" if isinstance(v, float) else str(v) for v in row]
         text.append("".join("R" if r else "F" for r in vehicle.ready))
         self._rows.writerow(text)
 

@@ -5,7 +5,8 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
 
 1. read the sensor link (lockstep: wait for the next HIL_SENSOR; its ``time_usec`` sets the
    clock; wall clock: take what has arrived);
-2. drain the CAN telemetry (``Thrusters.poll``);
+2. drain the CAN telemetry (``Thrusters.poll``), and read the ground-station links (what
+   arrived is answered now, so pilot input and commands act in this iteration);
 3. estimate (each navigation measurement into the estimator; battery and leak to the
    failsafes);
 4. mode and guidance → setpoints;
@@ -17,7 +18,7 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
    is allocated without it;
 9. failsafes, and their actions;
 10. the loop log row;
-11. the ground-station links (``links``): what arrived is answered, what is due is sent.
+11. the ground-station links again: what arrived meanwhile is answered, what is due is sent.
 
 In lockstep every HIL_SENSOR is answered by exactly one RawCommand (the simulator waits for it);
 on the wall clock :meth:`Vehicle.run` paces the loop at ``SCHED_LOOP_RATE`` with
@@ -91,6 +92,8 @@ class Monitor(Protocol):
 
 class LinkService(Protocol):
     """The ground-station links as the loop uses them (:class:`autopilot.links.gcs.GcsStage`)."""
+
+    def receive(self, now_s: float) -> None: ...
 
     def service(self, now_s: float) -> None: ...
 
@@ -168,6 +171,11 @@ class Vehicle:
     def estimate(self) -> Any:
         """The latest NavEstimate."""
         return self._estimate
+
+    @property
+    def time_s(self) -> float:
+        """The loop clock's time at the start of the latest iteration (s; NaN before the first)."""
+        return math.nan if self._last_s is None else self._last_s
 
     @property
     def mode(self) -> Mode:
@@ -366,6 +374,8 @@ class Vehicle:
         self._last_s = now
 
         self.thrusters.poll()
+        if self.links is not None:
+            self.links.receive(now)
         self._estimate = self._navigate(measurements)
 
         ctx = self._ctx

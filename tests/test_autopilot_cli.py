@@ -33,6 +33,7 @@ def _env(tmp_path: Path) -> dict[str, str]:
     (["--set", "NO_SUCH=1"], "unknown parameter 'NO_SUCH'"),
     (["--mission", "/nonexistent.waypoints"], "nonexistent"),
     (["--sensor-link", "udpin:127.0.0.1:99999"], "sensor link"),
+    (["--priority", "100"], "--priority"),
     (["--frobnicate"], "unrecognized arguments"),
 ])
 def test_bad_options_are_one_line_and_exit_2(tmp_path: Path, argv: list[str],
@@ -94,6 +95,7 @@ def test_two_processes_on_the_wall_clock_hold_depth(tmp_path: Path, netns_comman
                           "--duration", "8", "--truth", str(tmp_path / "truth.npz")),
             capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
         assert sim.returncode == 0, sim.stderr
+        policy = os.sched_getscheduler(autopilot.pid)  # `ip netns exec` execs the autopilot
         autopilot.send_signal(signal.SIGTERM)
         _, err = autopilot.communicate(timeout=30)
     finally:
@@ -101,6 +103,9 @@ def test_two_processes_on_the_wall_clock_hold_depth(tmp_path: Path, netns_comman
             autopilot.kill()
     assert autopilot.returncode == 0, err
     assert "wall clock" in err.splitlines()[0]
+    # the loop runs as ArduPilot's Linux HAL runs its main loop (the test runs as root)
+    assert "loop scheduling: SCHED_FIFO priority 12, memory locked" in err
+    assert policy == os.SCHED_FIFO
     truth = load_truth(tmp_path / "truth.npz")
     held = truth["t_s"] > 4.0
     depth = truth["eta"][held, 2]

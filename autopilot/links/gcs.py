@@ -121,10 +121,7 @@ class GroundStations:
         """Read every endpoint, answer what arrived, send what is due (events, heartbeat,
         streams). ``status`` makes the snapshot; it is called only when a message is due (at
         most once per call), so an iteration with nothing to send costs no snapshot."""
-        self._now_s = now_s
-        for endpoint in self.endpoints:
-            for msg in endpoint.receive():
-                self._send(self._route(msg, endpoint, now_s), endpoint)
+        self.receive(now_s)
         self._send(self.param_protocol.tick(now_s), None)
         if self.missions is not None:
             self._send([Outgoing(m) for m in self.missions.tick(now_s)], None)
@@ -146,6 +143,14 @@ class GroundStations:
         for endpoint in self.endpoints:
             for msg in self.streams[id(endpoint)].due(now_s, current):
                 endpoint.send(msg)
+
+    def receive(self, now_s: float) -> None:
+        """Read every endpoint and answer what arrived (the loop calls this before its mode
+        and control stages too, so pilot input and commands act in the same iteration)."""
+        self._now_s = now_s
+        for endpoint in self.endpoints:
+            for msg in endpoint.receive():
+                self._send(self._route(msg, endpoint, now_s), endpoint)
 
     def link_errors(self) -> LinkErrors:
         """What every endpoint refused and dropped since start (SYS_STATUS's error counts)."""

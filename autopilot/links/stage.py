@@ -40,8 +40,12 @@ class GcsStage:
         self.face = face
         self.tlog = tlog
 
+    def receive(self, now_s: float) -> None:
+        """Read and answer every endpoint (before the loop's mode and control stages)."""
+        self.stations.receive(now_s)
+
     def service(self, now_s: float) -> None:
-        """Announce reached items, then serve every endpoint."""
+        """Announce reached items, then serve every endpoint (read, answer, send what is due)."""
         for seq in self.face.newly_reached():
             self.stations.broadcast(mavlink2.MAVLink_mission_item_reached_message(seq))
         self.stations.service(now_s, self.face.status)

@@ -17,7 +17,6 @@ throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by default) keeps a r
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import os
 
 DEFAULT_PRIORITY = 12
@@ -48,10 +47,7 @@ def enter_realtime(priority: int = DEFAULT_PRIORITY, *, lock_memory: bool = True
 
 
 def _lock_memory() -> str:
-    name = ctypes.util.find_library("c")
-    if name is None:
-        return "memory not locked (no C library found)"
-    libc = ctypes.CDLL(name, use_errno=True)
+    libc = ctypes.CDLL(None, use_errno=True)  # the C library the interpreter runs on
     if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
         return f"memory not locked (mlockall: {os.strerror(ctypes.get_errno())})"
     return "memory locked"

@@ -45,6 +45,7 @@ import tomli_w
 
 from hal.atomic_file import write_atomically
 from hal.can_bus import DEFAULT_MULTICAST_GROUP, socketcan_interface_exists
+from hal.child_process import die_with_parent
 from hal.mavlink import mavlink2, mavutil
 from hal.vehicle import VehicleDescription, load_vehicle, load_vehicle_file
 from mission import results as scoring
@@ -183,7 +184,8 @@ class Processes:
         self.logs[name] = log_path
         with open(log_path, "ab") as log:
             self.running[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
-                                                  env=env, start_new_session=True)
+                                                  env=env, start_new_session=True,
+                                                  preexec_fn=die_with_parent)
 
     def crashed(self) -> str | None:
         """The name of a process that has exited, with its code, or None."""

@@ -41,6 +41,7 @@ from hal.cli import (
     usage_error,
 )
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S
+from hal.realtime import DEFAULT_PRIORITY, enter_realtime
 from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
 from sim_bridge.control import ControlPort
 from sim_bridge.current import CurrentError, SeaCurrent, parse_current
@@ -211,6 +212,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dvl-dropouts", type=number("per s", minimum=0.0), default=None,
                    metavar="PER_S",
                    help="mean DVL bottom-lock losses per second (default: 0, none)")
+    p.add_argument("--priority", type=integer(0, 99), default=DEFAULT_PRIORITY, metavar="N",
+                   help="real time: SCHED_FIFO priority of the simulator, with its memory "
+                        f"locked, so the plant keeps time on a busy machine as the autopilot's "
+                        f"loop does (default: {DEFAULT_PRIORITY}; 0: normal scheduling; needs "
+                        "root or CAP_SYS_NICE, else it says so; lockstep keeps normal "
+                        "scheduling)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                    help="log level of the messages on stderr (default: INFO)")
     return p
@@ -304,6 +311,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             TruthFileError, ValueError) as exc:
         return usage_error(PROG, str(exc))
     duration = args.duration if args.duration is not None else scenario.duration_s or math.inf
+    if args.priority and not args.lockstep:
+        log.info("scheduling: %s", enter_realtime(args.priority))
     with contextlib.ExitStack() as stack:
         try:
             link = stack.enter_context(CanLink(args.can))

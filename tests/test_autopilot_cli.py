@@ -106,6 +106,7 @@ def test_two_processes_on_the_wall_clock_hold_depth(tmp_path: Path, netns_comman
     # the loop runs as ArduPilot's Linux HAL runs its main loop (the test runs as root)
     assert "loop scheduling: SCHED_FIFO priority 12, memory locked" in err
     assert policy == os.SCHED_FIFO
+    assert "scheduling: SCHED_FIFO priority 12, memory locked" in sim.stderr  # and the plant
     truth = load_truth(tmp_path / "truth.npz")
     held = truth["t_s"] > 4.0
     depth = truth["eta"][held, 2]

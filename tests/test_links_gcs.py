@@ -254,7 +254,9 @@ def test_request_message_and_unavailable_one(rig: Rig) -> None:
     rig.run(0.1)
     assert rig.of("AUTOPILOT_VERSION")
     results = [a.result for a in rig.of("COMMAND_ACK")]
-    assert results == [mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED]
+    # home not set yet: FAILED (ask again later) and no STATUSTEXT, as ArduPilot answers
+    assert results == [mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_FAILED]
+    assert not [t for t in rig.of("STATUSTEXT") if "Home" in t.text]
 
 
 def test_pilot_input_only_from_the_pilots_ground_station(rig: Rig, tmp_path: Path) -> None:

@@ -143,3 +143,16 @@ def test_auto_flies_the_uploaded_mission_and_reports_progress(flying: Flying) ->
     nav = flying.of("NAV_CONTROLLER_OUTPUT")
     assert nav[-1].wp_dist < nav[0].wp_dist or nav[0].wp_dist == 0
     assert flying.of("GLOBAL_POSITION_INT")[-1].relative_alt == pytest.approx(-5000, abs=500)
+
+
+def test_a_restarted_mission_reports_its_items_reached_again(flying: Flying) -> None:
+    """AUTO entered, then MISSION_START: the run starts over, and so does MISSION_ITEM_REACHED
+    (the second "item 1 reached" used to be swallowed: the count of items reached was the same)."""
+    flying.gcs.upload(load_mission_file(PAPER))
+    flying.gcs.set_mode("AUTO")
+    first = flying.gcs.wait(("MISSION_ITEM_REACHED",), 20.0)
+    flying.gcs.arm()
+    flying.gcs.start()
+    again = flying.gcs.wait(("MISSION_ITEM_REACHED",), 20.0)
+    assert first is not None and first.seq == 1
+    assert again is not None and again.seq == 1

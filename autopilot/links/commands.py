@@ -201,7 +201,9 @@ class CommandHandler:
     def _home_position(self, c: _Command, link: object) -> list[Outgoing]:
         message = self._messages(mavlink2.MAVLINK_MSG_ID_HOME_POSITION)
         if message is None:
-            return self._denied(c, link, "Home: not set yet")
+            # not yet set (it is at arming): FAILED and no STATUSTEXT, as ArduPilot answers, so
+            # a ground station asking every few seconds (MAVProxy does) spams no pilot's console
+            return [self._ack(c.id, mavlink2.MAV_RESULT_FAILED, link)]
         return [self._ack(c.id, mavlink2.MAV_RESULT_ACCEPTED, link), Outgoing(message, link)]
 
     def _set_home(self, c: _Command, link: object) -> list[Outgoing]:

@@ -62,6 +62,7 @@ class VehicleFace:
         self.home_ned: tuple[float, float, float] | None = None
         self.reboot_requested = False
         self._reported: int = 0
+        self._reached_list: list[int] = []
 
     # --- the flight API: the vehicle's own calls
     def disarm(self, force: bool = False) -> Any:
@@ -190,11 +191,11 @@ class VehicleFace:
     def newly_reached(self) -> list[int]:
         """Mission items reached since the last call (sequence numbers)."""
         runner = self.vehicle.auto.runner
-        reached = list(runner.reached) if runner is not None else []
-        if len(reached) < self._reported:
-            self._reported = 0
+        reached: list[int] = runner.reached if runner is not None else []
+        if reached is not self._reached_list:  # a new run (AUTO entered, restarted at arming)
+            self._reached_list, self._reported = reached, 0
         new, self._reported = reached[self._reported:], len(reached)
-        return new
+        return list(new)
 
     def current_seq(self) -> int:
         """The mission item being flown (0 outside a mission run)."""

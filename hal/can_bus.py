@@ -243,10 +243,22 @@ def send_would_block(exc: BaseException) -> bool:
     return False
 
 
+def network_is_down(exc: BaseException) -> bool:
+    """True if a failed send or receive means "the interface is down" (``ip link set … down``):
+    ENETDOWN, as SocketCAN reports it (``CanOperationError`` with ``error_code`` 100, caused by
+    an ``OSError``). The socket stays bound and works again once the interface is up."""
+    if getattr(exc, "error_code", None) == errno.ENETDOWN:
+        return True
+    return any(isinstance(c, OSError) and c.errno == errno.ENETDOWN
+               for c in (exc, exc.__cause__))
+
+
 class BusState(enum.StrEnum):
-    """Where a :class:`CanLink` is: open, waiting to reopen after a fault, or closed for good."""
+    """Where a :class:`CanLink` is: open, open on an interface that is down, waiting to reopen
+    after a fault, or closed for good."""
 
     OK = "ok"
+    NETWORK_DOWN = "network down"
     REOPENING = "reopening"
     CLOSED = "closed"
 
@@ -267,6 +279,7 @@ class BusHealth:
     reopens: int
     reopen_failures: int
     listener_errors: int
+    network_down_events: int
     last_error: str
 
 
@@ -280,7 +293,11 @@ class CanLink:
     Thread-safe: one thread may send while another receives. Faults (a send that fails for a
     reason other than a full queue, a bus-off error frame, ``failures_before_reopen`` sends that
     would block or receive errors in a row) close the bus and reopen it from a background
-    thread, retrying every ``reopen_delay_s`` seconds. ``receive_buffer_bytes`` is the kernel
+    thread, retrying every ``reopen_delay_s`` seconds. An interface that is down (ENETDOWN on a
+    send or a receive, see :func:`network_is_down`) is no fault of the socket's: the bus is
+    kept, frames sent meanwhile fail (counted in ``send_failures``), the state says
+    ``network down`` and one warning says so; the first frame sent or received once the
+    interface is up again ends it (one more line). ``receive_buffer_bytes`` is the kernel
     receive buffer of a socket bus (0 for others).
     """
 
@@ -310,7 +327,9 @@ class CanLink:
         self._counts = dict.fromkeys(
             ("frames_sent", "frames_received", "send_failures", "send_timeouts",
              "receive_errors", "error_frames", "bus_off_events", "reopens", "reopen_failures",
-             "listener_errors"), 0)
+             "listener_errors", "network_down_events"), 0)
+        self._network_down = False
+        self._down_failures = 0
         self._failures_in_a_row = 0
         self._receive_errors_in_a_row = 0
         self._last_error = ""
@@ -374,7 +393,10 @@ class CanLink:
         try:
             bus.send(msg, timeout=self.send_timeout_s if timeout_s is None else timeout_s)
         except (can.CanError, OSError, ValueError) as exc:
-            if send_would_block(exc):
+            if network_is_down(exc):
+                self._count("send_failures", f"send failed: {type(exc).__name__}: {exc}")
+                self._went_down("send")
+            elif send_would_block(exc):
                 self._count("send_timeouts", f"send would block: {type(exc).__name__}: {exc}")
                 self._send_failed(bus, hard=False)
             else:
@@ -384,6 +406,8 @@ class CanLink:
         with self._lock:
             self._counts["frames_sent"] += 1
             self._failures_in_a_row = 0
+        if self._network_down:
+            self._came_up()
         if self._listeners:
             self._notify(msg, False)
         return True
@@ -429,14 +453,20 @@ class CanLink:
             try:
                 msg = bus.recv(timeout=remaining)
             except (can.CanError, OSError, ValueError) as exc:
-                if bus is self._bus:
-                    self._receive_failed(bus, f"receive failed: {type(exc).__name__}: {exc}")
+                error = f"receive failed: {type(exc).__name__}: {exc}"
+                if network_is_down(exc):
+                    self._count("receive_errors", error)
+                    self._went_down("receive")
+                elif bus is self._bus:
+                    self._receive_failed(bus, error)
                 continue
             if self._receive_errors_in_a_row:
                 with self._lock:
                     self._receive_errors_in_a_row = 0
             if msg is None:
                 return None
+            if self._network_down:
+                self._came_up()
             if self._listeners:
                 self._notify(msg, True)
             if msg.is_error_frame:
@@ -456,6 +486,27 @@ class CanLink:
             reopen = self._receive_errors_in_a_row >= self.failures_before_reopen
         if reopen:
             self._fault(bus)
+
+    def _went_down(self, where: str) -> None:
+        """The interface is down: say so once; the bus stays open (see the class doc)."""
+        with self._lock:
+            first = not self._network_down
+            self._network_down = True
+            self._down_failures += 1
+            if first:
+                self._counts["network_down_events"] += 1
+        if first:
+            _log.warning("CAN bus %s: the network interface is down (%s: ENETDOWN); frames are "
+                         "dropped until it is up again", self.spec, where)
+
+    def _came_up(self) -> None:
+        with self._lock:
+            if not self._network_down:
+                return
+            self._network_down = False
+            failures, self._down_failures = self._down_failures, 0
+        _log.warning("CAN bus %s: the network interface is up again (%d sends and receives "
+                     "failed while it was down)", self.spec, failures)
 
     def _fault(self, bus: can.BusABC) -> None:
         """Take ``bus`` out of service and reopen from a background thread (once per fault)."""
@@ -493,10 +544,12 @@ class CanLink:
             return
 
     def health(self) -> BusHealth:
-        """Snapshot of the counters and state (``ok``, ``reopening`` or ``closed``)."""
+        """Snapshot of the counters and state (``ok``, ``network down``, ``reopening`` or
+        ``closed``)."""
         with self._lock:
             state = (BusState.CLOSED if self._closed
-                     else BusState.OK if self._bus is not None else BusState.REOPENING)
+                     else BusState.REOPENING if self._bus is None
+                     else BusState.NETWORK_DOWN if self._network_down else BusState.OK)
             return BusHealth(spec=self.spec, state=state, last_error=self._last_error,
                              **self._counts)
 

@@ -11,6 +11,7 @@ import itertools
 
 import can
 import pytest
+from can.interfaces.virtual import VirtualBus
 
 from hal.can_bus import (
     CAN_ERR_BUSOFF,
@@ -263,3 +264,68 @@ def test_can_log_marks_direction_by_who_sent_not_by_the_interfaces_flag(tmp_path
     assert [(m.arbitration_id, m.is_rx) for m in logged] == [(0x10, True), (0x11, False)]
     # stamped on the log's one clock (wall, s since the epoch), not the interface's 100.0
     assert 1e9 < logged[0].timestamp <= logged[1].timestamp
+
+
+class _InterfaceDownBus(VirtualBus):
+    """A virtual bus that reports an interface going down as python-can's SocketCAN does
+    (recorded on vcan0 in the qemu guest, ``ip link set vcan0 down``): every send fails with
+    ``CanOperationError('Failed to transmit: Network is down', error_code=100)`` caused by
+    ``OSError(ENETDOWN)``; the first receive after it went down fails the same way, then
+    receives wait as usual; once up, the same socket sends and receives again."""
+
+    def __init__(self, channel: str, **kwargs: object) -> None:
+        super().__init__(channel=channel, **kwargs)
+        self.down = False
+        self._receive_error_due = False
+
+    def set_down(self, down: bool) -> None:
+        self.down = down
+        self._receive_error_due = down
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.down:
+            try:
+                raise OSError(errno.ENETDOWN, "Network is down")
+            except OSError as error:
+                raise can.CanOperationError(f"Failed to transmit: {error.strerror}",
+                                            error.errno) from error
+        super().send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._receive_error_due:
+            self._receive_error_due = False
+            raise can.CanOperationError("Error receiving: Network is down", errno.ENETDOWN)
+        return super()._recv_internal(timeout)
+
+
+def test_an_interface_going_down_and_up_keeps_the_bus_and_says_so_once(caplog):
+    """ENETDOWN on send and receive (``ip link set vcan0 down``): no reopen churn (the socket
+    stays good), sends fail and are counted, the state says so, one warning each way; frames
+    flow again on the same socket once the interface is up."""
+    channel = _channel()
+    opened: list[_InterfaceDownBus] = []
+
+    def factory(spec: BusSpec) -> can.BusABC:
+        opened.append(_InterfaceDownBus(spec.channel or channel))
+        return opened[-1]
+
+    frame = can.Message(arbitration_id=7, data=b"x", is_extended_id=True)
+    with CanLink(f"stand_in:{channel}", reopen_delay_s=0.0, bus_factory=factory) as link, \
+            can.Bus(interface="virtual", channel=channel) as peer:
+        assert link.send(frame) and peer.recv(1.0) is not None
+        opened[0].set_down(True)
+        assert [link.send(frame) for _ in range(5)] == [False] * 5
+        assert link.recv(0.05) is None                  # the one receive error, absorbed
+        down = link.health()
+        opened[0].set_down(False)
+        peer.send(can.Message(arbitration_id=8, data=b"y", is_extended_id=True))
+        received = link.recv(1.0)
+        assert link.send(frame) and peer.recv(1.0) is not None
+        up = link.health()
+    assert received is not None and received.arbitration_id == 8
+    assert down.state is BusState.NETWORK_DOWN and up.state is BusState.OK
+    assert (down.send_failures, down.receive_errors, down.network_down_events) == (5, 1, 1)
+    assert (up.reopens, up.frames_sent, len(opened)) == (0, 2, 1)
+    warnings = [r.getMessage() for r in caplog.records if r.name == "hal.can_bus"]
+    assert len(warnings) == 2, warnings
+    assert "is down" in warnings[0] and "up again" in warnings[1]

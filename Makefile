@@ -24,9 +24,12 @@ demo: $(STAMP)
 allocation-demo: $(STAMP)
 	$(PY) -m autopilot.allocation_demo
 
+# The suite on every core (pytest-xdist; one file's tests stay on one worker, so a module's
+# fixture, e.g. the qemu guest, is set up once). TEST_WORKERS=0 runs it in this process.
+TEST_WORKERS ?= auto
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 # The long versions of the reliability runs (fuzz, lossy link, crash safety, soak, partial faults):
 # the tests marked `long`, which `make test` leaves out; RELIABILITY.md reports their figures.

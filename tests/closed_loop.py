@@ -37,6 +37,9 @@ from sim_bridge.simulator import Simulator, SimulatorConfig
 from sim_bridge.thrusters import MotorModel
 from tests.ports import free_udp_port
 
+STALLED_FRAMES = 20
+"""Consecutive 0.5 s waits for a sensor frame before the simulator counts as stopped (10 s)."""
+
 _channels = itertools.count()
 
 
@@ -117,11 +120,20 @@ class ClosedLoop:
                                         daemon=True)
         self._thread.start()
 
+    def step(self) -> None:
+        """One vehicle iteration on the next sensor frame. The simulator's thread shares this
+        process (and its GIL) with the loop, so on a busy machine a frame can miss the loop's
+        0.5 s wall-clock wait: a few misses in a row are waited out, a silent simulator is not."""
+        for _ in range(STALLED_FRAMES):
+            if self.vehicle.step():
+                return
+        raise AssertionError("the simulator stopped sending sensor frames")
+
     def run_until(self, t_s: float, each: Callable[[Vehicle], None] | None = None) -> None:
         """Step the vehicle until the simulated time reaches ``t_s``; ``each`` after each step."""
         v = self.vehicle
         while self.clock.now_s() < t_s - 1e-9:
-            assert v.step(), "the simulator stopped sending sensor frames"
+            self.step()
             if each is not None:
                 each(v)
 
@@ -130,7 +142,7 @@ class ClosedLoop:
         ``sigma_m`` (a fresh filter says ok at 2 m); returns that time."""
         v = self.vehicle
         while True:
-            assert v.step(), "the simulator stopped sending sensor frames"
+            self.step()
             e = v.estimate
             if e.position_ok and e.depth_ok and e.heading_ok and e.position_sigma_m < sigma_m:
                 return self.clock.now_s()

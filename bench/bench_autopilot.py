@@ -15,7 +15,8 @@ replaces), for one update and for the whole iteration.
 Loop section (:func:`bench_loop`): the whole vehicle (sensor link, estimator, ALT_HOLD,
 controllers, allocator, ThrusterBus on a ``virtual`` bus, thruster monitor, failsafes) at
 SCHED_LOOP_RATE 400 Hz on the wall clock against the simulator in real time in a thread of the
-same process. Printed: µs per stage (each part behind a timing proxy of its seam), loop period
+same process, under SCHED_FIFO as ``python -m autopilot`` runs it (``--priority``). Printed: µs
+per stage (each part behind a timing proxy of its seam), loop period
 p50/p99 and its error against 2.5 ms (target p99 ≤ 1 ms), CPU of the loop's own thread as a
 share of one core (target ≤ 40 %); then the lockstep factor, simulated over wall time, of
 ``python -m sim_bridge --lockstep`` and ``python -m autopilot --lockstep`` as two processes at
@@ -303,6 +304,7 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
     from autopilot.sensors import SensorLink as ApSensorLink
     from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
     from hal.can_bus import CanLink
+    from hal.realtime import enter_realtime
     from hal.thruster_bus import ThrusterBus
     from hal.timing import WallClock
     from hal.vehicle import load_vehicle
@@ -354,6 +356,7 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
         "failsafes": _Timed(v.failsafes, stage, {"update": "failsafes"})}
     v.allocator, v.controller, v.failsafes = (proxies["allocator"], proxies["controller"],
                                               proxies["failsafes"])
+    print(f"loop scheduling (as python -m autopilot on the wall clock): {enter_realtime()}")
     deadline = clock.now_s() + 1.0
     v.run(until=lambda v: clock.now_s() >= deadline)
     v.set_mode("ALT_HOLD")

@@ -7,12 +7,15 @@ figure is printed next to a baseline measured in the same run, as a ratio:
 
 - encode, and encode+send, of one RawCommand (4 and 8 ESCs) against the ``dronecan`` package
   doing the same (its ``Transfer(payload=...).to_frames()``) on the same values and bus, and
-  against sending the same number of pre-built frames (the floor python-can sets);
+  against sending the same number of pre-built frames (the floor python-can sets), on a
+  ``virtual`` bus with no one listening and on the multicast bus;
 - decode of one esc.Status (3 frames: reassembly, tail bytes, CRC, values) against dronecan's
   bare ``TransferManager`` + ``from_frames`` on the same frames;
 - one-way latency autopilot → ESC process (RawCommand for 8 ESCs at 400 Hz, received by the
   ESC node host in lockstep) against a raw python-can frame between the same two processes,
-  on a quiet machine and with two busy processes beside it;
+  on a quiet machine and with two busy processes beside it, both ends under normal scheduling
+  and under SCHED_FIFO as the autopilot runs its loop (the target is the loaded SCHED_FIFO case:
+  under normal scheduling a loaded machine's wait for a core, not the HAL, sets the p99);
 - frames/s sustained without loss (Status decoded by EscTelemetry) vs raw python-can frames.
 
 Targets (issue 9): RawCommand for 8 ESCs encoded and sent ≤ 10 µs and one Status decoded
@@ -41,6 +44,7 @@ from hal.dronecan_codec import PRIORITY_RAW_COMMAND, Decoder, Encoder, EscStatus
 from hal.esc_command import EscCommandSender
 from hal.esc_node import EscNodeHost
 from hal.esc_telemetry import EscTelemetry
+from hal.realtime import enter_realtime
 from hal.timing import WallClock
 from hal.vehicle import load_vehicle
 
@@ -102,7 +106,10 @@ def _dronecan_frames(commands: list[int], node_id: int) -> list[can.Message]:
 
 
 def bench_encode_send(link: CanLink) -> list[str]:
-    lines = []
+    """Encode and encode+send on ``link``: on ``virtual`` with no one listening (what python-can
+    itself costs, the floor the issue's 3 µs frame was sent on) and on the multicast bus (each
+    frame a UDP datagram the kernel copies to every member)."""
+    lines = [f"-- on {link.spec}"]
     for escs in (4, 8):
         commands = [(-1) ** i * (1000 + 700 * i) for i in range(escs)]
         encoder = Encoder(10)
@@ -203,17 +210,19 @@ def _busy_processes(count: int) -> list[subprocess.Popen[bytes]]:
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
 
 
-def _one_way(link: CanLink, raw: can.BusABC) -> dict[str, tuple[float, float, int]]:
-    """p50, p99 (µs) and frames lost: a raw frame, then an 8-ESC RawCommand via the HAL."""
+def _one_way(link: CanLink, raw: can.BusABC,
+             scheduling: str) -> dict[str, tuple[float, float, int]]:
+    """p50, p99 (µs) and frames lost: a raw frame, then an 8-ESC RawCommand via the HAL; both
+    ends under ``scheduling`` ("normal" or "fifo")."""
     results = {}
-    receiver = _spawn("latency-rx", "raw")
+    receiver = _spawn("latency-rx", "raw", scheduling)
     starts = _paced(LATENCY_SAMPLES, LOOP_RATE_HZ, lambda k: raw.send(can.Message(
         arbitration_id=0x100, data=k.to_bytes(4, "little"), is_extended_id=True)))
     raw.send(can.Message(arbitration_id=0x100, data=STOP_SEQ.to_bytes(4, "little"),
                          is_extended_id=True))
     results["raw"] = (starts, _finish(receiver))
     sender = EscCommandSender(link, load_vehicle(VEHICLE))
-    receiver = _spawn("latency-rx", "hal")
+    receiver = _spawn("latency-rx", "hal", scheduling)
     starts = _paced(LATENCY_SAMPLES, LOOP_RATE_HZ,
                     lambda k: sender.send_commands([k] + [100] * 7, armed=True))
     sender.send_commands([STOP_SEQ] + [0] * 7, armed=True)
@@ -225,20 +234,34 @@ def _one_way(link: CanLink, raw: can.BusABC) -> dict[str, tuple[float, float, in
     return figures
 
 
+def _schedule(scheduling: str) -> str:
+    """This process under ``scheduling``: "fifo" as the autopilot's loop runs (``hal.realtime``),
+    "normal" the default scheduler; returns what took effect."""
+    if scheduling == "fifo":
+        return enter_realtime()
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return "normal scheduling"
+
+
 def bench_latency(link: CanLink, raw: can.BusABC) -> list[str]:
+    """One-way latency with both ends under normal scheduling and under SCHED_FIFO (as the
+    autopilot runs its loop on the wall clock), each quiet and beside busy processes."""
     lines = []
-    for busy in (0, BUSY_PROCESSES):
+    for scheduling, busy in (("normal", 0), ("normal", BUSY_PROCESSES), ("fifo", 0),
+                             ("fifo", BUSY_PROCESSES)):
+        took = _schedule(scheduling)
         load = _busy_processes(busy)
         try:
-            figures = _one_way(link, raw)
+            figures = _one_way(link, raw, scheduling)
         finally:
             for proc in load:
                 proc.kill()
                 proc.wait()
         (rp50, rp99, rlost), (hp50, hp99, hlost) = figures["raw"], figures["hal"]
         beside = (f"+{busy} busy processes" if busy else "no load added") + \
-            f" (load {os.getloadavg()[0]:.1f})"
-        verdict = f"   target p99 ≤ 300 µs: {_verdict(hp99 <= 300)}" if busy else ""
+            f" (load {os.getloadavg()[0]:.1f}), {took.split(',')[0]}"
+        verdict = (f"   target p99 ≤ 300 µs: {_verdict(hp99 <= 300)}"
+                   if busy and scheduling == "fifo" else "")
         lines += [_row(f"baseline: one raw python-can frame, 2 processes, {beside}",
                        f"p50 {rp50:7.1f} µs  p99 {rp99:7.1f} µs  lost {rlost}"),
                   _row(f"one-way RawCommand 8 ESCs at {LOOP_RATE_HZ:.0f} Hz, {beside}",
@@ -281,7 +304,8 @@ def bench_throughput(link: CanLink, raw: can.BusABC) -> list[str]:
                  f"{best['hal']:8d}  ratio {ratio:5.2f}×")]
 
 
-def _latency_receiver(mode: str) -> None:
+def _latency_receiver(mode: str, scheduling: str) -> None:
+    _schedule(scheduling)
     arrivals: dict[int, int] = {}
     if mode == "raw":
         bus = _raw_bus()
@@ -339,12 +363,15 @@ def _inside_namespace() -> None:
     print(f"bench_can: python-can {can.__version__}, dronecan {dronecan.__version__}, "
           f"bus {MULTICAST_SPEC} in a private network namespace, {os.cpu_count()} CPUs, "
           f"load average {load}")
-    for section in (lambda: bench_encode_send(link), bench_decode,
+    virtual = CanLink("virtual:bench-encode")  # no one listening: the bus costs ~1 µs a frame
+    for section in (lambda: bench_encode_send(virtual), lambda: bench_encode_send(link),
+                    bench_decode,
                     lambda: bench_latency(link, raw), lambda: bench_throughput(link, raw)):
         for line in section():
             print(line, flush=True)
     raw.shutdown()
     link.close()
+    virtual.close()
 
 
 def _ip(*argv: str) -> None:
@@ -353,9 +380,9 @@ def _ip(*argv: str) -> None:
 
 def main() -> int:
     if len(sys.argv) > 1:
-        role, mode = sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else ""
-        {"inner": lambda _: _inside_namespace(), "latency-rx": _latency_receiver,
-         "count-rx": _count_receiver}[role](mode)
+        role, args = sys.argv[1], sys.argv[2:]
+        {"inner": lambda: _inside_namespace(), "latency-rx": _latency_receiver,
+         "count-rx": _count_receiver}[role](*args)
         return 0
     if os.geteuid() != 0:
         print("bench_can: needs root to create a network namespace (ip netns add)",

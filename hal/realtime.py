@@ -11,7 +11,8 @@ loop here then keeps p99 within 0.15 ms at the same load.
 privilege (root or ``CAP_SYS_NICE``; ``RLIMIT_MEMLOCK`` for the lock) it changes nothing it could
 not do and says why: a loop that runs late is better than no loop. The kernel's real-time
 throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by default) keeps a runaway
-``SCHED_FIFO`` process from taking a whole core.
+``SCHED_FIFO`` process from taking a whole core. Children never inherit it
+(``SCHED_RESET_ON_FORK``): only the process that asked runs real-time, not what it starts.
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
 
 def enter_realtime(priority: int = DEFAULT_PRIORITY, *, lock_memory: bool = True) -> str:
-    """Run the calling process under ``SCHED_FIFO`` at ``priority`` (1–99) and, if
-    ``lock_memory``, lock its pages in RAM; returns one line saying what took effect.
+    """Run the calling thread (and threads it starts later) under ``SCHED_FIFO`` at ``priority``
+    (1–99) and, if ``lock_memory``, lock the process's pages in RAM; returns one line saying
+    what took effect. Call it from a program's entry point, never from a library or a test.
 
     Raises ``ValueError`` for a priority outside 1–99; a refusal by the system is not an error
     (the line says it, with the reason).
@@ -35,8 +37,8 @@ def enter_realtime(priority: int = DEFAULT_PRIORITY, *, lock_memory: bool = True
     if not 1 <= priority <= 99:
         raise ValueError(f"real-time priority {priority}: must be 1–99 (SCHED_FIFO)")
     parts = []
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    try:  # children (a tool's subprocesses, a test's) start with normal scheduling again
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
         parts.append(f"SCHED_FIFO priority {priority}")
     except (OSError, AttributeError) as exc:
         parts.append(f"normal scheduling (SCHED_FIFO refused: {exc}; run as root or grant "

@@ -79,6 +79,17 @@ def netns_command(can_netns: str) -> Callable[..., list[str]]:
     return command
 
 
+@pytest.fixture(autouse=True)
+def _normal_scheduling_after_each_test() -> Iterator[None]:
+    """A test that ran a program's entry point in this process without ``--priority 0`` would
+    leave the test run under SCHED_FIFO (``hal.realtime``), starving the machine: fail it."""
+    yield
+    if hasattr(os, "sched_getscheduler"):
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER, (
+            "this test left the test process under real-time scheduling: call main() with "
+            "--priority 0 in-process")
+
+
 _virtual_channels = itertools.count()
 
 

@@ -21,7 +21,12 @@ from hal.realtime import enter_realtime
 line = enter_realtime({priority})
 locked_kb = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmLck'))
 print(line)
-print(os.sched_getscheduler(0) == os.SCHED_FIFO, os.sched_getparam(0).sched_priority, locked_kb)
+print(os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO,
+      os.sched_getparam(0).sched_priority, locked_kb)
+child = os.fork()
+if child == 0:
+    os._exit(os.sched_getscheduler(0))
+print(os.waitpid(child, 0)[1] >> 8 == os.SCHED_OTHER)
 """
 
 _AS_NOBODY = """
@@ -43,19 +48,20 @@ def _child(code: str) -> list[str]:
 
 
 @needs_root
-def test_root_gets_fifo_at_the_priority_asked_with_memory_locked() -> None:
-    line, state = _child(_REPORT.format(priority=12))
+def test_root_gets_fifo_at_the_priority_asked_with_memory_locked_and_children_do_not() -> None:
+    line, state, child_normal = _child(_REPORT.format(priority=12))
     assert line == "SCHED_FIFO priority 12, memory locked"
     fifo, priority, locked_kb = state.split()
     assert fifo == "True" and priority == "12" and int(locked_kb) > 0
+    assert child_normal == "True"  # what it starts runs under normal scheduling
 
 
 @needs_root
 def test_a_refusal_is_said_and_changes_nothing() -> None:
-    line, state = _child(_AS_NOBODY + _REPORT.format(priority=12))
+    line, state, child_normal = _child(_AS_NOBODY + _REPORT.format(priority=12))
     assert line.startswith("normal scheduling (SCHED_FIFO refused: ")
     assert "CAP_SYS_NICE" in line and "memory not locked (mlockall: " in line
-    assert state.split() == ["False", "0", "0"]
+    assert state.split() == ["False", "0", "0"] and child_normal == "True"
 
 
 @pytest.mark.parametrize("priority", [0, 100, -1])

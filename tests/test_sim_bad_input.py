@@ -279,7 +279,7 @@ def test_every_way_out_of_main_closes_each_link_and_restores_the_signal_handlers
                 "a whole run": ["--control", "0", "--gcs-truth", sensor]}[case]
         before = _open_fds()
         code = main(["--can", "virtual:bad-input-exits", "--sensor-link", sensor,
-                     "--duration", "0.05", "--log-level", "ERROR", *argv])
+                     "--duration", "0.05", "--log-level", "ERROR", *argv, "--priority", "0"])
         after = _open_fds()
     assert code == (0 if case == "a whole run" else 2)
     assert after == before

@@ -70,7 +70,7 @@ def test_a_short_real_time_run_obeys_commands_and_writes_truth(tmp_path):
                          f"udpout:127.0.0.1:{free_udp_port()}", "--duration", "0.5",
                          "--loop-rate", "100", "--truth", str(truth), "--start", "1,2,3,90",
                          "--gcs-truth", f"udpout:127.0.0.1:{gcs_port}", "--log-level", "WARNING",
-                         "--control", str(control_port)])
+                         "--control", str(control_port), "--priority", "0"])
         finally:
             stop.set()
             thread.join()
@@ -126,7 +126,8 @@ def test_a_vehicle_that_pitches_over_stops_the_run_with_exit_3_and_its_truth(tmp
         try:
             code = main(["--vehicle", "bluerov2_heavy", "--can", "virtual:cli-flip",
                          "--sensor-link", f"udpout:127.0.0.1:{free_udp_port()}",
-                         "--duration", "5", "--truth", str(truth), "--log-level", "ERROR"])
+                         "--duration", "5", "--truth", str(truth), "--log-level", "ERROR",
+                         "--priority", "0"])
         finally:
             stop.set()
             thread.join()

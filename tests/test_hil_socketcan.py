@@ -1,48 +1,116 @@
-"""Hardware-in-the-loop: the HAL on a real kernel SocketCAN vcan0, inside a qemu guest.
+"""Hardware-in-the-loop on a real kernel SocketCAN vcan0, inside a qemu guest (issue 13, item 8).
 
 This machine's kernel has no CAN; Debian's has vcan. The guest (``tests/hil/qemu_guest.py``)
-chroots into the host's root, so it runs this checkout and its virtual environment, creates
-vcan0 and runs ``tests/hil/vcan_esc_roundtrip.py``: the autopilot's ESC command sender and
-telemetry receiver on one SocketCAN socket, one simulated DroneCAN ESC per thruster on another.
+chroots into the host's root, so it runs this checkout and its virtual environment. One boot
+(a boot and the first imports cost tens of seconds under emulation) runs, one after the other:
+
+1. ``tests/hil/vcan_esc_roundtrip.py``: the autopilot's ESC command sender and telemetry receiver
+   on one SocketCAN socket, one simulated DroneCAN ESC per thruster on another, for each frame;
+2. ``tests/hil/whole_stack.sh``: the simulator and the autopilot as two processes on
+   ``socketcan:vcan0`` in lockstep fly the first 15 m of the paper's first leg; thruster 3's
+   ESC goes offline mid-leg (detected, re-allocated, the leg completed); then vcan0 goes down
+   and up again with the vehicle holding at the leg's end, and both sides carry on.
+
+The guest's logs (CAN logs of both parts, the processes' logs, the console) are kept as CI
+artefacts in ``$UKWIAL_HIL_ARTEFACTS`` (default ``runs/hil/`` in the checkout, ignored by git).
 
 Skipped, with the reason, where no guest can be booted (no qemu, busybox or kernel and no root
 apt-get to fetch one); with ``UKWIAL_REQUIRE_HIL=1`` (set by ``.ci/run``) that is a failure.
 """
 
+from __future__ import annotations
+
+import csv
 import json
+import math
 import os
+import re
 import shlex
+import shutil
+import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 
+from hal.mavlink import mavlink2
 from hal.vehicle import load_vehicle
+from mission.files import save_wpl
+from mission.items import Mission, MissionItem
 
 sys.path.insert(0, str(Path(__file__).parent))
-from hil.qemu_guest import GuestImage, run_in_guest, unavailable_reason  # noqa: E402
+from hil.qemu_guest import GuestImage, GuestRun, run_in_guest, unavailable_reason  # noqa: E402
 
-ROUNDTRIP = Path(__file__).parent / "hil" / "vcan_esc_roundtrip.py"
+REPO = Path(__file__).resolve().parent.parent
+HIL = Path(__file__).parent / "hil"
+FRAMES = ("ukwial", "bluerov2_heavy")
+ARTEFACTS = Path(os.environ.get("UKWIAL_HIL_ARTEFACTS", REPO / "runs" / "hil"))
+"""Where the guest's logs are kept after the run (replaced by each run)."""
+LEG_END = (10.0, 25.0, 5.0)
+"""North, east, down (m) of the leg's end: 15 m along the paper's first leg from its start."""
+
+
+@dataclass(frozen=True)
+class Boot:
+    """What the one guest boot left: its job folder and the run's exit code and output."""
+
+    folder: Path
+    run: GuestRun
+
+    @property
+    def stack(self) -> Path:
+        return self.folder / "whole-stack"
+
+    def failure(self) -> str:
+        return f"guest job:\n{self.run.output}\n--- console ---\n{self.run.console}"
+
+
+def _leg_mission(path: Path) -> None:
+    def waypoint(north: float, east: float, heading_deg: float) -> MissionItem:
+        return MissionItem(command=mavlink2.MAV_CMD_NAV_WAYPOINT,
+                           frame=mavlink2.MAV_FRAME_LOCAL_NED, param2=1.0,
+                           param4=heading_deg, x=north, y=east, z=5.0)
+    save_wpl(path, Mission((waypoint(0, 0, 0), waypoint(10, 10, 90),
+                            waypoint(LEG_END[0], LEG_END[1], 90))))
 
 
 @pytest.fixture(scope="module")
-def guest_image() -> GuestImage:
+def boot(tmp_path_factory: pytest.TempPathFactory) -> Boot:
     reason = unavailable_reason()
     if reason is not None:
         if os.environ.get("UKWIAL_REQUIRE_HIL") == "1":
             pytest.fail(f"UKWIAL_REQUIRE_HIL=1 but no qemu guest can be booted: {reason}")
         pytest.skip(f"no qemu guest for the SocketCAN HIL test: {reason}")
-    return GuestImage.prepare()
+    image = GuestImage.prepare()
+    # the guest's root is read-only: compile our modules here, or every process in the guest
+    # compiles them again under emulation (seconds each)
+    subprocess.run([sys.executable, "-m", "compileall", "-q", "hal", "autopilot", "sim_bridge",
+                    "mission"], cwd=REPO, check=True, capture_output=True)
+    folder = tmp_path_factory.mktemp("hil")
+    _leg_mission(folder / "leg.waypoints")
+    py = shlex.quote(sys.executable)
+    script = (f"cd {shlex.quote(str(REPO))}\n"
+              f"PYTHONDONTWRITEBYTECODE=1 {py} {shlex.quote(str(HIL / 'vcan_esc_roundtrip.py'))}"
+              f" {folder}/roundtrip {' '.join(FRAMES)} > {folder}/roundtrip.txt 2>&1\n"
+              f"echo $? > {folder}/roundtrip.rc\n"
+              f"PYTHONDONTWRITEBYTECODE=1 sh {shlex.quote(str(HIL / 'whole_stack.sh'))} {py} "
+              f"{folder}/leg.waypoints {folder}/whole-stack\n")
+    run = run_in_guest(image, script, folder, timeout_s=1200)
+    (folder / "console.txt").write_text(run.console)
+    shutil.rmtree(ARTEFACTS, ignore_errors=True)
+    shutil.copytree(folder, ARTEFACTS)
+    return Boot(folder, run)
 
 
-@pytest.mark.parametrize("frame", ["ukwial", "bluerov2_heavy"])
-def test_esc_commands_and_telemetry_cross_a_real_socketcan_vcan0(guest_image, frame, tmp_path):
-    script = (f"PYTHONDONTWRITEBYTECODE=1 {shlex.quote(sys.executable)} "
-              f"{shlex.quote(str(ROUNDTRIP))} {frame} can.log > report.json\n")
-    run = run_in_guest(guest_image, script, tmp_path, timeout_s=400)
-    assert run.returncode == 0, f"guest job failed:\n{run.output}\n--- console ---\n{run.console}"
-    report = json.loads((tmp_path / "report.json").read_text())
+@pytest.mark.parametrize("frame", FRAMES)
+def test_esc_commands_and_telemetry_cross_a_real_socketcan_vcan0(boot: Boot, frame: str) -> None:
+    rc = boot.folder / "roundtrip.rc"
+    assert rc.exists() and rc.read_text().strip() == "0", \
+        f"{(boot.folder / 'roundtrip.txt').read_text()}\n{boot.failure()}"
+    report = json.loads((boot.folder / "roundtrip" / f"{frame}.json").read_text())
     vehicle = load_vehicle(frame)
     indices = [str(t.esc_index) for t in vehicle.thrusters]
     expected = report["expected_commands"]
@@ -58,5 +126,78 @@ def test_esc_commands_and_telemetry_cross_a_real_socketcan_vcan0(guest_image, fr
     assert all(0.95 * report["loops"] <= n <= report["loops"] + 1
                for n in report["status_counts"].values())
     assert report["malformed"] == 0 and report["crc_failures"] == 0
-    frames = list(can.LogReader(str(tmp_path / "can.log")))
+    frames = list(can.LogReader(str(boot.folder / "roundtrip" / f"{frame}-can.log")))
     assert any(not f.is_rx for f in frames) and any(f.is_rx for f in frames)
+
+
+def _events(boot: Boot) -> list[tuple[float, str]]:
+    logs = sorted((boot.stack / "log").glob("*/events.csv"))
+    assert logs, f"the autopilot wrote no events.csv\n{boot.failure()}"
+    with open(logs[-1], newline="") as handle:
+        return [(float(row["time_s"]), row["text"]) for row in csv.DictReader(handle)]
+
+
+def _first(events: list[tuple[float, str]], prefix: str, after_s: float = -1.0) -> float:
+    times = [t for t, text in events if text.startswith(prefix) and t >= after_s]
+    assert times, f"no event {prefix!r} after t={after_s} s: {events}"
+    return times[0]
+
+
+def test_the_whole_stack_on_vcan0_flies_the_leg_with_thruster_3_failing(boot: Boot) -> None:
+    """Thruster 3's ESC goes offline at 4 s: detected within 0.2 s, re-allocated (the others
+    carry the leg), and the leg's end reached."""
+    assert (boot.stack / "phases.log").exists(), boot.failure()
+    phases = (boot.stack / "phases.log").read_text()
+    assert "vcan0 down" in phases, f"{phases}\n{boot.failure()}"
+    events = _events(boot)
+    failed = _first(events, "Thruster 3 failed")
+    assert 4.0 <= failed <= 4.2
+    complete = _first(events, "Mission complete", failed)
+    assert [t for t, text in events if text.startswith("Thruster") and t < complete] \
+        == [t for t, text in events if text.startswith("Thruster 3 failed") and t < complete]
+    truth = np.load(boot.stack / "truth.npz")
+    t_s, eta = truth["t_s"], truth["eta"]
+    at_end = eta[np.searchsorted(t_s, complete)]
+    assert math.hypot(at_end[0] - LEG_END[0], at_end[1] - LEG_END[1]) < 1.5
+    assert abs(at_end[2] - LEG_END[2]) < 0.5
+    # re-allocated: from the failure on the autopilot gives thruster 3 nothing, the other
+    # horizontal ones carry the leg
+    (loop_csv,) = (boot.stack / "log").glob("*/loop.csv")
+    with open(loop_csv, newline="") as handle:
+        rows = [r for r in csv.DictReader(handle) if failed < float(r["t_s"]) < complete]
+    assert rows
+    assert all(float(r["thrust_3"]) == 0.0 for r in rows)
+    assert all(any(abs(float(r[f"thrust_{n}"])) > 1.0 for n in (1, 2, 4)) for r in rows)
+    frames = list(can.LogReader(str(next((boot.stack / "log").glob("*/can.asc")))))
+    assert any(not f.is_rx for f in frames) and any(f.is_rx for f in frames)
+
+
+def test_both_sides_carry_on_after_vcan0_goes_down_and_up(boot: Boot) -> None:
+    """vcan0 down: both processes' CAN links say so once (ENETDOWN on their sockets), the
+    autopilot fails the silent thrusters; up: both links say so, lockstep goes on, every thruster
+    but 3 is re-admitted and the vehicle holds at the leg's end."""
+    phases = (boot.stack / "phases.log").read_text()
+    assert "recovered" in phases and "status 0" in phases, f"{phases}\n{boot.failure()}"
+    events = _events(boot)
+    complete = _first(events, "Mission complete")
+    for number in (1, 2, 4, 5, 6):
+        down = _first(events, f"Thruster {number} failed", complete)
+        _first(events, f"Thruster {number} back", down)
+    assert not [text for _, text in events if text.startswith("Thruster 3 back")]
+    for name in ("autopilot", "simulator"):
+        log = (boot.stack / f"{name}.log").read_text()
+        assert len(re.findall(r"network interface is down", log)) == 1, log[-3000:]
+        assert len(re.findall(r"network interface is up again", log)) == 1, log[-3000:]
+        assert "Traceback" not in log, log[-3000:]
+    stats = re.search(r"ran [\d.]+ s simulated in [\d.]+ s wall \((\d+) frames, (\d+) answered, "
+                      r"(\d+) unanswered", (boot.stack / "simulator.log").read_text())
+    assert stats is not None
+    frames, answered, unanswered = map(int, stats.groups())
+    assert unanswered >= 1 and answered + unanswered == frames
+    truth = np.load(boot.stack / "truth.npz")
+    t_s, eta = truth["t_s"], truth["eta"]
+    last_back = max(t for t, text in events if " back" in text)
+    assert t_s[-1] > last_back + 1.0   # it held on the recovered thrusters for a while
+    assert math.hypot(eta[-1, 0] - LEG_END[0], eta[-1, 1] - LEG_END[1]) < 2.0
+    assert abs(eta[-1, 2] - LEG_END[2]) < 0.5
+    assert np.any(truth["command"][t_s > last_back][:, [0, 1, 3]] != 0)

@@ -3,9 +3,11 @@
 This machine's kernel has no CAN. Debian's kernel (``linux-image-amd64``, vcan as a module)
 boots under ``qemu-system-x86_64`` with software emulation in a few seconds. The guest's
 initramfs is busybox plus the virtio, 9p and CAN modules; it mounts the host's root read-only
-over 9p, chroots into it (so the guest runs the host's Python and our virtual environment),
-creates ``vcan0`` and runs one shell script from a second, writable 9p share of the job folder,
-mounted over that same folder's path, so paths are the same inside and out. See DESIGN.md,
+over 9p (``cache=loose``: the guest keeps what it has read, so the second process importing
+numpy reads nothing again; the host's files must not change during a run), chroots into it (so
+the guest runs the host's Python and our virtual environment), creates ``vcan0`` and runs one
+shell script from a second, writable 9p share of the job folder, mounted over that same folder's
+path, so paths are the same inside and out. See DESIGN.md,
 "Real SocketCAN here, in a guest".
 
 What it needs, and how it gets it: ``qemu-system-x86_64`` and ``busybox`` (Debian packages
@@ -19,6 +21,7 @@ Imports nothing of ours; used by tests only.
 from __future__ import annotations
 
 import gzip
+import hashlib
 import os
 import shutil
 import subprocess
@@ -44,7 +47,7 @@ mount -t sysfs sys /sys
 mount -t devtmpfs dev /dev
 for m in $(cat /modules.list); do insmod /modules/$m.ko || echo "insmod $m failed"; done
 mkdir -p /host
-mount -t 9p -o trans=virtio,version=9p2000.L,ro hostroot /host
+mount -t 9p -o trans=virtio,version=9p2000.L,ro,cache=loose,msize=524288 hostroot /host
 mount -t proc proc /host/proc
 mount -t sysfs sys /host/sys
 mount -t devtmpfs dev /host/dev
@@ -113,7 +116,8 @@ class GuestImage:
         kernel_dir = _kernel_dir() or _fetch_kernel()
         vmlinuz = sorted((kernel_dir / "boot").glob("vmlinuz-*"))[-1]
         release = vmlinuz.name.removeprefix("vmlinuz-")
-        initrd = CACHE / f"initrd-{release}.cpio.gz"
+        recipe = hashlib.sha256((INIT + "\n".join(MODULES)).encode()).hexdigest()[:12]
+        initrd = CACHE / f"initrd-{release}-{recipe}.cpio.gz"
         if not initrd.exists():
             cls._build_initrd(kernel_dir / "lib" / "modules" / release / "kernel", initrd)
         return cls(kernel=vmlinuz, initrd=initrd)

@@ -5,16 +5,19 @@ interface. Two python-can SocketCAN sockets on it: one carries the autopilot's E
 and telemetry receiver, the other hosts one simulated ESC node per thruster of the frame. The
 ESC side plays a plant that spins each motor at the commanded speed. For 2 s of simulated time at
 the loop rate (stepped, as in lockstep, so the emulated guest's speed does not matter) the
-autopilot sends thrusts and reads Status back; then it prints one JSON line with what each side
-saw, and writes the autopilot link's CAN log (``.log``, candump format).
+autopilot sends thrusts and reads Status back; then it writes what each side saw as JSON
+(``OUT/VEHICLE.json``) and the autopilot link's CAN log (``OUT/VEHICLE-can.log``, candump
+format). Several frames run one after the other in one process (one interpreter start: under
+the guest's emulation an import of the stack's libraries takes tens of seconds).
 
-Usage: ``python vcan_esc_roundtrip.py VEHICLE LOGFILE``.
+Usage: ``python vcan_esc_roundtrip.py OUT VEHICLE...``.
 """
 
 from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 from hal.can_bus import CanLink
 from hal.can_log import attach_log
@@ -28,8 +31,8 @@ LOOP_HZ = 50.0
 STEPS = 100
 
 
-def main(vehicle_name: str, log_path: str) -> None:
-    """Run the round trip on ``socketcan:vcan0`` and print what both ends saw as JSON."""
+def roundtrip(vehicle_name: str, log_path: str) -> dict[str, object]:
+    """Run the round trip on ``socketcan:vcan0``; what both ends saw."""
     vehicle = load_vehicle(vehicle_name)
     thrusts_n = [(-1) ** i * 0.4 * t.max_forward_n for i, t in enumerate(vehicle.thrusters)]
     autopilot_link = CanLink("socketcan:vcan0")
@@ -67,8 +70,17 @@ def main(vehicle_name: str, log_path: str) -> None:
     }
     autopilot_link.close()
     esc_link.close()
-    print(json.dumps(report))
+    return report
+
+
+def main(out: str, vehicles: list[str]) -> None:
+    """One round trip per vehicle, each report and CAN log written to ``out``."""
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in vehicles:
+        report = roundtrip(name, str(folder / f"{name}-can.log"))
+        (folder / f"{name}.json").write_text(json.dumps(report))
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2])
+    main(sys.argv[1], sys.argv[2:])

@@ -9,9 +9,12 @@ Columns: ``t_s`` (the loop clock at the iteration's start, µs resolution), ``mo
 ``armed``; the estimate ``north_m east_m depth_m roll pitch yaw``
 (rad) ``u v w`` (m/s) ``r`` (rad/s) ``pos_ok``; setpoints ``sp_depth_m sp_yaw sp_north_m
 sp_east_m sp_vn sp_ve`` (NaN where not held); ``tau_d_X…tau_d_N`` demanded and ``tau_a_X…
-tau_a_N`` achieved (N, N·m, body); ``scale``; ``thrust_1…thrust_n`` (N); ``ready`` (a letter
-per thruster: R ready, F failed). ``LOG_LOOP_DIV`` logs one iteration in N (default 4: 100 Hz
-at 400 Hz).
+tau_a_N`` achieved (N, N·m, body); ``scale``; ``thrust_1…thrust_n`` (N); ``eff_1…eff_n``
+(each thruster's estimated effectiveness, 1 where not judged) and ``eff_sigma_1…eff_sigma_n``
+(its 1σ, NaN where not judged), ``P_1…P_n`` (the diagonal of P the allocator used: readiness ×
+effectiveness level), ``current_n`` ``current_e`` (the current the effectiveness fit holds,
+m/s NED); ``ready`` (a letter per thruster: R ready, F failed). ``LOG_LOOP_DIV`` logs one
+iteration in N (default 4: 100 Hz at 400 Hz).
 """
 
 from __future__ import annotations
@@ -58,7 +61,10 @@ class LoopLog:
             ["t_s", "mode", "armed", "north_m", "east_m", "depth_m", "roll", "pitch", "yaw",
              "u", "v", "w", "r", "pos_ok", "sp_depth_m", "sp_yaw", "sp_north_m", "sp_east_m",
              "sp_vn", "sp_ve"] + [f"tau_d_{d}" for d in _DOFS] + [f"tau_a_{d}" for d in _DOFS]
-            + ["scale"] + [f"thrust_{i + 1}" for i in range(thruster_count)] + ["ready"])
+            + ["scale"] + [f"thrust_{i + 1}" for i in range(thruster_count)]
+            + [f"eff_{i + 1}" for i in range(thruster_count)]
+            + [f"eff_sigma_{i + 1}" for i in range(thruster_count)]
+            + [f"P_{i + 1}" for i in range(thruster_count)] + ["current_n", "current_e", "ready"])
         self._event_rows.writerow(["time_s", "severity", "text"])
 
     def event(self, event: Event) -> None:
@@ -78,6 +84,9 @@ class LoopLog:
                _opt(sp.north_m), _opt(sp.east_m), vn, ve]
         row += result.tau_demanded.tolist() + result.tau_achieved.tolist() + [result.scale]
         row += result.thrust_n.tolist()
+        eff = vehicle.effectiveness_report
+        row += list(eff.effectiveness) + list(eff.sigma) + vehicle.allocator.P.tolist()
+        row += list(eff.current_ned_m_s)
         text = [f"{vehicle.time_s:.6f}"]
         text += [f"{v:.6g}" if isinstance(v, float) else str(v) for v in row]
         text.append("".join("R" if r else "F" for r in vehicle.ready))

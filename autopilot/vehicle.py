@@ -14,8 +14,9 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
 6. allocate with the readiness mask; what was achieved goes back to the controllers;
 7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed, but for a
    motor test);
-8. the thruster monitor on the telemetry; a failed thruster leaves the mask now, so the next τ
-   is allocated without it;
+8. the thruster monitor on the telemetry, and the effectiveness estimate on the motion; a failed
+   thruster leaves the mask now, so the next τ is allocated without it, and a degraded one is
+   allocated with its effectiveness (P = diag(e), ``autopilot.effectiveness``);
 9. failsafes, and their actions;
 10. the loop log row;
 11. the ground-station links again: what arrived meanwhile is answered, what is due is sent.
@@ -37,6 +38,7 @@ from typing import Any, Protocol
 
 from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
 from autopilot.control.controller import ControlConfig, Controller, Setpoints
+from autopilot.effectiveness import EffectivenessConfig, EffectivenessEstimator
 from autopilot.events import EventQueue, Severity
 from autopilot.failsafe import Action, FailsafeConfig, Failsafes
 from autopilot.modes import MODE_NUMBERS
@@ -128,7 +130,8 @@ class Vehicle:
                  sensors: SensorSource, thrusters: Thrusters, estimator: NavEstimator,
                  monitor: Monitor, allocator: ThrustAllocator, modes: dict[int, Mode],
                  origin: GeodeticOrigin = DEFAULT_ORIGIN, events: EventQueue | None = None,
-                 recorder: LoopRecorder | None = None) -> None:
+                 recorder: LoopRecorder | None = None,
+                 effectiveness: EffectivenessEstimator | None = None) -> None:
         self.description = description
         self.params = params
         self.clock = clock
@@ -142,6 +145,10 @@ class Vehicle:
         self.origin = origin
         self.events = events if events is not None else EventQueue()
         self.recorder = recorder
+        self.effectiveness = (effectiveness if effectiveness is not None else
+                              EffectivenessEstimator(description,
+                                                     EffectivenessConfig.from_params(params)))
+        self.effectiveness_report = self.effectiveness.report
         controllable = [name not in allocator.uncontrolled_dofs for name in DOF_NAMES]
         self.controller = Controller(description, ControlConfig.from_params(params),
                                      controllable)
@@ -215,6 +222,7 @@ class Vehicle:
             return Result(True, "already disarmed")
         self.armed = False
         self.monitor.disarmed(self.clock.now_s())
+        self.effectiveness.disarmed()
         self.controller.reset()
         self._say(Severity.INFO, "Disarmed")
         return Result(True)
@@ -398,8 +406,19 @@ class Vehicle:
         for ev in report.events:
             self.events.post(ev.time_s, Severity.CRITICAL if ev.failed else Severity.INFO,
                              ev.text[:50])
-        if tuple(report.ready) != self.ready:
-            self._set_readiness(tuple(report.ready))
+        weak = self.effectiveness.update(now, self._estimate, previous if self.armed
+                                         else (0.0,) * len(previous), self.ready)
+        self.effectiveness_report = weak
+        for eff_event in weak.events:
+            self.events.post(eff_event.time_s,
+                             Severity.CRITICAL if eff_event.failed else Severity.WARNING,
+                             eff_event.text)
+        ready = tuple(a and b for a, b in zip(report.ready, weak.ready, strict=True))
+        if ready != self.ready:
+            self._set_readiness(ready)
+        if self.allocator.set_effectiveness(weak.allocate):
+            self.axis_max = self._axis_max()
+            self._ctx.axis_max = self.axis_max
 
         actions = self.failsafes.update(now, armed=self.armed, estimate=self._estimate,
                                         needs_position=self._mode.needs_position,
@@ -522,3 +541,4 @@ class Vehicle:
         self.failsafes.config = FailsafeConfig.from_params(self.params)
         self.mode_config = ModeConfig.from_params(self.params)
         self._ctx.config = self.mode_config
+        self.effectiveness.config = EffectivenessConfig.from_params(self.params)

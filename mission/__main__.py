@@ -37,7 +37,7 @@ from mission.compare import load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
 from mission.items import MissionError
-from mission.scenario import FAULT_MODES, ScenarioError, available_scenarios, load_scenario
+from mission.scenario import CAMPAIGN_MODES, ScenarioError, available_scenarios, load_scenario
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -90,9 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
                           help="seeds per case (default 1)")
     campaign.add_argument("--workers", type=integer(minimum=1),
                           help="local pool size (default: cores)")
-    campaign.add_argument("--modes", default=",".join(FAULT_MODES), metavar="M1,M2",
+    campaign.add_argument("--modes", default=",".join(CAMPAIGN_MODES), metavar="M1,M2",
                           help="single-thruster fault modes to run (default: all: "
-                               f"{','.join(FAULT_MODES)})")
+                               f"{','.join(CAMPAIGN_MODES)}; the degraded ones but 0.5 on the "
+                               "horizontal thrusters only)")
     demo = sub.add_parser("demo", help="the paper's experiment: three runs side by side")
     demo.add_argument("scenarios", nargs="*", default=list(DEMO_SCENARIOS))
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))

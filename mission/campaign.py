@@ -6,9 +6,11 @@ local process pool (one worker per core) by default, or to a Dask cluster with `
 (``tcp://HOST:8786``; ``dask.distributed``, the ``cluster`` extra), and folders from many
 machines merge by copying.
 
-The full campaign: every fault mode on every single thruster, every pair of horizontal thrusters
-dead, on each thrust-limit level (the vehicle's and ±75 N), for each seed. ``quick``: two fault
-modes on thruster 3 and a pair, one seed, a short timeout — for a test or a first look.
+The full campaign: every fault mode on every single thruster, the partial faults (``degraded`` of
+0.7, 0.5 and 0.2: ``PARTIAL_FAULTS``) on every horizontal thruster, every pair of horizontal
+thrusters dead, on each thrust-limit level (the vehicle's and ±75 N), for each seed. ``quick``:
+two fault modes and a partial fault on thruster 3 and a pair, one seed, a short timeout — for a
+test or a first look.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from hal.atomic_file import write_atomically
 from hal.vehicle import load_vehicle
 from mission.compare import markdown_table
 from mission.runner import RunError, RunOptions, run_scenario
-from mission.scenario import FAULT_MODES, RunScenario, load_scenario
+from mission.scenario import CAMPAIGN_MODES, FAULT_MODES, RunScenario, load_scenario
 
 
 @dataclass(frozen=True)
@@ -60,28 +62,31 @@ def _mode(text: str) -> dict[str, Any]:
 
 def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
                   base: str = "garus-thruster3-fails",
-                  modes: Sequence[str] = FAULT_MODES) -> list[CampaignRun]:
+                  modes: Sequence[str] = CAMPAIGN_MODES) -> list[CampaignRun]:
     """Every run of the campaign (see the module doc); ``modes`` limits the single-thruster
-    faults to those modes (the pairs are always both dead)."""
-    unknown = sorted(set(modes) - set(FAULT_MODES))
+    faults to those modes (the pairs are always both dead; the partial faults beyond
+    ``FAULT_MODES`` run on the horizontal thrusters only)."""
+    unknown = sorted(set(modes) - set(CAMPAIGN_MODES))
     if unknown:
         raise ValueError(f"unknown fault mode(s) {', '.join(unknown)}; the simulator's: "
-                         f"{', '.join(FAULT_MODES)}")
+                         f"{', '.join(CAMPAIGN_MODES)}")
     vehicle = load_vehicle(load_scenario(base).vehicle)
     horizontal = [i + 1 for i, t in enumerate(vehicle.thrusters) if abs(t.direction[2]) < 0.5]
     vertical = [i + 1 for i, t in enumerate(vehicle.thrusters) if abs(t.direction[2]) >= 0.5]
     if quick:
         faults: list[tuple[tuple[int, str], ...]] = [((3, "dead"),), ((3, "stalled"),),
+                                                      ((3, "degraded=0.5"),),
                                                       ((1, "dead"), (3, "dead"))]
         levels: list[float | None] = [None, 75.0]
         seeds = seeds[:1]
     else:
-        faults = [((n, mode),) for n in horizontal + vertical for mode in modes]
+        faults = [((n, mode),) for n in horizontal + vertical for mode in modes
+                  if mode in FAULT_MODES or n in horizontal]
         faults += [((a, "dead"), (b, "dead")) for a, b in itertools.combinations(horizontal, 2)]
         levels = [None, 75.0]
     runs = []
     for limit, fault, seed in itertools.product(levels, faults, seeds):
-        label = "+".join(f"{n}{mode.split('=')[0]}" for n, mode in fault)
+        label = "+".join(f"{n}{mode.replace('=', '')}" for n, mode in fault)
         level = "vehicle" if limit is None else f"{limit:g}n"
         runs.append(CampaignRun(f"{level}-{label}-s{seed}", base, limit, fault, seed,
                                 120.0 if quick else None))

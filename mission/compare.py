@@ -27,6 +27,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("sim_duration_s", "sim s", "{:.0f}"),
     ("wall_s", "wall s", "{:.0f}"),
     ("detection", "fault detected after", "{}"),
+    ("partial", "partial fault: ê (true)", "{}"),
 )
 
 
@@ -41,18 +42,38 @@ def load_results(folders: Iterable[Path]) -> list[dict[str, Any]]:
     return out
 
 
+def _mode_text(fault: dict[str, Any]) -> str:
+    factor = fault.get("factor")
+    return fault["mode"] if factor is None else f"{fault['mode']}={factor:g}"
+
+
 def detection_text(result: dict[str, Any]) -> str:
     """"3 dead: 0.08 s" per fault (or "missed"), "–" for none."""
     parts = []
     for fault in result.get("faults", []):
         detected = fault.get("detected_at_s")
         latency = "missed" if detected is None else f"{detected - fault['injected_at_s']:.2f} s"
-        parts.append(f"{fault['thruster']} {fault['mode']}: {latency}")
+        parts.append(f"{fault['thruster']} {_mode_text(fault)}: {latency}")
+    return "; ".join(parts) or "–"
+
+
+def partial_text(result: dict[str, Any]) -> str:
+    """"3: 0.49 (0.5)" per partial (``degraded``) fault: the thruster's effectiveness estimated
+    at the end of the run and the true factor; "–" for a run without one."""
+    parts = []
+    for fault in result.get("faults", []):
+        if not str(fault.get("mode", "")).startswith("degraded"):
+            continue
+        estimate = fault.get("estimated_effectiveness")
+        true = fault.get("factor")
+        parts.append(f"{fault['thruster']}: " + ("–" if estimate is None else f"{estimate:.2f}")
+                     + ("" if true is None else f" ({true:g})"))
     return "; ".join(parts) or "–"
 
 
 def _cell(result: dict[str, Any], key: str, fmt: str) -> str:
-    value = detection_text(result) if key == "detection" else result.get(key)
+    value = (detection_text(result) if key == "detection" else partial_text(result)
+             if key == "partial" else result.get(key))
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "–"
     try:

@@ -63,6 +63,15 @@ LOG_TAIL_LINES = 15
 DEFAULT_WP_RADIUS_M = 2.0
 AUTO_MODE = 3
 """ArduSub's AUTO: a run ends when the vehicle leaves it (a failsafe took over)."""
+EFFECTIVENESS_PREFIX = "THR_EFF_"
+"""NAMED_VALUE_FLOAT ``THR_EFF_i``: thruster i's estimated effectiveness (the autopilot's)."""
+SIGMA_PREFIX = "THR_SIG_"
+"""NAMED_VALUE_FLOAT ``THR_SIG_i``: the 1σ of thruster i's estimated effectiveness."""
+EFFECTIVENESS_REPORT_DEFAULT = 0.8
+"""The autopilot's ``THR_EFF_REPORT`` default: the share of its thrust below which a thruster
+is reported degraded (a scenario's ``[params]`` may set another)."""
+EFFECTIVENESS_SIGMA_DEFAULT = 0.05
+"""The autopilot's ``THR_EFF_SIGMA`` default: an estimate counts once its 1σ is below this."""
 ESTIMATE_TIMEOUT_S = 60.0
 """Wall seconds to wait for the vehicle's position estimate before arming."""
 
@@ -238,6 +247,11 @@ class FlightLog:
     reached: list[tuple[float, int]] = field(default_factory=list)
     texts: list[tuple[float, str]] = field(default_factory=list)
     esc_power: list[tuple[float, float]] = field(default_factory=list)
+    effectiveness: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
+    """Per thruster (from 1): (sim time, estimated effectiveness, its latest 1σ) from
+    ``THR_EFF_i`` and ``THR_SIG_i``."""
+    effectiveness_sigma: dict[int, float] = field(default_factory=dict)
+    """Per thruster (from 1): its latest ``THR_SIG_i`` (the estimate's 1σ)."""
     _esc_blocks: dict[int, float] = field(default_factory=dict)
 
     def take(self, msg: Any) -> None:
@@ -254,6 +268,16 @@ class FlightLog:
             self.reached.append((self.sim_time_s, msg.seq))
         elif kind == "STATUSTEXT":
             self.texts.append((self.sim_time_s, msg.text))
+        elif kind == "NAMED_VALUE_FLOAT" and msg.name.startswith(EFFECTIVENESS_PREFIX):
+            number = msg.name[len(EFFECTIVENESS_PREFIX):]
+            if number.isdigit():
+                self.effectiveness.setdefault(int(number), []).append(
+                    (self.sim_time_s, float(msg.value),
+                     self.effectiveness_sigma.get(int(number), math.inf)))
+        elif kind == "NAMED_VALUE_FLOAT" and msg.name.startswith(SIGMA_PREFIX):
+            number = msg.name[len(SIGMA_PREFIX):]
+            if number.isdigit():
+                self.effectiveness_sigma[int(number)] = float(msg.value)
         elif kind.startswith("ESC_TELEMETRY_"):
             block = int(kind.split("_")[2]) // 4
             self._esc_blocks[block] = sum(v * c for v, c in zip(msg.voltage, msg.current,
@@ -262,20 +286,39 @@ class FlightLog:
 
 
 def _fault_records(scenario: RunScenario, options: RunOptions,
-                   texts: Sequence[tuple[float, str]]) -> list[dict[str, Any]]:
+                   flight: FlightLog) -> list[dict[str, Any]]:
+    """The run's faults, each with when and why it was detected and the thruster's estimated
+    effectiveness at the end of the run. A partial fault (``degraded``, telemetry normal) is
+    detected when the streamed estimate, confident (``THR_SIG_i`` within ``THR_EFF_SIGMA``),
+    first fell below the reporting threshold (``THR_EFF_REPORT``); the others at their first
+    "Thruster N failed" STATUSTEXT."""
     faults: list[dict[str, Any]] = [
         {"thruster": int(f["thruster"]), "mode": str(f["mode"]),
-         "injected_at_s": float(f.get("at_s", 0.0))} for f in scenario.faults()]
+         "injected_at_s": float(f.get("at_s", 0.0)),
+         **({"factor": float(f["factor"])} if "factor" in f else {})}
+        for f in scenario.faults()]
     for text in options.faults:
         spec, _, at = text.partition("@")
-        number, _, mode = spec.partition(":")
-        faults.append({"thruster": int(number), "mode": mode,
-                       "injected_at_s": float(at or 0.0)})
+        number, _, mode_text = spec.partition(":")
+        mode, _, factor = mode_text.partition("=")
+        faults.append({"thruster": int(number), "mode": mode, "injected_at_s": float(at or 0.0),
+                       **({"factor": float(factor)} if factor else {})})
+    threshold = float(scenario.params.get("THR_EFF_REPORT", EFFECTIVENESS_REPORT_DEFAULT))
+    confident = float(scenario.params.get("THR_EFF_SIGMA", EFFECTIVENESS_SIGMA_DEFAULT))
     for fault in faults:
-        prefix = f"Thruster {fault['thruster']} failed"
-        seen = [(t, s) for t, s in texts if s.startswith(prefix) and t >= fault["injected_at_s"]]
-        fault["detected_at_s"] = seen[0][0] if seen else None
-        fault["reason"] = seen[0][1] if seen else None
+        number, since = fault["thruster"], fault["injected_at_s"]
+        series = flight.effectiveness.get(number, [])
+        fault["estimated_effectiveness"] = series[-1][1] if series else None
+        texts = [(t, s) for t, s in flight.texts if t >= since
+                 and s.startswith((f"Thruster {number} failed", f"Thruster {number} at "))]
+        if fault["mode"].startswith("degraded"):
+            below = [t for t, value, sigma in series
+                     if t >= since and value < threshold and sigma <= confident]
+            fault["detected_at_s"] = below[0] if below else None
+        else:
+            texts = [(t, s) for t, s in texts if s.startswith(f"Thruster {number} failed")]
+            fault["detected_at_s"] = texts[0][0] if texts else None
+        fault["reason"] = texts[0][1] if texts else None
     return faults
 
 
@@ -425,7 +468,7 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
         "saturated_fraction": scoring.saturated_fraction(thrust, lower, upper),
         "energy_wh": scoring.energy_wh(power_t, power_w),
         "items_reached": sorted({seq for _, seq in flight.reached}),
-        "faults": _fault_records(scenario, options, flight.texts),
+        "faults": _fault_records(scenario, options, flight),
         "events": [{"t_s": ts, "text": text} for ts, text in flight.texts],
     }
 

@@ -37,6 +37,14 @@ FAULT_MODES = ("dead", "esc_offline", "telemetry_lost", "stalled", "propeller_lo
                "degraded=0.5", "stuck")
 """The simulator's fault modes (``python -m sim_bridge --help``)."""
 
+PARTIAL_FAULTS = ("degraded=0.7", "degraded=0.5", "degraded=0.2")
+"""The partial faults a campaign runs on each horizontal thruster (thrust × F, telemetry
+normal: found only by the effectiveness estimate)."""
+
+CAMPAIGN_MODES = FAULT_MODES + tuple(m for m in PARTIAL_FAULTS if m not in FAULT_MODES)
+"""Every single-thruster fault a campaign knows: the modes on every thruster, the partial faults
+not among them on the horizontal thrusters only."""
+
 
 class ScenarioError(ValueError):
     """A scenario that cannot be read or has a field without meaning; the message names both."""

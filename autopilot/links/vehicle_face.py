@@ -264,7 +264,7 @@ class VehicleFace:
             if getattr(v.setpoints, "depth_m", None) is not None else 0.0,
             allocation_scale=float(result.scale) if result is not None else 1.0,
             saturated_count=int(result.saturated.sum()) if result is not None else 0,
-            lost_dof_count=len(lost))
+            lost_dof_count=len(lost), extra=effectiveness_values(v.effectiveness_report))
 
     def _nav(self, e: Any) -> tuple[float | None, float | None, float | None]:
         """Bearing (deg) and distance (m) to the target, cross-track error (m) of the leg."""
@@ -282,6 +282,20 @@ class VehicleFace:
             if length > 1e-6:
                 xtrack = ((e.north_m - sn) * le - (e.east_m - se) * ln) / length
         return bearing, math.hypot(dn, de), xtrack
+
+
+def effectiveness_values(report: Any) -> dict[str, float]:
+    """The NAMED_VALUE_FLOATs of the thruster effectiveness (``autopilot.effectiveness``):
+    ``THR_EFF_i`` each thruster's estimated share of its thrust (1 where not judged), ``THR_SIG_i``
+    its 1σ (judged thrusters only), ``CURRENT_N`` / ``CURRENT_E`` the sea current (m/s, NED) the
+    fit holds the vehicle against (i from 1; names ≤ 10 characters)."""
+    values = {f"THR_EFF_{i + 1}": float(e) for i, e in enumerate(report.effectiveness)}
+    values.update({f"THR_SIG_{i + 1}": float(s) for i, s in enumerate(report.sigma)
+                   if math.isfinite(s)})
+    north, east = report.current_ned_m_s
+    if math.isfinite(north) and math.isfinite(east):
+        values.update(CURRENT_N=float(north), CURRENT_E=float(east))
+    return values
 
 
 def _mission_state(vehicle: Any, runner: Any) -> int:

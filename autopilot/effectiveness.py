@@ -1,0 +1,469 @@
+"""Thruster effectiveness: how much of the thrust asked of each thruster it gives (eᵢ ∈ [0, 1]),
+estimated online from the vehicle's motion against what the thrusts and the hull model predict.
+
+Imports ``hal`` (the vehicle description, rotations) and ``autopilot.params``, and filterpy;
+never ``sim_bridge``. Pure: time is the loop's (the estimate's), nothing here reads a clock.
+
+Why: a fouled or damaged propeller, a rope around it or a weak motor gives eᵢ < 1 of its thrust
+while its ESC reports normal rpm and current, so no telemetry rule of the thruster monitor sees
+it (the simulator's ``degraded=F`` fault). Omerdic & Roberts (Control Engineering Practice 12,
+2004) accommodate such partial faults with a weighted pseudo-inverse; the allocator does the same
+with P = diag(e) (``autopilot.allocation``).
+
+**Model** (Fossen, as the simulator's plant; body frame FRD, SI units), per used DOF j:
+
+    M_jj ν̇_j = Σᵢ B_ji eᵢ fᵢ − [C(ν_r)ν_r + D(ν_r)ν_r]_j + M_jj [ν̇_c]_j
+
+with fᵢ the thrust the command asks for after the thruster's own lag (the description's
+``time_constant_s`` on the rpm, thrust ∝ n|n|), ν_r = ν − ν_c the velocity through the water and
+ν_c = [R(Θ)ᵀ c, 0] the water current c = (c_N, c_E) (NED, m/s) seen from the body,
+ν̇_c = −ω × ν_c. The navigation filter's velocity is over ground (a bottom-locked DVL) and says
+nothing of the current, yet the current dominates the damping at an ROV's speeds (0.3 m/s against
+0.5 m/s through the water), so c is estimated here with e: it is what the thrusts hold the
+vehicle against. Nothing is differentiated: both sides go through the same first-order filter
+H(s) = 1/(T s + 1), T = ``_FILTER_S``, so the left side is M (ν − H[ν]) / T (Slotine & Li's
+filtered regressor), and the right side the filtered thrust and hull terms.
+
+**Estimator**: θ = [e of the judged thrusters, c_N, c_E], a recursive least-squares fit with
+exponential forgetting (``THR_EFF_FORGET``, per second) written as filterpy's extended Kalman
+filter (the current enters through the damping, non-linearly; RLS with forgetting factor λ is
+the Kalman filter with P/λ as its prediction). Every ``_UPDATE_S`` seconds one vector update on
+the used DOFs. What keeps it honest:
+
+- persistence of excitation: a direction of θ the thrusts have not excited gains no information
+  (its variance is not reduced), and forgetting then lets it grow only up to its prior (the
+  covariance is bounded at the prior), so a thruster that is not used keeps its estimate and is
+  not judged; a thruster is reported, used or failed only once its 1σ is below ``THR_EFF_SIGMA``
+  and it has carried at least ``_JUDGE_SHARE`` of its limit in the last ``_USED_S``;
+- bounds: e is held in [0, ``_E_MAX``] (above 1 is model error; the allocator never gets more
+  than 1), the current in ±``_CURRENT_MAX_M_S``; a threshold counts only when the estimate has
+  stayed past it for ``_REPORT_HOLD_S``;
+- model error that is common to all thrusters (the damping 10 % off, a thrust curve off, and
+  the slowly estimated current, which trades against a common e on a straight leg) moves every
+  e together, so what is reported and used is each e relative to the median of the judged
+  thrusters that have not failed (with at least three of them: both shipped frames have four).
+  A loss common to every thruster is therefore not judged (it cannot be told from model error),
+  nor are two of four thrusters losing the same share at once.
+
+**What is identifiable on the shipped frames**: the DOFs used are X, Y and N, whose velocities
+u, v, r the navigation filter measures (DVL, gyro). Z has no identifiable thruster on either frame
+(the vertical thrusters' Z columns are parallel: the filter sees their sum only), K and M are
+dominated by the restoring moments, whose error (trim, metacentric height) is of the size of the
+thrust moments. A thruster is judged when its column in X, Y, N is non-zero and parallel to no
+other thruster's there (parallel thrusters are given proportional thrusts by the allocator, so
+only their sum is seen). Ukwiał: H1–H4 judged (the four askew columns, no two parallel: with the
+current, 6 unknowns that the turns and speed changes of a track excite); V1, V2 not judged (no
+X, Y, N). BlueROV2 Heavy: M1–M4 judged (vectored, as Ukwiał's); M5–M8 not judged (Z, K, M only).
+A thruster not judged keeps e = 1 and is reported with no confidence (σ = NaN).
+
+**Reporting** (:class:`EffectivenessReport`): eᵢ, its 1σ, and events: "Thruster 2 at 55 % of its
+thrust" when a judged thruster's estimate, confident, first falls below ``THR_EFF_REPORT``
+(again after it has risen back above it by ``_REPORT_HYSTERESIS``), and "Thruster 2 failed: 15 %
+of its thrust" when it falls below ``THR_EFF_FAILED``: it then leaves the readiness mask (the
+vehicle's mask is the monitor's and this one's). A failure is latched until disarm, as the
+monitor's are; :meth:`EffectivenessEstimator.disarmed` forgets the failed thrusters' estimates, so
+a thruster that is still weak is found again once it is used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from autopilot.params import ParamDef
+from hal.frames import rotation_ned_from_body
+from hal.vehicle import VehicleDescription
+
+PARAMETERS: tuple[ParamDef, ...] = (
+    ParamDef("THR_EFF_ENABLE", 1, 0, 1, "", "Thruster effectiveness: 0 off (every thruster at "
+             "1, binary readiness), 1 estimate, report and allocate with it", integer=True),
+    ParamDef("THR_EFF_FORGET", 0.2, 0.001, 1.0, "1/s", "Forgetting rate of the effectiveness "
+             "fit (1/memory time)"),
+    ParamDef("THR_EFF_REPORT", 0.8, 0.1, 1.0, "", "A thruster estimated below this share of "
+             "its thrust is reported degraded"),
+    ParamDef("THR_EFF_FAILED", 0.2, 0.0, 0.9, "", "A thruster estimated below this share of "
+             "its thrust counts as failed (leaves the allocation)"),
+    ParamDef("THR_EFF_SIGMA", 0.05, 0.005, 0.5, "", "Confidence: an estimate is used and "
+             "reported only once its 1 sigma is below this"),
+)
+
+_UPDATE_S = 0.05
+"""Period (s) of the fit's updates; the filters between them run on every loop step."""
+_FILTER_S = 1.0
+"""Time constant T (s) of the regressor filter H(s) = 1 / (T s + 1)."""
+_CURRENT_FORGET_PER_S = 0.002
+"""Forgetting rate (1/s) of the current: a sea current changes over minutes, a thruster at once."""
+_ESTIMATE_LAG_S = 0.15
+"""The navigation filter's velocity lags the vehicle's by about this (s; its velocity is a random
+walk corrected by a 5 Hz DVL): the thrusts go through the same first-order lag before they are
+compared with it. Replaying the closed loop's Ukwiał run (``tests/test_effectiveness.py``
+figures), 0.15 s fitted best; 0.2 s let the fit run away on the first acceleration."""
+_E_MAX = 1.5
+_CURRENT_MAX_M_S = 3.0
+_PRIOR_SIGMA_E = 0.3
+"""Prior 1σ of each e (and the bound on it: forgetting never makes it larger)."""
+_PRIOR_SIGMA_C_M_S = 0.5
+"""Prior 1σ of each current component (m/s), the bound likewise."""
+_ACCEL_NOISE = 0.1
+"""1σ of the filtered acceleration's error (m/s², rad/s²): the measurement noise is M_jj times
+this (velocity noise of the navigation filter and unmodelled dynamics)."""
+_JUDGE_SHARE = 0.02
+"""A thruster is judged only if its filtered thrust reached this share of its limit within the
+last ``_USED_S`` (a thruster that is not used is not judged)."""
+_USED_S = 30.0
+_REPORT_HYSTERESIS = 0.05
+_REPORT_HOLD_S = 2.0
+"""An estimate must stay below the reporting threshold this long (s) before it is reported."""
+_FAIL_HOLD_S = 5.0
+"""An estimate must stay below the failed threshold this long (s) before the thruster fails."""
+
+_USED_DOFS = (0, 1, 5)
+"""X, Y, N: the DOFs whose velocities (u, v, r) the navigation filter measures."""
+_PARALLEL_COS = 0.999
+
+
+@dataclass(frozen=True)
+class EffectivenessConfig:
+    """The ``THR_EFF_*`` parameters (see :data:`PARAMETERS`)."""
+
+    enable: bool = True
+    forget_per_s: float = 0.2
+    report_below: float = 0.8
+    failed_below: float = 0.2
+    sigma_max: float = 0.05
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, float]) -> EffectivenessConfig:
+        """From parameter values by name (missing names take their defaults)."""
+        v = {p.name: float(p.check(values.get(p.name, p.default))) for p in PARAMETERS}
+        return cls(enable=bool(v["THR_EFF_ENABLE"]), forget_per_s=v["THR_EFF_FORGET"],
+                   report_below=v["THR_EFF_REPORT"], failed_below=v["THR_EFF_FAILED"],
+                   sigma_max=v["THR_EFF_SIGMA"])
+
+
+@dataclass(frozen=True)
+class EffectivenessEvent:
+    """Thruster ``thruster`` (0-based; 1-based in ``text``) found degraded or failed at ``time_s``
+    (s); ``failed`` True when it left the mask; ``text`` fits one STATUSTEXT."""
+
+    time_s: float
+    thruster: int
+    failed: bool
+    effectiveness: float
+    text: str
+
+
+@dataclass(frozen=True)
+class EffectivenessReport:
+    """One update's answer: per thruster (vehicle order) the estimate e (1 where not judged),
+    its 1σ (NaN where not judged or never excited), the effectiveness the allocator should use
+    (the last confident estimate, clipped to [0, 1]), the readiness this estimator allows
+    (False once failed), and the events of this call."""
+
+    effectiveness: tuple[float, ...]
+    sigma: tuple[float, ...]
+    allocate: tuple[float, ...]
+    ready: tuple[bool, ...]
+    current_ned_m_s: tuple[float, float]
+    events: tuple[EffectivenessEvent, ...]
+
+
+def judged_thrusters(vehicle: VehicleDescription) -> tuple[int, ...]:
+    """The thrusters whose effectiveness the motion in X, Y, N identifies (module docstring)."""
+    columns = vehicle.configuration_matrix()[list(_USED_DOFS)]
+    norms = np.linalg.norm(columns, axis=0)
+    judged = []
+    for i in range(columns.shape[1]):
+        if norms[i] < 1e-6:
+            continue
+        parallel = any(abs(float(columns[:, i] @ columns[:, j])) >= _PARALLEL_COS * norms[i]
+                       * norms[j] for j in range(columns.shape[1]) if j != i and norms[j] >= 1e-6)
+        if not parallel:
+            judged.append(i)
+    return tuple(judged)
+
+
+def _bounded(P: np.ndarray, prior: np.ndarray) -> np.ndarray:
+    """P with rows and columns scaled so no variance exceeds its prior (stays positive definite):
+    forgetting without excitation raises the variance to the prior, never past it."""
+    scale = np.sqrt(np.minimum(1.0, prior / np.maximum(np.diag(P), 1e-300)))
+    return P * scale[:, None] * scale[None, :]
+
+
+class _Fit(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no type hints
+    """filterpy's EKF with a constant-parameter model: the prediction is forgetting, P / λ."""
+
+    def predict_x(self, u: object = 0) -> None:
+        """θ is constant between updates: nothing to do (the model is F = I)."""
+
+
+class EffectivenessEstimator:
+    """Estimates each thruster's effectiveness from the motion (see the module docstring).
+
+    Call :meth:`update` every loop iteration with the navigation estimate and the thrusts (N)
+    commanded over the interval that ends now; it returns an :class:`EffectivenessReport`.
+    """
+
+    def __init__(self, vehicle: VehicleDescription, config: EffectivenessConfig) -> None:
+        self.vehicle = vehicle
+        self.config = config
+        thrusters = vehicle.thrusters
+        n = len(thrusters)
+        self._n = n
+        self.judged = judged_thrusters(vehicle)
+        self._B = vehicle.configuration_matrix()[list(_USED_DOFS)]       # 3 × n
+        rb, hy = vehicle.rigid_body, vehicle.hydrodynamics
+        self._mass = np.array(rb.mass_matrix_diag)
+        self._linear = np.array(hy.linear_damping)
+        self._quadratic = np.array(hy.quadratic_damping)
+        self._a = np.array(hy.coriolis_translational)
+        self._b = np.array(hy.coriolis_rotational)
+        self._max_rpm = np.array([t.max_rpm for t in thrusters])
+        self._forward = np.array([t.max_forward_n for t in thrusters])
+        self._reverse = np.array([t.max_reverse_n for t in thrusters])
+        self._time_constant = np.array([t.time_constant_s for t in thrusters])
+        self._limit = np.maximum(self._forward, self._reverse)
+        self._R = np.diag((_ACCEL_NOISE * self._mass[list(_USED_DOFS)]) ** 2)
+        k = len(self.judged)
+        self._k = k
+        self._prior = np.array([_PRIOR_SIGMA_E ** 2] * k + [_PRIOR_SIGMA_C_M_S ** 2] * 2)
+        self.fit = _Fit(dim_x=k + 2, dim_z=len(_USED_DOFS))
+        """θ = [e of the judged thrusters (``judged`` order), c_N, c_E (m/s)]."""
+        self.fit.x = np.vstack([np.ones((k, 1)), np.zeros((2, 1))])
+        self.fit.P = np.diag(self._prior)
+        self.fit.R = self._R
+        self.updates = 0
+        """Fit updates made."""
+        self._below_since = np.full(n, math.nan)
+        self._rpm = np.zeros(n)
+        self._thrust_sum = np.zeros(n)
+        self._sum_s = 0.0
+        self._last_s: float | None = None
+        self._next_update_s: float | None = None
+        self._nu_f: np.ndarray | None = None
+        self._f_f = np.zeros(n)
+        self._thrust_lagged = np.zeros(n)
+        self._g_f = np.zeros(len(_USED_DOFS))
+        self._jg_f = np.zeros((len(_USED_DOFS), 2))
+        self._used_until = np.full(n, -math.inf)
+        self._allocate = np.ones(n)
+        self._reported = np.zeros(n, dtype=bool)
+        self._failed = np.zeros(n, dtype=bool)
+        self._report = self._make_report(())
+        self._disabled = EffectivenessReport((1.0,) * n, (math.nan,) * n, (1.0,) * n,
+                                             (True,) * n, (math.nan, math.nan), ())
+        """The report while ``THR_EFF_ENABLE`` is 0: every thruster at 1, nothing judged."""
+
+    @property
+    def report(self) -> EffectivenessReport:
+        """The latest report (without its events)."""
+        return self._report if self.config.enable else self._disabled
+
+    def update(self, now_s: float, estimate: object, thrusts_n: Sequence[float],
+               ready: Sequence[bool]) -> EffectivenessReport:
+        """One loop iteration at ``now_s`` (s): ``estimate`` a NavEstimate (body velocity over
+        ground u, v, w, rates p, q, r, attitude), ``thrusts_n`` the thrusts commanded over the
+        interval ending now (0 while disarmed), ``ready`` the readiness they were allocated with.
+        """
+        if not self.config.enable:
+            return self._disabled
+        last = self._last_s
+        self._last_s = now_s
+        if last is None:
+            self._next_update_s = now_s + _UPDATE_S
+            return self._report
+        dt = now_s - last
+        if not dt > 0.0:
+            return self._report
+        thrusts = np.asarray(thrusts_n, dtype=float)
+        self._thrust_sum += thrusts * dt
+        self._sum_s += dt
+        assert self._next_update_s is not None
+        if now_s + 1e-9 < self._next_update_s:
+            return self._report
+        self._next_update_s = now_s + _UPDATE_S
+        events = self._step(self._sum_s, self._thrust_sum / self._sum_s, estimate, now_s,
+                            np.asarray(ready, dtype=bool))
+        self._thrust_sum[:] = 0.0
+        self._sum_s = 0.0
+        report = self._make_report(events)
+        self._report = dataclasses.replace(report, events=())
+        return report
+
+    def _thrust_after_lag(self, command_n: np.ndarray, dt: float) -> np.ndarray:
+        """The thrusts (N) the propellers give now: the commands' rpm through the first-order
+        lag of each thruster, thrust ∝ n|n| (``hal.vehicle.Thruster``'s curve)."""
+        share = np.where(command_n >= 0.0, command_n / self._forward, command_n / self._reverse)
+        target = np.sign(share) * np.sqrt(np.minimum(np.abs(share), 1.0)) * self._max_rpm
+        self._rpm += (target - self._rpm) * (1.0 - np.exp(-dt / self._time_constant))
+        ratio = np.clip(self._rpm / self._max_rpm, -1.0, 1.0)
+        return np.where(ratio >= 0.0, self._forward, self._reverse) * ratio * np.abs(ratio)
+
+    def _hull(self, nu: np.ndarray, rotation_t: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """[C(ν_r)ν_r + D(ν_r)ν_r − M ν̇_c] on the used DOFs for the current ``current`` (NED)."""
+        nu_c = rotation_t[:, :2] @ current
+        v1 = nu[:3] - nu_c
+        v2 = nu[3:]
+        a1 = self._a * v1
+        coriolis = np.concatenate([np.cross(v2, a1), np.cross(v1, a1) + np.cross(v2, self._b * v2)])
+        nu_r = np.concatenate([v1, v2])
+        damping = (self._linear + self._quadratic * np.abs(nu_r)) * nu_r
+        nu_c_dot = -np.cross(v2, nu_c)
+        total = coriolis + damping
+        total[:3] -= self._mass[:3] * nu_c_dot
+        return total[list(_USED_DOFS)]
+
+    def _step(self, dt: float, command_n: np.ndarray, e: object, now_s: float,
+              ready: np.ndarray) -> tuple[EffectivenessEvent, ...]:
+        """Advance the filters by ``dt`` with the mean commanded thrusts, then one fit update."""
+        nu = np.array([e.u_m_s, e.v_m_s, e.w_m_s, e.p_rad_s, e.q_rad_s,  # type: ignore[attr-defined]
+                       e.r_rad_s])                                         # type: ignore[attr-defined]
+        thrust = self._thrust_after_lag(np.where(ready, command_n, 0.0), dt)
+        rotation_t = rotation_ned_from_body(e.roll_rad, e.pitch_rad, e.yaw_rad).T  # type: ignore[attr-defined]
+        fit = self.fit
+        current = fit.x[self._k:, 0].copy()
+        hull = self._hull(nu, rotation_t, current)
+        step = 1e-3
+        jacobian = np.column_stack([
+            (self._hull(nu, rotation_t, current + step * np.eye(2)[j]) - hull) / step
+            for j in range(2)])
+        alpha = 1.0 - math.exp(-dt / _FILTER_S)
+        if self._nu_f is None:
+            self._nu_f = nu.copy()
+            self._f_f[:] = thrust
+            self._thrust_lagged[:] = thrust
+            self._g_f[:] = hull
+            self._jg_f[:] = jacobian
+            return ()
+        self._nu_f += alpha * (nu - self._nu_f)
+        self._thrust_lagged += (1.0 - math.exp(-dt / _ESTIMATE_LAG_S)) * (thrust
+                                                                          - self._thrust_lagged)
+        self._f_f += alpha * (self._thrust_lagged - self._f_f)
+        self._g_f += alpha * (hull - self._g_f)
+        self._jg_f += alpha * (jacobian - self._jg_f)
+        used = np.abs(self._f_f) >= _JUDGE_SHARE * self._limit
+        self._used_until[used] = now_s + _USED_S
+        z = (self._mass[list(_USED_DOFS)] * (nu - self._nu_f)[list(_USED_DOFS)] / _FILTER_S)
+        judged = list(self.judged)
+        known = np.ones(self._n, dtype=bool)
+        known[judged] = False
+        inputs = self._B * self._f_f[None, :]                             # 3 × n
+        offset = inputs[:, known].sum(axis=1) - self._g_f              # N, N·m
+        H = np.hstack([inputs[:, judged], -self._jg_f])
+
+        def jac(_: np.ndarray) -> np.ndarray:
+            return H
+
+        def hx(x: np.ndarray) -> np.ndarray:
+            return (H[:, :self._k] @ x[:self._k] + offset[:, None]
+                    - self._jg_f @ (x[self._k:] - current[:, None]))
+
+        forget = np.array([self.config.forget_per_s] * self._k + [_CURRENT_FORGET_PER_S] * 2)
+        keep = np.sqrt(np.exp(forget * dt))
+        fit.P = _bounded(fit.P * keep[:, None] * keep[None, :], self._prior)
+        self.updates += 1
+        fit.update(z[:, None], jac, hx)
+        fit.x[:self._k, 0] = np.clip(fit.x[:self._k, 0], 0.0, _E_MAX)
+        fit.x[self._k:, 0] = np.clip(fit.x[self._k:, 0], -_CURRENT_MAX_M_S, _CURRENT_MAX_M_S)
+        return self._judge(now_s)
+
+    def _judge(self, now_s: float) -> tuple[EffectivenessEvent, ...]:
+        """Confidence, the effectiveness to allocate with, and the events of this update.
+
+        The allocator gets a thruster's estimate (clipped to 1) once it is reported degraded,
+        and 1 otherwise: the estimate's wander on a healthy thruster does not reshape the
+        allocation. A fault is taken to come one thruster at a time (the single-fault signature
+        that isolates it): a thruster is reported only while it is the lowest of those not yet
+        reported, and failed only while every other judged thruster not failed is above the
+        reporting threshold and it has stayed below the failed one for ``_FAIL_HOLD_S`` — a
+        trade of e between thrusters that the motion cannot tell apart (front against rear on
+        a straight leg) then never takes a healthy thruster out of the allocation."""
+        c = self.config
+        events = []
+        relative, sigma = self._relative()
+        failed = self._failed[list(self.judged)]
+        open_values = [float(v) for v, f, r in zip(relative, failed,
+                                                   self._reported[list(self.judged)],
+                                                   strict=True) if not f and not r]
+        lowest = min(open_values, default=math.inf)
+        for slot, i in enumerate(self.judged):
+            value = float(relative[slot])
+            confident = sigma[slot] <= c.sigma_max and now_s <= self._used_until[i]
+            if not confident or self._failed[i]:
+                continue
+            if value >= c.report_below:
+                self._below_since[i] = math.nan
+                if value >= c.report_below + _REPORT_HYSTERESIS and self._reported[i]:
+                    self._reported[i] = False
+                    self._allocate[i] = 1.0
+                continue
+            if math.isnan(self._below_since[i]):
+                self._below_since[i] = now_s
+            below_s = now_s - self._below_since[i]
+            if below_s < _REPORT_HOLD_S - 1e-9:
+                continue
+            share = round(100.0 * value)
+            others = [float(v) for j, (v, f) in enumerate(zip(relative, failed, strict=True))
+                      if j != slot and not f]
+            if (value < c.failed_below and below_s >= _FAIL_HOLD_S - 1e-9
+                    and all(v >= c.report_below for v in others)):
+                self._failed[i] = True
+                self._allocate[i] = 0.0
+                events.append(EffectivenessEvent(now_s, i, True, value,
+                                                 f"Thruster {i + 1} failed: {share} % of its "
+                                                 "thrust"))
+                continue
+            if not self._reported[i]:
+                if value > lowest:
+                    continue
+                self._reported[i] = True
+                events.append(EffectivenessEvent(now_s, i, False, value,
+                                                 f"Thruster {i + 1} at {share} % of its thrust"))
+            self._allocate[i] = max(value, c.failed_below)
+        return tuple(events)
+
+    def _relative(self) -> tuple[np.ndarray, np.ndarray]:
+        """The judged thrusters' e and 1σ relative to the median of those not failed (when at
+        least three are): a model error common to all thrusters (damping, thrust curve, the
+        current's slow estimate) cancels, one thruster's loss does not."""
+        e = self.fit.x[:self._k, 0]
+        sigma = np.sqrt(np.diag(self.fit.P)[:self._k])
+        healthy = e[~self._failed[list(self.judged)]]
+        scale = float(np.median(healthy)) if healthy.size >= 3 else 1.0
+        if not scale > 0.2:
+            scale = 1.0
+        return e / scale, sigma / scale
+
+    def _make_report(self, events: Sequence[EffectivenessEvent]) -> EffectivenessReport:
+        e = [1.0] * self._n
+        sigma = [math.nan] * self._n
+        relative, relative_sigma = self._relative()
+        for slot, i in enumerate(self.judged):
+            e[i] = float(relative[slot])
+            sigma[i] = float(relative_sigma[slot])
+        c = self.fit.x[self._k:, 0]
+        return EffectivenessReport(tuple(e), tuple(sigma), tuple(self._allocate.tolist()),
+                                   tuple(not f for f in self._failed.tolist()),
+                                   (float(c[0]), float(c[1])), tuple(events))
+
+    def disarmed(self) -> None:
+        """The vehicle disarmed: a failed thruster's estimate is forgotten (e = 1 at its prior
+        variance) and it is ready again; a weakness still there is found again once it is used.
+        """
+        for slot, i in enumerate(self.judged):
+            if not self._failed[i]:
+                continue
+            self._failed[i] = False
+            self._reported[i] = False
+            self._allocate[i] = 1.0
+            self.fit.x[slot, 0] = 1.0
+            self.fit.P[slot, :] = 0.0
+            self.fit.P[:, slot] = 0.0
+            self.fit.P[slot, slot] = self._prior[slot]
+            self._below_since[i] = math.nan
+        self._report = self._make_report(())

@@ -1,0 +1,257 @@
+"""Partial thruster faults: the effectiveness estimate from the motion, allocation with it, and
+how it is reported (loop log, MAVLink, STATUSTEXT).
+
+The closed-loop tests use the in-process loop (real simulator with ``degraded=F``: thrust × F,
+telemetry normal; real estimator on noisy sensors; real monitor, allocator, vehicle loop) and
+judge against the simulator's truth. The short ones here stay in ``make test``; the paper's full
+track on both frames with and without the estimate, the 30-minute healthy run and the
+mis-calibrated run are behind ``long`` (``make reliability``) and print the figures.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from autopilot.effectiveness import (
+    PARAMETERS,
+    EffectivenessConfig,
+    EffectivenessEstimator,
+    judged_thrusters,
+)
+from autopilot.links.vehicle_face import effectiveness_values
+from autopilot.loop_log import read_loop_log
+from autopilot.params import ParamError, ParamRegistry
+from hal.mavlink import mavutil
+from hal.vehicle import load_vehicle
+from mission.files import load_mission_file, shipped_mission_path
+from mission.items import Mission, MissionItem
+from tests.closed_loop import ClosedLoop
+from tests.test_closed_loop_navigation import CURRENT, cross_track_m
+
+M = mavutil.mavlink
+
+
+def test_the_horizontal_thrusters_are_judged_on_both_frames_and_the_vertical_ones_not():
+    assert judged_thrusters(load_vehicle("ukwial")) == (0, 1, 2, 3)
+    assert judged_thrusters(load_vehicle("bluerov2_heavy")) == (0, 1, 2, 3)
+
+
+def test_parameters_are_checked_and_the_defaults_are_the_documented_ones(tmp_path: Path):
+    config = EffectivenessConfig.from_params({})
+    assert (config.enable, config.report_below, config.failed_below) == (True, 0.8, 0.2)
+    registry = ParamRegistry(PARAMETERS, tmp_path / "p.parm")
+    with pytest.raises(ParamError):
+        registry.set("THR_EFF_REPORT", 2.0)
+    assert registry["THR_EFF_REPORT"] == 0.8
+
+
+def _estimate(**values: float) -> SimpleNamespace:
+    base = dict(u_m_s=0.0, v_m_s=0.0, w_m_s=0.0, p_rad_s=0.0, q_rad_s=0.0, r_rad_s=0.0,
+                roll_rad=0.0, pitch_rad=0.0, yaw_rad=0.0)
+    return SimpleNamespace(**{**base, **values})
+
+
+def test_disabled_every_thruster_is_at_one_and_ready():
+    vehicle = load_vehicle("ukwial")
+    estimator = EffectivenessEstimator(vehicle, EffectivenessConfig(enable=False))
+    for k in range(200):
+        report = estimator.update(0.01 * k, _estimate(u_m_s=0.5), [50.0] * 6, [True] * 6)
+    assert report.effectiveness == (1.0,) * 6 and report.allocate == (1.0,) * 6
+    assert report.ready == (True,) * 6 and not report.events
+
+
+def test_a_thruster_that_is_not_used_is_not_judged():
+    """Thrust on the horizontal thrusters only in surge, none ever on thruster 3 or 4's side:
+    whatever the motion does, an unused thruster keeps its prior (σ not below the threshold),
+    gives no event and stays at 1 for the allocator."""
+    vehicle = load_vehicle("ukwial")
+    estimator = EffectivenessEstimator(vehicle, EffectivenessConfig())
+    report = estimator.report
+    for k in range(1000):
+        report = estimator.update(0.05 * k, _estimate(u_m_s=0.3 * math.sin(0.05 * k)),
+                                  [0.0] * 6, [True] * 6)
+        assert not report.events
+    assert report.allocate == (1.0,) * 6
+    assert all(s > EffectivenessConfig().sigma_max for s in report.sigma[:4])
+    assert all(math.isnan(s) for s in report.sigma[4:])
+
+
+def test_effectiveness_values_are_named_for_named_value_float():
+    report = SimpleNamespace(effectiveness=(1.0, 0.55, 1.0), sigma=(0.02, 0.03, math.nan),
+                             current_ned_m_s=(-0.2, 0.2))
+    values = effectiveness_values(report)
+    assert values == {"THR_EFF_1": 1.0, "THR_EFF_2": 0.55, "THR_EFF_3": 1.0, "THR_SIG_1": 0.02,
+                      "THR_SIG_2": 0.03, "CURRENT_N": -0.2, "CURRENT_E": 0.2}
+    assert all(len(name) <= 10 for name in values)
+
+
+def _mission(points: list[tuple[float, float, float]]) -> Mission:
+    home = MissionItem(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_LOCAL_NED)
+    return Mission((home,) + tuple(
+        MissionItem(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_LOCAL_NED, param2=1.0, param4=heading,
+                    x=n, y=e, z=5.0) for n, e, heading in points))
+
+
+SHORT_TRACK = [(10.0, 90.0, 90.0), (30.0, 90.0, 0.0), (30.0, 70.0, 270.0)]
+"""A leg east, a turn north, a turn west: the turns excite what a straight leg does not."""
+SHORT_START = (10.0, 60.0, 5.0, 90.0)
+
+
+def _fly(tmp_path: Path, vehicle: str, track, start, *, faults=(), params=None,
+         damping_scale: float = 1.0, limit_s: float = 200.0, log: bool = False):
+    """Fly ``track`` in AUTO; returns (time, effectiveness rows, P rows, events, truth)."""
+    loop = ClosedLoop(tmp_path, vehicle, start=start, current=CURRENT, faults=faults,
+                      params={"FS_PILOT_INPUT": 0, **(params or {})},
+                      damping_scale=damping_scale, log=log)
+    times, effectiveness, P = [], [], []
+    try:
+        v = loop.vehicle
+        assert v.load_mission(_mission(track) if isinstance(track, list) else track).accepted
+        loop.settle()
+        assert v.arm().accepted and v.set_mode("AUTO").accepted
+        runner = v.auto.runner
+        assert runner is not None
+
+        def record(v) -> None:
+            times.append(v.clock.now_s())
+            effectiveness.append(v.effectiveness_report.effectiveness)
+            P.append(v.allocator.P.tolist())
+
+        while not runner.finished:
+            assert v.clock.now_s() < limit_s, f"mission stuck at item {runner.current}"
+            loop.run_until(v.clock.now_s() + 1.0, record)
+        texts = [e.text for e in v.events.drain()]
+        truth = loop.truth()
+    finally:
+        loop.close()
+    return np.array(times), np.array(effectiveness), np.array(P), texts, truth
+
+
+def test_thruster_3_at_half_thrust_is_estimated_reported_and_allocated_with(tmp_path: Path):
+    """Half thrust on H3 from mid-leg: by the end of the short track (two turns later) e3 is
+    within ±0.1 of 0.5 and the allocator uses it; no other thruster is reported, none fails,
+    the track is kept. (How fast: the long test on the paper's track.)"""
+    fault_s = 20.0
+    t, e, P, texts, truth = _fly(tmp_path, "ukwial", SHORT_TRACK, SHORT_START,
+                                 faults=[f"3:degraded=0.5@{fault_s}"], log=True)
+    assert abs(e[-1, 2] - 0.5) <= 0.1
+    assert np.all(e[t < fault_s, :4] >= 0.8)
+    assert np.all(e[:, 4:] == 1.0)                                   # V1, V2: not judged
+    reports = [x for x in texts if x.startswith("Thruster 3 at ") and x.endswith("of its thrust")]
+    assert reports and not any(x.startswith(("Thruster 1 at", "Thruster 2 at", "Thruster 4 at"))
+                               for x in texts)
+    assert not any("failed" in x for x in texts)
+    np.testing.assert_allclose(P[-1, 2], e[-1, 2], atol=0.06)        # allocated with it
+    assert np.all(P[-1, [0, 1, 3, 4, 5]] == 1.0)
+    log = read_loop_log(tmp_path / "log")
+    assert {"eff_3", "eff_sigma_3", "P_3", "current_n"} <= set(log.dtype.names)
+    assert abs(float(log["eff_3"][-1]) - 0.5) <= 0.1
+    eta = truth["eta"]
+    xtrack = cross_track_m(eta[truth["t_s"] >= fault_s, :2],
+                           [SHORT_START[:2]] + [(n, ea) for n, ea, _ in SHORT_TRACK])
+    assert np.sqrt(np.mean(xtrack ** 2)) <= 0.25
+
+
+def test_ten_percent_more_damping_than_the_model_raises_no_alarm(tmp_path: Path):
+    t, e, P, texts, _ = _fly(tmp_path, "ukwial", SHORT_TRACK, SHORT_START, damping_scale=1.1)
+    assert not any("of its thrust" in x for x in texts), texts
+    assert np.all(P == 1.0)                                    # the allocation never changed
+
+
+# --- the figures (long): the paper's track on both frames, with and without the estimate
+
+
+PAPER_START = (10.0, 10.0, 5.0, 0.0)
+FAULT_S = 85.0
+"""Mid-leg 2 of the paper's track, as ``mission/scenarios/garus-thruster3-fails.toml``."""
+
+
+def _paper_run(tmp_path: Path, vehicle: str, fault: str | None, estimate: bool):
+    mission = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
+    # BlueROV2's simulated supply sag trips the monitor's over-current rule: it is off there, so
+    # these runs are about the effectiveness estimate alone
+    params = {"THR_EFF_ENABLE": int(estimate)} | ({} if vehicle == "ukwial"
+                                                 else {"THR_FD_ENABLE": 0})
+    t, e, P, texts, truth = _fly(tmp_path, vehicle, mission, PAPER_START,
+                                 faults=[fault] if fault else [], limit_s=600.0, params=params)
+    track = [(10, 10), (10, 90), (30, 90), (30, 10), (60, 10), (60, 90)]
+    rest = truth["t_s"] >= FAULT_S
+    xtrack = cross_track_m(truth["eta"][rest, :2], track)
+    return t, e, texts, float(np.sqrt(np.mean(xtrack ** 2)))
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("vehicle", ["ukwial", "bluerov2_heavy"])
+def test_paper_track_with_thruster_3_at_half_thrust_figures(tmp_path: Path, vehicle: str):
+    """e₃ within ±0.1 of 0.5 within 10 s of the fault; RMS cross-track over the rest of the
+    track within 1.2× of the nominal run's; and without the estimate (binary P)."""
+    fault = f"3:degraded=0.5@{FAULT_S}"
+    _, _, _, nominal = _paper_run(tmp_path / "nominal", vehicle, None, True)
+    t, e, texts, with_estimate = _paper_run(tmp_path / "estimate", vehicle, fault, True)
+    _, _, _, binary = _paper_run(tmp_path / "binary", vehicle, fault, False)
+    outside = (t >= FAULT_S) & (np.abs(e[:, 2] - 0.5) > 0.1)
+    settled_s = float(t[np.flatnonzero(outside)[-1] + 1] - FAULT_S) if outside.any() else 0.0
+    print(f"\n{vehicle}: e3 within ±0.1 of 0.5 from {settled_s:.1f} s after the fault, "
+          f"e3 at the end {e[-1, 2]:.3f}; RMS cross-track after the fault: nominal "
+          f"{nominal:.3f} m, with the estimate {with_estimate:.3f} m "
+          f"({with_estimate / nominal:.2f}×), binary P {binary:.3f} m ({binary / nominal:.2f}×)")
+    assert settled_s <= 10.0
+    assert with_estimate <= 1.2 * nominal
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("vehicle", ["ukwial", "bluerov2_heavy"])
+def test_a_healthy_30_minute_run_has_no_thruster_below_085_and_no_alarm(tmp_path: Path,
+                                                                        vehicle: str):
+    """The paper's track flown back and forth for 30 minutes with the simulator's noise and
+    current: no thruster estimated below 0.85 once judged (confident), no report, P stays 1."""
+    points = [(10.0, 90.0, 90.0), (30.0, 90.0, 0.0), (30.0, 10.0, 270.0), (60.0, 10.0, 0.0),
+              (60.0, 90.0, 90.0), (60.0, 10.0, 270.0), (30.0, 10.0, 180.0), (30.0, 90.0, 90.0),
+              (10.0, 90.0, 180.0), (10.0, 10.0, 270.0)]
+    params = {} if vehicle == "ukwial" else {"THR_FD_ENABLE": 0}   # BlueROV2's supply sag
+    loop = ClosedLoop(tmp_path, vehicle, start=PAPER_START, current=CURRENT,
+                      params={"FS_PILOT_INPUT": 0, **params})
+    lowest = 1.0
+    try:
+        v = loop.vehicle
+        assert v.load_mission(_mission(points)).accepted
+        loop.settle()
+        assert v.arm().accepted and v.set_mode("AUTO").accepted
+        confident_max = EffectivenessConfig().sigma_max
+
+        def watch(v) -> None:
+            nonlocal lowest
+            r = v.effectiveness_report
+            for e, s in zip(r.effectiveness, r.sigma, strict=True):
+                if s <= confident_max:
+                    lowest = min(lowest, e)
+            assert np.all(v.allocator.P == 1.0)
+
+        while v.clock.now_s() < 1800.0:
+            if v.auto.runner is not None and v.auto.runner.finished:
+                assert v.start_mission().accepted
+            loop.run_until(v.clock.now_s() + 10.0, watch)
+        texts = [e.text for e in v.events.drain()]
+    finally:
+        loop.close()
+    print(f"\n{vehicle}: 30 min healthy, lowest confident estimate {lowest:.3f}")
+    assert not any("of its thrust" in x for x in texts), texts
+    assert lowest >= 0.85
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("vehicle", ["ukwial", "bluerov2_heavy"])
+def test_paper_track_with_10_percent_more_damping_raises_no_alarm(tmp_path: Path,
+                                                                  vehicle: str):
+    mission = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
+    params = {} if vehicle == "ukwial" else {"THR_FD_ENABLE": 0}
+    t, e, P, texts, _ = _fly(tmp_path, vehicle, mission, PAPER_START, damping_scale=1.1,
+                             limit_s=600.0, params=params)
+    print(f"\n{vehicle}: damping × 1.1, lowest estimate {e[:, :4].min():.3f}")
+    assert not any("of its thrust" in x for x in texts), texts
+    assert np.all(P == 1.0)

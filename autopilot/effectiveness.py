@@ -378,19 +378,16 @@ class EffectivenessEstimator:
         The allocator gets a thruster's estimate (clipped to 1) once it is reported degraded,
         and 1 otherwise: the estimate's wander on a healthy thruster does not reshape the
         allocation. A fault is taken to come one thruster at a time (the single-fault signature
-        that isolates it): a thruster is reported only while it is the lowest of those not yet
-        reported, and failed only while every other judged thruster not failed is above the
-        reporting threshold and it has stayed below the failed one for ``_FAIL_HOLD_S`` — a
-        trade of e between thrusters that the motion cannot tell apart (front against rear on
-        a straight leg) then never takes a healthy thruster out of the allocation."""
+        that isolates it): a thruster is reported only while every other judged thruster is
+        above the reporting threshold and none is reported or failed, and failed only while
+        every other one not failed is above the reporting threshold and it has stayed below the
+        failed one for ``_FAIL_HOLD_S`` — a trade of e between thrusters that the motion cannot
+        tell apart (front against rear on a straight leg) then neither reports nor takes out a
+        healthy thruster."""
         c = self.config
         events = []
         relative, sigma = self._relative()
         failed = self._failed[list(self.judged)]
-        open_values = [float(v) for v, f, r in zip(relative, failed,
-                                                   self._reported[list(self.judged)],
-                                                   strict=True) if not f and not r]
-        lowest = min(open_values, default=math.inf)
         for slot, i in enumerate(self.judged):
             value = float(relative[slot])
             confident = sigma[slot] <= c.sigma_max and now_s <= self._used_until[i]
@@ -419,7 +416,8 @@ class EffectivenessEstimator:
                                                  "thrust"))
                 continue
             if not self._reported[i]:
-                if value > lowest:
+                if (self._reported.any() or self._failed.any()
+                        or not all(v >= c.report_below for v in others)):
                     continue
                 self._reported[i] = True
                 events.append(EffectivenessEvent(now_s, i, False, value,

@@ -196,8 +196,13 @@ def test_paper_track_with_thruster_3_at_half_thrust_figures(tmp_path: Path, vehi
     _, _, _, binary = _paper_run(tmp_path / "binary", vehicle, fault, False)
     outside = (t >= FAULT_S) & (np.abs(e[:, 2] - 0.5) > 0.1)
     settled_s = float(t[np.flatnonzero(outside)[-1] + 1] - FAULT_S) if outside.any() else 0.0
-    print(f"\n{vehicle}: e3 within ±0.1 of 0.5 from {settled_s:.1f} s after the fault, "
-          f"e3 at the end {e[-1, 2]:.3f}; RMS cross-track after the fault: nominal "
+    inside = np.flatnonzero((t >= FAULT_S) & ~outside)
+    first_s = float(t[inside[0]] - FAULT_S) if inside.size else math.inf
+    others = float(e[t >= FAULT_S][:, [0, 1, 3]].min())
+    reports = [x for x in texts if "of its thrust" in x]
+    print(f"\n{vehicle}: e3 first within ±0.1 of 0.5 {first_s:.1f} s after the fault, within "
+          f"for good from {settled_s:.1f} s, at the end {e[-1, 2]:.3f}; lowest other "
+          f"{others:.2f}; reports {reports}; RMS cross-track after the fault: nominal "
           f"{nominal:.3f} m, with the estimate {with_estimate:.3f} m "
           f"({with_estimate / nominal:.2f}×), binary P {binary:.3f} m ({binary / nominal:.2f}×)")
     assert settled_s <= 10.0

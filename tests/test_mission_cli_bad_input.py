@@ -33,5 +33,5 @@ def test_unknown_campaign_mode_names_the_simulators() -> None:
     done = subprocess.run([sys.executable, "-m", "mission", "campaign", "--modes", "warp"],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 1
-    assert done.stderr.strip().endswith("stalled, propeller_lost, degraded=0.5, stuck")
+    assert done.stderr.strip().endswith("degraded=0.5, stuck, degraded=0.7, degraded=0.2")
     assert "unknown fault mode(s) warp" in done.stderr

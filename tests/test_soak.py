@@ -4,10 +4,12 @@ missions flown again and again while random thruster faults are injected and cle
 The simulator and the autopilot run as processes (``tests/stack.py``) at a 50 Hz lockstep loop;
 a pymavlink ground station uploads a 70 m lap about the paper's start once, then over and over
 arms, starts the mission, waits for "Mission complete" and disarms. While the vehicle is on a
-leg, one thruster at a time (of the four horizontal ones, seeded choice) gets a fault through the
-simulator's control port — dead, ESC offline, telemetry lost, stalled, propeller lost — held 3 to
-6 s and cleared; the autopilot re-admits a thruster that has been healthy for THR_FD_REC_TIME
-(THR_FD_RECOVER 1). What must hold over the whole run:
+leg, one thruster at a time (of the four horizontal ones, seeded choice; the next only once the
+last is back in) gets a fault through the simulator's control port — dead, ESC offline,
+telemetry lost, stalled, propeller lost — held 3 to 6 s and cleared; the autopilot re-admits a
+thruster that has been healthy for THR_FD_REC_TIME (THR_FD_RECOVER 1; the time doubles with each
+re-admission until disarm). The vehicle must stay in AUTO on every lap. What must hold over the
+whole run:
 
 - memory: the resident set (VmRSS in ``/proc/PID/status``) of both processes grows less than 5 %
   after the warm-up (the first lap);
@@ -48,6 +50,8 @@ REC_TIME_S = 2.0
 WARM_UP_S = 70.0
 """Simulated seconds before RSS is taken as the baseline (the first lap and a bit)."""
 SAMPLE_EVERY_S = 5.0
+AUTO = 3
+"""ArduSub's AUTO: the vehicle must stay in it on every lap (no failsafe)."""
 
 
 def _waypoint(north: float, east: float, heading_deg: float) -> MissionItem:
@@ -107,6 +111,15 @@ def _control(stack: Stack, spec: str) -> float:
     return float(reply.rsplit("@", 1)[1])
 
 
+def _note_readiness(out: set[int], text: str) -> None:
+    """Keep ``out`` (thrusters the autopilot has taken out, from 1) up to date from its
+    STATUSTEXT."""
+    if m := re.match(r"Thruster (\d+) failed", text):
+        out.add(int(m[1]))
+    elif m := re.match(r"Thruster (\d+) (back|cleared on disarm)", text):
+        out.discard(int(m[1]))
+
+
 def soak(folder: Path, sim_duration_s: float, seed: int, wall_timeout_s: float) -> SoakRun:
     """Fly laps for ``sim_duration_s`` simulated seconds with faults (see the module doc)."""
     rng = random.Random(seed)
@@ -121,6 +134,7 @@ def soak(folder: Path, sim_duration_s: float, seed: int, wall_timeout_s: float) 
     started = time.monotonic()
     pids = {name: stack.procs.running[name].pid for name in ("autopilot", "simulator")}
     sim_s, seq = 0.0, 0
+    out: set[int] = set()
     try:
         link = stack.gcs
         link.upload(LAP)
@@ -128,7 +142,7 @@ def soak(folder: Path, sim_duration_s: float, seed: int, wall_timeout_s: float) 
         while sim_s < sim_duration_s:
             link.arm()
             link.start()
-            complete = False
+            complete = in_auto = False
             active: Injected | None = None
             clear_at = next_fault_at = sim_s + rng.uniform(3.0, 8.0)
             last_sample = -SAMPLE_EVERY_S
@@ -143,10 +157,18 @@ def soak(folder: Path, sim_duration_s: float, seed: int, wall_timeout_s: float) 
                         sim_s = max(sim_s, msg.time_boot_ms / 1000.0)
                     elif kind == "MISSION_CURRENT":
                         seq = msg.seq
-                    elif kind == "STATUSTEXT" and msg.text.startswith("Mission complete"):
-                        complete = True
+                    elif kind == "HEARTBEAT" and msg.type == mavlink2.MAV_TYPE_SUBMARINE:
+                        assert msg.custom_mode == AUTO or not in_auto, \
+                            f"left AUTO at {sim_s:.1f} s (a failsafe?): {run.faults[-3:]}"
+                        in_auto = msg.custom_mode == AUTO
+                    elif kind == "STATUSTEXT":
+                        complete = complete or msg.text.startswith("Mission complete")
+                        _note_readiness(out, msg.text)
                 stack.received.clear()
-                if active is None and sim_s >= next_fault_at and 2 <= seq < len(LAP.items):
+                # one thruster out at a time (the vehicle tolerates a single failure): the next
+                # fault waits until the last one's thruster has been re-admitted
+                if active is None and not out and sim_s >= next_fault_at \
+                        and 2 <= seq < len(LAP.items):
                     thruster, mode = rng.choice(HORIZONTAL), rng.choice(FAULT_MODES)
                     active = Injected(thruster, mode, _control(stack, f"{thruster}:{mode}"))
                     clear_at = active.injected_s + rng.uniform(3.0, 6.0)
@@ -165,6 +187,7 @@ def soak(folder: Path, sim_duration_s: float, seed: int, wall_timeout_s: float) 
             link.pump(0.5)
             link.disarm()
             stack.received.clear()
+            out.clear()  # failures are cleared on disarm
             run.laps += 1
     finally:
         stack.close()

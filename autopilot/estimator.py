@@ -56,7 +56,10 @@ larger than P then). A full re-run from t_m (EKF3's delayed horizon) would cost 
 fix. A fix older than the history is refused as implausible.
 
 Rejections, counted per sensor (``imu``, ``mag``, ``depth``, ``dvl``, ``usbl``): non-finite
-values; implausible ones (out of range, out of time order, no bottom lock); gated out. A state or
+values; implausible ones (out of range, out of time order or more than 5 s ahead of the filter,
+no bottom lock, a DVL repeating the same velocity to the last bit: stuck); gated out. A jump of
+the sensors' time beyond 5 s is taken once two IMU samples in a row agree on it (an outage
+ended, the sender restarted); a single bad time stamp never moves the filter. A state or
 covariance that would turn non-finite is never kept. After ``EK3_POS_RST_S`` seconds of USBL fixes
 all gated out the position is reset to the fix (the filter, not the USBL, was wrong: EKF3 resets
 on its GPS the same way).
@@ -105,6 +108,19 @@ _MAX_PREDICT_S = 0.05
 """A gap between measurements is predicted in steps no longer than this (linearisation)."""
 _TIME_SLACK_S = 0.01
 """A measurement may be this much older than the filter's time (same frame, other order)."""
+_MAX_TIME_JUMP_S = 5.0
+"""A measurement more than this ahead of the filter's time is implausible (a bad time stamp
+would otherwise drag the filter into the future, where every true measurement is too old),
+unless the IMU confirms the new time (see :meth:`Estimator._time_jump`)."""
+_JUMP_CONFIRM_S = 1.0
+"""Two IMU samples at most this far apart confirm a jump of the time (the sensors came back
+after an outage, or their sender restarted)."""
+_MAX_PREDICT_STEPS = 200
+"""Most steps one prediction takes: a longer gap is predicted in longer steps."""
+_DVL_STUCK_REPEATS = 3
+"""A DVL velocity repeated to the last bit this many times more is stuck (a hung driver re-sends
+its last report); a DVL's noise, even at the mm/s resolution of its output, does not repeat the
+same three components four times running."""
 _ACCEL_SMOOTHING_S = 0.5
 """Time constant (s) of the smoothed body acceleration ν̇ the attitude filter removes from f."""
 _DEPTH_RANGE_M = (-5.0, 11000.0)
@@ -441,6 +457,9 @@ class Estimator:
         self._usbl_rejected_since_s: float | None = None
         self._hist_t: list[float] = []
         self._hist_x: list[tuple[float, ...]] = []
+        self._jump_s: float | None = None
+        self._dvl_last: tuple[float, float, float] | None = None
+        self._dvl_repeats = 0
 
     # ----------------------------------------------------------------------------- time update
 
@@ -451,8 +470,9 @@ class Estimator:
             self._remember()
             return
         remaining = t_s - self.time_s
+        longest = max(_MAX_PREDICT_S, remaining / _MAX_PREDICT_STEPS)
         while remaining > 1e-9:
-            dt = min(remaining, _MAX_PREDICT_S)
+            dt = min(remaining, longest)
             kf.set_step(dt)
             kf.predict()
             remaining -= dt
@@ -505,10 +525,30 @@ class Estimator:
         if not math.isfinite(t_s):
             count.rejected_nonfinite += 1
             return False
-        if self.time_s is not None and t_s < self.time_s - _TIME_SLACK_S:
+        if self.time_s is not None and not (self.time_s - _TIME_SLACK_S <= t_s
+                                            <= self.time_s + _MAX_TIME_JUMP_S):
             count.rejected_implausible += 1
             return False
         return True
+
+    def _time_jump(self, t_s: float) -> None:
+        """An IMU sample at ``t_s``, beyond the time window of :meth:`_in_time`: the second
+        such sample in a row within :data:`_JUMP_CONFIRM_S` of the first says the sensors' time
+        really moved (an outage longer than the window, a restarted sender). The filter then
+        goes there: forward by predicting across the gap, backward by taking the new time (its
+        history, on the old time, is dropped)."""
+        first, self._jump_s = self._jump_s, t_s
+        if first is None or not 0.0 < t_s - first <= _JUMP_CONFIRM_S:
+            return
+        self._jump_s = None
+        assert self.time_s is not None
+        if first > self.time_s:
+            self._predict_to(first)
+        else:
+            self.time_s = first
+            self._hist_t.clear()
+            self._hist_x.clear()
+            self._remember()
 
     def _imu(self, m: ImuMeasurement) -> bool:
         count = self._counts["imu"]
@@ -516,7 +556,10 @@ class Estimator:
             count.rejected_nonfinite += 1
             return False
         if not self._in_time(count, m.time_s):
+            if math.isfinite(m.time_s):
+                self._time_jump(m.time_s)
             return False
+        self._jump_s = None
         kf, x = self.kf, self.kf.x
         dt = 0.0 if self.time_s is None else max(0.0, m.time_s - self.time_s)
         r = float(x[R_, 0])
@@ -602,6 +645,13 @@ class Estimator:
             return False
         if (not 0.0 < m.dt_s <= 10.0 or not c.dvl_confidence_min <= m.confidence <= 1.0
                 or max(abs(v) for v in m.velocity_m_s) > _DVL_SPEED_MAX_M_S):
+            count.rejected_implausible += 1
+            return False
+        if m.velocity_m_s == self._dvl_last:
+            self._dvl_repeats += 1
+        else:
+            self._dvl_last, self._dvl_repeats = m.velocity_m_s, 0
+        if self._dvl_repeats >= _DVL_STUCK_REPEATS:
             count.rejected_implausible += 1
             return False
         self._predict_to(self._not_before(m.time_s))

@@ -15,11 +15,14 @@ FS_LEAK_ENABLE   the leak detector is wet: 0 off, 1 warn, 2 surface
 BATT_FS_LOW_ACT  voltage below BATT_LOW_VOLT for BATT_LOW_TIMER s, or less than BATT_LOW_MAH
                  left of BATT_CAPACITY: 0 none, 1 warn, 2 disarm, 3 surface (ArduSub's
                  Failsafe_Action_*); BATT_FS_CRT_ACT likewise with BATT_CRT_VOLT / _MAH
-FS_EKF_ACTION    the estimate the mode needs is unhealthy for 1 s: a health flag false, or the
-                 position σ above FS_EKF_THRESH × WP_RADIUS (ArduSub's threshold is on the
-                 EKF's normalised variances; ours has the position σ in metres, so the
-                 threshold is taken relative to the acceptance radius): 0 off, 1 warn,
-                 2 disarm, 3 depth hold (ours: keeps depth and heading, which need no position)
+FS_EKF_ACTION    the estimate the mode needs is unhealthy for 1 s: a health flag false (for a
+                 mode that holds position: position or velocity, as ArduSub's EKF check looks
+                 at the velocity variance too; without a velocity the position loop is blind
+                 and a DVL that lost bottom lock makes it swing), or the position σ above
+                 FS_EKF_THRESH × WP_RADIUS (ArduSub's threshold is on the EKF's normalised
+                 variances; ours has the position σ in metres, so the threshold is taken
+                 relative to the acceptance radius): 0 off, 1 warn, 2 disarm, 3 depth hold
+                 (ours: keeps depth and heading, which need no position)
 FS_DOF_ACTION    (ours; ArduSub has none) the ready thrusters lost a degree of freedom (the
                  allocator's ``lost_dofs``): 0 warn, 1 hold (stop and hold what is still
                  controlled: POSHOLD, else ALT_HOLD), 2 surface
@@ -204,7 +207,7 @@ class Failsafes:
                    _BATT_ACTIONS.get(c.batt_crt_action), actions, "Battery critical",
                    "Battery no longer critical")
 
-        unhealthy = (needs_position and (not estimate.position_ok
+        unhealthy = (needs_position and (not estimate.position_ok or not estimate.velocity_ok
                                          or estimate.position_sigma_m > c.ekf_sigma_limit_m)) \
             or (needs_depth and not estimate.depth_ok)
         if not unhealthy:

@@ -50,6 +50,7 @@ from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import FaultError, parse_fault
 from sim_bridge.plant import PlantError
 from sim_bridge.scenario import Scenario, ScenarioError, available_scenarios, load_scenario
+from sim_bridge.sensor_faults import SensorFault, SensorFaultError, parse_sensor_fault
 from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, StateLink
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
 from sim_bridge.thrusters import MotorModel
@@ -99,6 +100,13 @@ examples:
 
 exit status:
 """ + "\n".join(f"  {code:<3}  {meaning}" for code, meaning in EXIT_CODES.items())
+
+
+def _sensor_fault(text: str) -> SensorFault:
+    try:
+        return parse_sensor_fault(text)
+    except SensorFaultError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _start_pose(text: str) -> tuple[float, ...]:
@@ -209,6 +217,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the plant's damping is the vehicle description's times K (1.1: 10 %% "
                         "more than the autopilot's model, a mis-calibration test; default: the "
                         "scenario's, else 1)")
+    p.add_argument("--sensor-fault", action="append", default=[], type=_sensor_fault,
+                   metavar="SENSOR:MODE[=V]@START[-END]",
+                   help="a sensor fault over simulated time; repeatable: usbl:outage, "
+                        "usbl:outlier=METRES, dvl:outage, dvl:lost, dvl:stuck, mag:step=DEGREES, "
+                        "depth:spike=METRES (e.g. usbl:outlier=30@40-45; no END: to the end)")
     p.add_argument("--dvl-dropouts", type=number("per s", minimum=0.0), default=None,
                    metavar="PER_S",
                    help="mean DVL bottom-lock losses per second (default: 0, none)")
@@ -250,7 +263,8 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
         physics_rate_hz=args.physics_rate,
         loop_rate_hz=args.physics_rate if args.loop_rate is None else args.loop_rate,
         seed=seed, eta0=eta0, current=SeaCurrent(segments), faults=tuple(faults),
-        sensors=sensors, record_truth=args.truth is not None, truth_every=args.truth_every,
+        sensors=sensors, sensor_faults=tuple(args.sensor_fault),
+        record_truth=args.truth is not None, truth_every=args.truth_every,
         damping_scale=damping)
 
 

@@ -25,6 +25,9 @@ where MAVLink wants others (gauss, hPa), which the names say.
   horizontal axis, as latitude/longitude about the origin (``pymap3d.ned2geodetic`` on WGS-84
   at the origin's height, the inverse of the autopilot's ``geodetic2ned``); depth goes in the
   altitude (−depth).
+- Sensor faults (``sim_bridge.sensor_faults``: USBL outages and outliers, DVL outages, lost
+  lock and a stuck DVL, a magnetometer step, depth spikes) change the samples last, each while
+  it is active; the noise streams are drawn as without them.
 
 The body-to-NED rotation is written out in :meth:`SensorSuite.sample` as scalars (a numpy matrix
 costs ≈ 2 µs a frame, a tenth of the in-process simulator's step); a property test pins it to
@@ -49,6 +52,7 @@ from hal.frames import (
     pressure_at_depth_hpa,
 )
 from hal.timing import Periodic
+from sim_bridge.sensor_faults import SensorFault, nonfinite
 
 GDYNIA_HARBOUR = (54.5333, 18.5667)
 """Default origin of the local NED frame (latitude, longitude in degrees)."""
@@ -174,6 +178,10 @@ FIELDS_MAG = 0x1C0
 FIELDS_PRESSURE = 0x200 | 0x800 | 0x1000
 
 
+def _three(values: Sequence[float], first: int) -> tuple[float, float, float]:
+    return values[first], values[first + 1], values[first + 2]
+
+
 class _Normals:
     """Standard normal numbers drawn in blocks from one seeded stream (cheap per call)."""
 
@@ -207,8 +215,13 @@ class SensorSuite:
     :class:`ImuSample`, and a DVL, USBL, battery or leak sample when theirs is due.
     """
 
-    def __init__(self, config: SensorConfig | None = None, seed: int = 0) -> None:
+    def __init__(self, config: SensorConfig | None = None, seed: int = 0,
+                 faults: Sequence[SensorFault] = ()) -> None:
         self.config = c = config or SensorConfig()
+        self.faults = tuple(faults)
+        """The sensor faults of the run (``sim_bridge.sensor_faults``), applied by time."""
+        self._dvl_sent: DvlSample | None = None
+        self._nonfinite_counts = {"imu": 0, "dvl": 0, "usbl": 0}
         streams = np.random.SeedSequence(seed).spawn(6)
         biases = np.random.default_rng(streams[0])
         self.accel_bias_m_s2 = tuple((biases.standard_normal(3) * c.accel_bias_sigma_m_s2).tolist())
@@ -255,7 +268,77 @@ class SensorSuite:
             samples.append(battery(time_us))
         if self._leak.due(t_s):
             samples.append(LeakSample(time_us, t_s >= self.leak_at_s))
+        if self.faults:
+            samples = self._faulty(t_s, samples)
         return samples
+
+    def _faulty(self, t_s: float, samples: list[Sample]) -> list[Sample]:
+        """``samples`` as the sensor faults active at ``t_s`` make them (see
+        ``sim_bridge.sensor_faults``): dropped or changed."""
+        active = {(f.sensor, f.mode): f.value for f in self.faults if f.active(t_s)}
+        out: list[Sample] = []
+        for sample in samples:
+            if isinstance(sample, ImuSample):
+                sample = self._faulty_imu(sample, active)
+                if ("imu", "nonfinite") in active:
+                    v = nonfinite((*sample.accel_m_s2, *sample.gyro_rad_s, *sample.mag_gauss,
+                                   sample.abs_pressure_hpa, sample.pressure_alt_m,
+                                   sample.temperature_c), self._next_nonfinite("imu"))
+                    sample = sample._replace(accel_m_s2=_three(v, 0), gyro_rad_s=_three(v, 3),
+                                             mag_gauss=_three(v, 6), abs_pressure_hpa=v[9],
+                                             pressure_alt_m=v[10], temperature_c=v[11])
+            elif isinstance(sample, DvlSample):
+                if ("dvl", "outage") in active:
+                    continue
+                held = self._dvl_sent
+                if ("dvl", "stuck") in active and held is not None:
+                    sample = sample._replace(position_delta_m=held.position_delta_m,
+                                             angle_delta_rad=held.angle_delta_rad,
+                                             confidence_pct=held.confidence_pct)
+                elif ("dvl", "lost") in active:
+                    sample = sample._replace(position_delta_m=(0.0, 0.0, 0.0),
+                                             angle_delta_rad=(0.0, 0.0, 0.0), confidence_pct=0.0)
+                self._dvl_sent = sample
+                if ("dvl", "nonfinite") in active:
+                    v = nonfinite((*sample.position_delta_m, *sample.angle_delta_rad,
+                                   sample.confidence_pct), self._next_nonfinite("dvl"))
+                    sample = sample._replace(position_delta_m=_three(v, 0),
+                                             angle_delta_rad=_three(v, 3), confidence_pct=v[6])
+            elif isinstance(sample, UsblFix):
+                if ("usbl", "outage") in active:
+                    continue
+                if ("usbl", "outlier") in active:
+                    lat, lon, _ = pymap3d.ned2geodetic(active["usbl", "outlier"], 0.0, 0.0,
+                                                       sample.lat_deg, sample.lon_deg, 0.0)
+                    sample = sample._replace(lat_deg=float(lat), lon_deg=float(lon))
+                if ("usbl", "nonfinite") in active:
+                    v = nonfinite((sample.alt_m, sample.horiz_accuracy_m,
+                                   sample.vert_accuracy_m), self._next_nonfinite("usbl"))
+                    sample = sample._replace(alt_m=v[0], horiz_accuracy_m=v[1],
+                                             vert_accuracy_m=v[2])
+            out.append(sample)
+        return out
+
+    def _next_nonfinite(self, sensor: str) -> int:
+        k = self._nonfinite_counts[sensor]
+        self._nonfinite_counts[sensor] = k + 1
+        return k
+
+    def _faulty_imu(self, sample: ImuSample, active: dict[tuple[str, str], float]) -> ImuSample:
+        """The magnetometer turned by a ``mag:step``; the pressure raised by a ``depth:spike``."""
+        if ("mag", "step") in active and sample.fields_updated & FIELDS_MAG:
+            a = math.radians(active["mag", "step"])
+            x, y, z = sample.mag_gauss
+            sample = sample._replace(mag_gauss=(x * math.cos(a) - y * math.sin(a),
+                                                x * math.sin(a) + y * math.cos(a), z))
+        if ("depth", "spike") in active and sample.fields_updated & FIELDS_PRESSURE:
+            extra_m = active["depth", "spike"]
+            c = self.config
+            sample = sample._replace(
+                abs_pressure_hpa=sample.abs_pressure_hpa
+                + c.water_density_kg_m3 * GRAVITY_M_S2 * extra_m / 100.0,
+                pressure_alt_m=sample.pressure_alt_m - extra_m)
+        return sample
 
     def _imu(self, t_s: float, time_us: int, state: Sequence[float],
              prev: Sequence[float] | None, dt_s: float) -> ImuSample:

@@ -23,6 +23,7 @@ from hal.vehicle import VehicleDescription
 from sim_bridge.current import SeaCurrent
 from sim_bridge.faults import Fault, FaultMode, FaultSchedule, parse_fault
 from sim_bridge.plant import Plant, PlantParameters
+from sim_bridge.sensor_faults import SensorFault
 from sim_bridge.sensors import Sample, SensorConfig, SensorSuite
 from sim_bridge.thrusters import MotorModel, ThrusterBank
 from sim_bridge.truth import TruthRecorder
@@ -52,6 +53,7 @@ class SimulatorConfig:
     current: SeaCurrent = field(default_factory=SeaCurrent)
     faults: tuple[Fault, ...] = ()
     sensors: SensorConfig = field(default_factory=SensorConfig)
+    sensor_faults: tuple[SensorFault, ...] = ()
     motor: MotorModel = field(default_factory=MotorModel)
     record_truth: bool = True
     truth_every: int = 1
@@ -101,7 +103,7 @@ class Simulator:
         self.current = c.current
         self.thrusters = ThrusterBank(vehicle, c.motor)
         self.faults = FaultSchedule(len(vehicle.thrusters), c.faults)
-        self.sensors = SensorSuite(c.sensors, c.seed)
+        self.sensors = SensorSuite(c.sensors, c.seed, c.sensor_faults)
         self.tau: tuple[float, ...] = (0.0,) * 6
         self._current_ned: tuple[float, float, float] | None = None
         self.truth: TruthRecorder | None = None

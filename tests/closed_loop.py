@@ -31,6 +31,7 @@ from sim_bridge.current import SeaCurrent
 from sim_bridge.drivers import LockstepDriver
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import parse_fault
+from sim_bridge.sensor_faults import parse_sensor_fault
 from sim_bridge.sensor_link import SensorLink as SimSensorLink
 from sim_bridge.sensors import GDYNIA_HARBOUR, SensorConfig
 from sim_bridge.simulator import Simulator, SimulatorConfig
@@ -72,7 +73,8 @@ class ClosedLoop:
     thruster monitor is the real one. ``thruster_bus``: the vehicle's ThrusterBus class (a
     subclass may put frames on the bus, :attr:`channel`, before each poll). ``damping_scale``:
     the simulated plant's damping is the description's times this (the autopilot's model is not
-    changed: a mis-calibration run).
+    changed: a mis-calibration run). ``sensor_faults``: the simulator's, in the text form of
+    ``sim_bridge.sensor_faults``.
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
@@ -83,7 +85,7 @@ class ClosedLoop:
                  leak_at_s: float = math.inf, battery_mah: float | None = None,
                  truth_estimator: bool = False,
                  thruster_bus: Callable[..., ThrusterBus] = ThrusterBus,
-                 damping_scale: float = 1.0) -> None:
+                 damping_scale: float = 1.0, sensor_faults: Iterable[str] = ()) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
         x, y, z, heading_deg = start
@@ -92,6 +94,7 @@ class ClosedLoop:
             loop_rate_hz=loop_rate_hz,
             current=SeaCurrent.constant(*current) if current else SeaCurrent(),
             faults=tuple(parse_fault(f, count) for f in faults), record_truth=True,
+            sensor_faults=tuple(parse_sensor_fault(f) for f in sensor_faults),
             sensors=SensorConfig(leak_at_s=leak_at_s),
             motor=MotorModel(battery_capacity_mah=battery_mah) if battery_mah else MotorModel(),
             damping_scale=damping_scale))

@@ -15,6 +15,7 @@ from autopilot.sensors import BatteryMeasurement
 class Health:
     position_ok: bool = True
     depth_ok: bool = True
+    velocity_ok: bool = True
     position_sigma_m: float = 0.2
 
 
@@ -113,6 +114,17 @@ def test_ekf_failsafe_needs_one_second_of_bad_estimate_in_a_mode_that_uses_it() 
     fs, _ = _failsafes(FS_EKF_ACTION=2, FS_EKF_THRESH=0.8, WP_RADIUS=1.0)
     fired = _run(fs, 0.0, 3.0, estimate=Health(position_sigma_m=0.9), needs_position=True)
     assert list(fired.values()) == [[Action.DISARM]]
+
+
+def test_ekf_failsafe_counts_a_lost_velocity_in_a_mode_that_holds_position() -> None:
+    # a DVL without bottom lock: the position is still good, the velocity is not (ArduSub's EKF
+    # check looks at the velocity variance too)
+    fs, _ = _failsafes(FS_EKF_ACTION=3)
+    blind = Health(velocity_ok=False)
+    assert _run(fs, 0.0, 5.0, estimate=blind, needs_position=False, needs_depth=True) == {}
+    fired = _run(fs, 5.0, 8.0, estimate=blind, needs_position=True)
+    assert list(fired) == [pytest.approx(5.0 + EKF_DEBOUNCE_S)]
+    assert list(fired.values()) == [[Action.DEPTH_HOLD]]
 
 
 @pytest.mark.parametrize("value, action", [(0, Action.WARN), (1, Action.HOLD),

@@ -10,6 +10,8 @@ Modules, one responsibility each:
 - ``thrusters``: propeller speed, thrust, τ = B f, motor model (current, voltage, temperature);
 - ``faults``: fault modes, their text form (``3:dead@120``) and schedule;
 - ``sensors``: IMU, magnetometer, pressure, DVL, USBL, battery, leak with seeded noise;
+- ``sensor_faults``: sensor fault modes (``usbl:outlier=30@40-45``: outages, outliers, a lost or
+  stuck DVL, a magnetometer step, depth spikes, NaN and inf) and when each is active;
 - ``sensor_link``: the samples as MAVLink 2 messages; the true state as HIL_STATE_QUATERNION;
 - ``truth``: ground truth per step to ``.npz``;
 - ``simulator``: all of the above as one :class:`~sim_bridge.simulator.Simulator`;

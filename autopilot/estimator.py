@@ -57,7 +57,8 @@ fix. A fix older than the history is refused as implausible.
 
 Rejections, counted per sensor (``imu``, ``mag``, ``depth``, ``dvl``, ``usbl``): non-finite
 values; implausible ones (out of range, out of time order or more than 5 s ahead of the filter,
-no bottom lock, a DVL repeating the same velocity to the last bit: stuck); gated out. A jump of
+no bottom lock, a DVL repeating the same velocity of 5 cm/s or more to the last bit: stuck);
+gated out. A jump of
 the sensors' time beyond 5 s is taken once two IMU samples in a row agree on it (an outage
 ended, the sender restarted); a single bad time stamp never moves the filter. A state or
 covariance that would turn non-finite is never kept. After ``EK3_POS_RST_S`` seconds of USBL fixes
@@ -118,9 +119,13 @@ after an outage, or their sender restarted)."""
 _MAX_PREDICT_STEPS = 200
 """Most steps one prediction takes: a longer gap is predicted in longer steps."""
 _DVL_STUCK_REPEATS = 3
-"""A DVL velocity repeated to the last bit this many times more is stuck (a hung driver re-sends
-its last report); a DVL's noise, even at the mm/s resolution of its output, does not repeat the
-same three components four times running."""
+"""A DVL velocity of at least :data:`_DVL_STUCK_MIN_M_S` repeated to the last bit this many times
+more is stuck (a hung driver re-sends its last report): a DVL's noise, even at the mm/s
+resolution of its output, does not repeat the same three components four times running while
+the vehicle moves."""
+_DVL_STUCK_MIN_M_S = 0.05
+"""Slower than this (on every axis) a repeated velocity is not suspect: a vehicle at rest on the
+seabed may well read 0 mm/s again and again."""
 _ACCEL_SMOOTHING_S = 0.5
 """Time constant (s) of the smoothed body acceleration ν̇ the attitude filter removes from f."""
 _DEPTH_RANGE_M = (-5.0, 11000.0)
@@ -651,7 +656,8 @@ class Estimator:
             self._dvl_repeats += 1
         else:
             self._dvl_last, self._dvl_repeats = m.velocity_m_s, 0
-        if self._dvl_repeats >= _DVL_STUCK_REPEATS:
+        if (self._dvl_repeats >= _DVL_STUCK_REPEATS
+                and max(abs(v) for v in m.velocity_m_s) >= _DVL_STUCK_MIN_M_S):
             count.rejected_implausible += 1
             return False
         self._predict_to(self._not_before(m.time_s))

@@ -238,7 +238,7 @@ def test_a_real_jump_of_the_sensor_time_is_followed_once_two_imu_samples_agree()
     assert estimator.process(_imu(5.02)) is True and estimator.estimate().time_s == 5.02
 
 
-def test_a_dvl_repeating_its_velocity_to_the_last_bit_is_stuck() -> None:
+def test_a_moving_dvl_repeating_its_velocity_to_the_last_bit_is_stuck() -> None:
     estimator = Estimator()
     _warm(estimator, 2.0)
     counted = estimator.counters()["dvl"].rejected_implausible
@@ -248,11 +248,16 @@ def test_a_dvl_repeating_its_velocity_to_the_last_bit_is_stuck() -> None:
         t = round(t + 0.2, 6)
         for j in range(20):
             estimator.process(_imu(round(t - 0.19 + 0.01 * j, 6)))
-        velocity = (0.003, -0.002, 0.001) if k >= 2 else (0.001 * k, 0.0, 0.0)
+        velocity = (0.06, -0.002, 0.001) if k >= 2 else (0.03 * k, 0.0, 0.0)
         results.append(estimator.process(DvlMeasurement(t, velocity, 0.2, 1.0)))
     # k = 2 is the first of the same velocity; two repeats are still taken, the third is stuck
     assert results == [True] * 5 + [False] * 3
     assert estimator.counters()["dvl"].rejected_implausible - counted == 3
+    for _ in range(6):                     # at rest on the seabed: 0 mm/s again and again
+        t = round(t + 0.2, 6)
+        for j in range(20):
+            estimator.process(_imu(round(t - 0.19 + 0.01 * j, 6)))
+        assert estimator.process(DvlMeasurement(t, (0.0, 0.0, 0.0), 0.2, 1.0))
 
 
 def test_sensor_fault_texts_and_what_they_do_to_the_samples() -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import socket
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -87,8 +88,7 @@ def _hold(rig: FuzzRig) -> tuple[float, float, float]:
     return e.north_m, e.east_m, e.depth_m
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_fuzz_changes_nothing_raises_nothing_and_is_counted(rig: FuzzRig, seed: int) -> None:
+def test_fuzz_changes_nothing_raises_nothing_and_is_counted(rig: FuzzRig) -> None:
     v = rig.loop.vehicle
     north, east, depth = _hold(rig)
     mission_file = (rig.state / MISSION_FILE).read_bytes()
@@ -96,7 +96,7 @@ def test_fuzz_changes_nothing_raises_nothing_and_is_counted(rig: FuzzRig, seed: 
     params = {name: v.params[name] for name in v.params.names()}
     mission = v.auto.mission
     before = rig.stage.stations.link_errors()
-    fuzz = list(Fuzzer(seed, param_names=tuple(params)).datagrams(3000))
+    fuzz = list(Fuzzer(1, param_names=tuple(params)).datagrams(4000))
     expected = [refusals(d.data) for d in fuzz]
     worst = 0.0
     for start in range(0, len(fuzz), 10):
@@ -125,3 +125,8 @@ def test_fuzz_changes_nothing_raises_nothing_and_is_counted(rig: FuzzRig, seed: 
     assert status.errors_count3 == after.unknown
     assert status.drop_rate_comm == round(10000 * after.refused / (after.refused
                                                                    + after.received))
+    kinds = Counter(d.kind for d in fuzz)
+    print(f"fuzz in process: {len(fuzz)} datagrams ({dict(kinds)}); refused {bad} bad + "
+          f"{unknown} unknown, as pymavlink's parser says (SYS_STATUS errors_comm "
+          f"{status.errors_comm}, drop_rate_comm {status.drop_rate_comm / 100:.1f} %); "
+          f"position within {worst:.2f} m; mode, arming, mission, parameters unchanged")

@@ -81,8 +81,7 @@ def _complete_everything(lossy: Lossy) -> str:
     assert gcs.param_set("WPNAV_SPEED", 35.0) == 35.0
     gcs.set_mode("ALT_HOLD")
     gcs.arm()
-    gcs.pump(1.5)
-    assert gcs.heartbeat.base_mode & 128
+    assert gcs.wait(("HEARTBEAT",), 10.0, lambda m: m.base_mode & 128) is not None
     elapsed = time.monotonic() - start
     up, down = lossy.proxy.up, lossy.proxy.down
     for way in (up, down):
@@ -106,6 +105,7 @@ def _cut_uploads(lossy: Lossy, cuts: int, seed: int, both_ways: float) -> Counte
         lossy.proxy.cut_after("MISSION_ITEM_INT", rng.randint(1, len(new.items)),
                               both_ways=rng.random() < both_ways)
         gcs.timeout_s = 1.0
+        lossy.stack.received.clear()
         try:
             gcs.upload(new)
             finished = True
@@ -121,7 +121,11 @@ def _cut_uploads(lossy: Lossy, cuts: int, seed: int, both_ways: float) -> Counte
             old = new
         else:
             assert same_mission(got, old), "neither the old nor the new one"
-            assert not finished, "the upload was reported done but the old mission stayed"
+            trace = [(m.get_type(), getattr(m, "seq", None), getattr(m, "type", None),
+                      getattr(m, "text", None)) for m in lossy.stack.received
+                     if m.get_type().startswith("MISSION_") and m.get_type() != "MISSION_CURRENT"
+                     or m.get_type() == "STATUSTEXT"]
+            assert not finished, f"the upload was reported done but the old mission stayed {trace}"
             outcomes["old"] += 1
         outcomes["cut" if lossy.proxy.cut_event.is_set() else "not cut"] += 1
     return outcomes

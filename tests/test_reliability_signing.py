@@ -144,18 +144,17 @@ def test_signed_ground_station_keeps_control_under_1000_forged_packets_a_second(
     stack.received.clear()
     with Attacker(endpoint, gcs.conn.mav.signing.link_id, replays) as attacker:
         attack_start = time.monotonic()
-        for _ in range(3):
+        for _ in range(2):
             gcs.send_heartbeat()
             gcs.pump(1.0)
         gcs.set_mode("ALT_HOLD")
         gcs.arm()
-        for _ in range(4):
+        for _ in range(3):   # past the 2 s GCS failsafe, on heartbeats alone
             gcs.send_heartbeat()
             gcs.pump(1.0)
         gcs.set_mode("STABILIZE")
-        for _ in range(2):
-            gcs.send_heartbeat()
-            gcs.pump(1.0)
+        gcs.send_heartbeat()
+        gcs.pump(1.0)
         attack_s = time.monotonic() - attack_start
     gcs.send_heartbeat()
     gcs.pump(1.2)

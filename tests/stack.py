@@ -44,13 +44,17 @@ class Stack:
         self.gcs = VehicleLink(f"udpin:127.0.0.1:{self.gcs_port}", timeout_s=30.0,
                                on_message=self._take)
         self.received: list[Any] = []
-        self.start_autopilot()
-        self.procs.start("simulator", [
-            PYTHON, "-m", "sim_bridge", "--vehicle", vehicle, "--can", self.can,
-            "--sensor-link", f"udpout:127.0.0.1:{self.sensor_port}", *self.clock_args,
-            "--start", start, "--loop-rate", f"{loop_rate_hz:g}", "--control",
-            str(self.control_port), "--truth", str(folder / "truth.npz"), *sim_args])
-        self.connect()
+        try:
+            self.start_autopilot()
+            self.procs.start("simulator", [
+                PYTHON, "-m", "sim_bridge", "--vehicle", vehicle, "--can", self.can,
+                "--sensor-link", f"udpout:127.0.0.1:{self.sensor_port}", *self.clock_args,
+                "--start", start, "--loop-rate", f"{loop_rate_hz:g}", "--control",
+                str(self.control_port), "--truth", str(folder / "truth.npz"), *sim_args])
+            self.connect()
+        except BaseException:
+            self.close()   # a start that failed leaves no process behind
+            raise
 
     def _take(self, msg: Any) -> None:
         self.received.append(msg)

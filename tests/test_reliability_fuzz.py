@@ -7,7 +7,8 @@ on the wall clock: one RawCommand on the CAN bus each, counted by this process, 
 run on the same machine load); the fuzz windows must keep ≥ 95 % of it. Nothing may change:
 mode and arming (every HEARTBEAT), the mission (downloaded, and the store file), the parameters
 (listed, and the file); the position holds; SYS_STATUS counts what pymavlink's own parser says
-must be refused (tests/mavlink_fuzz.py ``refusals``; its counts saturate at 65535).
+must be refused (tests/mavlink_fuzz.py ``refusals``), less only the datagrams the kernel dropped
+for a full receive buffer (``/proc/net/udp``), which never reached the autopilot.
 
 The in-process short version (a few thousand datagrams, lockstep) runs in ``make test``:
 test_links_fuzz.py. RELIABILITY.md section 1 reports the figures.
@@ -72,12 +73,25 @@ class CommandClock:
         self.link.close()
 
 
+def udp_drops(port: int) -> int:
+    """Datagrams the kernel dropped for the socket bound to 127.0.0.1:``port`` (its receive
+    buffer full: the process did not read for a while), from ``/proc/net/udp``."""
+    local = f"0100007F:{port:04X}"
+    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
+        fields = line.split()
+        if fields[1] == local:
+            return int(fields[-1])
+    raise AssertionError(f"no UDP socket on 127.0.0.1:{port}")
+
+
 @pytest.fixture
 def stack(tmp_path: Path) -> Iterator[Stack]:
     fuzz_port = free_port()
+    # THR_FD_TLM_TO: this machine is shared; a 70 ms stall of the simulator process (the
+    # default timeout) is no fault of a thruster, and not what this test is about
     s = Stack(tmp_path, lockstep=False,
               autopilot_args=["--gcs", f"udpin:127.0.0.1:{fuzz_port}",
-                              "--set", "SCHED_LOOP_RATE=400"])
+                              "--set", "SCHED_LOOP_RATE=400", "--set", "THR_FD_TLM_TO=0.5"])
     s.fuzz_port = fuzz_port  # type: ignore[attr-defined]
     yield s
     s.close()
@@ -127,6 +141,7 @@ def test_100000_fuzz_datagrams_on_the_wall_clock_change_nothing_and_cost_no_loop
         gcs.pump(2.0)
         after = gcs.wait(("SYS_STATUS",), 5.0)
         assert after is not None
+        dropped = udp_drops(stack.fuzz_port)  # type: ignore[attr-defined]
         quiet_hz, fuzz_hz = clock.rate_hz(quiet), clock.rate_hz(fuzzed)
     finally:
         sender.close()
@@ -139,7 +154,8 @@ def test_100000_fuzz_datagrams_on_the_wall_clock_change_nothing_and_cost_no_loop
           f"({100 * fuzz_hz / quiet_hz:.1f} %, SCHED_LOOP_RATE 400); {bad} bad + {unknown} "
           f"unknown to refuse (SYS_STATUS errors_count1 {after.errors_count1}, errors_count3 "
           f"{after.errors_count3}, errors_comm {after.errors_comm}, drop_rate_comm "
-          f"{after.drop_rate_comm / 100:.1f} %); position within {drift:.2f} m")
+          f"{after.drop_rate_comm / 100:.1f} %); {dropped} dropped by the kernel (receive "
+          f"buffer full); position within {drift:.2f} m")
     assert beats and all(mavutil.mode_string_v10(b) == "POSHOLD"
                          and b.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED for b in beats)
     assert same_mission(gcs.download(), PAPER)
@@ -147,9 +163,10 @@ def test_100000_fuzz_datagrams_on_the_wall_clock_change_nothing_and_cost_no_loop
     assert (state / "mission.json").read_bytes() == mission_file
     assert (state / "params.parm").read_bytes() == params_file
     assert not (state / "signing.key").exists()
-    saturated = 0xFFFF
-    assert after.errors_count1 == min(before.errors_count1 + bad, saturated)
-    assert after.errors_count3 == min(before.errors_count3 + unknown, saturated)
-    assert after.errors_comm == min(before.errors_comm + bad + unknown, saturated)
+    counted_bad = after.errors_count1 - before.errors_count1
+    counted_unknown = after.errors_count3 - before.errors_count3
+    assert counted_bad <= bad and counted_unknown <= unknown   # none counted twice
+    assert (bad - counted_bad) + (unknown - counted_unknown) <= dropped  # none missed
+    assert after.errors_comm == min(before.errors_comm + counted_bad + counted_unknown, 0xFFFF)
     assert fuzz_hz >= 0.95 * quiet_hz
     assert drift < HOLD_M

@@ -33,6 +33,7 @@ from hal.mavlink import mavlink2, mavutil
 from mission.files import load_mission_file, shipped_mission_path
 from mission.runner import free_port
 from tests.mavlink_fuzz import Fuzzer, refusals
+from tests.ports import udp_drops
 from tests.stack import Stack
 from tests.test_reliability_lossy import same_mission
 
@@ -71,17 +72,6 @@ class CommandClock:
         self._stop.set()
         self._thread.join(timeout=5)
         self.link.close()
-
-
-def udp_drops(port: int) -> int:
-    """Datagrams the kernel dropped for the socket bound to 127.0.0.1:``port`` (its receive
-    buffer full: the process did not read for a while), from ``/proc/net/udp``."""
-    local = f"0100007F:{port:04X}"
-    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
-        fields = line.split()
-        if fields[1] == local:
-            return int(fields[-1])
-    raise AssertionError(f"no UDP socket on 127.0.0.1:{port}")
 
 
 @pytest.fixture

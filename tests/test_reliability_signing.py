@@ -24,6 +24,7 @@ import pytest
 
 from autopilot.links.endpoint import signing_timestamp
 from hal.mavlink import mavlink2, mavutil
+from tests.ports import udp_drops
 from tests.stack import Stack
 
 KEY = bytes(range(7, 39))
@@ -171,8 +172,10 @@ def test_signed_ground_station_keeps_control_under_1000_forged_packets_a_second(
     sent = sum(attacker.sent.values())
     assert sent >= 0.9 * RATE_HZ * attack_s
     refused = after.errors_count2 - before.errors_count2
-    assert 0.95 * sent <= refused <= sent
+    dropped = udp_drops(endpoint[1])   # by the kernel: the autopilot's receive buffer was full
+    assert refused <= sent and sent - refused <= dropped
     assert after.errors_comm - before.errors_comm == refused
     print(f"signing under attack: {sent} forged packets in {attack_s:.1f} s "
-          f"({sent / attack_s:.0f}/s: {attacker.sent}), {refused} refused and counted; "
+          f"({sent / attack_s:.0f}/s: {attacker.sent}), {refused} refused and counted, "
+          f"{dropped} dropped by the kernel; "
           "the ground station armed and changed mode twice meanwhile")

@@ -19,7 +19,8 @@ the vehicle refuses as busy (another upload in progress) is asked again until th
 upload given up is cancelled (MISSION_ACK OPERATION_CANCELLED: the vehicle keeps its old mission
 and stops waiting for items, if it hears it), and a parameter list re-reads the indices it lacks
 once the list goes quiet. Messages left over from earlier exchanges are read away before an
-upload, a download or a clear starts, so a late MISSION_ACK cannot end it.
+upload, a download or a clear starts, and an upload takes no MISSION_ACK ACCEPTED before its last
+item went out, so a late ACK cannot end it.
 
 Items go on the wire as the vehicle side reads them (``mission.protocol``'s converters: x, y
 degrees × 10⁷ in global frames, metres × 10⁴ in LOCAL_NED).
@@ -75,7 +76,10 @@ class VehicleLink:
 
     # --- receiving
     def _receive(self, timeout_s: float) -> Any:
-        msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
+        """The next message within ``timeout_s`` (0: only one already here; pymavlink's
+        blocking read with a zero timeout gives up before it reads anything)."""
+        msg = (self.conn.recv_match(blocking=True, timeout=timeout_s) if timeout_s > 0
+               else self.conn.recv_match(blocking=False))
         if msg is None:
             return None
         kind = msg.get_type()
@@ -157,10 +161,17 @@ class VehicleLink:
         count = len(mission.items)
         mav = self.conn.mav
         answers = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+        last_sent = count == 0
+
+        def ours(msg: Any) -> bool:
+            """Not an ACCEPTED before our last item went out: that one ended an earlier
+            exchange (a late or repeated ACK), not this upload."""
+            return _mission_type_ok(msg) and (last_sent or msg.get_type() != "MISSION_ACK"
+                                              or msg.type != mavlink2.MAV_MISSION_ACCEPTED)
         self.drain()
         msg = self.ask(lambda: mav.mission_count_send(
             self.target_system, self.target_component, count,
-            mavlink2.MAV_MISSION_TYPE_MISSION), answers, _mission_type_ok)
+            mavlink2.MAV_MISSION_TYPE_MISSION), answers, ours)
         if msg is None:
             raise GroundStationError(f"the vehicle did not answer MISSION_COUNT within "
                                      f"{self.timeout_s:g} s")
@@ -170,7 +181,8 @@ class VehicleLink:
                 raise GroundStationError(f"the vehicle asked for item {seq} of {count}")
             item = item_int_message(mission.items[seq], seq, self.target_system,
                                     self.target_component)
-            msg = self.ask(partial(mav.send, item), answers, _mission_type_ok)
+            last_sent = last_sent or seq == count - 1
+            msg = self.ask(partial(mav.send, item), answers, ours)
             if msg is None:
                 mav.mission_ack_send(self.target_system, self.target_component,
                                      mavlink2.MAV_MISSION_OPERATION_CANCELLED,

@@ -300,19 +300,28 @@ class VehicleLink:
         return float(value.param_value)
 
     def param_set(self, name: str, value: float) -> float:
-        """Set ``name`` to ``value``; :class:`GroundStationError` with the reason if refused."""
-        self.statustexts.clear()
-        answer = self.ask(lambda: self.conn.mav.param_set_send(
+        """Set ``name`` to ``value``; :class:`GroundStationError` with the reason if refused.
+
+        Done when a PARAM_VALUE of ``name`` carries ``value``; refused when the vehicle says so
+        ("NAME refused: why", "Unknown parameter NAME"). A PARAM_VALUE with another value and
+        no such STATUSTEXT is a late answer to an earlier read: the set is asked again."""
+        refusals = (f"{name} refused: ", f"Unknown parameter {name}")
+
+        def answer(msg: Any) -> bool:
+            if msg.get_type() == "STATUSTEXT":
+                return str(msg.text).startswith(refusals)
+            return bool(msg.param_id == name and math.isclose(
+                msg.param_value, value, rel_tol=1e-6, abs_tol=1e-6))
+        self.drain()
+        got = self.ask(lambda: self.conn.mav.param_set_send(
             self.target_system, self.target_component, name.encode(), float(value),
-            mavlink2.MAV_PARAM_TYPE_REAL32), ("PARAM_VALUE",), lambda m: m.param_id == name)
-        if answer is None:
-            raise GroundStationError(f"parameter {name} not answered (unknown name?)"
-                                     + (f": {self.statustexts[-1]}" if self.statustexts else ""))
-        if not math.isclose(answer.param_value, value, rel_tol=1e-6, abs_tol=1e-6):
-            self.pump(0.05)
-            reason = self.statustexts[-1] if self.statustexts else "value not taken"
-            raise GroundStationError(f"{name} = {value:g} refused: {reason}")
-        return float(answer.param_value)
+            mavlink2.MAV_PARAM_TYPE_REAL32), ("PARAM_VALUE", "STATUSTEXT"), answer)
+        if got is None:
+            raise GroundStationError(f"parameter {name} = {value:g} not answered within "
+                                     f"{self.timeout_s:g} s")
+        if got.get_type() == "STATUSTEXT":
+            raise GroundStationError(f"{name} = {value:g} refused: {got.text}")
+        return float(got.param_value)
 
     def param_list(self) -> dict[str, float]:
         """Every parameter by name: the list request (asked again until the first value comes),

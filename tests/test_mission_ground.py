@@ -1,7 +1,7 @@
 """The ground-station client (mission.ground.VehicleLink) against a scripted vehicle over real
 UDP: what a lossy link showed (tests/test_reliability_lossy.py) pinned where it is cheap — a late
-MISSION_ACK ACCEPTED never ends the next upload, the messages waiting are read away, and a
-request goes out again after ``retry_s`` without an answer."""
+MISSION_ACK ACCEPTED never ends the next upload, a late PARAM_VALUE is no refusal, the messages
+waiting are read away, and a request goes out again after ``retry_s`` without an answer."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 
 from hal.mavlink import mavlink2, mavutil
 from mission.files import load_mission_file, shipped_mission_path
-from mission.ground import VehicleLink
+from mission.ground import GroundStationError, VehicleLink
 from mission.runner import free_port
 
 PAPER = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
@@ -99,3 +99,35 @@ def test_an_unanswered_request_goes_out_again_after_retry_s(
                                                         mavlink2.MAV_MISSION_TYPE_MISSION))
     thread.join(timeout=5)
     assert not thread.is_alive()
+
+
+def _value(name: str, value: float) -> Any:
+    return mavlink2.MAVLink_param_value_message(name.encode(), value,
+                                                mavlink2.MAV_PARAM_TYPE_REAL32, 100, 7)
+
+
+def test_a_late_value_is_no_refusal_and_a_refusal_says_why(
+        pair: tuple[VehicleLink, ScriptedVehicle]) -> None:
+    gcs, vehicle = pair
+    result: list[Any] = []
+    thread = threading.Thread(target=lambda: result.append(gcs.param_set("WPNAV_SPEED", 35.0)),
+                              daemon=True)
+    thread.start()
+    vehicle.next("PARAM_SET")
+    vehicle.send(_value("WPNAV_SPEED", 50.0))     # a late answer to an earlier read
+    vehicle.send(_value("WPNAV_SPEED", 35.0))
+    thread.join(timeout=5)
+    assert result == [35.0]
+
+    def refused() -> None:
+        with pytest.raises(GroundStationError, match="is outside"):
+            gcs.param_set("WPNAV_SPEED", 1e5)
+        result.append("refused")
+    thread = threading.Thread(target=refused, daemon=True)
+    thread.start()
+    vehicle.next("PARAM_SET")
+    vehicle.send(_value("WPNAV_SPEED", 35.0))
+    vehicle.send(mavlink2.MAVLink_statustext_message(
+        mavlink2.MAV_SEVERITY_WARNING, b"WPNAV_SPEED refused: value 100000 is outside 5..50"))
+    thread.join(timeout=5)
+    assert result[-1] == "refused"

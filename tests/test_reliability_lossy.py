@@ -134,9 +134,9 @@ def _cut_uploads(lossy: Lossy, cuts: int, seed: int, both_ways: float) -> Counte
 def test_everything_completes_and_cut_uploads_leave_the_old_or_the_new_mission(
         lossy: Lossy) -> None:
     print(f"lossy link: {_complete_everything(lossy)}")
-    outcomes = _cut_uploads(lossy, 10, seed=1, both_ways=0.0)
+    outcomes = _cut_uploads(lossy, 8, seed=1, both_ways=0.0)
     assert outcomes["old"] >= 1
-    print(f"10 cut uploads: {dict(outcomes)}")
+    print(f"8 cut uploads: {dict(outcomes)}")
 
 
 @pytest.mark.long

@@ -290,6 +290,8 @@ def _throughput_step(mode: str, rate_fps: int, link: CanLink, raw: can.BusABC) -
 
 
 def bench_throughput(link: CanLink, raw: can.BusABC) -> list[str]:
+    """Frames/s sent without loss, both ends under normal scheduling."""
+    _schedule("normal")
     best = {}
     for mode in ("raw", "hal"):
         best[mode] = 0
@@ -360,9 +362,10 @@ def _inside_namespace() -> None:
     link = CanLink(MULTICAST_SPEC)
     raw = _raw_bus()
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    took = _schedule("fifo")  # timed as the autopilot's loop runs, not preempted by the rest
     print(f"bench_can: python-can {can.__version__}, dronecan {dronecan.__version__}, "
           f"bus {MULTICAST_SPEC} in a private network namespace, {os.cpu_count()} CPUs, "
-          f"load average {load}")
+          f"load average {load}; this process: {took}")
     virtual = CanLink("virtual:bench-encode")  # no one listening: the bus costs ~1 µs a frame
     for section in (lambda: bench_encode_send(virtual), lambda: bench_encode_send(link),
                     bench_decode,

@@ -14,4 +14,14 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-__all__ = ["mavlink2", "mavutil"]
+__all__ = ["NETWORK_SCHEMES", "is_network_url", "mavlink2", "mavutil"]
+
+NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcpin", "tcp")
+"""pymavlink's network URL schemes (``SCHEME:HOST:PORT``)."""
+
+
+def is_network_url(url: str) -> bool:
+    """True if ``url`` names a pymavlink network link; anything else pymavlink would open as a
+    serial device or a file, which no link of ours is."""
+    scheme, sep, _ = url.partition(":")
+    return bool(sep) and scheme.lower() in NETWORK_SCHEMES

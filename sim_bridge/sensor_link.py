@@ -42,7 +42,7 @@ from collections.abc import Iterable, Sequence
 import pymap3d
 
 from hal.frames import GRAVITY_M_S2, quaternion_from_euler, rotation_ned_from_body
-from hal.mavlink import mavutil
+from hal.mavlink import is_network_url, mavutil
 from hal.timing import Periodic
 from sim_bridge.sensors import (
     BatterySample,
@@ -74,7 +74,7 @@ def battery_module_voltages_mv(voltage_v: float) -> list[int]:
 
 
 _URL_FORMS = ("udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT (pymavlink "
-              "URLs; a serial device needs pyserial)")
+              "URLs)")
 
 
 def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfile:
@@ -82,13 +82,12 @@ def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfil
     sender drops send errors silently, so an unusable address is refused here)."""
     if not url.strip():
         raise SensorLinkError(f"MAVLink link: the URL is empty; expected {_URL_FORMS}")
+    if not is_network_url(url):
+        raise SensorLinkError(f"MAVLink link {url!r}: not a network URL; expected {_URL_FORMS}")
     try:
         connection = mavutil.mavlink_connection(
             url, source_system=source_system, source_component=source_component,
             dialect="ardupilotmega")
-    except ImportError:  # no scheme: pymavlink takes it for a serial device
-        raise SensorLinkError(f"MAVLink link {url!r}: not a network URL; expected "
-                              f"{_URL_FORMS}") from None
     except (OSError, ValueError, OverflowError) as exc:
         raise SensorLinkError(f"MAVLink link {url!r}: {exc}; expected {_URL_FORMS}") from exc
     if connection.WIRE_PROTOCOL_VERSION != "2.0":

@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from hal.can_bus import CanBusError, CanLink
 from hal.cli import OneLineParser, number, usage_error
 from hal.esc_command import EscCommandSender
-from hal.mavlink import mavutil
+from hal.mavlink import is_network_url, mavutil
 from hal.vehicle import VehicleDescription, VehicleDescriptionError, load_vehicle
 
 CommandPattern = Callable[[int], Sequence[int]]
@@ -114,11 +114,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             link = stack.enter_context(CanLink(args.can))
         except CanBusError as exc:
             return usage_error(prog, str(exc))
-        try:
-            controller = TrivialController(vehicle, link, args.sensor_link)
-        except ImportError:  # no scheme: pymavlink takes it for a serial device
+        if not is_network_url(args.sensor_link):
             return usage_error(prog, f"--sensor-link {args.sensor_link!r}: not a network URL; "
                                      "expected udpin:HOST:PORT")
+        try:
+            controller = TrivialController(vehicle, link, args.sensor_link)
         except (OSError, ValueError, OverflowError) as exc:
             return usage_error(prog, f"--sensor-link {args.sensor_link!r}: cannot listen there "
                                      f"({exc}); expected udpin:HOST:PORT")

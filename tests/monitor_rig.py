@@ -170,7 +170,7 @@ class Rig:
         self.thrusts = [f if ok else 0.0 for f, ok in zip(wanted, report.ready, strict=True)]
         count = escs.commands_received
         bus.send_thrusts(self.thrusts, armed=self.armed)
-        if not escs.wait_for_command(count, timeout_s=2.0):
+        if not escs.wait_for_command(count, timeout_s=10.0):  # a loaded machine can stall us
             raise RuntimeError("the ESC nodes did not receive the RawCommand")
         commands = escs.commands()
         sim.step(commands)

@@ -46,6 +46,21 @@ def test_bad_options_are_one_line_and_exit_2(tmp_path: Path, argv: list[str],
     assert len(lines) == 1 and lines[0].startswith("ukwial-autopilot: ") and message in lines[0]
 
 
+def _read_until(process: subprocess.Popen[str], text: str, timeout_s: float = 60.0) -> str:
+    """The child's stderr up to and including the line containing ``text``."""
+    assert process.stderr is not None
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = process.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if text in line:
+            return "".join(lines)
+    raise AssertionError(f"{text!r} never came: {''.join(lines)}")
+
+
 @pytest.mark.parametrize("stop_signal", [signal.SIGTERM, signal.SIGINT])
 def test_two_processes_in_lockstep_hold_depth_and_stop_cleanly(
         tmp_path: Path, netns_command, stop_signal: int) -> None:
@@ -57,7 +72,7 @@ def test_two_processes_in_lockstep_hold_depth_and_stop_cleanly(
     try:
         sim = subprocess.run(
             netns_command(sys.executable, "-m", "sim_bridge", "--lockstep", "--loop-rate", "100",
-                          "--start", "10,10,5,0", "--duration", "8",
+                          "--answer-timeout", "10", "--start", "10,10,5,0", "--duration", "8",
                           "--truth", str(tmp_path / "truth.npz")),
             capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
         assert sim.returncode == 0, sim.stderr
@@ -90,6 +105,7 @@ def test_two_processes_on_the_wall_clock_hold_depth(tmp_path: Path, netns_comman
                       "--set", "FS_PILOT_INPUT=0"),
         stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
     try:
+        started = _read_until(autopilot, "loop scheduling: ")  # running before the plant starts
         sim = subprocess.run(
             netns_command(sys.executable, "-m", "sim_bridge", "--start", "10,10,5,0",
                           "--duration", "8", "--truth", str(tmp_path / "truth.npz")),
@@ -97,7 +113,8 @@ def test_two_processes_on_the_wall_clock_hold_depth(tmp_path: Path, netns_comman
         assert sim.returncode == 0, sim.stderr
         policy = os.sched_getscheduler(autopilot.pid)  # `ip netns exec` execs the autopilot
         autopilot.send_signal(signal.SIGTERM)
-        _, err = autopilot.communicate(timeout=30)
+        _, rest = autopilot.communicate(timeout=30)
+        err = started + rest
     finally:
         if autopilot.poll() is None:
             autopilot.kill()
@@ -105,7 +122,7 @@ def test_two_processes_on_the_wall_clock_hold_depth(tmp_path: Path, netns_comman
     assert "wall clock" in err.splitlines()[0]
     # the loop runs as ArduPilot's Linux HAL runs its main loop (the test runs as root)
     assert "loop scheduling: SCHED_FIFO priority 12, memory locked" in err
-    assert policy == os.SCHED_FIFO
+    assert policy & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
     assert "scheduling: SCHED_FIFO priority 12, memory locked" in sim.stderr  # and the plant
     truth = load_truth(tmp_path / "truth.npz")
     held = truth["t_s"] > 4.0

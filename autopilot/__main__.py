@@ -287,7 +287,7 @@ def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, d
                 and v.modes[pending_mode].refusal(v.estimate) is None:
             if v.set_mode(pending_mode).accepted:
                 pending_mode = None
-        if pending_arm and pending_mode is None and v.mode.refusal(v.estimate) is None:
+        if pending_arm and pending_mode is None and v.arming_refusal() is None:
             if v.arm().accepted:
                 pending_arm = False
         return rebooting() or (start_s is not None and now - start_s >= duration_s)

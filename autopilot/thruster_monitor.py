@@ -475,6 +475,15 @@ class ThrusterMonitor:
         nominal = self.vehicle.supply_voltage_v
         return t.max_current_a * ratio ** 3 * nominal / max(volts, 0.5 * nominal)
 
+    def detected_failures(self) -> tuple[str | None, ...]:
+        """Per thruster, the text of the failure the rules found and that no hand setting
+        overrides ("Thruster 3 failed: no telemetry for 0.12 s"), or None: what arming is
+        refused for. A thruster put out by hand is no failure here: the pilot chose it."""
+        if self._channels is None:
+            return (None,) * self.thruster_count
+        return tuple(c.failure[1] if c.failure is not None and c.manual is None else None
+                     for c in self._channels)
+
     def set_manual(self, thruster: int, ready: bool | None) -> None:
         """Force thruster ``thruster`` (0-based) in (True) or out (False), or give it back to
         the rules (None). Takes effect in the next :meth:`update`, with an event if the mask

@@ -91,6 +91,8 @@ class Monitor(Protocol):
 
     def disarmed(self, now_s: float) -> None: ...
 
+    def detected_failures(self) -> tuple[str | None, ...]: ...
+
 
 class LinkService(Protocol):
     """The ground-station links as the loop uses them (:class:`autopilot.links.gcs.GcsStage`)."""
@@ -197,17 +199,24 @@ class Vehicle:
         return mode
 
     # --- commands (the MAVLink layer calls these)
+    def arming_refusal(self) -> str | None:
+        """Why :meth:`arm` would refuse now (pre-arm checks: the mode's estimate, a leak, a
+        thruster the monitor found failed), or None; asks, changes nothing, says nothing."""
+        reason = self._mode.refusal(self._estimate)
+        if reason is None and "leak" in self.failsafes.active:
+            reason = "leak detected"
+        if reason is None:
+            reason = next((text for text in self.monitor.detected_failures() if text), None)
+        return reason
+
     def arm(self, force: bool = False) -> Result:
-        """Arm; refused (unless ``force``) when the mode's estimate is missing or a leak is
-        reported."""
+        """Arm; refused (unless ``force``) for the reason :meth:`arming_refusal` gives."""
         if self.armed:
             return Result(True, "already armed")
         if not force:
-            reason = self._mode.refusal(self._estimate)
-            if reason is None and "leak" in self.failsafes.active:
-                reason = "leak detected"
+            reason = self.arming_refusal()
             if reason is not None:
-                self._say(Severity.WARNING, f"Arming refused: {reason}")
+                self._say(Severity.WARNING, f"Arming refused: {reason}"[:50])
                 return Result(False, reason)
         self.armed = True
         self.controller.reset()

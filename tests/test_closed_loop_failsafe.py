@@ -104,3 +104,26 @@ def test_ekf_failsafe_leaves_poshold_for_depth_hold_when_the_position_is_too_unc
         assert "EKF failsafe: estimate unhealthy" in _texts(v) and v.armed
     finally:
         loop.close()
+
+
+def test_arming_is_refused_while_a_thruster_is_found_failed_unless_forced(
+        tmp_path: Path) -> None:
+    loop = ClosedLoop(tmp_path, faults=("3:telemetry_lost@0",),
+                      params={"FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        loop.settle(sigma_m=math.inf)
+        assert v.set_mode("ALT_HOLD").accepted
+        assert v.ready[2] is False
+        refused = v.arm()
+        assert not refused.accepted and refused.reason.startswith("Thruster 3 failed: ")
+        assert not v.armed and any(t.startswith("Arming refused: Thruster 3") for t in _texts(v))
+        v.monitor.set_manual(2, False)          # the pilot puts it out by hand: then it may arm
+        loop.run_until(v.clock.now_s() + 0.1)
+        assert v.arming_refusal() is None and v.arm().accepted
+        assert v.disarm().accepted
+        v.monitor.set_manual(2, None)
+        loop.run_until(v.clock.now_s() + 0.5)
+        assert v.arming_refusal() is not None and v.arm(force=True).accepted   # forced: armed
+    finally:
+        loop.close()

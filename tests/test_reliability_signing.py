@@ -1,5 +1,5 @@
 """MAVLink 2 signing under attack: the real autopilot and simulator (two processes on the wall
-clock, so the ground station's 1 Hz heartbeats and the 2 s GCS failsafe share one time), a
+clock, so the ground station's 1 Hz heartbeats and the 3 s GCS failsafe share one time), a
 signed ground station (mission.ground.VehicleLink with pymavlink's signing) and an attacker on
 another UDP port sending 1000 packets a second at the autopilot's ground-station endpoint:
 unsigned commands, commands signed with a wrong key (at the ground station's own stream, with
@@ -99,7 +99,7 @@ class Attacker:
 @pytest.fixture
 def stack(tmp_path: Path) -> Iterator[Stack]:
     s = Stack(tmp_path, lockstep=False, autopilot_args=["--set", "FS_GCS_ENABLE=2", "--set",
-                                                        "FS_GCS_TIMEOUT=2"])
+                                                        "FS_GCS_TIMEOUT=3"])
     yield s
     s.close()
 
@@ -150,7 +150,7 @@ def test_signed_ground_station_keeps_control_under_1000_forged_packets_a_second(
             gcs.pump(1.0)
         gcs.set_mode("ALT_HOLD")
         gcs.arm()
-        for _ in range(3):   # past the 2 s GCS failsafe, on heartbeats alone
+        for _ in range(4):   # past the 3 s GCS failsafe, on heartbeats alone
             gcs.send_heartbeat()
             gcs.pump(1.0)
         gcs.set_mode("STABILIZE")

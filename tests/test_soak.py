@@ -17,7 +17,8 @@ whole run:
   evenly spaced; the simulator counts no unanswered frame); the CPU time each process spends per
   simulated second is printed per quarter (and, in the long run, the last quarter's must be
   within 1.5 times the second's: nothing slows the loop as the run goes on);
-- no false alarm: every "Thruster N failed" falls while thruster N has a fault;
+- no false alarm: every "Thruster N failed" falls while thruster N has a fault, or is confirmed
+  after the clear for a condition that began under it (:func:`_caused_by`);
 - every injected fault is detected while it lasts, and every cleared one re-admitted.
 
 ``make test`` runs about two simulated minutes (two laps); ``make reliability`` (``-m long``)
@@ -50,6 +51,11 @@ REC_TIME_S = 2.0
 WARM_UP_S = 70.0
 """Simulated seconds before RSS is taken as the baseline (the first lap and a bit)."""
 SAMPLE_EVERY_S = 5.0
+DEBOUNCE_S = 0.2
+"""A failure confirmed this long after its fault was cleared is still that fault's: the rpm rule's
+debounce (THR_FD_RPM_TIME, 0.1 s) and a telemetry period (seen in the long soak: a dead thruster
+re-admitted at zero thrust while still dead, commanded, cleared 0.18 s later, confirmed 0.06 s
+after that while its rotor spun up)."""
 AUTO = 3
 """ArduSub's AUTO: the vehicle must stay in it on every lap (no failsafe)."""
 
@@ -167,8 +173,9 @@ def soak(folder: Path, sim_duration_s: float, seed: int, wall_timeout_s: float) 
                 stack.received.clear()
                 # one thruster out at a time (the vehicle tolerates a single failure): the next
                 # fault waits until the last one's thruster has been re-admitted
+                # and none on the last leg (it must be cleared before the lap ends)
                 if active is None and not out and sim_s >= next_fault_at \
-                        and 2 <= seq < len(LAP.items):
+                        and 2 <= seq < len(LAP.items) - 1:
                     thruster, mode = rng.choice(HORIZONTAL), rng.choice(FAULT_MODES)
                     active = Injected(thruster, mode, _control(stack, f"{thruster}:{mode}"))
                     clear_at = active.injected_s + rng.uniform(3.0, 6.0)
@@ -193,6 +200,7 @@ def soak(folder: Path, sim_duration_s: float, seed: int, wall_timeout_s: float) 
         stack.close()
     run.wall_s, run.sim_s = time.monotonic() - started, sim_s
     (folder / "faults.json").write_text(json.dumps([asdict(f) for f in run.faults], indent=1))
+    (folder / "samples.json").write_text(json.dumps([asdict(s) for s in run.samples]))
     return run
 
 
@@ -200,6 +208,19 @@ def _events(folder: Path) -> list[tuple[float, str]]:
     (path,) = sorted((folder / "log").glob("*/events.csv"))
     with open(path, newline="") as handle:
         return [(float(r["time_s"]), r["text"]) for r in csv.DictReader(handle)]
+
+
+def _caused_by(fault: Injected, t_s: float, text: str) -> bool:
+    """Whether the failure ``text`` at ``t_s`` is ``fault``'s: during it, or confirmed after it
+    was cleared for a condition that began under it: the rpm rule's debounce, or a silence
+    ("no telemetry for X s", "node silent for X s": NodeStatus comes once a second, so an ESC
+    back from offline is silent by DroneCAN's rule until its first one) that began before."""
+    if not fault.injected_s <= t_s:
+        return False
+    if t_s <= fault.cleared_s + DEBOUNCE_S:
+        return True
+    silent = re.search(r"for ([\d.]+) s", text)
+    return silent is not None and t_s - float(silent[1]) <= fault.cleared_s + 0.05
 
 
 def _cpu_per_sim_s(samples: list[Sample], name: str) -> list[float]:
@@ -213,18 +234,17 @@ def _cpu_per_sim_s(samples: list[Sample], name: str) -> list[float]:
 def check(run: SoakRun, *, cpu_trend: bool) -> dict[str, object]:
     """Assert what the module doc says must hold; the figures measured."""
     events = _events(run.folder)
-    failures = [(t, int(m[1])) for t, text in events
+    failures = [(t, int(m[1]), text) for t, text in events
                 if (m := re.match(r"Thruster (\d+) failed", text))]
     # re-admitted: healthy long enough while armed, or failures cleared by the disarm after a lap
     backs = [(t, int(m[1])) for t, text in events
              if (m := re.match(r"Thruster (\d+) (back|cleared on disarm)", text))]
-    false_alarms = [(t, n) for t, n in failures
-                    if not any(f.thruster == n and f.injected_s <= t <= f.cleared_s
-                               for f in run.faults)]
+    false_alarms = [(t, n) for t, n, text in failures
+                    if not any(f.thruster == n and _caused_by(f, t, text) for f in run.faults)]
     assert not false_alarms, (false_alarms, run.faults)
     latencies = []
     for fault in run.faults:
-        detected = [t for t, n in failures
+        detected = [t for t, n, _ in failures
                     if n == fault.thruster and fault.injected_s <= t <= fault.cleared_s]
         assert detected, f"not detected: {fault}"
         latencies.append(detected[0] - fault.injected_s)

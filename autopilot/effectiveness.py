@@ -80,8 +80,9 @@ from hal.frames import rotation_ned_from_body
 from hal.vehicle import VehicleDescription
 
 PARAMETERS: tuple[ParamDef, ...] = (
-    ParamDef("THR_EFF_ENABLE", 1, 0, 1, "", "Thruster effectiveness: 0 off (every thruster at "
-             "1, binary readiness), 1 estimate, report and allocate with it", integer=True),
+    ParamDef("THR_EFF_ENABLE", 0, 0, 1, "", "Thruster effectiveness: 0 off (every thruster at "
+             "1, binary readiness), 1 estimate, report and allocate with it (off by default: "
+             "healthy runs still get false reports)", integer=True),
     ParamDef("THR_EFF_FORGET", 0.2, 0.001, 1.0, "1/s", "Forgetting rate of the effectiveness "
              "fit (1/memory time)"),
     ParamDef("THR_EFF_REPORT", 0.8, 0.1, 1.0, "", "A thruster estimated below this share of "
@@ -131,7 +132,7 @@ _PARALLEL_COS = 0.999
 class EffectivenessConfig:
     """The ``THR_EFF_*`` parameters (see :data:`PARAMETERS`)."""
 
-    enable: bool = True
+    enable: bool = False
     forget_per_s: float = 0.2
     report_below: float = 0.8
     failed_below: float = 0.2

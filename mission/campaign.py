@@ -44,14 +44,16 @@ class CampaignRun:
 
     def scenario(self) -> RunScenario:
         """The run's scenario: the base one with this run's limit, faults (at t = 0 … the base's
-        fault time) and seed."""
+        fault time) and seed; a partial fault's run turns the effectiveness estimate on."""
         base = load_scenario(self.base)
         simulator = dict(base.simulator)
         at = float(base.faults()[0]["at_s"]) if base.faults() else 0.0
         simulator["fault"] = [{"thruster": n, **_mode(mode), "at_s": at}
                               for n, mode in self.faults]
+        partial = any(mode.startswith("degraded") for _, mode in self.faults)
+        params = base.params | ({"THR_EFF_ENABLE": 1.0} if partial else {})  # off by default
         return replace(base, name=self.name, seed=self.seed, thrust_limit_n=self.thrust_limit_n,
-                       simulator=simulator,
+                       simulator=simulator, params=params,
                        timeout_s=self.timeout_s if self.timeout_s else base.timeout_s)
 
 

@@ -43,7 +43,7 @@ def test_the_horizontal_thrusters_are_judged_on_both_frames_and_the_vertical_one
 
 def test_parameters_are_checked_and_the_defaults_are_the_documented_ones(tmp_path: Path):
     config = EffectivenessConfig.from_params({})
-    assert (config.enable, config.report_below, config.failed_below) == (True, 0.8, 0.2)
+    assert (config.enable, config.report_below, config.failed_below) == (False, 0.8, 0.2)
     registry = ParamRegistry(PARAMETERS, tmp_path / "p.parm")
     with pytest.raises(ParamError):
         registry.set("THR_EFF_REPORT", 2.0)
@@ -70,14 +70,14 @@ def test_a_thruster_that_is_not_used_is_not_judged():
     whatever the motion does, an unused thruster keeps its prior (σ not below the threshold),
     gives no event and stays at 1 for the allocator."""
     vehicle = load_vehicle("ukwial")
-    estimator = EffectivenessEstimator(vehicle, EffectivenessConfig())
+    estimator = EffectivenessEstimator(vehicle, EffectivenessConfig(enable=True))
     report = estimator.report
     for k in range(1000):
         report = estimator.update(0.05 * k, _estimate(u_m_s=0.3 * math.sin(0.05 * k)),
                                   [0.0] * 6, [True] * 6)
         assert not report.events
     assert report.allocate == (1.0,) * 6
-    assert all(s > EffectivenessConfig().sigma_max for s in report.sigma[:4])
+    assert all(s > EffectivenessConfig(enable=True).sigma_max for s in report.sigma[:4])
     assert all(math.isnan(s) for s in report.sigma[4:])
 
 
@@ -106,7 +106,7 @@ def _fly(tmp_path: Path, vehicle: str, track, start, *, faults=(), params=None,
          damping_scale: float = 1.0, limit_s: float = 200.0, log: bool = False):
     """Fly ``track`` in AUTO; returns (time, effectiveness rows, P rows, events, truth)."""
     loop = ClosedLoop(tmp_path, vehicle, start=start, current=CURRENT, faults=faults,
-                      params={"FS_PILOT_INPUT": 0, **(params or {})},
+                      params={"FS_PILOT_INPUT": 0, "THR_EFF_ENABLE": 1, **(params or {})},
                       damping_scale=damping_scale, log=log)
     times, effectiveness, P = [], [], []
     try:
@@ -256,7 +256,7 @@ def test_a_healthy_30_minute_run_has_no_thruster_below_085_and_no_alarm(tmp_path
               (10.0, 90.0, 180.0), (10.0, 10.0, 270.0)]
     params = {} if vehicle == "ukwial" else {"THR_FD_ENABLE": 0}   # BlueROV2's supply sag
     loop = ClosedLoop(tmp_path, vehicle, start=PAPER_START, current=CURRENT,
-                      params={"FS_PILOT_INPUT": 0, **params})
+                      params={"FS_PILOT_INPUT": 0, "THR_EFF_ENABLE": 1, **params})
     lowest = 1.0
     try:
         v = loop.vehicle

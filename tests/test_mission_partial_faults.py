@@ -107,6 +107,9 @@ seed = 1
 timeout_s = 200.0
 loop_rate_hz = 50.0
 
+[params]
+THR_EFF_ENABLE = 1
+
 [simulator.start]
 x_m = 10.0
 y_m = 60.0

@@ -296,9 +296,9 @@ class CanLink:
     thread, retrying every ``reopen_delay_s`` seconds. An interface that is down (ENETDOWN on a
     send or a receive, see :func:`network_is_down`) is no fault of the socket's: the bus is
     kept, frames sent meanwhile fail (counted in ``send_failures``), the state says
-    ``network down`` and one warning says so; the first frame sent or received once the
-    interface is up again ends it (one more line). ``receive_buffer_bytes`` is the kernel
-    receive buffer of a socket bus (0 for others).
+    ``network down`` and one warning says so; the first frame sent, or received with a later
+    time stamp (not one queued before), once the interface is up again ends it (one more line).
+    ``receive_buffer_bytes`` is the kernel receive buffer of a socket bus (0 for others).
     """
 
     def __init__(
@@ -329,6 +329,7 @@ class CanLink:
              "receive_errors", "error_frames", "bus_off_events", "reopens", "reopen_failures",
              "listener_errors", "network_down_events"), 0)
         self._network_down = False
+        self._down_since = 0.0
         self._down_failures = 0
         self._failures_in_a_row = 0
         self._receive_errors_in_a_row = 0
@@ -465,8 +466,8 @@ class CanLink:
                     self._receive_errors_in_a_row = 0
             if msg is None:
                 return None
-            if self._network_down:
-                self._came_up()
+            if self._network_down and msg.timestamp > self._down_since:
+                self._came_up()  # (a frame queued before the interface went down says nothing)
             if self._listeners:
                 self._notify(msg, True)
             if msg.is_error_frame:
@@ -495,6 +496,7 @@ class CanLink:
             self._down_failures += 1
             if first:
                 self._counts["network_down_events"] += 1
+                self._down_since = time.time()
         if first:
             _log.warning("CAN bus %s: the network interface is down (%s: ENETDOWN); frames are "
                          "dropped until it is up again", self.spec, where)

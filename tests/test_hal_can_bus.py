@@ -300,8 +300,9 @@ class _InterfaceDownBus(VirtualBus):
 
 def test_an_interface_going_down_and_up_keeps_the_bus_and_says_so_once(caplog):
     """ENETDOWN on send and receive (``ip link set vcan0 down``): no reopen churn (the socket
-    stays good), sends fail and are counted, the state says so, one warning each way; frames
-    flow again on the same socket once the interface is up."""
+    stays good), sends fail and are counted, the state says so (a frame queued before the down
+    does not end it), one warning each way; frames flow again on the same socket once the
+    interface is up."""
     channel = _channel()
     opened: list[_InterfaceDownBus] = []
 
@@ -313,15 +314,18 @@ def test_an_interface_going_down_and_up_keeps_the_bus_and_says_so_once(caplog):
     with CanLink(f"stand_in:{channel}", reopen_delay_s=0.0, bus_factory=factory) as link, \
             can.Bus(interface="virtual", channel=channel) as peer:
         assert link.send(frame) and peer.recv(1.0) is not None
+        peer.send(can.Message(arbitration_id=9, data=b"q", is_extended_id=True))  # queued
         opened[0].set_down(True)
         assert [link.send(frame) for _ in range(5)] == [False] * 5
-        assert link.recv(0.05) is None                  # the one receive error, absorbed
+        queued = link.recv(0.5)   # the one receive error absorbed, then the frame from before
+        assert link.recv(0.05) is None
         down = link.health()
         opened[0].set_down(False)
         peer.send(can.Message(arbitration_id=8, data=b"y", is_extended_id=True))
         received = link.recv(1.0)
         assert link.send(frame) and peer.recv(1.0) is not None
         up = link.health()
+    assert queued is not None and queued.arbitration_id == 9
     assert received is not None and received.arbitration_id == 8
     assert down.state is BusState.NETWORK_DOWN and up.state is BusState.OK
     assert (down.send_failures, down.receive_errors, down.network_down_events) == (5, 1, 1)

@@ -303,7 +303,8 @@ class EffectivenessEstimator:
         target = np.sign(share) * np.sqrt(np.minimum(np.abs(share), 1.0)) * self._max_rpm
         self._rpm += (target - self._rpm) * (1.0 - np.exp(-dt / self._time_constant))
         ratio = np.clip(self._rpm / self._max_rpm, -1.0, 1.0)
-        return np.where(ratio >= 0.0, self._forward, self._reverse) * ratio * np.abs(ratio)
+        thrust = np.where(ratio >= 0.0, self._forward, self._reverse) * ratio * np.abs(ratio)
+        return np.asarray(thrust)
 
     def _hull(self, nu: np.ndarray, rotation_t: np.ndarray, current: np.ndarray) -> np.ndarray:
         """[C(ν_r)ν_r + D(ν_r)ν_r − M ν̇_c] on the used DOFs for the current ``current`` (NED)."""
@@ -317,7 +318,7 @@ class EffectivenessEstimator:
         nu_c_dot = -np.cross(v2, nu_c)
         total = coriolis + damping
         total[:3] -= self._mass[:3] * nu_c_dot
-        return total[list(_USED_DOFS)]
+        return np.asarray(total[list(_USED_DOFS)])
 
     def _step(self, dt: float, command_n: np.ndarray, e: object, now_s: float,
               ready: np.ndarray) -> tuple[EffectivenessEvent, ...]:
@@ -361,8 +362,8 @@ class EffectivenessEstimator:
             return H
 
         def hx(x: np.ndarray) -> np.ndarray:
-            return (H[:, :self._k] @ x[:self._k] + offset[:, None]
-                    - self._jg_f @ (x[self._k:] - current[:, None]))
+            return np.asarray(H[:, :self._k] @ x[:self._k] + offset[:, None]
+                              - self._jg_f @ (x[self._k:] - current[:, None]))
 
         forget = np.array([self.config.forget_per_s] * self._k + [_CURRENT_FORGET_PER_S] * 2)
         keep = np.sqrt(np.exp(forget * dt))

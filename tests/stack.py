@@ -7,7 +7,7 @@ the autopilot's --gcs port. Not a test module: the end-to-end tests import it.
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -99,3 +99,19 @@ class Stack:
         self.gcs.close()
         self.procs.stop("simulator")
         self.procs.stop("autopilot")
+
+
+def sent_while(gcs: VehicleLink, action: Callable[[], object]) -> list[bytes]:
+    """The packets ``gcs`` sends (as written, signed if it signs) while ``action()`` runs."""
+    captured: list[bytes] = []
+    original = gcs.conn.write
+
+    def keep(data: bytes) -> None:
+        captured.append(bytes(data))
+        original(data)
+    gcs.conn.write = keep
+    try:
+        action()
+    finally:
+        gcs.conn.write = original
+    return captured

@@ -17,7 +17,7 @@ from mission.files import load_mission_file, shipped_mission_path
 from mission.ground import GroundStationError
 from mission.items import Mission, MissionItem
 from mission.protocol import item_int_message
-from tests.stack import Stack
+from tests.stack import Stack, sent_while
 
 LOCAL = shipped_mission_path("paper-track-local.waypoints")
 GLOBAL = shipped_mission_path("paper-track-global.waypoints")
@@ -118,16 +118,7 @@ def test_signing_refuses_unsigned_wrong_and_replayed_commands(stack: Stack) -> N
         gcs.set_mode("STABILIZE")
     gcs.conn.setup_signing(key, sign_outgoing=True)
     gcs.timeout_s = 10.0
-    captured: list[bytes] = []
-    original = gcs.conn.write
-
-    def keep(data: bytes) -> None:
-        captured.append(bytes(data))
-        original(data)
-    gcs.conn.write = keep
-    gcs.set_mode("STABILIZE")
-    gcs.set_mode("MANUAL")
-    gcs.conn.write = original
+    captured = sent_while(gcs, lambda: (gcs.set_mode("STABILIZE"), gcs.set_mode("MANUAL")))
     set_stabilize = next(p for p in captured if p[7:10] == b"\x4c\x00\x00")  # COMMAND_LONG
     gcs.conn.write(set_stabilize)  # replayed: refused, the vehicle stays in MANUAL
     gcs.pump(1.5)

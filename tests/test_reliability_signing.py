@@ -25,7 +25,7 @@ import pytest
 from autopilot.links.endpoint import signing_timestamp
 from hal.mavlink import mavlink2, mavutil
 from tests.ports import udp_drops
-from tests.stack import Stack
+from tests.stack import Stack, sent_while
 
 KEY = bytes(range(7, 39))
 RATE_HZ = 1000.0
@@ -104,22 +104,6 @@ def stack(tmp_path: Path) -> Iterator[Stack]:
     s.close()
 
 
-def _captured(gcs: Any, action: Any) -> list[bytes]:
-    """The signed packets the ground station sends while ``action()`` runs."""
-    captured: list[bytes] = []
-    original = gcs.conn.write
-
-    def keep(data: bytes) -> None:
-        captured.append(bytes(data))
-        original(data)
-    gcs.conn.write = keep
-    try:
-        action()
-    finally:
-        gcs.conn.write = original
-    return captured
-
-
 def test_signed_ground_station_keeps_control_under_1000_forged_packets_a_second(
         stack: Stack) -> None:
     gcs = stack.gcs
@@ -134,7 +118,7 @@ def test_signed_ground_station_keeps_control_under_1000_forged_packets_a_second(
         gcs.arm()
         gcs.disarm()
         gcs.set_mode("MANUAL")
-    replays = [p for p in _captured(gcs, disarmed_in_manual)
+    replays = [p for p in sent_while(gcs, disarmed_in_manual)
                if p[7:10] in (b"\x4c\x00\x00", b"\x0b\x00\x00")]   # COMMAND_LONG, SET_MODE
     assert len(replays) >= 4
     gcs.send_heartbeat()

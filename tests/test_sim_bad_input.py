@@ -74,6 +74,7 @@ def _files(folder: Path) -> set[Path]:
     (["--loop-rate", "0"], "argument --loop-rate: must be a finite number > 0 Hz, got 0"),
     (["--loop-rate", "7"], "must be an integer multiple of the loop rate 7 Hz"),
     (["--physics-rate", "100"], "argument --physics-rate: must be a finite number >= 400 Hz"),
+    (["--priority", "100"], "argument --priority: must be an integer 0..99, got 100"),
     (["--duration", "0"], "argument --duration: must be > 0 s, got 0"),
     (["--duration", "-5"], "argument --duration: must be > 0 s, got -5"),
     (["--duration", "nan"], "argument --duration: must be > 0 s, got nan"),

@@ -28,7 +28,6 @@ from tests.monitor_rig import (  # noqa: E402
     LOOP_RATE_HZ,
     TELEMETRY_MODES,
     Rig,
-    motor_for,
     run_fault_case,
     sine_profile,
 )
@@ -69,7 +68,7 @@ def latency_table(vehicle_name: str) -> bool:
 def cost(vehicle_name: str, seconds: float = 20.0) -> None:
     """µs per monitor update against µs per rig frame, on the same frames."""
     vehicle = load_vehicle(vehicle_name)
-    rig = Rig(vehicle, sine_profile(vehicle), motor=motor_for(vehicle))
+    rig = Rig(vehicle, sine_profile(vehicle))
     frames = []
     try:
         rig.run(1.0)

@@ -139,6 +139,9 @@ class VehicleDescription:
     rigid_body: RigidBody
     hydrodynamics: Hydrodynamics
     source: str
+    supply_resistance_ohm: float = 0.0
+    """Resistance of the source, tether or battery leads (Ω): the simulator's bus voltage sags by
+    it times the thrusters' total current (optional in the file; 0, an ideal supply, if absent)."""
 
     @property
     def thrust_limits_n(self) -> tuple[np.ndarray, np.ndarray]:
@@ -161,8 +164,8 @@ class VehicleDescription:
         return np.array(columns).T
 
 
-_TOP_KEYS = {"name", "summary", "supply_voltage_v", "rigid_body", "hydrodynamics",
-             "thruster_defaults", "thrusters"}
+_TOP_KEYS = {"name", "summary", "supply_voltage_v", "supply_resistance_ohm", "rigid_body",
+             "hydrodynamics", "thruster_defaults", "thrusters"}
 _THRUSTER_KEYS = {"name", "position_m", "direction", "max_forward_n", "max_reverse_n", "max_rpm",
                   "time_constant_s", "max_current_a", "esc_index", "node_id"}
 _RIGID_BODY_KEYS = {"mass_matrix_diag", "net_buoyancy_n", "righting_moment_nm"}
@@ -310,6 +313,8 @@ def parse_vehicle(data: Any, source: str) -> VehicleDescription:
         rigid_body=rigid_body,
         hydrodynamics=hydrodynamics,
         source=source,
+        supply_resistance_ohm=(top.number("supply_resistance_ohm", non_negative=True)
+                               if "supply_resistance_ohm" in top.table else 0.0),
     )
 
 

@@ -63,8 +63,9 @@ class MotorModel:
     """Load current without a propeller, as a fraction of the propeller load at the same rpm."""
     stall_current_factor: float = 1.5
     """Current of a jammed rotor at full command, as a multiple of ``max_current_a``."""
-    supply_resistance_ohm: float = 0.5
-    """Source and tether resistance that makes the bus voltage sag with the total current (Ω)."""
+    supply_resistance_ohm: float | None = None
+    """Source and tether resistance that makes the bus voltage sag with the total current (Ω);
+    None: the vehicle description's ``supply_resistance_ohm``."""
     full_load_temperature_rise_k: float = 40.0
     """Steady winding temperature rise above the water at ``max_current_a`` (K)."""
     thermal_time_constant_s: float = 120.0
@@ -87,6 +88,8 @@ class MotorModel:
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
+            if value is None and name == "supply_resistance_ohm":
+                continue
             finite = math.isfinite(value) or name == "battery_capacity_mah"
             if not (finite and value >= 0.0):
                 raise ValueError(f"MotorModel.{name} must be a finite number >= 0, got {value}")
@@ -111,6 +114,9 @@ class ThrusterBank:
     def __init__(self, vehicle: VehicleDescription, motor: MotorModel | None = None) -> None:
         self.vehicle = vehicle
         self.motor = motor or MotorModel()
+        resistance = self.motor.supply_resistance_ohm
+        self._supply_resistance_ohm = (vehicle.supply_resistance_ohm if resistance is None
+                                       else resistance)
         self.thrusters = vehicle.thrusters
         n = len(self.thrusters)
         B = vehicle.configuration_matrix()
@@ -248,7 +254,7 @@ class ThrusterBank:
         self.consumed_mah += total_a * dt_s / 3.6
         used = min(self.consumed_mah / m.battery_capacity_mah, 1.0)
         self.supply_voltage_v = v_nominal * (1.0 - (1.0 - m.empty_voltage_fraction) * used)
-        self.bus_voltage_v = self.supply_voltage_v - m.supply_resistance_ohm * total_a
+        self.bus_voltage_v = self.supply_voltage_v - self._supply_resistance_ohm * total_a
 
     def telemetry(self, i: int, mode: FaultMode) -> EscStatus:
         """The ``esc.Status`` thruster ``i``'s ESC would send now, in fault ``mode``."""

@@ -206,15 +206,6 @@ EXPECTED = {
 """Each detectable fault mode: the rule that names it and a fragment of its event text."""
 
 
-def motor_for(vehicle: VehicleDescription) -> MotorModel:
-    """The simulator's motor model, with a supply resistance that fits the frame: the default
-    0.5 Ω is a 300 V tether's; on a 16 V battery frame it makes the bus voltage collapse and
-    the currents run away, so BlueROV2 Heavy gets a battery and leads of 0.02 Ω."""
-    if vehicle.supply_voltage_v < 50.0:
-        return MotorModel(supply_resistance_ohm=0.02)
-    return MotorModel()
-
-
 @dataclass
 class FaultCase:
     """One fault injected on one thruster: when, when its signature began, what the monitor
@@ -249,7 +240,7 @@ def run_fault_case(vehicle: VehicleDescription, thruster: int, mode: str, *,
     the held rpm differs from the healthy twin's by the rpm rule's tolerance.
     """
     config = config or MonitorConfig()
-    rig = Rig(vehicle, sine_profile(vehicle, amplitude), config, motor_for(vehicle))
+    rig = Rig(vehicle, sine_profile(vehicle, amplitude), config)
     try:
         inject_s = sine_phase_time(vehicle, thruster, math.pi / 2 - 0.5, settle_s)
         rig.run(inject_s - rig.sim.t_s + 0.5 / LOOP_RATE_HZ)

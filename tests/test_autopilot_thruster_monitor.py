@@ -36,7 +36,6 @@ from tests.monitor_rig import (
     TELEMETRY_MODES,
     NodeHook,
     Rig,
-    motor_for,
     random_profile,
     run_fault_case,
     sine_profile,
@@ -124,7 +123,7 @@ def test_no_false_alarm_over_a_long_healthy_run_with_varying_commands():
 
 
 def test_bluerov2_heavy_healthy_and_disarmed_raise_no_alarm():
-    rig = Rig(BLUEROV, sine_profile(BLUEROV, amplitude=0.9), motor=motor_for(BLUEROV))
+    rig = Rig(BLUEROV, sine_profile(BLUEROV, amplitude=0.9))
     try:
         rig.armed = False
         rig.run(5.0)

@@ -20,10 +20,6 @@ def _surge_run(tmp_path: Path, vehicle: str, depth_m: float, stick_x: int, gain:
     """ALT_HOLD entered as soon as the estimate allows, the pilot surging; the truth from
     SETTLE_S after the entry, with the depth and heading targets taken on entry."""
     params = {"JS_GAIN_DEFAULT": gain, "FS_PILOT_INPUT": 0}
-    if vehicle == "bluerov2_heavy":
-        # the monitor's over-current rule flags healthy T200s in the simulator at high thrust
-        # (35.8 A against a 24 A rating; reported to the lead): these tests are about control
-        params["THR_FD_ENABLE"] = 0
     loop = ClosedLoop(tmp_path, vehicle, start=(0.0, 0.0, depth_m, 0.0), params=params)
     try:
         v = loop.vehicle

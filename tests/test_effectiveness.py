@@ -173,12 +173,9 @@ FAULT_S = 85.0
 
 def _paper_run(tmp_path: Path, vehicle: str, fault: str | None, estimate: bool):
     mission = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
-    # BlueROV2's simulated supply sag trips the monitor's over-current rule: it is off there, so
-    # these runs are about the effectiveness estimate alone
-    params = {"THR_EFF_ENABLE": int(estimate)} | ({} if "ukwial" in vehicle
-                                                 else {"THR_FD_ENABLE": 0})
     t, e, P, texts, truth = _fly(tmp_path, vehicle, mission, PAPER_START,
-                                 faults=[fault] if fault else [], limit_s=600.0, params=params)
+                                 faults=[fault] if fault else [], limit_s=600.0,
+                                 params={"THR_EFF_ENABLE": int(estimate)})
     track = [(10, 10), (10, 90), (30, 90), (30, 10), (60, 10), (60, 90)]
     rest = truth["t_s"] >= FAULT_S
     xtrack = cross_track_m(truth["eta"][rest, :2], track)
@@ -254,9 +251,8 @@ def test_a_healthy_30_minute_run_has_no_thruster_below_085_and_no_alarm(tmp_path
     points = [(10.0, 90.0, 90.0), (30.0, 90.0, 0.0), (30.0, 10.0, 270.0), (60.0, 10.0, 0.0),
               (60.0, 90.0, 90.0), (60.0, 10.0, 270.0), (30.0, 10.0, 180.0), (30.0, 90.0, 90.0),
               (10.0, 90.0, 180.0), (10.0, 10.0, 270.0)]
-    params = {} if vehicle == "ukwial" else {"THR_FD_ENABLE": 0}   # BlueROV2's supply sag
     loop = ClosedLoop(tmp_path, vehicle, start=PAPER_START, current=CURRENT,
-                      params={"FS_PILOT_INPUT": 0, "THR_EFF_ENABLE": 1, **params})
+                      params={"FS_PILOT_INPUT": 0, "THR_EFF_ENABLE": 1})
     lowest = 1.0
     try:
         v = loop.vehicle
@@ -290,9 +286,8 @@ def test_a_healthy_30_minute_run_has_no_thruster_below_085_and_no_alarm(tmp_path
 def test_paper_track_with_10_percent_more_damping_raises_no_alarm(tmp_path: Path,
                                                                   vehicle: str):
     mission = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
-    params = {} if vehicle == "ukwial" else {"THR_FD_ENABLE": 0}
     t, e, P, texts, _ = _fly(tmp_path, vehicle, mission, PAPER_START, damping_scale=1.1,
-                             limit_s=600.0, params=params)
+                             limit_s=600.0)
     print(f"\n{vehicle}: damping × 1.1, lowest estimate {e[:, :4].min():.3f}")
     assert not any("of its thrust" in x for x in texts), texts
     assert np.all(P == 1.0)

@@ -67,6 +67,16 @@ def test_a_file_is_loaded_by_path(tmp_path: Path):
     assert load_vehicle(path).name == "ukwial"
 
 
+def test_the_supply_resistance_is_the_frames_and_an_ideal_supply_without_it():
+    """A 300 V tether's 0.5 Ω on Ukwiał, a battery's leads on BlueROV2 Heavy (0.5 Ω there would
+    collapse its 16 V bus and trip the monitor's over-current rule in the simulator)."""
+    assert load_vehicle("ukwial").supply_resistance_ohm == 0.5
+    assert load_vehicle("bluerov2_heavy").supply_resistance_ohm == 0.02
+    data = _ukwial_data()
+    data.pop("supply_resistance_ohm")
+    assert parse_vehicle(data, "ideal.toml").supply_resistance_ohm == 0.0
+
+
 def _mutate(data: dict, edit) -> dict:
     edit(data)
     return data
@@ -82,6 +92,7 @@ def _mutate(data: dict, edit) -> dict:
     (lambda d: d["hydrodynamics"].update(linear_damping=[1.0]), "hydrodynamics.linear_damping"),
     (lambda d: d["thrusters"][0].update(position_m=[0.0, "a", 0.0]), "thrusters[0].position_m[1]"),
     (lambda d: d["thrusters"][4].update(node_id=200), "thrusters[4].node_id"),
+    (lambda d: d.update(supply_resistance_ohm=-0.1), "supply_resistance_ohm"),
 ])
 def test_a_bad_description_names_the_file_and_the_field(edit, field):
     data = _mutate(_ukwial_data(), edit)

@@ -106,23 +106,55 @@ def message_can_id(priority: int, data_type_id: int, source_node_id: int) -> int
     return (priority & 0x1F) << 24 | (data_type_id & 0xFFFF) << 8 | (source_node_id & 0x7F)
 
 
+def _generate_frame_copy() -> Callable[[can.Message], can.Message]:
+    """A copy of a frame, generated from ``can.Message``'s slots: every slot assigned (they hold
+    immutable values) except ``data``, which gets its own bytearray."""
+    slots = sorted(set(can.Message.__slots__) - {"__weakref__", "data"})
+    source = ("def copy_frame(frame):\n    new = _new(type(frame))\n"
+              + "".join(f"    new.{name} = frame.{name}\n" for name in slots)
+              + "    new.data = bytearray(frame.data)\n    return new\n")
+    names: dict[str, Any] = {"_new": object.__new__}
+    exec(compile(source, "<CanFrame copy>", "exec"), names)  # noqa: S102 (generated)
+    copier: Callable[[can.Message], can.Message] = names["copy_frame"]
+    return copier
+
+
+_copy_frame = _generate_frame_copy()
+
+
+class CanFrame(can.Message):
+    """A python-can frame that copies cheaply: the frames of :func:`transfer_frames`.
+
+    python-can's ``virtual`` bus deep-copies every frame for every receiver; ``can.Message``'s
+    own ``__deepcopy__`` rebuilds the frame through its constructor and deep-copies the data
+    (≈ 9 µs a copy here, the largest single cost of an in-process lockstep frame); this one
+    assigns the slots and copies the data bytes (≈ 3 µs). The copy is a ``CanFrame`` equal to the
+    original in every field, with data of its own.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict[int, Any] | None) -> can.Message:
+        return _copy_frame(self)
+
+
 def transfer_frames(can_id: int, payload: bytes, transfer_id: int,
                     base_crc: int) -> list[can.Message]:
-    """Classic CAN frames (extended id) of one transfer of ``payload``."""
+    """Classic CAN frames (extended id, :class:`CanFrame`) of one transfer of ``payload``."""
     tid = transfer_id & TAIL_TRANSFER_ID
     if len(payload) <= FRAME_PAYLOAD_BYTES:
-        return [can.Message(arbitration_id=can_id, is_extended_id=True,
-                            data=payload + _BYTES[TAIL_START | TAIL_END | tid])]
+        return [CanFrame(arbitration_id=can_id, is_extended_id=True,
+                         data=payload + _BYTES[TAIL_START | TAIL_END | tid])]
     crc = binascii.crc_hqx(payload, base_crc)
     buffer = _BYTES[crc & 0xFF] + _BYTES[crc >> 8] + payload
     last = (len(buffer) - 1) // FRAME_PAYLOAD_BYTES
-    frames = []
+    frames: list[can.Message] = []
     for i in range(last + 1):
         tail = ((TAIL_START if i == 0 else 0) | (TAIL_END if i == last else 0)
                 | (TAIL_TOGGLE if i & 1 else 0) | tid)
         start = i * FRAME_PAYLOAD_BYTES
-        frames.append(can.Message(arbitration_id=can_id, is_extended_id=True,
-                                  data=buffer[start:start + FRAME_PAYLOAD_BYTES] + _BYTES[tail]))
+        frames.append(CanFrame(arbitration_id=can_id, is_extended_id=True,
+                               data=buffer[start:start + FRAME_PAYLOAD_BYTES] + _BYTES[tail]))
     return frames
 
 

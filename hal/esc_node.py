@@ -51,7 +51,7 @@ import contextlib
 import math
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import can
@@ -101,6 +101,11 @@ class SimulatedEsc:
     :meth:`set_telemetry`; it sets the switches ``online`` and ``telemetry_enabled``, and
     ``health`` / ``mode`` / ``vendor_specific_status_code`` for NodeStatus; it reads
     ``command``, ``timed_out``, ``last_command_s`` and ``commands_received``.
+
+    An owner whose telemetry changes every step but goes out at the Status rate (the simulator:
+    400 Hz steps, 50 Hz Status) sets :attr:`telemetry_source` instead, a function called for the
+    Status at the moment one is due, so it is built only when it is sent. In real time that call
+    comes from the host's thread.
     """
 
     def __init__(self, node_id: int, esc_index: int,
@@ -112,6 +117,7 @@ class SimulatedEsc:
         self.timeout_s = timeout_s
         self.encoder = Encoder(node_id)
         self._telemetry = EscStatus(esc_index)
+        self.telemetry_source: Callable[[], EscStatus] | None = None
         self.online = True
         self.telemetry_enabled = True
         self.health: int = Health.OK
@@ -135,6 +141,17 @@ class SimulatedEsc:
             raise ValueError(f"telemetry for ESC index {status.esc_index} given to the node of "
                              f"ESC index {self.esc_index}")
         self._telemetry = status
+
+    def status_to_send(self) -> EscStatus:
+        """The ``esc.Status`` to send now: :attr:`telemetry_source`'s if set, else
+        :attr:`telemetry`."""
+        if self.telemetry_source is None:
+            return self._telemetry
+        status = self.telemetry_source()
+        if status.esc_index != self.esc_index:
+            raise ValueError(f"telemetry source of the node of ESC index {self.esc_index} gave "
+                             f"a Status for ESC index {status.esc_index}")
+        return status
 
     def set_telemetry(self, **values: float) -> None:
         """Set any of rpm (rounded), current_a, voltage_v, temperature_k, error_count,
@@ -258,7 +275,7 @@ class EscNodeHost:
             node._check_timeout(now_s)
             status_due, node_status_due = self._schedules[node.node_id]
             if status_due.due(now_s) and node.online and node.telemetry_enabled:
-                if self._send(node.encoder.esc_status(node.telemetry)):
+                if self._send(node.encoder.esc_status(node.status_to_send())):
                     node.status_sent += 1
             if node_status_due.due(now_s) and node.online:
                 status = NodeStatus(uptime_s=uptime_s, health=node.health, mode=node.mode,

@@ -4,8 +4,9 @@ Imports ``hal.esc_node`` (the ESC node side), ``hal.dronecan_codec`` (health cod
 ``sim_bridge.simulator``; never ``autopilot``. Node ids and ESC indices come from the vehicle
 description, through ``EscNodeHost.from_vehicle``.
 
-Each frame the owner calls :meth:`EscBus.publish` (the thrusters' telemetry and fault switches
-into the nodes) and reads :meth:`EscBus.commands` (what the nodes hold: the last RawCommand
+Each frame the owner calls :meth:`EscBus.publish` (the fault switches into the nodes; each node
+builds its thruster's telemetry itself when its Status is due, through its ``telemetry_source``)
+and reads :meth:`EscBus.commands` (what the nodes hold: the last RawCommand
 entry, or 0 once it is older than the ESC timeout). How each fault shows on the bus:
 ``esc_offline`` → node offline (no frames, commands ignored); ``telemetry_lost`` → no Status,
 NodeStatus goes on; ``dead`` and ``stalled`` → NodeStatus health WARNING (the ESC sees its motor
@@ -14,8 +15,10 @@ desynchronise); everything else shows only in the Status values (``sim_bridge.th
 
 from __future__ import annotations
 
+import functools
+
 from hal.can_bus import CanLink
-from hal.dronecan_codec import Health
+from hal.dronecan_codec import EscStatus, Health
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_STATUS_RATE_HZ, EscNodeHost
 from sim_bridge.faults import FaultMode
 from sim_bridge.simulator import Simulator
@@ -32,14 +35,17 @@ class EscBus:
         self.host = EscNodeHost.from_vehicle(sim.vehicle, link, timeout_s=timeout_s,
                                              status_rate_hz=status_rate_hz)
         self.nodes = [self.host.esc(t.esc_index) for t in sim.vehicle.thrusters]
+        for i, node in enumerate(self.nodes):
+            node.telemetry_source = functools.partial(self._telemetry, i)
         self.publish()
 
+    def _telemetry(self, i: int) -> EscStatus:
+        """Thruster ``i``'s ``esc.Status`` now, in its fault mode (called when one is due)."""
+        return self.sim.thrusters.telemetry(i, self.sim.modes[i])
+
     def publish(self) -> None:
-        """Put each thruster's telemetry and fault switches into its node."""
-        modes, bank = self.sim.modes, self.sim.thrusters
-        for i, node in enumerate(self.nodes):
-            mode = modes[i]
-            node.telemetry = bank.telemetry(i, mode)
+        """Put each thruster's fault switches into its node."""
+        for node, mode in zip(self.nodes, self.sim.modes, strict=True):
             node.online = mode is not FaultMode.ESC_OFFLINE
             node.telemetry_enabled = mode is not FaultMode.TELEMETRY_LOST
             node.health = (Health.WARNING if mode in (FaultMode.DEAD, FaultMode.STALLED)

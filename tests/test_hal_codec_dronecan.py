@@ -8,9 +8,12 @@ arrays, float32/64) is held against it, besides our three.
 
 from __future__ import annotations
 
+import copy
 import math
 import struct
+import uuid
 
+import can
 import dronecan
 import pytest
 from dronecan import transport
@@ -18,6 +21,7 @@ from dronecan.dsdl import ArrayType, CompoundType, PrimitiveType, VoidType
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
+from hal.can_bus import CanLink
 from hal.dronecan_codec import (
     ESC_STATUS_CODEC,
     ESC_STATUS_TYPE,
@@ -28,11 +32,13 @@ from hal.dronecan_codec import (
     PRIORITY_RAW_COMMAND,
     RAW_COMMAND_CODEC,
     RAW_COMMAND_TYPE,
+    Decoder,
     Encoder,
     EscStatus,
     NodeStatus,
 )
 from hal.dsdl_codec import (
+    CanFrame,
     DsdlCodecError,
     DsdlDecodeError,
     compile_message,
@@ -247,3 +253,28 @@ def test_node_status_frame_is_dronecans(status, node_id):
         sub_mode=status.sub_mode, vendor_specific_status_code=status.vendor_specific_status_code)
     assert _ours(Encoder(node_id).node_status(status)) == _dronecan_frames(
         reference, node_id, 0, PRIORITY_NODE_STATUS)
+
+
+@given(commands, st.integers(1, 127), st.integers(0, 31))
+def test_codec_frames_deep_copy_to_equal_frames_with_data_of_their_own(cmd, node_id, transfer_id):
+    frames = Encoder(node_id).raw_command(cmd)
+    for frame in frames:
+        frame.timestamp, frame.channel = 12.5, "bench"
+        copied = copy.deepcopy(frame)
+        assert type(copied) is CanFrame and copied is not frame
+        assert all(getattr(copied, name) == getattr(frame, name)
+                   for name in can.Message.__slots__ if name != "__weakref__")
+        copied.data[0] ^= 0xFF
+        assert copied.data != frame.data
+
+
+def test_frames_sent_on_a_virtual_bus_arrive_whole_and_decode():
+    channel = f"virtual:copy-{uuid.uuid4().hex[:6]}"
+    with CanLink(channel) as sender, CanLink(channel) as receiver:
+        cmd = [8191, -8191, 0, 1, -1, 4000, -4000, 77]
+        frames = Encoder(10).raw_command(cmd)
+        assert sender.send_all(frames) == len(frames)
+        decoder = Decoder()
+        decoded = [decoder.feed(receiver.recv(1.0)) for _ in frames][-1]
+        assert decoded is not None and decoded.value == tuple(cmd)
+        assert [f.data for f in frames] == [bytearray(f.data) for f in frames]

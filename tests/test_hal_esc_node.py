@@ -13,6 +13,7 @@ from hal.dronecan_codec import (
     NODE_STATUS_ID,
     Decoder,
     Encoder,
+    EscStatus,
     Health,
     Mode,
 )
@@ -109,6 +110,29 @@ def test_telemetry_values_and_node_health_are_sent(virtual_link_pair):
         Health.WARNING, Mode.MAINTENANCE, 1)
     with pytest.raises(TypeError, match="unknown telemetry field"):
         node.set_telemetry(rpms=1)
+
+
+def test_a_telemetry_source_is_asked_only_when_a_status_goes_out(virtual_link_pair):
+    autopilot, escs = virtual_link_pair
+    host = EscNodeHost.from_vehicle(load_vehicle("ukwial"), escs)
+    node = host.esc(2)
+    asked = []
+
+    def source() -> EscStatus:
+        asked.append(len(asked))
+        return EscStatus(2, rpm=100 * len(asked), current_a=1.0, voltage_v=300.0,
+                         temperature_k=300.0)
+
+    node.telemetry_source = source
+    for k in range(400):  # 1 s of 400 Hz steps: 50 Status
+        host.service(k / 400.0)
+    statuses = [r.value for r in _drain(autopilot, Decoder())
+                if r.source_node_id == node.node_id and r.data_type_id == ESC_STATUS_ID]
+    assert len(asked) == node.status_sent == len(statuses) == 50
+    assert [s.rpm for s in statuses] == [100 * (i + 1) for i in range(50)]
+    node.telemetry_source = lambda: EscStatus(3)
+    with pytest.raises(ValueError, match="ESC index 3"):
+        host.service(2.0)
 
 
 def test_offline_node_sends_nothing_and_ignores_commands(virtual_link_pair):

@@ -1,0 +1,41 @@
+"""pymavlink as ``hal.mavlink`` imports it: MAVLink 2, and its CRC computed in C (fastcrc)."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hal.mavlink import is_network_url, mavlink2
+
+
+def test_pymavlink_computes_its_crc_with_fastcrc():
+    # The pure-Python fallback costs ~20 µs per HIL_SENSOR on each side of the sensor link.
+    assert mavlink2.x25crc is mavlink2._x25crc_fast
+
+
+@given(st.binary(max_size=300), st.integers(0, 0xFFFF))
+def test_the_fast_crc_is_pymavlinks_own_reference(data, seed):
+    fast, slow = mavlink2.x25crc(), mavlink2._x25crc_slow()
+    fast.crc = slow.crc = seed
+    fast.accumulate(data)
+    slow.accumulate(data)
+    assert fast.crc == slow.crc
+
+
+def test_a_packed_message_parses_back_with_its_crc_checked():
+    sender, receiver = mavlink2.MAVLink(None, 1, 1), mavlink2.MAVLink(None)
+    message = mavlink2.MAVLink_hil_sensor_message(
+        123456789, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.0, 0.4, 1013.2, 0.1, 100.0, 20.5,
+        0x1FFF, 0)
+    wire = bytearray(message.pack(sender))
+    parsed = receiver.parse_char(bytes(wire))
+    assert parsed is not None and parsed.time_usec == 123456789
+    wire[-3] ^= 0x01  # a payload byte: the CRC no longer matches
+    with pytest.raises(mavlink2.MAVError, match="CRC"):
+        mavlink2.MAVLink(None).parse_char(bytes(wire))
+
+
+def test_network_urls_are_told_from_devices_and_files():
+    assert is_network_url("udpin:127.0.0.1:14560") and is_network_url("TCP:localhost:5760")
+    assert not is_network_url("/dev/ttyUSB0") and not is_network_url("garbage")

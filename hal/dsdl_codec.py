@@ -106,30 +106,41 @@ def message_can_id(priority: int, data_type_id: int, source_node_id: int) -> int
     return (priority & 0x1F) << 24 | (data_type_id & 0xFFFF) << 8 | (source_node_id & 0x7F)
 
 
-def _generate_frame_copy() -> Callable[[can.Message], can.Message]:
-    """A copy of a frame, generated from ``can.Message``'s slots: every slot assigned (they hold
-    immutable values) except ``data``, which gets its own bytearray."""
+def _generate_frame_functions() -> tuple[Callable[[int, bytearray], can.Message],
+                                         Callable[[can.Message], can.Message]]:
+    """Two functions generated from ``can.Message``'s slots, for :class:`CanFrame`:
+
+    - ``make(can_id, data)``: a data frame with an extended id, every other slot at the value
+      ``can.Message``'s own constructor gives it (read from a frame it built, not written here);
+      ``data`` (a bytearray) is kept, not copied;
+    - ``copy(frame)``: every slot assigned (they hold immutable values) except ``data``, which
+      gets its own bytearray.
+    """
+    template = can.Message(arbitration_id=0, is_extended_id=True)
     slots = sorted(set(can.Message.__slots__) - {"__weakref__", "data"})
-    source = ("def copy_frame(frame):\n    new = _new(type(frame))\n"
+    defaults = [f"    new.{name} = {getattr(template, name)!r}\n" for name in slots
+                if name not in ("arbitration_id", "dlc")]
+    source = ("def make(can_id, data):\n    new = _new(_CanFrame)\n"
+              + "".join(defaults)
+              + "    new.arbitration_id = can_id\n    new.data = data\n"
+              + "    new.dlc = len(data)\n    return new\n\n"
+              + "def copy(frame):\n    new = _new(type(frame))\n"
               + "".join(f"    new.{name} = frame.{name}\n" for name in slots)
               + "    new.data = bytearray(frame.data)\n    return new\n")
-    names: dict[str, Any] = {"_new": object.__new__}
-    exec(compile(source, "<CanFrame copy>", "exec"), names)  # noqa: S102 (generated)
-    copier: Callable[[can.Message], can.Message] = names["copy_frame"]
-    return copier
-
-
-_copy_frame = _generate_frame_copy()
+    names: dict[str, Any] = {"_new": object.__new__, "_CanFrame": CanFrame}
+    exec(compile(source, "<CanFrame functions>", "exec"), names)  # noqa: S102 (generated)
+    return names["make"], names["copy"]
 
 
 class CanFrame(can.Message):
-    """A python-can frame that copies cheaply: the frames of :func:`transfer_frames`.
+    """A python-can frame that is made and copied cheaply: the frames of :func:`transfer_frames`.
 
     python-can's ``virtual`` bus deep-copies every frame for every receiver; ``can.Message``'s
     own ``__deepcopy__`` rebuilds the frame through its constructor and deep-copies the data
     (≈ 9 µs a copy here, the largest single cost of an in-process lockstep frame); this one
-    assigns the slots and copies the data bytes (≈ 3 µs). The copy is a ``CanFrame`` equal to the
-    original in every field, with data of its own.
+    assigns the slots and copies the data bytes (≈ 3 µs). A frame is made in ≈ 0.7 µs against
+    the constructor's 1.2. Copies are ``CanFrame`` s equal to the original in every field, with
+    data of their own.
     """
 
     __slots__ = ()
@@ -138,23 +149,32 @@ class CanFrame(can.Message):
         return _copy_frame(self)
 
 
+_make_frame, _copy_frame = _generate_frame_functions()
+
+_TAILS = tuple(tuple((TAIL_START if i == 0 else 0) | (TAIL_END if i == count - 1 else 0)
+                     | (TAIL_TOGGLE if i & 1 else 0) for i in range(count))
+               for count in range(64))
+"""The tail bytes of a transfer of ``count`` frames, transfer id 0 (a transfer of a type we
+compile takes far fewer than 64 frames)."""
+
+
 def transfer_frames(can_id: int, payload: bytes, transfer_id: int,
                     base_crc: int) -> list[can.Message]:
     """Classic CAN frames (extended id, :class:`CanFrame`) of one transfer of ``payload``."""
     tid = transfer_id & TAIL_TRANSFER_ID
     if len(payload) <= FRAME_PAYLOAD_BYTES:
-        return [CanFrame(arbitration_id=can_id, is_extended_id=True,
-                         data=payload + _BYTES[TAIL_START | TAIL_END | tid])]
+        data = bytearray(payload)
+        data.append(TAIL_START | TAIL_END | tid)
+        return [_make_frame(can_id, data)]
     crc = binascii.crc_hqx(payload, base_crc)
     buffer = _BYTES[crc & 0xFF] + _BYTES[crc >> 8] + payload
-    last = (len(buffer) - 1) // FRAME_PAYLOAD_BYTES
     frames: list[can.Message] = []
-    for i in range(last + 1):
-        tail = ((TAIL_START if i == 0 else 0) | (TAIL_END if i == last else 0)
-                | (TAIL_TOGGLE if i & 1 else 0) | tid)
-        start = i * FRAME_PAYLOAD_BYTES
-        frames.append(CanFrame(arbitration_id=can_id, is_extended_id=True,
-                               data=buffer[start:start + FRAME_PAYLOAD_BYTES] + _BYTES[tail]))
+    start = 0
+    for tail in _TAILS[(len(buffer) + FRAME_PAYLOAD_BYTES - 1) // FRAME_PAYLOAD_BYTES]:
+        data = bytearray(buffer[start:start + FRAME_PAYLOAD_BYTES])
+        data.append(tail | tid)
+        frames.append(_make_frame(can_id, data))
+        start += FRAME_PAYLOAD_BYTES
     return frames
 
 

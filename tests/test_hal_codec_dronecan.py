@@ -256,9 +256,14 @@ def test_node_status_frame_is_dronecans(status, node_id):
 
 
 @given(commands, st.integers(1, 127), st.integers(0, 31))
-def test_codec_frames_deep_copy_to_equal_frames_with_data_of_their_own(cmd, node_id, transfer_id):
+def test_codec_frames_are_what_can_message_builds_and_copy_with_own_data(cmd, node_id,
+                                                                        transfer_id):
     frames = Encoder(node_id).raw_command(cmd)
+    slots = [name for name in can.Message.__slots__ if name != "__weakref__"]
     for frame in frames:
+        built = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                            is_extended_id=True)
+        assert [getattr(frame, name) for name in slots] == [getattr(built, name) for name in slots]
         frame.timestamp, frame.channel = 12.5, "bench"
         copied = copy.deepcopy(frame)
         assert type(copied) is CanFrame and copied is not frame

@@ -10,17 +10,20 @@ receive path, its timestamps) on a socket that cannot leave the machine:
 - the group is joined on the loopback interface (127.0.0.1), so no IGMP goes out on another;
 - multicast is sent through loopback (``IP_MULTICAST_IF``) with TTL 0, which Linux never puts
   on a wire, and looped back to local members (``IP_MULTICAST_LOOP``);
-- the socket is bound to the group address, not to every address, so unicast datagrams to the
-  port from elsewhere are not taken for frames.
+- the receiving socket is bound to the group address, not to every address, so unicast
+  datagrams to the port from elsewhere are not taken for frames; frames are sent from a socket
+  of their own on 127.0.0.1, so a bus skips its own frames, looped back, before unpacking them
+  (a SocketCAN socket does not receive its own frames either).
 
 It needs no multicast route: the loopback interface carries it as it is, inside a namespace or
 not. IPv4 only (the group is :data:`hal.can_bus.DEFAULT_MULTICAST_GROUP` by default).
 
 python-can offers no option for the interface a group is joined on, so this module replaces the
-one method that makes the socket (``GeneralPurposeUdpMulticastBus._create_socket``) and builds
-the bus around it (python-can 4.6's layout, hence the pin ``python-can>=4.6,<5``).
-``tests/test_hal_host_local_multicast.py`` pins it: round trips, separate ports, and nothing on a
-non-loopback interface that carries the default route.
+method that makes the socket (``GeneralPurposeUdpMulticastBus._create_socket``), wraps its send
+and receive for the second socket, and builds the bus around it (python-can 4.6's layout, hence
+the pin ``python-can>=4.6,<5``). ``tests/test_hal_host_local_multicast.py`` pins it: round trips,
+separate ports, own frames skipped, and nothing on a non-loopback interface that carries the
+default route.
 
 Imports third-party packages only (python-can), nothing of ours.
 """
@@ -30,6 +33,7 @@ from __future__ import annotations
 import errno
 import socket
 import struct
+import time
 from typing import Any
 
 import can
@@ -48,8 +52,39 @@ DEFAULT_PORT = 43113
 """UDP port of python-can's ``udp_multicast`` bus (the same default, so the two interoperate)."""
 
 
+def _configure_sending(sock: socket.socket) -> None:
+    """Multicast from ``sock`` through loopback only, with TTL 0, looped back to local members."""
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, struct.pack("@I", 0))
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(LOOPBACK_ADDRESS))
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+
+
 class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
-    """python-can's multicast socket handler with a socket that stays on this host."""
+    """python-can's multicast socket handler on sockets that stay on this host.
+
+    It receives on python-can's socket (bound to the group) and sends from one of its own, bound
+    to an ephemeral port on 127.0.0.1. The kernel loops a datagram back to every member of the
+    group, the sender included; with its own source port a bus tells its own datagrams from the
+    others' and skips them before they are unpacked (counted in ``own_datagrams``), as a
+    SocketCAN socket never receives its own frames. Unpacking one costs more than the whole
+    lockstep codec work of a frame, and the simulator and the autopilot each send 800 or more
+    frames a second.
+    """
+
+    def __init__(self, group: str, port: int, hop_limit: int) -> None:
+        super().__init__(group, port, hop_limit)
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            _configure_sending(sender)
+            sender.bind((LOOPBACK_ADDRESS, 0))
+        except OSError as exc:
+            sender.close()
+            self._socket.close()
+            raise can.CanInitializationError(
+                f"cannot open a sending socket on {LOOPBACK_ADDRESS}: {exc}") from exc
+        self._sender = sender
+        self._own_address = sender.getsockname()
+        self.own_datagrams = 0
 
     def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
         if address_family != socket.AF_INET:
@@ -57,9 +92,7 @@ class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         loopback = socket.inet_aton(LOOPBACK_ADDRESS)
         try:
-            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, struct.pack("@I", 0))
-            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, loopback)
-            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            _configure_sending(sock)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
             self.timestamp_nanosecond = True
@@ -72,6 +105,34 @@ class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
                 f"cannot open the host-local multicast group {self.group}:{self.port} on "
                 f"{LOOPBACK_ADDRESS}: {exc}") from exc
         return sock
+
+    def send(self, data: bytes, timeout: float | None = None) -> None:
+        """python-can's send (same timeout and errors) from this bus's sending socket."""
+        if timeout != self._last_send_timeout:
+            self._last_send_timeout = timeout
+            self._sender.settimeout(timeout)
+        try:
+            if self._sender.sendto(data, self._send_destination) < len(data):
+                raise TimeoutError
+        except TimeoutError:
+            raise can.CanTimeoutError from None
+        except OSError as error:
+            raise can.CanOperationError("failed to send via socket") from error
+
+    def recv(self, timeout: float | None = None) -> tuple[bytes, Any, float] | None:
+        """python-can's receive, skipping the datagrams this bus sent (within ``timeout``)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+            received = super().recv(left)
+            if received is None or received[1] != self._own_address:
+                return received
+            self.own_datagrams += 1
+
+    def shutdown(self) -> None:
+        """Close both sockets."""
+        super().shutdown()
+        self._sender.close()
 
 
 class HostLocalUdpMulticastBus(UdpMulticastBus):

@@ -8,6 +8,7 @@ injection behind HAL ESC nodes on a python-can ``virtual`` bus, read by the HAL'
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -27,7 +28,7 @@ from autopilot.thruster_monitor import (
     MonitorConfig,
     ThrusterMonitor,
 )
-from hal.dronecan_codec import Health
+from hal.dronecan_codec import EscStatus, Health
 from hal.esc_node import SimulatedEsc
 from hal.vehicle import load_vehicle
 from tests.monitor_rig import (
@@ -137,21 +138,34 @@ def test_bluerov2_heavy_healthy_and_disarmed_raise_no_alarm():
 def _node_fault(thruster: int, at_s: float, **change: float) -> NodeHook:
     """A node hook: from ``at_s`` thruster ``thruster``'s ESC reports ``change``: ``health``,
     a telemetry field's value, ``current_factor`` (its current × factor) or ``error_rate``
-    (an error count climbing at that many per second)."""
+    (an error count climbing at that many per second). The telemetry changes where the
+    simulator's node gets it, its ``telemetry_source``, so it holds for every Status sent."""
+    state = {"now_s": 0.0, "installed": False}
+
+    def faulty(status: EscStatus) -> EscStatus:
+        values: dict[str, float] = {}
+        for name, value in change.items():
+            if name == "error_rate":
+                values["error_count"] = (status.error_count
+                                         + math.floor((state["now_s"] - at_s) * value))
+            elif name == "current_factor":
+                values["current_a"] = status.current_a * value
+            elif name != "health":
+                values[name] = value
+        return dataclasses.replace(status, **values)
+
     def hook(now_s: float, nodes: list[SimulatedEsc]) -> None:
+        state["now_s"] = now_s
         if now_s < at_s:
             return
         node = nodes[thruster]
-        for name, value in change.items():
-            if name == "health":
-                node.health = int(value)
-            elif name == "error_rate":
-                node.set_telemetry(error_count=node.telemetry.error_count
-                                   + math.floor((now_s - at_s) * value))
-            elif name == "current_factor":
-                node.set_telemetry(current_a=node.telemetry.current_a * value)
-            else:
-                node.set_telemetry(**{name: value})
+        if "health" in change:
+            node.health = int(change["health"])
+        if not state["installed"]:
+            source = node.telemetry_source
+            assert source is not None
+            node.telemetry_source = lambda: faulty(source())
+            state["installed"] = True
     return hook
 
 

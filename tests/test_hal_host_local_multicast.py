@@ -112,6 +112,27 @@ def test_host_local_bus_round_trip_without_a_multicast_route() -> None:
         assert msg is not None and msg.arbitration_id == 0x155 and bytes(msg.data) == b"\x01\x02"
 
 
+def _frame(can_id: int) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=can_id.to_bytes(2, "big"), is_extended_id=True)
+
+
+def test_a_bus_skips_its_own_frames_before_unpacking_and_hears_everyone_else() -> None:
+    spec = f"udp_multicast:239.74.163.2,port={free_udp_port()}"
+    with CanLink(spec) as a, CanLink(spec) as b:
+        for can_id in range(0x100, 0x105):
+            assert a.send(_frame(can_id))
+        assert b.send(_frame(0x200))
+        # a's five frames, looped back to a, sit before b's in a's queue: one non-blocking
+        # receive skips them all and returns b's
+        first = a.recv(0.0)
+        assert first is not None and first.arbitration_id == 0x200
+        assert a.recv(0.0) is None
+        heard_by_b = [m.arbitration_id for m in iter(lambda: b.recv(0.0), None)]
+        assert heard_by_b == list(range(0x100, 0x105))
+        assert (a.bus._multicast.own_datagrams, b.bus._multicast.own_datagrams) == (5, 1)
+        assert a.health().frames_received == 1 and a.health().receive_errors == 0
+
+
 def test_runs_on_different_ports_do_not_hear_each_other() -> None:
     with CanLink(f"udp_multicast:239.74.163.2,port={free_udp_port()}") as a, \
             CanLink(f"udp_multicast:239.74.163.2,port={free_udp_port()}") as b:

@@ -98,11 +98,12 @@ def _auto_role() -> None:
 
 
 def _garbage_role() -> None:
-    with CanLink(MULTICAST_SPEC) as link, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+    with (CanLink(MULTICAST_SPEC) as link, CanLink(MULTICAST_SPEC) as peer,
+          socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp):
         udp.sendto(b"\xc1 not a frame", (DEFAULT_MULTICAST_GROUP, UDP_MULTICAST_PORT))
         first = link.recv(0.5)  # the garbage: counted, no frame
-        link.send(can.Message(arbitration_id=0x42, data=b"ok", is_extended_id=True))
-        second = link.recv(2.0)  # our own frame, looped back
+        peer.send(can.Message(arbitration_id=0x42, data=b"ok", is_extended_id=True))
+        second = link.recv(2.0)  # the next frame still comes through
         health = link.health()
     print(json.dumps({"first": first is not None,
                       "second": second.arbitration_id if second else None,

@@ -215,6 +215,7 @@ class EscNodeHost:
         self._now_s: float | None = None
         self._started_s: float | None = None
         self._schedules: dict[int, tuple[Periodic, Periodic]] = {}
+        self._next_send_s = -math.inf  # the earliest time a Status or NodeStatus is due
         self._clock: Clock = _WALL_CLOCK
         self._real_time = LoopThread("esc-nodes", self._real_time_step)
         self.raw_commands_received = 0
@@ -270,9 +271,12 @@ class EscNodeHost:
         if self._started_s is None:
             self._first_time(now_s)
         assert self._started_s is not None
-        uptime_s = int(now_s - self._started_s)
         for node in self.nodes:
             node._check_timeout(now_s)
+        if now_s < self._next_send_s:  # most 400 Hz steps: nothing is due
+            return
+        uptime_s = int(now_s - self._started_s)
+        for node in self.nodes:
             status_due, node_status_due = self._schedules[node.node_id]
             if status_due.due(now_s) and node.online and node.telemetry_enabled:
                 if self._send(node.encoder.esc_status(node.status_to_send())):
@@ -282,6 +286,8 @@ class EscNodeHost:
                                     vendor_specific_status_code=node.vendor_specific_status_code)
                 if self._send(node.encoder.node_status(status)):
                     node.node_status_sent += 1
+        self._next_send_s = min((s.fires_from_s for pair in self._schedules.values()
+                                 for s in pair), default=math.inf)
 
     def service(self, now_s: float) -> None:
         """Lockstep step at ``now_s`` (s, caller's clock): read the frames waiting (without
@@ -336,8 +342,7 @@ class EscNodeHost:
         with self._lock:
             self._now_s = now_s
             self._send_due(now_s)
-            next_due = min((s.next_s for pair in self._schedules.values() for s in pair),
-                           default=now_s + 0.01)
+            next_due = self._next_send_s
         msg = self.link.recv(min(max(next_due - clock.now_s(), 0.0), 0.01))
         if msg is not None:
             with self._lock:

@@ -80,6 +80,12 @@ class Periodic:
         """The next grid time at which :meth:`due` fires (s)."""
         return self._next_s
 
+    @property
+    def fires_from_s(self) -> float:
+        """The earliest time (s) at which :meth:`due` returns True: :attr:`next_s` less the
+        tolerance."""
+        return self._fires_from_s
+
     def due(self, now_s: float) -> bool:
         """True (once) if a grid point has been reached at ``now_s``; then skip to the next one."""
         if now_s < self._fires_from_s:  # the common answer, one comparison (a 400 Hz loop path)

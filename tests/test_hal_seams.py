@@ -30,6 +30,13 @@ def test_periodic_fires_first_at_first_s_then_on_its_grid() -> None:
     assert [t for t in (0.0, 0.99, 1.0, 1.05, 1.1, 1.15, 1.2) if tick.due(t)] == [1.0, 1.1, 1.2]
 
 
+def test_periodic_says_when_it_fires_next() -> None:
+    tick = Periodic(50.0)
+    assert tick.due(0.0) and tick.next_s == 0.02
+    assert tick.fires_from_s == 0.02 - tick.tolerance_s
+    assert not tick.due(math.nextafter(tick.fires_from_s, 0.0)) and tick.due(tick.fires_from_s)
+
+
 def test_periodic_after_a_stall_fires_once_and_keeps_its_grid() -> None:
     tick = Periodic(10.0)
     assert tick.due(0.0)

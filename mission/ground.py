@@ -45,6 +45,10 @@ RETRY_S = 1.0
 """Seconds without an answer before a request is sent again (QGC and MAVProxy: about 1 s)."""
 
 
+REASON_WAIT_S = 1.0
+"""Longest wait (s) for the STATUSTEXT that gives a refusal's reason."""
+
+
 class GroundStationError(RuntimeError):
     """A ground-station step that failed; the message says which and why."""
 
@@ -113,6 +117,17 @@ class VehicleLink:
         while self._receive(0.0) is not None:
             pass
 
+    def refusal_reason(self, asked: int, refused: int) -> str:
+        """The reason a vehicle gave for a refusal, from the STATUSTEXTs counted when the request
+        went out (``asked``) and when the refusing answer came (``refused``): ours sends the
+        reason right behind the answer, ArduPilot's arming checks just before it. The last one
+        after the answer, waited for up to :data:`REASON_WAIT_S` (a lockstep vehicle on a loaded
+        machine may send it a loop iteration later); else the last one between request and
+        answer; "" if there is none."""
+        if len(self.statustexts) <= refused:
+            self.wait(("STATUSTEXT",), REASON_WAIT_S)
+        return self.statustexts[-1] if len(self.statustexts) > asked else ""
+
     def ask(self, send: Callable[[], None], kinds: Iterable[str],
             condition: Callable[[Any], bool] = lambda m: True) -> Any | None:
         """``send()`` a request, again after every ``retry_s`` without an answer, until one of
@@ -169,6 +184,7 @@ class VehicleLink:
             return _mission_type_ok(msg) and (last_sent or msg.get_type() != "MISSION_ACK"
                                               or msg.type != mavlink2.MAV_MISSION_ACCEPTED)
         self.drain()
+        asked = len(self.statustexts)
         msg = self.ask(lambda: mav.mission_count_send(
             self.target_system, self.target_component, count,
             mavlink2.MAV_MISSION_TYPE_MISSION), answers, ours)
@@ -190,7 +206,7 @@ class VehicleLink:
                 raise GroundStationError(f"the vehicle stopped answering after item {seq} of "
                                          f"{count} ({self.timeout_s:g} s); upload cancelled")
         if msg.type != mavlink2.MAV_MISSION_ACCEPTED:
-            reason = self.statustexts[-1] if self.statustexts else ""
+            reason = self.refusal_reason(asked, len(self.statustexts))
             raise GroundStationError(f"mission refused: {result_name(msg.type)}"
                                      f"{' (' + reason + ')' if reason else ''}")
 
@@ -221,8 +237,9 @@ class VehicleLink:
         of earlier exchanges (a late ACCEPTED, the OPERATION_CANCELLED that ends an abandoned
         upload); :class:`GroundStationError` with the vehicle's last refusal at the end."""
         self.drain()
+        asked = len(self.statustexts)
         deadline = time.monotonic() + self.timeout_s
-        refusal = None
+        refusal, refused = None, 0
         while time.monotonic() < deadline:
             send()
             got = self.wait((kind, "MISSION_ACK"), self.retry_s, _mission_type_ok)
@@ -232,13 +249,13 @@ class VehicleLink:
                                            or got.type == mavlink2.MAV_MISSION_ACCEPTED):
                 return got
             if got.type == mavlink2.MAV_MISSION_DENIED:
-                refusal = got.type
+                refusal, refused = got.type, len(self.statustexts)
             elif kind == "MISSION_ACK" and got.type != mavlink2.MAV_MISSION_OPERATION_CANCELLED:
-                refusal = got.type
+                refusal, refused = got.type, len(self.statustexts)
                 break
         if refusal is None:
             raise GroundStationError(f"{what}: no answer within {self.timeout_s:g} s")
-        reason = self.statustexts[-1] if self.statustexts else ""
+        reason = self.refusal_reason(asked, refused)
         raise GroundStationError(f"{what} refused: {result_name(refusal)}"
                                  f"{' (' + reason + ')' if reason else ''}")
 
@@ -255,14 +272,14 @@ class VehicleLink:
         """COMMAND_LONG ``command`` with up to seven params; waits for its ACCEPTED ack."""
         values = [*params, *([0.0] * (7 - len(params)))]
         confirmation = iter(range(256))
+        asked = len(self.statustexts)
         ack = self.ask(lambda: self.conn.mav.command_long_send(
             self.target_system, self.target_component, command, next(confirmation, 255),
             *values), ("COMMAND_ACK",), lambda m: m.command == command)
         if ack is None:
             raise GroundStationError(f"no COMMAND_ACK for command {command}")
         if ack.result != mavlink2.MAV_RESULT_ACCEPTED:
-            self.pump(0.05)
-            reason = self.statustexts[-1] if self.statustexts else ""
+            reason = self.refusal_reason(asked, len(self.statustexts))
             name = mavlink2.enums["MAV_RESULT"][ack.result].name
             raise GroundStationError(f"{_command_name(command)} refused: {name}"
                                      f"{' (' + reason + ')' if reason else ''}")

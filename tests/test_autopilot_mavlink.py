@@ -50,12 +50,17 @@ def test_modes_arming_and_a_refused_mode_with_its_reason(stack: Stack) -> None:
         stack.gcs.set_mode("AUTO")
     stack.gcs.set_mode("ALT_HOLD")
     stack.gcs.arm()
-    stack.gcs.pump(1.5)
-    assert stack.gcs.heartbeat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    assert _heartbeat_says_armed(stack, True)  # (1 Hz of simulated time: wait, bounded)
     assert mavutil.mode_string_v10(stack.gcs.heartbeat) == "ALT_HOLD"
     stack.gcs.disarm()
-    stack.gcs.pump(1.5)
-    assert not stack.gcs.heartbeat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    assert _heartbeat_says_armed(stack, False)
+
+
+def _heartbeat_says_armed(stack: Stack, armed: bool, timeout_s: float = 30.0) -> bool:
+    """Wait for a vehicle heartbeat whose armed flag is ``armed``; True if one came."""
+    return stack.gcs.wait(("HEARTBEAT",), timeout_s, lambda m: (
+        m.type == mavlink2.MAV_TYPE_SUBMARINE
+        and bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED) == armed)) is not None
 
 
 def test_missions_in_both_frames_survive_a_restart(stack: Stack) -> None:

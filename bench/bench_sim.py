@@ -270,7 +270,7 @@ def _lockstep_line(label: str, sim_s: float, wall_s: float, frames: int, missed:
             f"({frames} frames, {missed} unanswered)")
 
 
-def bench_lockstep_processes(sim_s: float) -> str:
+def bench_lockstep_processes(sim_s: float, loop_rate_hz: float = 400.0) -> str:
     """Lockstep between two processes on udp_multicast (run inside the namespace)."""
     bus = "udp_multicast:239.74.163.2"
     controller = subprocess.Popen(
@@ -279,7 +279,8 @@ def bench_lockstep_processes(sim_s: float) -> str:
     with tempfile.TemporaryDirectory() as folder:
         sim = subprocess.run(
             [sys.executable, "-m", "sim_bridge", "--lockstep", "--can", bus, "--duration",
-             str(sim_s), "--truth", os.path.join(folder, "truth.npz")],
+             str(sim_s), "--loop-rate", str(loop_rate_hz), "--priority", "0",
+             "--truth", os.path.join(folder, "truth.npz")],
             capture_output=True, text=True, timeout=600)
     controller.communicate(timeout=60)
     found = re.search(r"ran ([\d.]+) s simulated in ([\d.]+) s wall \((\d+) frames, \d+ "
@@ -288,7 +289,8 @@ def bench_lockstep_processes(sim_s: float) -> str:
         return f"lockstep, 2 processes: failed\n{sim.stderr}"
     sim_run, wall, frames, missed = (float(found[1]), float(found[2]), int(found[3]),
                                      int(found[4]))
-    return _lockstep_line("lockstep, 2 processes, 400 Hz loop", sim_run, wall, frames, missed)
+    return _lockstep_line(f"lockstep, 2 processes, {loop_rate_hz:3.0f} Hz loop", sim_run, wall,
+                          frames, missed)
 
 
 def _in_namespace(argv: list[str]) -> str:
@@ -320,6 +322,7 @@ def main() -> int:
     extra = ["--quick"] if args.quick else []
     if args.part == "processes":
         print(bench_lockstep_processes(lockstep_s))
+        print(bench_lockstep_processes(lockstep_s, loop_rate_hz=100.0))
         return 0
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
     print(f"bench_sim: {VEHICLE.name}, 400 Hz physics, {len(VEHICLE.thrusters)} thrusters; "
@@ -332,7 +335,8 @@ def main() -> int:
     print("  " + bench_lockstep_threads(lockstep_s, loop_rate_hz=100.0))
     for line in bench_lockstep_stages(max(1000, round(lockstep_s * 400 / 2))):
         print("  " + line)
-    print("  " + _in_namespace(extra))
+    for line in _in_namespace(extra).splitlines():
+        print("  " + line)
     return 0
 
 

@@ -257,11 +257,13 @@ class _MaskSolution:
     produce (lost or uncontrolled directions, to rounding): then A τ is the answer and the
     demand is met; otherwise the slow path decides. ``reach_rhs``: the bounds of the rows after
     the 2n thrust rows (the unreachable directions) alone. ``B_effective`` = B P (what the
-    commanded thrusts produce).
+    commanded thrusts produce). ``null_space`` (n×r): orthonormal columns, B P N = 0, zero rows
+    for thrusters not ready.
     """
 
     A: FloatArray
     B_effective: FloatArray
+    null_space: FloatArray
     bound_check: FloatArray
     bound_rhs: list[float]
     reach_rhs: list[float]
@@ -500,6 +502,14 @@ class ThrustAllocator:
         return np.where(self._readiness, self._levels / float(_LEVELS), 0.0)
 
     @property
+    def null_space(self) -> FloatArray:
+        """Commanded thrusts that give no τ under the P in use: an orthonormal basis N (n×r,
+        read only) with B P N = 0, zero rows for the thrusters not ready; r = ready thrusters −
+        rank, the redundancy the SVD leaves (Ukwiał: 1, its four horizontal thrusters alike;
+        BlueROV2 Heavy: 2)."""
+        return self._solution.null_space
+
+    @property
     def forms(self) -> tuple[Form, ...]:
         """Per block (as :attr:`blocks`), the equation that gives its thrusts under this mask."""
         return tuple(bs.form for bs in self._solution.blocks)
@@ -573,9 +583,17 @@ class ThrustAllocator:
                           if lost.size and np.linalg.norm(lost[:, j]) > _LOST_DOF_EPS)
         unreachable = np.vstack([lost, np.eye(6)[~self._controlled]])
         rounding = np.full(2 * unreachable.shape[0], _LIMIT_TOL_N)
+        null_space = np.zeros((n, sum(bs.redundancy for bs in blocks)))
+        column = 0
+        for bs in blocks:
+            if bs.redundancy:
+                null_space[bs.active, column:column + bs.redundancy] = bs.null_space
+                column += bs.redundancy
+        null_space.flags.writeable = False
         solution = _MaskSolution(
             A=A,
             B_effective=B_effective,
+            null_space=null_space,
             bound_check=np.vstack([A, -A, unreachable, -unreachable]),
             bound_rhs=np.concatenate([self.high_n, -self.low_n, rounding]).tolist(),
             reach_rhs=rounding.tolist(),

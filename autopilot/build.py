@@ -13,6 +13,7 @@ from typing import Any
 
 from autopilot import effectiveness as effectiveness_module
 from autopilot import estimator as estimator_module
+from autopilot import excitation as excitation_module
 from autopilot import failsafe, loop_log, vehicle
 from autopilot import sensors as sensors_module
 from autopilot import thruster_monitor as monitor_module
@@ -34,7 +35,8 @@ from mission.items import GLOBAL_FRAMES
 def all_parameters() -> tuple[ParamDef, ...]:
     """Every parameter the vehicle process declares (each module's ``PARAMETERS``)."""
     modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors_module,
-                          estimator_module, monitor_module, effectiveness_module, gcs, streams]
+                          estimator_module, monitor_module, effectiveness_module, excitation_module,
+                          gcs, streams]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 

@@ -83,7 +83,7 @@ class LoopLog:
                e.r_rad_s, int(e.position_ok), _opt(sp.depth_m), _opt(sp.yaw_rad),
                _opt(sp.north_m), _opt(sp.east_m), vn, ve]
         row += result.tau_demanded.tolist() + result.tau_achieved.tolist() + [result.scale]
-        row += result.thrust_n.tolist()
+        row += list(vehicle.thrusts_n)
         eff = vehicle.effectiveness_report
         row += list(eff.effectiveness) + list(eff.sigma) + vehicle.allocator.P.tolist()
         row += list(eff.current_ned_m_s)

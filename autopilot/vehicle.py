@@ -11,7 +11,9 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
    failsafes);
 4. mode and guidance → setpoints;
 5. control → τ demanded (zero when disarmed);
-6. allocate with the readiness mask; what was achieved goes back to the controllers;
+6. allocate with the readiness mask; what was achieved goes back to the controllers; armed,
+   with the effectiveness estimate on, the null-space dither that excites it
+   (``autopilot.excitation``: no net τ);
 7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed, but for a
    motor test);
 8. the thruster monitor on the telemetry, and the effectiveness estimate on the motion; a failed
@@ -38,8 +40,9 @@ from typing import Any, Protocol
 
 from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
 from autopilot.control.controller import ControlConfig, Controller, Setpoints
-from autopilot.effectiveness import EffectivenessConfig, EffectivenessEstimator
+from autopilot.effectiveness import EffectivenessConfig, EffectivenessEstimator, judged_thrusters
 from autopilot.events import EventQueue, Severity
+from autopilot.excitation import NullSpaceDither, dither_share
 from autopilot.failsafe import Action, FailsafeConfig, Failsafes
 from autopilot.modes import MODE_NUMBERS
 from autopilot.modes.auto import Auto
@@ -151,6 +154,8 @@ class Vehicle:
                               EffectivenessEstimator(description,
                                                      EffectivenessConfig.from_params(params)))
         self.effectiveness_report = self.effectiveness.report
+        self.dither = NullSpaceDither(judged_thrusters(description), allocator.low_n,
+                                      allocator.high_n, dither_share(params))
         controllable = [name not in allocator.uncontrolled_dofs for name in DOF_NAMES]
         self.controller = Controller(description, ControlConfig.from_params(params),
                                      controllable)
@@ -405,7 +410,8 @@ class Vehicle:
         result = self._allocate(tau)
         self.result = result
         self.controller.feedback(result.tau_demanded.tolist(), result.tau_achieved.tolist())
-        thrusts = result.thrust_n.tolist()
+        thrusts = (self.dither.apply(now, result.thrust_n, self.allocator.null_space)
+                   if self.armed else result.thrust_n).tolist()
         self._send(thrusts, now)
         previous, self.thrusts_n = self.thrusts_n, tuple(thrusts)
 
@@ -551,3 +557,4 @@ class Vehicle:
         self.mode_config = ModeConfig.from_params(self.params)
         self._ctx.config = self.mode_config
         self.effectiveness.config = EffectivenessConfig.from_params(self.params)
+        self.dither.share = dither_share(self.params)

@@ -28,7 +28,19 @@ filtered regressor), and the right side the filtered thrust and hull terms.
 exponential forgetting (``THR_EFF_FORGET``, per second) written as filterpy's extended Kalman
 filter (the current enters through the damping, non-linearly; RLS with forgetting factor λ is
 the Kalman filter with P/λ as its prediction). Every ``_UPDATE_S`` seconds one vector update on
-the used DOFs. What keeps it honest:
+the used DOFs; the thrusts are lagged as the navigation filter's velocity is, per DOF
+(``_ESTIMATE_LAG_S``: u, v from the DVL lag, r from the gyro does not).
+
+**Lock-in on the dither**: on a straight leg the thrusts hold still, and one combination of the
+e's gives the same τ as the healthy one, so the slow data cannot tell neighbouring thrusters
+apart (and what they say is buried in slow model error: damping, current, trim). The vehicle
+therefore adds a small thrust dither in the allocation's null space (``autopilot.excitation``:
+no net τ while P is right); a thruster that gives less than P says turns it into a force at
+the dither's frequency. Over each dither period the update's z, H and the known part are
+demodulated against cos and sin of the dither's phase (each period's mean and trend taken out)
+and give one more fit update on those 2 × 3 amplitudes, weighted by the noise its own
+innovations show (``_LOCKIN_*``): model errors at that frequency are much smaller than the slow
+ones, so this tells the thrusters apart on any track. What keeps it honest:
 
 - persistence of excitation: a direction of θ the thrusts have not excited gains no information
   (its variance is not reduced), and forgetting then lets it grow only up to its prior (the
@@ -75,6 +87,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from autopilot.excitation import DITHER_PERIOD_S
 from autopilot.params import ParamDef
 from hal.frames import rotation_ned_from_body
 from hal.vehicle import VehicleDescription
@@ -99,10 +112,11 @@ _FILTER_S = 1.0
 """Time constant T (s) of the regressor filter H(s) = 1 / (T s + 1)."""
 _CURRENT_FORGET_PER_S = 0.002
 """Forgetting rate (1/s) of the current: a sea current changes over minutes, a thruster at once."""
-_ESTIMATE_LAG_S = 0.15
-"""The navigation filter's velocity lags the vehicle's by about this (s; its velocity is a random
-walk corrected by a 5 Hz DVL): the thrusts go through the same first-order lag before they are
-compared with it. Replaying the closed loop's Ukwiał run (``tests/test_effectiveness.py``
+_ESTIMATE_LAG_S = np.array([0.15, 0.15, 0.0])
+"""The navigation filter's velocities u, v lag the vehicle's by about this (s; each a random
+walk corrected by a 5 Hz DVL), its yaw rate r (the gyro's, every IMU sample) by nothing to
+speak of: for each DOF the thrusts go through the same first-order lag before they are compared
+with it. Replaying the closed loop's Ukwiał run (``tests/test_effectiveness.py``
 figures), 0.15 s fitted best; 0.2 s let the fit run away on the first acceleration."""
 _E_MAX = 1.5
 _CURRENT_MAX_M_S = 3.0
@@ -122,6 +136,21 @@ _REPORT_HOLD_S = 2.0
 """An estimate must stay below the reporting threshold this long (s) before it is reported."""
 _FAIL_HOLD_S = 5.0
 """An estimate must stay below the failed threshold this long (s) before the thruster fails."""
+
+_LOCKIN_NOISE = 0.005
+"""Least 1σ of one update's filtered acceleration error (m/s², rad/s²) at the dither's frequency
+(the sensors' noise): the lock-in measurement's noise is M_jj times this over the square root of
+half its updates, or what its innovations show, if more (``_LOCKIN_MEMORY``)."""
+_LOCKIN_MEMORY = 30
+_LOCKIN_START = 100.0
+"""The lock-in's noise variance starts at this many times its least (``_LOCKIN_NOISE``) and
+follows its innovations from there, each counted up to ``_LOCKIN_OUTLIER`` times the variance in
+use: a transient (a turn, the fault itself) raises it a little, not for minutes."""
+_LOCKIN_OUTLIER = 9.0
+"""Lock-in updates (dither periods) over which each amplitude's mean squared innovation is
+taken as its noise: the model errors at the dither's frequency differ by DOF and by frame
+(Ukwiał's yaw from the gyro fits to the sensors' noise, the DVL's velocities and BlueROV2's
+small hull ten times worse), so each is weighted by what it shows."""
 
 _USED_DOFS = (0, 1, 5)
 """X, Y, N: the DOFs whose velocities (u, v, r) the navigation filter measures."""
@@ -247,11 +276,14 @@ class EffectivenessEstimator:
         self._last_s: float | None = None
         self._next_update_s: float | None = None
         self._nu_f: np.ndarray | None = None
-        self._f_f = np.zeros(n)
-        self._thrust_lagged = np.zeros(n)
+        self._f_f = np.zeros((len(_USED_DOFS), n))
+        self._thrust_lagged = np.zeros((len(_USED_DOFS), n))
         self._g_f = np.zeros(len(_USED_DOFS))
         self._jg_f = np.zeros((len(_USED_DOFS), 2))
         self._used_until = np.full(n, -math.inf)
+        self._lock_window: int | None = None
+        self._lock_samples: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._lock_variance: np.ndarray | None = None
         self._allocate = np.ones(n)
         self._reported = np.zeros(n, dtype=bool)
         self._failed = np.zeros(n, dtype=bool)
@@ -343,18 +375,18 @@ class EffectivenessEstimator:
             self._jg_f[:] = jacobian
             return ()
         self._nu_f += alpha * (nu - self._nu_f)
-        self._thrust_lagged += (1.0 - math.exp(-dt / _ESTIMATE_LAG_S)) * (thrust
-                                                                          - self._thrust_lagged)
+        self._thrust_lagged += ((1.0 - np.exp(-dt / np.maximum(_ESTIMATE_LAG_S, 1e-9)))[:, None]
+                                * (thrust[None, :] - self._thrust_lagged))
         self._f_f += alpha * (self._thrust_lagged - self._f_f)
         self._g_f += alpha * (hull - self._g_f)
         self._jg_f += alpha * (jacobian - self._jg_f)
-        used = np.abs(self._f_f) >= _JUDGE_SHARE * self._limit
+        used = np.abs(self._f_f[0]) >= _JUDGE_SHARE * self._limit
         self._used_until[used] = now_s + _USED_S
         z = (self._mass[list(_USED_DOFS)] * (nu - self._nu_f)[list(_USED_DOFS)] / _FILTER_S)
         judged = list(self.judged)
         known = np.ones(self._n, dtype=bool)
         known[judged] = False
-        inputs = self._B * self._f_f[None, :]                             # 3 × n
+        inputs = self._B * self._f_f                                      # 3 × n
         offset = inputs[:, known].sum(axis=1) - self._g_f              # N, N·m
         H = np.hstack([inputs[:, judged], -self._jg_f])
 
@@ -370,9 +402,61 @@ class EffectivenessEstimator:
         fit.P = _bounded(fit.P * keep[:, None] * keep[None, :], self._prior)
         self.updates += 1
         fit.update(z[:, None], jac, hx)
+        self._clip()
+        self._lock_in(now_s, z, H, offset + self._jg_f @ current)
+        return self._judge(now_s)
+
+    def _clip(self) -> None:
+        fit = self.fit
         fit.x[:self._k, 0] = np.clip(fit.x[:self._k, 0], 0.0, _E_MAX)
         fit.x[self._k:, 0] = np.clip(fit.x[self._k:, 0], -_CURRENT_MAX_M_S, _CURRENT_MAX_M_S)
-        return self._judge(now_s)
+
+    def _lock_in(self, now_s: float, z: np.ndarray, H: np.ndarray, b: np.ndarray) -> None:
+        """The dither's share of the update's measurement z ≈ H θ + b, demodulated (a lock-in at
+        the dither's frequency, ``autopilot.excitation``): over each dither period z, H and b
+        against cos and sin of its phase, with each period's mean and trend taken out; at the
+        period's end one more fit update on those 2 × 3 amplitudes. Only what moves at that
+        frequency is in them — the dither's response, which tells the thrusters apart on a
+        straight leg — not the slow model errors the main update's noise allows for, so its
+        noise is the sensors' (``_LOCKIN_NOISE``)."""
+        window = math.floor(now_s / DITHER_PERIOD_S)
+        if self._lock_window is not None and window != self._lock_window:
+            if len(self._lock_samples) >= 8:
+                self._lock_in_update()
+            self._lock_samples = []
+        self._lock_window = window
+        self._lock_samples.append((now_s, z, H, b))
+
+    def _lock_in_update(self) -> None:
+        t = np.array([s[0] for s in self._lock_samples])
+        z = np.array([s[1] for s in self._lock_samples])                 # N × 3
+        H = np.array([s[2] for s in self._lock_samples])                 # N × 3 × (k + 2)
+        b = np.array([s[3] for s in self._lock_samples])                 # N × 3
+        phase = 2.0 * math.pi * t / DITHER_PERIOD_S
+        weights = np.column_stack([np.cos(phase), np.sin(phase)])       # N × 2
+        trend = np.column_stack([np.ones_like(t), t - t.mean()])
+        weights -= trend @ np.linalg.lstsq(trend, weights, rcond=None)[0]
+        scale = 2.0 / t.size
+        zl = scale * (weights.T @ z).reshape(-1)                          # [cos X Y N, sin X Y N]
+        Hl: np.ndarray = scale * np.einsum("nw,nij->wij", weights, H).reshape(-1, H.shape[2])
+        bl = scale * (weights.T @ b).reshape(-1)
+        floor = (np.tile(_LOCKIN_NOISE * self._mass[list(_USED_DOFS)], 2) ** 2
+                 * np.repeat(scale ** 2 * (weights ** 2).sum(axis=0), len(_USED_DOFS)))
+        innovation = zl - (Hl @ self.fit.x[:, 0] + bl)
+        if self._lock_variance is None:
+            self._lock_variance = _LOCKIN_START * floor
+        noise = np.maximum(floor, self._lock_variance)
+        self._lock_variance += (np.minimum(innovation ** 2, _LOCKIN_OUTLIER * noise)
+                                - self._lock_variance) / _LOCKIN_MEMORY
+
+        def jac(_: np.ndarray) -> np.ndarray:
+            return Hl
+
+        def hx(x: np.ndarray) -> np.ndarray:
+            return np.asarray(Hl @ x + bl[:, None])
+
+        self.fit.update(zl[:, None], jac, hx, R=np.diag(noise))
+        self._clip()
 
     def _judge(self, now_s: float) -> tuple[EffectivenessEvent, ...]:
         """Confidence, the effectiveness to allocate with, and the events of this update.

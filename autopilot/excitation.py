@@ -18,8 +18,11 @@ BlueROV2 Heavy: M1–M4 alike, the vertical ones still (its other null-space vec
 vertical thrusters, which are not judged). Amplitude: ``THR_EFF_DITHER`` times the smallest
 thrust limit of the judged thrusters (N) on the smallest |dᵢ| among them (a weak thruster, whose
 P is smaller, moves further), a sine of period
-``_PERIOD_S``, scaled down where a thruster would pass a limit (none at all in the direction a
+``DITHER_PERIOD_S``, scaled down where a thruster would pass a limit (none at all in the direction a
 thruster is at its limit): the allocation's thrusts stay within the limits and its τ is kept.
+None while no judged thruster carries as much as the dither's amplitude (diving, or holding
+still in slack water): near zero thrust the propellers' curve is least like the model's, and
+a thruster that is not used is not judged.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ PARAMETERS: tuple[ParamDef, ...] = (
              "allocation's null space (no net force or moment); 0 off. Only with THR_EFF_ENABLE"),
 )
 
-_PERIOD_S = 2.0
+DITHER_PERIOD_S = 2.0
 """Period (s) of the dither: slow against the thrusters' lag and the navigation filter's (so
 they shape every thruster's share alike), fast against the track (a 0.5 Hz force on a hull of
 100 kg moves it by millimetres)."""
@@ -93,7 +96,10 @@ class NullSpaceDither:
         """``thrusts_n`` (N) plus the dither at ``now_s`` (s) along :meth:`direction`, kept
         within the limits: the same τ for the P whose ``null_space`` it is."""
         thrusts = np.asarray(thrusts_n, dtype=float)
-        amplitude = self.share * self._unit_n * math.sin(2.0 * math.pi * now_s / _PERIOD_S)
+        size = self.share * self._unit_n
+        if not self.judged or float(np.abs(thrusts[self.judged]).max()) < size:
+            return thrusts
+        amplitude = size * math.sin(2.0 * math.pi * now_s / DITHER_PERIOD_S)
         if amplitude == 0.0:
             return thrusts
         if null_space is not self._basis:                # a new P: the allocator's new array

@@ -104,11 +104,12 @@ SHORT_START = (10.0, 60.0, 5.0, 90.0)
 
 def _fly(tmp_path: Path, vehicle: str, track, start, *, faults=(), params=None,
          damping_scale: float = 1.0, limit_s: float = 200.0, log: bool = False):
-    """Fly ``track`` in AUTO; returns (time, effectiveness rows, P rows, events, truth)."""
+    """Fly ``track`` in AUTO; returns (time, effectiveness rows, P rows, events, truth, 1σ
+    rows)."""
     loop = ClosedLoop(tmp_path, vehicle, start=start, current=CURRENT, faults=faults,
                       params={"FS_PILOT_INPUT": 0, "THR_EFF_ENABLE": 1, **(params or {})},
                       damping_scale=damping_scale, log=log)
-    times, effectiveness, P = [], [], []
+    times, effectiveness, P, sigma = [], [], [], []
     try:
         v = loop.vehicle
         assert v.load_mission(_mission(track) if isinstance(track, list) else track).accepted
@@ -120,6 +121,7 @@ def _fly(tmp_path: Path, vehicle: str, track, start, *, faults=(), params=None,
         def record(v) -> None:
             times.append(v.clock.now_s())
             effectiveness.append(v.effectiveness_report.effectiveness)
+            sigma.append(v.effectiveness_report.sigma)
             P.append(v.allocator.P.tolist())
 
         while not runner.finished:
@@ -129,7 +131,8 @@ def _fly(tmp_path: Path, vehicle: str, track, start, *, faults=(), params=None,
         truth = loop.truth()
     finally:
         loop.close()
-    return np.array(times), np.array(effectiveness), np.array(P), texts, truth
+    return (np.array(times), np.array(effectiveness), np.array(P), texts, truth,
+            np.array(sigma))
 
 
 def test_thruster_3_at_half_thrust_is_estimated_reported_and_allocated_with(tmp_path: Path):
@@ -137,10 +140,12 @@ def test_thruster_3_at_half_thrust_is_estimated_reported_and_allocated_with(tmp_
     within ±0.1 of 0.5 and the allocator uses it; no other thruster is reported, none fails,
     the track is kept. (How fast: the long test on the paper's track.)"""
     fault_s = 20.0
-    t, e, P, texts, truth = _fly(tmp_path, "ukwial", SHORT_TRACK, SHORT_START,
-                                 faults=[f"3:degraded=0.5@{fault_s}"], log=True)
+    t, e, P, texts, truth, sigma = _fly(tmp_path, "ukwial", SHORT_TRACK, SHORT_START,
+                                        faults=[f"3:degraded=0.5@{fault_s}"], log=True)
     assert abs(e[-1, 2] - 0.5) <= 0.1
-    assert np.all(e[t < fault_s, :4] >= 0.8)
+    before = t < fault_s                       # the first acceleration swings e, unsure (σ)
+    assert np.all(e[before, :4][sigma[before, :4] <= EffectivenessConfig().sigma_max] >= 0.8)
+    assert np.all(P[before] == 1.0)
     assert np.all(e[:, 4:] == 1.0)                                   # V1, V2: not judged
     reports = [x for x in texts if x.startswith("Thruster 3 at ") and x.endswith("of its thrust")]
     assert reports and not any(x.startswith(("Thruster 1 at", "Thruster 2 at", "Thruster 4 at"))
@@ -158,7 +163,7 @@ def test_thruster_3_at_half_thrust_is_estimated_reported_and_allocated_with(tmp_
 
 
 def test_ten_percent_more_damping_than_the_model_raises_no_alarm(tmp_path: Path):
-    t, e, P, texts, _ = _fly(tmp_path, "ukwial", SHORT_TRACK, SHORT_START, damping_scale=1.1)
+    t, e, P, texts, _, _ = _fly(tmp_path, "ukwial", SHORT_TRACK, SHORT_START, damping_scale=1.1)
     assert not any("of its thrust" in x for x in texts), texts
     assert np.all(P == 1.0)                                    # the allocation never changed
 
@@ -173,13 +178,13 @@ FAULT_S = 85.0
 
 def _paper_run(tmp_path: Path, vehicle: str, fault: str | None, estimate: bool):
     mission = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
-    t, e, P, texts, truth = _fly(tmp_path, vehicle, mission, PAPER_START,
-                                 faults=[fault] if fault else [], limit_s=600.0,
-                                 params={"THR_EFF_ENABLE": int(estimate)})
+    t, e, P, texts, truth, _ = _fly(tmp_path, vehicle, mission, PAPER_START,
+                                    faults=[fault] if fault else [], limit_s=600.0,
+                                    params={"THR_EFF_ENABLE": int(estimate)})
     track = [(10, 10), (10, 90), (30, 90), (30, 10), (60, 10), (60, 90)]
     rest = truth["t_s"] >= FAULT_S
     xtrack = cross_track_m(truth["eta"][rest, :2], track)
-    return t, e, texts, float(np.sqrt(np.mean(xtrack ** 2)))
+    return t, e, texts, (float(np.sqrt(np.mean(xtrack ** 2))), float(np.abs(xtrack).max()))
 
 
 def _limited(tmp_path: Path, vehicle: str) -> str:
@@ -212,9 +217,10 @@ def test_paper_track_with_thruster_3_at_half_thrust_figures(tmp_path: Path, vehi
     Ukwiał with ±75 N thrusters (DESIGN.md: the level of the paper's speeds)."""
     fault = f"3:degraded=0.5@{FAULT_S}"
     vehicle = _limited(tmp_path, vehicle)
-    _, _, _, nominal = _paper_run(tmp_path / "nominal", vehicle, None, True)
-    t, e, texts, with_estimate = _paper_run(tmp_path / "estimate", vehicle, fault, True)
-    _, _, _, binary = _paper_run(tmp_path / "binary", vehicle, fault, False)
+    _, _, _, (nominal, nominal_max) = _paper_run(tmp_path / "nominal", vehicle, None, True)
+    t, e, texts, (with_estimate, estimate_max) = _paper_run(tmp_path / "estimate", vehicle,
+                                                            fault, True)
+    _, _, _, (binary, binary_max) = _paper_run(tmp_path / "binary", vehicle, fault, False)
     outside = (t >= FAULT_S) & (np.abs(e[:, 2] - 0.5) > 0.1)
     settled_s = float(t[np.flatnonzero(outside)[-1] + 1] - FAULT_S) if outside.any() else 0.0
     inside = np.flatnonzero((t >= FAULT_S) & ~outside)
@@ -225,7 +231,9 @@ def test_paper_track_with_thruster_3_at_half_thrust_figures(tmp_path: Path, vehi
           f"fault, within for good from {settled_s:.1f} s, at the end {e[-1, 2]:.3f}; lowest other "
           f"{others:.2f}; reports {reports}; RMS cross-track after the fault: nominal "
           f"{nominal:.3f} m, with the estimate {with_estimate:.3f} m "
-          f"({with_estimate / nominal:.2f}×), binary P {binary:.3f} m ({binary / nominal:.2f}×)")
+          f"({with_estimate / nominal:.2f}×), binary P {binary:.3f} m ({binary / nominal:.2f}×); "
+          f"largest: nominal {nominal_max:.2f} m, with the estimate {estimate_max:.2f} m, binary "
+          f"P {binary_max:.2f} m")
     # issue 14 asks for e3 within ±0.1 of 0.5 within 10 s of the fault: met once at 8.8 s on
     # Ukwiał (±750 N), then left again; 26 s at ±75 N, 29 s on BlueROV2 (README, "Partial
     # thruster faults"): a fault on a straight leg is told from the others only at the next
@@ -286,8 +294,8 @@ def test_a_healthy_30_minute_run_has_no_thruster_below_085_and_no_alarm(tmp_path
 def test_paper_track_with_10_percent_more_damping_raises_no_alarm(tmp_path: Path,
                                                                   vehicle: str):
     mission = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
-    t, e, P, texts, _ = _fly(tmp_path, vehicle, mission, PAPER_START, damping_scale=1.1,
-                             limit_s=600.0)
+    t, e, P, texts, _, _ = _fly(tmp_path, vehicle, mission, PAPER_START, damping_scale=1.1,
+                                limit_s=600.0)
     print(f"\n{vehicle}: damping × 1.1, lowest estimate {e[:, :4].min():.3f}")
     assert not any("of its thrust" in x for x in texts), texts
     assert np.all(P == 1.0)

@@ -53,3 +53,10 @@ def test_the_dither_is_off_without_the_estimate():
     allocator, dither = _dither("ukwial", share=0.0)
     f = allocator.allocate([100.0, 0.0, 0.0, 0.0, 0.0, 0.0]).thrust_n
     np.testing.assert_array_equal(dither.apply(0.5, f, allocator.null_space), f)
+
+
+def test_no_dither_while_the_horizontal_thrusters_are_idle():
+    """Diving, or holding still in slack water: a thruster that is not used is not judged."""
+    allocator, dither = _dither("ukwial")
+    f = allocator.allocate([10.0, 0.0, 200.0, 0.0, 0.0, 0.0]).thrust_n     # 2.9 N each
+    np.testing.assert_array_equal(dither.apply(0.5, f, allocator.null_space), f)

@@ -31,6 +31,7 @@ Imports third-party packages only (python-can), nothing of ours.
 from __future__ import annotations
 
 import errno
+import select
 import socket
 import struct
 import time
@@ -77,6 +78,7 @@ class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
         try:
             _configure_sending(sender)
             sender.bind((LOOPBACK_ADDRESS, 0))
+            sender.setblocking(False)
         except OSError as exc:
             sender.close()
             self._socket.close()
@@ -107,12 +109,23 @@ class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
         return sock
 
     def send(self, data: bytes, timeout: float | None = None) -> None:
-        """python-can's send (same timeout and errors) from this bus's sending socket."""
-        if timeout != self._last_send_timeout:
-            self._last_send_timeout = timeout
-            self._sender.settimeout(timeout)
+        """python-can's send (same timeout and errors) from this bus's sending socket.
+
+        The socket is non-blocking, so a datagram that fits goes out in one system call: a
+        socket timeout, as python-can sets one, costs an ioctl whenever the timeout changes and
+        a poll before every send. Only a full send buffer waits, ``timeout`` at most (None:
+        as long as it takes; 0: not at all)."""
+        sender = self._sender
         try:
-            if self._sender.sendto(data, self._send_destination) < len(data):
+            try:
+                sent = sender.sendto(data, self._send_destination)
+            except BlockingIOError:
+                if timeout is not None and timeout <= 0.0:
+                    raise
+                if not select.select([], [sender], [], timeout)[1]:
+                    raise TimeoutError from None
+                sent = sender.sendto(data, self._send_destination)
+            if sent < len(data):
                 raise TimeoutError
         except TimeoutError:
             raise can.CanTimeoutError from None

@@ -94,8 +94,9 @@ from hal.vehicle import VehicleDescription
 
 PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("THR_EFF_ENABLE", 0, 0, 1, "", "Thruster effectiveness: 0 off (every thruster at "
-             "1, binary readiness), 1 estimate, report and allocate with it (off by default: "
-             "healthy runs still get false reports)", integer=True),
+             "1, binary readiness, no dither), 1 estimate, report and allocate with it (off by "
+             "default: make demo's runs still get false reports at the track's turns)",
+             integer=True),
     ParamDef("THR_EFF_FORGET", 0.2, 0.001, 1.0, "1/s", "Forgetting rate of the effectiveness "
              "fit (1/memory time)"),
     ParamDef("THR_EFF_REPORT", 0.8, 0.1, 1.0, "", "A thruster estimated below this share of "

@@ -234,24 +234,17 @@ def test_paper_track_with_thruster_3_at_half_thrust_figures(tmp_path: Path, vehi
           f"({with_estimate / nominal:.2f}×), binary P {binary:.3f} m ({binary / nominal:.2f}×); "
           f"largest: nominal {nominal_max:.2f} m, with the estimate {estimate_max:.2f} m, binary "
           f"P {binary_max:.2f} m")
-    # issue 14 asks for e3 within ±0.1 of 0.5 within 10 s of the fault: met once at 8.8 s on
-    # Ukwiał (±750 N), then left again; 26 s at ±75 N, 29 s on BlueROV2 (README, "Partial
-    # thruster faults"): a fault on a straight leg is told from the others only at the next
-    # turn. What holds, and is pinned: the estimate ends within ±0.1, thruster 3 is reported,
-    # and the track is kept within 1.2× of the nominal run's.
+    # issue 14 asks for e3 within ±0.1 of 0.5 within 10 s of the fault: not met (README,
+    # "Partial thruster faults": 15 s on Ukwiał at ±750 N, 11.3 s at ±75 N and not held, 26 s on
+    # BlueROV2, whose thruster 2 is reported first). What holds, and is pinned: the estimate ends
+    # within ±0.1, thruster 3 is reported, and the track is kept within 1.2× of the nominal's.
     assert abs(e[-1, 2] - 0.5) <= 0.1
     assert any(x.startswith("Thruster 3 at ") for x in reports)
     assert with_estimate <= 1.2 * nominal
 
 
 @pytest.mark.long
-@pytest.mark.parametrize("vehicle", [
-    pytest.param("ukwial", marks=pytest.mark.xfail(
-        strict=True, reason="issue 14 open point: a false 'Thruster 3 at 75 %' report within "
-                            "the first minutes of the back-and-forth track")),
-    pytest.param("bluerov2_heavy", marks=pytest.mark.xfail(
-        strict=True, reason="issue 14 open point: no report, but the lowest confident "
-                            "estimate is 0.81, not the 0.85 asked"))])
+@pytest.mark.parametrize("vehicle", ["ukwial", "bluerov2_heavy"])
 def test_a_healthy_30_minute_run_has_no_thruster_below_085_and_no_alarm(tmp_path: Path,
                                                                         vehicle: str):
     """The paper's track flown back and forth for 30 minutes with the simulator's noise and

@@ -30,6 +30,7 @@ Imports third-party packages only (python-can), nothing of ours.
 
 from __future__ import annotations
 
+import ctypes
 import errno
 import select
 import socket
@@ -60,16 +61,40 @@ def _configure_sending(sock: socket.socket) -> None:
     sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
 
 
+_SO_ATTACH_FILTER = 26
+"""Linux's ``SO_ATTACH_FILTER`` (asm-generic/socket.h; Python's socket module has no name
+for it)."""
+
+
+def _drop_from_port(sock: socket.socket, port: int) -> ctypes.Array[ctypes.c_char]:
+    """Attach a classic BPF socket filter to the UDP socket ``sock`` that drops every datagram
+    whose UDP source port is ``port`` (a UDP socket's filter sees the datagram from its UDP
+    header on: the source port is the half-word at offset 0). Returns the program's buffer,
+    which must live as long as the filter is attached. Raises OSError where the kernel refuses.
+    """
+    # opcodes: BPF_LD|BPF_H|BPF_ABS, BPF_JMP|BPF_JEQ|BPF_K, BPF_RET|BPF_K (linux/filter.h)
+    ld_h_abs, jeq_k, ret_k = 0x28, 0x15, 0x06
+    program = ((ld_h_abs, 0, 0, 0),            # A = source port
+               (jeq_k, 0, 1, port),            # A == port ? next : skip one
+               (ret_k, 0, 0, 0),               # drop
+               (ret_k, 0, 0, 0xFFFFFFFF))      # keep all of it
+    code = ctypes.create_string_buffer(b"".join(struct.pack("HBBI", *i) for i in program))
+    sock.setsockopt(socket.SOL_SOCKET, _SO_ATTACH_FILTER,
+                    struct.pack("HL", len(program), ctypes.addressof(code)))
+    return code
+
+
 class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
     """python-can's multicast socket handler on sockets that stay on this host.
 
     It receives on python-can's socket (bound to the group) and sends from one of its own, bound
     to an ephemeral port on 127.0.0.1. The kernel loops a datagram back to every member of the
     group, the sender included; with its own source port a bus tells its own datagrams from the
-    others' and skips them before they are unpacked (counted in ``own_datagrams``), as a
-    SocketCAN socket never receives its own frames. Unpacking one costs more than the whole
-    lockstep codec work of a frame, and the simulator and the autopilot each send 800 or more
-    frames a second.
+    others', as a SocketCAN socket never receives its own frames: a socket filter drops them in
+    the kernel (``kernel_filter``), or, where the kernel refuses one, :meth:`recv` skips them
+    before they are unpacked (counted in ``own_datagrams``). Taking one through python-can's
+    receive path costs more than the whole lockstep codec work of a frame, and the simulator and
+    the autopilot each send 800 or more frames a second.
     """
 
     def __init__(self, group: str, port: int, hop_limit: int) -> None:
@@ -87,6 +112,16 @@ class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
         self._sender = sender
         self._own_address = sender.getsockname()
         self.own_datagrams = 0
+        try:
+            self._filter_code: ctypes.Array[ctypes.c_char] | None = _drop_from_port(
+                self._socket, self._own_address[1])
+        except OSError:
+            self._filter_code = None
+
+    @property
+    def kernel_filter(self) -> bool:
+        """True if the kernel drops this bus's own datagrams (a socket filter is attached)."""
+        return self._filter_code is not None
 
     def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
         if address_family != socket.AF_INET:

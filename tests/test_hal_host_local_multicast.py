@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 import sys
 import textwrap
@@ -22,6 +23,9 @@ import pytest
 from hal.can_bus import BusSpecError, CanLink
 from hal.host_local_multicast import HostLocalUdpMulticastBus
 from tests.ports import free_udp_port
+
+SO_DETACH_FILTER = 27
+"""Linux's SO_DETACH_FILTER (asm-generic/socket.h)."""
 
 
 def _run(*argv: str) -> subprocess.CompletedProcess[str]:
@@ -116,20 +120,26 @@ def _frame(can_id: int) -> can.Message:
     return can.Message(arbitration_id=can_id, data=can_id.to_bytes(2, "big"), is_extended_id=True)
 
 
-def test_a_bus_skips_its_own_frames_before_unpacking_and_hears_everyone_else() -> None:
+@pytest.mark.parametrize("kernel_filter", [True, False])
+def test_a_bus_never_hears_its_own_frames_and_hears_everyone_else(kernel_filter: bool) -> None:
     spec = f"udp_multicast:239.74.163.2,port={free_udp_port()}"
     with CanLink(spec) as a, CanLink(spec) as b:
+        group = a.bus._multicast
+        assert group.kernel_filter  # the kernel drops a bus's own datagrams (a socket filter)
+        if not kernel_filter:  # as where the kernel refuses the filter: the receive skips them
+            group._socket.setsockopt(socket.SOL_SOCKET, SO_DETACH_FILTER, 0)
+            group._filter_code = None
         for can_id in range(0x100, 0x105):
             assert a.send(_frame(can_id))
         assert b.send(_frame(0x200))
-        # a's five frames, looped back to a, sit before b's in a's queue: one non-blocking
-        # receive skips them all and returns b's
+        # a's five frames, looped back to a, come before b's: one non-blocking receive passes
+        # over them and returns b's
         first = a.recv(0.0)
         assert first is not None and first.arbitration_id == 0x200
         assert a.recv(0.0) is None
         heard_by_b = [m.arbitration_id for m in iter(lambda: b.recv(0.0), None)]
         assert heard_by_b == list(range(0x100, 0x105))
-        assert (a.bus._multicast.own_datagrams, b.bus._multicast.own_datagrams) == (5, 1)
+        assert group.own_datagrams == (0 if kernel_filter else 5)
         assert a.health().frames_received == 1 and a.health().receive_errors == 0
 
 

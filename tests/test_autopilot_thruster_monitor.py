@@ -46,6 +46,9 @@ UKWIAL = load_vehicle("ukwial")
 BLUEROV = load_vehicle("bluerov2_heavy")
 HORIZONTAL = (0, 1, 2, 3)  # the horizontal thrusters of both frames (thruster order)
 HEALTHY_MINUTES = 30.0
+HEALTHY_MINUTES_SHORT = 10.0
+"""The healthy run's length in ``make test`` (the 30-minute one is marked ``long``: 3.5 min of
+the suite's time on one worker)."""
 STATUSTEXT_CHARS = 50
 
 
@@ -99,14 +102,17 @@ def test_degraded_thrust_with_normal_telemetry_goes_undetected(thruster):
     assert all(case.ready)
 
 
-def test_no_false_alarm_over_a_long_healthy_run_with_varying_commands():
-    """30 simulated minutes of holds at full forward/reverse and idle, ramps, steps and sines
-    through zero on every thruster: not one event."""
+@pytest.mark.parametrize("minutes", [
+    HEALTHY_MINUTES_SHORT, pytest.param(HEALTHY_MINUTES, marks=pytest.mark.long)])
+def test_no_false_alarm_over_a_long_healthy_run_with_varying_commands(minutes):
+    """Simulated minutes (10 in ``make test``, 30 in ``make reliability``) of holds at full
+    forward/reverse and idle, ramps, steps and sines through zero on every thruster: not one
+    event."""
     rig = Rig(UKWIAL, random_profile(UKWIAL, seed=7))
     seen = {"full_forward": 0, "full_reverse": 0, "idle": 0, "reversals": 0}
     previous = [0.0] * len(UKWIAL.thrusters)
     try:
-        for _ in range(round(HEALTHY_MINUTES * 60.0 * LOOP_RATE_HZ)):
+        for _ in range(round(minutes * 60.0 * LOOP_RATE_HZ)):
             report = rig.step()
             assert report.events == (), report.events
             for i, (f, t) in enumerate(zip(rig.thrusts, UKWIAL.thrusters, strict=True)):

@@ -12,8 +12,9 @@ receive path, its timestamps) on a socket that cannot leave the machine:
   on a wire, and looped back to local members (``IP_MULTICAST_LOOP``);
 - the receiving socket is bound to the group address, not to every address, so unicast
   datagrams to the port from elsewhere are not taken for frames; frames are sent from a socket
-  of their own on 127.0.0.1, so a bus skips its own frames, looped back, before unpacking them
-  (a SocketCAN socket does not receive its own frames either).
+  of their own on 127.0.0.1, so a bus never receives its own frames, looped back (a socket
+  filter drops them in the kernel, or the receive skips them by address): a SocketCAN socket
+  does not receive its own frames either.
 
 It needs no multicast route: the loopback interface carries it as it is, inside a namespace or
 not. IPv4 only (the group is :data:`hal.can_bus.DEFAULT_MULTICAST_GROUP` by default).
@@ -168,7 +169,10 @@ class _HostLocalGroup(GeneralPurposeUdpMulticastBus):
             raise can.CanOperationError("failed to send via socket") from error
 
     def recv(self, timeout: float | None = None) -> tuple[bytes, Any, float] | None:
-        """python-can's receive, skipping the datagrams this bus sent (within ``timeout``)."""
+        """python-can's receive, skipping the datagrams this bus sent (within ``timeout``) where
+        the kernel does not drop them already."""
+        if self._filter_code is not None:
+            return super().recv(timeout)
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             left = None if deadline is None else max(deadline - time.monotonic(), 0.0)

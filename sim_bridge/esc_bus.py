@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 
 from hal.can_bus import CanLink
-from hal.dronecan_codec import EscStatus, Health
+from hal.dronecan_codec import Health
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_STATUS_RATE_HZ, EscNodeHost
 from sim_bridge.faults import FaultMode
 from sim_bridge.simulator import Simulator
@@ -36,12 +36,8 @@ class EscBus:
                                              status_rate_hz=status_rate_hz)
         self.nodes = [self.host.esc(t.esc_index) for t in sim.vehicle.thrusters]
         for i, node in enumerate(self.nodes):
-            node.telemetry_source = functools.partial(self._telemetry, i)
+            node.telemetry_source = functools.partial(sim.telemetry, i)
         self.publish()
-
-    def _telemetry(self, i: int) -> EscStatus:
-        """Thruster ``i``'s ``esc.Status`` now, in its fault mode (called when one is due)."""
-        return self.sim.thrusters.telemetry(i, self.sim.modes[i])
 
     def publish(self) -> None:
         """Put each thruster's fault switches into its node."""

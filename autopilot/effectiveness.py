@@ -27,8 +27,10 @@ filtered regressor), and the right side the filtered thrust and hull terms.
 **Estimator**: θ = [e of the judged thrusters, c_N, c_E], a recursive least-squares fit with
 exponential forgetting (``THR_EFF_FORGET``, per second) written as filterpy's extended Kalman
 filter (the current enters through the damping, non-linearly; RLS with forgetting factor λ is
-the Kalman filter with P/λ as its prediction). Every ``_UPDATE_S`` seconds one vector update on
-the used DOFs; the thrusts are lagged as the navigation filter's velocity is, per DOF
+the Kalman filter with P/λ as its prediction). Its noise is the filtered acceleration's and a
+share of the hull force (``_HULL_MODEL_SHARE``): the hull model is known less well than the
+thrust, so at speed the fit leans on the lock-in below. Every ``_UPDATE_S`` seconds one vector
+update on the used DOFs; the thrusts are lagged as the navigation filter's velocity is, per DOF
 (``_ESTIMATE_LAG_S``: u, v from the DVL lag, r from the gyro does not).
 
 **Lock-in on the dither**: on a straight leg the thrusts hold still, and one combination of the
@@ -97,7 +99,7 @@ PARAMETERS: tuple[ParamDef, ...] = (
              "1, binary readiness, no dither), 1 estimate, report and allocate with it (off by "
              "default: make demo's runs still get false reports at the track's turns)",
              integer=True),
-    ParamDef("THR_EFF_FORGET", 0.2, 0.001, 1.0, "1/s", "Forgetting rate of the effectiveness "
+    ParamDef("THR_EFF_FORGET", 0.3, 0.001, 1.0, "1/s", "Forgetting rate of the effectiveness "
              "fit (1/memory time)"),
     ParamDef("THR_EFF_REPORT", 0.8, 0.1, 1.0, "", "A thruster estimated below this share of "
              "its thrust is reported degraded"),
@@ -153,6 +155,15 @@ taken as its noise: the model errors at the dither's frequency differ by DOF and
 (Ukwiał's yaw from the gyro fits to the sensors' noise, the DVL's velocities and BlueROV2's
 small hull ten times worse), so each is weighted by what it shows."""
 
+_HULL_MODEL_SHARE = 0.4
+"""1σ of the hull model's error as a share of its force: the main update's noise on DOF j is
+M_jj ``_ACCEL_NOISE`` and this share of the filtered hull term [C ν_r + D ν_r]_j, whichever the
+speed makes larger (the damping coefficients are known to some 10 %, the current's estimate
+moves the term further). At speed the slow data then weigh less and the lock-in more; replaying
+the closed loop's paper-track runs (``tests/test_effectiveness.py``), 0.4 halved the time to
+find thruster 3 on Ukwiał, ended BlueROV2's report of a healthy thruster 2 and kept every
+healthy estimate above 0.86 (0.2 and 0.3 did neither on BlueROV2, 1.0 let Ukwiał's healthy
+30-minute run fall to 0.85)."""
 _USED_DOFS = (0, 1, 5)
 """X, Y, N: the DOFs whose velocities (u, v, r) the navigation filter measures."""
 _PARALLEL_COS = 0.999
@@ -163,7 +174,7 @@ class EffectivenessConfig:
     """The ``THR_EFF_*`` parameters (see :data:`PARAMETERS`)."""
 
     enable: bool = False
-    forget_per_s: float = 0.2
+    forget_per_s: float = 0.3
     report_below: float = 0.8
     failed_below: float = 0.2
     sigma_max: float = 0.05
@@ -402,6 +413,7 @@ class EffectivenessEstimator:
         keep = np.sqrt(np.exp(forget * dt))
         fit.P = _bounded(fit.P * keep[:, None] * keep[None, :], self._prior)
         self.updates += 1
+        fit.R = self._R + np.diag((_HULL_MODEL_SHARE * self._g_f) ** 2)
         fit.update(z[:, None], jac, hx)
         self._clip()
         self._lock_in(now_s, z, H, offset + self._jg_f @ current)

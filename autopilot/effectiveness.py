@@ -95,9 +95,8 @@ from hal.frames import rotation_ned_from_body
 from hal.vehicle import VehicleDescription
 
 PARAMETERS: tuple[ParamDef, ...] = (
-    ParamDef("THR_EFF_ENABLE", 0, 0, 1, "", "Thruster effectiveness: 0 off (every thruster at "
-             "1, binary readiness, no dither), 1 estimate, report and allocate with it (off by "
-             "default: make demo's runs still get false reports at the track's turns)",
+    ParamDef("THR_EFF_ENABLE", 1, 0, 1, "", "Thruster effectiveness: 0 off (every thruster at "
+             "1, binary readiness, no dither), 1 estimate, report and allocate with it",
              integer=True),
     ParamDef("THR_EFF_FORGET", 0.3, 0.001, 1.0, "1/s", "Forgetting rate of the effectiveness "
              "fit (1/memory time)"),
@@ -173,7 +172,7 @@ _PARALLEL_COS = 0.999
 class EffectivenessConfig:
     """The ``THR_EFF_*`` parameters (see :data:`PARAMETERS`)."""
 
-    enable: bool = False
+    enable: bool = True
     forget_per_s: float = 0.3
     report_below: float = 0.8
     failed_below: float = 0.2

@@ -51,7 +51,7 @@ class CampaignRun:
         simulator["fault"] = [{"thruster": n, **_mode(mode), "at_s": at}
                               for n, mode in self.faults]
         partial = any(mode.startswith("degraded") for _, mode in self.faults)
-        params = base.params | ({"THR_EFF_ENABLE": 1.0} if partial else {})  # off by default
+        params = base.params | ({"THR_EFF_ENABLE": 1.0} if partial else {})  # even if base is 0
         return replace(base, name=self.name, seed=self.seed, thrust_limit_n=self.thrust_limit_n,
                        simulator=simulator, params=params,
                        timeout_s=self.timeout_s if self.timeout_s else base.timeout_s)

@@ -43,7 +43,7 @@ def test_the_horizontal_thrusters_are_judged_on_both_frames_and_the_vertical_one
 
 def test_parameters_are_checked_and_the_defaults_are_the_documented_ones(tmp_path: Path):
     config = EffectivenessConfig.from_params({})
-    assert (config.enable, config.report_below, config.failed_below) == (False, 0.8, 0.2)
+    assert (config.enable, config.report_below, config.failed_below) == (True, 0.8, 0.2)
     registry = ParamRegistry(PARAMETERS, tmp_path / "p.parm")
     with pytest.raises(ParamError):
         registry.set("THR_EFF_REPORT", 2.0)

@@ -233,7 +233,7 @@ def _bounded(P: np.ndarray, prior: np.ndarray) -> np.ndarray:
     """P with rows and columns scaled so no variance exceeds its prior (stays positive definite):
     forgetting without excitation raises the variance to the prior, never past it."""
     scale = np.sqrt(np.minimum(1.0, prior / np.maximum(np.diag(P), 1e-300)))
-    return P * scale[:, None] * scale[None, :]
+    return np.asarray(P * scale[:, None] * scale[None, :])
 
 
 class _Fit(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no type hints

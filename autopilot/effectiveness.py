@@ -41,8 +41,9 @@ no net τ while P is right); a thruster that gives less than P says turns it int
 the dither's frequency. Over each dither period the update's z, H and the known part are
 demodulated against cos and sin of the dither's phase (each period's mean and trend taken out)
 and give one more fit update on those 2 × 3 amplitudes, weighted by the noise its own
-innovations show (``_LOCKIN_*``): model errors at that frequency are much smaller than the slow
-ones, so this tells the thrusters apart on any track. What keeps it honest:
+innovations show and skipped when its innovation is far outside that (``_LOCKIN_*``): model
+errors at that frequency are much smaller than the slow ones, so this tells the thrusters apart
+on any track. What keeps it honest:
 
 - persistence of excitation: a direction of θ the thrusts have not excited gains no information
   (its variance is not reduced), and forgetting then lets it grow only up to its prior (the
@@ -163,6 +164,13 @@ the closed loop's paper-track runs (``tests/test_effectiveness.py``), 0.4 halved
 find thruster 3 on Ukwiał, ended BlueROV2's report of a healthy thruster 2 and kept every
 healthy estimate above 0.86 (0.2 and 0.3 did neither on BlueROV2, 1.0 let Ukwiał's healthy
 30-minute run fall to 0.85)."""
+_LOCKIN_GATE = 50.0
+"""A lock-in update whose normalised innovation squared (6 amplitudes; the χ² of a consistent
+fit exceeds 22.5 one period in a thousand) is above this is not applied: the period held a
+transient, a turn or the fault's own step, whose content at the dither's frequency says nothing
+of the dither's response and pushed the fit toward a wrong thruster. Replaying the closed loop's
+runs, the gate raised the healthy 30-minute runs' lowest estimates from 0.86 to 0.89 (Ukwiał)
+and from 0.91 to 0.95 (BlueROV2) and found thruster 3 on Ukwiał in 4.9 s instead of 6.6."""
 _USED_DOFS = (0, 1, 5)
 """X, Y, N: the DOFs whose velocities (u, v, r) the navigation filter measures."""
 _PARALLEL_COS = 0.999
@@ -467,6 +475,9 @@ class EffectivenessEstimator:
         def hx(x: np.ndarray) -> np.ndarray:
             return np.asarray(Hl @ x + bl[:, None])
 
+        S = Hl @ self.fit.P @ Hl.T + np.diag(noise)
+        if float(innovation @ np.linalg.solve(S, innovation)) > _LOCKIN_GATE:
+            return
         self.fit.update(zl[:, None], jac, hx, R=np.diag(noise))
         self._clip()
 

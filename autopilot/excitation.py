@@ -49,10 +49,10 @@ they shape every thruster's share alike), fast against the track (a 0.5 Hz force
 FloatArray = npt.NDArray[np.float64]
 
 
-def dither_share(values: Mapping[str, float]) -> float:
-    """``THR_EFF_DITHER`` from parameter values by name; 0 while ``THR_EFF_ENABLE`` is 0 (the
-    dither serves the estimate only; a missing name takes its default, 1)."""
-    if not values.get("THR_EFF_ENABLE", 1):
+def dither_share(values: Mapping[str, float], enabled: bool) -> float:
+    """``THR_EFF_DITHER`` from parameter values by name; 0 unless the effectiveness estimate is
+    ``enabled`` (``EffectivenessConfig.enable``: the dither serves the estimate only)."""
+    if not enabled:
         return 0.0
     return float(PARAMETERS[0].check(values.get("THR_EFF_DITHER", PARAMETERS[0].default)))
 

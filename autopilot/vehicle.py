@@ -155,7 +155,8 @@ class Vehicle:
                                                      EffectivenessConfig.from_params(params)))
         self.effectiveness_report = self.effectiveness.report
         self.dither = NullSpaceDither(judged_thrusters(description), allocator.low_n,
-                                      allocator.high_n, dither_share(params))
+                                      allocator.high_n,
+                                      dither_share(params, self.effectiveness.config.enable))
         controllable = [name not in allocator.uncontrolled_dofs for name in DOF_NAMES]
         self.controller = Controller(description, ControlConfig.from_params(params),
                                      controllable)
@@ -557,4 +558,4 @@ class Vehicle:
         self.mode_config = ModeConfig.from_params(self.params)
         self._ctx.config = self.mode_config
         self.effectiveness.config = EffectivenessConfig.from_params(self.params)
-        self.dither.share = dither_share(self.params)
+        self.dither.share = dither_share(self.params, self.effectiveness.config.enable)

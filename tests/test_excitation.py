@@ -48,8 +48,8 @@ def test_the_dithered_thrusts_give_the_same_tau_within_the_limits(frame):
 
 
 def test_the_dither_is_off_without_the_estimate():
-    assert dither_share({"THR_EFF_ENABLE": 0, "THR_EFF_DITHER": 0.1}) == 0.0
-    assert dither_share({"THR_EFF_ENABLE": 1, "THR_EFF_DITHER": 0.1}) == 0.1
+    assert dither_share({"THR_EFF_DITHER": 0.1}, enabled=False) == 0.0
+    assert dither_share({"THR_EFF_DITHER": 0.1}, enabled=True) == 0.1
     allocator, dither = _dither("ukwial", share=0.0)
     f = allocator.allocate([100.0, 0.0, 0.0, 0.0, 0.0, 0.0]).thrust_n
     np.testing.assert_array_equal(dither.apply(0.5, f, allocator.null_space), f)

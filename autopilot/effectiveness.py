@@ -60,6 +60,15 @@ on any track. What keeps it honest:
   A loss common to every thruster is therefore not judged (it cannot be told from model error),
   nor are two of four thrusters losing the same share at once.
 
+**Single-fault step isolation** (``autopilot.fault_isolation``): a sudden partial fault is one
+thruster's, and the fit, which spreads a step's residual over every e, took BlueROV2's thruster 3
+for its diagonal neighbour 2 (they push the yaw alike) for a quarter of a minute, and with its
+thrusters at their limits (no dither) found nothing until the next turn. So every update's residual
+against the effectiveness in use also goes to a step test with one hypothesis per judged
+thruster; when one thruster's loss alone explains a large step, the fit restarts from its state
+before the step with that loss applied (the jump correction of a generalised likelihood-ratio
+test), and goes on from there as before: the lock-in and the slow updates confirm it or move it.
+
 **What is identifiable on the shipped frames**: the DOFs used are X, Y and N, whose velocities
 u, v, r the navigation filter measures (DVL, gyro). Z has no identifiable thruster on either frame
 (the vertical thrusters' Z columns are parallel: the filter sees their sum only), K and M are
@@ -84,6 +93,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -91,6 +101,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from autopilot.excitation import DITHER_PERIOD_S
+from autopilot.fault_isolation import Isolation, StepIsolator
 from autopilot.params import ParamDef
 from hal.frames import rotation_ned_from_body
 from hal.vehicle import VehicleDescription
@@ -280,6 +291,12 @@ class EffectivenessEstimator:
         self._R = np.diag((_ACCEL_NOISE * self._mass[list(_USED_DOFS)]) ** 2)
         k = len(self.judged)
         self._k = k
+        self._isolator = StepIsolator(k, np.diag(self._R), _UPDATE_S)
+        self._reference = np.ones(k)
+        """The judged thrusters' effectiveness the isolator's residual is taken against: 1, less
+        the losses it has isolated."""
+        self._snapshots: deque[tuple[np.ndarray, np.ndarray]] = deque(
+            maxlen=self._isolator.window)
         self._prior = np.array([_PRIOR_SIGMA_E ** 2] * k + [_PRIOR_SIGMA_C_M_S ** 2] * 2)
         self.fit = _Fit(dim_x=k + 2, dim_z=len(_USED_DOFS))
         """θ = [e of the judged thrusters (``judged`` order), c_N, c_E (m/s)]."""
@@ -408,6 +425,12 @@ class EffectivenessEstimator:
         inputs = self._B * self._f_f                                      # 3 × n
         offset = inputs[:, known].sum(axis=1) - self._g_f              # N, N·m
         H = np.hstack([inputs[:, judged], -self._jg_f])
+        self._snapshots.append((fit.x.copy(), fit.P.copy()))
+        isolation = self._isolator.update(z - inputs[:, judged] @ self._reference - offset,
+                                          inputs[:, judged], self._reference,
+                                          self.config.report_below)
+        if isolation is not None:
+            self._restart(isolation)
 
         def jac(_: np.ndarray) -> np.ndarray:
             return H
@@ -425,6 +448,21 @@ class EffectivenessEstimator:
         self._clip()
         self._lock_in(now_s, z, H, offset + self._jg_f @ current)
         return self._judge(now_s)
+
+    def _restart(self, isolation: Isolation) -> None:
+        """The isolator found one thruster's loss (``autopilot.fault_isolation``): the fit
+        restarts from its state before the step with that loss applied and that thruster's
+        variance the step's (the jump correction; what the fit made of the step is dropped)."""
+        x, P = (a.copy() for a in self._snapshots[-isolation.updates_ago])
+        slot = isolation.slot
+        x[slot, 0] += isolation.delta
+        P[slot, :] = 0.0
+        P[:, slot] = 0.0
+        P[slot, slot] = min(isolation.variance, self._prior[slot])
+        self.fit.x, self.fit.P = x, P
+        self._reference[slot] += isolation.delta
+        self._lock_samples = []
+        self._clip()
 
     def _clip(self) -> None:
         fit = self.fit
@@ -572,5 +610,7 @@ class EffectivenessEstimator:
             self.fit.P[slot, :] = 0.0
             self.fit.P[:, slot] = 0.0
             self.fit.P[slot, slot] = self._prior[slot]
+            self._reference[slot] = 1.0
             self._below_since[i] = math.nan
+        self._isolator.reset()
         self._report = self._make_report(())

@@ -237,15 +237,13 @@ def test_paper_track_with_thruster_3_at_half_thrust_figures(tmp_path: Path, vehi
           f"({with_estimate / nominal:.2f}×), binary P {binary:.3f} m ({binary / nominal:.2f}×); "
           f"largest: nominal {nominal_max:.2f} m, with the estimate {estimate_max:.2f} m, binary "
           f"P {binary_max:.2f} m")
-    # Issue 14's "e3 within ±0.1 of 0.5 within 10 s of the fault" holds on Ukwiał at both
-    # levels; not on BlueROV2 on this track, whose thrusters are at their limits when the fault
-    # comes (README, "Partial thruster faults"). Pinned on every frame: thruster 3 and no other
-    # is reported, the allocator ends with its estimate within ±0.1 (±0.2 at ±75 N, where
-    # thruster 3 is at its limit for most of the rest of the track, the dither half-wave, and
-    # the estimate wanders between 0.41 and 0.64: it ends allocated at 0.65), and the track is
-    # kept within 1.2×.
-    if Path(vehicle).stem.startswith("ukwial"):
-        assert first_s <= 10.0
+    # Issue 14's "e3 within ±0.1 of 0.5 within 10 s of the fault", on every frame (on BlueROV2
+    # its thrusters are at their limits when the fault comes: the single-fault step isolation,
+    # autopilot.fault_isolation, finds it without the dither). Thruster 3 and no other is
+    # reported, the allocator ends with its estimate within ±0.1 (±0.2 at ±75 N, where thruster
+    # 3 is at its limit for most of the rest of the track, the dither half-wave, and the estimate
+    # wanders once found), and the track is kept within 1.2×.
+    assert first_s <= 10.0
     assert any(x.startswith("Thruster 3 at ") for x in reports)
     assert not any(x.startswith(("Thruster 1 ", "Thruster 2 ", "Thruster 4 ")) for x in reports)
     assert abs(P[-1, 2] - 0.5) <= (0.2 if vehicle.endswith("-75n.toml") else 0.1)

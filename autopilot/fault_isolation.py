@@ -35,7 +35,6 @@ from its state before the step with the loss applied (the GLR's jump correction)
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,30 +102,50 @@ class StepIsolator:
         self._pre, self._gap, self._post = (round(s / dt_s) for s in (_PRE_S, _GAP_S, _POST_S))
         self.window = self._pre + self._gap + self._post
         """Updates the test looks back over (its buffers' length)."""
-        self._start_variance = np.asarray(noise, dtype=float).copy()
-        self._variance = self._start_variance.copy()
-        self._residuals: deque[np.ndarray] = deque(maxlen=self.window)
-        self._columns: deque[np.ndarray] = deque(maxlen=self._post)
+        self._variance = np.array(noise, dtype=float)
+        self._residuals = np.zeros((self.window, 3))
+        self._columns = np.zeros((self.window, 3, thrusters))
+        self._pre_sum = np.zeros(3)
+        self._post_sum = np.zeros(3)
+        self._columns_sum = np.zeros((3, thrusters))
+        self._count = 0
         self._candidate: _Candidate | None = None
 
     def reset(self) -> None:
         """Forget the windows (after a commit, or when the reference changed); var Δ stays."""
-        self._residuals.clear()
-        self._columns.clear()
+        self._pre_sum[:] = 0.0
+        self._post_sum[:] = 0.0
+        self._columns_sum[:] = 0.0
+        self._count = 0
         self._candidate = None
+
+    def _push(self, residual: np.ndarray, columns: np.ndarray) -> None:
+        """Append one update to the ring, keeping the windows' sums (O(1) a call)."""
+        n, w, r, h = self._count, self.window, self._residuals, self._columns
+        i = n % w
+        if n >= w:                                       # the oldest leaves the pre window
+            self._pre_sum -= r[i]
+        if n >= self._post:                              # and one leaves the post window
+            j = (n - self._post) % w
+            self._post_sum -= r[j]
+            self._columns_sum -= h[j]
+        r[i], h[i] = residual, columns
+        self._post_sum += r[i]
+        self._columns_sum += h[i]
+        if n - w + self._pre >= 0:                       # one enters the pre window
+            self._pre_sum += r[(n - w + self._pre) % w]
+        self._count = n + 1
 
     def update(self, residual: np.ndarray, columns: np.ndarray, reference: np.ndarray,
                report_below: float) -> Isolation | None:
         """One fit update: ``residual`` r (3,), ``columns`` the judged thrusters' regressor
         columns (3 × k), ``reference`` their effectiveness r is taken against (k,). Returns the
         isolation committed at this update, if any."""
-        self._residuals.append(np.asarray(residual, dtype=float))
-        self._columns.append(np.asarray(columns, dtype=float))
-        if len(self._residuals) < self.window:
+        self._push(residual, columns)
+        if self._count < self.window:
             return None
-        r = np.array(self._residuals)
-        step = r[-self._post:].mean(axis=0) - r[:self._pre].mean(axis=0)
-        h = np.mean(self._columns, axis=0)                                  # 3 × k
+        step = self._post_sum / self._post - self._pre_sum / self._pre
+        h = self._columns_sum / self._post                                  # 3 × k
         weight = 1.0 / self._variance
         information = (h ** 2 * weight[:, None]).sum(axis=0)
         delta = (h * (weight * step)[:, None]).sum(axis=0) / np.maximum(information, 1e-300)

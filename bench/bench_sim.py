@@ -8,6 +8,9 @@ physics for the Ukwiał plant:
 - the whole simulator in-process, no links (thrusters, faults, sensors, truth recording):
   µs per physics step and simulated seconds per wall second, best of 3 runs (the wall clock is
   1×; target ≥ 100×);
+- the least a lockstep frame can cost: each of its parts alone in a tight loop (pymavlink's pack
+  and parse, the datagram, python-can's ``virtual`` bus for its CAN frames, the codec, the plant,
+  the sensors) and a round trip's hand-offs, with none of the HAL's code around them;
 - lockstep over real links with a trivial controller: one process (python-can ``virtual`` bus,
   UDP sensor link on 127.0.0.1, controller in a thread; at a 400 Hz loop, one exchange per
   physics step, and at a 100 Hz loop, four physics steps per exchange), and, as root, two processes
@@ -27,6 +30,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from collections.abc import Callable
@@ -38,6 +42,7 @@ from dronecan import transport
 
 from hal.can_bus import CanLink
 from hal.dronecan_codec import Decoder, Encoder, EscStatus
+from hal.mavlink import mavlink2
 from hal.vehicle import load_vehicle
 from sim_bridge.current import SeaCurrent
 from sim_bridge.drivers import LockstepDriver
@@ -265,6 +270,121 @@ def bench_lockstep_stages(frames: int) -> list[str]:
     return lines
 
 
+def _round_trip_handoff_us(rounds: int = 5000) -> tuple[float, float]:
+    """µs a UDP ping-pong on 127.0.0.1 costs beyond its four system calls: between two threads
+    of this process (two GIL hand-offs) and between two processes (two wake-ups), measured
+    against the same sends and receives done in one thread."""
+    def pair() -> tuple[socket.socket, socket.socket]:
+        a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        a.bind(("127.0.0.1", 0))
+        b.bind(("127.0.0.1", 0))
+        return a, b
+
+    def echo(sock: socket.socket) -> None:
+        for _ in range(rounds):
+            data, addr = sock.recvfrom(64)
+            sock.sendto(data, addr)
+
+    def ping(a: socket.socket, b: socket.socket) -> float:
+        start = time.perf_counter()
+        for _ in range(rounds):
+            a.sendto(b"x" * 16, b.getsockname())
+            a.recvfrom(64)
+        return (time.perf_counter() - start) / rounds * 1e6
+
+    a, b = pair()
+    start = time.perf_counter()
+    for _ in range(rounds):
+        a.sendto(b"x" * 16, b.getsockname())
+        data, addr = b.recvfrom(64)
+        b.sendto(data, addr)
+        a.recvfrom(64)
+    alone = (time.perf_counter() - start) / rounds * 1e6
+    thread = threading.Thread(target=echo, args=(b,))
+    thread.start()
+    threads = ping(a, b)
+    thread.join()
+    pid = os.fork()
+    if pid == 0:
+        echo(b)
+        os._exit(0)
+    processes = ping(a, b)
+    os.waitpid(pid, 0)
+    a.close()
+    b.close()
+    return threads - alone, processes - alone
+
+
+def bench_library_floor(repeats: int = 3000) -> list[str]:
+    """The least a 400 Hz lockstep frame can cost on these libraries, whatever our code does:
+    each part of the frame done alone in a tight loop, without any of the HAL's checks,
+    counters or fault handling — pymavlink's pack and parse of one HIL_SENSOR and its datagram,
+    python-can's ``virtual`` bus for the frame's CAN frames (one RawCommand's frames, 0.75
+    Status of 3 frames), the generated codec, the plant and the sensors, one round trip's
+    hand-offs. The sum against the 125 µs a frame that 20× real time allows."""
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    parser = mavlink2.MAVLink(None)
+    fields = (123456789, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.0, 0.4, 1013.0, 0.0, -5.0,
+              10.0, 0x1FFF, 0)
+    datagram = mav.hil_sensor_encode(*fields).pack(mav)
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    a.bind(("127.0.0.1", 0))
+    target = a.getsockname()
+
+    def udp() -> None:
+        b.sendto(datagram, target)
+        a.recvfrom(1024)
+
+    channel = f"bench-floor-{uuid.uuid4().hex[:6]}"
+    sender, receiver = (can.Bus(interface="virtual", channel=channel) for _ in range(2))
+    frame = Encoder(10).raw_command([100] * len(VEHICLE.thrusters))[0]
+
+    def can_frame() -> None:
+        sender.send(frame)
+        receiver.recv(0.0)
+
+    sim = Simulator(VEHICLE, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0)))
+    status_per_frame = len(VEHICLE.thrusters) * 50.0 / 400.0
+    can_frames = (len(Encoder(10).raw_command([0] * len(VEHICLE.thrusters)))
+                  + 3 * status_per_frame)
+    ours = _ours_codec_us()
+    try:
+        parts = {
+            "pymavlink: HIL_SENSOR encode + pack": _typical_us(
+                lambda: mav.hil_sensor_encode(*fields).pack(mav), repeats),
+            "pymavlink: HIL_SENSOR parse": _typical_us(lambda: parser.parse_buffer(datagram),
+                                                       repeats),
+            "UDP: one datagram sent and received": _typical_us(udp, repeats),
+            f"python-can virtual: {can_frames:.2f} frames sent and received":
+                can_frames * _typical_us(can_frame, repeats),
+            "codec: RawCommand both ways, Status both ways": (
+                ours["raw_encode"] + ours["raw_decode"]
+                + status_per_frame * (ours["status_encode"] + ours["status_decode"])),
+            "plant and thrusters: step": _typical_us(lambda: sim.step(COMMANDS), repeats),
+            "sensors: sample": _typical_us(sim.sense, repeats),
+        }
+    finally:
+        sender.shutdown()
+        receiver.shutdown()
+        a.close()
+        b.close()
+    threads, processes = _round_trip_handoff_us()
+    total = sum(parts.values())
+    budget = LOOP_BUDGET_US / 20.0
+    lines = [f"the least a 400 Hz lockstep frame costs on these libraries (each part alone, in a "
+             f"tight loop; 20× real time allows {budget:.0f} µs):"]
+    lines += [f"  {name:<52} {us:7.1f} µs" for name, us in parts.items()]
+    lines.append(f"  {'all parts, one thread':<52} {total:7.1f} µs  → at most "
+                 f"{LOOP_BUDGET_US / total:5.1f}× real time")
+    for label, handoff in (("a controller thread (GIL hand-offs)", threads),
+                           ("two processes (wake-ups)", processes)):
+        lines.append(f"  {'+ ' + label:<52} {handoff:7.1f} µs  → at most "
+                     f"{LOOP_BUDGET_US / (total + handoff):5.1f}× real time")
+    return lines
+
+
 def _lockstep_line(label: str, sim_s: float, wall_s: float, frames: int, missed: int) -> str:
     return (f"{label} {wall_s / frames * 1e6:8.1f} µs/frame {sim_s / wall_s:7.1f}× real time "
             f"({frames} frames, {missed} unanswered)")
@@ -328,6 +448,8 @@ def main() -> int:
     print(f"bench_sim: {VEHICLE.name}, 400 Hz physics, {len(VEHICLE.thrusters)} thrusters; "
           f"baseline: wall clock = 1× real time; load average {load} on {os.cpu_count()} CPUs")
     for line in bench_plant(round(in_process_s / DT) // 4):
+        print("  " + line)
+    for line in bench_library_floor():
         print("  " + line)
     print("  " + bench_in_process(in_process_s / 3, record_truth=True))
     print("  " + bench_in_process(in_process_s / 3, record_truth=False))

@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import heapq
 import math
 import threading
 import time
@@ -215,9 +214,7 @@ class EscNodeHost:
         self._command_arrived = threading.Condition(self._lock)
         self._now_s: float | None = None
         self._started_s: float | None = None
-        self._schedule: list[tuple[float, int, bool, SimulatedEsc, Periodic]] = []
-        """A heap of (time from which it is due, node's place, NodeStatus?, node, its tick):
-        each step looks at the sends that are due, not at every node's two ticks."""
+        self._schedules: dict[int, tuple[Periodic, Periodic]] = {}
         self._next_send_s = -math.inf  # the earliest time a Status or NodeStatus is due
         self._clock: Clock = _WALL_CLOCK
         self._real_time = LoopThread("esc-nodes", self._real_time_step)
@@ -248,10 +245,8 @@ class EscNodeHost:
         count = max(len(self.nodes), 1)
         for i, node in enumerate(self.nodes):
             first_s = now_s + (1.0 / self.status_rate_hz) * i / count
-            for is_node_status, rate_hz in ((False, self.status_rate_hz),
-                                            (True, self.node_status_rate_hz)):
-                tick = Periodic(rate_hz, first_s)
-                heapq.heappush(self._schedule, (tick.fires_from_s, i, is_node_status, node, tick))
+            self._schedules[node.node_id] = (Periodic(self.status_rate_hz, first_s),
+                                             Periodic(self.node_status_rate_hz, first_s))
 
     def _handle(self, msg: can.Message) -> None:
         received = self._decoder.feed(msg)
@@ -281,22 +276,18 @@ class EscNodeHost:
         if now_s < self._next_send_s:  # most 400 Hz steps: nothing is due
             return
         uptime_s = int(now_s - self._started_s)
-        schedule = self._schedule
-        while schedule and schedule[0][0] <= now_s:
-            _, place, is_node_status, node, tick = heapq.heappop(schedule)
-            tick.due(now_s)
-            heapq.heappush(schedule, (tick.fires_from_s, place, is_node_status, node, tick))
-            if not node.online:
-                continue
-            if is_node_status:
+        for node in self.nodes:
+            status_due, node_status_due = self._schedules[node.node_id]
+            if status_due.due(now_s) and node.online and node.telemetry_enabled:
+                if self._send(node.encoder.esc_status(node.status_to_send())):
+                    node.status_sent += 1
+            if node_status_due.due(now_s) and node.online:
                 status = NodeStatus(uptime_s=uptime_s, health=node.health, mode=node.mode,
                                     vendor_specific_status_code=node.vendor_specific_status_code)
                 if self._send(node.encoder.node_status(status)):
                     node.node_status_sent += 1
-            elif node.telemetry_enabled and self._send(node.encoder.esc_status(
-                    node.status_to_send())):
-                node.status_sent += 1
-        self._next_send_s = schedule[0][0] if schedule else math.inf
+        self._next_send_s = min((s.fires_from_s for pair in self._schedules.values()
+                                 for s in pair), default=math.inf)
 
     def service(self, now_s: float) -> None:
         """Lockstep step at ``now_s`` (s, caller's clock): read the frames waiting (without

@@ -7,7 +7,10 @@ from :class:`tests.crash_rig.ForkServer` so a kill costs no interpreter start) o
 with no simulator: the ground-station protocols and the stores need none. A pymavlink ground
 station (``mission.ground.VehicleLink``) on its ``tcpin`` port uploads missions and sets
 parameters, one after the other; at a random one of its sends it waits a random 0…15 ms and
-kills the vehicle, so the kill falls before, during or after the vehicle's save. After each kill:
+kills the vehicle, so the kill falls before, during or after the vehicle's save. The save takes
+well under a millisecond and comes just before the vehicle's answer, so half the kills (once an
+operation of the kind has been answered) are aimed at it: after the operation's last send, a
+random 30…100 % of the time the last one of its kind took to be answered. After each kill:
 
 - ``params.parm`` loads with no problem and holds the values before the operation under way or
   after it, every one (the ground station's own record says which values those are);
@@ -126,6 +129,8 @@ class Campaign:
         self.figures = Figures()
         self.gcs_port = free_tcp_port()
         self.sensor_port = free_udp_port()
+        self.answer_s: dict[str, float] = {}
+        """Per kind of operation, the time (s) from its last send to its answer, the last time."""
 
     def argv(self, start: int) -> list[str]:
         return ["--vehicle", "ukwial", "--can", f"virtual:crash-{start}",
@@ -173,9 +178,14 @@ class Campaign:
                 name, value = param_for(k)
                 after.params[name] = value
                 sends = 1
-            if doomed:
+            if doomed and kind in self.answer_s and self.rng.random() < 0.5:
+                self._arm_kill(link, pid, sends - 1,
+                               self.rng.uniform(0.3, 1.0) * self.answer_s[kind])
+            elif doomed:
                 self._arm_kill(link, pid, self.rng.randrange(sends),
                                self.rng.uniform(0.0, KILL_DELAY_S))
+            else:
+                last_send = self._time_sends(link)
             try:
                 if kind == "mission upload":
                     link.upload(after.mission)
@@ -184,8 +194,20 @@ class Campaign:
             except Killed:
                 return kind, self.stored, after
             assert not doomed, "the kill never came"
+            self.answer_s[kind] = time.perf_counter() - last_send[0]
             self.stored = after
             done += 1
+
+    @staticmethod
+    def _time_sends(link: VehicleLink) -> list[float]:
+        """A box that holds the time (``time.perf_counter``) of the link's latest send."""
+        box = [time.perf_counter()]
+
+        def on_send(msg: Any) -> None:
+            box[0] = time.perf_counter()
+
+        link.conn.mav.set_send_callback(on_send)
+        return box
 
     def _arm_kill(self, link: VehicleLink, pid: int, at_send: int, delay_s: float) -> None:
         sent = 0

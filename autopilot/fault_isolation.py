@@ -19,13 +19,11 @@ is compared with what a change δᵢ of thruster i's effectiveness alone would g
 with var Δ per DOF what Δ shows on this vehicle when no step is seen (a running mean of Δ², each
 counted up to ``_OUTLIER`` times the variance, over the updates with D ≤ ``_DETECT``: learning
 from the step itself would raise var Δ while the step rises, and D would peak before the step
-has). Thruster i is isolated
-when the step is large (D > ``_DETECT``), i alone explains it (εᵢ below ``_EXPLAIN`` D and
-``_CONSISTENT``), its e after
-the step is a loss within [0, ``report_below``), and every other thruster whose e would stay in
-[0, 1] explains it worse by ``_MARGIN``. The yaw rate from the gyro pins each δᵢ; the DVL's
-X and Y then tell apart the thrusters that push the yaw alike, with the step's whole size rather
-than the dither's.
+has). Thruster i is isolated when the step is large (D > ``_DETECT``), i alone explains it (εᵢ
+below ``_EXPLAIN`` D and below ``_CONSISTENT``), its e after the step is a loss within
+[0, ``report_below``), and every other thruster whose e would stay in [0, 1] explains it worse
+by ``_MARGIN``. The yaw rate from the gyro pins each δᵢ; the DVL's X and Y then tell apart the
+thrusters that push the yaw alike, with the step's whole size rather than the dither's.
 
 An isolation held for ``_HOLD`` updates is committed at the update where D peaked (the post window
 then holds the fault's settled response, the pre window none of it): :class:`Isolation` gives the
@@ -50,6 +48,7 @@ _POST_S = 2.0
 _NOISE_MEMORY = 400
 """Updates (20 s at the fit's 20 Hz) over which var Δ follows Δ²."""
 _OUTLIER = 9.0
+"""A Δ² counts in var Δ up to this many times the variance in use."""
 _DETECT = 100.0
 """Least D (normalised squared step) to look at. Replaying the closed loop's runs (the fit's
 inputs recorded): the healthy 30-minute runs and the 10 %-damping runs reach D = 1 560 in turns,

@@ -424,10 +424,11 @@ class EffectivenessEstimator:
         known[judged] = False
         inputs = self._B * self._f_f                                      # 3 × n
         offset = inputs[:, known].sum(axis=1) - self._g_f              # N, N·m
-        H = np.hstack([inputs[:, judged], -self._jg_f])
+        judged_inputs = inputs[:, judged]
+        H = np.hstack([judged_inputs, -self._jg_f])
         self._snapshots.append((fit.x.copy(), fit.P.copy()))
-        isolation = self._isolator.update(z - inputs[:, judged] @ self._reference - offset,
-                                          inputs[:, judged], self._reference,
+        isolation = self._isolator.update(z - judged_inputs @ self._reference - offset,
+                                          judged_inputs, self._reference,
                                           self.config.report_below)
         if isolation is not None:
             self._restart(isolation)

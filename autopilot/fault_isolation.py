@@ -97,7 +97,6 @@ class StepIsolator:
     """
 
     def __init__(self, thrusters: int, noise: np.ndarray, dt_s: float) -> None:
-        self._k = thrusters
         self._pre, self._gap, self._post = (round(s / dt_s) for s in (_PRE_S, _GAP_S, _POST_S))
         self.window = self._pre + self._gap + self._post
         """Updates the test looks back over (its buffers' length)."""
@@ -174,13 +173,11 @@ class StepIsolator:
 
     def _commit(self, slot: int | None, size: float, delta: np.ndarray,
                 information: np.ndarray) -> Isolation | None:
-        c = self._candidate
-        if slot is None or (c is not None and c.slot != slot):
+        if slot is None:
             self._candidate = None
-            if slot is None:
-                return None
-            c = None
-        if c is None:
+            return None
+        c = self._candidate
+        if c is None or c.slot != slot:
             c = self._candidate = _Candidate(slot, 0, -np.inf, 0.0, 0.0, 0)
         c.held += 1
         if size >= c.peak:

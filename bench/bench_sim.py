@@ -270,17 +270,19 @@ def bench_lockstep_stages(frames: int) -> list[str]:
     return lines
 
 
+def _udp_pair() -> tuple[socket.socket, socket.socket]:
+    """Two UDP sockets bound on 127.0.0.1."""
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    a.bind(("127.0.0.1", 0))
+    b.bind(("127.0.0.1", 0))
+    return a, b
+
+
 def _round_trip_handoff_us(rounds: int = 5000) -> tuple[float, float]:
     """µs a UDP ping-pong on 127.0.0.1 costs beyond its four system calls: between two threads
     of this process (two GIL hand-offs) and between two processes (two wake-ups), measured
     against the same sends and receives done in one thread."""
-    def pair() -> tuple[socket.socket, socket.socket]:
-        a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        a.bind(("127.0.0.1", 0))
-        b.bind(("127.0.0.1", 0))
-        return a, b
-
     def echo(sock: socket.socket) -> None:
         for _ in range(rounds):
             data, addr = sock.recvfrom(64)
@@ -293,7 +295,7 @@ def _round_trip_handoff_us(rounds: int = 5000) -> tuple[float, float]:
             a.recvfrom(64)
         return (time.perf_counter() - start) / rounds * 1e6
 
-    a, b = pair()
+    a, b = _udp_pair()
     start = time.perf_counter()
     for _ in range(rounds):
         a.sendto(b"x" * 16, b.getsockname())
@@ -328,9 +330,7 @@ def bench_library_floor(repeats: int = 3000) -> list[str]:
     fields = (123456789, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.0, 0.4, 1013.0, 0.0, -5.0,
               10.0, 0x1FFF, 0)
     datagram = mav.hil_sensor_encode(*fields).pack(mav)
-    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    a.bind(("127.0.0.1", 0))
+    a, b = _udp_pair()
     target = a.getsockname()
 
     def udp() -> None:
@@ -339,7 +339,8 @@ def bench_library_floor(repeats: int = 3000) -> list[str]:
 
     channel = f"bench-floor-{uuid.uuid4().hex[:6]}"
     sender, receiver = (can.Bus(interface="virtual", channel=channel) for _ in range(2))
-    frame = Encoder(10).raw_command([100] * len(VEHICLE.thrusters))[0]
+    raw_command = Encoder(10).raw_command([100] * len(VEHICLE.thrusters))
+    frame = raw_command[0]
 
     def can_frame() -> None:
         sender.send(frame)
@@ -347,8 +348,7 @@ def bench_library_floor(repeats: int = 3000) -> list[str]:
 
     sim = Simulator(VEHICLE, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0)))
     status_per_frame = len(VEHICLE.thrusters) * 50.0 / 400.0
-    can_frames = (len(Encoder(10).raw_command([0] * len(VEHICLE.thrusters)))
-                  + 3 * status_per_frame)
+    can_frames = len(raw_command) + 3 * status_per_frame
     ours = _ours_codec_us()
     try:
         parts = {

@@ -8,7 +8,8 @@ sends on to the ground station's port and the ground station's replies back to w
 vehicle's datagrams come from. A held datagram goes out right after the next one that way, or
 after ``hold_s`` if none comes (so a reordered one is late, never lost). :meth:`cut_after` cuts
 the link (both ways, or only the vehicle's way) right after the n-th ground-to-vehicle datagram
-holding a given message, e.g. the third MISSION_ITEM_INT of an upload; :meth:`restore` mends it.
+holding a given message, e.g. the third MISSION_ITEM_INT of an upload, or the first holding item 6;
+:meth:`restore` mends it.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ class LossyProxy:
         self._lock = threading.Lock()
         self._cut = False
         self._cut_ways: tuple[str, ...] = ("up", "down")
-        self._cut_rule: tuple[str, int] | None = None
+        self._cut_rule: tuple[str, int, int | None] | None = None
         self._parser = mavlink2.MAVLink(None)
         self._parser.robust_parsing = True
         self.cut_event = threading.Event()
@@ -63,14 +64,16 @@ class LossyProxy:
         self._thread.start()
 
     # --- the test's controls
-    def cut_after(self, message: str, count: int, *, both_ways: bool = True) -> None:
+    def cut_after(self, message: str, count: int, *, seq: int | None = None,
+                  both_ways: bool = True) -> None:
         """Cut the link right after the ``count``-th ground-to-vehicle datagram holding a
-        ``message`` (counted from now) has gone through; :attr:`cut_event` is set then.
+        ``message`` (with that ``seq``, when given; counted from now) has gone through;
+        :attr:`cut_event` is set then.
         ``both_ways`` False cuts only what the vehicle sends (the ground station still reaches
         the vehicle, impaired as before, e.g. with its cancel)."""
         with self._lock:
             self.cut_event.clear()
-            self._cut_rule = (message, count)
+            self._cut_rule = (message, count, seq)
             self._cut_ways = ("up", "down") if both_ways else ("down",)
 
     def restore(self) -> None:
@@ -147,13 +150,14 @@ class LossyProxy:
 
     def _cuts_here(self, data: bytes) -> bool:
         assert self._cut_rule is not None
-        message, count = self._cut_rule
-        found = sum(1 for m in self._parser.parse_buffer(data) or () if m.get_type() == message)
+        message, count, seq = self._cut_rule
+        found = sum(1 for m in self._parser.parse_buffer(data) or ()
+                    if m.get_type() == message and (seq is None or m.seq == seq))
         if found == 0:
             return False
         if count <= found:
             return True
-        self._cut_rule = (message, count - found)
+        self._cut_rule = (message, count - found, seq)
         return False
 
     def _release_stale(self) -> None:

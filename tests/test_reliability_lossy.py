@@ -91,10 +91,16 @@ def _complete_everything(lossy: Lossy) -> str:
             f"{elapsed:.1f} s; up {up}, down {down}")
 
 
-def _cut_uploads(lossy: Lossy, cuts: int, seed: int, both_ways: float) -> Counter[str]:
+def _cut_uploads(lossy: Lossy, cuts: int, seed: int, both_ways: float,
+                 by_item: float = 0.0) -> Counter[str]:
     """``cuts`` uploads, each cut after a random MISSION_ITEM_INT datagram (``both_ways``: the
     share cut both ways, where only the vehicle's own timeout ends the upload; the others lose
-    only the vehicle's way, and the ground station's cancel may get through)."""
+    only the vehicle's way, and the ground station's cancel may get through).
+
+    ``by_item``: the share cut instead right after the datagram that first brings a random item
+    (home to last alike). Counted by datagram, a cut lands after the last item only when no
+    earlier item needed a retry, about one upload in a hundred on this link; counted by item, one
+    in seven of those cuts leaves the vehicle the whole new mission with its ACK cut off."""
     rng = random.Random(seed)
     gcs = lossy.gcs
     gcs.upload(PAPER)
@@ -102,7 +108,11 @@ def _cut_uploads(lossy: Lossy, cuts: int, seed: int, both_ways: float) -> Counte
     outcomes: Counter[str] = Counter()
     for _ in range(cuts):
         new = SHIFTED if old is PAPER else PAPER
-        lossy.proxy.cut_after("MISSION_ITEM_INT", rng.randint(1, len(new.items)),
+        if by_item and rng.random() < by_item:
+            count, seq = 1, rng.randrange(len(new.items))
+        else:
+            count, seq = rng.randint(1, len(new.items)), None
+        lossy.proxy.cut_after("MISSION_ITEM_INT", count, seq=seq,
                               both_ways=rng.random() < both_ways)
         gcs.timeout_s = 1.0
         lossy.stack.received.clear()
@@ -142,6 +152,6 @@ def test_everything_completes_and_cut_uploads_leave_the_old_or_the_new_mission(
 @pytest.mark.long
 def test_100_cut_uploads_leave_the_old_or_the_new_mission(lossy: Lossy) -> None:
     print(f"lossy link: {_complete_everything(lossy)}")
-    outcomes = _cut_uploads(lossy, 100, seed=2, both_ways=0.5)
+    outcomes = _cut_uploads(lossy, 100, seed=2, both_ways=0.5, by_item=0.5)
     assert outcomes["old"] >= 1 and outcomes["new"] >= 1
     print(f"100 cut uploads: {dict(outcomes)}")

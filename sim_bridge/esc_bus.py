@@ -37,11 +37,17 @@ class EscBus:
         self.nodes = [self.host.esc(t.esc_index) for t in sim.vehicle.thrusters]
         for i, node in enumerate(self.nodes):
             node.telemetry_source = functools.partial(sim.telemetry, i)
+        self._published: tuple[FaultMode, ...] = ()
         self.publish()
 
     def publish(self) -> None:
-        """Put each thruster's fault switches into its node."""
-        for node, mode in zip(self.nodes, self.sim.modes, strict=True):
+        """Put each thruster's fault switches into its node, when the modes have changed since
+        the last call (a fault comes seldom; this is called every frame)."""
+        modes = tuple(self.sim.modes)
+        if modes == self._published:
+            return
+        self._published = modes
+        for node, mode in zip(self.nodes, modes, strict=True):
             node.online = mode is not FaultMode.ESC_OFFLINE
             node.telemetry_enabled = mode is not FaultMode.TELEMETRY_LOST
             node.health = (Health.WARNING if mode in (FaultMode.DEAD, FaultMode.STALLED)

@@ -38,7 +38,10 @@ What the paper gives, and what we add:
     HiGHS's own solve at 0.3 ms.) The answer is the nearest point to the paper's minimum-norm
     f0 = A τ among those that fit (‖f‖² = ‖f0‖² + ‖f − f0‖² on T f = τ), so it is continuous in
     τ across the edge of the unsaturated region. With no redundant thruster the only answer is
-    λ·f0 and no QP is needed.
+    λ·f0 and no QP is needed. With one redundant thruster (every block of the shipped frames:
+    four thrusters on three DOFs) the QP is over one variable, the step z along the null-space
+    direction n: each limit bounds z to an interval, and the answer is the point of their
+    intersection nearest 0, computed directly (3 µs where DAQP's update and solve take 10).
   - ``Saturation.SCALE`` (default) keeps the demand's direction and scales it by λ;
     ``Saturation.PRIORITY`` instead minimises the DOF-priority-weighted squared error
     ‖W^½ (T f − τ)‖² within the limits (the same DAQP solver, a semi-definite Hessian, handled by
@@ -128,6 +131,9 @@ _LEVELS = round(1.0 / EFFECTIVENESS_STEP)
 _WEIGHTED_CACHE_MAX = 256
 """Most cached solutions of weighted (non-binary) P kept; beyond it they are dropped (the
 binary ones stay)."""
+
+_NULL_DIRECTION_EPS = 1e-12
+"""An entry of a unit null-space direction this small does not move its thrust."""
 
 _QP_SETTINGS = {"primal_tol": 1e-9}
 """DAQP settings (see https://darnstrom.github.io/daqp/parameters); the bound tolerance is
@@ -219,10 +225,12 @@ class _BlockSolution:
     ``blocking``: rows cᵢᵀ G of its facets through 0 (none without one-sided thrusters).
     ``null_space`` (k×(k − rank)): orthonormal, T_active N = 0; ``redundancy`` = k − rank;
     ``null_space_qp``: a DAQP workspace set up for min ‖z‖² over N z within bounds (None when
-    there is no redundancy), so a call only updates the bounds. ``G``, ``priority_Q`` = Gᵀ W_y
-    and ``priority_qp`` (a DAQP workspace with Hessian Gᵀ W_y G and the limits as bounds): the
-    weighted fit of ``Saturation.PRIORITY`` in that basis (W_y the DOF weights there), over f
-    with y = G f0 the target and linear term −Gᵀ W_y y.
+    the redundancy is 0 or 1: one direction is solved in closed form, :func:`_nearest_step`),
+    so a call only updates the bounds; ``null_vector``, ``null_list``: N's one column, as an
+    array and as a list (redundancy 1).
+    ``G``, ``priority_Q`` = Gᵀ W_y and ``priority_qp`` (a DAQP workspace with Hessian Gᵀ W_y G
+    and the limits as bounds): the weighted fit of ``Saturation.PRIORITY`` in that basis (W_y
+    the DOF weights there), over f with y = G f0 the target and linear term −Gᵀ W_y y.
     """
 
     block: Block
@@ -237,6 +245,8 @@ class _BlockSolution:
     null_space: FloatArray
     redundancy: int
     null_space_qp: Any
+    null_vector: FloatArray
+    null_list: list[float]
     G: FloatArray
     priority_Q: FloatArray
     priority_qp: Any
@@ -382,7 +392,10 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
         lost_directions=lost,
         gauge=gauge @ G, blocking=blocking @ G,
         null_space=null_space, redundancy=redundancy,
-        null_space_qp=_qp_model(np.eye(redundancy), null_space, high, low) if redundancy else None,
+        null_space_qp=(_qp_model(np.eye(redundancy), null_space, high, low) if redundancy > 1
+                       else None),
+        null_vector=np.ascontiguousarray(null_space[:, 0]) if redundancy == 1 else np.zeros(0),
+        null_list=null_space[:, 0].tolist() if redundancy == 1 else [],
         G=G, priority_Q=G.T @ W_y,
         priority_qp=_qp_model(np.ascontiguousarray(G.T @ W_y @ G), np.zeros((0, local.size)), high,
                               low) if rank else None,
@@ -400,6 +413,47 @@ def _qp_model(H: FloatArray, A: FloatArray, high_n: FloatArray, low_n: FloatArra
     model.setup(H, np.zeros(H.shape[0]), A, high_n, low_n)
     model.settings = _QP_SETTINGS
     return model
+
+
+def _nearest_step(direction: list[float], base: list[float], low: list[float],
+                  high: list[float]) -> float | None:
+    """The z nearest 0 with low ≤ base + z·direction ≤ high entry by entry (N), or None when no
+    z fits.
+
+    This is min z² over the one null-space direction of a block with one redundant thruster,
+    the QP DAQP solves for more. Entries whose direction is ≈ 0 do not bound z (λ put their
+    ``base`` inside the limits, to rounding). Intervals that miss each other by rounding only (a
+    demand on the attainable set's boundary leaves exactly one z) meet at their middle; the
+    caller clips the thrusts into the limits.
+    """
+    z_low, z_high = -math.inf, math.inf
+    for d, b, lo, hi in zip(direction, base, low, high, strict=True):
+        if d > _NULL_DIRECTION_EPS:
+            lo, hi = (lo - b) / d, (hi - b) / d
+        elif d < -_NULL_DIRECTION_EPS:
+            lo, hi = (hi - b) / d, (lo - b) / d
+        else:
+            continue
+        if lo > z_low:
+            z_low = lo
+        if hi < z_high:
+            z_high = hi
+    if z_low <= z_high:
+        return min(max(0.0, z_low), z_high)
+    if z_low - z_high <= _QP_SETTINGS["primal_tol"] * (1.0 + abs(z_low)):
+        return 0.5 * (z_low + z_high)
+    return None
+
+
+def _null_space_move(bs: _BlockSolution, base: FloatArray) -> FloatArray | None:
+    """N z with z the smallest that brings ``base`` + N z within the block's limits (N), or None
+    when the QP has no solution: in closed form for one redundant thruster, else by DAQP."""
+    if bs.redundancy == 1:
+        step = _nearest_step(bs.null_list, base.tolist(), bs.low_list, bs.high_list)
+        return None if step is None else step * bs.null_vector
+    bs.null_space_qp.update(bupper=bs.high_n - base, blower=bs.low_n - base)
+    z, _, flag, _ = bs.null_space_qp.solve()
+    return np.dot(bs.null_space, z) if flag >= 1 else None
 
 
 def _scaled_into_box(f0: FloatArray, bs: _BlockSolution) -> tuple[FloatArray, float]:
@@ -693,7 +747,7 @@ class ThrustAllocator:
         that brings f inside the limits: f0 is in the row space of T_active, so
         ‖f‖² = λ²‖f0‖² + ‖z‖² and this is the minimum-norm f with T f = λ T f0, a QP in the
         null-space coordinates only. PRIORITY replaces both, for an unattainable demand, by the
-        weighted fit over all of f. Should DAQP report no solution (it has not in any test),
+        weighted fit over all of f. Should the QP have no solution (it has not in any test),
         λ f0 scaled into the box is the answer: within the limits, and reported as it is.
         """
         if not bs.redundancy:
@@ -713,8 +767,5 @@ class ThrustAllocator:
                 return fit, float(y @ (bs.G @ fit) / (y @ y))
         if not bs.redundancy:
             return base, lam
-        bs.null_space_qp.update(bupper=bs.high_n - base, blower=bs.low_n - base)
-        z, _, flag, _ = bs.null_space_qp.solve()
-        if flag >= 1:
-            return base + np.dot(bs.null_space, z), lam
-        return _scaled_into_box(f0, bs)
+        move = _null_space_move(bs, base)
+        return (base + move, lam) if move is not None else _scaled_into_box(f0, bs)

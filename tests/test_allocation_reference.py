@@ -18,6 +18,8 @@ from autopilot.allocation import (
     Form,
     Saturation,
     ThrustAllocator,
+    _null_space_move,
+    _qp_model,
     facet_gauge,
 )
 from hal.vehicle import load_vehicle
@@ -171,6 +173,43 @@ def test_attainable_saturating_demands_get_the_minimum_norm_thrusts_within_limit
                          options={"ftol": 1e-12, "maxiter": 500})
     if reference.success:
         assert start @ start <= reference.x @ reference.x * (1 + 1e-6) + 1e-6
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_the_closed_form_step_of_one_redundant_thruster_equals_daqps(frame):
+    """A block with one redundant thruster moves its thrusts along its null-space direction by
+    the smallest step that brings them within the limits, in closed form: the same step (1e-9
+    N) as DAQP's QP on the same bounds, under every mask that leaves such a block; and neither
+    finds one when the thrusts cannot be brought within the limits."""
+    allocator = ThrustAllocator.from_vehicle(load_vehicle(frame))
+    rng = np.random.default_rng(11)
+    n = allocator.thruster_count
+    checked = {"moved": 0, "none": 0}
+    for failed in (None, *range(n)):
+        allocator.set_readiness([i != failed for i in range(n)])
+        for bs in allocator._solution.blocks:
+            if bs.redundancy != 1:
+                continue
+            qp = _qp_model(np.eye(1), bs.null_space, bs.high_n, bs.low_n)
+            direction = bs.null_space[:, 0]
+            for _ in range(300):
+                share = rng.uniform(-1, 1, size=direction.size)
+                inside = np.where(share >= 0, share * bs.high_n, -share * bs.low_n)
+                span = np.abs(bs.high_n - bs.low_n).max()
+                base = inside - rng.uniform(-2, 2) * span * direction
+                if rng.random() < 0.2:              # often past reach of any step; a thrust
+                    moves = np.abs(direction) > 1e-6  # the direction leaves alone stays within
+                    base = base + moves * rng.uniform(-2, 2, size=base.size) * span
+                qp.update(bupper=bs.high_n - base, blower=bs.low_n - base)
+                z, _, flag, _ = qp.solve()
+                move = _null_space_move(bs, base)
+                assert (move is not None) == (flag >= 1)
+                if move is not None:
+                    np.testing.assert_allclose(move, z[0] * direction, atol=1e-9)
+                    assert np.all(base + move <= bs.high_n + 1e-9)
+                    assert np.all(base + move >= bs.low_n - 1e-9)
+                checked["moved" if move is not None else "none"] += 1
+    assert checked["moved"] > 500 and checked["none"] > 10, checked
 
 
 @pytest.mark.parametrize("frame", FRAMES)

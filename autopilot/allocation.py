@@ -38,10 +38,11 @@ What the paper gives, and what we add:
     HiGHS's own solve at 0.3 ms.) The answer is the nearest point to the paper's minimum-norm
     f0 = A τ among those that fit (‖f‖² = ‖f0‖² + ‖f − f0‖² on T f = τ), so it is continuous in
     τ across the edge of the unsaturated region. With no redundant thruster the only answer is
-    λ·f0 and no QP is needed. With one redundant thruster (every block of the shipped frames:
-    four thrusters on three DOFs) the QP is over one variable, the step z along the null-space
-    direction n: each limit bounds z to an interval, and the answer is the point of their
-    intersection nearest 0, computed directly (3 µs where DAQP's update and solve take 10).
+    λ·f0 and no QP is needed. With one redundant thruster (Ukwiał's horizontal block, four
+    thrusters on three DOFs; BlueROV2 Heavy with one of its eight failed) the QP is over one
+    variable, the step z along the null-space direction n: each limit bounds z to an interval,
+    and the answer is the point of their intersection nearest 0, computed directly (3 µs where
+    DAQP's update and solve take 10).
   - ``Saturation.SCALE`` (default) keeps the demand's direction and scales it by λ;
     ``Saturation.PRIORITY`` instead minimises the DOF-priority-weighted squared error
     ‖W^½ (T f − τ)‖² within the limits (the same DAQP solver, a semi-definite Hessian, handled by

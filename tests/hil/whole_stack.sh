@@ -55,8 +55,11 @@ if wait_for "Thruster 3 failed" "$out/autopilot.log" 600 \
     phase "vcan0 down"
     ip link set vcan0 down
     # lockstep steps on after 1 s without an answer, so simulated time passes slowly now: stay
-    # down until the autopilot has seen the telemetry stop (or 60 s)
-    wait_for "Thruster 1 failed" "$out/autopilot.log" 60
+    # down until the autopilot has failed every thruster but 3 (60 s each at most), in whatever
+    # order their telemetry timeouts come
+    for thruster in 1 2 4 5 6; do
+        wait_for "Thruster $thruster failed" "$out/autopilot.log" 60
+    done
     ip link set vcan0 up
     phase "vcan0 up"
     for thruster in 1 2 4 5 6; do

@@ -10,7 +10,8 @@ physics for the Ukwiał plant:
   1×; target ≥ 100×);
 - the least a lockstep frame can cost: each of its parts alone in a tight loop (pymavlink's pack
   and parse, the datagram, python-can's ``virtual`` bus for its CAN frames, the codec, the plant,
-  the sensors) and a round trip's hand-offs, with none of the HAL's code around them;
+  the sensors) and a round trip's hand-offs, with none of the HAL's code around them; for two
+  processes, the CAN frames on python-can's ``udp_multicast`` (host-local) instead;
 - lockstep over real links with a trivial controller: one process (python-can ``virtual`` bus,
   UDP sensor link on 127.0.0.1, controller in a thread; at a 400 Hz loop, one exchange per
   physics step, and at a 100 Hz loop, four physics steps per exchange), and, as root, two processes
@@ -40,8 +41,9 @@ import dronecan
 import numpy as np
 from dronecan import transport
 
-from hal.can_bus import CanLink
+from hal.can_bus import DEFAULT_MULTICAST_GROUP, CanLink
 from hal.dronecan_codec import Decoder, Encoder, EscStatus
+from hal.host_local_multicast import HostLocalUdpMulticastBus
 from hal.mavlink import mavlink2
 from hal.vehicle import load_vehicle
 from sim_bridge.current import SeaCurrent
@@ -324,7 +326,8 @@ def bench_library_floor(repeats: int = 3000) -> list[str]:
     counters or fault handling — pymavlink's pack and parse of one HIL_SENSOR and its datagram,
     python-can's ``virtual`` bus for the frame's CAN frames (one RawCommand's frames, 0.75
     Status of 3 frames), the generated codec, the plant and the sensors, one round trip's
-    hand-offs. The sum against the 125 µs a frame that 20× real time allows."""
+    hand-offs; for two processes, the same frames on the host-local ``udp_multicast`` bus they
+    cross there. The sum against the 125 µs a frame that 20× real time allows."""
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     parser = mavlink2.MAVLink(None)
     fields = (123456789, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.0, 0.4, 1013.0, 0.0, -5.0,
@@ -346,6 +349,14 @@ def bench_library_floor(repeats: int = 3000) -> list[str]:
         sender.send(frame)
         receiver.recv(0.0)
 
+    port = _free_udp_port()
+    group_sender, group_receiver = (HostLocalUdpMulticastBus(DEFAULT_MULTICAST_GROUP, port=port)
+                                    for _ in range(2))
+
+    def multicast_frame() -> None:
+        group_sender.send(frame)
+        group_receiver.recv(1.0)
+
     sim = Simulator(VEHICLE, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0)))
     status_per_frame = len(VEHICLE.thrusters) * 50.0 / 400.0
     can_frames = len(raw_command) + 3 * status_per_frame
@@ -365,9 +376,12 @@ def bench_library_floor(repeats: int = 3000) -> list[str]:
             "plant and thrusters: step": _typical_us(lambda: sim.step(COMMANDS), repeats),
             "sensors: sample": _typical_us(sim.sense, repeats),
         }
+        multicast = can_frames * _typical_us(multicast_frame, repeats)
     finally:
         sender.shutdown()
         receiver.shutdown()
+        group_sender.shutdown()
+        group_receiver.shutdown()
         a.close()
         b.close()
     threads, processes = _round_trip_handoff_us()
@@ -378,10 +392,14 @@ def bench_library_floor(repeats: int = 3000) -> list[str]:
     lines += [f"  {name:<52} {us:7.1f} µs" for name, us in parts.items()]
     lines.append(f"  {'all parts, one thread':<52} {total:7.1f} µs  → at most "
                  f"{LOOP_BUDGET_US / total:5.1f}× real time")
-    for label, handoff in (("a controller thread (GIL hand-offs)", threads),
-                           ("two processes (wake-ups)", processes)):
-        lines.append(f"  {'+ ' + label:<52} {handoff:7.1f} µs  → at most "
-                     f"{LOOP_BUDGET_US / (total + handoff):5.1f}× real time")
+    # two processes: the CAN frames cross on host-local udp_multicast instead of virtual
+    virtual = parts[f"python-can virtual: {can_frames:.2f} frames sent and received"]
+    for label, extra in (("+ a controller thread (GIL hand-offs)", threads),
+                         ("+ two processes (wake-ups)", processes),
+                         (f"  and udp_multicast for the {can_frames:.2f} frames "
+                          f"({multicast:.1f} µs)", processes + multicast - virtual)):
+        lines.append(f"  {label:<52} {extra:+7.1f} µs  → at most "
+                     f"{LOOP_BUDGET_US / (total + extra):5.1f}× real time")
     return lines
 
 

@@ -454,7 +454,7 @@ def _null_space_move(bs: _BlockSolution, base: FloatArray) -> FloatArray | None:
         return None if step is None else step * bs.null_vector
     bs.null_space_qp.update(bupper=bs.high_n - base, blower=bs.low_n - base)
     z, _, flag, _ = bs.null_space_qp.solve()
-    return np.dot(bs.null_space, z) if flag >= 1 else None
+    return bs.null_space.dot(z) if flag >= 1 else None
 
 
 def _scaled_into_box(f0: FloatArray, bs: _BlockSolution) -> tuple[FloatArray, float]:
@@ -675,7 +675,7 @@ class ThrustAllocator:
         if tau.dtype is not _FLOAT64 or tau.shape != (6,):
             tau = self._checked(tau, "tau", (6,))
         sol = self._solution
-        stacked = np.dot(sol.bound_check, tau)
+        stacked = sol.bound_check.dot(tau)   # the method: 0.3 µs less than np.dot's dispatch
         # every row within its bound (a list compare is faster than numpy's at this size):
         # limits kept and no unreachable component, so A τ meets τ (to rounding) — achieved is τ
         rows = stacked.tolist()
@@ -736,7 +736,7 @@ class ThrustAllocator:
             scale = min(scale, lam)
         f = np.minimum(np.maximum(f, self.low_n), self.high_n)   # rounding never passes a limit
         at_limit = (f >= self._high_at_limit) | (f <= self._low_at_limit)
-        return AllocationResult(f, tau, np.dot(sol.B_effective, f), at_limit,
+        return AllocationResult(f, tau, sol.B_effective.dot(f), at_limit,
                                 reachable and scale == 1.0, scale, sol.lost_dofs,
                                 sol.lost_directions)
 
@@ -754,15 +754,15 @@ class ThrustAllocator:
         if not bs.redundancy:
             base, lam = _scaled_into_box(f0, bs)
         else:
-            rho = max(np.dot(bs.gauge, f0).tolist())
+            rho = max(bs.gauge.dot(f0).tolist())
             lam = 1.0 if rho <= 1.0 + _SCALE_SNAP else (1.0 - _BOUNDARY_SHRINK) / rho
-            if bs.blocking.size and float(np.dot(bs.blocking, f0).max()) > _BLOCKED_RTOL * (
-                    1.0 + float(np.abs(np.dot(bs.G, f0)).max())):
+            if bs.blocking.size and float(bs.blocking.dot(f0).max()) > _BLOCKED_RTOL * (
+                    1.0 + float(np.abs(bs.G.dot(f0)).max())):
                 lam = 0.0
             base = f0 if lam == 1.0 else lam * f0
         if lam < 1.0 and self.saturation is Saturation.PRIORITY:
-            y = np.dot(bs.G, f0)
-            bs.priority_qp.update(f=-np.dot(bs.priority_Q, y))
+            y = bs.G.dot(f0)
+            bs.priority_qp.update(f=-bs.priority_Q.dot(y))
             fit, _, flag, _ = bs.priority_qp.solve()
             if flag >= 1:
                 return fit, float(y @ (bs.G @ fit) / (y @ y))

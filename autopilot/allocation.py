@@ -430,15 +430,15 @@ def _nearest_step(direction: list[float], base: list[float], low: list[float],
     z_low, z_high = -math.inf, math.inf
     for d, b, lo, hi in zip(direction, base, low, high, strict=True):
         if d > _NULL_DIRECTION_EPS:
-            lo, hi = (lo - b) / d, (hi - b) / d
+            least, most = (lo - b) / d, (hi - b) / d
         elif d < -_NULL_DIRECTION_EPS:
-            lo, hi = (hi - b) / d, (lo - b) / d
+            least, most = (hi - b) / d, (lo - b) / d
         else:
             continue
-        if lo > z_low:
-            z_low = lo
-        if hi < z_high:
-            z_high = hi
+        if least > z_low:
+            z_low = least
+        if most < z_high:
+            z_high = most
     if z_low <= z_high:
         return min(max(0.0, z_low), z_high)
     if z_low - z_high <= _QP_SETTINGS["primal_tol"] * (1.0 + abs(z_low)):

@@ -457,9 +457,7 @@ class EffectivenessEstimator:
         x, P = (a.copy() for a in self._snapshots[-isolation.updates_ago])
         slot = isolation.slot
         x[slot, 0] += isolation.delta
-        P[slot, :] = 0.0
-        P[:, slot] = 0.0
-        P[slot, slot] = min(isolation.variance, self._prior[slot])
+        _set_alone(P, slot, min(isolation.variance, self._prior[slot]))
         self.fit.x, self.fit.P = x, P
         self._reference[slot] += isolation.delta
         self._lock_samples = []
@@ -608,10 +606,16 @@ class EffectivenessEstimator:
             self._reported[i] = False
             self._allocate[i] = 1.0
             self.fit.x[slot, 0] = 1.0
-            self.fit.P[slot, :] = 0.0
-            self.fit.P[:, slot] = 0.0
-            self.fit.P[slot, slot] = self._prior[slot]
+            _set_alone(self.fit.P, slot, self._prior[slot])
             self._reference[slot] = 1.0
             self._below_since[i] = math.nan
         self._isolator.reset()
         self._report = self._make_report(())
+
+
+def _set_alone(P: np.ndarray, slot: int, variance: float) -> None:
+    """Make θ[slot] uncorrelated with the rest of the fit's state, at ``variance``: its row and
+    column of P zero but the diagonal (an estimate restarted, not learnt from the others)."""
+    P[slot, :] = 0.0
+    P[:, slot] = 0.0
+    P[slot, slot] = variance

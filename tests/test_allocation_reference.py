@@ -71,10 +71,15 @@ def assert_scale_matches_the_lp(allocator: ThrustAllocator, tau: np.ndarray) -> 
     assert result.scale == pytest.approx(min(scales, default=1.0), abs=1e-6)
 
 
+def box_thrusts(rng, low, high):
+    """Thrusts (N) uniform in the box low ≤ f ≤ high, each thruster's share of its limit."""
+    share = rng.uniform(-1, 1, size=low.size)
+    return np.where(share >= 0, share * high, -share * low)
+
+
 def thrust_box_demand(allocator, rng, overdrive):
     """τ = overdrive · B P f for f uniform in the box (inside the attainable set at ≤ 1)."""
-    share = rng.uniform(-1, 1, size=allocator.thruster_count)
-    f = np.where(share >= 0, share * allocator.high_n, -share * allocator.low_n)
+    f = box_thrusts(rng, allocator.low_n, allocator.high_n)
     return overdrive * (allocator.B @ (f * allocator.readiness))
 
 
@@ -192,10 +197,9 @@ def test_the_closed_form_step_of_one_redundant_thruster_equals_daqps(frame):
                 continue
             qp = _qp_model(np.eye(1), bs.null_space, bs.high_n, bs.low_n)
             direction = bs.null_space[:, 0]
+            span = np.abs(bs.high_n - bs.low_n).max()
             for _ in range(300):
-                share = rng.uniform(-1, 1, size=direction.size)
-                inside = np.where(share >= 0, share * bs.high_n, -share * bs.low_n)
-                span = np.abs(bs.high_n - bs.low_n).max()
+                inside = box_thrusts(rng, bs.low_n, bs.high_n)
                 base = inside - rng.uniform(-2, 2) * span * direction
                 if rng.random() < 0.2:              # often past reach of any step; a thrust
                     moves = np.abs(direction) > 1e-6  # the direction leaves alone stays within

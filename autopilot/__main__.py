@@ -28,6 +28,7 @@ from pathlib import Path
 
 from autopilot.build import all_parameters, build_vehicle
 from autopilot.estimator import Estimator, EstimatorConfig
+from autopilot.health.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.links.gcs import DEFAULT_GCS_URLS
 from autopilot.links.signing import SigningKeyError
 from autopilot.links.stage import MISSION_FILE, SIGNING_KEY_FILE, build_links
@@ -35,7 +36,6 @@ from autopilot.links.transport import LinkUrlError
 from autopilot.modes import MODE_NUMBERS
 from autopilot.params import ParamError, ParamRegistry
 from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, SensorsConfig
-from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.vehicle import Vehicle
 from hal.atomic_file import remove_leftovers
 from hal.can_bus import CanBusError

@@ -4,7 +4,7 @@ Given the demanded body-frame forces and moments τ = [X, Y, Z, K, M, N] (N, N·
 finds the thrusts f (N) with B P f = τ, B the 6×n configuration matrix of the vehicle
 description and P the diagonal readiness matrix (pᵢᵢ = 0 for a failed thruster). Beyond the
 paper, pᵢᵢ may be a thruster's effectiveness eᵢ ∈ (0, 1) (a fouled or damaged propeller gives
-eᵢ times the thrust asked of it; ``autopilot.effectiveness`` estimates it): the allocation is
+eᵢ times the thrust asked of it; ``autopilot.health.effectiveness`` estimates it): the allocation is
 then the same method on the weighted matrix T·diag(e) with the commanded thrusts within the
 thrusters' own limits, i.e. the effective thrusts eᵢfᵢ within limits scaled by eᵢ, so a thruster
 at e = 0.5 is still used, for half of what it gives when healthy.

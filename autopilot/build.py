@@ -11,15 +11,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from autopilot import effectiveness as effectiveness_module
 from autopilot import estimator as estimator_module
-from autopilot import excitation as excitation_module
 from autopilot import failsafe, loop_log, vehicle
 from autopilot import sensors as sensors_module
-from autopilot import thruster_monitor as monitor_module
 from autopilot.allocation import ThrustAllocator
 from autopilot.control import controller
 from autopilot.events import EventQueue
+from autopilot.health import effectiveness as effectiveness_module
+from autopilot.health import excitation as excitation_module
+from autopilot.health import thruster_monitor as monitor_module
 from autopilot.links import gcs, streams
 from autopilot.loop_log import LoopLog
 from autopilot.modes import base as mode_base

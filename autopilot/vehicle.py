@@ -13,12 +13,12 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
 5. control → τ demanded (zero when disarmed);
 6. allocate with the readiness mask; what was achieved goes back to the controllers; armed,
    with the effectiveness estimate on, the null-space dither that excites it
-   (``autopilot.excitation``: no net τ);
+   (``autopilot.health.excitation``: no net τ);
 7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed, but for a
    motor test);
 8. the thruster monitor on the telemetry, and the effectiveness estimate on the motion; a failed
    thruster leaves the mask now, so the next τ is allocated without it, and a degraded one is
-   allocated with its effectiveness (P = diag(e), ``autopilot.effectiveness``);
+   allocated with its effectiveness (P = diag(e), ``autopilot.health.effectiveness``);
 9. failsafes, and their actions;
 10. the loop log row;
 11. the ground-station links again: what arrived meanwhile is answered, what is due is sent.
@@ -40,10 +40,14 @@ from typing import Any, Protocol
 
 from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
 from autopilot.control.controller import ControlConfig, Controller, Setpoints
-from autopilot.effectiveness import EffectivenessConfig, EffectivenessEstimator, judged_thrusters
 from autopilot.events import EventQueue, Severity
-from autopilot.excitation import NullSpaceDither, dither_share
 from autopilot.failsafe import Action, FailsafeConfig, Failsafes
+from autopilot.health.effectiveness import (
+    EffectivenessConfig,
+    EffectivenessEstimator,
+    judged_thrusters,
+)
+from autopilot.health.excitation import NullSpaceDither, dither_share
 from autopilot.modes import MODE_NUMBERS
 from autopilot.modes.auto import Auto
 from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
@@ -87,7 +91,7 @@ class NavEstimator(Protocol):
 
 
 class Monitor(Protocol):
-    """The thruster monitor as the loop uses it (:class:`autopilot.thruster_monitor`)."""
+    """The thruster monitor as the loop uses it (:class:`autopilot.health.thruster_monitor`)."""
 
     def update(self, now_s: float, thrusts_n: Sequence[float], *, armed: bool,
                statuses: Sequence[Any], node_statuses: Sequence[Any]) -> Any: ...

@@ -300,9 +300,9 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
 
     from autopilot.build import all_parameters, build_vehicle
     from autopilot.estimator import EstimatorConfig
+    from autopilot.health.thruster_monitor import MonitorConfig, ThrusterMonitor
     from autopilot.params import ParamRegistry
     from autopilot.sensors import SensorLink as ApSensorLink
-    from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
     from hal.can_bus import CanLink
     from hal.realtime import enter_realtime
     from hal.thruster_bus import ThrusterBus

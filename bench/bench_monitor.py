@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor  # noqa: E402
+from autopilot.health.thruster_monitor import MonitorConfig, ThrusterMonitor  # noqa: E402
 from hal.vehicle import load_vehicle  # noqa: E402
 from tests.monitor_rig import (  # noqa: E402
     EXPECTED,

@@ -19,9 +19,9 @@ from typing import Any
 
 from autopilot.build import all_parameters, build_vehicle
 from autopilot.estimator import Estimator, EstimatorConfig, NavEstimate
+from autopilot.health.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.params import ParamRegistry
 from autopilot.sensors import SensorLink as AutopilotSensorLink
-from autopilot.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.vehicle import Vehicle
 from hal.can_bus import CanLink
 from hal.thruster_bus import ThrusterBus

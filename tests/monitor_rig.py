@@ -3,9 +3,9 @@
 The simulator's thrusters and fault injection (``sim_bridge.simulator``, ``sim_bridge.thrusters``,
 ``sim_bridge.faults``) behind real HAL ESC nodes (``sim_bridge.esc_bus`` → ``EscNodeHost``) on a
 python-can ``virtual`` bus; on the other end the autopilot's ``hal.thruster_bus.ThrusterBus``
-(``EscTelemetry`` inside) and the :class:`~autopilot.thruster_monitor.ThrusterMonitor`, stepped in
-lockstep at 400 Hz in the order of the vehicle loop. A failed thruster is commanded 0, as the
-allocator does with a thruster out of the mask. A twin ``ThrusterBank`` without faults, fed the
+(``EscTelemetry`` inside) and the :class:`~autopilot.health.thruster_monitor.ThrusterMonitor`,
+stepped in lockstep at 400 Hz in the order of the vehicle loop. A failed thruster is commanded 0, as
+the allocator does with a thruster out of the mask. A twin ``ThrusterBank`` without faults, fed the
 same commands, gives what a healthy thruster would show (for the signature onset of ``stuck``).
 """
 
@@ -18,7 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.thruster_monitor import MonitorConfig, MonitorReport, ThrusterEvent, ThrusterMonitor
+from autopilot.health.thruster_monitor import (
+    MonitorConfig,
+    MonitorReport,
+    ThrusterEvent,
+    ThrusterMonitor,
+)
 from hal.can_bus import CanLink
 from hal.esc_node import SimulatedEsc
 from hal.thruster_bus import ThrusterBus

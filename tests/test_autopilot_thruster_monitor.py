@@ -13,8 +13,7 @@ import math
 
 import pytest
 
-from autopilot.params import ParamError
-from autopilot.thruster_monitor import (
+from autopilot.health.thruster_monitor import (
     DISARMED,
     ERROR_COUNT,
     MANUAL,
@@ -28,6 +27,7 @@ from autopilot.thruster_monitor import (
     MonitorConfig,
     ThrusterMonitor,
 )
+from autopilot.params import ParamError
 from hal.dronecan_codec import EscStatus, Health
 from hal.esc_node import SimulatedEsc
 from hal.vehicle import load_vehicle

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from autopilot.effectiveness import (
+from autopilot.health.effectiveness import (
     PARAMETERS,
     EffectivenessConfig,
     EffectivenessEstimator,
@@ -239,7 +239,7 @@ def test_paper_track_with_thruster_3_at_half_thrust_figures(tmp_path: Path, vehi
           f"P {binary_max:.2f} m")
     # Issue 14's "e3 within ±0.1 of 0.5 within 10 s of the fault", on every frame (on BlueROV2
     # its thrusters are at their limits when the fault comes: the single-fault step isolation,
-    # autopilot.fault_isolation, finds it without the dither). Thruster 3 and no other is
+    # autopilot.health.fault_isolation, finds it without the dither). Thruster 3 and no other is
     # reported, the allocator ends with its estimate within ±0.1 (±0.2 at ±75 N, where thruster
     # 3 is at its limit for most of the rest of the track, the dither half-wave, and the estimate
     # wanders once found), and the track is kept within 1.2×.

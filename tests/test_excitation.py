@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from autopilot.allocation import ThrustAllocator
-from autopilot.effectiveness import judged_thrusters
-from autopilot.excitation import NullSpaceDither, dither_share
+from autopilot.health.effectiveness import judged_thrusters
+from autopilot.health.excitation import NullSpaceDither, dither_share
 from hal.vehicle import load_vehicle
 
 

@@ -1,4 +1,4 @@
-"""The single-thruster step isolator (``autopilot.fault_isolation``) on synthetic residuals.
+"""The single-thruster step isolator (``autopilot.health.fault_isolation``) on synthetic residuals.
 
 The columns are BlueROV2 Heavy's horizontal thrusters' as the effectiveness fit saw them on leg 2
 of the paper's track (N, N·m in X, Y, N): M2 and M3 push the yaw the same way, so only the
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from autopilot.fault_isolation import Isolation, StepIsolator
+from autopilot.health.fault_isolation import Isolation, StepIsolator
 
 COLUMNS = np.array([[28.0, 6.5, 17.4, 29.4],
                     [-28.0, 6.5, 17.4, -29.4],

@@ -285,7 +285,7 @@ class VehicleFace:
 
 
 def effectiveness_values(report: Any) -> dict[str, float]:
-    """The NAMED_VALUE_FLOATs of the thruster effectiveness (``autopilot.effectiveness``):
+    """The NAMED_VALUE_FLOATs of the thruster effectiveness (``autopilot.health.effectiveness``):
     ``THR_EFF_i`` each thruster's estimated share of its thrust (1 where not judged), ``THR_SIG_i``
     its 1σ (judged thrusters only), ``CURRENT_N`` / ``CURRENT_E`` the sea current (m/s, NED) the
     fit holds the vehicle against (i from 1; names ≤ 10 characters)."""

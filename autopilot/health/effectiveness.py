@@ -33,17 +33,16 @@ thrust, so at speed the fit leans on the lock-in below. Every ``_UPDATE_S`` seco
 update on the used DOFs; the thrusts are lagged as the navigation filter's velocity is, per DOF
 (``_ESTIMATE_LAG_S``: u, v from the DVL lag, r from the gyro does not).
 
-**Lock-in on the dither**: on a straight leg the thrusts hold still, and one combination of the
-e's gives the same τ as the healthy one, so the slow data cannot tell neighbouring thrusters
-apart (and what they say is buried in slow model error: damping, current, trim). The vehicle
-therefore adds a small thrust dither in the allocation's null space (``autopilot.excitation``:
-no net τ while P is right); a thruster that gives less than P says turns it into a force at
-the dither's frequency. Over each dither period the update's z, H and the known part are
-demodulated against cos and sin of the dither's phase (each period's mean and trend taken out)
-and give one more fit update on those 2 × 3 amplitudes, weighted by the noise its own
-innovations show and skipped when its innovation is far outside that (``_LOCKIN_*``): model
-errors at that frequency are much smaller than the slow ones, so this tells the thrusters apart
-on any track. What keeps it honest:
+**Lock-in on the dither**: on a straight leg the thrusts hold still, and one combination of the e's
+gives the same τ as the healthy one, so the slow data cannot tell neighbouring thrusters apart (and
+what they say is buried in slow model error: damping, current, trim). The vehicle therefore adds a
+small thrust dither in the allocation's null space (``autopilot.health.excitation``: no net τ while
+P is right); a thruster that gives less than P says turns it into a force at the dither's frequency.
+Over each dither period the update's z, H and the known part are demodulated against cos and sin of
+the dither's phase (each period's mean and trend taken out) and give one more fit update on those 2
+× 3 amplitudes, weighted by the noise its own innovations show and skipped when its innovation is
+far outside that (``_LOCKIN_*``): model errors at that frequency are much smaller than the slow
+ones, so this tells the thrusters apart on any track. What keeps it honest:
 
 - persistence of excitation: a direction of θ the thrusts have not excited gains no information
   (its variance is not reduced), and forgetting then lets it grow only up to its prior (the
@@ -60,14 +59,14 @@ on any track. What keeps it honest:
   A loss common to every thruster is therefore not judged (it cannot be told from model error),
   nor are two of four thrusters losing the same share at once.
 
-**Single-fault step isolation** (``autopilot.fault_isolation``): a sudden partial fault is one
-thruster's, and the fit, which spreads a step's residual over every e, took BlueROV2's thruster 3
-for its diagonal neighbour 2 (they push the yaw alike) for a quarter of a minute, and with its
+**Single-fault step isolation** (``autopilot.health.fault_isolation``): a sudden partial fault is
+one thruster's, and the fit, which spreads a step's residual over every e, took BlueROV2's thruster
+3 for its diagonal neighbour 2 (they push the yaw alike) for a quarter of a minute, and with its
 thrusters at their limits (no dither) found nothing until the next turn. So every update's residual
-against the effectiveness in use also goes to a step test with one hypothesis per judged
-thruster; when one thruster's loss alone explains a large step, the fit restarts from its state
-before the step with that loss applied (the jump correction of a generalised likelihood-ratio
-test), and goes on from there as before: the lock-in and the slow updates confirm it or move it.
+against the effectiveness in use also goes to a step test with one hypothesis per judged thruster;
+when one thruster's loss alone explains a large step, the fit restarts from its state before the
+step with that loss applied (the jump correction of a generalised likelihood-ratio test), and goes
+on from there as before: the lock-in and the slow updates confirm it or move it.
 
 **What is identifiable on the shipped frames**: the DOFs used are X, Y and N, whose velocities
 u, v, r the navigation filter measures (DVL, gyro). Z has no identifiable thruster on either frame
@@ -100,8 +99,8 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from autopilot.excitation import DITHER_PERIOD_S
-from autopilot.fault_isolation import Isolation, StepIsolator
+from autopilot.health.excitation import DITHER_PERIOD_S
+from autopilot.health.fault_isolation import Isolation, StepIsolator
 from autopilot.params import ParamDef
 from hal.frames import rotation_ned_from_body
 from hal.vehicle import VehicleDescription
@@ -451,7 +450,7 @@ class EffectivenessEstimator:
         return self._judge(now_s)
 
     def _restart(self, isolation: Isolation) -> None:
-        """The isolator found one thruster's loss (``autopilot.fault_isolation``): the fit
+        """The isolator found one thruster's loss (``autopilot.health.fault_isolation``): the fit
         restarts from its state before the step with that loss applied and that thruster's
         variance the step's (the jump correction; what the fit made of the step is dropped)."""
         x, P = (a.copy() for a in self._snapshots[-isolation.updates_ago])
@@ -470,7 +469,7 @@ class EffectivenessEstimator:
 
     def _lock_in(self, now_s: float, z: np.ndarray, H: np.ndarray, b: np.ndarray) -> None:
         """The dither's share of the update's measurement z ≈ H θ + b, demodulated (a lock-in at
-        the dither's frequency, ``autopilot.excitation``): over each dither period z, H and b
+        the dither's frequency, ``autopilot.health.excitation``): over each dither period z, H and b
         against cos and sin of its phase, with each period's mean and trend taken out; at the
         period's end one more fit update on those 2 × 3 amplitudes. Only what moves at that
         frequency is in them — the dither's response, which tells the thrusters apart on a

@@ -4,15 +4,15 @@ one hypothesis per thruster).
 
 Imports numpy only; pure (no clock: one call per update of the effectiveness fit).
 
-Why: the effectiveness fit (``autopilot.effectiveness``) estimates every e at once. At the step
-a partial fault gives, that fit spreads the loss over all thrusters (its update is the smallest
-change that explains the step), and on BlueROV2 Heavy, whose M2 and M3 push the yaw the same
-way, it took the step for thruster 2's for a quarter of a minute. A sudden partial fault is one
-thruster's, so test that: per update the fit's residual against the effectiveness in use,
-r = z − h(e_ref, c) (N, N·m, body frame, DOFs X, Y, N), and the regressor column of each
-judged thruster (its lagged, filtered thrust through the configuration matrix). Over a sliding
-window the step Δ = mean(r, last ``_POST_S``) − mean(r, the ``_PRE_S`` before a ``_GAP_S`` gap)
-is compared with what a change δᵢ of thruster i's effectiveness alone would give, δᵢ h̄ᵢ:
+Why: the effectiveness fit (``autopilot.health.effectiveness``) estimates every e at once. At the
+step a partial fault gives, that fit spreads the loss over all thrusters (its update is the smallest
+change that explains the step), and on BlueROV2 Heavy, whose M2 and M3 push the yaw the same way, it
+took the step for thruster 2's for a quarter of a minute. A sudden partial fault is one thruster's,
+so test that: per update the fit's residual against the effectiveness in use, r = z − h(e_ref, c)
+(N, N·m, body frame, DOFs X, Y, N), and the regressor column of each judged thruster (its lagged,
+filtered thrust through the configuration matrix). Over a sliding window the step Δ = mean(r, last
+``_POST_S``) − mean(r, the ``_PRE_S`` before a ``_GAP_S`` gap) is compared with what a change δᵢ of
+thruster i's effectiveness alone would give, δᵢ h̄ᵢ:
 
     δᵢ = h̄ᵢᵀ W Δ / h̄ᵢᵀ W h̄ᵢ,   εᵢ = ‖Δ − δᵢ h̄ᵢ‖²_W,   D = ‖Δ‖²_W,   W = diag(1 / var Δ)
 

@@ -4,7 +4,7 @@ Imports ``autopilot.params`` and numpy; pure (the time is the loop's).
 
 Why: on a straight leg the thrusts hold still, and then one combination of the thrusters' e's
 gives the same τ as the healthy one (front against rear): the motion tells neighbouring
-thrusters apart only at the next turn (``autopilot.effectiveness``). A dither s(t)·d with
+thrusters apart only at the next turn (``autopilot.health.effectiveness``). A dither s(t)·d with
 B P d = 0 (``ThrustAllocator.null_space``) changes no τ while the allocator's P is right, so
 it does not disturb the track; a thruster that gives less than P says turns it into a force
 Σᵢ (eᵢ/pᵢ − 1) pᵢ dᵢ Bᵢ s(t), which the fit sees through the commanded thrusts it already takes

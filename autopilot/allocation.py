@@ -189,6 +189,7 @@ class AllocationResult(NamedTuple):
     scale: float
     lost_dofs: tuple[str, ...]
     lost_directions: FloatArray
+    known_n: FloatArray
 
 
 @dataclass(frozen=True)
@@ -517,6 +518,8 @@ class ThrustAllocator:
         self._weighted_keys: list[bytes] = []
         self._none_saturated = np.zeros(n, dtype=bool)
         self._none_saturated.flags.writeable = False
+        self._no_known = np.zeros(n)
+        self._no_known.flags.writeable = False
         self._high_at_limit = self.high_n - _AT_LIMIT_N
         self._low_at_limit = self.low_n + _AT_LIMIT_N
         full = np.full(n, _LEVELS, dtype=np.int16)
@@ -682,7 +685,7 @@ class ThrustAllocator:
         if all(map(operator.le, rows, sol.bound_rhs)):
             return _new_tuple(AllocationResult, (stacked[: self._n], tau, tau,
                                                  self._none_saturated, True, 1.0, sol.lost_dofs,
-                                                 sol.lost_directions))
+                                                 sol.lost_directions, self._no_known))
         if not all(map(math.isfinite, tau.tolist())):
             raise AllocationError(f"tau must be finite, got {tau}")
         reachable = all(map(operator.le, rows[2 * self._n:], sol.reach_rhs))
@@ -738,7 +741,7 @@ class ThrustAllocator:
         at_limit = (f >= self._high_at_limit) | (f <= self._low_at_limit)
         return AllocationResult(f, tau, sol.B_effective.dot(f), at_limit,
                                 reachable and scale == 1.0, scale, sol.lost_dofs,
-                                sol.lost_directions)
+                                sol.lost_directions, self._no_known)
 
     def _saturated_block(self, bs: _BlockSolution, f0: FloatArray) -> tuple[FloatArray, float]:
         """Thrusts for a block whose minimum-norm answer ``f0`` breaks a limit, and λ.
@@ -770,3 +773,33 @@ class ThrustAllocator:
             return base, lam
         move = _null_space_move(bs, base)
         return (base + move, lam) if move is not None else _scaled_into_box(f0, bs)
+
+    def allocate_with_known(self, tau: npt.ArrayLike, known_n: npt.ArrayLike) -> AllocationResult:
+        """Thrusts (N) for ``tau`` (N, N·m, body frame) when failed thrusters still push with
+        known forces ``known_n`` (N, one per thruster; 0 for every other): τ_rest = τ − B f_known
+        is distributed over the ready thrusters by the SVD method (eq. 4.6–4.10 as
+        :meth:`allocate`, limits kept), and the result's ``tau_demanded`` is τ, its
+        ``tau_achieved`` B P f + B f_known, the τ the vehicle really gets. A known force on a
+        thruster that is ready, or values that are not n finite numbers, raise
+        :class:`AllocationError` and change nothing."""
+        try:
+            known = np.array(known_n, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise AllocationError(f"known_n must be {self._n} numbers (N), got "
+                                  f"{known_n!r}") from exc
+        if known.shape != (self._n,) or not np.isfinite(known).all():
+            raise AllocationError(f"known_n must be {self._n} finite numbers (N), got "
+                                  f"{known_n!r}")
+        pushing_ready = self._readiness & (known != 0.0)
+        if pushing_ready.any():
+            raise AllocationError("known forces are for thrusters out of the allocation; "
+                                  f"thrusters {(np.flatnonzero(pushing_ready) + 1).tolist()} "
+                                  "are ready")
+        try:
+            demand = np.array(tau, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise AllocationError(f"tau must be 6 real numbers [X Y Z K M N], got {tau!r}") from exc
+        tau_known = self.B.dot(known)
+        result = self.allocate(demand - tau_known if demand.shape == (6,) else demand)
+        return result._replace(tau_demanded=result.tau_demanded + tau_known,
+                               tau_achieved=result.tau_achieved + tau_known, known_n=known)

@@ -13,8 +13,12 @@ tau_a_N`` achieved (N, N·m, body); ``scale``; ``thrust_1…thrust_n`` (N); ``ef
 (each thruster's estimated effectiveness, 1 where not judged) and ``eff_sigma_1…eff_sigma_n``
 (its 1σ, NaN where not judged), ``P_1…P_n`` (the diagonal of P the allocator used: readiness ×
 effectiveness level), ``current_n`` ``current_e`` (the current the effectiveness fit holds,
-m/s NED); ``ready`` (a letter per thruster: R ready, F failed). ``LOG_LOOP_DIV`` logs one
-iteration in N (default 4: 100 Hz at 400 Hz).
+m/s NED); ``known_1…known_n`` (the force, N, of a failed thruster that still pushes: a stuck
+one; 0 for the others); ``ready`` (a letter per thruster, its condition in
+``autopilot.health.state``: R healthy, D degraded, F failed with no force, K failed with a known
+force, U failed with an unknown force); ``faults`` (each failed or degraded thruster's fault
+names, ``2:stuck 5:telemetry_lost|esc_offline``; empty while all are healthy). ``LOG_LOOP_DIV``
+logs one iteration in N (default 4: 100 Hz at 400 Hz).
 """
 
 from __future__ import annotations
@@ -64,7 +68,8 @@ class LoopLog:
             + ["scale"] + [f"thrust_{i + 1}" for i in range(thruster_count)]
             + [f"eff_{i + 1}" for i in range(thruster_count)]
             + [f"eff_sigma_{i + 1}" for i in range(thruster_count)]
-            + [f"P_{i + 1}" for i in range(thruster_count)] + ["current_n", "current_e", "ready"])
+            + [f"P_{i + 1}" for i in range(thruster_count)] + ["current_n", "current_e"]
+            + [f"known_{i + 1}" for i in range(thruster_count)] + ["ready", "faults"])
         self._event_rows.writerow(["time_s", "severity", "text"])
 
     def event(self, event: Event) -> None:
@@ -86,10 +91,13 @@ class LoopLog:
         row += list(vehicle.thrusts_n)
         eff = vehicle.effectiveness_report
         row += list(eff.effectiveness) + list(eff.sigma) + vehicle.allocator.P.tolist()
-        row += list(eff.current_ned_m_s)
+        row += list(eff.current_ned_m_s) + list(vehicle.known_n)
         text = [f"{vehicle.time_s:.6f}"]
         text += [f"{v:.6g}" if isinstance(v, float) else str(v) for v in row]
-        text.append("".join("R" if r else "F" for r in vehicle.ready))
+        states = vehicle.thruster_states
+        text.append("".join(s.condition.letter for s in states))
+        text.append(" ".join(f"{i + 1}:{'|'.join(f.value for f in s.faults)}"
+                             for i, s in enumerate(states) if s.faults))
         self._rows.writerow(text)
 
     def close(self) -> None:

@@ -16,9 +16,12 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
    (``autopilot.health.excitation``: no net τ);
 7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed, but for a
    motor test);
-8. the thruster monitor on the telemetry, and the effectiveness estimate on the motion; a failed
-   thruster leaves the mask now, so the next τ is allocated without it, and a degraded one is
-   allocated with its effectiveness (P = diag(e), ``autopilot.health.effectiveness``);
+8. the thruster monitor on the telemetry, and the effectiveness estimate on the motion, merged
+   into one state per thruster (``autopilot.health.state``); a failed thruster leaves the mask
+   now, so the next τ is allocated without it (a stuck one's known force taken off τ first), and
+   a degraded one is allocated with its effectiveness (P = diag(e),
+   ``autopilot.health.effectiveness``); a telemetry gap on every ESC at once is said once and
+   changes nothing;
 9. failsafes, and their actions;
 10. the loop log row;
 11. the ground-station links again: what arrived meanwhile is answered, what is due is sent.
@@ -48,6 +51,7 @@ from autopilot.health.effectiveness import (
     judged_thrusters,
 )
 from autopilot.health.excitation import NullSpaceDither, dither_share
+from autopilot.health.state import HEALTHY, Condition, ThrusterState, with_effectiveness
 from autopilot.modes import MODE_NUMBERS
 from autopilot.modes.auto import Auto
 from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
@@ -99,6 +103,9 @@ class Monitor(Protocol):
     def disarmed(self, now_s: float) -> None: ...
 
     def detected_failures(self) -> tuple[str | None, ...]: ...
+
+    @property
+    def telemetry_lost(self) -> bool: ...
 
 
 class LinkService(Protocol):
@@ -172,6 +179,10 @@ class Vehicle:
         self.pilot = PilotInput()
         self.guided: GuidedTarget | None = None
         self.ready = tuple(bool(r) for r in allocator.readiness)
+        self.thruster_states: tuple[ThrusterState, ...] = (HEALTHY,) * allocator.thruster_count
+        """Each thruster's health (``autopilot.health.state``), as of the latest iteration."""
+        self.known_n = (0.0,) * allocator.thruster_count
+        """The known force (N) of each failed thruster that still pushes (a stuck one)."""
         self.thrusts_n: tuple[float, ...] = (0.0,) * allocator.thruster_count
         self.setpoints = Setpoints()
         self.result: AllocationResult | None = None
@@ -217,6 +228,8 @@ class Vehicle:
             reason = "leak detected"
         if reason is None:
             reason = next((text for text in self.monitor.detected_failures() if text), None)
+        if reason is None and self.monitor.telemetry_lost:
+            reason = "no ESC telemetry"
         return reason
 
     def arm(self, force: bool = False) -> Result:
@@ -424,16 +437,26 @@ class Vehicle:
                                      statuses=self.thrusters.thruster_statuses(),
                                      node_statuses=self.thrusters.thruster_node_statuses())
         for ev in report.events:
-            self.events.post(ev.time_s, Severity.CRITICAL if ev.failed else Severity.INFO,
-                             ev.text[:50])
+            severity = (Severity.INFO if not ev.failed else
+                        Severity.WARNING if ev.thruster is None else Severity.CRITICAL)
+            self.events.post(ev.time_s, severity, ev.text[:50])
+            if ev.failed and ev.thruster is not None:
+                self.effectiveness.forget_recent(now)
+        doubt = any(report.suspect) or any(
+            s.condition is Condition.FAILED_UNKNOWN_FORCE for s in report.states)
         weak = self.effectiveness.update(now, self._estimate, previous if self.armed
-                                         else (0.0,) * len(previous), self.ready)
+                                         else (0.0,) * len(previous), self.ready,
+                                         known_n=self.known_n, hold=doubt)
         self.effectiveness_report = weak
         for eff_event in weak.events:
             self.events.post(eff_event.time_s,
                              Severity.CRITICAL if eff_event.failed else Severity.WARNING,
                              eff_event.text)
-        ready = tuple(a and b for a, b in zip(report.ready, weak.ready, strict=True))
+        self.thruster_states = tuple(
+            with_effectiveness(state, fit_ready, e) for state, fit_ready, e
+            in zip(report.states, weak.ready, weak.allocate, strict=True))
+        self.known_n = tuple(s.force_n for s in self.thruster_states)
+        ready = tuple(s.ready for s in self.thruster_states)
         if ready != self.ready:
             self._set_readiness(ready)
         if self.allocator.set_effectiveness(weak.allocate):
@@ -503,6 +526,8 @@ class Vehicle:
 
     def _allocate(self, tau: Sequence[float]) -> AllocationResult:
         try:
+            if any(self.known_n):
+                return self.allocator.allocate_with_known(tau, self.known_n)
             return self.allocator.allocate(tau)
         except AllocationError as exc:
             self._say(Severity.ERROR, "Control output invalid: thrust 0")

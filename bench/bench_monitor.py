@@ -55,8 +55,9 @@ def latency_table(vehicle_name: str) -> bool:
             cells.append(f"{1000 * latency:6.1f}")
             rules.add(case.event.rule)
             expected = EXPECTED.get(mode)
-            named &= expected is not None and case.event.rule == expected[0] \
-                and expected[1] in case.event.text
+            named &= (expected is not None and case.event.rule in expected[0]
+                      and expected[1] in case.event.text
+                      and mode in {f.value for f in case.event.faults})
             ok &= latency * 1000 <= limit_ms
         ok &= named
         rule = ",".join(sorted(rules)) or "(undetected)"

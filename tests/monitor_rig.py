@@ -5,8 +5,7 @@ The simulator's thrusters and fault injection (``sim_bridge.simulator``, ``sim_b
 python-can ``virtual`` bus; on the other end the autopilot's ``hal.thruster_bus.ThrusterBus``
 (``EscTelemetry`` inside) and the :class:`~autopilot.health.thruster_monitor.ThrusterMonitor`,
 stepped in lockstep at 400 Hz in the order of the vehicle loop. A failed thruster is commanded 0, as
-the allocator does with a thruster out of the mask. A twin ``ThrusterBank`` without faults, fed the
-same commands, gives what a healthy thruster would show (for the signature onset of ``stuck``).
+the allocator does with a thruster out of the mask.
 """
 
 from __future__ import annotations
@@ -29,9 +28,8 @@ from hal.esc_node import SimulatedEsc
 from hal.thruster_bus import ThrusterBus
 from hal.vehicle import Thruster, VehicleDescription
 from sim_bridge.esc_bus import EscBus
-from sim_bridge.faults import FaultMode
 from sim_bridge.simulator import Simulator, SimulatorConfig
-from sim_bridge.thrusters import MotorModel, ThrusterBank
+from sim_bridge.thrusters import MotorModel
 
 LOOP_RATE_HZ = 400.0
 Profile = Callable[[float], Sequence[float]]
@@ -149,7 +147,6 @@ class Rig:
         self.bus = ThrusterBus(self.vehicle, link=self.autopilot_link, clock=self.sim)
         self.monitor = ThrusterMonitor(self.vehicle, self.config)
         n = len(self.vehicle.thrusters)
-        self.twin = ThrusterBank(self.vehicle, self.motor)
         self.thrusts = [0.0] * n
         self.ready = (True,) * n
         self.events: list[ThrusterEvent] = []
@@ -179,8 +176,6 @@ class Rig:
             raise RuntimeError("the ESC nodes did not receive the RawCommand")
         commands = escs.commands()
         sim.step(commands)
-        n = len(commands)
-        self.twin.step(commands, [FaultMode.OK] * n, [1.0] * n, sim.frame_s, now_s)
         return report
 
     def run(self, seconds: float, until: Callable[[MonitorReport], bool] | None = None) -> bool:
@@ -201,14 +196,14 @@ class Rig:
 TELEMETRY_MODES = ("telemetry_lost", "esc_offline")
 """Modes the monitor must catch within 100 ms of their signature (300 ms for the others)."""
 EXPECTED = {
-    "telemetry_lost": ("telemetry_timeout", "no telemetry for"),
-    "esc_offline": ("telemetry_timeout", "no telemetry for"),
-    "dead": ("under_current", "dead motor"),
-    "stalled": ("rpm_not_following", "jammed"),
-    "propeller_lost": ("under_current", "propeller lost"),
-    "stuck": ("rpm_not_following", "stuck"),
+    "telemetry_lost": (("telemetry_timeout",), "no telemetry for"),
+    "esc_offline": (("telemetry_timeout",), "no telemetry for"),
+    "dead": (("under_current",), "dead motor"),
+    "stalled": (("rpm_not_following",), "jammed"),
+    "propeller_lost": (("under_current", "rpm_not_following"), "propeller lost"),
+    "stuck": (("rpm_not_following", "rpm_held"), "stuck at"),
 }
-"""Each detectable fault mode: the rule that names it and a fragment of its event text."""
+"""Each detectable fault mode: the rules that may name it and a fragment of its event text."""
 
 
 @dataclass
@@ -240,9 +235,9 @@ def run_fault_case(vehicle: VehicleDescription, thruster: int, mode: str, *,
     as its thrust rises through 88 % of the amplitude, and run until the first failure event
     (``until_first``) or for ``window_s``.
 
-    The onset of the signature is the injection for every mode but ``stuck``, whose telemetry is
-    normal until the command moves away from the held one: its onset is the first frame at which
-    the held rpm differs from the healthy twin's by the rpm rule's tolerance.
+    The onset of the signature is the injection for every mode (a ``stuck`` ESC's telemetry is
+    normal until the command moves away from the held one, which the sine does at once; the
+    ``rpm_held`` rule then needs its window, ``THR_FD_STK_WIN``, filled after the fault).
     """
     config = config or MonitorConfig()
     rig = Rig(vehicle, sine_profile(vehicle, amplitude), config)
@@ -251,22 +246,15 @@ def run_fault_case(vehicle: VehicleDescription, thruster: int, mode: str, *,
         rig.run(inject_s - rig.sim.t_s + 0.5 / LOOP_RATE_HZ)
         injected_s = rig.sim.t_s
         rig.sim.inject_fault(f"{thruster + 1}:{mode}")
-        max_rpm = vehicle.thrusters[thruster].max_rpm
-        onset: list[float] = [] if mode == "stuck" else [injected_s]
 
         def failed(report: MonitorReport) -> bool:
-            if not onset:
-                healthy = rig.twin.rpm[thruster]
-                if abs(healthy - rig.sim.thrusters.rpm[thruster]) > (
-                        config.rpm_abs * max_rpm + config.rpm_rel * abs(healthy)):
-                    onset.append(rig.sim.t_s)
             return until_first and any(e.failed for e in report.events)
 
         rig.run(window_s, until=failed)
         first = next((e for e in rig.events if e.failed), None)
         assert rig.report is not None
         ready = rig.report.ready if first is not None and until_first else rig.ready
-        return FaultCase(mode, thruster, injected_s, onset[0] if onset else None, first, ready,
+        return FaultCase(mode, thruster, injected_s, injected_s, first, ready,
                          list(rig.events))
     finally:
         rig.close()

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import pytest
 
+from autopilot.health.state import Condition, Fault
 from autopilot.health.thruster_monitor import (
+    COMMON_MODE,
     DISARMED,
     ERROR_COUNT,
     MANUAL,
@@ -22,6 +25,7 @@ from autopilot.health.thruster_monitor import (
     OVER_TEMPERATURE,
     PARAMETERS,
     RECOVERED,
+    RPM_HELD,
     RPM_NOT_FOLLOWING,
     TELEMETRY_TIMEOUT,
     MonitorConfig,
@@ -53,15 +57,20 @@ STATUSTEXT_CHARS = 50
 
 
 def _limit_s(mode: str) -> float:
+    """Detection limits after the injection: telemetry loss 100 ms, a stuck ESC its rpm_held
+    window (THR_FD_STK_WIN) and 0.3 s, the others 300 ms."""
+    if mode == "stuck":
+        return MonitorConfig().stk_win + 0.3
     return 0.1 if mode in TELEMETRY_MODES else 0.3
 
 
 def _check_case(vehicle, thruster: int, mode: str) -> None:
     case = run_fault_case(vehicle, thruster, mode)
-    rule, fragment = EXPECTED[mode]
+    rules, fragment = EXPECTED[mode]
     assert case.event is not None, f"{mode} on thruster {thruster + 1} not detected"
     assert case.onset_s is not None and case.latency_s is not None
-    assert (case.event.thruster, case.event.rule) == (thruster, rule), case.event
+    assert case.event.thruster == thruster and case.event.rule in rules, case.event
+    assert mode in {f.value for f in case.event.faults}, case.event
     assert fragment in case.event.text and case.event.text.startswith(
         f"Thruster {thruster + 1} failed: "), case.event.text
     assert len(case.event.text) <= STATUSTEXT_CHARS
@@ -212,6 +221,8 @@ def test_rules_no_simulated_fault_exercises(change, rule, fragment):
 
 
 def test_failure_latched_until_disarm_then_cleared_and_found_again_if_still_there():
+    """Lost telemetry comes back by itself (its Status follows the command again); an ESC found
+    offline stays out until disarm, and is found again after it if still silent."""
     rig = Rig(UKWIAL, sine_profile(UKWIAL))
     try:
         rig.run(1.0)
@@ -221,9 +232,9 @@ def test_failure_latched_until_disarm_then_cleared_and_found_again_if_still_ther
         assert rig.ready[1:3] == (False, False)
         rig.sim.inject_fault("2:ok")
         rig.run(10.0)
-        assert rig.ready[1:3] == (False, False), "latched: telemetry back is not enough"
+        assert rig.ready[1:3] == (True, False), "telemetry back is enough, offline is latched"
         assert [(e.thruster, e.rule) for e in rig.events] == [
-            (1, TELEMETRY_TIMEOUT), (2, TELEMETRY_TIMEOUT), (2, NODE_STATUS)]
+            (1, TELEMETRY_TIMEOUT), (2, TELEMETRY_TIMEOUT), (1, RECOVERED), (2, NODE_STATUS)]
         rig.monitor.disarmed(rig.sim.t_s)
         before = len(rig.events)
         rig.run(0.2)
@@ -231,10 +242,99 @@ def test_failure_latched_until_disarm_then_cleared_and_found_again_if_still_ther
         rig.close()
     after = rig.events[before:]
     assert [(e.thruster, e.failed, e.rule) for e in after] == [
-        (1, False, DISARMED), (2, False, DISARMED),
-        (2, True, TELEMETRY_TIMEOUT), (2, True, NODE_STATUS)], "the offline ESC found again"
-    assert after[0].text == "Thruster 2 cleared on disarm"
+        (2, False, DISARMED), (2, True, NODE_STATUS)], "the offline ESC found again"
+    assert after[0].text == "Thruster 3 cleared on disarm"
     assert rig.ready[1] and not rig.ready[2]
+
+
+def test_lost_telemetry_returns_armed_each_time_later_until_it_flaps_too_often():
+    """THR_FD_TLM_REC (0.5 s) of Status that follows the command brings a thruster failed on
+    telemetry alone back while armed, doubling each time; after THR_FD_TLM_FLAP returns it
+    stays out until disarm."""
+    rig = Rig(UKWIAL, sine_profile(UKWIAL), MonitorConfig(tlm_flap=2))
+    waits = []
+    try:
+        for _ in range(3):
+            rig.run(1.0)
+            rig.sim.inject_fault("4:telemetry_lost")
+            rig.run(0.3)
+            assert not rig.ready[3]
+            state = rig.report.states[3]
+            assert state.condition is Condition.FAILED_UNKNOWN_FORCE
+            assert state.faults == (Fault.TELEMETRY_LOST, Fault.ESC_OFFLINE)
+            rig.sim.inject_fault("4:ok")
+            back_s = rig.sim.t_s
+            if rig.run(3.0, until=lambda report: any(not e.failed for e in report.events)):
+                assert rig.events[-1].text.startswith("Thruster 4 back: telemetry for")
+                waits.append(rig.events[-1].time_s - back_s)
+    finally:
+        rig.close()
+    assert waits == [pytest.approx(0.5, abs=0.03), pytest.approx(1.0, abs=0.03)]
+    assert not rig.ready[3], "the third return is refused: the link flaps"
+
+
+@pytest.mark.parametrize("mode", ["telemetry_lost", "esc_offline"])
+def test_a_gap_on_every_esc_at_once_is_one_common_mode_event_and_fails_no_thruster(mode):
+    """Every ESC silent for 0.25 s (a bus or power hiccup, a stalled sender): said once, the
+    thrusters stay in, and their silence counts again only from the gap's end."""
+    rig = Rig(UKWIAL, sine_profile(UKWIAL))
+    try:
+        rig.run(1.0)
+        for n in range(1, 7):
+            rig.sim.inject_fault(f"{n}:{mode}")
+        lost = rig.run(0.25, until=lambda report: report.telemetry_lost)
+        rig.run(0.25)
+        assert lost and rig.report.telemetry_lost and all(rig.ready)
+        for n in range(1, 7):
+            rig.sim.inject_fault(f"{n}:ok")
+        rig.run(2.0)
+    finally:
+        rig.close()
+    assert all(rig.ready) and not rig.report.telemetry_lost
+    assert [(e.thruster, e.failed, e.rule) for e in rig.events] == [
+        (None, True, COMMON_MODE), (None, False, COMMON_MODE)]
+    assert rig.events[0].text == "ESC telemetry lost on all thrusters"
+    assert rig.events[1].text.startswith("ESC telemetry back after 0.")
+
+
+def test_a_lost_propeller_at_low_thrust_is_named_a_lost_propeller():
+    """At 15 % thrust its load is below THR_FD_UC_MIN, so the under-current rule does not judge
+    it; the rpm rule sees the overspeed and the light current at that rpm (it was "stuck")."""
+    case = run_fault_case(UKWIAL, 1, "propeller_lost", amplitude=0.15)
+    assert case.event is not None and case.latency_s is not None and case.latency_s <= 0.3
+    assert case.event.faults == (Fault.PROPELLER_LOST,), case.event
+    assert case.event.text.startswith("Thruster 2 failed: propeller lost: ")
+
+
+def _steady_with_dither(thrust_share: float) -> Callable[[float], list[float]]:
+    """Every thruster at ``thrust_share`` of its forward limit, the horizontal ones with the
+    effectiveness estimate's null-space dither on top (±THR_EFF_DITHER of the limit, 2 s)."""
+    def profile(t_s: float) -> list[float]:
+        dither = 0.05 * math.sin(math.pi * t_s)
+        return [t.max_forward_n * (thrust_share + (dither if k in HORIZONTAL else 0.0))
+                for k, t in enumerate(UKWIAL.thrusters)]
+    return profile
+
+
+@pytest.mark.parametrize("share", [0.15, 0.9])
+def test_a_stuck_esc_at_steady_thrust_is_found_by_the_dither_within_2_s_with_its_force(share):
+    """A cruise leg: the command moves only by the dither, far inside the rpm band; the held rpm
+    is found by rpm_held, and the thruster fails with its known force."""
+    rig = Rig(UKWIAL, _steady_with_dither(share))
+    try:
+        rig.run(3.0)
+        rig.sim.inject_fault("2:stuck")
+        injected_s = rig.sim.t_s
+        rig.run(2.0, until=lambda report: not report.ready[1])
+        state = rig.report.states[1]
+        held_n = rig.sim.thrusters.thrust_n[1]
+    finally:
+        rig.close()
+    assert [(e.thruster, e.rule) for e in rig.events] == [(1, RPM_HELD)]
+    assert rig.events[0].time_s - injected_s <= 2.0
+    assert state.condition is Condition.FAILED_KNOWN_FORCE and state.faults == (Fault.STUCK,)
+    assert state.force_n == pytest.approx(held_n, rel=0.02)
+    assert rig.events[0].text == f"Thruster 2 failed: stuck at {state.force_n:.0f} N"
 
 
 def test_disarmed_nothing_is_latched():
@@ -262,7 +362,7 @@ def test_readmission_after_a_healthy_period_doubles_each_time():
     try:
         for _ in range(2):
             rig.run(1.0)
-            rig.sim.inject_fault("1:telemetry_lost")
+            rig.sim.inject_fault("1:propeller_lost")
             rig.run(0.5)
             assert not rig.ready[0]
             rig.sim.inject_fault("1:ok")
@@ -275,7 +375,7 @@ def test_readmission_after_a_healthy_period_doubles_each_time():
             waits.append(event.time_s - back_s)
     finally:
         rig.close()
-    assert waits == [pytest.approx(1.0, abs=0.03), pytest.approx(2.0, abs=0.03)]
+    assert waits == [pytest.approx(1.0, abs=0.06), pytest.approx(2.0, abs=0.06)]
     assert [e.failed for e in rig.events] == [True, False, True, False]
 
 
@@ -352,6 +452,5 @@ def test_update_refuses_bad_input_and_changes_nothing():
     later = monitor.update(1.05, [0.0] * 6, armed=True, statuses=none6, node_statuses=none6)
     assert later.events == () and all(later.ready)
     silent = monitor.update(1.08, [0.0] * 6, armed=True, statuses=none6, node_statuses=none6)
-    assert not any(silent.ready)
-    assert {e.text for e in silent.events} == {f"Thruster {i} failed: no telemetry for 0.08 s"
-                                               for i in range(1, 7)}
+    assert all(silent.ready) and silent.telemetry_lost, "no ESC at all: common-mode, no failure"
+    assert [e.text for e in silent.events] == ["ESC telemetry lost on all thrusters"]

@@ -1,6 +1,6 @@
 """CAN faults (issue 13, item 4): bad frames on the thruster bus change nothing and are each
-counted; a silent bus fails every thruster and takes the configured failsafe; the bus coming back
-brings the thrusters back as ``THR_FD_RECOVER`` says.
+counted; a silent bus is one common-mode event, not a failure of every thruster: the vehicle keeps
+its mode and its allocation, and says when the telemetry is back.
 
 In one process (``tests/closed_loop.py``: the real simulator, ESC nodes, estimator, monitor,
 allocator and loop on a python-can ``virtual`` bus): the bad frames of ``tests/can_faults.py``
@@ -32,11 +32,10 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from hal.can_bus import CanLink
 from hal.thruster_bus import ThrusterBus
-from hal.vehicle import DOF_NAMES, load_vehicle
+from hal.vehicle import load_vehicle
 from mission.items import Mission, MissionItem
 from sim_bridge.truth import load_truth
 from tests.can_faults import BadFrames
@@ -124,12 +123,12 @@ def _mission() -> Mission:
 SILENT_AT_S, BACK_AT_S = 16.0, 20.0
 
 
-@pytest.mark.parametrize("fs_dof_action, recover, mode", [(1, 0, "POSHOLD"),
-                                                          (2, 1, "SURFACE")])
-def test_a_silent_bus_fails_every_thruster_takes_fs_dof_action_and_recovers_as_configured(
-        tmp_path: Path, fs_dof_action: int, recover: int, mode: str) -> None:
-    loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 0, "FS_DOF_ACTION": fs_dof_action,
-                                        "THR_FD_RECOVER": recover, "THR_FD_REC_TIME": 1.0},
+def test_a_silent_bus_is_said_once_and_fails_no_thruster_the_mission_goes_on(
+        tmp_path: Path) -> None:
+    """Every ESC offline for 4 s (past THR_FD_NODE_TO: the bus or the ESCs' power): one
+    "ESC telemetry lost on all thrusters", no thruster out, no DOF lost, AUTO kept and thrusts
+    still commanded; then "ESC telemetry back" and nothing else."""
+    loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 0},
                       faults=[f"{n}:{m}@{t}" for n in range(1, 7)
                               for m, t in (("esc_offline", SILENT_AT_S), ("ok", BACK_AT_S))])
     try:
@@ -137,39 +136,22 @@ def test_a_silent_bus_fails_every_thruster_takes_fs_dof_action_and_recovers_as_c
         assert loop.settle() < SILENT_AT_S - 4.0
         assert v.load_mission(_mission()).accepted
         assert v.arm().accepted and v.set_mode("AUTO").accepted
-        all_out: list[float] = []
+        failed: list[float] = []
 
         def watch(v) -> None:
-            if not all_out and not any(v.ready):
-                all_out.append(v.clock.now_s())
-        loop.run_until(SILENT_AT_S + 0.5, watch)
-        controlled = set(DOF_NAMES) - set(v.allocator.uncontrolled_dofs)
-        assert all_out and all_out[0] <= SILENT_AT_S + 0.07 + 0.02 + 1e-6   # THR_FD_TLM_TO
-        assert v.result is not None and set(v.result.lost_dofs) == controlled
-        assert v.thrusts_n == (0.0,) * 6
-        assert v.mode.name == mode and v.armed
-        loop.run_until(BACK_AT_S - 0.1)
+            if not all(v.ready) or (v.result is not None and v.result.lost_dofs):
+                failed.append(v.clock.now_s())
+        loop.run_until(BACK_AT_S - 0.1, watch)
+        assert not failed and v.mode.name == "AUTO" and v.armed
+        assert any(abs(f) > 1.0 for f in v.thrusts_n), "the thrusters are still driven"
         texts = [e.text for e in v.events.drain()]
-        for n in range(1, 7):
-            assert f"Thruster {n} failed: no telemetry for 0.08 s" in texts
-            assert any(t.startswith(f"Thruster {n} failed: ESC offline") for t in texts)
-        assert any(t.startswith("Lost DOF") for t in texts)
-        loop.run_until(BACK_AT_S + 2.0)
+        assert [t for t in texts if "ESC" in t or t.startswith(("Thruster", "Lost DOF"))] == [
+            "ESC telemetry lost on all thrusters"]
+        loop.run_until(BACK_AT_S + 2.0, watch)
         texts = [e.text for e in v.events.drain()]
-        if recover:
-            assert all(v.ready) and "DOF control restored" in texts
-            assert all(f"Thruster {n} back: healthy for 1.0 s" in texts for n in range(1, 7))
-            assert any(abs(f) > 1.0 for f in v.thrusts_n)      # SURFACE drives it up again
-        else:
-            assert not any(v.ready) and not any(t.startswith("Thruster") for t in texts)
-            assert v.disarm().accepted
-            loop.run_until(v.clock.now_s() + 0.1)
-            assert all(v.ready)
-            texts = [e.text for e in v.events.drain()]
-            assert all(f"Thruster {n} cleared on disarm" in texts for n in range(1, 7))
-            assert v.arm().accepted and v.set_mode("POSHOLD").accepted
-            loop.run_until(v.clock.now_s() + 1.0)
-            assert all(v.ready) and v.result is not None and not v.result.lost_dofs
+        assert not failed and v.mode.name == "AUTO"
+        told = [t for t in texts if "ESC" in t or t.startswith("Thruster")]
+        assert len(told) == 1 and told[0].startswith("ESC telemetry back after 4.0"), told
         assert all(math.isfinite(f) for f in v.thrusts_n)
     finally:
         loop.close()

@@ -181,6 +181,13 @@ transient, a turn or the fault's own step, whose content at the dither's frequen
 of the dither's response and pushed the fit toward a wrong thruster. Replaying the closed loop's
 runs, the gate raised the healthy 30-minute runs' lowest estimates from 0.86 to 0.89 (Ukwiał)
 and from 0.91 to 0.95 (BlueROV2) and found thruster 3 on Ukwiał in 4.9 s instead of 6.6."""
+_ROLLBACK_S = 2.5
+"""How far back (s) the fit goes when the thruster monitor fails a thruster: the ``rpm_held``
+window (1 s) and its debounce, with margin. Until then the force that thruster gave was taken for
+the one asked of it, and what the fit made of the difference would be blamed on its neighbours."""
+_SETTLE_S = 3.0
+"""After such a roll-back the fit learns nothing for this long (three of its filters' time
+constants): the filtered thrusts still hold the failing thruster's past."""
 _USED_DOFS = (0, 1, 5)
 """X, Y, N: the DOFs whose velocities (u, v, r) the navigation filter measures."""
 _PARALLEL_COS = 0.999
@@ -310,6 +317,7 @@ class EffectivenessEstimator:
         self._sum_s = 0.0
         self._last_s: float | None = None
         self._next_update_s: float | None = None
+        self._hold_until_s = -math.inf
         self._nu_f: np.ndarray | None = None
         self._f_f = np.zeros((len(_USED_DOFS), n))
         self._thrust_lagged = np.zeros((len(_USED_DOFS), n))
@@ -333,10 +341,15 @@ class EffectivenessEstimator:
         return self._report if self.config.enable else self._disabled
 
     def update(self, now_s: float, estimate: object, thrusts_n: Sequence[float],
-               ready: Sequence[bool]) -> EffectivenessReport:
+               ready: Sequence[bool], known_n: Sequence[float] | None = None,
+               hold: bool = False) -> EffectivenessReport:
         """One loop iteration at ``now_s`` (s): ``estimate`` a NavEstimate (body velocity over
         ground u, v, w, rates p, q, r, attitude), ``thrusts_n`` the thrusts commanded over the
-        interval ending now (0 while disarmed), ``ready`` the readiness they were allocated with.
+        interval ending now (0 while disarmed), ``ready`` the readiness they were allocated with,
+        ``known_n`` the force (N) of each failed thruster that still pushes (a stuck one; 0 for
+        the others: a failed thruster gives none), ``hold`` True while some thruster's force is
+        in doubt (the monitor sees an anomaly on it, or it failed with an unknown force): then
+        the fit learns nothing and judges nothing, so no healthy thruster takes the blame.
         """
         if not self.config.enable:
             return self._disabled
@@ -355,8 +368,10 @@ class EffectivenessEstimator:
         if now_s + 1e-9 < self._next_update_s:
             return self._report
         self._next_update_s = now_s + _UPDATE_S
+        known = np.zeros(self._n) if known_n is None else np.asarray(known_n, dtype=float)
         events = self._step(self._sum_s, self._thrust_sum / self._sum_s, estimate, now_s,
-                            np.asarray(ready, dtype=bool))
+                            np.asarray(ready, dtype=bool), known,
+                            hold or now_s < self._hold_until_s)
         self._thrust_sum[:] = 0.0
         self._sum_s = 0.0
         report = self._make_report(events)
@@ -388,11 +403,14 @@ class EffectivenessEstimator:
         return np.asarray(total[list(_USED_DOFS)])
 
     def _step(self, dt: float, command_n: np.ndarray, e: object, now_s: float,
-              ready: np.ndarray) -> tuple[EffectivenessEvent, ...]:
-        """Advance the filters by ``dt`` with the mean commanded thrusts, then one fit update."""
+              ready: np.ndarray, known_n: np.ndarray,
+              hold: bool) -> tuple[EffectivenessEvent, ...]:
+        """Advance the filters by ``dt`` with the mean commanded thrusts (a failed thruster's
+        known force instead of its command), then one fit update unless ``hold``."""
         nu = np.array([e.u_m_s, e.v_m_s, e.w_m_s, e.p_rad_s, e.q_rad_s,  # type: ignore[attr-defined]
                        e.r_rad_s])                                         # type: ignore[attr-defined]
         thrust = self._thrust_after_lag(np.where(ready, command_n, 0.0), dt)
+        thrust = np.where(ready | (known_n == 0.0), thrust, known_n)
         rotation_t = rotation_ned_from_body(e.roll_rad, e.pitch_rad, e.yaw_rad).T  # type: ignore[attr-defined]
         fit = self.fit
         current = fit.x[self._k:, 0].copy()
@@ -426,6 +444,10 @@ class EffectivenessEstimator:
         judged_inputs = inputs[:, judged]
         H = np.hstack([judged_inputs, -self._jg_f])
         self._snapshots.append((fit.x.copy(), fit.P.copy()))
+        if hold:
+            self._isolator.reset()
+            self._lock_samples = []
+            return ()
         isolation = self._isolator.update(z - judged_inputs @ self._reference - offset,
                                           judged_inputs, self._reference,
                                           self.config.report_below)
@@ -593,6 +615,22 @@ class EffectivenessEstimator:
         return EffectivenessReport(tuple(e), tuple(sigma), tuple(self._allocate.tolist()),
                                    tuple(not f for f in self._failed.tolist()),
                                    (float(c[0]), float(c[1])), tuple(events))
+
+    def forget_recent(self, now_s: float) -> None:
+        """The thruster monitor failed a thruster at ``now_s``: the fit goes back to its state
+        ``_ROLLBACK_S`` before (what it learnt while that thruster was failing unseen is
+        dropped), the step test starts afresh, and nothing is learnt for ``_SETTLE_S``."""
+        if not self._snapshots:
+            return
+        back = min(len(self._snapshots), round(_ROLLBACK_S / _UPDATE_S))
+        x, P = self._snapshots[-back]
+        self.fit.x, self.fit.P = x.copy(), P.copy()
+        self._snapshots.clear()
+        self._isolator.reset()
+        self._lock_samples = []
+        self._below_since[:] = math.nan
+        self._hold_until_s = now_s + _SETTLE_S
+        self._clip()
 
     def disarmed(self) -> None:
         """The vehicle disarmed: a failed thruster's estimate is forgotten (e = 1 at its prior

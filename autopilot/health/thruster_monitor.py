@@ -5,9 +5,10 @@ Imports ``hal`` (the vehicle description, the telemetry samples, NodeStatus code
 time in lockstep), nothing here reads a clock or the bus.
 
 Each :meth:`ThrusterMonitor.update` takes the thrusts commanded over the interval that ends now
-and the latest ``esc.Status`` / ``NodeStatus`` of every thruster, and returns the readiness mask
-P (thruster order) with the events of this call. A thruster found failed is out of the mask in
-the same call, so the next τ is allocated without it.
+and the latest ``esc.Status`` / ``NodeStatus`` of every thruster, and returns each thruster's
+state (``autopilot.health.state``: healthy, or failed with no, a known or an unknown force) and
+the readiness mask P it gives, with the events of this call. A thruster found failed is out of
+the mask in the same call, so the next τ is allocated without it.
 
 The expected propeller speed of thruster i is the command's rpm (the description's thrust
 curve: thrust → RawCommand → rpm) through a first-order lag with the thruster's
@@ -17,48 +18,89 @@ current with the load model I = I_max (|n|/n_max)³ V_nom/V (shaft power ∝ n³
 bus voltage V). The rules, in the order they name a failure (parameters ``THR_FD_*``):
 
 ===================== =================================================== ====================
-rule                  condition (debounce)                                sim fault it names
+rule                  condition (debounce)                                fault named
 ===================== =================================================== ====================
-``telemetry_timeout`` no Status for > ``TLM_TO`` s (0.07 s: 3.5 periods    telemetry_lost,
-                      at 50 Hz)                                           esc_offline
-``node_status``       NodeStatus silent > ``NODE_TO`` s, or health ERROR   (ESC's own verdict)
-                      / CRITICAL (at once)
+``telemetry_timeout`` no Status for > ``TLM_TO`` s while the other ESCs    telemetry_lost or
+                      kept sending (``_SILENCE_HOLD_S``)                  esc_offline
+``node_status``       NodeStatus silent > ``NODE_TO`` s while the others  esc_offline;
+                      sent, or health ERROR / CRITICAL (at once)          esc_health
 ``under_current``     commanded load ≥ ``UC_MIN``·I_max and current <      dead (rpm 0),
                       ``UC_FRAC`` of it (``CUR_TIME``)                     propeller_lost (rpm>0)
-``rpm_not_following`` rpm outside the expected band ± (``RPM_ABS``·n_max +  stalled ("jammed":
-                      ``RPM_REL``·|n|) (``RPM_TIME``)                      rpm 0 with current),
-                                                                          stuck
-``over_current``      current > ``OC_FRAC``·model + ``OC_MIN``·I_max while  (fouling, overload)
+``rpm_not_following`` rpm outside the expected band ± (``RPM_ABS``·n_max +  stalled (rpm 0 with
+                      ``RPM_REL``·|n|) (``RPM_TIME``)                      current), dead, stuck,
+                                                                          propeller_lost (over-
+                                                                          speed, light current)
+``rpm_held``          over ``STK_WIN`` s the expected rpm moved by ≥       stuck
+                      ``STK_MOVE``·n_max and the reported one by less
+                      than ``STK_FRAC`` of that (the window)
+``over_current``      current > ``OC_FRAC``·model + ``OC_MIN``·I_max while  over_current
                       the rpm follows (``CUR_TIME``)
-``over_temperature``  ESC temperature > ``TEMP_MAX`` °C (``TEMP_TIME``)     (any overheating)
-``error_count``       ≥ ``ERR_N`` new ESC errors within ``ERR_WIN`` s       (desync, ESC faults)
+``over_temperature``  ESC temperature > ``TEMP_MAX`` °C (``TEMP_TIME``)     over_temperature
+``error_count``       ≥ ``ERR_N`` new ESC errors within ``ERR_WIN`` s       esc_errors
 ===================== =================================================== ====================
 
 The three rpm/current rules are exclusive on each Status: under-current explains an rpm
 anomaly (a lost propeller overspeeds, a dead motor reads 0), and an rpm anomaly explains a
 current anomaly (a jammed rotor draws stall current), so each fault is named once. A dead motor
 commanded so little that its load is below ``UC_MIN`` (its current then equals a healthy one's)
-is named by the rpm rule ("not turning"). The rpm is signed, as DroneCAN's ``esc.Status``
-specifies (an ESC that reports |rpm| would look stuck in reverse).
+is named by the rpm rule ("not turning"). A rotor faster than its command asks for, the same way,
+is a lost propeller when its current is below ``UC_FRAC`` of the load at the rpm it reports (a
+propeller at that speed would draw it), a stuck ESC that holds a larger command when the current
+fits the rpm, and both ("propeller lost or stuck") when that load is too small to tell. The rpm
+is signed, as DroneCAN's ``esc.Status`` specifies (an ESC that reports |rpm| would look stuck in
+reverse).
 
-Not detected: ``degraded`` (thrust × F with rpm, current and temperature of a healthy thruster:
-no rule here sees a fouled or damaged propeller that still loads the motor normally; a later
-issue compares τ demanded with the motion). A ``stuck`` ESC shows only once the command moves
-away from the one it holds. ``esc_offline`` and ``telemetry_lost`` both look like
-``telemetry_timeout`` within 100 ms (NodeStatus comes at 1 Hz); once the NodeStatus has been
-silent for ``NODE_TO`` s as well, a second event (rule ``node_status``, "ESC offline") says so.
+**A stuck ESC** holds the command it had and ignores new ones: its rpm, current and temperature
+are a healthy thruster's at that command. It shows only when the command moves away from the one
+held. The ``rpm_held`` rule sees a move far inside the rpm band: the expected speed moved by
+``STK_MOVE`` of n_max within ``STK_WIN`` while the reported one stayed put. What moves the command
+on a steady leg is the effectiveness estimate's null-space dither (``autopilot.health.excitation``:
+±``THR_EFF_DITHER`` of the thrust limit on every horizontal thruster, a 2 s sine, no net τ), so a
+horizontal thruster stuck anywhere the dither runs is found within ``STK_WIN`` plus the time the
+window needs to be all after the fault (≈ 1.2 s). The smallest stuck command found that way: with
+the dither at a (N) on a thruster at thrust f of its limit F, the rpm moves by ≈ n_max a / (2 √(F
+f)) peak to peak over half a period, 0.025 n_max at full thrust (a = 0.05 F), so ``STK_MOVE`` =
+0.02 finds it at every thrust up to the limit; the dither stops while no horizontal thruster
+carries more than a, so a thruster stuck at |f| < a while every other is below a too is seen
+only when the commands move (then ``rpm_not_following`` or ``rpm_held``, whichever comes first).
+The vertical thrusters of both frames are outside the dither; they are found when their command
+moves by ``STK_MOVE`` within a window (a depth change) or beyond the band. A stuck thruster
+fails with a **known force**: the reported rpm through the thruster's curve, refreshed with each
+Status (the rpm is measured, so the lag between command and speed is already in it; the Status is
+at most one period old), and the allocator takes that force off τ. An rpm that noisy real ESCs
+report moves too; then the rule stays quiet rather than wrong (the window's spread must stay below
+``STK_FRAC`` of the expected move).
 
-Recovery: by default a failure found while armed is latched until
+**Telemetry gaps**: a thruster's silence is measured against the freshest Status of any of its ESCs,
+not against the clock, so a gap common to every ESC (the bus, the ESCs' power, this process's own
+receive path, a busy machine) is no failure of any thruster. While no ESC has sent for ``TLM_TO``
+the monitor says so once ("ESC telemetry lost on all thrusters"), keeps every thruster as it was
+(the allocation and the thrusts go on) and judges no silence; when telemetry comes back it says so
+again, silences count from then, and each thruster's expected rpm starts again from the rpm its
+first Status reports (the motors may have stopped meanwhile). A single ESC going silent while the
+others talk is still found within 100 ms (``TLM_TO`` + one Status period + ``_SILENCE_HOLD_S``). How
+``TLM_TO`` was chosen: ``bench/bench_telemetry_gaps.py`` measures, at the autopilot on the wall
+clock with the simulator in real time, normal scheduling and the machine loaded, how long each ESC
+was silent while the others were not (the relative gap, what this rule judges) and how long the
+whole bus was (the common gap, which it no longer judges); see ``PARAMETERS``.
+
+**Recovery**: by default a failure found while armed is latched until
 :meth:`ThrusterMonitor.disarmed`, which clears every automatic failure (a fault still present is
-found again). While disarmed nothing is latched: a thruster is back at the first Status on which
-no rule sees anything (an ESC that boots late is ready when it appears). With
-``THR_FD_RECOVER`` = 1 a failed thruster is re-admitted after ``REC_TIME`` s in which no rule
-saw anything; the period doubles at each re-admission of that thruster until disarm, because a
-thruster out of the mask is commanded 0 and a fault that only shows under load looks healthy
-there. :meth:`ThrusterMonitor.set_manual` (and the bit masks ``THR_FD_OUT`` / ``THR_FD_IN`` at
-start) forces a thruster out or in; detection goes on underneath and takes over again on
-``None``. Events are changes of the mask, and that one "ESC offline"; their ``text`` fits one
-STATUSTEXT (≤ 50 characters).
+found again). A thruster failed on telemetry alone (``telemetry_timeout``, not yet found offline)
+is back, armed or not, once its Status has come again and followed its command for ``TLM_REC`` s;
+that time doubles at each such return, and after ``TLM_FLAP`` returns since arming it stays out
+until disarm (a link that flaps). While disarmed nothing is latched: a thruster is back at the
+first Status on which no rule sees anything (an ESC that boots late is ready when it appears).
+With ``THR_FD_RECOVER`` = 1 any failed thruster is re-admitted after ``REC_TIME`` s in which no
+rule saw anything; the period doubles at each re-admission of that thruster until disarm,
+because a thruster out of the mask is commanded 0 and a fault that only shows under load looks
+healthy there. :meth:`ThrusterMonitor.set_manual` (and the bit masks ``THR_FD_OUT`` /
+``THR_FD_IN`` at start) forces a thruster out or in; detection goes on underneath and takes over
+again on ``None``. Events are changes of the mask, the common-mode gap and its end, and the one
+"ESC offline" that follows a timeout; their ``text`` fits one STATUSTEXT (≤ 50 characters).
+
+Not detected here: ``degraded`` (thrust × F with rpm, current and temperature of a healthy
+thruster: the effectiveness fit finds it from the motion, ``autopilot.health.effectiveness``).
 """
 
 from __future__ import annotations
@@ -67,7 +109,9 @@ import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
+from autopilot.health.state import HEALTHY, Condition, Fault, ThrusterState
 from autopilot.params import ParamDef
 from hal.dronecan_codec import Health
 from hal.esc_telemetry import EscSample, NodeSample
@@ -78,10 +122,11 @@ TELEMETRY_TIMEOUT = "telemetry_timeout"
 NODE_STATUS = "node_status"
 UNDER_CURRENT = "under_current"
 RPM_NOT_FOLLOWING = "rpm_not_following"
+RPM_HELD = "rpm_held"
 OVER_CURRENT = "over_current"
 OVER_TEMPERATURE = "over_temperature"
 ERROR_COUNT = "error_count"
-RULES = (TELEMETRY_TIMEOUT, NODE_STATUS, UNDER_CURRENT, RPM_NOT_FOLLOWING, OVER_CURRENT,
+RULES = (TELEMETRY_TIMEOUT, NODE_STATUS, UNDER_CURRENT, RPM_NOT_FOLLOWING, RPM_HELD, OVER_CURRENT,
          OVER_TEMPERATURE, ERROR_COUNT)
 """The detection rules, in the order they name a failure found in the same call."""
 MANUAL = "manual"
@@ -89,16 +134,29 @@ MANUAL = "manual"
 DISARMED = "disarmed"
 """Rule of the recovery event of a latched failure cleared by :meth:`ThrusterMonitor.disarmed`."""
 RECOVERED = "recovered"
-"""Rule of a re-admission after a healthy period (``THR_FD_RECOVER`` = 1)."""
+"""Rule of a re-admission (telemetry back, or a healthy period with ``THR_FD_RECOVER`` = 1)."""
+COMMON_MODE = "common_mode"
+"""Rule of the events of a telemetry gap on every ESC at once and of its end (``thruster`` None)."""
 
 _MAX_THRUSTERS = 20
 _FAILED_HEALTH = (Health.ERROR, Health.CRITICAL)
+_SILENCE_HOLD_S = 0.01
+"""How long (s, loop clock) one ESC's silence must hold before it fails: half a Status period.
+The simulator and real ESC hosts send the nodes' Status one after another; a loop iteration that
+reads the bus between two of them after a common stall would otherwise see the later ones silent
+for the length of the stall."""
 
 PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("THR_FD_ENABLE", 1, 0, 1, "", "Thruster fault detection: 0 off (only manual "
              "in/out), 1 on", integer=True),
     ParamDef("THR_FD_TLM_TO", 0.07, 0.02, 2.0, "s", "Telemetry timeout: a thruster whose ESC "
-             "sent no Status for this long fails"),
+             "sent no Status for this long while the other ESCs did fails; no ESC for this long "
+             "is a common-mode gap, no failure (3.5 Status periods at 50 Hz; the measured "
+             "relative gaps stay below 25 ms on a loaded machine, bench_telemetry_gaps.py)"),
+    ParamDef("THR_FD_TLM_REC", 0.5, 0.05, 60.0, "s", "A thruster failed on telemetry alone "
+             "is back after its Status followed its command this long (doubles at each return)"),
+    ParamDef("THR_FD_TLM_FLAP", 3, 0, 100, "", "Returns from telemetry failures allowed while "
+             "armed; after that many the thruster stays out until disarm", integer=True),
     ParamDef("THR_FD_NODE_TO", 3.0, 1.0, 30.0, "s", "NodeStatus timeout: an ESC node silent "
              "this long fails (DroneCAN's offline timeout is 3 s)"),
     ParamDef("THR_FD_SKEW", 0.03, 0.0, 0.2, "s", "Most a Status's values may lag its receive "
@@ -108,6 +166,12 @@ PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("THR_FD_RPM_REL", 0.1, 0.0, 1.0, "", "rpm tolerance added per unit of the "
              "expected rpm (fraction)"),
     ParamDef("THR_FD_RPM_TIME", 0.1, 0.0, 5.0, "s", "Debounce of the rpm rule"),
+    ParamDef("THR_FD_STK_WIN", 1.0, 0.2, 10.0, "s", "Stuck ESC: window over which the "
+             "expected rpm must move and the reported one stay put"),
+    ParamDef("THR_FD_STK_MOVE", 0.02, 0.005, 0.5, "", "Stuck ESC: least move of the expected "
+             "rpm within the window, fraction of max rpm"),
+    ParamDef("THR_FD_STK_FRAC", 0.3, 0.01, 0.9, "", "Stuck ESC: the reported rpm moved less "
+             "than this share of the expected move"),
     ParamDef("THR_FD_UC_FRAC", 0.4, 0.01, 1.0, "", "Under-current: current below this fraction "
              "of the commanded load fails"),
     ParamDef("THR_FD_UC_MIN", 0.08, 0.01, 1.0, "", "Under-current is judged only when the "
@@ -141,11 +205,16 @@ class MonitorConfig:
 
     enable: bool = True
     tlm_to: float = 0.07
+    tlm_rec: float = 0.5
+    tlm_flap: int = 3
     node_to: float = 3.0
     skew: float = 0.03
     rpm_abs: float = 0.1
     rpm_rel: float = 0.1
     rpm_time: float = 0.1
+    stk_win: float = 1.0
+    stk_move: float = 0.02
+    stk_frac: float = 0.3
     uc_frac: float = 0.4
     uc_min: float = 0.08
     oc_frac: float = 1.5
@@ -191,22 +260,45 @@ def _bits(mask: int) -> str:
 @dataclass(frozen=True)
 class ThrusterEvent:
     """A change of thruster ``thruster``'s readiness (0-based; 1-based in ``text``) at ``time_s``
-    (s): ``failed`` True when it left the mask, False when it came back; ``rule`` says why. One
-    event tells more without a change: a timed-out ESC found offline (``node_status``)."""
+    (s): ``failed`` True when it left the mask, False when it came back; ``rule`` says why and
+    ``faults`` what it was named (the causes that fit). One event tells more without a change: a
+    timed-out ESC found offline (``node_status``). ``thruster`` None: an event of every ESC at
+    once, the common-mode telemetry gap and its end (``rule`` ``common_mode``, ``failed`` True
+    when it began)."""
 
     time_s: float
-    thruster: int
+    thruster: int | None
     failed: bool
     rule: str
     text: str
+    faults: tuple[Fault, ...] = ()
 
 
 @dataclass(frozen=True)
 class MonitorReport:
-    """The readiness mask P for the allocator (thruster order) and the events of one update."""
+    """One update's answer: the readiness mask P for the allocator and each thruster's state
+    (thruster order), whether the ESC telemetry is lost on every thruster at once
+    (``telemetry_lost``: a common-mode gap), which thrusters a rule is seeing something on that
+    has not yet failed them (``suspect``: their force is in doubt), and the events of this call."""
 
     ready: tuple[bool, ...]
     events: tuple[ThrusterEvent, ...]
+    states: tuple[ThrusterState, ...]
+    telemetry_lost: bool = False
+    suspect: tuple[bool, ...] = ()
+
+
+class _Finding(NamedTuple):
+    """What a rule found: its name, the STATUSTEXT, the faults it names and what the thruster
+    can still give."""
+
+    rule: str
+    text: str
+    faults: tuple[Fault, ...]
+    condition: Condition
+
+
+_TIMED_OUT = (Fault.TELEMETRY_LOST, Fault.ESC_OFFLINE)
 
 
 class _Debounce:
@@ -237,26 +329,59 @@ class _Channel:
         self.gain_dt_s = 0.0
         self.gain = 0.0
         self.history: deque[tuple[float, float]] = deque([(start_s, 0.0)], maxlen=128)
-        self.last_sample_s: float | None = None
+        self.window: deque[tuple[float, float, float]] = deque()
+        """(Status time s, expected rpm, reported rpm) over the last ``STK_WIN``."""
+        self.last_sample: EscSample | None = None
         self.started_s = start_s
+        self.silence_rule = _Debounce(_SILENCE_HOLD_S)
         self.rpm_rule = _Debounce(config.rpm_time)
         self.under_rule = _Debounce(config.cur_time)
         self.over_rule = _Debounce(config.cur_time)
         self.temp_rule = _Debounce(config.temp_time)
         self.errors: deque[tuple[float, int]] = deque()
-        self.failure: tuple[str, str] | None = None
+        self.failure: _Finding | None = None
+        self.anomaly = False
         self.healthy_since_s: float | None = None
         self.rec_time_s = config.rec_time
+        self.tlm_rec_s = config.tlm_rec
+        self.tlm_returns = 0
         self.manual: bool | None = None
+        self.resync = False
+        """Set at the end of a common-mode gap: the next Status restarts the expected rpm."""
+
+    def restart_expectation(self, sample: EscSample) -> None:
+        """The expected rpm from the reported one at ``sample`` (after a gap on every ESC the
+        motors may have stopped, a power loss, or run on: what they did is what they report)."""
+        self.resync = False
+        self.rpm_expected = float(sample.status.rpm)
+        self.history.clear()
+        self.history.append((sample.received_s, self.rpm_expected))
+        self.reset_rules()
 
     def reset_rules(self) -> None:
-        for rule in (self.rpm_rule, self.under_rule, self.over_rule, self.temp_rule):
+        for rule in (self.silence_rule, self.rpm_rule, self.under_rule, self.over_rule,
+                     self.temp_rule):
             rule.since_s = None
         self.errors.clear()
+        self.window.clear()
 
     @property
     def ready(self) -> bool:
         return self.manual if self.manual is not None else self.failure is None
+
+    def state(self) -> ThrusterState:
+        """The thruster's state now: a stuck one's force from its latest reported rpm."""
+        if self.manual is True or (self.manual is None and self.failure is None):
+            return HEALTHY
+        if self.manual is False:
+            return ThrusterState(Condition.FAILED_NO_FORCE, (Fault.MANUAL,), 0.0, 0.0,
+                                 "out by hand")
+        failure = self.failure
+        assert failure is not None
+        force = 0.0
+        if failure.condition is Condition.FAILED_KNOWN_FORCE and self.last_sample is not None:
+            force = self.thruster.thrust_for_rpm(float(self.last_sample.status.rpm))
+        return ThrusterState(failure.condition, failure.faults, 0.0, force, failure.text)
 
     def expected_band(self, t_s: float, skew_s: float) -> tuple[float, float]:
         """Lowest and highest expected rpm (signed) over [t − skew, t]."""
@@ -290,11 +415,18 @@ class ThrusterMonitor:
         self._pending: list[ThrusterEvent] = []
         self._manual_at_start = [True if config.in_ >> i & 1 else False if config.out >> i & 1
                                  else None for i in range(len(vehicle.thrusters))]
+        self._bus_silent_since_s: float | None = None
+        self._bus_back_s = -math.inf
 
     @property
     def thruster_count(self) -> int:
         """Number of thrusters (the length of every per-thruster sequence)."""
         return len(self.vehicle.thrusters)
+
+    @property
+    def telemetry_lost(self) -> bool:
+        """Whether no ESC has sent a Status for ``THR_FD_TLM_TO`` (a common-mode gap)."""
+        return self._bus_silent_since_s is not None
 
     def _start(self, now_s: float) -> list[_Channel]:
         channels = [_Channel(t, self.config, now_s) for t in self.vehicle.thrusters]
@@ -312,8 +444,8 @@ class ThrusterMonitor:
         iteration sent), thruster order; ``armed``: whether they were sent armed (disarmed the
         ESCs get 0 and no failure is latched); ``statuses`` / ``node_statuses``: the latest
         samples in thruster order (None before the first). Raises ``ValueError`` (and changes
-        nothing) for sequences of the
-        wrong length, a non-finite thrust or a time before the previous call.
+        nothing) for sequences of the wrong length, a non-finite thrust or a time before the
+        previous call.
         """
         n = self.thruster_count
         for name, values in (("thrusts_n", thrusts_n), ("statuses", statuses),
@@ -331,13 +463,42 @@ class ThrusterMonitor:
         dt_s = now_s - (self._now_s if self._now_s is not None else now_s)
         self._now_s = now_s
         events, self._pending = self._pending, []
+        newest_s = self._bus(now_s, statuses, events)
+        newest_node_s = max((s.received_s for s in node_statuses if s is not None),
+                            default=channels[0].started_s)
         for i, channel in enumerate(channels):
             self._advance(channel, thrusts_n[i] if armed else 0.0, dt_s, now_s)
             was_ready = channel.ready
-            change = self._check(i, channel, now_s, statuses[i], node_statuses[i], armed)
+            change = self._check(i, channel, now_s, statuses[i], node_statuses[i], armed,
+                                 newest_s, newest_node_s)
             if change is not None and (channel.ready != was_ready or change[2]):
-                events.append(ThrusterEvent(now_s, i, not channel.ready, change[0], change[1]))
-        return MonitorReport(tuple(c.ready for c in channels), tuple(events))
+                events.append(ThrusterEvent(now_s, i, not channel.ready, change[0].rule,
+                                            change[0].text, change[0].faults))
+        return MonitorReport(tuple(c.ready for c in channels), tuple(events),
+                             tuple(c.state() for c in channels), self.telemetry_lost,
+                             tuple(c.anomaly and c.ready for c in channels))
+
+    def _bus(self, now_s: float, statuses: Sequence[EscSample | None],
+             events: list[ThrusterEvent]) -> float | None:
+        """The common-mode watch: the freshest Status of any ESC (s; None while the bus is
+        silent, when no silence is judged), and the gap's events."""
+        assert self._channels is not None
+        newest_s = max((s.received_s for s in statuses if s is not None),
+                       default=self._channels[0].started_s)
+        silent = now_s - newest_s > self.config.tlm_to + 1e-9
+        if silent and self._bus_silent_since_s is None and self.config.enable:
+            self._bus_silent_since_s = newest_s
+            events.append(ThrusterEvent(now_s, None, True, COMMON_MODE,
+                                        "ESC telemetry lost on all thrusters"))
+        elif not silent and self._bus_silent_since_s is not None:
+            gap_s = newest_s - self._bus_silent_since_s
+            self._bus_silent_since_s = None
+            self._bus_back_s = newest_s
+            for channel in self._channels:
+                channel.resync = True
+            events.append(ThrusterEvent(now_s, None, False, COMMON_MODE,
+                                        f"ESC telemetry back after {gap_s:.2f} s"))
+        return None if silent else newest_s
 
     def _advance(self, channel: _Channel, thrust_n: float, dt_s: float, now_s: float) -> None:
         """The expected rpm after ``dt_s`` of the command for ``thrust_n`` (first-order lag)."""
@@ -352,9 +513,10 @@ class ThrusterMonitor:
         channel.history.append((now_s, channel.rpm_expected))
 
     def _check(self, i: int, channel: _Channel, now_s: float, sample: EscSample | None,
-               node: NodeSample | None, armed: bool) -> tuple[str, str, bool] | None:
-        """Run the rules on thruster ``i``; fail or re-admit it. Returns (rule, text, news)
-        of a change of its automatic state (``news``: worth an event even with the mask
+               node: NodeSample | None, armed: bool, newest_s: float | None,
+               newest_node_s: float) -> tuple[_Finding, bool, bool] | None:
+        """Run the rules on thruster ``i``; fail or re-admit it. Returns (finding, failed,
+        news) of a change of its automatic state (``news``: worth an event even with the mask
         unchanged), None when it stays as it was.
 
         The healthy period starts at a Status on which no rule saw anything (with fresh
@@ -362,32 +524,39 @@ class ThrusterMonitor:
         then goes silent too is told once more, as the ESC being offline."""
         if not self.config.enable:
             return None
-        finding = self._timeouts(i, channel, now_s, sample, node)
+        finding = self._timeouts(i, channel, now_s, sample, node, newest_s, newest_node_s)
+        last = channel.last_sample
         if finding is None and sample is not None and (
-                channel.last_sample_s is None or sample.received_s > channel.last_sample_s):
-            channel.last_sample_s = sample.received_s
-            finding, anomaly = self._judge(i, channel, sample)
-            if not anomaly and channel.healthy_since_s is None:
+                last is None or sample.received_s > last.received_s):
+            channel.last_sample = sample
+            if channel.resync:
+                channel.restart_expectation(sample)
+            finding, channel.anomaly = self._judge(i, channel, sample)
+            if not channel.anomaly and channel.healthy_since_s is None:
                 channel.healthy_since_s = now_s
-            elif anomaly:
+            elif channel.anomaly:
                 channel.healthy_since_s = None
         if finding is not None:
             channel.healthy_since_s = None
             if channel.failure is None:
                 channel.failure = finding
-                return finding[0], finding[1], False
-            silent_s = now_s - (node.received_s if node is not None else channel.started_s)
-            if (channel.failure[0] != TELEMETRY_TIMEOUT or finding[0] != TELEMETRY_TIMEOUT
-                    or silent_s <= self.config.node_to + 1e-9):
+                return finding, True, False
+            if (channel.failure.rule != TELEMETRY_TIMEOUT or finding.rule != NODE_STATUS
+                    or Fault.ESC_OFFLINE not in finding.faults):
                 return None
-            channel.failure = (NODE_STATUS,
-                               f"Thruster {i + 1} failed: ESC offline, silent {silent_s:.1f} s")
-            return channel.failure[0], channel.failure[1], channel.manual is None
-        if channel.failure is None or channel.healthy_since_s is None:
+            channel.failure = finding
+            return finding, True, channel.manual is None
+        failure = channel.failure
+        if failure is None or channel.healthy_since_s is None:
             return None
         healthy_s = now_s - channel.healthy_since_s
         if not armed:
             text = f"Thruster {i + 1} back: healthy while disarmed"
+        elif (failure.rule == TELEMETRY_TIMEOUT and channel.tlm_returns < self.config.tlm_flap
+              and healthy_s >= channel.tlm_rec_s - 1e-9):
+            text = f"Thruster {i + 1} back: telemetry for {healthy_s:.1f} s"
+            channel.tlm_returns += 1
+            channel.tlm_rec_s *= 2.0
         elif self.config.recover and healthy_s >= channel.rec_time_s - 1e-9:
             text = f"Thruster {i + 1} back: healthy for {healthy_s:.1f} s"
             channel.rec_time_s *= 2.0
@@ -395,26 +564,41 @@ class ThrusterMonitor:
             return None
         channel.failure = None
         channel.reset_rules()
-        return RECOVERED, text, False
+        return _Finding(RECOVERED, text, (), Condition.HEALTHY), False, False
 
     def _timeouts(self, i: int, channel: _Channel, now_s: float, sample: EscSample | None,
-                  node: NodeSample | None) -> tuple[str, str] | None:
-        """The telemetry rules: Status silent, NodeStatus silent or reporting ERROR/CRITICAL."""
+                  node: NodeSample | None, newest_s: float | None,
+                  newest_node_s: float) -> _Finding | None:
+        """The telemetry rules: Status or NodeStatus silent while the others' are not (none
+        while the whole bus is silent: ``newest_s`` None), NodeStatus reporting ERROR/CRITICAL.
+        Silences count from the end of the last common-mode gap at the earliest."""
         c = self.config
-        last_s = sample.received_s if sample is not None else channel.started_s
-        if now_s - last_s > c.tlm_to + 1e-9:
-            return TELEMETRY_TIMEOUT, (f"Thruster {i + 1} failed: no telemetry for "
-                                       f"{now_s - last_s:.2f} s")
-        node_s = node.received_s if node is not None else channel.started_s
-        if now_s - node_s > c.node_to + 1e-9:
-            return NODE_STATUS, f"Thruster {i + 1} failed: node silent for {now_s - node_s:.1f} s"
+        name = f"Thruster {i + 1} failed:"
+        if newest_s is not None:
+            since = max(sample.received_s if sample is not None else channel.started_s,
+                        self._bus_back_s)
+            node_s = max(node.received_s if node is not None else channel.started_s,
+                         self._bus_back_s)
+            node_silent_s = newest_node_s - node_s
+            node_silent = node_silent_s > c.node_to + 1e-9
+            if channel.silence_rule.feed(newest_s - since > c.tlm_to + 1e-9, now_s):
+                if node_silent:
+                    return _Finding(NODE_STATUS,
+                                    f"{name} ESC offline, silent {node_silent_s:.1f} s",
+                                    (Fault.ESC_OFFLINE,), Condition.FAILED_NO_FORCE)
+                return _Finding(TELEMETRY_TIMEOUT,
+                                f"{name} no telemetry for {newest_s - since:.2f} s",
+                                _TIMED_OUT, Condition.FAILED_UNKNOWN_FORCE)
+            if node_silent:
+                return _Finding(NODE_STATUS, f"{name} node silent for {node_silent_s:.1f} s",
+                                (Fault.ESC_HEALTH,), Condition.FAILED_UNKNOWN_FORCE)
         if node is not None and node.status.health in _FAILED_HEALTH:
-            return NODE_STATUS, (f"Thruster {i + 1} failed: ESC health "
-                                 f"{Health(node.status.health).name}")
+            return _Finding(NODE_STATUS, f"{name} ESC health {Health(node.status.health).name}",
+                            (Fault.ESC_HEALTH,), Condition.FAILED_UNKNOWN_FORCE)
         return None
 
     def _judge(self, i: int, channel: _Channel, sample: EscSample
-               ) -> tuple[tuple[str, str] | None, bool]:
+               ) -> tuple[_Finding | None, bool]:
         """The Status rules on a new sample: (a confirmed finding or None, any condition bad)."""
         c, t, s = self.config, channel.thruster, sample.status
         at_s = sample.received_s
@@ -432,31 +616,83 @@ class ThrusterMonitor:
         tolerance = stop_rpm + c.rpm_rel * fastest
         under = finite and need_low >= c.uc_min * t.max_current_a and current < c.uc_frac * need_low
         off_band = not (low - tolerance <= rpm <= high + tolerance)
+        held = self._held(channel, at_s, 0.5 * (low + high), rpm) and not stopped
         over = (finite and not off_band
                 and current > c.oc_frac * need_high + c.oc_min * t.max_current_a)
         hot = math.isfinite(s.temperature_k) and s.temperature_k - KELVIN_OFFSET > c.temp_max
         name = f"Thruster {i + 1} failed:"
-        finding: tuple[str, str] | None = None
+        finding: _Finding | None = None
         if channel.under_rule.feed(under, at_s):
-            kind = "dead motor: rpm 0," if stopped else f"propeller lost: {s.rpm} rpm"
-            finding = UNDER_CURRENT, f"{name} {kind} {current:.1f} A"
+            finding = (_Finding(UNDER_CURRENT, f"{name} dead motor: rpm 0, {current:.1f} A",
+                                (Fault.DEAD,), Condition.FAILED_NO_FORCE) if stopped else
+                       _Finding(UNDER_CURRENT, f"{name} propeller lost: {s.rpm} rpm "
+                                f"{current:.1f} A", (Fault.PROPELLER_LOST,),
+                                Condition.FAILED_NO_FORCE))
         if channel.rpm_rule.feed(off_band and not under, at_s) and finding is None:
-            want = round(high if abs(high) >= abs(low) else low)
-            if stopped and current >= c.uc_min * t.max_current_a:
-                finding = RPM_NOT_FOLLOWING, f"{name} jammed, rpm {s.rpm} at {current:.1f} A"
-            elif stopped:
-                finding = RPM_NOT_FOLLOWING, f"{name} not turning, want {want} rpm"
-            else:
-                finding = RPM_NOT_FOLLOWING, f"{name} stuck, rpm {s.rpm} want {want}"
+            finding = self._rpm_finding(channel, name, rpm, current, volts, low, high, stopped,
+                                        finite)
+        if held and finding is None:
+            finding = self._stuck(channel, name, rpm, RPM_HELD)
         if channel.over_rule.feed(over and not under, at_s) and finding is None:
-            finding = OVER_CURRENT, f"{name} over-current {current:.1f} A"
+            finding = _Finding(OVER_CURRENT, f"{name} over-current {current:.1f} A",
+                               (Fault.OVER_CURRENT,), Condition.FAILED_UNKNOWN_FORCE)
         if channel.temp_rule.feed(hot, at_s) and finding is None:
-            finding = OVER_TEMPERATURE, (f"{name} over-temperature "
-                                         f"{s.temperature_k - KELVIN_OFFSET:.0f} C")
+            finding = _Finding(OVER_TEMPERATURE, f"{name} over-temperature "
+                               f"{s.temperature_k - KELVIN_OFFSET:.0f} C",
+                               (Fault.OVER_TEMPERATURE,), Condition.FAILED_UNKNOWN_FORCE)
         errors = self._new_errors(channel, at_s, s.error_count)
         if errors >= c.err_n and finding is None:
-            finding = ERROR_COUNT, f"{name} {errors} ESC errors in {c.err_win:g} s"
-        return finding, under or off_band or over or hot or errors > 0
+            finding = _Finding(ERROR_COUNT, f"{name} {errors} ESC errors in {c.err_win:g} s",
+                               (Fault.ESC_ERRORS,), Condition.FAILED_UNKNOWN_FORCE)
+        return finding, under or off_band or held or over or hot or errors > 0
+
+    def _rpm_finding(self, channel: _Channel, name: str, rpm: float, current: float,
+                     volts: float, low: float, high: float, stopped: bool,
+                     finite: bool) -> _Finding:
+        """What an rpm outside its band is (module docstring): jammed or not turning when
+        stopped; faster than asked the same way, a lost propeller when its current is light for
+        the rpm, else (or when the load is too small to tell) a stuck ESC, or both."""
+        c, t = self.config, channel.thruster
+        want = round(high if abs(high) >= abs(low) else low)
+        if stopped and finite and current >= c.uc_min * t.max_current_a:
+            return _Finding(RPM_NOT_FOLLOWING, f"{name} jammed, rpm {rpm:.0f} at {current:.1f} A",
+                            (Fault.STALLED,), Condition.FAILED_NO_FORCE)
+        if stopped:
+            return _Finding(RPM_NOT_FOLLOWING, f"{name} not turning, want {want} rpm",
+                            (Fault.DEAD,), Condition.FAILED_NO_FORCE)
+        overspeed = abs(rpm) > max(abs(low), abs(high)) and rpm * want > 0.0
+        load = self._load_a(t, abs(rpm), volts)
+        if overspeed and finite and load >= c.uc_min * t.max_current_a:
+            if current < c.uc_frac * load:
+                return _Finding(RPM_NOT_FOLLOWING, f"{name} propeller lost: {rpm:.0f} rpm "
+                                f"{current:.1f} A", (Fault.PROPELLER_LOST,),
+                                Condition.FAILED_NO_FORCE)
+        elif overspeed:
+            return _Finding(RPM_NOT_FOLLOWING, f"{name} prop lost or stuck, {rpm:.0f} rpm",
+                            (Fault.PROPELLER_LOST, Fault.STUCK), Condition.FAILED_UNKNOWN_FORCE)
+        return self._stuck(channel, name, rpm, RPM_NOT_FOLLOWING)
+
+    @staticmethod
+    def _stuck(channel: _Channel, name: str, rpm: float, rule: str) -> _Finding:
+        force = channel.thruster.thrust_for_rpm(rpm)
+        return _Finding(rule, f"{name} stuck at {force:.0f} N", (Fault.STUCK,),
+                        Condition.FAILED_KNOWN_FORCE)
+
+    def _held(self, channel: _Channel, t_s: float, expected_rpm: float, rpm: float) -> bool:
+        """The ``rpm_held`` condition on the window ending at this Status (module docstring)."""
+        c = self.config
+        window = channel.window
+        window.append((t_s, expected_rpm, rpm))
+        while window[0][0] < t_s - c.stk_win - 1e-9:
+            window.popleft()
+        if t_s - window[0][0] < c.stk_win - c.skew - 1e-9:
+            return False
+        expected = [w[1] for w in window]
+        moved = max(expected) - min(expected)
+        if moved < c.stk_move * channel.thruster.max_rpm:
+            return False
+        reported = [w[2] for w in window]
+        return max(reported) - min(reported) < c.stk_frac * moved
 
     def _new_errors(self, channel: _Channel, t_s: float, count: int) -> int:
         """ESC errors counted within the last ``THR_FD_ERR_WIN`` s (a count that went down, an
@@ -481,7 +717,7 @@ class ThrusterMonitor:
         refused for. A thruster put out by hand is no failure here: the pilot chose it."""
         if self._channels is None:
             return (None,) * self.thruster_count
-        return tuple(c.failure[1] if c.failure is not None and c.manual is None else None
+        return tuple(c.failure.text if c.failure is not None and c.manual is None else None
                      for c in self._channels)
 
     def set_manual(self, thruster: int, ready: bool | None) -> None:
@@ -506,16 +742,18 @@ class ThrusterMonitor:
         else:
             text = f"Thruster {number} {'in' if ready else 'out'} by hand"
         self._pending.append(ThrusterEvent(self._now_s or 0.0, thruster, not channel.ready,
-                                           MANUAL, text))
+                                           MANUAL, text, channel.state().faults))
 
     def disarmed(self, now_s: float) -> None:
         """The vehicle disarmed at ``now_s``: clear every automatic failure (a fault still there
-        is found again) and restart the re-admission periods. Events come with the next
-        :meth:`update`."""
+        is found again) and restart the re-admission periods and the count of telemetry
+        returns. Events come with the next :meth:`update`."""
         if self._channels is None:
             return
         for i, channel in enumerate(self._channels):
             channel.rec_time_s = self.config.rec_time
+            channel.tlm_rec_s = self.config.tlm_rec
+            channel.tlm_returns = 0
             channel.reset_rules()
             channel.healthy_since_s = None
             if channel.failure is None:

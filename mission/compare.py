@@ -27,6 +27,9 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("sim_duration_s", "sim s", "{:.0f}"),
     ("wall_s", "wall s", "{:.0f}"),
     ("detection", "fault detected after", "{}"),
+    ("named", "named", "{}"),
+    ("blamed", "healthy blamed", "{}"),
+    ("lost", "lost DOF / mode", "{}"),
     ("partial", "partial fault: ê (true)", "{}"),
 )
 
@@ -71,9 +74,38 @@ def partial_text(result: dict[str, Any]) -> str:
     return "; ".join(parts) or "–"
 
 
+def named_text(result: dict[str, Any]) -> str:
+    """Per fault, whether the vehicle named it for what it is: "3 stuck" when right, "3 dead as
+    stuck" when it named another mode, "3 –" when it named none; "–" for a run without one."""
+    parts = []
+    for fault in result.get("faults", []):
+        mode = str(fault.get("mode", ""))
+        base = "degraded" if mode.startswith("degraded") else mode
+        named = fault.get("named", [])
+        text = (f"{fault['thruster']} {'/'.join(named)}" if base in named else
+                f"{fault['thruster']} {mode} as {'/'.join(named)}" if named else
+                f"{fault['thruster']} –")
+        parts.append(text)
+    return "; ".join(parts) or "–"
+
+
+def lost_text(result: dict[str, Any]) -> str:
+    """What the vehicle said of lost directions and which modes it took from then on, in order
+    ("Lost DOF X Y N: thrusters → Mode POSHOLD"); "–" when it lost none."""
+    texts = [e["text"] for e in result.get("events", [])]
+    first = next((i for i, t in enumerate(texts) if t.startswith("Lost DOF")), None)
+    if first is None:
+        return "–"
+    return " → ".join(t for t in texts[first:]
+                      if t.startswith(("Lost DOF", "Mode ", "DOF control restored")))
+
+
 def _cell(result: dict[str, Any], key: str, fmt: str) -> str:
-    value = (detection_text(result) if key == "detection" else partial_text(result)
-             if key == "partial" else result.get(key))
+    derived = {"detection": detection_text, "partial": partial_text, "named": named_text,
+               "lost": lost_text}
+    value = (derived[key](result) if key in derived else
+             (", ".join(map(str, result.get("blamed", []))) or "none")
+             if key == "blamed" else result.get(key))
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "–"
     try:

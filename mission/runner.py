@@ -49,6 +49,7 @@ from hal.child_process import die_with_parent
 from hal.mavlink import mavlink2, mavutil
 from hal.vehicle import VehicleDescription, load_vehicle, load_vehicle_file
 from mission import results as scoring
+from mission.fault_names import blamed_thrusters, named_modes
 from mission.files import load_mission_file, shipped_mission_path
 from mission.geodesy import DEFAULT_ORIGIN, local_ned_of_item
 from mission.ground import GroundStationError, VehicleLink
@@ -319,6 +320,7 @@ def _fault_records(scenario: RunScenario, options: RunOptions,
             texts = [(t, s) for t, s in texts if s.startswith(f"Thruster {number} failed")]
             fault["detected_at_s"] = texts[0][0] if texts else None
         fault["reason"] = texts[0][1] if texts else None
+        fault["named"] = list(named_modes(fault["reason"]))
     return faults
 
 
@@ -449,6 +451,7 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
     thrust = truth["thrust_n"][window]
     power_t = np.array([p[0] for p in flight.esc_power])
     power_w = np.array([p[1] for p in flight.esc_power])
+    faults = _fault_records(scenario, options, flight)
     return {
         "scenario": scenario.name,
         "description": scenario.description,
@@ -468,7 +471,9 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
         "saturated_fraction": scoring.saturated_fraction(thrust, lower, upper),
         "energy_wh": scoring.energy_wh(power_t, power_w),
         "items_reached": sorted({seq for _, seq in flight.reached}),
-        "faults": _fault_records(scenario, options, flight),
+        "faults": faults,
+        "blamed": blamed_thrusters((text for _, text in flight.texts),
+                                   (f["thruster"] for f in faults)),
         "events": [{"t_s": ts, "text": text} for ts, text in flight.texts],
     }
 

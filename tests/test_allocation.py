@@ -285,6 +285,41 @@ def test_attainable_demands_are_met_exactly_within_limits(frame):
 
 @settings(max_examples=150, deadline=None)
 @given(frames())
+def test_known_forces_of_failed_thrusters_are_taken_off_tau_and_the_sum_meets_it(frame):
+    """A stuck thruster's known force f_k: τ_rest = τ − B f_k goes to the ready thrusters, and
+    whenever τ_rest is attainable B (f + f_k) = τ to 1e-9 N, limits kept; the result says so."""
+    B, low, high, ready, share, rng = frame
+    known = np.where(ready, 0.0, rng.uniform(low, high))
+    tau = B @ thrusts_in_box(share, low, high, ready) + B @ known
+    allocator = ThrustAllocator(B, low, high)
+    allocator.set_readiness(ready)
+    result = allocator.allocate_with_known(tau, known)
+    assert np.all(result.thrust_n <= high + 1e-9) and np.all(result.thrust_n >= low - 1e-9)
+    assert np.all(result.thrust_n[~ready] == 0.0)
+    assert result.attainable
+    np.testing.assert_allclose(B @ (result.thrust_n + known), tau, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(result.known_n, known)
+    np.testing.assert_allclose(result.tau_achieved, tau, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(result.tau_demanded, tau)
+
+
+def test_a_known_force_for_a_ready_thruster_or_a_bad_one_is_refused_and_changes_nothing():
+    allocator = paper_allocator()
+    allocator.set_readiness([True, False, True, True])
+    with pytest.raises(AllocationError, match=r"thrusters \[1\] are ready"):
+        allocator.allocate_with_known(tau_of([100.0, 0.0, 0.0]), [50.0, 20.0, 0.0, 0.0])
+    with pytest.raises(AllocationError, match="4 finite numbers"):
+        allocator.allocate_with_known(tau_of([100.0, 0.0, 0.0]), [0.0, np.nan, 0.0, 0.0])
+    with pytest.raises(AllocationError, match="4 finite numbers"):
+        allocator.allocate_with_known(tau_of([100.0, 0.0, 0.0]), [0.0, 1.0])
+    assert list(allocator.readiness) == [True, False, True, True]
+    stuck = allocator.allocate_with_known(tau_of([0.0, 0.0, 0.0]), [0.0, 300.0, 0.0, 0.0])
+    np.testing.assert_allclose(stuck.tau_achieved, 0.0, atol=1e-9)
+    assert stuck.thrust_n[1] == 0.0 and stuck.known_n[1] == 300.0
+
+
+@settings(max_examples=150, deadline=None)
+@given(frames())
 def test_any_demand_stays_within_limits_and_unsaturated_answers_have_minimum_norm(frame):
     B, low, high, ready, _, rng = frame
     tau = rng.normal(scale=200.0, size=6)

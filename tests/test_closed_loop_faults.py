@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autopilot.health.state import Condition
 from hal.mavlink import mavutil
+from mission.fault_names import blamed_thrusters, named_modes
 from mission.items import Mission, MissionItem
 from tests.closed_loop import ClosedLoop
 from tests.test_closed_loop_navigation import CURRENT, cross_track_m
@@ -26,14 +28,12 @@ def _mission(points: list[tuple[float, float, float]]) -> Mission:
 
 
 # Each fault mode on a horizontal thruster (the four take turns), and the latest time after
-# the fault by which it must be out of the allocation: telemetry loss 100 ms, the others 300 ms
-# where the signature starts with the fault. A lost propeller and a stuck ESC show only once
-# the command moves away from what the ESC does (here 2 s and 15 s into the fault); their
-# latency from the signature is pinned by the monitor's own tests, here only that they are
-# caught before the leg ends. `degraded` is not here: its telemetry is normal, these rules do
-# not see it (a later issue).
+# the fault by which it must be out of the allocation: telemetry loss 100 ms, a stuck ESC 2 s
+# (on a straight leg its command moves only by the null-space dither, which the rpm_held rule
+# watches), the others 300 ms. `degraded` is not here: its telemetry is normal, these rules do
+# not see it (tests/test_effectiveness.py finds it from the motion).
 FAULTS = [("dead", 3, 0.3), ("esc_offline", 1, 0.1), ("telemetry_lost", 2, 0.1),
-          ("stalled", 4, 0.3), ("propeller_lost", 3, None), ("stuck", 1, None)]
+          ("stalled", 4, 0.3), ("propeller_lost", 3, 0.3), ("stuck", 1, 2.0)]
 
 
 @pytest.mark.parametrize("mode, thruster, latency_s", FAULTS)
@@ -62,14 +62,23 @@ def test_fault_mid_track_is_detected_reallocated_and_the_track_kept(
             loop.run_until(v.clock.now_s() + 1.0, watch)
         texts = [e.text for e in v.events.drain()]
         ready = v.ready
+        state = v.thruster_states[thruster - 1]
+        known = v.result.known_n.copy()
         truth = loop.truth()
     finally:
         loop.close()
-    assert out_at and fault_s <= out_at[0]
-    if latency_s is not None:
-        assert out_at[0] <= fault_s + latency_s + 1e-6
+    assert out_at and fault_s <= out_at[0] <= fault_s + latency_s + 1e-6
     assert not ready[thruster - 1] and sum(ready) == len(ready) - 1      # only that one
-    assert any(t.startswith(f"Thruster {thruster} failed") for t in texts)
+    reason = next(t for t in texts if t.startswith(f"Thruster {thruster} failed"))
+    assert mode in named_modes(reason), reason
+    assert blamed_thrusters(texts, [thruster]) == [], texts
+    if mode == "stuck":      # allocated around as a known force: the one the truth shows
+        assert state.condition is Condition.FAILED_KNOWN_FORCE
+        held_n = truth["thrust_n"][-1, thruster - 1]
+        assert known[thruster - 1] == pytest.approx(held_n, rel=0.02, abs=1.0)
+        assert state.force_n == known[thruster - 1] != 0.0
+    else:
+        assert not known.any()
     assert runner.reached == [1, 2]
     t, eta = truth["t_s"], truth["eta"]
     after = t >= fault_s

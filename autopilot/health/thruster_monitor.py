@@ -46,7 +46,10 @@ commanded so little that its load is below ``UC_MIN`` (its current then equals a
 is named by the rpm rule ("not turning"). A rotor faster than its command asks for, the same way,
 is a lost propeller when its current is below ``UC_FRAC`` of the load at the rpm it reports (a
 propeller at that speed would draw it), a stuck ESC that holds a larger command when the current
-fits the rpm, and both ("propeller lost or stuck") when that load is too small to tell. The rpm
+fits the rpm; when that load is too small to tell, the ``rpm_held`` window does (a held rpm is a
+stuck ESC, one that moves with the command a lost propeller), and until it can, both are named
+("prop lost or stuck", unknown force); the thruster is then commanded 0, so within a lag the
+window tells, and the failure is told again under its one name. The rpm
 is signed, as DroneCAN's ``esc.Status`` specifies (an ESC that reports |rpm| would look stuck in
 reverse).
 
@@ -299,6 +302,7 @@ class _Finding(NamedTuple):
 
 
 _TIMED_OUT = (Fault.TELEMETRY_LOST, Fault.ESC_OFFLINE)
+_AMBIGUOUS = (Fault.PROPELLER_LOST, Fault.STUCK)
 
 
 class _Debounce:
@@ -532,6 +536,13 @@ class ThrusterMonitor:
             if channel.resync:
                 channel.restart_expectation(sample)
             finding, channel.anomaly = self._judge(i, channel, sample)
+            failure = channel.failure
+            if finding is None and failure is not None and failure.faults == _AMBIGUOUS:
+                refined = self._told_apart(channel, f"Thruster {i + 1} failed:",
+                                           float(sample.status.rpm), failure.rule)
+                if refined is not None:
+                    channel.failure = refined
+                    return refined, True, channel.manual is None
             if not channel.anomaly and channel.healthy_since_s is None:
                 channel.healthy_since_s = now_s
             elif channel.anomaly:
@@ -668,9 +679,27 @@ class ThrusterMonitor:
                                 f"{current:.1f} A", (Fault.PROPELLER_LOST,),
                                 Condition.FAILED_NO_FORCE)
         elif overspeed:
-            return _Finding(RPM_NOT_FOLLOWING, f"{name} prop lost or stuck, {rpm:.0f} rpm",
-                            (Fault.PROPELLER_LOST, Fault.STUCK), Condition.FAILED_UNKNOWN_FORCE)
+            return (self._told_apart(channel, name, rpm, RPM_NOT_FOLLOWING)
+                    or _Finding(RPM_NOT_FOLLOWING, f"{name} prop lost or stuck, {rpm:.0f} rpm",
+                                _AMBIGUOUS, Condition.FAILED_UNKNOWN_FORCE))
         return self._stuck(channel, name, rpm, RPM_NOT_FOLLOWING)
+
+    def _told_apart(self, channel: _Channel, name: str, rpm: float, rule: str
+                    ) -> _Finding | None:
+        """A lost propeller or a stuck ESC, from the ``rpm_held`` window as far as it goes: once
+        the expected rpm moved by ``STK_MOVE``, a reported rpm that stayed (less than
+        ``STK_FRAC`` of that move) is a stuck ESC, one that moved with it a lost propeller (its
+        rotor follows the command, only faster); None while the window cannot tell."""
+        c = self.config
+        expected = [w[1] for w in channel.window]
+        reported = [w[2] for w in channel.window]
+        moved = max(expected) - min(expected) if expected else 0.0
+        if moved < c.stk_move * channel.thruster.max_rpm:
+            return None
+        if max(reported) - min(reported) < c.stk_frac * moved:
+            return self._stuck(channel, name, rpm, rule)
+        return _Finding(rule, f"{name} propeller lost: {rpm:.0f} rpm", (Fault.PROPELLER_LOST,),
+                        Condition.FAILED_NO_FORCE)
 
     @staticmethod
     def _stuck(channel: _Channel, name: str, rpm: float, rule: str) -> _Finding:

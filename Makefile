@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: demo allocation-demo test lint typecheck bench bench-can bench-sim bench-autopilot \
-	bench-mavlink bench-scenario reliability clean
+	bench-mavlink bench-scenario bench-telemetry campaign reliability clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,14 @@ TEST_WORKERS ?= auto
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
+
+# The fault table: every single-thruster fault mode on every thruster of Ukwiał, the partial
+# faults on the horizontal ones, every pair of horizontal thrusters, at its ±750 N and at ±75 N,
+# and 20 fault-free runs (seeds, currents 0-0.5 m/s, both levels); one run per core, about an
+# hour and a half on two. CAMPAIGN_OPTS adds options (e.g. --levels vehicle, --scheduler ADDR).
+CAMPAIGN_OPTS ?=
+campaign: $(STAMP)
+	$(PY) -m mission campaign --healthy 20 --out runs/campaign $(CAMPAIGN_OPTS)
 
 # The long versions of the reliability runs (fuzz, lossy link, crash safety, soak, partial faults):
 # the tests marked `long`, which `make test` leaves out; RELIABILITY.md reports their figures.
@@ -67,6 +75,11 @@ bench-mavlink: $(STAMP)
 # Scenario figures: garus-nominal's wall time and simulated/wall factor, campaign runs a minute.
 bench-scenario: $(STAMP)
 	$(PY) bench/bench_scenario.py
+
+# ESC telemetry gaps at the autopilot (real-time simulator, 400 Hz loop, quiet and loaded): the
+# relative and common gaps behind THR_FD_TLM_TO; about a minute, no root (host-local bus).
+bench-telemetry: $(STAMP)
+	$(PY) bench/bench_telemetry_gaps.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache runs

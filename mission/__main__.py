@@ -24,6 +24,7 @@ exits 1; bad usage exits 2; Ctrl-C exits 130.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import socket
 import sys
@@ -90,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
                           help="seeds per case (default 1)")
     campaign.add_argument("--workers", type=integer(minimum=1),
                           help="local pool size (default: cores)")
+    campaign.add_argument("--levels", default="vehicle,75", metavar="L1,L2",
+                          help="thrust limits: 'vehicle' (its own) and/or N per thruster "
+                               "(default vehicle,75)")
+    campaign.add_argument("--healthy", type=integer(minimum=0), default=0, metavar="N",
+                          help="N fault-free runs as well (seeds 1..N, currents 0, 0.25, "
+                               "0.5 m/s and the levels in turn; default 0)")
     campaign.add_argument("--modes", default=",".join(CAMPAIGN_MODES), metavar="M1,M2",
                           help="single-thruster fault modes to run (default: all: "
                                f"{','.join(CAMPAIGN_MODES)}; the degraded ones but 0.5 on the "
@@ -222,13 +229,33 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _levels(text: str) -> list[float | None]:
+    """``--levels``: "vehicle" → None, a number → that limit (N); ValueError names a bad one."""
+    levels: list[float | None] = []
+    for item in (t.strip() for t in text.split(",") if t.strip()):
+        if item == "vehicle":
+            levels.append(None)
+            continue
+        try:
+            value = float(item)
+        except ValueError:
+            raise ValueError(f"--levels: {item!r} is neither 'vehicle' nor a number") from None
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"--levels: {item!r} must be a positive number of newtons")
+        levels.append(value)
+    if not levels:
+        raise ValueError("--levels: give at least one level")
+    return levels
+
+
 def _campaign(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from mission.campaign import campaign_runs, run_many
     try:
         plan = campaign_runs(quick=args.quick, seeds=tuple(range(1, args.seeds + 1)),
-                             modes=[m for m in args.modes.split(",") if m])
+                             modes=[m for m in args.modes.split(",") if m],
+                             levels=_levels(args.levels), healthy=args.healthy)
     except ValueError as exc:
         raise GroundStationError(str(exc)) from None
     runs = [run.scenario() for run in plan]

@@ -8,7 +8,8 @@ machines merge by copying.
 
 The full campaign: every fault mode on every single thruster, the partial faults (``degraded`` of
 0.7, 0.5 and 0.2: ``PARTIAL_FAULTS``) on every horizontal thruster, every pair of horizontal
-thrusters dead, on each thrust-limit level (the vehicle's and ±75 N), for each seed. ``quick``:
+thrusters dead, on each thrust-limit level (the vehicle's and ±75 N), for each seed; and, asked
+for, fault-free runs over seeds, currents and levels, which must raise no report. ``quick``:
 two fault modes and a partial fault on thruster 3 and a pair, one seed, a short timeout — for a
 test or a first look.
 """
@@ -33,7 +34,8 @@ from mission.scenario import CAMPAIGN_MODES, FAULT_MODES, RunScenario, load_scen
 
 @dataclass(frozen=True)
 class CampaignRun:
-    """One run of a campaign: a base scenario, its thrust limit, faults and seed."""
+    """One run of a campaign: a base scenario, its thrust limit, faults and seed, and the sea
+    current's speed (m/s, the base's direction) where it is not the base's."""
 
     name: str
     base: str
@@ -41,6 +43,7 @@ class CampaignRun:
     faults: tuple[tuple[int, str], ...]
     seed: int
     timeout_s: float | None = None
+    current_m_s: float | None = None
 
     def scenario(self) -> RunScenario:
         """The run's scenario: the base one with this run's limit, faults (at t = 0 … the base's
@@ -50,6 +53,9 @@ class CampaignRun:
         at = float(base.faults()[0]["at_s"]) if base.faults() else 0.0
         simulator["fault"] = [{"thruster": n, **_mode(mode), "at_s": at}
                               for n, mode in self.faults]
+        if self.current_m_s is not None:
+            simulator["current"] = [{**c, "speed_m_s": self.current_m_s}
+                                    for c in simulator.get("current", [])]
         partial = any(mode.startswith("degraded") for _, mode in self.faults)
         params = base.params | ({"THR_EFF_ENABLE": 1.0} if partial else {})  # even if base is 0
         return replace(base, name=self.name, seed=self.seed, thrust_limit_n=self.thrust_limit_n,
@@ -62,12 +68,21 @@ def _mode(text: str) -> dict[str, Any]:
     return {"mode": mode, **({"factor": float(factor)} if factor else {})}
 
 
+HEALTHY_CURRENTS_M_S = (0.0, 0.25, 0.5)
+"""The sea currents the fault-free runs take in turn (m/s, the base scenario's direction)."""
+
+
 def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
                   base: str = "garus-thruster3-fails",
-                  modes: Sequence[str] = CAMPAIGN_MODES) -> list[CampaignRun]:
+                  modes: Sequence[str] = CAMPAIGN_MODES,
+                  levels: Sequence[float | None] = (None, 75.0),
+                  healthy: int = 0) -> list[CampaignRun]:
     """Every run of the campaign (see the module doc); ``modes`` limits the single-thruster
     faults to those modes (the pairs are always both dead; the partial faults beyond
-    ``FAULT_MODES`` run on the horizontal thrusters only)."""
+    ``FAULT_MODES`` run on the horizontal thrusters only); ``levels`` the thrust limits (N per
+    thruster, None: the vehicle's); ``healthy`` adds that many fault-free runs, seeds 1, 2, …,
+    the levels and the currents of :data:`HEALTHY_CURRENTS_M_S` taken in turn (no thruster
+    may be reported in them)."""
     unknown = sorted(set(modes) - set(CAMPAIGN_MODES))
     if unknown:
         raise ValueError(f"unknown fault mode(s) {', '.join(unknown)}; the simulator's: "
@@ -79,19 +94,23 @@ def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
         faults: list[tuple[tuple[int, str], ...]] = [((3, "dead"),), ((3, "stalled"),),
                                                       ((3, "degraded=0.5"),),
                                                       ((1, "dead"), (3, "dead"))]
-        levels: list[float | None] = [None, 75.0]
         seeds = seeds[:1]
     else:
         faults = [((n, mode),) for n in horizontal + vertical for mode in modes
                   if mode in FAULT_MODES or n in horizontal]
         faults += [((a, "dead"), (b, "dead")) for a, b in itertools.combinations(horizontal, 2)]
-        levels = [None, 75.0]
     runs = []
     for limit, fault, seed in itertools.product(levels, faults, seeds):
         label = "+".join(f"{n}{mode.replace('=', '')}" for n, mode in fault)
         level = "vehicle" if limit is None else f"{limit:g}n"
         runs.append(CampaignRun(f"{level}-{label}-s{seed}", base, limit, fault, seed,
                                 120.0 if quick else None))
+    for k in range(healthy):
+        limit = levels[k % len(levels)]
+        current = HEALTHY_CURRENTS_M_S[k % len(HEALTHY_CURRENTS_M_S)]
+        level = "vehicle" if limit is None else f"{limit:g}n"
+        runs.append(CampaignRun(f"{level}-healthy-c{current:g}-s{k + 1}", base, limit, (),
+                                k + 1, 120.0 if quick else None, current))
     return runs
 
 

@@ -6,8 +6,9 @@ HAL ESC nodes on a python-can ``virtual`` bus, the HAL's ThrusterBus and the mon
 at 400 Hz on a sine command profile; each fault is injected on each horizontal thruster as its
 thrust rises through 88 % of the amplitude. Prints, per frame:
 
-- a table of the latency (ms) from the signature's onset to the failure event, per mode and
-  thruster, with the rule that named it and the limit (100 ms telemetry, 300 ms the others);
+- a table of the latency (ms) from the injection to the failure event, per mode and
+  thruster, with the rule that named it and the limit (100 ms telemetry, a stuck ESC the
+  rpm_held window THR_FD_STK_WIN + 300 ms, 300 ms the others);
 - µs per ``ThrusterMonitor.update`` against µs per lockstep frame of the whole rig (ESC nodes,
   CAN codec, simulator), measured in the same run.
 """
@@ -39,12 +40,13 @@ def latency_table(vehicle_name: str) -> bool:
     """Print the latency table of one frame; True if every case met its limit and was named."""
     vehicle = load_vehicle(vehicle_name)
     header = " ".join(f"{'T' + str(k + 1):>6}" for k in HORIZONTAL)
-    print(f"\n{vehicle_name}: detection latency from the signature's onset (ms)")
+    print(f"\n{vehicle_name}: detection latency from the injection (ms)")
     print(f"{'mode':<15} {'rule':<18} {header}  limit  named")
     ok = True
     for mode in (*EXPECTED, "degraded=0.5"):
         cells, rules, named = [], set(), True
-        limit_ms = 100 if mode in TELEMETRY_MODES else 300
+        limit_ms = (100 if mode in TELEMETRY_MODES else
+                    round(1000 * MonitorConfig().stk_win) + 300 if mode == "stuck" else 300)
         for k in HORIZONTAL:
             case = run_fault_case(vehicle, k, mode)
             latency = case.latency_s

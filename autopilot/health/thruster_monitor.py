@@ -13,7 +13,11 @@ the mask in the same call, so the next τ is allocated without it.
 The expected propeller speed of thruster i is the command's rpm (the description's thrust
 curve: thrust → RawCommand → rpm) through a first-order lag with the thruster's
 ``time_constant_s``; disarmed, the command is 0. A Status is compared with the expected speeds
-over the ``THR_FD_SKEW`` seconds before it arrived (its values are that old at most), and its
+over the ``THR_FD_SKEW`` seconds before it was read (its values are that old at most), widened
+by the time since the previous update (it may have arrived any time since: on a busy machine the
+loop runs late and reads the Status in bunches, stamped together; measured at load 8 on two
+cores, a loop at 86 Hz instead of 400 took a vertical thruster's 100 ms old rpm for a stuck
+one while its command moved), and its
 current with the load model I = I_max (|n|/n_max)³ V_nom/V (shaft power ∝ n³ at the measured
 bus voltage V). The rules, in the order they name a failure (parameters ``THR_FD_*``):
 
@@ -85,7 +89,12 @@ others talk is still found within 100 ms (``TLM_TO`` + one Status period + ``_SI
 ``TLM_TO`` was chosen: ``bench/bench_telemetry_gaps.py`` measures, at the autopilot on the wall
 clock with the simulator in real time, normal scheduling and the machine loaded, how long each ESC
 was silent while the others were not (the relative gap, what this rule judges) and how long the
-whole bus was (the common gap, which it no longer judges); see ``PARAMETERS``.
+whole bus was (the common gap, which it no longer judges). Measured 2026-12-23 at load 8–11 on
+two cores, 20 s quiet and 20 s with three more busy loops: relative gaps p99 19–20 ms, at most
+25–33 ms (17 ms of it is the six ESCs' staggered sends); common gaps at most 10–33 ms from load
+alone. 70 ms keeps one missed Status (≈ 40 ms plus jitter) well inside and still finds a lone
+silent ESC within 100 ms (70 + one period + ``_SILENCE_HOLD_S``); 50 ms would leave two missed
+Statuses (≈ 60 ms) too little margin.
 
 **Recovery**: by default a failure found while armed is latched until
 :meth:`ThrusterMonitor.disarmed`, which clears every automatic failure (a fault still present is
@@ -154,8 +163,8 @@ PARAMETERS: tuple[ParamDef, ...] = (
              "in/out), 1 on", integer=True),
     ParamDef("THR_FD_TLM_TO", 0.07, 0.02, 2.0, "s", "Telemetry timeout: a thruster whose ESC "
              "sent no Status for this long while the other ESCs did fails; no ESC for this long "
-             "is a common-mode gap, no failure (3.5 Status periods at 50 Hz; the measured "
-             "relative gaps stay below 25 ms on a loaded machine, bench_telemetry_gaps.py)"),
+             "is a common-mode gap, no failure (3.5 Status periods at 50 Hz; relative gaps "
+             "measured at load 8-11 stay below 33 ms: bench/bench_telemetry_gaps.py)"),
     ParamDef("THR_FD_TLM_REC", 0.5, 0.05, 60.0, "s", "A thruster failed on telemetry alone "
              "is back after its Status followed its command this long (doubles at each return)"),
     ParamDef("THR_FD_TLM_FLAP", 3, 0, 100, "", "Returns from telemetry failures allowed while "
@@ -291,6 +300,15 @@ class MonitorReport:
     suspect: tuple[bool, ...] = ()
 
 
+def _newest(samples: Sequence[EscSample | NodeSample | None], start_s: float) -> float:
+    """The latest receive time (s) among ``samples``, ``start_s`` when none is later."""
+    newest = start_s
+    for sample in samples:
+        if sample is not None and sample.received_s > newest:
+            newest = sample.received_s
+    return newest
+
+
 class _Finding(NamedTuple):
     """What a rule found: its name, the STATUSTEXT, the faults it names and what the thruster
     can still give."""
@@ -324,6 +342,51 @@ class _Debounce:
         return t_s - self.since_s >= self.hold_s - 1e-9
 
 
+class _SlidingRange:
+    """The largest and smallest of values pushed over the last ``span_s`` seconds, each in O(1)
+    amortised (monotonic queues: a value that can no longer be the extreme is dropped)."""
+
+    __slots__ = ("span_s", "first_s", "_times", "_high", "_low")
+
+    def __init__(self, span_s: float) -> None:
+        self.span_s = span_s
+        self.first_s = math.inf
+        """Time (s) of the oldest sample still in the window."""
+        self._times: deque[float] = deque()
+        self._high: deque[tuple[float, float]] = deque()
+        self._low: deque[tuple[float, float]] = deque()
+
+    def push(self, t_s: float, value: float) -> None:
+        """Add ``value`` at ``t_s`` and drop what is older than ``span_s`` before it."""
+        times, high, low = self._times, self._high, self._low
+        times.append(t_s)
+        while high and high[-1][1] <= value:
+            high.pop()
+        high.append((t_s, value))
+        while low and low[-1][1] >= value:
+            low.pop()
+        low.append((t_s, value))
+        oldest = t_s - self.span_s - 1e-9
+        while times[0] < oldest:
+            times.popleft()
+        while high[0][0] < oldest:
+            high.popleft()
+        while low[0][0] < oldest:
+            low.popleft()
+        self.first_s = times[0]
+
+    def spread(self) -> float:
+        """Largest minus smallest value in the window (0 when empty)."""
+        return self._high[0][1] - self._low[0][1] if self._times else 0.0
+
+    def clear(self) -> None:
+        """Forget every value."""
+        self._times.clear()
+        self._high.clear()
+        self._low.clear()
+        self.first_s = math.inf
+
+
 class _Channel:
     """Everything the monitor keeps about one thruster."""
 
@@ -333,8 +396,9 @@ class _Channel:
         self.gain_dt_s = 0.0
         self.gain = 0.0
         self.history: deque[tuple[float, float]] = deque([(start_s, 0.0)], maxlen=128)
-        self.window: deque[tuple[float, float, float]] = deque()
-        """(Status time s, expected rpm, reported rpm) over the last ``STK_WIN``."""
+        self.expected_range = _SlidingRange(config.stk_win)
+        self.reported_range = _SlidingRange(config.stk_win)
+        """The expected and the reported rpm at each Status over the last ``STK_WIN``."""
         self.last_sample: EscSample | None = None
         self.started_s = start_s
         self.silence_rule = _Debounce(_SILENCE_HOLD_S)
@@ -367,7 +431,8 @@ class _Channel:
                      self.temp_rule):
             rule.since_s = None
         self.errors.clear()
-        self.window.clear()
+        self.expected_range.clear()
+        self.reported_range.clear()
 
     @property
     def ready(self) -> bool:
@@ -420,6 +485,8 @@ class ThrusterMonitor:
         self._manual_at_start = [True if config.in_ >> i & 1 else False if config.out >> i & 1
                                  else None for i in range(len(vehicle.thrusters))]
         self._bus_silent_since_s: float | None = None
+        self._read_late_s = 0.0
+        """Time (s) since the previous update: a Status read now arrived at most that long ago."""
         self._bus_back_s = -math.inf
 
     @property
@@ -466,29 +533,31 @@ class ThrusterMonitor:
         channels = self._channels if self._channels is not None else self._start(now_s)
         dt_s = now_s - (self._now_s if self._now_s is not None else now_s)
         self._now_s = now_s
+        self._read_late_s = dt_s
         events, self._pending = self._pending, []
-        newest_s = self._bus(now_s, statuses, events)
-        newest_node_s = max((s.received_s for s in node_statuses if s is not None),
-                            default=channels[0].started_s)
+        newest_s = self._bus(now_s, _newest(statuses, channels[0].started_s), events)
+        newest_node_s = _newest(node_statuses, channels[0].started_s)
+        ready, states, suspect = [], [], []
         for i, channel in enumerate(channels):
             self._advance(channel, thrusts_n[i] if armed else 0.0, dt_s, now_s)
             was_ready = channel.ready
             change = self._check(i, channel, now_s, statuses[i], node_statuses[i], armed,
                                  newest_s, newest_node_s)
-            if change is not None and (channel.ready != was_ready or change[2]):
-                events.append(ThrusterEvent(now_s, i, not channel.ready, change[0].rule,
+            is_ready = channel.ready
+            if change is not None and (is_ready != was_ready or change[2]):
+                events.append(ThrusterEvent(now_s, i, not is_ready, change[0].rule,
                                             change[0].text, change[0].faults))
-        return MonitorReport(tuple(c.ready for c in channels), tuple(events),
-                             tuple(c.state() for c in channels), self.telemetry_lost,
-                             tuple(c.anomaly and c.ready for c in channels))
+            ready.append(is_ready)
+            states.append(channel.state())
+            suspect.append(channel.anomaly and is_ready)
+        return MonitorReport(tuple(ready), tuple(events), tuple(states), self.telemetry_lost,
+                             tuple(suspect))
 
-    def _bus(self, now_s: float, statuses: Sequence[EscSample | None],
+    def _bus(self, now_s: float, newest_s: float,
              events: list[ThrusterEvent]) -> float | None:
-        """The common-mode watch: the freshest Status of any ESC (s; None while the bus is
-        silent, when no silence is judged), and the gap's events."""
+        """The common-mode watch on ``newest_s``, the freshest Status of any ESC: that time
+        (s), or None while the bus is silent (when no silence is judged); the gap's events."""
         assert self._channels is not None
-        newest_s = max((s.received_s for s in statuses if s is not None),
-                       default=self._channels[0].started_s)
         silent = now_s - newest_s > self.config.tlm_to + 1e-9
         if silent and self._bus_silent_since_s is None and self.config.enable:
             self._bus_silent_since_s = newest_s
@@ -586,13 +655,15 @@ class ThrusterMonitor:
         c = self.config
         name = f"Thruster {i + 1} failed:"
         if newest_s is not None:
-            since = max(sample.received_s if sample is not None else channel.started_s,
-                        self._bus_back_s)
-            node_s = max(node.received_s if node is not None else channel.started_s,
-                         self._bus_back_s)
-            node_silent_s = newest_node_s - node_s
+            back_s = self._bus_back_s
+            since = sample.received_s if sample is not None else channel.started_s
+            since = since if since > back_s else back_s
+            node_s = node.received_s if node is not None else channel.started_s
+            node_silent_s = newest_node_s - (node_s if node_s > back_s else back_s)
             node_silent = node_silent_s > c.node_to + 1e-9
-            if channel.silence_rule.feed(newest_s - since > c.tlm_to + 1e-9, now_s):
+            silent = newest_s - since > c.tlm_to + 1e-9
+            if ((silent or channel.silence_rule.since_s is not None)
+                    and channel.silence_rule.feed(silent, now_s)):
                 if node_silent:
                     return _Finding(NODE_STATUS,
                                     f"{name} ESC offline, silent {node_silent_s:.1f} s",
@@ -613,7 +684,7 @@ class ThrusterMonitor:
         """The Status rules on a new sample: (a confirmed finding or None, any condition bad)."""
         c, t, s = self.config, channel.thruster, sample.status
         at_s = sample.received_s
-        low, high = channel.expected_band(at_s, c.skew)
+        low, high = channel.expected_band(at_s, c.skew + self._read_late_s)
         rpm = float(s.rpm)
         current = s.current_a
         finite = math.isfinite(current) and math.isfinite(s.voltage_v)
@@ -691,12 +762,10 @@ class ThrusterMonitor:
         ``STK_FRAC`` of that move) is a stuck ESC, one that moved with it a lost propeller (its
         rotor follows the command, only faster); None while the window cannot tell."""
         c = self.config
-        expected = [w[1] for w in channel.window]
-        reported = [w[2] for w in channel.window]
-        moved = max(expected) - min(expected) if expected else 0.0
+        moved = channel.expected_range.spread()
         if moved < c.stk_move * channel.thruster.max_rpm:
             return None
-        if max(reported) - min(reported) < c.stk_frac * moved:
+        if channel.reported_range.spread() < c.stk_frac * moved:
             return self._stuck(channel, name, rpm, rule)
         return _Finding(rule, f"{name} propeller lost: {rpm:.0f} rpm", (Fault.PROPELLER_LOST,),
                         Condition.FAILED_NO_FORCE)
@@ -708,20 +777,18 @@ class ThrusterMonitor:
                         Condition.FAILED_KNOWN_FORCE)
 
     def _held(self, channel: _Channel, t_s: float, expected_rpm: float, rpm: float) -> bool:
-        """The ``rpm_held`` condition on the window ending at this Status (module docstring)."""
+        """The ``rpm_held`` condition on the window ending at this Status (module docstring),
+        judged only on a Status read within ``THR_FD_SKEW`` of the previous update: one read late
+        may be older than the commands that moved the expected rpm at the window's end."""
         c = self.config
-        window = channel.window
-        window.append((t_s, expected_rpm, rpm))
-        while window[0][0] < t_s - c.stk_win - 1e-9:
-            window.popleft()
-        if t_s - window[0][0] < c.stk_win - c.skew - 1e-9:
-            return False
-        expected = [w[1] for w in window]
-        moved = max(expected) - min(expected)
-        if moved < c.stk_move * channel.thruster.max_rpm:
-            return False
-        reported = [w[2] for w in window]
-        return max(reported) - min(reported) < c.stk_frac * moved
+        expected, reported = channel.expected_range, channel.reported_range
+        expected.push(t_s, expected_rpm)
+        reported.push(t_s, rpm)
+        if t_s - expected.first_s < c.stk_win - c.skew - 1e-9 or self._read_late_s > c.skew:
+            return False     # the window not yet full, or this Status read late: judged on time
+        moved = expected.spread()
+        return (moved >= c.stk_move * channel.thruster.max_rpm
+                and reported.spread() < c.stk_frac * moved)
 
     def _new_errors(self, channel: _Channel, t_s: float, count: int) -> int:
         """ESC errors counted within the last ``THR_FD_ERR_WIN`` s (a count that went down, an

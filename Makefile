@@ -34,10 +34,11 @@ test: $(STAMP)
 # The fault table: every single-thruster fault mode on every thruster of Ukwiał, the partial
 # faults on the horizontal ones, every pair of horizontal thrusters, at its ±750 N and at ±75 N,
 # and 20 fault-free runs (seeds, currents 0-0.5 m/s, both levels); one run per core, about an
-# hour and a half on two. CAMPAIGN_OPTS adds options (e.g. --levels vehicle, --scheduler ADDR).
+# hour and a half on two; stopped, it goes on where it stopped (--resume). CAMPAIGN_OPTS adds
+# options (e.g. --levels vehicle, --scheduler ADDR).
 CAMPAIGN_OPTS ?=
 campaign: $(STAMP)
-	$(PY) -m mission campaign --healthy 20 --out runs/campaign $(CAMPAIGN_OPTS)
+	$(PY) -m mission campaign --healthy 20 --resume --out runs/campaign $(CAMPAIGN_OPTS)
 
 # The long versions of the reliability runs (fuzz, lossy link, crash safety, soak, partial faults):
 # the tests marked `long`, which `make test` leaves out; RELIABILITY.md reports their figures.

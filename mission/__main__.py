@@ -94,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--levels", default="vehicle,75", metavar="L1,L2",
                           help="thrust limits: 'vehicle' (its own) and/or N per thruster "
                                "(default vehicle,75)")
+    campaign.add_argument("--resume", action="store_true",
+                          help="keep the runs already finished in --out (a stopped campaign "
+                               "goes on where it stopped)")
     campaign.add_argument("--healthy", type=integer(minimum=0), default=0, metavar="N",
                           help="N fault-free runs as well (seeds 1..N, currents 0, 0.25, "
                                "0.5 m/s and the levels in turn; default 0)")
@@ -261,7 +264,8 @@ def _campaign(args: argparse.Namespace) -> int:
     runs = [run.scenario() for run in plan]
     with tqdm(total=len(runs), desc="campaign", unit="run") as bar:
         results = run_many(runs, args.out, scheduler=args.scheduler, workers=args.workers,
-                           progress=lambda done, _total: bar.update(done - bar.n))
+                           progress=lambda done, _total: bar.update(done - bar.n),
+                           resume=args.resume)
     print(markdown_table(results))
     print(f"\n{sum(bool(r.get('mission_complete')) for r in results)} of {len(results)} runs "
           f"completed their mission; table in {args.out / 'campaign.md'}")

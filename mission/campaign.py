@@ -114,12 +114,17 @@ def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
     return runs
 
 
-def run_one(scenario: RunScenario, out_dir: str) -> dict[str, Any]:
+def run_one(scenario: RunScenario, out_dir: str, resume: bool = False) -> dict[str, Any]:
     """Run one scenario into ``out_dir/scenario.name`` (what a worker executes); a run that
-    cannot be made is a result with ``failure`` set, never an exception."""
+    cannot be made is a result with ``failure`` set, never an exception. With ``resume``, a
+    folder that already holds a finished run's ``results.json`` is taken as it is (a campaign
+    stopped part way goes on where it stopped)."""
     folder = Path(out_dir) / scenario.name
+    finished = folder / "results.json"
     try:
-        result = run_scenario(scenario, RunOptions(out_dir=folder, progress=False))
+        result = (json.loads(finished.read_text(encoding="utf-8"))
+                  if resume and finished.is_file() else
+                  run_scenario(scenario, RunOptions(out_dir=folder, progress=False)))
     except (RunError, OSError, ValueError) as exc:
         result = {"scenario": scenario.name, "mission_complete": False, "failure": str(exc)}
     result["faults_injected"] = [f"{f['thruster']}:{f['mode']}" for f in scenario.faults()]
@@ -128,9 +133,11 @@ def run_one(scenario: RunScenario, out_dir: str) -> dict[str, Any]:
 
 def run_many(scenarios: Sequence[RunScenario], out_dir: Path, *, scheduler: str | None = None,
              workers: int | None = None, table_name: str = "campaign",
-             progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+             progress: Callable[[int, int], None] | None = None,
+             resume: bool = False) -> list[dict[str, Any]]:
     """Run every scenario (a local process pool, or the Dask cluster at ``scheduler``); write
-    ``TABLE.json`` and ``TABLE.md`` in ``out_dir``; returns the results in the given order."""
+    ``TABLE.json`` and ``TABLE.md`` in ``out_dir``; returns the results in the given order.
+    ``resume``: keep the runs already finished in ``out_dir`` (:func:`run_one`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     runs = list(scenarios)
     done: dict[str, dict[str, Any]] = {}
@@ -145,11 +152,11 @@ def run_many(scenarios: Sequence[RunScenario], out_dir: Path, *, scheduler: str 
         from dask.distributed import Client
         from dask.distributed import as_completed as dask_completed
         with Client(scheduler) as client:
-            futures = client.map(run_one, runs, out_dir=str(out_dir), pure=False)
+            futures = client.map(run_one, runs, out_dir=str(out_dir), resume=resume, pure=False)
             collect(f.result() for f in dask_completed(futures))
     else:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-            pending: list[Future[dict[str, Any]]] = [pool.submit(run_one, r, str(out_dir))
+            pending: list[Future[dict[str, Any]]] = [pool.submit(run_one, r, str(out_dir), resume)
                                                      for r in runs]
             collect(f.result() for f in as_completed(pending))
     results = [done[r.name] for r in runs]

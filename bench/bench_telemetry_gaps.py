@@ -30,7 +30,7 @@ rate per ESC, p50 / p99 / p99.9 / max of both gaps (ms), and how many loop itera
 failed a thruster at the default ``TLM_TO`` = 70 ms:
 
 - ``old rule``: now − r_i > 70 ms for some ESC i (silence against the clock, the rule before);
-- ``new rule``: relative gap > 70 ms for some ESC i (as the brief states the rule);
+- ``new rule``: relative gap > 70 ms for some ESC i (the rule as its docstring states it);
 - ``monitor``: the new rule as ``ThrusterMonitor`` applies it: not while the bus is silent,
   silences counted from the end of the last common-mode gap, held ``_SILENCE_HOLD_S`` (10 ms).
 

@@ -297,6 +297,28 @@ def test_a_gap_on_every_esc_at_once_is_one_common_mode_event_and_fails_no_thrust
     assert rig.events[1].text.startswith("ESC telemetry back after 0.")
 
 
+def test_common_mode_gaps_are_told_at_most_once_in_10_s_the_next_with_their_count():
+    """A machine so busy that every ESC pauses each second: the pilot hears of it, not of each."""
+    rig = Rig(UKWIAL, sine_profile(UKWIAL))
+    try:
+        rig.run(1.0)
+        for _ in range(6):                                  # a 0.15 s gap every 2.2 s
+            for n in range(1, 7):
+                rig.sim.inject_fault(f"{n}:telemetry_lost")
+            rig.run(0.15)
+            for n in range(1, 7):
+                rig.sim.inject_fault(f"{n}:ok")
+            rig.run(2.05)
+    finally:
+        rig.close()
+    assert all(rig.ready)
+    told = [e.text for e in rig.events]
+    assert told[:2] == ["ESC telemetry lost on all thrusters", told[1]]
+    assert told[1].startswith("ESC telemetry back after 0.")
+    assert len(told) == 4 and told[2] == "ESC telemetry lost on all thrusters (5 in 11 s)"
+    assert told[3].startswith("ESC telemetry back after 0.")
+
+
 def test_a_lost_propeller_at_low_thrust_is_named_a_lost_propeller():
     """At 15 % thrust its load is below THR_FD_UC_MIN, so the under-current rule does not judge
     it; the rpm rule sees the overspeed and the light current at that rpm (it was "stuck")."""

@@ -16,7 +16,8 @@ Asserted: no "Thruster N failed" (over MAVLink nor in the autopilot's ``events.c
 ALT_HOLD throughout (no failsafe changed the mode), the true depth (the simulator's truth file)
 within ±0.3 m of where it was held in the second before the first stop, up to the end of the
 watch (then the autopilot is stopped first, and a disarmed vehicle floats up), and the
-common-mode messages in pairs ("ESC telemetry lost on all thrusters" / "ESC telemetry back after
+common-mode messages in pairs, told at most once in 10 s ("ESC telemetry lost on all thrusters" /
+"ESC telemetry back after
 …"), at least one pair per stop. No assertion on speed.
 """
 
@@ -193,11 +194,11 @@ def test_simulator_stops_of_a_quarter_second_on_a_loaded_machine_fail_no_thruste
     assert beats and all(_armed_in_alt_hold(m) for _, m in beats), [
         (when(t), m.base_mode, m.custom_mode) for t, m in beats if not _armed_in_alt_hold(m)]
 
-    lost = [e for e in logged if e == LOST]
+    lost = [e for e in logged if e.startswith(LOST)]
     back = [e for e in logged if e.startswith(BACK)]
-    assert len(lost) == len(back) >= STOPS, (events, texts)
-    ordered = [e for e in logged if e == LOST or e.startswith(BACK)]
-    assert all((e == LOST) == (i % 2 == 0) for i, e in enumerate(ordered)), ordered
+    assert len(lost) == len(back) >= 1, (events, texts)   # told at most once in 10 s
+    ordered = [e for e in logged if e.startswith((LOST, BACK))]
+    assert all(e.startswith(LOST) == (i % 2 == 0) for i, e in enumerate(ordered)), ordered
 
     truth = load_truth(stack.folder / "truth.npz")
     t, z = truth["t_s"], truth["eta"][:, 2]

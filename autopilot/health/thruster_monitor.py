@@ -81,20 +81,21 @@ report moves too; then the rule stays quiet rather than wrong (the window's spre
 **Telemetry gaps**: a thruster's silence is measured against the freshest Status of any of its ESCs,
 not against the clock, so a gap common to every ESC (the bus, the ESCs' power, this process's own
 receive path, a busy machine) is no failure of any thruster. While no ESC has sent for ``TLM_TO``
-the monitor says so once ("ESC telemetry lost on all thrusters"), keeps every thruster as it was
-(the allocation and the thrusts go on) and judges no silence; when telemetry comes back it says so
-again, silences count from then, and each thruster's expected rpm starts again from the rpm its
-first Status reports (the motors may have stopped meanwhile). A single ESC going silent while the
-others talk is still found within 100 ms (``TLM_TO`` + one Status period + ``_SILENCE_HOLD_S``). How
+the monitor says so once ("ESC telemetry lost on all thrusters"; at most once in
+``_COMMON_QUIET_S``, the next telling how many came meanwhile), keeps every thruster as it was (the
+allocation and the thrusts go on) and judges no silence; when telemetry comes back it says so again,
+silences count from then, and each thruster's expected rpm starts again from the rpm its first
+Status reports (the motors may have stopped meanwhile). A single ESC going silent while the others
+talk is still found within 100 ms (``TLM_TO`` + one Status period + ``_SILENCE_HOLD_S``). How
 ``TLM_TO`` was chosen: ``bench/bench_telemetry_gaps.py`` measures, at the autopilot on the wall
 clock with the simulator in real time, normal scheduling and the machine loaded, how long each ESC
 was silent while the others were not (the relative gap, what this rule judges) and how long the
-whole bus was (the common gap, which it no longer judges). Measured 2026-12-23 at load 8–11 on
-two cores, 20 s quiet and 20 s with three more busy loops: relative gaps p99 19–20 ms, at most
-25–33 ms (17 ms of it is the six ESCs' staggered sends); common gaps at most 10–33 ms from load
-alone. 70 ms keeps one missed Status (≈ 40 ms plus jitter) well inside and still finds a lone
-silent ESC within 100 ms (70 + one period + ``_SILENCE_HOLD_S``); 50 ms would leave two missed
-Statuses (≈ 60 ms) too little margin.
+whole bus was (the common gap, which it no longer judges). Measured 2026-12-23 at load 8–11 on two
+cores, 20 s quiet and 20 s with three more busy loops: relative gaps p99 19–20 ms, at most 25–33 ms
+(17 ms of it is the six ESCs' staggered sends); common gaps at most 10–33 ms from load alone. 70 ms
+keeps one missed Status (≈ 40 ms plus jitter) well inside and still finds a lone silent ESC within
+100 ms (70 + one period + ``_SILENCE_HOLD_S``); 50 ms would leave two missed Statuses (≈ 60 ms) too
+little margin.
 
 **Recovery**: by default a failure found while armed is latched until
 :meth:`ThrusterMonitor.disarmed`, which clears every automatic failure (a fault still present is
@@ -151,6 +152,10 @@ COMMON_MODE = "common_mode"
 """Rule of the events of a telemetry gap on every ESC at once and of its end (``thruster`` None)."""
 
 _MAX_THRUSTERS = 20
+_COMMON_QUIET_S = 10.0
+"""A common-mode gap is told at most once in this long (s); the next one told says how many came
+since the last one told, this one included ("ESC telemetry lost on all thrusters (5 in 12 s)"):
+on a machine so busy that gaps come every second the pilot hears of them, not of each."""
 _FAILED_HEALTH = (Health.ERROR, Health.CRITICAL)
 _SILENCE_HOLD_S = 0.01
 """How long (s, loop clock) one ESC's silence must hold before it fails: half a Status period.
@@ -488,6 +493,9 @@ class ThrusterMonitor:
         self._read_late_s = 0.0
         """Time (s) since the previous update: a Status read now arrived at most that long ago."""
         self._bus_back_s = -math.inf
+        self._gap_told_s = -math.inf
+        self._gap_told = False
+        self._gaps_untold = 0
 
     @property
     def thruster_count(self) -> int:
@@ -561,16 +569,23 @@ class ThrusterMonitor:
         silent = now_s - newest_s > self.config.tlm_to + 1e-9
         if silent and self._bus_silent_since_s is None and self.config.enable:
             self._bus_silent_since_s = newest_s
-            events.append(ThrusterEvent(now_s, None, True, COMMON_MODE,
-                                        "ESC telemetry lost on all thrusters"))
+            self._gaps_untold += 1
+            self._gap_told = now_s - self._gap_told_s >= _COMMON_QUIET_S
+            if self._gap_told:
+                count = self._gaps_untold
+                text = "ESC telemetry lost on all thrusters" + (
+                    f" ({count} in {now_s - self._gap_told_s:.0f} s)" if count > 1 else "")
+                self._gaps_untold, self._gap_told_s = 0, now_s
+                events.append(ThrusterEvent(now_s, None, True, COMMON_MODE, text))
         elif not silent and self._bus_silent_since_s is not None:
             gap_s = newest_s - self._bus_silent_since_s
             self._bus_silent_since_s = None
             self._bus_back_s = newest_s
             for channel in self._channels:
                 channel.resync = True
-            events.append(ThrusterEvent(now_s, None, False, COMMON_MODE,
-                                        f"ESC telemetry back after {gap_s:.2f} s"))
+            if self._gap_told:
+                events.append(ThrusterEvent(now_s, None, False, COMMON_MODE,
+                                            f"ESC telemetry back after {gap_s:.2f} s"))
         return None if silent else newest_s
 
     def _advance(self, channel: _Channel, thrust_n: float, dt_s: float, now_s: float) -> None:

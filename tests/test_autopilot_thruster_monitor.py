@@ -103,6 +103,17 @@ def test_a_dead_motor_commanded_too_little_to_judge_its_current_is_not_turning()
     assert case.latency_s <= 0.3
 
 
+def test_a_dead_motor_barely_commanded_is_named_dead_by_its_escs_desync_errors():
+    """Hovering, a thruster asked for under 1 % of its thrust (up to 134 rpm, inside the rpm
+    rule's 150 rpm band, far below any current threshold), but its ESC counts failed starts; the
+    errors on a rotor that should turn name it dead (they were "3 ESC errors in 1 s", a fault of
+    no named kind: make demo's thruster 3 off from the start)."""
+    case = run_fault_case(UKWIAL, 2, "dead", amplitude=0.008)
+    assert case.event is not None and case.event.rule == ERROR_COUNT, case.event
+    assert case.event is not None and case.event.faults == (Fault.DEAD,), case.event
+    assert "dead motor" in case.event.text and len(case.event.text) <= STATUSTEXT_CHARS
+
+
 @pytest.mark.parametrize("thruster", HORIZONTAL)
 def test_degraded_thrust_with_normal_telemetry_goes_undetected(thruster):
     """The documented blind spot: thrust × 0.5 with a healthy thruster's rpm and current."""

@@ -40,7 +40,10 @@ rule                  condition (debounce)                                fault 
 ``over_current``      current > ``OC_FRAC``·model + ``OC_MIN``·I_max while  over_current
                       the rpm follows (``CUR_TIME``)
 ``over_temperature``  ESC temperature > ``TEMP_MAX`` °C (``TEMP_TIME``)     over_temperature
-``error_count``       ≥ ``ERR_N`` new ESC errors within ``ERR_WIN`` s       esc_errors
+``error_count``       ≥ ``ERR_N`` new ESC errors within ``ERR_WIN`` s       esc_errors; dead or
+                                                                          stalled when the rotor
+                                                                          should turn and does
+                                                                          not
 ===================== =================================================== ====================
 
 The three rpm/current rules are exclusive on each Status: under-current explains an rpm
@@ -739,8 +742,9 @@ class ThrusterMonitor:
                                (Fault.OVER_TEMPERATURE,), Condition.FAILED_UNKNOWN_FORCE)
         errors = self._new_errors(channel, at_s, s.error_count)
         if errors >= c.err_n and finding is None:
-            finding = _Finding(ERROR_COUNT, f"{name} {errors} ESC errors in {c.err_win:g} s",
-                               (Fault.ESC_ERRORS,), Condition.FAILED_UNKNOWN_FORCE)
+            finding = self._errors_finding(
+                name, errors, stopped and fastest - abs(rpm) >= c.stk_move * t.max_rpm,
+                finite and current >= c.uc_min * t.max_current_a)
         return finding, under or off_band or held or over or hot or errors > 0
 
     def _rpm_finding(self, channel: _Channel, name: str, rpm: float, current: float,
@@ -784,6 +788,19 @@ class ThrusterMonitor:
             return self._stuck(channel, name, rpm, rule)
         return _Finding(rule, f"{name} propeller lost: {rpm:.0f} rpm", (Fault.PROPELLER_LOST,),
                         Condition.FAILED_NO_FORCE)
+
+    def _errors_finding(self, name: str, errors: int, not_turning: bool,
+                        loaded: bool) -> _Finding:
+        """ESC errors (desyncs) on a rotor that should turn and does not (stopped, asked for at
+        least ``STK_MOVE`` of max rpm more) are its motor's: dead, or jammed when it draws
+        current (the ESC counts its failed starts before the current or the rpm rule has held
+        long enough); otherwise the ESC's own."""
+        if not_turning:
+            kind, fault = ("jammed", Fault.STALLED) if loaded else ("dead motor", Fault.DEAD)
+            return _Finding(ERROR_COUNT, f"{name} {kind}: {errors} ESC errors, rpm 0", (fault,),
+                            Condition.FAILED_NO_FORCE)
+        return _Finding(ERROR_COUNT, f"{name} {errors} ESC errors in {self.config.err_win:g} s",
+                        (Fault.ESC_ERRORS,), Condition.FAILED_UNKNOWN_FORCE)
 
     @staticmethod
     def _stuck(channel: _Channel, name: str, rpm: float, rule: str) -> _Finding:

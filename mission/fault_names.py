@@ -17,7 +17,7 @@ _NAMES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("ESC offline", ("esc_offline",)),
     ("node silent", ("esc_offline",)),
     ("dead motor", ("dead",)),
-    ("not turning", ("dead",)),
+    ("not turning", ("dead", "stuck")),
     ("jammed", ("stalled",)),
     ("prop lost or stuck", ("propeller_lost", "stuck")),
     ("propeller lost", ("propeller_lost",)),

@@ -46,19 +46,19 @@ rule                  condition (debounce)                                fault 
                                                                           not
 ===================== =================================================== ====================
 
-The three rpm/current rules are exclusive on each Status: under-current explains an rpm
-anomaly (a lost propeller overspeeds, a dead motor reads 0), and an rpm anomaly explains a
-current anomaly (a jammed rotor draws stall current), so each fault is named once. A dead motor
-commanded so little that its load is below ``UC_MIN`` (its current then equals a healthy one's)
-is named by the rpm rule ("not turning"). A rotor faster than its command asks for, the same way,
-is a lost propeller when its current is below ``UC_FRAC`` of the load at the rpm it reports (a
-propeller at that speed would draw it), a stuck ESC that holds a larger command when the current
-fits the rpm; when that load is too small to tell, the ``rpm_held`` window does (a held rpm is a
-stuck ESC, one that moves with the command a lost propeller), and until it can, both are named
-("prop lost or stuck", unknown force); the thruster is then commanded 0, so within a lag the
-window tells, and the failure is told again under its one name. The rpm
-is signed, as DroneCAN's ``esc.Status`` specifies (an ESC that reports |rpm| would look stuck in
-reverse).
+The three rpm/current rules are exclusive on each Status: under-current explains an rpm anomaly (a
+lost propeller overspeeds, a dead motor reads 0), and an rpm anomaly explains a current anomaly (a
+jammed rotor draws stall current), so each fault is named once. A dead motor commanded so little
+that its load is below ``UC_MIN`` (its current then equals a healthy one's) is named by the rpm rule
+("not turning": dead, or an ESC stuck at 0, which gives the same telemetry and no force either). A
+rotor faster than its command asks for, the same way, is a lost propeller when its current is below
+``UC_FRAC`` of the load at the rpm it reports (a propeller at that speed would draw it), a stuck ESC
+that holds a larger command when the current fits the rpm; when that load is too small to tell, the
+``rpm_held`` window does (a held rpm is a stuck ESC, one that moves with the command a lost
+propeller), and until it can, both are named ("prop lost or stuck", unknown force); the thruster is
+then commanded 0, so within a lag the window tells, and the failure is told again under its one
+name. The rpm is signed, as DroneCAN's ``esc.Status`` specifies (an ESC that reports |rpm| would
+look stuck in reverse).
 
 **A stuck ESC** holds the command it had and ignores new ones: its rpm, current and temperature
 are a healthy thruster's at that command. It shows only when the command moves away from the one
@@ -758,9 +758,9 @@ class ThrusterMonitor:
         if stopped and finite and current >= c.uc_min * t.max_current_a:
             return _Finding(RPM_NOT_FOLLOWING, f"{name} jammed, rpm {rpm:.0f} at {current:.1f} A",
                             (Fault.STALLED,), Condition.FAILED_NO_FORCE)
-        if stopped:
+        if stopped:      # a dead motor, or an ESC stuck at 0: the same telemetry, no force
             return _Finding(RPM_NOT_FOLLOWING, f"{name} not turning, want {want} rpm",
-                            (Fault.DEAD,), Condition.FAILED_NO_FORCE)
+                            (Fault.DEAD, Fault.STUCK), Condition.FAILED_NO_FORCE)
         overspeed = abs(rpm) > max(abs(low), abs(high)) and rpm * want > 0.0
         load = self._load_a(t, abs(rpm), volts)
         if overspeed and finite and load >= c.uc_min * t.max_current_a:

@@ -27,7 +27,7 @@ from typing import Any
 
 from hal.atomic_file import write_atomically
 from hal.vehicle import load_vehicle
-from mission.compare import markdown_table
+from mission.compare import fault_table, markdown_table
 from mission.runner import RunError, RunOptions, run_scenario
 from mission.scenario import CAMPAIGN_MODES, FAULT_MODES, RunScenario, load_scenario
 
@@ -163,5 +163,6 @@ def run_many(scenarios: Sequence[RunScenario], out_dir: Path, *, scheduler: str 
     write_atomically(out_dir / f"{table_name}.json",
                      (json.dumps(results, indent=2, sort_keys=True) + "\n").encode("utf-8"))
     write_atomically(out_dir / f"{table_name}.md",
-                     (markdown_table(results) + "\n").encode("utf-8"))
+                     (markdown_table(results) + "\n\n" + fault_table(results) + "\n")
+                     .encode("utf-8"))
     return results

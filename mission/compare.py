@@ -121,3 +121,51 @@ def markdown_table(results: Sequence[dict[str, Any]]) -> str:
     rows = ["| " + " | ".join(_cell(r, key, fmt) for key, _, fmt in COLUMNS) + " |"
             for r in results]
     return "\n".join([header, rule, *rows])
+
+
+def _fault_cell(result: dict[str, Any]) -> str:
+    """One single-fault run in a cell: detection latency, ✓ when named for what it is (else
+    what it was named), the RMS cross-track when completed, else what the vehicle did."""
+    fault = result["faults"][0]
+    detected = fault.get("detected_at_s")
+    latency = "missed" if detected is None else f"{detected - fault['injected_at_s']:.2f} s"
+    mode = str(fault["mode"])
+    base = "degraded" if mode.startswith("degraded") else mode
+    named = fault.get("named", [])
+    name = "✓" if base in named else ("as " + "/".join(named) if named else "unnamed")
+    blamed = result.get("blamed", [])
+    blame = f", blamed {', '.join(map(str, blamed))}" if blamed else ""
+    end = (f"{result['rms_cross_track_m']:.3f} m" if result.get("mission_complete")
+           else "not completed: " + lost_text(result).replace("Lost DOF ", "lost ")
+           .replace(": thrusters", "").replace("Mode ", ""))
+    return f"{latency} {name} {end}{blame}"
+
+
+def fault_table(results: Sequence[dict[str, Any]]) -> str:
+    """The campaign as a reader wants it: one row per single-thruster fault mode, one column per
+    thruster (:func:`_fault_cell`), then one row per pair and one line on the fault-free runs."""
+    flown = [r for r in results if "faults" in r]          # a run that could not be made has none
+    singles = [r for r in flown if len(r["faults"]) == 1]
+    pairs = [r for r in flown if len(r["faults"]) == 2]
+    healthy = [r for r in flown if not r["faults"]]
+    thrusters = sorted({r["faults"][0]["thruster"] for r in singles})
+    modes = list(dict.fromkeys(_mode_text(r["faults"][0]) for r in singles))
+    lines = ["| mode | " + " | ".join(f"thruster {n}" for n in thrusters) + " |",
+             "|---|" + "---|" * len(thrusters)]
+    for mode in modes:
+        cells = {r["faults"][0]["thruster"]: _fault_cell(r) for r in singles
+                 if _mode_text(r["faults"][0]) == mode}
+        lines.append(f"| {mode} | " + " | ".join(cells.get(n, "–") for n in thrusters) + " |")
+    if pairs:
+        lines += ["", "| pair | detected | lost, and what the vehicle did |", "|---|---|---|"]
+        lines += [f"| {'+'.join(str(f['thruster']) for f in r['faults'])} "
+                  f"{r['faults'][0]['mode']} | {detection_text(r)} | {lost_text(r)} |"
+                  for r in pairs]
+    if healthy:
+        rms = [r["rms_cross_track_m"] for r in healthy]
+        blamed = sorted({n for r in healthy for n in r.get("blamed", [])})
+        lines += ["", f"{len(healthy)} fault-free runs: "
+                  f"{sum(bool(r.get('mission_complete')) for r in healthy)} completed, RMS "
+                  f"cross-track {min(rms):.3f}–{max(rms):.3f} m, thrusters reported: "
+                  + (", ".join(map(str, blamed)) or "none")]
+    return "\n".join(lines)

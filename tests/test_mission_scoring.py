@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from mission import results as scoring
-from mission.compare import markdown_table
+from mission.compare import fault_table, markdown_table
+from mission.fault_names import blamed_thrusters, named_modes
 from mission.files import load_mission_file, shipped_mission_path
 from mission.runner import track_of, write_vehicle
 from mission.scenario import ScenarioError, available_scenarios, load_scenario
@@ -108,3 +109,47 @@ def test_comparison_table_has_a_row_per_run() -> None:
     assert len(table) == 4
     assert "| a |" in table[2] and "0.123" in table[2] and "3 dead: 0.08 s" in table[2]
     assert "| b |" in table[3] and "–" in table[3]
+
+
+def _fault_run(faults: list[dict], *, complete: bool = True, blamed: tuple[int, ...] = (),
+               events: tuple[str, ...] = ()) -> dict:
+    return {"mission_complete": complete, "rms_cross_track_m": 0.137, "faults": faults,
+            "blamed": list(blamed), "events": [{"t_s": 90.0, "text": t} for t in events]}
+
+
+def test_statustexts_name_the_simulators_modes_and_healthy_thrusters_blamed_are_found() -> None:
+    assert named_modes("Thruster 2 failed: stuck at 85 N") == ("stuck",)
+    assert named_modes("Thruster 1 failed: no telemetry for 0.08 s") == ("telemetry_lost",
+                                                                        "esc_offline")
+    assert named_modes("Thruster 3 failed: prop lost or stuck, 311 rpm") == ("propeller_lost",
+                                                                            "stuck")
+    assert named_modes("Thruster 3 at 55 % of its thrust") == ("degraded",)
+    assert named_modes("Thruster 3 failed: 3 ESC errors in 1 s") == ()
+    assert named_modes(None) == ()
+    texts = ["Armed", "Thruster 2 failed: stuck at 85 N", "Thruster 1 at 17 % of its thrust",
+             "Thruster 1 failed: 7 % of its thrust", "ESC telemetry lost on all thrusters"]
+    assert blamed_thrusters(texts, [2]) == [1]
+    assert blamed_thrusters(texts, [1, 2]) == []
+
+
+def test_fault_table_has_a_row_per_mode_a_column_per_thruster_and_the_pairs_and_healthy() -> None:
+    def fault(n: int, mode: str, named: list[str]) -> dict:
+        return {"thruster": n, "mode": mode, "injected_at_s": 85.0, "detected_at_s": 85.9,
+                "named": named}
+    table = fault_table([
+        _fault_run([fault(2, "stuck", ["stuck"])]),
+        _fault_run([fault(5, "stuck", ["dead"])], complete=False,
+                   events=("Lost DOF Z M: thrusters", "Mode POSHOLD")),
+        _fault_run([fault(1, "dead", ["dead"])], blamed=(3,)),
+        _fault_run([fault(1, "dead", ["dead"]), fault(2, "dead", ["dead"])], complete=False,
+                   events=("Lost DOF Y N: thrusters", "Mode POSHOLD")),
+        _fault_run([]), {"scenario": "x", "failure": "could not start"}])
+    lines = table.splitlines()
+    assert lines[0] == "| mode | thruster 1 | thruster 2 | thruster 5 |"
+    assert lines[2] == ("| stuck | – | 0.90 s ✓ 0.137 m | 0.90 s as dead not completed: lost Z M "
+                        "→ POSHOLD |")
+    assert lines[3] == "| dead | 0.90 s ✓ 0.137 m, blamed 3 | – | – |"
+    assert "| 1+2 dead | 1 dead: 0.90 s; 2 dead: 0.90 s | Lost DOF Y N: thrusters → Mode " \
+           "POSHOLD |" in lines
+    assert lines[-1] == ("1 fault-free runs: 1 completed, RMS cross-track 0.137–0.137 m, "
+                         "thrusters reported: none")

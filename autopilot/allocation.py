@@ -43,11 +43,24 @@ What the paper gives, and what we add:
     variable, the step z along the null-space direction n: each limit bounds z to an interval,
     and the answer is the point of their intersection nearest 0, computed directly (3 µs where
     DAQP's update and solve take 10).
-  - ``Saturation.SCALE`` (default) keeps the demand's direction and scales it by λ;
-    ``Saturation.PRIORITY`` instead minimises the DOF-priority-weighted squared error
-    ‖W^½ (T f − τ)‖² within the limits (the same DAQP solver, a semi-definite Hessian, handled by
-    its proximal iterations). An attainable demand is met exactly in both; the result always
-    says what was achieved, and nothing is clipped silently.
+  - ``Saturation.PRIORITY`` (default) meets an unattainable demand by DOF priority levels
+    (``priority_levels``; by default ``DEFAULT_PRIORITY_LEVELS``: roll and pitch, then heave,
+    then yaw, then surge and sway, the order ArduSub's AP_Motors6DOF fits its outputs in): the
+    first level as well as the limits allow, then the next within what is left, and so on — a
+    lexicographic (sequential) bounded least-squares problem, each level's rows weighted by
+    ``dof_priority`` within the level. The gauge of each prefix of levels (the projection of
+    the attainable set onto those DOFs is the zonotope of their rows, its facets enumerated per
+    mask as above) says in one product per prefix which is the first level that cannot be met;
+    the levels before it are held exactly (equality rows), that level gets its weighted
+    least-squares best within the limits (one DAQP QP, with ½ε‖f‖² for the smallest thrusts
+    among the best fits), and each later level not met already gets its best with the levels
+    before it held at what they achieved (one QP each). A demand that saturates the track alone
+    costs one QP. (DAQP's own hierarchical mode was tried first: it normalises each soft row,
+    so a level's residual is not its least squares, and near the edge of the attainable set it
+    left a lower level far from its best; the sequence of plain QPs has no such case.)
+    ``Saturation.SCALE`` keeps the demand's direction and scales it by λ. An attainable demand
+    is met exactly in both; the result always says what was achieved, and nothing is clipped
+    silently.
 
 Every matrix that depends on the readiness mask is computed once per mask and cached; the masks
 with at most one failed thruster are computed when the allocator is built, so the first
@@ -136,14 +149,42 @@ binary ones stay)."""
 _NULL_DIRECTION_EPS = 1e-12
 """An entry of a unit null-space direction this small does not move its thrust."""
 
+_EQUALITY = 5
+"""DAQP's ``sense`` flag of an equality row."""
+
+_PRIORITY_REGULARISATION = 1e-7
+"""ε of a priority level's QP, relative to its Hessian's trace: a level's rows alone leave
+thrusts free (fewer rows than thrusters), so ½ε‖f‖² picks the smallest thrusts among its best
+fits and keeps the Hessian positive definite (at 1e-9 DAQP reported feasible levels infeasible
+on BlueROV2 Heavy: too ill-conditioned)."""
+
+_LOST_RTOL = 1e-9
+"""A demand's component outside what the ready thrusters produce (share of 1 + max |y|)
+above this cannot be met."""
+
+_LEVEL_MET_RTOL = 1e-7
+"""A priority level whose weighted residual is below this share of 1 + max |target| is met:
+no QP for it."""
+
+_NOTHING_HELD = np.zeros(0)
+
 _QP_SETTINGS = {"primal_tol": 1e-9}
 """DAQP settings (see https://darnstrom.github.io/daqp/parameters); the bound tolerance is
 tightened from 1e-6 so thrusts leave the solver within a nanonewton of their limits."""
 
 
+_BELOW_ONE = math.nextafter(1.0, 0.0)
+"""The share reported for an unattainable demand's fit: below 1 even where it rounds to 1."""
+
 _new_tuple = tuple.__new__
 """Builds the fast path's AllocationResult without the NamedTuple's Python-level ``__new__``
 (what ``_make`` does too): 0.1 µs of the 2 µs that path takes."""
+
+
+DEFAULT_PRIORITY_LEVELS: tuple[int, ...] = (4, 4, 2, 1, 1, 3)
+"""Priority level of each DOF [X Y Z K M N] (1 first): roll and pitch, then heave, then yaw,
+then surge and sway — attitude and depth before the track, as ArduSub fits its horizontal
+outputs into what the vertical and attitude ones leave."""
 
 
 class Saturation(enum.Enum):
@@ -153,7 +194,8 @@ class Saturation(enum.Enum):
     """Achieve the largest multiple λ·τ (0 ≤ λ < 1) of the demand: its direction is kept."""
 
     PRIORITY = "priority"
-    """Minimise the DOF-priority-weighted squared error within the limits (bounded LSQ)."""
+    """Meet the DOFs level by level (``priority_levels``): each level's weighted least-squares
+    best within what the levels before it leave (lexicographic bounded least squares)."""
 
 
 class Form(enum.Enum):
@@ -229,9 +271,9 @@ class _BlockSolution:
     the redundancy is 0 or 1: one direction is solved in closed form, :func:`_nearest_step`),
     so a call only updates the bounds; ``null_vector``, ``null_list``: N's one column, as an
     array and as a list (redundancy 1).
-    ``G``, ``priority_Q`` = Gᵀ W_y and ``priority_qp`` (a DAQP workspace with Hessian Gᵀ W_y G
-    and the limits as bounds): the weighted fit of ``Saturation.PRIORITY`` in that basis (W_y
-    the DOF weights there), over f with y = G f0 the target and linear term −Gᵀ W_y y.
+    ``G``: T_active in that basis (rank × k). ``priority_dofs``: the block's DOFs (indices
+    into τ) in priority-level order; ``priority``: its levels (:class:`_PriorityLevel`, empty
+    when no thruster of the block is ready), what ``Saturation.PRIORITY`` solves.
     """
 
     block: Block
@@ -249,8 +291,8 @@ class _BlockSolution:
     null_vector: FloatArray
     null_list: list[float]
     G: FloatArray
-    priority_Q: FloatArray
-    priority_qp: Any
+    priority_dofs: IndexArray
+    priority: tuple[_PriorityLevel, ...]
     high_list: list[float]
     low_list: list[float]
     high_slack: list[float]
@@ -351,7 +393,7 @@ def facet_gauge(G: FloatArray, low_n: FloatArray,
     return gauge, blocking
 
 
-def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
+def _block_solution(block: Block, ready: BoolArray, weights: FloatArray, levels: IndexArray,
                     low_n: FloatArray, high_n: FloatArray) -> _BlockSolution:
     """The paper's decomposition applied to one readiness mask of one block (eqs. 4.6–4.10)."""
     local = np.flatnonzero(ready[block.thrusters])
@@ -383,7 +425,8 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
     low, high = low_n[thrusters], high_n[thrusters]
     basis = U_a[:, :rank]                                 # orthonormal basis of T_active's range
     G = basis.T @ T_active
-    W_y = basis.T @ (weights[block.dofs][:, None] * basis)
+    order = np.argsort(levels[block.dofs], kind="stable")
+    priority_dofs = block.dofs[order]
     redundancy = local.size - rank
     null_space = np.ascontiguousarray(Vt_a[rank:].T) if redundancy else np.zeros((0, 0))
     no_facets = np.zeros((0, rank))                      # no redundancy: λ from the box alone
@@ -397,23 +440,145 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
                        else None),
         null_vector=np.ascontiguousarray(null_space[:, 0]) if redundancy == 1 else np.zeros(0),
         null_list=null_space[:, 0].tolist() if redundancy == 1 else [],
-        G=G, priority_Q=G.T @ W_y,
-        priority_qp=_qp_model(np.ascontiguousarray(G.T @ W_y @ G), np.zeros((0, local.size)), high,
-                              low) if rank else None,
+        G=G,
+        priority_dofs=priority_dofs,
+        priority=(priority_levels_of(T_active[order], levels[priority_dofs],
+                                     weights[priority_dofs], low, high) if local.size else ()),
         high_list=high.tolist(), low_list=low.tolist(),
         high_slack=(high + _LIMIT_TOL_N).tolist(), low_slack=(low - _LIMIT_TOL_N).tolist())
 
 
-def _qp_model(H: FloatArray, A: FloatArray, high_n: FloatArray, low_n: FloatArray) -> Any:
+def _qp_model(H: FloatArray, A: FloatArray, high_n: FloatArray, low_n: FloatArray, *,
+              equalities: int = 0) -> Any:
     """A DAQP workspace for min ½ xᵀHx + qᵀx subject to low ≤ A x ≤ high (q = 0 until updated).
 
-    With more bounds than rows of A the first ones bound x itself (DAQP's convention). A call
-    then only updates q or the bounds and solves: no setup on the loop path.
+    With more bounds than rows of A the first ones bound x itself (DAQP's convention); the last
+    ``equalities`` rows are equalities, A x = high (DAQP reads an equality's upper bound only,
+    so a call updates that alone). A call then only updates q or the bounds and solves: no
+    setup on the loop path.
     """
     model = daqp.Model()
-    model.setup(H, np.zeros(H.shape[0]), A, high_n, low_n)
+    sense = np.zeros(high_n.size, dtype=np.int32)
+    if equalities:
+        sense[-equalities:] = _EQUALITY
+    model.setup(H, np.zeros(H.shape[0]), np.ascontiguousarray(A), high_n, low_n, sense)
     model.settings = _QP_SETTINGS
     return model
+
+
+@dataclass(frozen=True)
+class _PriorityLevel:
+    """One level of ``Saturation.PRIORITY`` in one block, for one readiness mask.
+
+    The block's DOFs in level order are indexed 0…m−1; this level has rows ``start:stop`` and
+    its prefix (this level and those before it) rows ``0:stop``. Whether the prefix of a demand
+    y (those rows of τ) can be met: ``lost`` @ y ≈ 0 (the rows of an orthonormal basis of what
+    the ready thrusters cannot produce there), no ``blocking`` row (facets through 0) positive,
+    and max(``gauge`` @ y) ≤ 1 (the attainable set's gauge, :func:`facet_gauge`, in y's
+    coordinates). ``basis_T`` (r × stop): an orthonormal basis of the prefix rows' range, as
+    rows; ``G`` = basis_T T_prefix (r × k, rank r): the prefix's rows as equality rows of full
+    rank, what the next level holds (targets basis_T y). ``rows`` = √w T (the level's own rows,
+    weighted), ``root_w`` their √w.
+    ``qp``: a DAQP workspace for min ½‖rows f − √w y_level‖² + ½ε‖f‖² with the previous
+    prefix's ``G`` rows held equal (sense ``_EQUALITY``) and the limits as bounds; ``upper``
+    the bounds handed to it (limits, then those rows' targets, written per call).
+    """
+
+    start: int
+    stop: int
+    gauge: FloatArray
+    blocking: FloatArray
+    lost: FloatArray
+    basis_T: FloatArray
+    G: FloatArray
+    rows: FloatArray
+    root_w: FloatArray
+    qp: Any
+    upper: FloatArray
+
+
+def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: FloatArray,
+                       low_n: FloatArray, high_n: FloatArray) -> tuple[_PriorityLevel, ...]:
+    """The levels of one block: ``T_levelled`` its rows of T_active (DOFs × ready thrusters)
+    ordered by ``row_levels`` (ascending), ``weights`` each row's DOF weight, the limits (N)."""
+    k = T_levelled.shape[1]
+    ends = list(np.flatnonzero(np.diff(row_levels)) + 1) + [T_levelled.shape[0]]
+    out: list[_PriorityLevel] = []
+    previous_G = np.zeros((0, k))
+    start = 0
+    for stop in ends:
+        prefix = T_levelled[:stop]
+        U, sigma, _ = np.linalg.svd(prefix)
+        r = _rank(sigma)
+        basis_T = U[:, :r].T
+        G = basis_T @ prefix
+        if r:
+            gauge, blocking = facet_gauge(G, low_n, high_n)
+        else:
+            gauge, blocking = np.zeros((0, 0)), np.zeros((0, 0))
+        root_w = np.sqrt(weights[start:stop])
+        rows = root_w[:, None] * T_levelled[start:stop]
+        H = rows.T @ rows
+        H += _PRIORITY_REGULARISATION * max(float(np.trace(H)), 1.0) * np.eye(k)
+        out.append(_PriorityLevel(
+            start=start, stop=stop, gauge=gauge @ basis_T, blocking=blocking @ basis_T,
+            lost=np.ascontiguousarray(U[:, r:].T), basis_T=basis_T, G=G, rows=rows,
+            root_w=root_w,
+            qp=_qp_model(H, previous_G, np.concatenate([high_n, np.zeros(previous_G.shape[0])]),
+                         np.concatenate([low_n, np.zeros(previous_G.shape[0])]),
+                         equalities=previous_G.shape[0]),
+            upper=np.concatenate([high_n, np.zeros(previous_G.shape[0])])))
+        previous_G, start = G, stop
+    return tuple(out)
+
+
+def _prefix_met(level: _PriorityLevel, y: FloatArray) -> bool:
+    """Whether the prefix of a demand (``y``: τ's rows 0…stop in level order) can be met."""
+    size = 1.0 + float(np.abs(y).max(initial=0.0))
+    if level.lost.size and float(np.abs(level.lost.dot(y)).max()) > _LOST_RTOL * size:
+        return False
+    if level.blocking.size and float(level.blocking.dot(y).max()) > _BLOCKED_RTOL * size:
+        return False
+    return not level.gauge.size or float(level.gauge.dot(y).max()) <= 1.0 + _SCALE_SNAP
+
+
+def _level_fit(level: _PriorityLevel, y_level: FloatArray,
+               held: FloatArray) -> FloatArray | None:
+    """Thrusts (N) meeting ``level``'s rows as well as the limits allow with the previous
+    prefix's rows held at ``held``; None when DAQP finds no answer."""
+    upper = level.upper
+    upper[upper.size - held.size:] = held
+    level.qp.update(f=-level.rows.T.dot(level.root_w * y_level), bupper=upper)
+    fit, _, flag, _ = level.qp.solve()
+    return fit if flag >= 1 else None
+
+
+def priority_fit(levels: tuple[_PriorityLevel, ...], y: FloatArray) -> FloatArray | None:
+    """``Saturation.PRIORITY``'s thrusts (N) for a block's demand ``y`` (its DOFs in level
+    order) that cannot be met as a whole, or None when a QP finds no answer.
+
+    The prefixes that can be met are held exactly; the first that cannot is fitted by its
+    level's weighted least squares within the limits; each later level is then fitted within
+    what the levels before it hold (their achieved values), skipped where already met.
+    """
+    first = next((j for j, level in enumerate(levels[:-1])
+                  if not _prefix_met(level, y[:level.stop])), len(levels) - 1)
+    level = levels[first]
+    held = levels[first - 1].basis_T.dot(y[:level.start]) if first else _NOTHING_HELD
+    f = _level_fit(level, y[level.start:level.stop], held)
+    if f is None:
+        return None
+    for j in range(first + 1, len(levels)):
+        level = levels[j]
+        target = level.root_w * y[level.start:level.stop]
+        size = 1.0 + float(np.abs(target).max())
+        if float(np.abs(level.rows.dot(f) - target).max()) <= _LEVEL_MET_RTOL * size:
+            continue
+        better = _level_fit(level, y[level.start:level.stop], levels[j - 1].G.dot(f))
+        if better is None:
+            break
+        f = better
+    return f
 
 
 def _nearest_step(direction: list[float], base: list[float], low: list[float],
@@ -480,14 +645,17 @@ class ThrustAllocator:
 
     ``B``: configuration matrix (6×n, rows X Y Z K M N, columns thrusters). ``low_n``/``high_n``:
     per-thruster thrust limits (N, low ≤ 0 ≤ high, low < high). ``dof_priority``: six weights
-    (X…N) for rank loss and for ``Saturation.PRIORITY``; larger is more important. The readiness
+    (X…N) for rank loss and, within a level, for ``Saturation.PRIORITY``; larger is more
+    important. ``priority_levels``: six positive integers (X…N), the level of each DOF for
+    ``Saturation.PRIORITY`` (1 is met first; equal numbers share a level). The readiness
     mask starts all-ready; change it with :meth:`set_readiness`. One allocator serves one loop
     thread: the cached DAQP workspaces are reused call after call.
     """
 
     def __init__(self, B: npt.ArrayLike, low_n: npt.ArrayLike, high_n: npt.ArrayLike, *,
                  dof_priority: Sequence[float] = (1.0,) * 6,
-                 saturation: Saturation = Saturation.SCALE) -> None:
+                 saturation: Saturation = Saturation.PRIORITY,
+                 priority_levels: Sequence[int] = DEFAULT_PRIORITY_LEVELS) -> None:
         B = np.array(B, dtype=float)
         if B.ndim != 2 or B.shape[0] != 6 or B.shape[1] < 1 or not np.isfinite(B).all():
             raise AllocationError(f"B must be a finite 6×n matrix, got shape {B.shape}")
@@ -503,6 +671,12 @@ class ThrustAllocator:
         weights = np.array(dof_priority, dtype=float)
         if weights.shape != (6,) or not np.all(weights > 0) or not np.isfinite(weights).all():
             raise AllocationError("dof_priority must be six positive finite weights (X Y Z K M N)")
+        levels = np.array(priority_levels)
+        if (levels.shape != (6,) or levels.dtype.kind not in "iu"
+                or not np.all(levels >= 1)):
+            raise AllocationError("priority_levels must be six integers ≥ 1 (X Y Z K M N; 1 is "
+                                  f"met first), got {priority_levels!r}")
+        self.priority_levels: IndexArray = levels.astype(np.intp)
         self.B: FloatArray = B
         self._n: int = n
         self.dof_priority: FloatArray = weights
@@ -529,11 +703,12 @@ class ThrustAllocator:
     @classmethod
     def from_vehicle(cls, vehicle: VehicleDescription, *,
                      dof_priority: Sequence[float] = (1.0,) * 6,
-                     saturation: Saturation = Saturation.SCALE) -> ThrustAllocator:
+                     saturation: Saturation = Saturation.PRIORITY,
+                     priority_levels: Sequence[int] = DEFAULT_PRIORITY_LEVELS) -> ThrustAllocator:
         """An allocator for a vehicle description's B and thrust limits."""
         low, high = vehicle.thrust_limits_n
         return cls(vehicle.configuration_matrix(), low, high, dof_priority=dof_priority,
-                   saturation=saturation)
+                   saturation=saturation, priority_levels=priority_levels)
 
     @property
     def thruster_count(self) -> int:
@@ -628,7 +803,8 @@ class ThrustAllocator:
         blocks = tuple(
             _block_solution(b if np.all(weights[b.thrusters] % 1.0 == 0.0)
                             else _decompose(b.dofs, b.thrusters, B_effective),
-                            ready, self.dof_priority, self.low_n, self.high_n)
+                            ready, self.dof_priority, self.priority_levels, self.low_n,
+                            self.high_n)
             for b in self.blocks)
         A = np.zeros((n, 6))
         for bs in blocks:
@@ -732,7 +908,7 @@ class ThrustAllocator:
             if (all(map(operator.le, values, bs.high_slack))
                     and all(map(operator.ge, values, bs.low_slack))):
                 continue
-            f[bs.active], lam = self._saturated_block(bs, f0)
+            f[bs.active], lam = self._saturated_block(bs, f0, tau)
             scale = min(scale, lam)
         f = np.minimum(np.maximum(f, self.low_n), self.high_n)   # rounding never passes a limit
         at_limit = (f >= self._high_at_limit) | (f <= self._low_at_limit)
@@ -740,15 +916,19 @@ class ThrustAllocator:
                                 reachable and scale == 1.0, scale, sol.lost_dofs,
                                 sol.lost_directions)
 
-    def _saturated_block(self, bs: _BlockSolution, f0: FloatArray) -> tuple[FloatArray, float]:
-        """Thrusts for a block whose minimum-norm answer ``f0`` breaks a limit, and λ.
+    def _saturated_block(self, bs: _BlockSolution, f0: FloatArray,
+                         tau: FloatArray) -> tuple[FloatArray, float]:
+        """Thrusts for a block whose minimum-norm answer ``f0`` (for the demand ``tau``) breaks a
+        limit, and λ.
 
         With no redundant thruster T f = λ T f0 has the one answer λ f0, and λ comes from the
         limits alone. Otherwise λ comes from the gauge, then f = λ f0 + N z with z the smallest
         that brings f inside the limits: f0 is in the row space of T_active, so
         ‖f‖² = λ²‖f0‖² + ‖z‖² and this is the minimum-norm f with T f = λ T f0, a QP in the
         null-space coordinates only. PRIORITY replaces both, for an unattainable demand, by the
-        weighted fit over all of f. Should the QP have no solution (it has not in any test),
+        level-by-level fit over all of f (:func:`priority_fit`), and reports as λ the share of
+        the block's attainable part of the demand met along it (< 1). Should a QP have no solution
+        (it has not in any test),
         λ f0 scaled into the box is the answer: within the limits, and reported as it is.
         """
         if not bs.redundancy:
@@ -760,12 +940,11 @@ class ThrustAllocator:
                     1.0 + float(np.abs(bs.G.dot(f0)).max())):
                 lam = 0.0
             base = f0 if lam == 1.0 else lam * f0
-        if lam < 1.0 and self.saturation is Saturation.PRIORITY:
-            y = bs.G.dot(f0)
-            bs.priority_qp.update(f=-bs.priority_Q.dot(y))
-            fit, _, flag, _ = bs.priority_qp.solve()
-            if flag >= 1:
-                return fit, float(y @ (bs.G @ fit) / (y @ y))
+        if lam < 1.0 and self.saturation is Saturation.PRIORITY and bs.priority:
+            fit = priority_fit(bs.priority, tau[bs.priority_dofs])
+            if fit is not None:
+                y = bs.G.dot(f0)
+                return fit, min(float(y @ (bs.G @ fit) / (y @ y)), _BELOW_ONE)
         if not bs.redundancy:
             return base, lam
         move = _null_space_move(bs, base)

@@ -164,7 +164,7 @@ def max_attainable_scale(T, low, high, tau_xyn) -> float:
 
 @pytest.mark.parametrize("failed", [None, 0, 2])
 def test_unattainable_demand_is_scaled_along_its_direction_as_little_as_possible(failed):
-    allocator = paper_allocator()
+    allocator = paper_allocator(saturation=Saturation.SCALE)
     ready = np.ones(4, dtype=bool)
     if failed is not None:
         ready[failed] = False
@@ -182,11 +182,23 @@ def test_unattainable_demand_is_scaled_along_its_direction_as_little_as_possible
 
 def test_priority_saturation_keeps_the_important_dof():
     tau = tau_of([2500.0, 0.0, 400.0])
-    yaw_first = paper_allocator(saturation=Saturation.PRIORITY, dof_priority=(1, 1, 1, 1, 1, 1e4))
+    yaw_first = paper_allocator(saturation=Saturation.PRIORITY, dof_priority=(1, 1, 1, 1, 1, 1e4),
+                                priority_levels=(1,) * 6)
     result = yaw_first.allocate(tau)
     assert result.tau_achieved[5] == pytest.approx(400.0, rel=1e-3)
     assert np.abs(result.thrust_n).max() <= 750.0 + 1e-9
     assert not result.attainable
+
+
+def test_by_default_heading_is_met_before_the_track_and_the_track_gets_what_is_left():
+    result = paper_allocator().allocate(tau_of([2500.0, 0.0, 400.0]))
+    assert result.tau_achieved[5] == pytest.approx(400.0, abs=1e-6)      # N: level 3 of 4
+    assert result.tau_achieved[1] == pytest.approx(0.0, abs=1e-3) and not result.attainable
+    # surge: the most the thrusters give with N = 400 N·m and Y = 0 held (HiGHS)
+    most = linprog(np.r_[np.zeros(4), -1.0],
+                   A_eq=np.hstack([PAPER_T, -np.array([[1.0], [0.0], [0.0]])]),
+                   b_eq=[0.0, 0.0, 400.0], bounds=[(-750, 750)] * 4 + [(0, None)], method="highs")
+    assert result.tau_achieved[0] == pytest.approx(most.x[-1], rel=1e-6)
 
 
 def test_asymmetric_limits_are_respected():
@@ -342,7 +354,7 @@ def reference_max_scale(B, low, high, ready, tau) -> float:
 def test_scaling_keeps_the_direction_and_reaches_the_largest_attainable_share(frame, overdrive):
     B, low, high, ready, share, _ = frame
     tau = overdrive * (B @ thrusts_in_box(share, low, high, ready))
-    allocator = ThrustAllocator(B, low, high)
+    allocator = ThrustAllocator(B, low, high, saturation=Saturation.SCALE)
     allocator.set_readiness(ready)
     result = allocator.allocate(tau)
     f = result.thrust_n
@@ -366,7 +378,8 @@ def test_priority_fit_stays_within_limits_and_errs_no_more_than_scaling(frame, o
     weights = tuple(rng.uniform(0.5, 20.0, size=6))
     results = {}
     for mode in Saturation:
-        allocator = ThrustAllocator(B, low, high, dof_priority=weights, saturation=mode)
+        allocator = ThrustAllocator(B, low, high, dof_priority=weights, saturation=mode,
+                                    priority_levels=(1,) * 6)
         allocator.set_readiness(ready)
         results[mode] = allocator.allocate(tau)
         f = results[mode].thrust_n

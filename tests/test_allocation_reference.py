@@ -85,7 +85,7 @@ def thrust_box_demand(allocator, rng, overdrive):
 
 @pytest.mark.parametrize("frame", FRAMES)
 def test_every_readiness_mask_of_the_shipped_frames_scales_as_the_lp(frame):
-    allocator = ThrustAllocator.from_vehicle(load_vehicle(frame))
+    allocator = ThrustAllocator.from_vehicle(load_vehicle(frame), saturation=Saturation.SCALE)
     n = allocator.thruster_count
     rng = np.random.default_rng(11)
     for ready in itertools.product((True, False), repeat=n):
@@ -125,7 +125,7 @@ def random_frames(draw):
 @given(random_frames(), st.floats(0.3, 8.0))
 def test_scale_equals_the_lp_on_random_frames_masks_and_demands(frame, overdrive):
     B, low, high, ready, rng = frame
-    allocator = ThrustAllocator(B, low, high)
+    allocator = ThrustAllocator(B, low, high, saturation=Saturation.SCALE)
     allocator.set_readiness(ready)
     assert_scale_matches_the_lp(allocator, thrust_box_demand(allocator, rng, overdrive))
 
@@ -140,7 +140,7 @@ def test_priority_is_no_worse_than_bounded_least_squares(frame, overdrive):
     B, low, high, ready, rng = frame
     weights = rng.uniform(0.5, 20.0, size=6)
     allocator = ThrustAllocator(B, low, high, dof_priority=tuple(weights),
-                                saturation=Saturation.PRIORITY)
+                                saturation=Saturation.PRIORITY, priority_levels=(1,) * 6)
     allocator.set_readiness(ready)
     tau = thrust_box_demand(allocator, rng, overdrive)
     result = allocator.allocate(tau)
@@ -218,8 +218,8 @@ def test_the_closed_form_step_of_one_redundant_thruster_equals_daqps(frame):
 
 @pytest.mark.parametrize("frame", FRAMES)
 def test_thrusts_change_continuously_as_a_demand_crosses_into_saturation(frame):
-    """Along a ray through the edge of the unsaturated region the thrusts have no jump."""
-    allocator = ThrustAllocator.from_vehicle(load_vehicle(frame))
+    """Along a ray through the edge of the unsaturated region SCALE's thrusts have no jump."""
+    allocator = ThrustAllocator.from_vehicle(load_vehicle(frame), saturation=Saturation.SCALE)
     rng = np.random.default_rng(5)
     for _ in range(20):
         direction = thrust_box_demand(allocator, rng, 1.0)
@@ -231,6 +231,25 @@ def test_thrusts_change_continuously_as_a_demand_crosses_into_saturation(frame):
         unsaturated_step = np.abs(allocator.allocate(direction).thrust_n).max() * (
             shares[1] - shares[0])
         assert steps.max() <= 20.0 * max(unsaturated_step, 1e-9)
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_priority_thrusts_are_continuous_where_a_demand_becomes_unattainable(frame):
+    """Just inside and just past the attainable set's boundary PRIORITY's thrusts agree (deeper
+    in, where a level stops being met, a lexicographic answer may jump: the levels below lose
+    the freedom the met level left them)."""
+    vehicle = load_vehicle(frame)
+    priority = ThrustAllocator.from_vehicle(vehicle)
+    scale = ThrustAllocator.from_vehicle(vehicle, saturation=Saturation.SCALE)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        direction = thrust_box_demand(priority, rng, 1.0)
+        edge = 10.0 * scale.allocate(10.0 * direction).scale
+        inside = priority.allocate((1.0 - 1e-5) * edge * direction)
+        past = priority.allocate((1.0 + 1e-5) * edge * direction)
+        assert inside.attainable and not past.attainable
+        np.testing.assert_allclose(past.thrust_n, inside.thrust_n,
+                                   atol=1e-3 * np.abs(inside.thrust_n).max())
 
 
 def test_the_gauge_is_exact_on_a_box_and_a_one_sided_thruster_blocks():

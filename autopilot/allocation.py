@@ -45,19 +45,21 @@ What the paper gives, and what we add:
     DAQP's update and solve take 10).
   - ``Saturation.PRIORITY`` (default) meets an unattainable demand by DOF priority levels
     (``priority_levels``; by default ``DEFAULT_PRIORITY_LEVELS``: roll and pitch, then heave,
-    then yaw, then surge and sway, the order ArduSub's AP_Motors6DOF fits its outputs in): the
-    first level as well as the limits allow, then the next within what is left, and so on — a
-    lexicographic (sequential) bounded least-squares problem, each level's rows weighted by
-    ``dof_priority`` within the level. The gauge of each prefix of levels (the projection of
-    the attainable set onto those DOFs is the zonotope of their rows, its facets enumerated per
-    mask as above) says in one product per prefix which is the first level that cannot be met;
-    the levels before it are held exactly (equality rows), that level gets its weighted
-    least-squares best within the limits (one DAQP QP, with ½ε‖f‖² for the smallest thrusts
-    among the best fits), and each later level not met already gets its best with the levels
-    before it held at what they achieved (one QP each). A demand that saturates the track alone
-    costs one QP. (DAQP's own hierarchical mode was tried first: it normalises each soft row,
-    so a level's residual is not its least squares, and near the edge of the attainable set it
-    left a lower level far from its best; the sequence of plain QPs has no such case.)
+    then yaw, then surge and sway, the order ArduSub's AP_Motors6DOF fits its outputs in):
+    lexicographically, the first level as far as the limits allow, then the next within what is
+    left, and so on; the levels that can be met are met exactly, and the least-squares remainder
+    (weighted by ``dof_priority`` within a level) falls only on the first that cannot and those
+    after it. The attainable set of a prefix of levels is the projection of the block's, the
+    zonotope of those rows, so its facets are enumerated per mask as above; with the levels
+    before held, a level's values lie in a slice of it, {z : R z ≤ room}: a level met there
+    costs one product; a level of one DOF that is not gets the nearest end of its interval
+    (exact); a level of several a QP over those two or three values (DAQP, a few µs). The
+    thrusts are then the minimum-norm ones for that attainable demand (the null-space QP
+    above). Under rank loss PRIORITY scales as SCALE does (the weighted fit of what remains).
+    (Tried first and left: one DAQP QP over all thrusts per level, 120 µs at the median on
+    BlueROV2 Heavy's unattainable demands; and DAQP's own hierarchical mode, which normalises
+    each soft row, so a level's residual is not its least squares, and near the edge of the
+    attainable set it left a lower level far from its best.)
     ``Saturation.SCALE`` keeps the demand's direction and scales it by λ. An attainable demand
     is met exactly in both; the result always says what was achieved, and nothing is clipped
     silently.
@@ -149,24 +151,13 @@ binary ones stay)."""
 _NULL_DIRECTION_EPS = 1e-12
 """An entry of a unit null-space direction this small does not move its thrust."""
 
-_EQUALITY = 5
-"""DAQP's ``sense`` flag of an equality row."""
+_PRIORITY_SHRINK = 1e-7
+"""A priority level that is cut is taken this far inside its slice (share of an interval; of a
+facet's unit rhs for a QP), so the null-space QP that finds its thrusts has room (at
+``_BOUNDARY_SHRINK``, 1e-9, it often reported none)."""
 
-_PRIORITY_REGULARISATION = 1e-7
-"""ε of a priority level's QP, relative to its Hessian's trace: a level's rows alone leave
-thrusts free (fewer rows than thrusters), so ½ε‖f‖² picks the smallest thrusts among its best
-fits and keeps the Hessian positive definite (at 1e-9 DAQP reported feasible levels infeasible
-on BlueROV2 Heavy: too ill-conditioned)."""
-
-_LOST_RTOL = 1e-9
-"""A demand's component outside what the ready thrusters produce (share of 1 + max |y|)
-above this cannot be met."""
-
-_LEVEL_MET_RTOL = 1e-7
-"""A priority level whose weighted residual is below this share of 1 + max |target| is met:
-no QP for it."""
-
-_NOTHING_HELD = np.zeros(0)
+_UNBOUNDED = 1e30
+"""DAQP's infinity: a lower bound the level QP's facet rows do not have."""
 
 _QP_SETTINGS = {"primal_tol": 1e-9}
 """DAQP settings (see https://darnstrom.github.io/daqp/parameters); the bound tolerance is
@@ -175,6 +166,9 @@ tightened from 1e-6 so thrusts leave the solver within a nanonewton of their lim
 
 _BELOW_ONE = math.nextafter(1.0, 0.0)
 """The share reported for an unattainable demand's fit: below 1 even where it rounds to 1."""
+
+_NO_MOVE = np.zeros(1)
+"""The null-space move of a block without redundant thrusters (added to its answer: 0)."""
 
 _new_tuple = tuple.__new__
 """Builds the fast path's AllocationResult without the NamedTuple's Python-level ``__new__``
@@ -272,8 +266,9 @@ class _BlockSolution:
     so a call only updates the bounds; ``null_vector``, ``null_list``: N's one column, as an
     array and as a list (redundancy 1).
     ``G``: T_active in that basis (rank × k). ``priority_dofs``: the block's DOFs (indices
-    into τ) in priority-level order; ``priority``: its levels (:class:`_PriorityLevel`, empty
-    when no thruster of the block is ready), what ``Saturation.PRIORITY`` solves.
+    into τ) in priority-level order; ``priority``: its levels (:class:`_PriorityLevel`; empty
+    under rank loss, where ``Saturation.PRIORITY`` scales as SCALE does); ``priority_A``: the
+    minimum-norm thrusts of a demand in that order (A's columns reordered).
     """
 
     block: Block
@@ -293,6 +288,7 @@ class _BlockSolution:
     G: FloatArray
     priority_dofs: IndexArray
     priority: tuple[_PriorityLevel, ...]
+    priority_A: FloatArray
     high_list: list[float]
     low_list: list[float]
     high_slack: list[float]
@@ -443,142 +439,108 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray, levels:
         G=G,
         priority_dofs=priority_dofs,
         priority=(priority_levels_of(T_active[order], levels[priority_dofs],
-                                     weights[priority_dofs], low, high) if local.size else ()),
+                                     weights[priority_dofs], low, high)
+                  if rank == m and local.size else ()),
+        priority_A=np.ascontiguousarray(A[:, order]),
         high_list=high.tolist(), low_list=low.tolist(),
         high_slack=(high + _LIMIT_TOL_N).tolist(), low_slack=(low - _LIMIT_TOL_N).tolist())
 
 
-def _qp_model(H: FloatArray, A: FloatArray, high_n: FloatArray, low_n: FloatArray, *,
-              equalities: int = 0) -> Any:
+def _qp_model(H: FloatArray, A: FloatArray, high_n: FloatArray, low_n: FloatArray) -> Any:
     """A DAQP workspace for min ½ xᵀHx + qᵀx subject to low ≤ A x ≤ high (q = 0 until updated).
 
-    With more bounds than rows of A the first ones bound x itself (DAQP's convention); the last
-    ``equalities`` rows are equalities, A x = high (DAQP reads an equality's upper bound only,
-    so a call updates that alone). A call then only updates q or the bounds and solves: no
-    setup on the loop path.
+    With more bounds than rows of A the first ones bound x itself (DAQP's convention). A call
+    then only updates q or the bounds and solves: no setup on the loop path.
     """
     model = daqp.Model()
-    sense = np.zeros(high_n.size, dtype=np.int32)
-    if equalities:
-        sense[-equalities:] = _EQUALITY
-    model.setup(H, np.zeros(H.shape[0]), np.ascontiguousarray(A), high_n, low_n, sense)
+    model.setup(H, np.zeros(H.shape[0]), A, high_n, low_n)
     model.settings = _QP_SETTINGS
     return model
 
 
 @dataclass(frozen=True)
 class _PriorityLevel:
-    """One level of ``Saturation.PRIORITY`` in one block, for one readiness mask.
+    """One level of ``Saturation.PRIORITY`` in one block (of full row rank), for one mask.
 
-    The block's DOFs in level order are indexed 0…m−1; this level has rows ``start:stop`` and
-    its prefix (this level and those before it) rows ``0:stop``. Whether the prefix of a demand
-    y (those rows of τ) can be met: ``lost`` @ y ≈ 0 (the rows of an orthonormal basis of what
-    the ready thrusters cannot produce there), no ``blocking`` row (facets through 0) positive,
-    and max(``gauge`` @ y) ≤ 1 (the attainable set's gauge, :func:`facet_gauge`, in y's
-    coordinates). ``basis_T`` (r × stop): an orthonormal basis of the prefix rows' range, as
-    rows; ``G`` = basis_T T_prefix (r × k, rank r): the prefix's rows as equality rows of full
-    rank, what the next level holds (targets basis_T y). ``rows`` = √w T (the level's own rows,
-    weighted), ``root_w`` their √w.
-    ``qp``: a DAQP workspace for min ½‖rows f − √w y_level‖² + ½ε‖f‖² with the previous
-    prefix's ``G`` rows held equal (sense ``_EQUALITY``) and the limits as bounds; ``upper``
-    the bounds handed to it (limits, then those rows' targets, written per call).
+    The block's DOFs in level order are indexed 0…m−1; this level has rows ``start:stop``, its
+    prefix (this level and those before it) rows ``0:stop``. The prefix's attainable set is the
+    zonotope of those rows of T_active (the projection of the block's), {y : R y ≤ rhs} with
+    ``R`` its facet rows over ``rhs`` (:func:`facet_gauge`: gauge rows with rhs 1, facets
+    through 0 with rhs 0); ``R_level`` = R's columns of this level. ``qp`` (a level of more
+    than one DOF): a DAQP workspace for min ½ (z − y)ᵀ W (z − y) over the level's values z
+    with R_level z ≤ room (W its DOFs' weights, ``weights``; room per call), None for one DOF.
     """
 
     start: int
     stop: int
-    gauge: FloatArray
-    blocking: FloatArray
-    lost: FloatArray
-    basis_T: FloatArray
-    G: FloatArray
-    rows: FloatArray
-    root_w: FloatArray
+    R: FloatArray
+    rhs: FloatArray
+    R_level: FloatArray
+    weights: FloatArray
     qp: Any
-    upper: FloatArray
 
 
 def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: FloatArray,
                        low_n: FloatArray, high_n: FloatArray) -> tuple[_PriorityLevel, ...]:
-    """The levels of one block: ``T_levelled`` its rows of T_active (DOFs × ready thrusters)
-    ordered by ``row_levels`` (ascending), ``weights`` each row's DOF weight, the limits (N)."""
-    k = T_levelled.shape[1]
+    """The levels of one block: ``T_levelled`` its rows of T_active (DOFs × ready thrusters,
+    full row rank) ordered by ``row_levels`` (ascending), each row's DOF weight, and the ready
+    thrusters' limits (N)."""
     ends = list(np.flatnonzero(np.diff(row_levels)) + 1) + [T_levelled.shape[0]]
-    out: list[_PriorityLevel] = []
-    previous_G = np.zeros((0, k))
+    out = []
     start = 0
     for stop in ends:
-        prefix = T_levelled[:stop]
-        U, sigma, _ = np.linalg.svd(prefix)
-        r = _rank(sigma)
-        basis_T = U[:, :r].T
-        G = basis_T @ prefix
-        if r:
-            gauge, blocking = facet_gauge(G, low_n, high_n)
-        else:
-            gauge, blocking = np.zeros((0, 0)), np.zeros((0, 0))
-        root_w = np.sqrt(weights[start:stop])
-        rows = root_w[:, None] * T_levelled[start:stop]
-        H = rows.T @ rows
-        H += _PRIORITY_REGULARISATION * max(float(np.trace(H)), 1.0) * np.eye(k)
+        gauge, blocking = facet_gauge(T_levelled[:stop], low_n, high_n)
+        R = np.vstack([gauge, blocking])
+        R_level = np.ascontiguousarray(R[:, start:stop])
+        w = weights[start:stop]
+        qp = None
+        if stop - start > 1:
+            qp = daqp.Model()
+            qp.setup(np.diag(w), np.zeros(w.size), R_level, np.ones(R.shape[0]),
+                     np.full(R.shape[0], -_UNBOUNDED))
+            qp.settings = _QP_SETTINGS
         out.append(_PriorityLevel(
-            start=start, stop=stop, gauge=gauge @ basis_T, blocking=blocking @ basis_T,
-            lost=np.ascontiguousarray(U[:, r:].T), basis_T=basis_T, G=G, rows=rows,
-            root_w=root_w,
-            qp=_qp_model(H, previous_G, np.concatenate([high_n, np.zeros(previous_G.shape[0])]),
-                         np.concatenate([low_n, np.zeros(previous_G.shape[0])]),
-                         equalities=previous_G.shape[0]),
-            upper=np.concatenate([high_n, np.zeros(previous_G.shape[0])])))
-        previous_G, start = G, stop
+            start=start, stop=stop, R=R,
+            rhs=np.concatenate([np.ones(gauge.shape[0]), np.zeros(blocking.shape[0])]),
+            R_level=R_level, weights=w, qp=qp))
+        start = stop
     return tuple(out)
 
 
-def _prefix_met(level: _PriorityLevel, y: FloatArray) -> bool:
-    """Whether the prefix of a demand (``y``: τ's rows 0…stop in level order) can be met."""
-    size = 1.0 + float(np.abs(y).max(initial=0.0))
-    if level.lost.size and float(np.abs(level.lost.dot(y)).max()) > _LOST_RTOL * size:
-        return False
-    if level.blocking.size and float(level.blocking.dot(y).max()) > _BLOCKED_RTOL * size:
-        return False
-    return not level.gauge.size or float(level.gauge.dot(y).max()) <= 1.0 + _SCALE_SNAP
+def priority_demand(levels: tuple[_PriorityLevel, ...], y: FloatArray) -> FloatArray | None:
+    """What ``Saturation.PRIORITY`` achieves of a block's demand ``y`` (its DOFs in level order;
+    N, N·m), or None where a level's QP has no answer (then the caller scales).
 
-
-def _level_fit(level: _PriorityLevel, y_level: FloatArray,
-               held: FloatArray) -> FloatArray | None:
-    """Thrusts (N) meeting ``level``'s rows as well as the limits allow with the previous
-    prefix's rows held at ``held``; None when DAQP finds no answer."""
-    upper = level.upper
-    upper[upper.size - held.size:] = held
-    level.qp.update(f=-level.rows.T.dot(level.root_w * y_level), bupper=upper)
-    fit, _, flag, _ = level.qp.solve()
-    return fit if flag >= 1 else None
-
-
-def priority_fit(levels: tuple[_PriorityLevel, ...], y: FloatArray) -> FloatArray | None:
-    """``Saturation.PRIORITY``'s thrusts (N) for a block's demand ``y`` (its DOFs in level
-    order) that cannot be met as a whole, or None when a QP finds no answer.
-
-    The prefixes that can be met are held exactly; the first that cannot is fitted by its
-    level's weighted least squares within the limits; each later level is then fitted within
-    what the levels before it hold (their achieved values), skipped where already met.
+    Level by level, with the levels before it held at what they achieved and the levels after it
+    free (the prefix's zonotope says nothing of them), the level's values z are confined to the
+    slice R_level z ≤ room of that zonotope: a level met there is taken as it is; else a level
+    of one DOF gets the end of its interval nearest its demand, a level of more DOFs the
+    weighted least-squares point of the slice (a QP over those few values). Exact; the result
+    is attainable, taken ``_PRIORITY_SHRINK`` inside where a level is cut.
     """
-    first = next((j for j, level in enumerate(levels[:-1])
-                  if not _prefix_met(level, y[:level.stop])), len(levels) - 1)
-    level = levels[first]
-    held = levels[first - 1].basis_T.dot(y[:level.start]) if first else _NOTHING_HELD
-    f = _level_fit(level, y[level.start:level.stop], held)
-    if f is None:
-        return None
-    for j in range(first + 1, len(levels)):
-        level = levels[j]
-        target = level.root_w * y[level.start:level.stop]
-        size = 1.0 + float(np.abs(target).max())
-        if float(np.abs(level.rows.dot(f) - target).max()) <= _LEVEL_MET_RTOL * size:
+    achieved = np.zeros(y.size)
+    for level in levels:
+        own = y[level.start:level.stop]
+        room = level.rhs - level.R.dot(achieved[:level.stop])
+        along = level.R_level.dot(own)
+        if float((along - room).max()) <= 0.0:
+            achieved[level.start:level.stop] = own
             continue
-        better = _level_fit(level, y[level.start:level.stop], levels[j - 1].G.dot(f))
-        if better is None:
-            break
-        f = better
-    return f
+        if level.qp is None:
+            column = level.R_level[:, 0]
+            ratios = room / np.where(column == 0.0, math.inf, column)
+            high = float(ratios[column > 0.0].min(initial=math.inf))
+            low = float(ratios[column < 0.0].max(initial=-math.inf))
+            inset = _PRIORITY_SHRINK * (high - low) if high > low else 0.0
+            achieved[level.start] = (0.5 * (low + high) if low > high else
+                                     min(max(float(own[0]), low + inset), high - inset))
+            continue
+        level.qp.update(f=-level.weights * own, bupper=room - _PRIORITY_SHRINK)
+        z, _, flag, _ = level.qp.solve()
+        if flag < 1:
+            return None
+        achieved[level.start:level.stop] = z
+    return achieved
 
 
 def _nearest_step(direction: list[float], base: list[float], low: list[float],
@@ -926,7 +888,8 @@ class ThrustAllocator:
         that brings f inside the limits: f0 is in the row space of T_active, so
         ‖f‖² = λ²‖f0‖² + ‖z‖² and this is the minimum-norm f with T f = λ T f0, a QP in the
         null-space coordinates only. PRIORITY replaces both, for an unattainable demand, by the
-        level-by-level fit over all of f (:func:`priority_fit`), and reports as λ the share of
+        level-by-level demand (:func:`priority_demand`) and its minimum-norm thrusts, and
+        reports as λ the share of
         the block's attainable part of the demand met along it (< 1). Should a QP have no solution
         (it has not in any test),
         λ f0 scaled into the box is the answer: within the limits, and reported as it is.
@@ -941,10 +904,14 @@ class ThrustAllocator:
                 lam = 0.0
             base = f0 if lam == 1.0 else lam * f0
         if lam < 1.0 and self.saturation is Saturation.PRIORITY and bs.priority:
-            fit = priority_fit(bs.priority, tau[bs.priority_dofs])
-            if fit is not None:
+            demand = priority_demand(bs.priority, tau[bs.priority_dofs])
+            fit = bs.priority_A.dot(demand) if demand is not None else f0
+            move = (_null_space_move(bs, fit) if bs.redundancy else _NO_MOVE
+                    ) if demand is not None else None
+            if move is not None:
                 y = bs.G.dot(f0)
-                return fit, min(float(y @ (bs.G @ fit) / (y @ y)), _BELOW_ONE)
+                fit = fit + move
+                return fit, min(float(y.dot(bs.G.dot(fit)) / y.dot(y)), _BELOW_ONE)
         if not bs.redundancy:
             return base, lam
         move = _null_space_move(bs, base)

@@ -1,5 +1,9 @@
 """Benchmark of the SVD thrust allocator against today's code and the usual baselines, one run.
 
+"ours" is the allocator as the vehicle builds it: ``Saturation.PRIORITY`` (lexicographic by
+DOF level); the same unattainable demands also run on ``Saturation.SCALE`` in the same run (the
+method the default was before), printed beside them.
+
 Run with ``make bench`` (or ``python bench/bench_allocation.py [--quick]``). For each shipped
 frame it prints µs per call (median and p99) and the share of a 2.5 ms loop (400 Hz) for every
 case the loop meets: healthy unsaturated, an attainable demand that saturates the minimum-norm
@@ -218,9 +222,20 @@ def bench_frame(name: str, calls: int, coverage_samples: int,
     if baseline is None:
         print("(today's code not measured: no git history here)")
 
-    priority = ThrustAllocator.from_vehicle(vehicle, saturation=Saturation.PRIORITY)
-    med, p99 = summary(time_calls(priority.allocate, cases["healthy"]["unattainable"]))
-    print(f"{'PRIORITY, unattainable':34} {med:9.2f} {p99:8.2f} {100 * med / LOOP_US:6.2f}%")
+    scaling = ThrustAllocator.from_vehicle(vehicle, saturation=Saturation.SCALE)
+    for kind, masks_used in (("healthy, unattainable", [healthy]),
+                             ("one failed, unattainable", masks[:n])):
+        pooled = []
+        for k, ready in enumerate(masks_used):
+            scaling.set_readiness(ready)
+            taus = (cases["healthy"] if len(masks_used) == 1 else cases[f"T{k + 1}"])[
+                "unattainable"]
+            if len(taus):
+                pooled.append(time_calls(scaling.allocate, taus))
+        med, p99 = summary(np.concatenate(pooled))
+        ours_med = summary(ours[kind])[0]
+        print(f"{'SCALE (baseline), ' + kind:34} {med:9.2f} {p99:8.2f} {'':8} "
+              f"{100 * med / LOOP_US:6.2f}%   PRIORITY (ours) × {med / ours_med:.2f} of it")
     for label, method in (("numpy pinv per call", base.pinv),
                           ("pinv + clip", base.pinv_clip),
                           ("uniform scaling (ArduSub)", base.uniform_scaling),

@@ -182,8 +182,7 @@ def test_unattainable_demand_is_scaled_along_its_direction_as_little_as_possible
 
 def test_priority_saturation_keeps_the_important_dof():
     tau = tau_of([2500.0, 0.0, 400.0])
-    yaw_first = paper_allocator(saturation=Saturation.PRIORITY, dof_priority=(1, 1, 1, 1, 1, 1e4),
-                                priority_levels=(1,) * 6)
+    yaw_first = paper_allocator(saturation=Saturation.PRIORITY, priority_levels=(2, 2, 2, 2, 2, 1))
     result = yaw_first.allocate(tau)
     assert result.tau_achieved[5] == pytest.approx(400.0, rel=1e-3)
     assert np.abs(result.thrust_n).max() <= 750.0 + 1e-9
@@ -370,25 +369,44 @@ def test_scaling_keeps_the_direction_and_reaches_the_largest_attainable_share(fr
         assert result.scale >= best - 1e-6
 
 
-@settings(max_examples=80, deadline=None)
-@given(frames(), st.floats(1.5, 6.0))
-def test_priority_fit_stays_within_limits_and_errs_no_more_than_scaling(frame, overdrive):
+def level_errors(B, f, tau, levels) -> list[float]:
+    """‖B f − τ‖ over each priority level's DOFs, first level first."""
+    return [float(np.linalg.norm((B @ f - tau)[levels == level])) for level in np.unique(levels)]
+
+
+def lexicographically_no_worse(ours, other, tol) -> bool:
+    """At the first level where the two differ by more than ``tol``, ours errs less."""
+    for mine, theirs in zip(ours, other, strict=True):
+        if abs(mine - theirs) > tol:
+            return mine < theirs
+    return True
+
+
+@settings(max_examples=100, deadline=None)
+@given(frames(), st.floats(1.2, 6.0))
+def test_priority_never_gives_a_higher_level_less_than_another_answer_would(frame, overdrive):
+    """Lexicographic: against SCALE's answer, the reversed order's and thrusts drawn in the box,
+    the first level where the answers differ is met better by ours; limits are kept. (Under
+    rank loss PRIORITY scales: such masks are left out.)"""
     B, low, high, ready, share, rng = frame
     tau = overdrive * (B @ thrusts_in_box(share, low, high, ready))
-    weights = tuple(rng.uniform(0.5, 20.0, size=6))
-    results = {}
-    for mode in Saturation:
-        allocator = ThrustAllocator(B, low, high, dof_priority=weights, saturation=mode,
-                                    priority_levels=(1,) * 6)
-        allocator.set_readiness(ready)
-        results[mode] = allocator.allocate(tau)
-        f = results[mode].thrust_n
-        assert np.all(f <= high + 1e-9) and np.all(f >= low - 1e-9)
-    target = B[:, ready] @ np.linalg.lstsq(
-        np.sqrt(weights)[:, None] * B[:, ready], np.sqrt(weights) * tau, rcond=None)[0]
-
-    def weighted_error(result):
-        return float(np.sum(np.array(weights) * (result.tau_achieved - target) ** 2))
-
-    assert (weighted_error(results[Saturation.PRIORITY])
-            <= weighted_error(results[Saturation.SCALE]) * (1 + 1e-6) + 1e-6)
+    levels = rng.integers(1, 4, size=6)
+    allocator = ThrustAllocator(B, low, high, priority_levels=tuple(levels))
+    allocator.set_readiness(ready)
+    if allocator.allocate(np.zeros(6)).lost_dofs:
+        return
+    result = allocator.allocate(tau)
+    f = result.thrust_n
+    assert np.all(f <= high + 1e-9) and np.all(f >= low - 1e-9) and np.all(f[~ready] == 0.0)
+    others = []
+    for options in ({"saturation": Saturation.SCALE},
+                    {"priority_levels": tuple(int(levels.max()) + 1 - levels)}):
+        other = ThrustAllocator(B, low, high, **options)
+        other.set_readiness(ready)
+        others.append(other.allocate(tau).thrust_n)
+    others += [thrusts_in_box(rng.uniform(-1, 1, size=B.shape[1]), low, high, ready)
+               for _ in range(20)]
+    ours = level_errors(B, f, tau, levels)
+    tol = 1e-4 * (1.0 + np.abs(tau).max())
+    for other in others:
+        assert lexicographically_no_worse(ours, level_errors(B, other, tau, levels), tol)

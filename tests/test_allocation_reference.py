@@ -1,7 +1,7 @@
 """The allocator's saturated path pinned to independent references, and its input contract.
 
 References (off the loop path, here only): scipy's HiGHS linear programme for the largest
-attainable share λ, ``lsq_linear`` (BVLS) for the priority-weighted fit, SLSQP for the
+attainable share λ, SLSQP for the
 minimum-norm thrusts within the limits.
 """
 
@@ -128,31 +128,6 @@ def test_scale_equals_the_lp_on_random_frames_masks_and_demands(frame, overdrive
     allocator = ThrustAllocator(B, low, high, saturation=Saturation.SCALE)
     allocator.set_readiness(ready)
     assert_scale_matches_the_lp(allocator, thrust_box_demand(allocator, rng, overdrive))
-
-
-def weighted_error(weights: np.ndarray, B: np.ndarray, f: np.ndarray, tau: np.ndarray) -> float:
-    return float(np.sum(weights * (B @ f - tau) ** 2))
-
-
-@settings(max_examples=150, deadline=None)
-@given(random_frames(), st.floats(0.5, 8.0))
-def test_priority_is_no_worse_than_bounded_least_squares(frame, overdrive):
-    B, low, high, ready, rng = frame
-    weights = rng.uniform(0.5, 20.0, size=6)
-    allocator = ThrustAllocator(B, low, high, dof_priority=tuple(weights),
-                                saturation=Saturation.PRIORITY, priority_levels=(1,) * 6)
-    allocator.set_readiness(ready)
-    tau = thrust_box_demand(allocator, rng, overdrive)
-    result = allocator.allocate(tau)
-    assert_within_limits(allocator, result.thrust_n)
-    root_w = np.sqrt(weights)
-    reference = lsq_linear(root_w[:, None] * B[:, ready], root_w * tau,
-                           bounds=(low[ready], high[ready]), method="bvls").x
-    f_ref = np.zeros(B.shape[1])
-    f_ref[ready] = reference
-    ours, best = weighted_error(weights, B, result.thrust_n, tau), weighted_error(
-        weights, B, f_ref, tau)
-    assert ours <= best * (1 + 1e-6) + 1e-6 * (1.0 + np.abs(tau).max())
 
 
 @settings(max_examples=60, deadline=None)

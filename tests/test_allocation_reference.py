@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.optimize import linprog, lsq_linear, minimize
+from scipy.optimize import linprog, minimize
 
 from autopilot.allocation import (
     AllocationError,

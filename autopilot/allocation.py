@@ -485,7 +485,7 @@ def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: 
     """The levels of one block: ``T_levelled`` its rows of T_active (DOFs × ready thrusters,
     full row rank) ordered by ``row_levels`` (ascending), each row's DOF weight, and the ready
     thrusters' limits (N)."""
-    ends = list(np.flatnonzero(np.diff(row_levels)) + 1) + [T_levelled.shape[0]]
+    ends = [int(e) for e in np.flatnonzero(np.diff(row_levels)) + 1] + [T_levelled.shape[0]]
     out = []
     start = 0
     for stop in ends:

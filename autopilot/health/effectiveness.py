@@ -33,17 +33,16 @@ thrust, so at speed the fit leans on the lock-in below. Every ``_UPDATE_S`` seco
 update on the used DOFs; the thrusts are lagged as the navigation filter's velocity is, per DOF
 (``_ESTIMATE_LAG_S``: u, v from the DVL lag, r from the gyro does not).
 
-**Lock-in on the dither**: on a straight leg the thrusts hold still, and one combination of the
-e's gives the same τ as the healthy one, so the slow data cannot tell neighbouring thrusters
-apart (and what they say is buried in slow model error: damping, current, trim). The vehicle
-therefore adds a small thrust dither in the allocation's null space (``autopilot.excitation``:
-no net τ while P is right); a thruster that gives less than P says turns it into a force at
-the dither's frequency. Over each dither period the update's z, H and the known part are
-demodulated against cos and sin of the dither's phase (each period's mean and trend taken out)
-and give one more fit update on those 2 × 3 amplitudes, weighted by the noise its own
-innovations show and skipped when its innovation is far outside that (``_LOCKIN_*``): model
-errors at that frequency are much smaller than the slow ones, so this tells the thrusters apart
-on any track. What keeps it honest:
+**Lock-in on the dither**: on a straight leg the thrusts hold still, and one combination of the e's
+gives the same τ as the healthy one, so the slow data cannot tell neighbouring thrusters apart (and
+what they say is buried in slow model error: damping, current, trim). The vehicle therefore adds a
+small thrust dither in the allocation's null space (``autopilot.health.excitation``: no net τ while
+P is right); a thruster that gives less than P says turns it into a force at the dither's frequency.
+Over each dither period the update's z, H and the known part are demodulated against cos and sin of
+the dither's phase (each period's mean and trend taken out) and give one more fit update on those 2
+× 3 amplitudes, weighted by the noise its own innovations show and skipped when its innovation is
+far outside that (``_LOCKIN_*``): model errors at that frequency are much smaller than the slow
+ones, so this tells the thrusters apart on any track. What keeps it honest:
 
 - persistence of excitation: a direction of θ the thrusts have not excited gains no information
   (its variance is not reduced), and forgetting then lets it grow only up to its prior (the
@@ -60,14 +59,14 @@ on any track. What keeps it honest:
   A loss common to every thruster is therefore not judged (it cannot be told from model error),
   nor are two of four thrusters losing the same share at once.
 
-**Single-fault step isolation** (``autopilot.fault_isolation``): a sudden partial fault is one
-thruster's, and the fit, which spreads a step's residual over every e, took BlueROV2's thruster 3
-for its diagonal neighbour 2 (they push the yaw alike) for a quarter of a minute, and with its
+**Single-fault step isolation** (``autopilot.health.fault_isolation``): a sudden partial fault is
+one thruster's, and the fit, which spreads a step's residual over every e, took BlueROV2's thruster
+3 for its diagonal neighbour 2 (they push the yaw alike) for a quarter of a minute, and with its
 thrusters at their limits (no dither) found nothing until the next turn. So every update's residual
-against the effectiveness in use also goes to a step test with one hypothesis per judged
-thruster; when one thruster's loss alone explains a large step, the fit restarts from its state
-before the step with that loss applied (the jump correction of a generalised likelihood-ratio
-test), and goes on from there as before: the lock-in and the slow updates confirm it or move it.
+against the effectiveness in use also goes to a step test with one hypothesis per judged thruster;
+when one thruster's loss alone explains a large step, the fit restarts from its state before the
+step with that loss applied (the jump correction of a generalised likelihood-ratio test), and goes
+on from there as before: the lock-in and the slow updates confirm it or move it.
 
 **What is identifiable on the shipped frames**: the DOFs used are X, Y and N, whose velocities
 u, v, r the navigation filter measures (DVL, gyro). Z has no identifiable thruster on either frame
@@ -100,8 +99,8 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from autopilot.excitation import DITHER_PERIOD_S
-from autopilot.fault_isolation import Isolation, StepIsolator
+from autopilot.health.excitation import DITHER_PERIOD_S
+from autopilot.health.fault_isolation import Isolation, StepIsolator
 from autopilot.params import ParamDef
 from hal.frames import rotation_ned_from_body
 from hal.vehicle import VehicleDescription
@@ -182,6 +181,13 @@ transient, a turn or the fault's own step, whose content at the dither's frequen
 of the dither's response and pushed the fit toward a wrong thruster. Replaying the closed loop's
 runs, the gate raised the healthy 30-minute runs' lowest estimates from 0.86 to 0.89 (Ukwiał)
 and from 0.91 to 0.95 (BlueROV2) and found thruster 3 on Ukwiał in 4.9 s instead of 6.6."""
+_ROLLBACK_S = 2.5
+"""How far back (s) the fit goes when the thruster monitor fails a thruster: the ``rpm_held``
+window (1 s) and its debounce, with margin. Until then the force that thruster gave was taken for
+the one asked of it, and what the fit made of the difference would be blamed on its neighbours."""
+_SETTLE_S = 3.0
+"""After such a roll-back the fit learns nothing for this long (three of its filters' time
+constants): the filtered thrusts still hold the failing thruster's past."""
 _USED_DOFS = (0, 1, 5)
 """X, Y, N: the DOFs whose velocities (u, v, r) the navigation filter measures."""
 _PARALLEL_COS = 0.999
@@ -311,6 +317,7 @@ class EffectivenessEstimator:
         self._sum_s = 0.0
         self._last_s: float | None = None
         self._next_update_s: float | None = None
+        self._hold_until_s = -math.inf
         self._nu_f: np.ndarray | None = None
         self._f_f = np.zeros((len(_USED_DOFS), n))
         self._thrust_lagged = np.zeros((len(_USED_DOFS), n))
@@ -334,10 +341,15 @@ class EffectivenessEstimator:
         return self._report if self.config.enable else self._disabled
 
     def update(self, now_s: float, estimate: object, thrusts_n: Sequence[float],
-               ready: Sequence[bool]) -> EffectivenessReport:
+               ready: Sequence[bool], known_n: Sequence[float] | None = None,
+               hold: bool = False) -> EffectivenessReport:
         """One loop iteration at ``now_s`` (s): ``estimate`` a NavEstimate (body velocity over
         ground u, v, w, rates p, q, r, attitude), ``thrusts_n`` the thrusts commanded over the
-        interval ending now (0 while disarmed), ``ready`` the readiness they were allocated with.
+        interval ending now (0 while disarmed), ``ready`` the readiness they were allocated with,
+        ``known_n`` the force (N) of each failed thruster that still pushes (a stuck one; 0 for
+        the others: a failed thruster gives none), ``hold`` True while some thruster's force is
+        in doubt (the monitor sees an anomaly on it, or it failed with an unknown force): then
+        the fit learns nothing and judges nothing, so no healthy thruster takes the blame.
         """
         if not self.config.enable:
             return self._disabled
@@ -356,8 +368,10 @@ class EffectivenessEstimator:
         if now_s + 1e-9 < self._next_update_s:
             return self._report
         self._next_update_s = now_s + _UPDATE_S
+        known = np.zeros(self._n) if known_n is None else np.asarray(known_n, dtype=float)
         events = self._step(self._sum_s, self._thrust_sum / self._sum_s, estimate, now_s,
-                            np.asarray(ready, dtype=bool))
+                            np.asarray(ready, dtype=bool), known,
+                            hold or now_s < self._hold_until_s)
         self._thrust_sum[:] = 0.0
         self._sum_s = 0.0
         report = self._make_report(events)
@@ -389,11 +403,14 @@ class EffectivenessEstimator:
         return np.asarray(total[list(_USED_DOFS)])
 
     def _step(self, dt: float, command_n: np.ndarray, e: object, now_s: float,
-              ready: np.ndarray) -> tuple[EffectivenessEvent, ...]:
-        """Advance the filters by ``dt`` with the mean commanded thrusts, then one fit update."""
+              ready: np.ndarray, known_n: np.ndarray,
+              hold: bool) -> tuple[EffectivenessEvent, ...]:
+        """Advance the filters by ``dt`` with the mean commanded thrusts (a failed thruster's
+        known force instead of its command), then one fit update unless ``hold``."""
         nu = np.array([e.u_m_s, e.v_m_s, e.w_m_s, e.p_rad_s, e.q_rad_s,  # type: ignore[attr-defined]
                        e.r_rad_s])                                         # type: ignore[attr-defined]
         thrust = self._thrust_after_lag(np.where(ready, command_n, 0.0), dt)
+        thrust = np.where(ready | (known_n == 0.0), thrust, known_n)
         rotation_t = rotation_ned_from_body(e.roll_rad, e.pitch_rad, e.yaw_rad).T  # type: ignore[attr-defined]
         fit = self.fit
         current = fit.x[self._k:, 0].copy()
@@ -427,6 +444,10 @@ class EffectivenessEstimator:
         judged_inputs = inputs[:, judged]
         H = np.hstack([judged_inputs, -self._jg_f])
         self._snapshots.append((fit.x.copy(), fit.P.copy()))
+        if hold:
+            self._isolator.reset()
+            self._lock_samples = []
+            return ()
         isolation = self._isolator.update(z - judged_inputs @ self._reference - offset,
                                           judged_inputs, self._reference,
                                           self.config.report_below)
@@ -451,7 +472,7 @@ class EffectivenessEstimator:
         return self._judge(now_s)
 
     def _restart(self, isolation: Isolation) -> None:
-        """The isolator found one thruster's loss (``autopilot.fault_isolation``): the fit
+        """The isolator found one thruster's loss (``autopilot.health.fault_isolation``): the fit
         restarts from its state before the step with that loss applied and that thruster's
         variance the step's (the jump correction; what the fit made of the step is dropped)."""
         x, P = (a.copy() for a in self._snapshots[-isolation.updates_ago])
@@ -470,7 +491,7 @@ class EffectivenessEstimator:
 
     def _lock_in(self, now_s: float, z: np.ndarray, H: np.ndarray, b: np.ndarray) -> None:
         """The dither's share of the update's measurement z ≈ H θ + b, demodulated (a lock-in at
-        the dither's frequency, ``autopilot.excitation``): over each dither period z, H and b
+        the dither's frequency, ``autopilot.health.excitation``): over each dither period z, H and b
         against cos and sin of its phase, with each period's mean and trend taken out; at the
         period's end one more fit update on those 2 × 3 amplitudes. Only what moves at that
         frequency is in them — the dither's response, which tells the thrusters apart on a
@@ -594,6 +615,22 @@ class EffectivenessEstimator:
         return EffectivenessReport(tuple(e), tuple(sigma), tuple(self._allocate.tolist()),
                                    tuple(not f for f in self._failed.tolist()),
                                    (float(c[0]), float(c[1])), tuple(events))
+
+    def forget_recent(self, now_s: float) -> None:
+        """The thruster monitor failed a thruster at ``now_s``: the fit goes back to its state
+        ``_ROLLBACK_S`` before (what it learnt while that thruster was failing unseen is
+        dropped), the step test starts afresh, and nothing is learnt for ``_SETTLE_S``."""
+        if not self._snapshots:
+            return
+        back = min(len(self._snapshots), round(_ROLLBACK_S / _UPDATE_S))
+        x, P = self._snapshots[-back]
+        self.fit.x, self.fit.P = x.copy(), P.copy()
+        self._snapshots.clear()
+        self._isolator.reset()
+        self._lock_samples = []
+        self._below_since[:] = math.nan
+        self._hold_until_s = now_s + _SETTLE_S
+        self._clip()
 
     def disarmed(self) -> None:
         """The vehicle disarmed: a failed thruster's estimate is forgotten (e = 1 at its prior

@@ -151,10 +151,14 @@ binary ones stay)."""
 _NULL_DIRECTION_EPS = 1e-12
 """An entry of a unit null-space direction this small does not move its thrust."""
 
-_PRIORITY_SHRINK = 1e-7
-"""A priority level that is cut is taken this far inside its slice (share of an interval; of a
-facet's unit rhs for a QP), so the null-space QP that finds its thrusts has room (at
-``_BOUNDARY_SHRINK``, 1e-9, it often reported none)."""
+_PRIORITY_SHRINK = 1e-6
+"""``Saturation.PRIORITY`` meets level j of L (0 first) within the attainable set scaled by
+1 − sⱼ, sⱼ = this · (L − j) / L, so a level's slice of the set (1 − sⱼ₊₁)·Z of the next prefix
+keeps a width of this / L around what the levels before reached, and the null-space QP of the
+final demand has room: scaling about 0 commutes with projection, so a point of
+(1 − sⱼ)·proj(Z) has a non-empty slice in (1 − sⱼ)·Z, and a wider one in (1 − sⱼ₊₁)·Z. (One
+constant inset for every level left the next level's slice empty to rounding wherever a level
+was cut at the boundary: 2360 of 2651 unattainable BlueROV2 Heavy demands fell back to SCALE.)"""
 
 _UNBOUNDED = 1e30
 """DAQP's infinity: a lower bound the level QP's facet rows do not have."""
@@ -467,7 +471,8 @@ class _PriorityLevel:
     prefix (this level and those before it) rows ``0:stop``. The prefix's attainable set is the
     zonotope of those rows of T_active (the projection of the block's), {y : R y ≤ rhs} with
     ``R`` its facet rows over ``rhs`` (:func:`facet_gauge`: gauge rows with rhs 1, facets
-    through 0 with rhs 0); ``R_level`` = R's columns of this level. ``qp`` (a level of more
+    through 0 with rhs 0); the level is met within {y : R y ≤ ``bound``}, that set scaled by
+    1 − sⱼ (``_PRIORITY_SHRINK``); ``R_level`` = R's columns of this level. ``qp`` (a level of more
     than one DOF): a DAQP workspace for min ½ (z − y)ᵀ W (z − y) over the level's values z
     with R_level z ≤ room (W its DOFs' weights, ``weights``; room per call), None for one DOF.
     """
@@ -475,7 +480,7 @@ class _PriorityLevel:
     start: int
     stop: int
     R: FloatArray
-    rhs: FloatArray
+    bound: FloatArray
     R_level: FloatArray
     weights: FloatArray
     qp: Any
@@ -489,7 +494,7 @@ def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: 
     ends = [int(e) for e in np.flatnonzero(np.diff(row_levels)) + 1] + [T_levelled.shape[0]]
     out = []
     start = 0
-    for stop in ends:
+    for j, stop in enumerate(ends):
         gauge, blocking = facet_gauge(T_levelled[:stop], low_n, high_n)
         R = np.vstack([gauge, blocking])
         R_level = np.ascontiguousarray(R[:, start:stop])
@@ -500,9 +505,11 @@ def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: 
             qp.setup(np.diag(w), np.zeros(w.size), R_level, np.ones(R.shape[0]),
                      np.full(R.shape[0], -_UNBOUNDED))
             qp.settings = _QP_SETTINGS
+        shrink = _PRIORITY_SHRINK * (len(ends) - j) / len(ends)
         out.append(_PriorityLevel(
             start=start, stop=stop, R=R,
-            rhs=np.concatenate([np.ones(gauge.shape[0]), np.zeros(blocking.shape[0])]),
+            bound=np.concatenate([np.full(gauge.shape[0], 1.0 - shrink),
+                                  np.zeros(blocking.shape[0])]),
             R_level=R_level, weights=w, qp=qp))
         start = stop
     return tuple(out)
@@ -514,15 +521,15 @@ def priority_demand(levels: tuple[_PriorityLevel, ...], y: FloatArray) -> FloatA
 
     Level by level, with the levels before it held at what they achieved and the levels after it
     free (the prefix's zonotope says nothing of them), the level's values z are confined to the
-    slice R_level z ≤ room of that zonotope: a level met there is taken as it is; else a level
-    of one DOF gets the end of its interval nearest its demand, a level of more DOFs the
-    weighted least-squares point of the slice (a QP over those few values). Exact; the result
-    is attainable, taken ``_PRIORITY_SHRINK`` inside where a level is cut.
+    slice R_level z ≤ room of that zonotope, scaled by 1 − sⱼ (``_PRIORITY_SHRINK``): a level
+    met there is taken as it is; else a level of one DOF gets the end of its interval nearest
+    its demand, a level of more DOFs the weighted least-squares point of the slice (a QP over
+    those few values). Exact to that scaling; the result is attainable with room to spare.
     """
     achieved = np.zeros(y.size)
     for level in levels:
         own = y[level.start:level.stop]
-        room = level.rhs - level.R.dot(achieved[:level.stop])
+        room = level.bound - level.R.dot(achieved[:level.stop])
         along = level.R_level.dot(own)
         if float((along - room).max()) <= 0.0:
             achieved[level.start:level.stop] = own
@@ -532,11 +539,10 @@ def priority_demand(levels: tuple[_PriorityLevel, ...], y: FloatArray) -> FloatA
             ratios = room / np.where(column == 0.0, math.inf, column)
             high = float(ratios[column > 0.0].min(initial=math.inf))
             low = float(ratios[column < 0.0].max(initial=-math.inf))
-            inset = _PRIORITY_SHRINK * (high - low) if high > low else 0.0
             achieved[level.start] = (0.5 * (low + high) if low > high else
-                                     min(max(float(own[0]), low + inset), high - inset))
+                                     min(max(float(own[0]), low), high))
             continue
-        level.qp.update(f=-level.weights * own, bupper=room - _PRIORITY_SHRINK)
+        level.qp.update(f=-level.weights * own, bupper=room)
         z, _, flag, _ = level.qp.solve()
         if flag < 1:
             return None

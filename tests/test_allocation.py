@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.optimize import linprog
+from scipy.optimize import linprog, lsq_linear
 
 from autopilot.allocation import AllocationError, Saturation, ThrustAllocator, find_blocks
 from hal.vehicle import load_vehicle
@@ -415,6 +415,30 @@ def lexicographically_no_worse(ours, other, tol) -> bool:
         if abs(mine - theirs) > tol:
             return mine < theirs
     return True
+
+
+@pytest.mark.parametrize("failed", [None, 0, 5])
+def test_bluerov2_far_beyond_its_limits_holds_attitude_then_depth_as_well_as_any_thrusts(failed):
+    """Roll and pitch (level 1) as near their demand as any thrusts in the box come (bounded
+    least squares), then heave at the end of the interval those attitudes leave it (two LPs)."""
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("bluerov2_heavy"))
+    B, low, high = allocator.B, allocator.low_n, allocator.high_n
+    ready = np.arange(B.shape[1]) != failed
+    allocator.set_readiness(ready)
+    rng = np.random.default_rng(7)
+    attitude, heave = [3, 4], 2
+    for _ in range(25):
+        tau = rng.uniform(1.5, 6.0) * (B @ thrusts_in_box(rng.uniform(-1, 1, 8), low, high, ready))
+        achieved = allocator.allocate(tau).tau_achieved
+        best = lsq_linear(B[attitude][:, ready], tau[attitude], bounds=(low[ready], high[ready]),
+                          method="bvls")
+        assert np.linalg.norm(achieved[attitude] - tau[attitude]) == pytest.approx(
+            np.linalg.norm(best.fun), abs=1e-3)
+        ends = [sign * linprog(sign * B[heave, ready], A_eq=B[attitude][:, ready],
+                               b_eq=achieved[attitude], method="highs",
+                               bounds=list(zip(low[ready], high[ready], strict=True))).fun
+                for sign in (1.0, -1.0)]
+        assert achieved[heave] == pytest.approx(np.clip(tau[heave], *ends), abs=1e-2)
 
 
 @settings(max_examples=100, deadline=None)

@@ -11,9 +11,9 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
    failsafes);
 4. mode and guidance → setpoints;
 5. control → τ demanded (zero when disarmed);
-6. allocate with the readiness mask; what was achieved goes back to the controllers; armed,
-   with the effectiveness estimate on, the null-space dither that excites it
-   (``autopilot.health.excitation``: no net τ);
+6. allocate with the readiness mask; what was achieved goes back to the controllers
+   (anti-windup, the speed that fits); armed, with the effectiveness estimate on, the
+   null-space dither that excites it (``autopilot.health.excitation``: no net τ);
 7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed, but for a
    motor test);
 8. the thruster monitor on the telemetry, and the effectiveness estimate on the motion, merged
@@ -421,13 +421,14 @@ class Vehicle:
         ctx = self._ctx
         ctx.now_s, ctx.dt_s, ctx.estimate = now, dt, self._estimate
         ctx.pilot, ctx.guided = self.pilot, self.guided
+        ctx.speed_factor = self.controller.speed_fit.factor
         self.setpoints = self._mode.run(ctx)
 
         tau = (self.controller.compute(self.setpoints, self._estimate, dt) if self.armed
                else [0.0] * 6)
         result = self._allocate(tau)
         self.result = result
-        self.controller.feedback(result.tau_demanded.tolist(), result.tau_achieved.tolist())
+        self.controller.feedback(result.tau_demanded.tolist(), result.tau_achieved.tolist(), dt)
         thrusts = (self.dither.apply(now, result.thrust_n, self.allocator.null_space)
                    if self.armed else result.thrust_n).tolist()
         self._send(thrusts, now)

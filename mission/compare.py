@@ -21,6 +21,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("max_cross_track_m", "max xtrack m", "{:.2f}"),
     ("rms_heading_error_deg", "RMS ψ err °", "{:.2f}"),
     ("rms_depth_error_m", "RMS depth m", "{:.3f}"),
+    ("max_depth_error_m", "max depth m", "{:.2f}"),
     ("max_thrust_n", "max thrust N", "{:.0f}"),
     ("saturated_fraction", "saturated", "{:.1%}"),
     ("energy_wh", "energy Wh", "{:.1f}"),

@@ -14,11 +14,11 @@ difference from the leg's target depth.
 ``results.json`` (one object per run; the README documents it) has at least: ``scenario``,
 ``vehicle``, ``seed``, ``mission_complete``, ``waypoints_reached``, ``waypoints_total``,
 ``sim_duration_s``, ``wall_s``, ``rms_cross_track_m``, ``max_cross_track_m``,
-``rms_heading_error_deg``, ``rms_depth_error_m``, ``max_thrust_n``, ``saturated_fraction``,
-``energy_wh`` and ``faults`` (``thruster``, ``mode``, ``factor`` for ``degraded``,
-``injected_at_s``, ``detected_at_s``, ``reason``, ``estimated_effectiveness``: the thruster's
-effectiveness the autopilot estimated at the end of the run; a partial fault's ``detected_at_s``
-is when that estimate first fell below the reporting threshold).
+``rms_heading_error_deg``, ``rms_depth_error_m``, ``max_depth_error_m``, ``max_thrust_n``,
+``saturated_fraction``, ``energy_wh`` and ``faults`` (``thruster``, ``mode``, ``factor`` for
+``degraded``, ``injected_at_s``, ``detected_at_s``, ``reason``, ``estimated_effectiveness``: the
+thruster's effectiveness the autopilot estimated at the end of the run; a partial fault's
+``detected_at_s`` is when that estimate first fell below the reporting threshold).
 """
 
 from __future__ import annotations

@@ -467,6 +467,8 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
         "max_cross_track_m": float(np.max(errors.cross_track_m)) if len(eta) else math.nan,
         "rms_heading_error_deg": math.degrees(scoring.rms(errors.heading_error_rad)),
         "rms_depth_error_m": scoring.rms(errors.depth_error_m),
+        "max_depth_error_m": (float(np.max(np.abs(errors.depth_error_m))) if len(eta)
+                              else math.nan),
         "max_thrust_n": float(np.max(np.abs(thrust))) if len(thrust) else 0.0,
         "saturated_fraction": scoring.saturated_fraction(thrust, lower, upper),
         "energy_wh": scoring.energy_wh(power_t, power_w),

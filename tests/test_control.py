@@ -11,6 +11,7 @@ import pytest
 from autopilot.allocation import ThrustAllocator
 from autopilot.control.controller import ControlConfig, Controller, Setpoints
 from autopilot.control.pid import PID, blocked_directions
+from autopilot.control.speed_fit import SpeedFit, horizontal_share
 from autopilot.control.track import track_velocity
 from hal.vehicle import load_vehicle
 
@@ -108,3 +109,41 @@ def test_track_velocity_geometry() -> None:
     point = track_velocity((5, 5), (5, 5), (0.0, 5.0), 1.0, cross_track_gain=0.5,
                            approach_gain=1.0)
     assert point.vel_north_m_s == pytest.approx(1.0) and point.distance_m == pytest.approx(5.0)
+
+
+def test_speed_fit_slows_while_the_horizontal_demand_is_cut_and_recovers_once_it_is_met() -> None:
+    fit = SpeedFit(down_per_s=2.0, up_per_s=0.05, min_factor=0.1)
+    assert horizontal_share([100.0, 0.0, 5.0, 0, 0, 0], [60.0, 30.0, 5.0, 0, 0, 0]) == 0.6
+    assert horizontal_share([0.0, 0.0, 5.0, 0, 0, 0], [0.0, 0.0, 1.0, 0, 0, 0]) == 1.0
+    for _ in range(10):                                   # 0.1 s at 60 %: −2 · 0.4 · 0.1
+        fit.update([100.0, 0, 0, 0, 0, 0], [60.0, 0, 0, 0, 0, 0], 0.01)
+    assert fit.factor == pytest.approx(0.92)
+    for _ in range(1000):                                 # nothing delivered: down to the floor
+        fit.update([100.0, 0, 0, 0, 0, 0], [-5.0, 0, 0, 0, 0, 0], 0.01)
+    assert fit.factor == pytest.approx(0.1) and fit.share == 0.0
+    for _ in range(200):                                  # 2 s met: + 0.05 /s
+        fit.update([50.0, 20.0, 0, 0, 0, 0], [50.0, 20.0, 0, 0, 0, 0], 0.01)
+    assert fit.factor == pytest.approx(0.2)
+    fit.reset()
+    assert fit.factor == 1.0
+
+
+def test_speed_fit_off_never_slows() -> None:
+    fit = SpeedFit(down_per_s=0.0, up_per_s=0.05, min_factor=0.1)
+    fit.update([100.0, 0, 0, 0, 0, 0], [0.0, 0, 0, 0, 0, 0], 1.0)
+    assert fit.factor == 1.0 and fit.share == 0.0
+
+
+def test_track_velocity_slows_along_the_line_but_keeps_its_correction_toward_it() -> None:
+    cmd = track_velocity((0, 0), (0, 100), (0.5, 50.0), 1.0, cross_track_gain=0.8,
+                         approach_gain=0.5, speed_factor=0.3)
+    assert cmd.vel_east_m_s == pytest.approx(0.3) and cmd.vel_north_m_s == pytest.approx(-0.4)
+
+
+def test_position_hold_goes_no_faster_than_the_fitted_share_of_its_speed() -> None:
+    ctl = Controller(UKWIAL, ControlConfig.from_params({}))
+    ctl.speed_fit.factor = 0.25
+    ctl.compute(Setpoints(north_m=50.0, east_m=0.0, depth_m=5.0, yaw_rad=0.0), Est(), 0.01)
+    for _ in range(200):
+        ctl.compute(Setpoints(north_m=50.0, east_m=0.0, depth_m=5.0, yaw_rad=0.0), Est(), 0.01)
+    assert math.hypot(*ctl.velocity_target_ne) == pytest.approx(0.25)

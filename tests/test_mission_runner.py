@@ -23,6 +23,7 @@ from tests.stack import Stack
 SCHEMA = {"scenario": str, "vehicle": str, "seed": int, "mission_complete": bool,
           "waypoints_reached": int, "waypoints_total": int, "sim_duration_s": float,
           "wall_s": float, "rms_cross_track_m": float, "max_cross_track_m": float,
+          "max_depth_error_m": float,
           "rms_heading_error_deg": float, "rms_depth_error_m": float, "max_thrust_n": float,
           "saturated_fraction": float, "energy_wh": float, "faults": list}
 

@@ -15,6 +15,11 @@ mass, from the description), plus feed-forward where the model knows the force:
   (``CTL_DRAG_FF`` scales it, 0 off);
 - heading, pitch and roll hold on ZYX Euler angles with their rates from the body rates.
 
+The speed that fits (:mod:`autopilot.control.speed_fit`, ``WPNAV_FIT_*``): the share of the
+horizontal demand the allocator delivered sets a speed factor k; the position hold goes no
+faster than k × WPNAV_SPEED toward its target, and the modes read k (``speed_fit``) for their
+legs' along-track speed.
+
 Degrees of freedom the thrusters cannot produce (``controllable`` False, e.g. roll on Ukwiał)
 get 0. The allocator's answer comes back through :meth:`Controller.feedback`: a DOF it could
 not deliver blocks the integral pushing further that way (anti-windup).
@@ -34,6 +39,7 @@ from typing import Any
 
 from autopilot.control.loops import CascadeLoop, LoopGains
 from autopilot.control.pid import blocked_directions
+from autopilot.control.speed_fit import SpeedFit
 from autopilot.params import ParamDef, values_for
 from hal.frames import wrap_pi
 from hal.vehicle import VehicleDescription
@@ -71,6 +77,12 @@ PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("ATC_ACCEL_Y_MAX", 9000.0, 100.0, 72000.0, "cdeg/s/s", "Yaw acceleration limit "
              "of the yaw rate target"),
     ParamDef("CTL_DRAG_FF", 1.0, 0.0, 1.5, "", "Share of the hull drag fed forward"),
+    ParamDef("WPNAV_FIT_DN", 2.0, 0.0, 50.0, "1/s", "Speed factor decrease per second at no "
+             "horizontal thrust delivered (0: the speed is never fitted)"),
+    ParamDef("WPNAV_FIT_UP", 0.05, 0.001, 5.0, "1/s", "Speed factor recovery per second while "
+             "the horizontal demand is met"),
+    ParamDef("WPNAV_FIT_MIN", 0.1, 0.01, 1.0, "", "Lowest speed factor (share of the leg's "
+             "speed)"),
 )
 
 
@@ -88,6 +100,9 @@ class ControlConfig:
     speed_m_s: float
     accel_m_s2: float
     drag_ff: float
+    fit_down_per_s: float
+    fit_up_per_s: float
+    fit_min_factor: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, float]) -> ControlConfig:
@@ -115,6 +130,9 @@ class ControlConfig:
             speed_m_s=v["WPNAV_SPEED"] / 100.0,
             accel_m_s2=v["WPNAV_ACCEL"] / 100.0,
             drag_ff=v["CTL_DRAG_FF"],
+            fit_down_per_s=v["WPNAV_FIT_DN"],
+            fit_up_per_s=v["WPNAV_FIT_UP"],
+            fit_min_factor=v["WPNAV_FIT_MIN"],
         )
 
 
@@ -176,6 +194,8 @@ class Controller:
         self._loops = (self.depth, self.north, self.east, self.yaw, self.pitch, self.roll)
         self.velocity_target_ne = (0.0, 0.0)
         self._horizontal_engaged = False
+        self.speed_fit = SpeedFit(config.fit_down_per_s, config.fit_up_per_s,
+                                  config.fit_min_factor)
 
     def configure(self, config: ControlConfig) -> None:
         """New gains (parameters changed); integrals are kept."""
@@ -186,16 +206,26 @@ class Controller:
             loop.gains = gains
             loop.rate.kp, loop.rate.ki = gains.rate_p, gains.rate_i
             loop.rate.kd, loop.rate.i_limit = gains.rate_d, gains.i_limit
+        fit = self.speed_fit
+        fit.down_per_s, fit.up_per_s = config.fit_down_per_s, config.fit_up_per_s
+        fit.min_factor = config.fit_min_factor
 
     def reset(self) -> None:
-        """Forget every integral (disarm, mode change)."""
+        """Forget every integral and the fitted speed (disarm, mode change)."""
         for loop in self._loops:
             loop.reset()
         self._horizontal_engaged = False
+        self.speed_fit.reset()
 
-    def feedback(self, tau_demanded: Sequence[float], tau_achieved: Sequence[float]) -> None:
-        """What the allocator delivered of the last demand (anti-windup for the next step)."""
+    def feedback(self, tau_demanded: Sequence[float], tau_achieved: Sequence[float],
+                 dt_s: float) -> None:
+        """What the allocator delivered of the last demand, ``dt_s`` seconds long (anti-windup
+        and, while the horizontal velocity is held, the speed that fits, for the next step)."""
         self.blocked = blocked_directions(tau_demanded, tau_achieved)
+        if self._horizontal_engaged:
+            self.speed_fit.update(tau_demanded, tau_achieved, dt_s)
+        else:
+            self.speed_fit.reset()
 
     def compute(self, sp: Setpoints, est: Any, dt_s: float) -> list[float]:
         """τ = [X Y Z K M N] (N, N·m, body frame) for setpoints ``sp`` at estimate ``est``."""
@@ -229,8 +259,8 @@ class Controller:
             if not sp.velocity_hold:
                 tn += g.pos_p * (sp.north_m - est.north_m)
                 te += g.pos_p * (sp.east_m - est.east_m)
-            tn, te = _limit_norm(tn, te, max(g.rate_limit, math.hypot(sp.vel_north_m_s,
-                                                                       sp.vel_east_m_s)))
+            tn, te = _limit_norm(tn, te, max(g.rate_limit * self.speed_fit.factor,
+                                             math.hypot(sp.vel_north_m_s, sp.vel_east_m_s)))
             # the target velocity changes at most WPNAV_ACCEL (from the velocity on engaging)
             pn, pe = self.velocity_target_ne if self._horizontal_engaged else (vn, ve)
             dn, de = _limit_norm(tn - pn, te - pe, self.config.accel_m_s2 * dt_s)

@@ -27,24 +27,28 @@ class TrackCommand:
 
 def track_velocity(start_ne: tuple[float, float], end_ne: tuple[float, float],
                    position_ne: tuple[float, float], speed_m_s: float, *,
-                   cross_track_gain: float, approach_gain: float) -> TrackCommand:
+                   cross_track_gain: float, approach_gain: float,
+                   speed_factor: float = 1.0) -> TrackCommand:
     """The velocity that follows the line ``start_ne`` → ``end_ne`` (m, NED) from
-    ``position_ne``: ``speed_m_s`` along it, ``approach_gain`` (1/s) × distance to go near its
-    end, ``cross_track_gain`` (1/s) × cross-track error toward it."""
+    ``position_ne``: ``speed_factor`` × ``speed_m_s`` along it (the speed that fits,
+    :mod:`autopilot.control.speed_fit`), ``approach_gain`` (1/s) × distance to go near its end,
+    ``cross_track_gain`` (1/s) × cross-track error toward it, within ``speed_m_s``."""
     dn, de = end_ne[0] - start_ne[0], end_ne[1] - start_ne[1]
     length = math.hypot(dn, de)
     pn, pe = position_ne[0] - end_ne[0], position_ne[1] - end_ne[1]
     distance = math.hypot(pn, pe)
     if length < 1e-6:
         # a leg of no length: go straight to the point
-        k = min(speed_m_s, approach_gain * distance) / distance if distance > 1e-9 else 0.0
+        k = (min(speed_factor * speed_m_s, approach_gain * distance) / distance
+             if distance > 1e-9 else 0.0)
         return TrackCommand(-k * pn, -k * pe, 0.0, distance, distance)
     tn, te = dn / length, de / length
     rn, re = position_ne[0] - start_ne[0], position_ne[1] - start_ne[1]
     along = rn * tn + re * te
     cross = tn * re - te * rn
     to_go = length - along
-    s_along = max(-speed_m_s, min(speed_m_s, approach_gain * to_go))
+    along_speed = speed_factor * speed_m_s
+    s_along = max(-along_speed, min(along_speed, approach_gain * to_go))
     s_cross = max(-speed_m_s, min(speed_m_s, -cross_track_gain * cross))
     # normal to the right of the line: (−te, tn)
     return TrackCommand(s_along * tn - s_cross * te, s_along * te + s_cross * tn, cross, to_go,

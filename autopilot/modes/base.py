@@ -110,6 +110,8 @@ class ModeContext:
     """Largest |τ| the ready thrusters give on each DOF alone (N, N·m)."""
     events: EventQueue
     guided: GuidedTarget | None = None
+    speed_factor: float = 1.0
+    """The share of a leg's speed the thrusters hold now (``autopilot.control.speed_fit``)."""
     extra: dict[str, Any] = field(default_factory=dict)
 
 

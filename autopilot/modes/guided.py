@@ -42,7 +42,8 @@ class Guided(Mode):
         sp.yaw_rad = goal.yaw_rad if goal.yaw_rad is not None else self.hold.yaw_rad
         cmd = track_velocity(self.start_ne, (goal.north_m, goal.east_m),
                              (est.north_m, est.east_m), c.speed_m_s,
-                             cross_track_gain=c.xtrack_gain, approach_gain=c.approach_gain)
+                             cross_track_gain=c.xtrack_gain, approach_gain=c.approach_gain,
+                             speed_factor=ctx.speed_factor)
         if cmd.distance_m <= c.wp_radius_m:
             sp.north_m, sp.east_m = goal.north_m, goal.east_m
         else:

@@ -220,7 +220,8 @@ class MissionRunner:
         start = self._leg_start or (est.north_m, est.east_m)
         speed = self._speed_m_s or c.speed_m_s
         cmd = track_velocity(start, (tn, te), (est.north_m, est.east_m), speed,
-                             cross_track_gain=c.xtrack_gain, approach_gain=c.approach_gain)
+                             cross_track_gain=c.xtrack_gain, approach_gain=c.approach_gain,
+                             speed_factor=ctx.speed_factor)
         heading = self._leg_heading(item, start, (tn, te))
         self._hold_ne, self._hold_depth, self._hold_yaw = (tn, te), td, heading
         radius = item.param2 if item.command == NAV_WAYPOINT and item.param2 > 0 else \

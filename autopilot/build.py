@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot import estimator as estimator_module
-from autopilot import failsafe, loop_log, vehicle
+from autopilot import failsafe, loop_log, thrust_limit, vehicle
 from autopilot import sensors as sensors_module
 from autopilot.allocation import ThrustAllocator
 from autopilot.control import controller
@@ -36,7 +36,7 @@ def all_parameters() -> tuple[ParamDef, ...]:
     """Every parameter the vehicle process declares (each module's ``PARAMETERS``)."""
     modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors_module,
                           estimator_module, monitor_module, effectiveness_module, excitation_module,
-                          gcs, streams]
+                          thrust_limit, gcs, streams]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 

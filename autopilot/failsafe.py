@@ -26,6 +26,9 @@ FS_EKF_ACTION    the estimate the mode needs is unhealthy for 1 s: a health flag
 FS_DOF_ACTION    (ours; ArduSub has none) the ready thrusters lost a degree of freedom (the
                  allocator's ``lost_dofs``): 0 warn, 1 hold (stop and hold what is still
                  controlled: POSHOLD, else ALT_HOLD), 2 surface
+FS_DEPTH_ERR     (ours) the depth is off its target by more than this (m; 0 off) and has not
+                 come ``DEPTH_PROGRESS`` of it closer for ``DEPTH_STALL_S`` (a commanded
+                 descent closes at its rate and never fires): warn
 ================ ============================================================================
 
 A failed thruster that costs no DOF is the thruster monitor's event alone: the allocator
@@ -66,10 +69,18 @@ PARAMETERS: tuple[ParamDef, ...] = (
              "3 depth hold", integer=True),
     ParamDef("FS_EKF_THRESH", 0.8, 0.1, 10.0, "", "Position sigma limit, in WP_RADIUS"),
     ParamDef("FS_DOF_ACTION", 1, 0, 2, "", "Lost DOF: 0 warn, 1 hold, 2 surface", integer=True),
+    ParamDef("FS_DEPTH_ERR", 0.5, 0.0, 100.0, "m", "Depth error warning: off the target depth "
+             "by more than this, not closing (0 off)"),
 )
 
 EKF_DEBOUNCE_S = 1.0
 """An unhealthy estimate must last this long before FS_EKF_ACTION fires (ArduPilot's 1 s)."""
+
+DEPTH_STALL_S = 2.0
+"""A depth error beyond FS_DEPTH_ERR that has not shrunk for this long (s) is warned of."""
+
+DEPTH_PROGRESS = 0.1
+"""Shrinking by this share of FS_DEPTH_ERR counts as closing on the target."""
 
 
 class Action(enum.Enum):
@@ -103,6 +114,7 @@ class FailsafeConfig:
     ekf_action: int
     ekf_sigma_limit_m: float
     dof_action: int
+    depth_error_m: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, float]) -> FailsafeConfig:
@@ -114,7 +126,7 @@ class FailsafeConfig:
                    v["BATT_CRT_VOLT"], v["BATT_CRT_MAH"], int(v["BATT_FS_LOW_ACT"]),
                    int(v["BATT_FS_CRT_ACT"]), int(v["FS_EKF_ACTION"]),
                    v["FS_EKF_THRESH"] * float(values.get("WP_RADIUS", 1.0)),
-                   int(v["FS_DOF_ACTION"]))
+                   int(v["FS_DOF_ACTION"]), v["FS_DEPTH_ERR"])
 
 
 _GCS_ACTIONS = {1: Action.WARN, 2: Action.DISARM, 3: Action.DEPTH_HOLD, 4: Action.SURFACE}
@@ -129,7 +141,7 @@ class Failsafes:
     """Every failsafe of the vehicle; :meth:`update` once per loop iteration.
 
     ``active`` holds the names of the failsafes that have fired and not cleared (``gcs``,
-    ``pilot``, ``leak``, ``battery_low``, ``battery_critical``, ``ekf``, ``dof``).
+    ``pilot``, ``leak``, ``battery_low``, ``battery_critical``, ``ekf``, ``dof``, ``depth``).
     """
 
     def __init__(self, config: FailsafeConfig, events: EventQueue) -> None:
@@ -142,6 +154,8 @@ class Failsafes:
         self._low_volt_since: float | None = None
         self._crt_volt_since: float | None = None
         self._ekf_bad_since: float | None = None
+        self._depth_mark: tuple[float, float] | None = None
+        """(time s, |depth error| m) when the error last came closer, while beyond FS_DEPTH_ERR."""
         self._wet = False
         self._battery: Any = None
 
@@ -173,8 +187,10 @@ class Failsafes:
 
     # --- one iteration
     def update(self, now_s: float, *, armed: bool, estimate: Any, needs_position: bool,
-               needs_depth: bool, lost_dofs: Sequence[str]) -> list[Action]:
-        """Check every failsafe at ``now_s``; returns the actions that fired now."""
+               needs_depth: bool, lost_dofs: Sequence[str],
+               depth_target_m: float | None = None) -> list[Action]:
+        """Check every failsafe at ``now_s``; returns the actions that fired now.
+        ``depth_target_m``: the depth the mode holds (m, down; None: not held)."""
         c = self.config
         actions: list[Action] = []
         if not armed:
@@ -222,7 +238,25 @@ class Failsafes:
         lost = tuple(lost_dofs)
         self._edge(now_s, "dof", armed and bool(lost), _DOF_ACTIONS.get(c.dof_action), actions,
                    f"Lost DOF {' '.join(lost)}: thrusters"[:50], "DOF control restored")
+
+        error = (abs(depth_target_m - estimate.depth_m) if depth_target_m is not None
+                 and estimate.depth_ok else 0.0)
+        stalled = self._depth_stalled(now_s, error)      # held until back within the limit
+        off = armed and (stalled or ("depth" in self.active and error > c.depth_error_m > 0.0))
+        self._edge(now_s, "depth", off, Action.WARN, actions,
+                   f"Depth error: {error:.1f} m off target", "Depth error cleared")
         return actions
+
+    def _depth_stalled(self, now_s: float, error_m: float) -> bool:
+        """The depth error is beyond FS_DEPTH_ERR and has not shrunk for DEPTH_STALL_S."""
+        limit = self.config.depth_error_m
+        if limit <= 0.0 or error_m <= limit:
+            self._depth_mark = None
+            return False
+        mark = self._depth_mark
+        if mark is None or error_m < mark[1] - DEPTH_PROGRESS * limit:
+            self._depth_mark = mark = (now_s, error_m)
+        return now_s - mark[0] >= DEPTH_STALL_S
 
     def _battery_state(self, now_s: float) -> tuple[bool, bool]:
         c, b = self.config, self._battery

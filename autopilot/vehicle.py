@@ -12,8 +12,9 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
 4. mode and guidance → setpoints;
 5. control → τ demanded (zero when disarmed);
 6. allocate with the readiness mask; what was achieved goes back to the controllers
-   (anti-windup, the speed that fits); armed, with the effectiveness estimate on, the
-   null-space dither that excites it (``autopilot.health.excitation``: no net τ);
+   (anti-windup, the speed that fits) and to the thrust-limit watch (a DOF cut for more than
+   THR_LIM_TIME is said, ``autopilot.thrust_limit``); armed, with the effectiveness estimate
+   on, the null-space dither that excites it (``autopilot.health.excitation``: no net τ);
 7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed, but for a
    motor test);
 8. the thruster monitor on the telemetry, and the effectiveness estimate on the motion, merged
@@ -57,6 +58,7 @@ from autopilot.modes.auto import Auto
 from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
 from autopilot.params import ParamDef, ParamRegistry
 from autopilot.sensors import BatteryMeasurement, LeakMeasurement
+from autopilot.thrust_limit import ThrustLimitConfig, ThrustLimitWatch
 from hal.thruster_bus import Thrusters
 from hal.timing import Clock, LockstepClock, Periodic
 from hal.vehicle import DOF_NAMES, VehicleDescription
@@ -172,6 +174,7 @@ class Vehicle:
         self.controller = Controller(description, ControlConfig.from_params(params),
                                      controllable)
         self.failsafes = Failsafes(FailsafeConfig.from_params(params), self.events)
+        self.thrust_limit = ThrustLimitWatch(ThrustLimitConfig.from_params(params), self.events)
         self.mode_config = ModeConfig.from_params(params)
         params.on_change(self._param_changed)
         self.armed = False
@@ -428,7 +431,10 @@ class Vehicle:
                else [0.0] * 6)
         result = self._allocate(tau)
         self.result = result
-        self.controller.feedback(result.tau_demanded.tolist(), result.tau_achieved.tolist(), dt)
+        demanded, achieved = result.tau_demanded.tolist(), result.tau_achieved.tolist()
+        self.controller.feedback(demanded, achieved, dt)
+        self.thrust_limit.update(now, demanded, achieved, self.axis_max,
+                                 self.controller.speed_fit.factor, armed=self.armed)
         thrusts = (self.dither.apply(now, result.thrust_n, self.allocator.null_space)
                    if self.armed else result.thrust_n).tolist()
         self._send(thrusts, now)
@@ -467,7 +473,8 @@ class Vehicle:
         actions = self.failsafes.update(now, armed=self.armed, estimate=self._estimate,
                                         needs_position=self._mode.needs_position,
                                         needs_depth=self._mode.needs_depth,
-                                        lost_dofs=result.lost_dofs)
+                                        lost_dofs=result.lost_dofs,
+                                        depth_target_m=self.setpoints.depth_m)
         self._apply(actions)
         self.thrusters.publish_node_status(now)
         if self.recorder is not None:
@@ -585,6 +592,7 @@ class Vehicle:
     def _param_changed(self, name: str, value: float) -> None:
         self.controller.configure(ControlConfig.from_params(self.params))
         self.failsafes.config = FailsafeConfig.from_params(self.params)
+        self.thrust_limit.config = ThrustLimitConfig.from_params(self.params)
         self.mode_config = ModeConfig.from_params(self.params)
         self._ctx.config = self.mode_config
         self.effectiveness.config = EffectivenessConfig.from_params(self.params)

@@ -204,3 +204,40 @@ def test_reboot_refused_armed_and_restarts_the_process_disarmed(stack: Stack) ->
     assert stack.procs.running["autopilot"].pid == pid and stack.procs.crashed() is None
     assert gcs.param_get("WPNAV_SPEED") == 42.0
     assert mavutil.mode_string_v10(gcs.heartbeat) == "MANUAL"
+
+
+def test_a_thrust_limit_is_said_on_a_saturated_leg_and_not_on_an_unsaturated_one(
+        tmp_path: Path) -> None:
+    """BlueROV2 Heavy in still water: a leg at 0.4 m/s (well within its thrust) and then one at
+    3 m/s (far beyond). STATUSTEXT says "Thrust limit: ..." only on the second; NAMED_VALUE_FLOAT
+    carries the shares delivered and the speed that fits."""
+    local = mavlink2.MAV_FRAME_LOCAL_NED
+
+    def leg(speed_m_s: float, east_m: float) -> tuple[MissionItem, MissionItem]:
+        return (MissionItem(mavlink2.MAV_CMD_DO_CHANGE_SPEED, local, 0.0, speed_m_s),
+                MissionItem(mavlink2.MAV_CMD_NAV_WAYPOINT, local, 0.0, 0.5, 0.0, 90.0, 10.0,
+                            east_m, 5.0))
+
+    home = MissionItem(mavlink2.MAV_CMD_NAV_WAYPOINT, mavlink2.MAV_FRAME_GLOBAL, 0, 0, 0, 0, 0,
+                       0, 0)
+    stack = Stack(tmp_path, vehicle="bluerov2_heavy", start="10,10,5,90")
+    try:
+        stack.gcs.upload(Mission((home, *leg(0.4, 14.0), *leg(3.0, 60.0))))
+        stack.gcs.wait_estimate(30.0)
+        stack.gcs.arm()
+        stack.gcs.start()
+        reached = stack.gcs.wait(("MISSION_ITEM_REACHED",), 60.0, lambda m: m.seq == 2)
+        assert reached is not None
+        slow_leg = [m.text for m in stack.of("STATUSTEXT")]
+        fast = stack.gcs.wait(("STATUSTEXT",), 30.0, lambda m: m.text.startswith("Thrust limit"))
+        stack.gcs.pump(1.0)
+    finally:
+        stack.close()
+    assert not [t for t in slow_leg if t.startswith("Thrust limit")], slow_leg
+    assert fast is not None and fast.severity == mavlink2.MAV_SEVERITY_WARNING
+    assert fast.text.endswith(" %") and ("surge" in fast.text or "speed" in fast.text)
+    values = {}
+    for m in stack.of("NAMED_VALUE_FLOAT"):
+        values.setdefault(m.name, []).append(m.value)
+    assert {"SHARE_X", "SHARE_Z", "SHARE_N", "SPEED_FIT"} <= values.keys()
+    assert min(values["SPEED_FIT"]) < 0.9 and max(values["SHARE_Z"]) <= 1.0

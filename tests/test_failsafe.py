@@ -135,3 +135,35 @@ def test_lost_dof_failsafe_takes_the_configured_action(value: int, action: Actio
     fired = _run(fs, 1.0, 1.5, lost_dofs=("Y", "N"))
     assert fired == {1.0: [action]}
     assert events.drain()[-1].text.startswith("Lost DOF Y N")
+
+
+@dataclass(frozen=True)
+class AtDepth(Health):
+    depth_m: float = 5.0
+
+
+def test_depth_error_warns_once_the_depth_is_off_and_not_closing_and_clears_back_within() -> None:
+    fs, events = _failsafes(FS_DEPTH_ERR=0.5)
+    # a commanded descent from the surface to 5 m at 0.5 m/s closes on its target: no warning
+    for k in range(1001):
+        fs.update(k * 0.01, armed=True, estimate=AtDepth(depth_m=min(5.0, 0.005 * k)),
+                  needs_position=False, needs_depth=True, lost_dofs=(), depth_target_m=5.0)
+    assert "depth" not in fs.active
+    # risen to 4 m and staying there: said once, DEPTH_STALL_S later
+    fired = _run(fs, 10.0, 14.0, estimate=AtDepth(depth_m=4.0), depth_target_m=5.0)
+    assert list(fired) == [12.0] and fired[12.0] == [Action.WARN]
+    texts = [e.text for e in events.drain()]
+    assert texts == ["Depth error: 1.0 m off target"]
+    # closing again, still beyond the limit: no second word; back within: cleared
+    _run(fs, 14.0, 15.0, estimate=AtDepth(depth_m=4.3), depth_target_m=5.0)
+    assert "depth" in fs.active and not events.drain()
+    _run(fs, 15.0, 15.5, estimate=AtDepth(depth_m=4.8), depth_target_m=5.0)
+    assert [e.text for e in events.drain()] == ["Depth error cleared"]
+
+
+def test_depth_error_is_off_at_zero_and_without_a_depth_target() -> None:
+    fs, events = _failsafes(FS_DEPTH_ERR=0.0)
+    _run(fs, 0.0, 5.0, estimate=AtDepth(depth_m=0.0), depth_target_m=5.0)
+    fs2, events2 = _failsafes(FS_DEPTH_ERR=0.5)
+    _run(fs2, 0.0, 5.0, estimate=AtDepth(depth_m=0.0), depth_target_m=None)
+    assert not events.drain() and not events2.drain()

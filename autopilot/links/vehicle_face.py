@@ -4,7 +4,8 @@ the :class:`~autopilot.links.telemetry.VehicleStatus` snapshot the streams are b
 
 Imports ``hal``, ``mission`` and ``autopilot.links``; it reads the vehicle through its public
 state (``armed``, ``mode``, ``estimate``, ``result``, ``thrusts_n``, ``ready``, ``thrusters``,
-``failsafes``, ``auto``) and calls its API for everything else, so the loop keeps no MAVLink.
+``failsafes``, ``auto``, ``thrust_limit``, ``controller.speed_fit``) and calls its API for
+everything else, so the loop keeps no MAVLink.
 
 Home is where the vehicle was when it was first armed with a position estimate (ArduPilot sets
 it at arming), or where DO_SET_HOME put it; it goes out as HOME_POSITION and as item 0 of a
@@ -264,7 +265,9 @@ class VehicleFace:
             if getattr(v.setpoints, "depth_m", None) is not None else 0.0,
             allocation_scale=float(result.scale) if result is not None else 1.0,
             saturated_count=int(result.saturated.sum()) if result is not None else 0,
-            lost_dof_count=len(lost), extra=effectiveness_values(v.effectiveness_report))
+            lost_dof_count=len(lost),
+            extra={**effectiveness_values(v.effectiveness_report),
+                   **thrust_limit_values(v.thrust_limit.shares, v.controller.speed_fit.factor)})
 
     def _nav(self, e: Any) -> tuple[float | None, float | None, float | None]:
         """Bearing (deg) and distance (m) to the target, cross-track error (m) of the leg."""
@@ -295,6 +298,15 @@ def effectiveness_values(report: Any) -> dict[str, float]:
     north, east = report.current_ned_m_s
     if math.isfinite(north) and math.isfinite(east):
         values.update(CURRENT_N=float(north), CURRENT_E=float(east))
+    return values
+
+
+def thrust_limit_values(shares: Any, speed_factor: float) -> dict[str, float]:
+    """The NAMED_VALUE_FLOATs of the achieved shares (``autopilot.thrust_limit``): ``SHARE_X`` …
+    ``SHARE_N`` each DOF's share of its demand delivered (0…1, 1 met) and ``SPEED_FIT`` the
+    share of its speed a leg flies (``autopilot.control.speed_fit``)."""
+    values = {f"SHARE_{name}": float(s) for name, s in zip("XYZKMN", shares, strict=True)}
+    values["SPEED_FIT"] = float(speed_factor)
     return values
 
 

@@ -1,8 +1,10 @@
 """Plot a run's loop log: ``python -m autopilot.plot_log RUN_DIR [-o FILE.png]``.
 
-Imports ``autopilot.loop_log`` and matplotlib (Agg backend: no display needed); never
-``sim_bridge``. Four panels: the track (north/east, estimate and position setpoints), depth
-and its setpoint, heading and its setpoint, thrust per thruster with the failed ones marked.
+Imports ``autopilot.loop_log``, ``autopilot.thrust_limit`` (the shares) and matplotlib (Agg
+backend: no display needed); never ``sim_bridge``. Six panels: the track (north/east,
+estimate and position setpoints), depth and its setpoint, heading and its setpoint, thrust per
+thruster, the heave τ Z demanded and achieved (a depth lost to saturation shows as the two
+parting), and the share of each DOF's demand achieved.
 """
 
 from __future__ import annotations
@@ -16,16 +18,20 @@ import matplotlib
 import numpy as np
 
 from autopilot.loop_log import read_loop_log
+from autopilot.thrust_limit import dof_shares
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
+
+DOFS = "XYZKMN"
+"""The loop log's τ columns, tau_d_X … tau_d_N."""
 
 
 def plot(folder: str | Path, output: str | Path) -> Path:
     """Draw the loop log of ``folder`` into ``output`` (PNG); returns its path."""
     log = read_loop_log(folder)
     t = log["t_s"]
-    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    fig, ax = plt.subplots(3, 2, figsize=(12, 11))
     ax[0, 0].plot(log["east_m"], log["north_m"], label="estimate")
     ax[0, 0].plot(log["sp_east_m"], log["sp_north_m"], ".", ms=2, label="position setpoint")
     ax[0, 0].set(xlabel="east (m)", ylabel="north (m)", aspect="equal", title="track")
@@ -44,6 +50,18 @@ def plot(folder: str | Path, output: str | Path) -> Path:
         ax[1, 1].plot(t, log[name], label=name.replace("thrust_", "thruster "))
     ax[1, 1].set(xlabel="t (s)", ylabel="N", title="thrust")
     ax[1, 1].legend(fontsize="small")
+    ax[2, 0].plot(t, log["tau_d_Z"], label="demanded")
+    ax[2, 0].plot(t, log["tau_a_Z"], "--", label="achieved")
+    ax[2, 0].set(xlabel="t (s)", ylabel="N", title="heave τ Z")
+    ax[2, 0].legend()
+    asked = np.column_stack([log[f"tau_d_{dof}"] for dof in DOFS])
+    given = np.column_stack([log[f"tau_a_{dof}"] for dof in DOFS])
+    shares = np.array([dof_shares(d, a) for d, a in zip(asked, given, strict=True)]).reshape(
+        -1, len(DOFS))
+    for k, dof in enumerate(DOFS):
+        ax[2, 1].plot(t, shares[:, k], label=dof)
+    ax[2, 1].set(xlabel="t (s)", ylabel="share", title="share of each DOF's demand achieved")
+    ax[2, 1].legend(fontsize="small", ncol=6)
     fig.tight_layout()
     out = Path(output)
     fig.savefig(out, dpi=100)

@@ -4,7 +4,9 @@ Imports numpy, matplotlib and ``mission`` only. :func:`plot_run` writes two figu
 folder:
 
 - ``tracking.png``: desired (d) and real (r) x, y, ψ over time; the deviations; the τ inputs X,
-  Y, N; each thruster's thrust — the rows of Fig. 4/5, with the fault times marked;
+  Y, N; each thruster's thrust — the rows of Fig. 4/5, with the fault times marked — and beside
+  them depth (desired, the leg's; real), its deviation, the heave τ Z and the moments τ K, M, so
+  a depth or attitude lost to saturation is seen at a glance;
 - ``track.png``: the x–y plane (x north up, y east right, as the paper draws it) with the
   waypoints, the path flown and where each fault was injected.
 
@@ -53,11 +55,12 @@ def plot_run(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: str,
     eta, tau, thrust = truth["eta"][keep], truth["tau"][keep], truth["thrust_n"][keep]
     names = [str(n) for n in truth["thruster_names"]]
     desired = desired_pose(eta, track)
+    depth_wanted = np.array([p.down_m for p in track[1:]])[track_errors(eta, track).leg]
     fault_times = [f["injected_at_s"] - window[0] for f in faults]
 
-    fig, axes = plt.subplots(4, 3, figsize=(14, 11), sharex=True)
-    real = (eta[:, 0], eta[:, 1], np.degrees(eta[:, 5]))
-    wanted = (desired[:, 0], desired[:, 1], np.degrees(desired[:, 2]))
+    fig, axes = plt.subplots(4, 4, figsize=(18, 11), sharex=True)
+    real = (eta[:, 0], eta[:, 1], _wrap_deg(np.degrees(eta[:, 5])))
+    wanted = (desired[:, 0], desired[:, 1], _wrap_deg(np.degrees(desired[:, 2])))
     for col, (label, unit) in enumerate((("x", "m"), ("y", "m"), ("ψ", "deg"))):
         axes[0, col].plot(t, wanted[col], "--", label=f"{label}d")
         axes[0, col].plot(t, real[col], label=f"{label}r")
@@ -69,11 +72,25 @@ def plot_run(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: str,
     for col, (index, label, unit) in enumerate(((0, "X", "N"), (1, "Y", "N"), (5, "N", "N·m"))):
         axes[2, col].plot(t, tau[:, index])
         axes[2, col].set_ylabel(f"τ {label} [{unit}]")
+    axes[0, 3].plot(t, depth_wanted, "--", label="zd")
+    axes[0, 3].plot(t, eta[:, 2], label="zr")
+    axes[0, 3].set_ylabel("depth z [m]")
+    axes[0, 3].invert_yaxis()
+    axes[0, 3].legend(loc="best", fontsize=8)
+    axes[1, 3].plot(t, eta[:, 2] - depth_wanted)
+    axes[1, 3].set_ylabel("Δz [m]")
+    axes[2, 3].plot(t, tau[:, 2])
+    axes[2, 3].set_ylabel("τ Z [N]")
+    for index, label in ((3, "K"), (4, "M")):
+        axes[3, 3].plot(t, tau[:, index], label=f"τ {label}")
+    axes[3, 3].set_ylabel("τ K, M [N·m]")
+    axes[3, 3].legend(loc="best", fontsize=8)
     for k in range(thrust.shape[1]):
         axes[3, k % 3].plot(t, thrust[:, k], label=names[k])
     for col in range(3):
         axes[3, col].set_ylabel("thrust [N]")
         axes[3, col].legend(loc="best", fontsize=8)
+    for col in range(4):
         axes[3, col].set_xlabel("t [s]")
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)

@@ -9,8 +9,9 @@ that fits (``autopilot.control.speed_fit``) is watched the same way: a leg flown
 ``THR_LIM_PCT`` % of its speed is limited (the surge is then met, at the speed that fits).
 Once a DOF or the speed has been limited for more than ``THR_LIM_TIME`` seconds one STATUSTEXT
 says so ("Thrust limit: surge at 80 %", "Thrust limit: speed at 60 %"; WARNING, the share of
-that step); it is said again only after it has been met for as long (then "Thrust limit over:
-surge", INFO). Disarmed, nothing is limited.
+that step); it is said again only after it has been met for ``THR_LIM_CLEAR`` seconds (then
+"Thrust limit over: surge", INFO), so a DOF cut now and then on a long leg is said once, not at
+each turn. Disarmed, nothing is limited.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("THR_LIM_TIME", 1.0, 0.1, 60.0, "s", "A DOF cut this long is said (STATUSTEXT)"),
     ParamDef("THR_LIM_PCT", 95.0, 1.0, 100.0, "%", "A DOF below this share of its demand is "
              "cut"),
+    ParamDef("THR_LIM_CLEAR", 10.0, 0.1, 600.0, "s", "A limit said is over once met this long"),
 )
 
 WORDS = ("surge", "sway", "heave", "roll", "pitch", "yaw", "speed")
@@ -39,16 +41,17 @@ _NO_DEMAND = 1e-9
 
 @dataclass(frozen=True)
 class ThrustLimitConfig:
-    """``THR_LIM_TIME`` (s) and ``THR_LIM_PCT`` as a share (0…1)."""
+    """``THR_LIM_TIME`` (s), ``THR_LIM_PCT`` as a share (0…1) and ``THR_LIM_CLEAR`` (s)."""
 
     time_s: float
     share: float
+    clear_s: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, float]) -> ThrustLimitConfig:
         """From parameter values (missing names take their defaults)."""
         v = values_for(PARAMETERS, values)
-        return cls(v["THR_LIM_TIME"], v["THR_LIM_PCT"] / 100.0)
+        return cls(v["THR_LIM_TIME"], v["THR_LIM_PCT"] / 100.0, v["THR_LIM_CLEAR"])
 
 
 def dof_shares(tau_demanded: Sequence[float], tau_achieved: Sequence[float]) -> list[float]:
@@ -90,7 +93,7 @@ class ThrustLimitWatch:
             started = self._since[i]
             if started is None:
                 self._since[i] = now_s
-            elif now_s - started > self.config.time_s:
+            elif now_s - started > (self.config.time_s if limited else self.config.clear_s):
                 self.said[i], self._since[i] = limited, None
                 if limited:
                     self.events.post(now_s, Severity.WARNING,

@@ -1,5 +1,5 @@
 """The thrust-limit watch: a DOF (or the speed of a leg) cut for more than THR_LIM_TIME is said
-once, with its share, and said over once it has been met for as long."""
+once, with its share, and said over once it has been met for THR_LIM_CLEAR."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def _watch() -> tuple[ThrustLimitWatch, EventQueue]:
     return ThrustLimitWatch(ThrustLimitConfig.from_params({}), events), events
 
 
-def test_a_cut_surge_is_said_once_after_a_second_with_its_share_and_over_once_met() -> None:
+def test_a_cut_surge_is_said_once_after_a_second_with_its_share_and_over_once_met_10_s() -> None:
     watch, events = _watch()
     asked, given = [100.0, 0, 20.0, 0, 0, 5.0], [80.0, 0, 20.0, 0, 0, 5.0]
     _steps(watch, 0.0, 0.9, asked, given)
@@ -29,8 +29,12 @@ def test_a_cut_surge_is_said_once_after_a_second_with_its_share_and_over_once_me
     said = events.drain()
     assert [e.text for e in said] == ["Thrust limit: surge at 80 %"] and said[0].severity == 4
     assert 1.0 < said[0].time_s <= 1.02 and watch.shares[0] == 0.8
-    _steps(watch, 5.9, 3.0, asked, asked)
-    assert [e.text for e in events.drain()] == ["Thrust limit over: surge"]
+    _steps(watch, 5.9, 9.0, asked, asked)                     # met, not yet for 10 s
+    _steps(watch, 14.9, 0.5, asked, given)
+    assert not events.drain()
+    _steps(watch, 15.4, 12.0, asked, asked)
+    said = events.drain()
+    assert [e.text for e in said] == ["Thrust limit over: surge"] and 25.4 < said[0].time_s < 25.5
 
 
 def test_short_cuts_small_shortfalls_and_disarmed_demands_say_nothing() -> None:

@@ -472,18 +472,26 @@ class _PriorityLevel:
     zonotope of those rows of T_active (the projection of the block's), {y : R y ≤ rhs} with
     ``R`` its facet rows over ``rhs`` (:func:`facet_gauge`: gauge rows with rhs 1, facets
     through 0 with rhs 0); the level is met within {y : R y ≤ ``bound``}, that set scaled by
-    1 − sⱼ (``_PRIORITY_SHRINK``); ``R_level`` = R's columns of this level. ``qp`` (a level of more
-    than one DOF): a DAQP workspace for min ½ (z − y)ᵀ W (z − y) over the level's values z
-    with R_level z ≤ room (W its DOFs' weights, ``weights``; room per call), None for one DOF.
+    1 − sⱼ (``_PRIORITY_SHRINK``); ``R_before``, ``R_level`` = R's columns of the levels before
+    this one and of this one. ``qp`` (a level of more than one DOF): a DAQP workspace for
+    min ½ (z − y)ᵀ W (z − y) over the level's values z with R_level z ≤ room (W its DOFs'
+    weights, ``weights``; room per call), None for one DOF. A level of one DOF has its rows
+    ordered by the sign of its column (the first ``rising`` positive, then negative up to row
+    ``falling``, then zeros) with ``inverse`` = 1 / column over the first ``falling`` rows, so
+    its interval is two slices.
     """
 
     start: int
     stop: int
     R: FloatArray
     bound: FloatArray
+    R_before: FloatArray
     R_level: FloatArray
     weights: FloatArray
     qp: Any
+    rising: int
+    falling: int
+    inverse: FloatArray
 
 
 def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: FloatArray,
@@ -497,6 +505,16 @@ def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: 
     for j, stop in enumerate(ends):
         gauge, blocking = facet_gauge(T_levelled[:stop], low_n, high_n)
         R = np.vstack([gauge, blocking])
+        shrink = _PRIORITY_SHRINK * (len(ends) - j) / len(ends)
+        bound = np.concatenate([np.full(gauge.shape[0], 1.0 - shrink),
+                                np.zeros(blocking.shape[0])])
+        column = R[:, start]
+        rising = falling = 0
+        if stop - start == 1:                   # rows by the sign of the level's column
+            order = np.argsort(np.where(column > 0.0, 0, np.where(column < 0.0, 1, 2)),
+                               kind="stable")
+            R, bound, column = R[order], bound[order], column[order]
+            rising, falling = int(np.sum(column > 0.0)), int(np.sum(column != 0.0))
         R_level = np.ascontiguousarray(R[:, start:stop])
         w = weights[start:stop]
         qp = None
@@ -505,12 +523,10 @@ def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: 
             qp.setup(np.diag(w), np.zeros(w.size), R_level, np.ones(R.shape[0]),
                      np.full(R.shape[0], -_UNBOUNDED))
             qp.settings = _QP_SETTINGS
-        shrink = _PRIORITY_SHRINK * (len(ends) - j) / len(ends)
         out.append(_PriorityLevel(
-            start=start, stop=stop, R=R,
-            bound=np.concatenate([np.full(gauge.shape[0], 1.0 - shrink),
-                                  np.zeros(blocking.shape[0])]),
-            R_level=R_level, weights=w, qp=qp))
+            start=start, stop=stop, R=R, bound=bound,
+            R_before=np.ascontiguousarray(R[:, :start]), R_level=R_level, weights=w, qp=qp,
+            rising=rising, falling=falling, inverse=1.0 / column[:falling]))
         start = stop
     return tuple(out)
 
@@ -528,25 +544,24 @@ def priority_demand(levels: tuple[_PriorityLevel, ...], y: FloatArray) -> FloatA
     """
     achieved = np.zeros(y.size)
     for level in levels:
-        own = y[level.start:level.stop]
-        room = level.bound - level.R.dot(achieved[:level.stop])
-        along = level.R_level.dot(own)
-        if float((along - room).max()) <= 0.0:
-            achieved[level.start:level.stop] = own
+        start = level.start              # the levels from here on are 0 in ``achieved``
+        room = (level.bound - level.R_before.dot(achieved[:start]) if start else level.bound)
+        if level.qp is None:             # met exactly when within its interval
+            ratios = room[:level.falling] * level.inverse
+            high = float(ratios[:level.rising].min(initial=math.inf))
+            low = float(ratios[level.rising:].max(initial=-math.inf))
+            achieved[start] = (0.5 * (low + high) if low > high else
+                               min(max(float(y[start]), low), high))
             continue
-        if level.qp is None:
-            column = level.R_level[:, 0]
-            ratios = room / np.where(column == 0.0, math.inf, column)
-            high = float(ratios[column > 0.0].min(initial=math.inf))
-            low = float(ratios[column < 0.0].max(initial=-math.inf))
-            achieved[level.start] = (0.5 * (low + high) if low > high else
-                                     min(max(float(own[0]), low), high))
+        own = y[start:level.stop]
+        if float((level.R_level.dot(own) - room).max()) <= 0.0:
+            achieved[start:level.stop] = own
             continue
         level.qp.update(f=-level.weights * own, bupper=room)
         z, _, flag, _ = level.qp.solve()
         if flag < 1:
             return None
-        achieved[level.start:level.stop] = z
+        achieved[start:level.stop] = z
     return achieved
 
 

@@ -16,7 +16,8 @@ $(STAMP): setup.cfg pyproject.toml
 	touch $(STAMP)
 
 # The paper's experiment flown end to end: simulator + autopilot + ground station per run,
-# nominal / thruster 3 off / thruster 3 failing mid-track side by side (runs/demo/).
+# nominal / thruster 3 off / thruster 3 failing mid-track, and the BlueROV2 Heavy nominal /
+# thruster 1 failing mid-track, side by side (runs/demo/).
 demo: $(STAMP)
 	$(PY) -m mission demo --out runs/demo
 

@@ -37,12 +37,19 @@ from mission.compare import load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
 from mission.items import MissionError
-from mission.scenario import CAMPAIGN_MODES, ScenarioError, available_scenarios, load_scenario
+from mission.scenario import (
+    CAMPAIGN_BASES,
+    CAMPAIGN_MODES,
+    ScenarioError,
+    available_scenarios,
+    load_scenario,
+)
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-DEMO_SCENARIOS = ("garus-nominal", "garus-thruster3-off", "garus-thruster3-fails")
+DEMO_SCENARIOS = ("garus-nominal", "garus-thruster3-off", "garus-thruster3-fails",
+                  "bluerov2-nominal", "bluerov2-thruster1-fails")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,11 +97,14 @@ def build_parser() -> argparse.ArgumentParser:
                           help="seeds per case (default 1)")
     campaign.add_argument("--workers", type=integer(minimum=1),
                           help="local pool size (default: cores)")
+    campaign.add_argument("--base", action="append", choices=CAMPAIGN_BASES,
+                          help="base scenario (repeatable; default: every shipped frame's: "
+                               f"{', '.join(CAMPAIGN_BASES)})")
     campaign.add_argument("--modes", default=",".join(CAMPAIGN_MODES), metavar="M1,M2",
                           help="single-thruster fault modes to run (default: all: "
                                f"{','.join(CAMPAIGN_MODES)}; the degraded ones but 0.5 on the "
                                "horizontal thrusters only)")
-    demo = sub.add_parser("demo", help="the paper's experiment: three runs side by side")
+    demo = sub.add_parser("demo", help="the paper's experiment: its runs side by side")
     demo.add_argument("scenarios", nargs="*", default=list(DEMO_SCENARIOS))
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))
     demo.add_argument("--workers", type=integer(minimum=1), help="parallel runs (default: cores)")
@@ -227,8 +237,9 @@ def _campaign(args: argparse.Namespace) -> int:
 
     from mission.campaign import campaign_runs, run_many
     try:
-        plan = campaign_runs(quick=args.quick, seeds=tuple(range(1, args.seeds + 1)),
-                             modes=[m for m in args.modes.split(",") if m])
+        plan = [run for base in args.base or CAMPAIGN_BASES
+                for run in campaign_runs(quick=args.quick, seeds=tuple(range(1, args.seeds + 1)),
+                                         base=base, modes=[m for m in args.modes.split(",") if m])]
     except ValueError as exc:
         raise GroundStationError(str(exc)) from None
     runs = [run.scenario() for run in plan]

@@ -8,9 +8,11 @@ machines merge by copying.
 
 The full campaign: every fault mode on every single thruster, the partial faults (``degraded`` of
 0.7, 0.5 and 0.2: ``PARTIAL_FAULTS``) on every horizontal thruster, every pair of horizontal
-thrusters dead, on each thrust-limit level (the vehicle's and ±75 N), for each seed. ``quick``:
-two fault modes and a partial fault on thruster 3 and a pair, one seed, a short timeout — for a
-test or a first look.
+thrusters dead, on each thrust-limit level (the vehicle's and a lower one, ``LOWER_LIMIT_N``:
+±75 N for Ukwiał, ±25 N for the BlueROV2 Heavy), for each seed, on a base scenario (the command
+line runs that of each shipped frame, ``mission.scenario.CAMPAIGN_BASES``; runs are named
+``FRAME-LEVEL-FAULTS-sSEED``). ``quick``: two fault modes and a partial fault on thruster 3 and a
+pair, one seed, a short timeout — for a test or a first look.
 """
 
 from __future__ import annotations
@@ -29,6 +31,10 @@ from hal.vehicle import load_vehicle
 from mission.compare import markdown_table
 from mission.runner import RunError, RunOptions, run_scenario
 from mission.scenario import CAMPAIGN_MODES, FAULT_MODES, RunScenario, load_scenario
+
+LOWER_LIMIT_N = {"ukwial": 75.0, "bluerov2_heavy": 25.0}
+"""Per frame, the thrust limit (N, both ways) a campaign also runs at: Ukwiał's level that
+matches the paper's stated speeds, about half of the BlueROV2 Heavy's T200s."""
 
 
 @dataclass(frozen=True)
@@ -79,19 +85,19 @@ def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
         faults: list[tuple[tuple[int, str], ...]] = [((3, "dead"),), ((3, "stalled"),),
                                                       ((3, "degraded=0.5"),),
                                                       ((1, "dead"), (3, "dead"))]
-        levels: list[float | None] = [None, 75.0]
+        levels: list[float | None] = [None, LOWER_LIMIT_N[vehicle.name]]
         seeds = seeds[:1]
     else:
         faults = [((n, mode),) for n in horizontal + vertical for mode in modes
                   if mode in FAULT_MODES or n in horizontal]
         faults += [((a, "dead"), (b, "dead")) for a, b in itertools.combinations(horizontal, 2)]
-        levels = [None, 75.0]
+        levels = [None, LOWER_LIMIT_N[vehicle.name]]
     runs = []
     for limit, fault, seed in itertools.product(levels, faults, seeds):
         label = "+".join(f"{n}{mode.replace('=', '')}" for n, mode in fault)
         level = "vehicle" if limit is None else f"{limit:g}n"
-        runs.append(CampaignRun(f"{level}-{label}-s{seed}", base, limit, fault, seed,
-                                120.0 if quick else None))
+        runs.append(CampaignRun(f"{vehicle.name}-{level}-{label}-s{seed}", base, limit, fault,
+                                seed, 120.0 if quick else None))
     return runs
 
 

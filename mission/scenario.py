@@ -45,6 +45,10 @@ CAMPAIGN_MODES = FAULT_MODES + tuple(m for m in PARTIAL_FAULTS if m not in FAULT
 """Every single-thruster fault a campaign knows: the modes on every thruster, the partial faults
 not among them on the horizontal thrusters only."""
 
+CAMPAIGN_BASES = ("garus-thruster3-fails", "bluerov2-thruster1-fails")
+"""The base scenario of each shipped frame a campaign runs on: the paper's track, its current,
+the time of its fault."""
+
 
 class ScenarioError(ValueError):
     """A scenario that cannot be read or has a field without meaning; the message names both."""

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from mission import results as scoring
+from mission.campaign import campaign_runs
 from mission.compare import markdown_table
 from mission.files import load_mission_file, shipped_mission_path
 from mission.runner import track_of, write_vehicle
-from mission.scenario import ScenarioError, available_scenarios, load_scenario
+from mission.scenario import CAMPAIGN_BASES, ScenarioError, available_scenarios, load_scenario
 
 PAPER = [(10, 10, 0), (10, 90, 90), (30, 90, 0), (30, 10, 270), (60, 10, 0), (60, 90, 90)]
 
@@ -79,6 +80,21 @@ def test_shipped_scenarios_load_and_75n_writes_the_limit_into_the_vehicle(tmp_pa
     assert {t.max_forward_n for t in vehicle.thrusters} == {75.0}
 
 
+def test_every_shipped_frame_flies_the_paper_track_in_a_shipped_scenario_and_the_campaign() -> None:
+    for name in ("bluerov2-nominal", "bluerov2-thruster1-fails", "bluerov2-25n-nominal",
+                 "bluerov2-25n-thruster1-fails"):
+        scenario = load_scenario(name)
+        assert scenario.vehicle == "bluerov2_heavy"
+        assert scenario.mission == "paper-track-local.waypoints"
+        assert scenario.thrust_limit_n == (25.0 if "25n" in name else None)
+        assert [f["thruster"] for f in scenario.faults()] == ([1] if "fails" in name else [])
+    runs = [run for base in CAMPAIGN_BASES for run in campaign_runs(quick=True, base=base)]
+    levels = {(r.name.split("-")[0], r.thrust_limit_n) for r in runs}
+    assert levels == {("ukwial", None), ("ukwial", 75.0), ("bluerov2_heavy", None),
+                      ("bluerov2_heavy", 25.0)}
+    assert len({r.name for r in runs}) == len(runs)
+
+
 @pytest.mark.parametrize(("text", "message"), [
     ('vehicle = "ukwial"\nmission = "m"\nspeed = 3\n', "unknown field(s) speed"),
     ('vehicle = "ukwial"\nmission = "m"\ntimeout_s = -1\n', "timeout_s: must be > 0"),
@@ -95,7 +111,7 @@ def test_bad_scenarios_are_refused_naming_the_field(tmp_path: Path, text: str,
 
 
 def test_unknown_scenario_lists_the_shipped_ones() -> None:
-    with pytest.raises(ScenarioError, match="shipped: garus-75n-nominal"):
+    with pytest.raises(ScenarioError, match="shipped: bluerov2-25n-nominal, .*garus-75n-nominal"):
         load_scenario("nope")
 
 

@@ -470,20 +470,20 @@ class _PriorityLevel:
     The block's DOFs in level order are indexed 0…m−1; this level has rows ``start:stop``, its
     prefix (this level and those before it) rows ``0:stop``. The prefix's attainable set is the
     zonotope of those rows of T_active (the projection of the block's), {y : R y ≤ rhs} with
-    ``R`` its facet rows over ``rhs`` (:func:`facet_gauge`: gauge rows with rhs 1, facets
+    R its facet rows over rhs (:func:`facet_gauge`: gauge rows with rhs 1, facets
     through 0 with rhs 0); the level is met within {y : R y ≤ ``bound``}, that set scaled by
     1 − sⱼ (``_PRIORITY_SHRINK``); ``R_before``, ``R_level`` = R's columns of the levels before
     this one and of this one. ``qp`` (a level of more than one DOF): a DAQP workspace for
     min ½ (z − y)ᵀ W (z − y) over the level's values z with R_level z ≤ room (W its DOFs'
     weights, ``weights``; room per call), None for one DOF. A level of one DOF has its rows
     ordered by the sign of its column (the first ``rising`` positive, then negative up to row
-    ``falling``, then zeros) with ``inverse`` = 1 / column over the first ``falling`` rows, so
-    its interval is two slices.
+    ``falling``, then zeros), and those first ``falling`` rows divided by the column's entry:
+    ``ratio_bound`` and ``ratio_rows`` (the columns before this level), so its interval is a
+    product and two slices.
     """
 
     start: int
     stop: int
-    R: FloatArray
     bound: FloatArray
     R_before: FloatArray
     R_level: FloatArray
@@ -491,7 +491,8 @@ class _PriorityLevel:
     qp: Any
     rising: int
     falling: int
-    inverse: FloatArray
+    ratio_bound: FloatArray
+    ratio_rows: FloatArray
 
 
 def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: FloatArray,
@@ -524,9 +525,10 @@ def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: 
                      np.full(R.shape[0], -_UNBOUNDED))
             qp.settings = _QP_SETTINGS
         out.append(_PriorityLevel(
-            start=start, stop=stop, R=R, bound=bound,
+            start=start, stop=stop, bound=bound,
             R_before=np.ascontiguousarray(R[:, :start]), R_level=R_level, weights=w, qp=qp,
-            rising=rising, falling=falling, inverse=1.0 / column[:falling]))
+            rising=rising, falling=falling, ratio_bound=bound[:falling] / column[:falling],
+            ratio_rows=np.ascontiguousarray(R[:falling, :start] / column[:falling, None])))
         start = stop
     return tuple(out)
 
@@ -545,15 +547,16 @@ def priority_demand(levels: tuple[_PriorityLevel, ...], y: FloatArray) -> FloatA
     achieved = np.zeros(y.size)
     for level in levels:
         start = level.start              # the levels from here on are 0 in ``achieved``
-        room = (level.bound - level.R_before.dot(achieved[:start]) if start else level.bound)
         if level.qp is None:             # met exactly when within its interval
-            ratios = room[:level.falling] * level.inverse
+            ratios = (level.ratio_bound - level.ratio_rows.dot(achieved[:start]) if start
+                      else level.ratio_bound)
             high = float(ratios[:level.rising].min(initial=math.inf))
             low = float(ratios[level.rising:].max(initial=-math.inf))
             achieved[start] = (0.5 * (low + high) if low > high else
                                min(max(float(y[start]), low), high))
             continue
         own = y[start:level.stop]
+        room = level.bound - level.R_before.dot(achieved[:start]) if start else level.bound
         if float((level.R_level.dot(own) - room).max()) <= 0.0:
             achieved[start:level.stop] = own
             continue

@@ -11,10 +11,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from autopilot import allocation_config, failsafe, loop_log, thrust_limit, vehicle
 from autopilot import estimator as estimator_module
-from autopilot import failsafe, loop_log, thrust_limit, vehicle
 from autopilot import sensors as sensors_module
 from autopilot.allocation import ThrustAllocator
+from autopilot.allocation_config import AllocationConfig
 from autopilot.control import controller
 from autopilot.events import EventQueue
 from autopilot.health import effectiveness as effectiveness_module
@@ -34,9 +35,9 @@ from mission.items import GLOBAL_FRAMES
 
 def all_parameters() -> tuple[ParamDef, ...]:
     """Every parameter the vehicle process declares (each module's ``PARAMETERS``)."""
-    modules: list[Any] = [controller, mode_base, failsafe, vehicle, loop_log, sensors_module,
-                          estimator_module, monitor_module, effectiveness_module, excitation_module,
-                          thrust_limit, gcs, streams]
+    modules: list[Any] = [controller, mode_base, failsafe, vehicle, allocation_config, loop_log,
+                          sensors_module, estimator_module, monitor_module, effectiveness_module,
+                          excitation_module, thrust_limit, gcs, streams]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 
@@ -61,12 +62,15 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
     ``events.csv``)."""
     geo = GeodeticOrigin(float(origin[0]), float(origin[1]))
     events = EventQueue()
+    alloc = AllocationConfig.from_params(params)
     recorder = None
     if log_dir is not None:
         recorder = LoopLog(log_dir, len(description.thrusters), int(params["LOG_LOOP_DIV"]))
         events.subscribe(recorder.event)
     return Vehicle(description, params, clock, sensors=sensors, thrusters=thrusters,
                    estimator=estimator, monitor=monitor,
-                   allocator=ThrustAllocator.from_vehicle(description),
+                   allocator=ThrustAllocator.from_vehicle(
+                       description, saturation=alloc.saturation,
+                       priority_levels=alloc.priority_levels),
                    modes=build_modes(item_to_local(geo)), origin=geo, events=events,
                    recorder=recorder)

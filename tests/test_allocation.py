@@ -7,6 +7,8 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog, lsq_linear
 
 from autopilot.allocation import AllocationError, Saturation, ThrustAllocator, find_blocks
+from autopilot.allocation_config import AllocationConfig
+from autopilot.build import all_parameters
 from hal.vehicle import load_vehicle
 
 PAPER_T = np.array([
@@ -469,3 +471,13 @@ def test_priority_never_gives_a_higher_level_less_than_another_answer_would(fram
     tol = 1e-4 * (1.0 + np.abs(tau).max())
     for other in others:
         assert lexicographically_no_worse(ours, level_errors(B, other, tau, levels), tol)
+
+
+def test_the_allocation_parameters_pick_the_method_and_the_levels_the_vehicle_builds() -> None:
+    assert AllocationConfig.from_params({}) == AllocationConfig(Saturation.PRIORITY,
+                                                                (4, 4, 2, 1, 1, 3))
+    config = AllocationConfig.from_params({"ALLOC_SAT": 0, "ALLOC_LVL_N": 1})
+    assert config == AllocationConfig(Saturation.SCALE, (4, 4, 2, 1, 1, 1))
+    names = [p.name for p in all_parameters()]
+    assert {"ALLOC_SAT", "ALLOC_LVL_X", "ALLOC_LVL_N"} <= set(names)
+    assert len(names) == len(set(names))

@@ -16,7 +16,8 @@ $(STAMP): setup.cfg pyproject.toml
 	touch $(STAMP)
 
 # The paper's experiment flown end to end: simulator + autopilot + ground station per run,
-# nominal / thruster 3 off / thruster 3 failing mid-track side by side (runs/demo/).
+# nominal / thruster 3 off / thruster 3 failing mid-track, and the BlueROV2 Heavy nominal /
+# thruster 1 failing mid-track, side by side (runs/demo/).
 demo: $(STAMP)
 	$(PY) -m mission demo --out runs/demo
 
@@ -31,11 +32,12 @@ test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
-# The fault table: every single-thruster fault mode on every thruster of Ukwiał, the partial
-# faults on the horizontal ones, every pair of horizontal thrusters, at its ±750 N and at ±75 N,
-# and 20 fault-free runs (seeds, currents 0-0.5 m/s, both levels); one run per core, about an
-# hour and a half on two; stopped, it goes on where it stopped (--resume). CAMPAIGN_OPTS adds
-# options (e.g. --levels vehicle, --scheduler ADDR).
+# The fault table: every single-thruster fault mode on every thruster of each shipped frame, the
+# partial faults on the horizontal ones, every pair of horizontal thrusters, at the frame's limits
+# and a lower level (Ukwiał ±75 N, BlueROV2 Heavy ±25 N), and 20 fault-free runs per frame (seeds,
+# currents 0-0.5 m/s, both levels); one run per core, some hours on two; stopped, it goes on where
+# it stopped (--resume). CAMPAIGN_OPTS adds options (e.g. --base garus-thruster3-fails,
+# --levels vehicle, --scheduler ADDR).
 CAMPAIGN_OPTS ?=
 campaign: $(STAMP)
 	$(PY) -m mission campaign --healthy 20 --resume --out runs/campaign $(CAMPAIGN_OPTS)

@@ -43,11 +43,26 @@ What the paper gives, and what we add:
     variable, the step z along the null-space direction n: each limit bounds z to an interval,
     and the answer is the point of their intersection nearest 0, computed directly (3 µs where
     DAQP's update and solve take 10).
-  - ``Saturation.SCALE`` (default) keeps the demand's direction and scales it by λ;
-    ``Saturation.PRIORITY`` instead minimises the DOF-priority-weighted squared error
-    ‖W^½ (T f − τ)‖² within the limits (the same DAQP solver, a semi-definite Hessian, handled by
-    its proximal iterations). An attainable demand is met exactly in both; the result always
-    says what was achieved, and nothing is clipped silently.
+  - ``Saturation.PRIORITY`` (default) meets an unattainable demand by DOF priority levels
+    (``priority_levels``; by default ``DEFAULT_PRIORITY_LEVELS``: roll and pitch, then heave,
+    then yaw, then surge and sway, the order ArduSub's AP_Motors6DOF fits its outputs in):
+    lexicographically, the first level as far as the limits allow, then the next within what is
+    left, and so on; the levels that can be met are met exactly, and the least-squares remainder
+    (weighted by ``dof_priority`` within a level) falls only on the first that cannot and those
+    after it. The attainable set of a prefix of levels is the projection of the block's, the
+    zonotope of those rows, so its facets are enumerated per mask as above; with the levels
+    before held, a level's values lie in a slice of it, {z : R z ≤ room}: a level met there
+    costs one product; a level of one DOF that is not gets the nearest end of its interval
+    (exact); a level of several a QP over those two or three values (DAQP, a few µs). The
+    thrusts are then the minimum-norm ones for that attainable demand (the null-space QP
+    above). Under rank loss PRIORITY scales as SCALE does (the weighted fit of what remains).
+    (Tried first and left: one DAQP QP over all thrusts per level, 120 µs at the median on
+    BlueROV2 Heavy's unattainable demands; and DAQP's own hierarchical mode, which normalises
+    each soft row, so a level's residual is not its least squares, and near the edge of the
+    attainable set it left a lower level far from its best.)
+    ``Saturation.SCALE`` keeps the demand's direction and scales it by λ. An attainable demand
+    is met exactly in both; the result always says what was achieved, and nothing is clipped
+    silently.
 
 Every matrix that depends on the readiness mask is computed once per mask and cached; the masks
 with at most one failed thruster are computed when the allocator is built, so the first
@@ -136,14 +151,38 @@ binary ones stay)."""
 _NULL_DIRECTION_EPS = 1e-12
 """An entry of a unit null-space direction this small does not move its thrust."""
 
+_PRIORITY_SHRINK = 1e-6
+"""``Saturation.PRIORITY`` meets level j of L (0 first) within the attainable set scaled by
+1 − sⱼ, sⱼ = this · (L − j) / L, so a level's slice of the set (1 − sⱼ₊₁)·Z of the next prefix
+keeps a width of this / L around what the levels before reached, and the null-space QP of the
+final demand has room: scaling about 0 commutes with projection, so a point of
+(1 − sⱼ)·proj(Z) has a non-empty slice in (1 − sⱼ)·Z, and a wider one in (1 − sⱼ₊₁)·Z. (One
+constant inset for every level left the next level's slice empty to rounding wherever a level
+was cut at the boundary: 2360 of 2651 unattainable BlueROV2 Heavy demands fell back to SCALE.)"""
+
+_UNBOUNDED = 1e30
+"""DAQP's infinity: a lower bound the level QP's facet rows do not have."""
+
 _QP_SETTINGS = {"primal_tol": 1e-9}
 """DAQP settings (see https://darnstrom.github.io/daqp/parameters); the bound tolerance is
 tightened from 1e-6 so thrusts leave the solver within a nanonewton of their limits."""
 
 
+_BELOW_ONE = math.nextafter(1.0, 0.0)
+"""The share reported for an unattainable demand's fit: below 1 even where it rounds to 1."""
+
+_NO_MOVE = np.zeros(1)
+"""The null-space move of a block without redundant thrusters (added to its answer: 0)."""
+
 _new_tuple = tuple.__new__
 """Builds the fast path's AllocationResult without the NamedTuple's Python-level ``__new__``
 (what ``_make`` does too): 0.1 µs of the 2 µs that path takes."""
+
+
+DEFAULT_PRIORITY_LEVELS: tuple[int, ...] = (4, 4, 2, 1, 1, 3)
+"""Priority level of each DOF [X Y Z K M N] (1 first): roll and pitch, then heave, then yaw,
+then surge and sway — attitude and depth before the track, as ArduSub fits its horizontal
+outputs into what the vertical and attitude ones leave."""
 
 
 class Saturation(enum.Enum):
@@ -153,7 +192,8 @@ class Saturation(enum.Enum):
     """Achieve the largest multiple λ·τ (0 ≤ λ < 1) of the demand: its direction is kept."""
 
     PRIORITY = "priority"
-    """Minimise the DOF-priority-weighted squared error within the limits (bounded LSQ)."""
+    """Meet the DOFs level by level (``priority_levels``): each level's weighted least-squares
+    best within what the levels before it leave (lexicographic bounded least squares)."""
 
 
 class Form(enum.Enum):
@@ -230,9 +270,10 @@ class _BlockSolution:
     the redundancy is 0 or 1: one direction is solved in closed form, :func:`_nearest_step`),
     so a call only updates the bounds; ``null_vector``, ``null_list``: N's one column, as an
     array and as a list (redundancy 1).
-    ``G``, ``priority_Q`` = Gᵀ W_y and ``priority_qp`` (a DAQP workspace with Hessian Gᵀ W_y G
-    and the limits as bounds): the weighted fit of ``Saturation.PRIORITY`` in that basis (W_y
-    the DOF weights there), over f with y = G f0 the target and linear term −Gᵀ W_y y.
+    ``G``: T_active in that basis (rank × k). ``priority_dofs``: the block's DOFs (indices
+    into τ) in priority-level order; ``priority``: its levels (:class:`_PriorityLevel`; empty
+    under rank loss, where ``Saturation.PRIORITY`` scales as SCALE does); ``priority_A``: the
+    minimum-norm thrusts of a demand in that order (A's columns reordered).
     """
 
     block: Block
@@ -250,8 +291,9 @@ class _BlockSolution:
     null_vector: FloatArray
     null_list: list[float]
     G: FloatArray
-    priority_Q: FloatArray
-    priority_qp: Any
+    priority_dofs: IndexArray
+    priority: tuple[_PriorityLevel, ...]
+    priority_A: FloatArray
     high_list: list[float]
     low_list: list[float]
     high_slack: list[float]
@@ -352,7 +394,7 @@ def facet_gauge(G: FloatArray, low_n: FloatArray,
     return gauge, blocking
 
 
-def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
+def _block_solution(block: Block, ready: BoolArray, weights: FloatArray, levels: IndexArray,
                     low_n: FloatArray, high_n: FloatArray) -> _BlockSolution:
     """The paper's decomposition applied to one readiness mask of one block (eqs. 4.6–4.10)."""
     local = np.flatnonzero(ready[block.thrusters])
@@ -384,7 +426,8 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
     low, high = low_n[thrusters], high_n[thrusters]
     basis = U_a[:, :rank]                                 # orthonormal basis of T_active's range
     G = basis.T @ T_active
-    W_y = basis.T @ (weights[block.dofs][:, None] * basis)
+    order = np.argsort(levels[block.dofs], kind="stable")
+    priority_dofs = block.dofs[order]
     redundancy = local.size - rank
     null_space = np.ascontiguousarray(Vt_a[rank:].T) if redundancy else np.zeros((0, 0))
     no_facets = np.zeros((0, rank))                      # no redundancy: λ from the box alone
@@ -398,9 +441,12 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray,
                        else None),
         null_vector=np.ascontiguousarray(null_space[:, 0]) if redundancy == 1 else np.zeros(0),
         null_list=null_space[:, 0].tolist() if redundancy == 1 else [],
-        G=G, priority_Q=G.T @ W_y,
-        priority_qp=_qp_model(np.ascontiguousarray(G.T @ W_y @ G), np.zeros((0, local.size)), high,
-                              low) if rank else None,
+        G=G,
+        priority_dofs=priority_dofs,
+        priority=(priority_levels_of(T_active[order], levels[priority_dofs],
+                                     weights[priority_dofs], low, high)
+                  if rank == m and local.size else ()),
+        priority_A=np.ascontiguousarray(A[:, order]),
         high_list=high.tolist(), low_list=low.tolist(),
         high_slack=(high + _LIMIT_TOL_N).tolist(), low_slack=(low - _LIMIT_TOL_N).tolist())
 
@@ -415,6 +461,111 @@ def _qp_model(H: FloatArray, A: FloatArray, high_n: FloatArray, low_n: FloatArra
     model.setup(H, np.zeros(H.shape[0]), A, high_n, low_n)
     model.settings = _QP_SETTINGS
     return model
+
+
+@dataclass(frozen=True)
+class _PriorityLevel:
+    """One level of ``Saturation.PRIORITY`` in one block (of full row rank), for one mask.
+
+    The block's DOFs in level order are indexed 0…m−1; this level has rows ``start:stop``, its
+    prefix (this level and those before it) rows ``0:stop``. The prefix's attainable set is the
+    zonotope of those rows of T_active (the projection of the block's), {y : R y ≤ rhs} with
+    R its facet rows over rhs (:func:`facet_gauge`: gauge rows with rhs 1, facets
+    through 0 with rhs 0); the level is met within {y : R y ≤ ``bound``}, that set scaled by
+    1 − sⱼ (``_PRIORITY_SHRINK``); ``R_before``, ``R_level`` = R's columns of the levels before
+    this one and of this one. ``qp`` (a level of more than one DOF): a DAQP workspace for
+    min ½ (z − y)ᵀ W (z − y) over the level's values z with R_level z ≤ room (W its DOFs'
+    weights, ``weights``; room per call), None for one DOF. A level of one DOF has its rows
+    ordered by the sign of its column (the first ``rising`` positive, then negative up to row
+    ``falling``, then zeros), and those first ``falling`` rows divided by the column's entry:
+    ``ratio_bound`` and ``ratio_rows`` (the columns before this level), so its interval is a
+    product and two slices.
+    """
+
+    start: int
+    stop: int
+    bound: FloatArray
+    R_before: FloatArray
+    R_level: FloatArray
+    weights: FloatArray
+    qp: Any
+    rising: int
+    falling: int
+    ratio_bound: FloatArray
+    ratio_rows: FloatArray
+
+
+def priority_levels_of(T_levelled: FloatArray, row_levels: IndexArray, weights: FloatArray,
+                       low_n: FloatArray, high_n: FloatArray) -> tuple[_PriorityLevel, ...]:
+    """The levels of one block: ``T_levelled`` its rows of T_active (DOFs × ready thrusters,
+    full row rank) ordered by ``row_levels`` (ascending), each row's DOF weight, and the ready
+    thrusters' limits (N)."""
+    ends = [int(e) for e in np.flatnonzero(np.diff(row_levels)) + 1] + [T_levelled.shape[0]]
+    out = []
+    start = 0
+    for j, stop in enumerate(ends):
+        gauge, blocking = facet_gauge(T_levelled[:stop], low_n, high_n)
+        R = np.vstack([gauge, blocking])
+        shrink = _PRIORITY_SHRINK * (len(ends) - j) / len(ends)
+        bound = np.concatenate([np.full(gauge.shape[0], 1.0 - shrink),
+                                np.zeros(blocking.shape[0])])
+        column = R[:, start]
+        rising = falling = 0
+        if stop - start == 1:                   # rows by the sign of the level's column
+            order = np.argsort(np.where(column > 0.0, 0, np.where(column < 0.0, 1, 2)),
+                               kind="stable")
+            R, bound, column = R[order], bound[order], column[order]
+            rising, falling = int(np.sum(column > 0.0)), int(np.sum(column != 0.0))
+        R_level = np.ascontiguousarray(R[:, start:stop])
+        w = weights[start:stop]
+        qp = None
+        if stop - start > 1:
+            qp = daqp.Model()
+            qp.setup(np.diag(w), np.zeros(w.size), R_level, np.ones(R.shape[0]),
+                     np.full(R.shape[0], -_UNBOUNDED))
+            qp.settings = _QP_SETTINGS
+        out.append(_PriorityLevel(
+            start=start, stop=stop, bound=bound,
+            R_before=np.ascontiguousarray(R[:, :start]), R_level=R_level, weights=w, qp=qp,
+            rising=rising, falling=falling, ratio_bound=bound[:falling] / column[:falling],
+            ratio_rows=np.ascontiguousarray(R[:falling, :start] / column[:falling, None])))
+        start = stop
+    return tuple(out)
+
+
+def priority_demand(levels: tuple[_PriorityLevel, ...], y: FloatArray) -> FloatArray | None:
+    """What ``Saturation.PRIORITY`` achieves of a block's demand ``y`` (its DOFs in level order;
+    N, N·m), or None where a level's QP has no answer (then the caller scales).
+
+    Level by level, with the levels before it held at what they achieved and the levels after it
+    free (the prefix's zonotope says nothing of them), the level's values z are confined to the
+    slice R_level z ≤ room of that zonotope, scaled by 1 − sⱼ (``_PRIORITY_SHRINK``): a level
+    met there is taken as it is; else a level of one DOF gets the end of its interval nearest
+    its demand, a level of more DOFs the weighted least-squares point of the slice (a QP over
+    those few values). Exact to that scaling; the result is attainable with room to spare.
+    """
+    achieved = np.zeros(y.size)
+    for level in levels:
+        start = level.start              # the levels from here on are 0 in ``achieved``
+        if level.qp is None:             # met exactly when within its interval
+            ratios = (level.ratio_bound - level.ratio_rows.dot(achieved[:start]) if start
+                      else level.ratio_bound)
+            high = float(ratios[:level.rising].min(initial=math.inf))
+            low = float(ratios[level.rising:].max(initial=-math.inf))
+            achieved[start] = (0.5 * (low + high) if low > high else
+                               min(max(float(y[start]), low), high))
+            continue
+        own = y[start:level.stop]
+        room = level.bound - level.R_before.dot(achieved[:start]) if start else level.bound
+        if float((level.R_level.dot(own) - room).max()) <= 0.0:
+            achieved[start:level.stop] = own
+            continue
+        level.qp.update(f=-level.weights * own, bupper=room)
+        z, _, flag, _ = level.qp.solve()
+        if flag < 1:
+            return None
+        achieved[start:level.stop] = z
+    return achieved
 
 
 def _nearest_step(direction: list[float], base: list[float], low: list[float],
@@ -481,14 +632,17 @@ class ThrustAllocator:
 
     ``B``: configuration matrix (6×n, rows X Y Z K M N, columns thrusters). ``low_n``/``high_n``:
     per-thruster thrust limits (N, low ≤ 0 ≤ high, low < high). ``dof_priority``: six weights
-    (X…N) for rank loss and for ``Saturation.PRIORITY``; larger is more important. The readiness
+    (X…N) for rank loss and, within a level, for ``Saturation.PRIORITY``; larger is more
+    important. ``priority_levels``: six positive integers (X…N), the level of each DOF for
+    ``Saturation.PRIORITY`` (1 is met first; equal numbers share a level). The readiness
     mask starts all-ready; change it with :meth:`set_readiness`. One allocator serves one loop
     thread: the cached DAQP workspaces are reused call after call.
     """
 
     def __init__(self, B: npt.ArrayLike, low_n: npt.ArrayLike, high_n: npt.ArrayLike, *,
                  dof_priority: Sequence[float] = (1.0,) * 6,
-                 saturation: Saturation = Saturation.SCALE) -> None:
+                 saturation: Saturation = Saturation.PRIORITY,
+                 priority_levels: Sequence[int] = DEFAULT_PRIORITY_LEVELS) -> None:
         B = np.array(B, dtype=float)
         if B.ndim != 2 or B.shape[0] != 6 or B.shape[1] < 1 or not np.isfinite(B).all():
             raise AllocationError(f"B must be a finite 6×n matrix, got shape {B.shape}")
@@ -504,6 +658,12 @@ class ThrustAllocator:
         weights = np.array(dof_priority, dtype=float)
         if weights.shape != (6,) or not np.all(weights > 0) or not np.isfinite(weights).all():
             raise AllocationError("dof_priority must be six positive finite weights (X Y Z K M N)")
+        levels = np.array(priority_levels)
+        if (levels.shape != (6,) or levels.dtype.kind not in "iu"
+                or not np.all(levels >= 1)):
+            raise AllocationError("priority_levels must be six integers ≥ 1 (X Y Z K M N; 1 is "
+                                  f"met first), got {priority_levels!r}")
+        self.priority_levels: IndexArray = levels.astype(np.intp)
         self.B: FloatArray = B
         self._n: int = n
         self.dof_priority: FloatArray = weights
@@ -532,11 +692,12 @@ class ThrustAllocator:
     @classmethod
     def from_vehicle(cls, vehicle: VehicleDescription, *,
                      dof_priority: Sequence[float] = (1.0,) * 6,
-                     saturation: Saturation = Saturation.SCALE) -> ThrustAllocator:
+                     saturation: Saturation = Saturation.PRIORITY,
+                     priority_levels: Sequence[int] = DEFAULT_PRIORITY_LEVELS) -> ThrustAllocator:
         """An allocator for a vehicle description's B and thrust limits."""
         low, high = vehicle.thrust_limits_n
         return cls(vehicle.configuration_matrix(), low, high, dof_priority=dof_priority,
-                   saturation=saturation)
+                   saturation=saturation, priority_levels=priority_levels)
 
     @property
     def thruster_count(self) -> int:
@@ -631,7 +792,8 @@ class ThrustAllocator:
         blocks = tuple(
             _block_solution(b if np.all(weights[b.thrusters] % 1.0 == 0.0)
                             else _decompose(b.dofs, b.thrusters, B_effective),
-                            ready, self.dof_priority, self.low_n, self.high_n)
+                            ready, self.dof_priority, self.priority_levels, self.low_n,
+                            self.high_n)
             for b in self.blocks)
         A = np.zeros((n, 6))
         for bs in blocks:
@@ -735,7 +897,7 @@ class ThrustAllocator:
             if (all(map(operator.le, values, bs.high_slack))
                     and all(map(operator.ge, values, bs.low_slack))):
                 continue
-            f[bs.active], lam = self._saturated_block(bs, f0)
+            f[bs.active], lam = self._saturated_block(bs, f0, tau)
             scale = min(scale, lam)
         f = np.minimum(np.maximum(f, self.low_n), self.high_n)   # rounding never passes a limit
         at_limit = (f >= self._high_at_limit) | (f <= self._low_at_limit)
@@ -743,15 +905,20 @@ class ThrustAllocator:
                                 reachable and scale == 1.0, scale, sol.lost_dofs,
                                 sol.lost_directions, self._no_known)
 
-    def _saturated_block(self, bs: _BlockSolution, f0: FloatArray) -> tuple[FloatArray, float]:
-        """Thrusts for a block whose minimum-norm answer ``f0`` breaks a limit, and λ.
+    def _saturated_block(self, bs: _BlockSolution, f0: FloatArray,
+                         tau: FloatArray) -> tuple[FloatArray, float]:
+        """Thrusts for a block whose minimum-norm answer ``f0`` (for the demand ``tau``) breaks a
+        limit, and λ.
 
         With no redundant thruster T f = λ T f0 has the one answer λ f0, and λ comes from the
         limits alone. Otherwise λ comes from the gauge, then f = λ f0 + N z with z the smallest
         that brings f inside the limits: f0 is in the row space of T_active, so
         ‖f‖² = λ²‖f0‖² + ‖z‖² and this is the minimum-norm f with T f = λ T f0, a QP in the
         null-space coordinates only. PRIORITY replaces both, for an unattainable demand, by the
-        weighted fit over all of f. Should the QP have no solution (it has not in any test),
+        level-by-level demand (:func:`priority_demand`) and its minimum-norm thrusts, and
+        reports as λ the share of
+        the block's attainable part of the demand met along it (< 1). Should a QP have no solution
+        (it has not in any test),
         λ f0 scaled into the box is the answer: within the limits, and reported as it is.
         """
         if not bs.redundancy:
@@ -763,12 +930,15 @@ class ThrustAllocator:
                     1.0 + float(np.abs(bs.G.dot(f0)).max())):
                 lam = 0.0
             base = f0 if lam == 1.0 else lam * f0
-        if lam < 1.0 and self.saturation is Saturation.PRIORITY:
-            y = bs.G.dot(f0)
-            bs.priority_qp.update(f=-bs.priority_Q.dot(y))
-            fit, _, flag, _ = bs.priority_qp.solve()
-            if flag >= 1:
-                return fit, float(y @ (bs.G @ fit) / (y @ y))
+        if lam < 1.0 and self.saturation is Saturation.PRIORITY and bs.priority:
+            demand = priority_demand(bs.priority, tau[bs.priority_dofs])
+            fit = bs.priority_A.dot(demand) if demand is not None else f0
+            move = (_null_space_move(bs, fit) if bs.redundancy else _NO_MOVE
+                    ) if demand is not None else None
+            if move is not None:
+                y = bs.G.dot(f0)
+                fit = fit + move
+                return fit, min(float(y.dot(bs.G.dot(fit)) / y.dot(y)), _BELOW_ONE)
         if not bs.redundancy:
             return base, lam
         move = _null_space_move(bs, base)

@@ -38,12 +38,19 @@ from mission.compare import load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
 from mission.items import MissionError
-from mission.scenario import CAMPAIGN_MODES, ScenarioError, available_scenarios, load_scenario
+from mission.scenario import (
+    CAMPAIGN_BASES,
+    CAMPAIGN_MODES,
+    ScenarioError,
+    available_scenarios,
+    load_scenario,
+)
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-DEMO_SCENARIOS = ("garus-nominal", "garus-thruster3-off", "garus-thruster3-fails")
+DEMO_SCENARIOS = ("garus-nominal", "garus-thruster3-off", "garus-thruster3-fails",
+                  "bluerov2-nominal", "bluerov2-thruster1-fails")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -91,20 +98,24 @@ def build_parser() -> argparse.ArgumentParser:
                           help="seeds per case (default 1)")
     campaign.add_argument("--workers", type=integer(minimum=1),
                           help="local pool size (default: cores)")
-    campaign.add_argument("--levels", default="vehicle,75", metavar="L1,L2",
+    campaign.add_argument("--base", action="append", choices=CAMPAIGN_BASES,
+                          help="base scenario (repeatable; default: every shipped frame's: "
+                               f"{', '.join(CAMPAIGN_BASES)})")
+    campaign.add_argument("--levels", metavar="L1,L2",
                           help="thrust limits: 'vehicle' (its own) and/or N per thruster "
-                               "(default vehicle,75)")
+                               "(default: the vehicle's and its lower level, 75 N for Ukwiał, "
+                               "25 N for the BlueROV2 Heavy)")
     campaign.add_argument("--resume", action="store_true",
                           help="keep the runs already finished in --out (a stopped campaign "
                                "goes on where it stopped)")
     campaign.add_argument("--healthy", type=integer(minimum=0), default=0, metavar="N",
-                          help="N fault-free runs as well (seeds 1..N, currents 0, 0.25, "
-                               "0.5 m/s and the levels in turn; default 0)")
+                          help="N fault-free runs per base as well (seeds 1..N, currents 0, "
+                               "0.25, 0.5 m/s and the levels in turn; default 0)")
     campaign.add_argument("--modes", default=",".join(CAMPAIGN_MODES), metavar="M1,M2",
                           help="single-thruster fault modes to run (default: all: "
                                f"{','.join(CAMPAIGN_MODES)}; the degraded ones but 0.5 on the "
                                "horizontal thrusters only)")
-    demo = sub.add_parser("demo", help="the paper's experiment: three runs side by side")
+    demo = sub.add_parser("demo", help="the paper's experiment: its runs side by side")
     demo.add_argument("scenarios", nargs="*", default=list(DEMO_SCENARIOS))
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))
     demo.add_argument("--workers", type=integer(minimum=1), help="parallel runs (default: cores)")
@@ -256,9 +267,11 @@ def _campaign(args: argparse.Namespace) -> int:
 
     from mission.campaign import campaign_runs, run_many
     try:
-        plan = campaign_runs(quick=args.quick, seeds=tuple(range(1, args.seeds + 1)),
-                             modes=[m for m in args.modes.split(",") if m],
-                             levels=_levels(args.levels), healthy=args.healthy)
+        levels = None if args.levels is None else _levels(args.levels)
+        plan = [run for base in args.base or CAMPAIGN_BASES
+                for run in campaign_runs(quick=args.quick, seeds=tuple(range(1, args.seeds + 1)),
+                                         base=base, modes=[m for m in args.modes.split(",") if m],
+                                         levels=levels, healthy=args.healthy)]
     except ValueError as exc:
         raise GroundStationError(str(exc)) from None
     runs = [run.scenario() for run in plan]

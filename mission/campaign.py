@@ -8,10 +8,13 @@ machines merge by copying.
 
 The full campaign: every fault mode on every single thruster, the partial faults (``degraded`` of
 0.7, 0.5 and 0.2: ``PARTIAL_FAULTS``) on every horizontal thruster, every pair of horizontal
-thrusters dead, on each thrust-limit level (the vehicle's and ±75 N), for each seed; and, asked
-for, fault-free runs over seeds, currents and levels, which must raise no report. ``quick``:
-two fault modes and a partial fault on thruster 3 and a pair, one seed, a short timeout — for a
-test or a first look.
+thrusters dead, on each thrust-limit level (the vehicle's and a lower one, ``LOWER_LIMIT_N``:
+±75 N for Ukwiał, ±25 N for the BlueROV2 Heavy, unless ``levels`` says otherwise), for each seed,
+on a base scenario (the command line runs that of each shipped frame,
+``mission.scenario.CAMPAIGN_BASES``; runs are named ``FRAME-LEVEL-FAULTS-sSEED``); and, asked for,
+fault-free runs over seeds, currents and levels, which must raise no report. ``quick``: two fault
+modes and a partial fault on thruster 3 and a pair, one seed, a short timeout — for a test or a
+first look.
 """
 
 from __future__ import annotations
@@ -30,6 +33,10 @@ from hal.vehicle import load_vehicle
 from mission.compare import fault_table, markdown_table
 from mission.runner import RunError, RunOptions, run_scenario
 from mission.scenario import CAMPAIGN_MODES, FAULT_MODES, RunScenario, load_scenario
+
+LOWER_LIMIT_N = {"ukwial": 75.0, "bluerov2_heavy": 25.0}
+"""Per frame, the thrust limit (N, both ways) a campaign also runs at: Ukwiał's level that
+matches the paper's stated speeds, about half of the BlueROV2 Heavy's T200s."""
 
 
 @dataclass(frozen=True)
@@ -75,14 +82,14 @@ HEALTHY_CURRENTS_M_S = (0.0, 0.25, 0.5)
 def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
                   base: str = "garus-thruster3-fails",
                   modes: Sequence[str] = CAMPAIGN_MODES,
-                  levels: Sequence[float | None] = (None, 75.0),
+                  levels: Sequence[float | None] | None = None,
                   healthy: int = 0) -> list[CampaignRun]:
     """Every run of the campaign (see the module doc); ``modes`` limits the single-thruster
     faults to those modes (the pairs are always both dead; the partial faults beyond
     ``FAULT_MODES`` run on the horizontal thrusters only); ``levels`` the thrust limits (N per
-    thruster, None: the vehicle's); ``healthy`` adds that many fault-free runs, seeds 1, 2, …,
-    the levels and the currents of :data:`HEALTHY_CURRENTS_M_S` taken in turn (no thruster
-    may be reported in them)."""
+    thruster, None: the vehicle's; default the vehicle's and ``LOWER_LIMIT_N``); ``healthy``
+    adds that many fault-free runs, seeds 1, 2, …, the levels and the currents of
+    :data:`HEALTHY_CURRENTS_M_S` taken in turn (no thruster may be reported in them)."""
     unknown = sorted(set(modes) - set(CAMPAIGN_MODES))
     if unknown:
         raise ValueError(f"unknown fault mode(s) {', '.join(unknown)}; the simulator's: "
@@ -90,6 +97,8 @@ def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
     vehicle = load_vehicle(load_scenario(base).vehicle)
     horizontal = [i + 1 for i, t in enumerate(vehicle.thrusters) if abs(t.direction[2]) < 0.5]
     vertical = [i + 1 for i, t in enumerate(vehicle.thrusters) if abs(t.direction[2]) >= 0.5]
+    if levels is None:
+        levels = [None, LOWER_LIMIT_N[vehicle.name]]
     if quick:
         faults: list[tuple[tuple[int, str], ...]] = [((3, "dead"),), ((3, "stalled"),),
                                                       ((3, "degraded=0.5"),),
@@ -103,14 +112,14 @@ def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
     for limit, fault, seed in itertools.product(levels, faults, seeds):
         label = "+".join(f"{n}{mode.replace('=', '')}" for n, mode in fault)
         level = "vehicle" if limit is None else f"{limit:g}n"
-        runs.append(CampaignRun(f"{level}-{label}-s{seed}", base, limit, fault, seed,
-                                120.0 if quick else None))
+        runs.append(CampaignRun(f"{vehicle.name}-{level}-{label}-s{seed}", base, limit, fault,
+                                seed, 120.0 if quick else None))
     for k in range(healthy):
         limit = levels[k % len(levels)]
         current = HEALTHY_CURRENTS_M_S[k % len(HEALTHY_CURRENTS_M_S)]
         level = "vehicle" if limit is None else f"{limit:g}n"
-        runs.append(CampaignRun(f"{level}-healthy-c{current:g}-s{k + 1}", base, limit, (),
-                                k + 1, 120.0 if quick else None, current))
+        runs.append(CampaignRun(f"{vehicle.name}-{level}-healthy-c{current:g}-s{k + 1}", base,
+                                limit, (), k + 1, 120.0 if quick else None, current))
     return runs
 
 

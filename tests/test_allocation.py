@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.optimize import linprog
+from scipy.optimize import linprog, lsq_linear
 
 from autopilot.allocation import AllocationError, Saturation, ThrustAllocator, find_blocks
+from autopilot.allocation_config import AllocationConfig
+from autopilot.build import all_parameters
 from hal.vehicle import load_vehicle
 
 PAPER_T = np.array([
@@ -164,7 +166,7 @@ def max_attainable_scale(T, low, high, tau_xyn) -> float:
 
 @pytest.mark.parametrize("failed", [None, 0, 2])
 def test_unattainable_demand_is_scaled_along_its_direction_as_little_as_possible(failed):
-    allocator = paper_allocator()
+    allocator = paper_allocator(saturation=Saturation.SCALE)
     ready = np.ones(4, dtype=bool)
     if failed is not None:
         ready[failed] = False
@@ -182,11 +184,22 @@ def test_unattainable_demand_is_scaled_along_its_direction_as_little_as_possible
 
 def test_priority_saturation_keeps_the_important_dof():
     tau = tau_of([2500.0, 0.0, 400.0])
-    yaw_first = paper_allocator(saturation=Saturation.PRIORITY, dof_priority=(1, 1, 1, 1, 1, 1e4))
+    yaw_first = paper_allocator(saturation=Saturation.PRIORITY, priority_levels=(2, 2, 2, 2, 2, 1))
     result = yaw_first.allocate(tau)
     assert result.tau_achieved[5] == pytest.approx(400.0, rel=1e-3)
     assert np.abs(result.thrust_n).max() <= 750.0 + 1e-9
     assert not result.attainable
+
+
+def test_by_default_heading_is_met_before_the_track_and_the_track_gets_what_is_left():
+    result = paper_allocator().allocate(tau_of([2500.0, 0.0, 400.0]))
+    assert result.tau_achieved[5] == pytest.approx(400.0, abs=1e-6)      # N: level 3 of 4
+    assert result.tau_achieved[1] == pytest.approx(0.0, abs=1e-3) and not result.attainable
+    # surge: the most the thrusters give with N = 400 N·m and Y = 0 held (HiGHS)
+    most = linprog(np.r_[np.zeros(4), -1.0],
+                   A_eq=np.hstack([PAPER_T, -np.array([[1.0], [0.0], [0.0]])]),
+                   b_eq=[0.0, 0.0, 400.0], bounds=[(-750, 750)] * 4 + [(0, None)], method="highs")
+    assert result.tau_achieved[0] == pytest.approx(most.x[-1], rel=1e-6)
 
 
 def test_asymmetric_limits_are_respected():
@@ -377,7 +390,7 @@ def reference_max_scale(B, low, high, ready, tau) -> float:
 def test_scaling_keeps_the_direction_and_reaches_the_largest_attainable_share(frame, overdrive):
     B, low, high, ready, share, _ = frame
     tau = overdrive * (B @ thrusts_in_box(share, low, high, ready))
-    allocator = ThrustAllocator(B, low, high)
+    allocator = ThrustAllocator(B, low, high, saturation=Saturation.SCALE)
     allocator.set_readiness(ready)
     result = allocator.allocate(tau)
     f = result.thrust_n
@@ -393,24 +406,78 @@ def test_scaling_keeps_the_direction_and_reaches_the_largest_attainable_share(fr
         assert result.scale >= best - 1e-6
 
 
-@settings(max_examples=80, deadline=None)
-@given(frames(), st.floats(1.5, 6.0))
-def test_priority_fit_stays_within_limits_and_errs_no_more_than_scaling(frame, overdrive):
+def level_errors(B, f, tau, levels) -> list[float]:
+    """‖B f − τ‖ over each priority level's DOFs, first level first."""
+    return [float(np.linalg.norm((B @ f - tau)[levels == level])) for level in np.unique(levels)]
+
+
+def lexicographically_no_worse(ours, other, tol) -> bool:
+    """At the first level where the two differ by more than ``tol``, ours errs less."""
+    for mine, theirs in zip(ours, other, strict=True):
+        if abs(mine - theirs) > tol:
+            return mine < theirs
+    return True
+
+
+@pytest.mark.parametrize("failed", [None, 0, 5])
+def test_bluerov2_far_beyond_its_limits_holds_attitude_then_depth_as_well_as_any_thrusts(failed):
+    """Roll and pitch (level 1) as near their demand as any thrusts in the box come (bounded
+    least squares), then heave at the end of the interval those attitudes leave it (two LPs)."""
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("bluerov2_heavy"))
+    B, low, high = allocator.B, allocator.low_n, allocator.high_n
+    ready = np.arange(B.shape[1]) != failed
+    allocator.set_readiness(ready)
+    rng = np.random.default_rng(7)
+    attitude, heave = [3, 4], 2
+    for _ in range(25):
+        tau = rng.uniform(1.5, 6.0) * (B @ thrusts_in_box(rng.uniform(-1, 1, 8), low, high, ready))
+        achieved = allocator.allocate(tau).tau_achieved
+        best = lsq_linear(B[attitude][:, ready], tau[attitude], bounds=(low[ready], high[ready]),
+                          method="bvls")
+        assert np.linalg.norm(achieved[attitude] - tau[attitude]) == pytest.approx(
+            np.linalg.norm(best.fun), abs=1e-3)
+        ends = [sign * linprog(sign * B[heave, ready], A_eq=B[attitude][:, ready],
+                               b_eq=achieved[attitude], method="highs",
+                               bounds=list(zip(low[ready], high[ready], strict=True))).fun
+                for sign in (1.0, -1.0)]
+        assert achieved[heave] == pytest.approx(np.clip(tau[heave], *ends), abs=1e-2)
+
+
+@settings(max_examples=100, deadline=None)
+@given(frames(), st.floats(1.2, 6.0))
+def test_priority_never_gives_a_higher_level_less_than_another_answer_would(frame, overdrive):
+    """Lexicographic: against SCALE's answer, the reversed order's and thrusts drawn in the box,
+    the first level where the answers differ is met better by ours; limits are kept. (Under
+    rank loss PRIORITY scales: such masks are left out.)"""
     B, low, high, ready, share, rng = frame
     tau = overdrive * (B @ thrusts_in_box(share, low, high, ready))
-    weights = tuple(rng.uniform(0.5, 20.0, size=6))
-    results = {}
-    for mode in Saturation:
-        allocator = ThrustAllocator(B, low, high, dof_priority=weights, saturation=mode)
-        allocator.set_readiness(ready)
-        results[mode] = allocator.allocate(tau)
-        f = results[mode].thrust_n
-        assert np.all(f <= high + 1e-9) and np.all(f >= low - 1e-9)
-    target = B[:, ready] @ np.linalg.lstsq(
-        np.sqrt(weights)[:, None] * B[:, ready], np.sqrt(weights) * tau, rcond=None)[0]
+    levels = rng.integers(1, 4, size=6)
+    allocator = ThrustAllocator(B, low, high, priority_levels=tuple(levels))
+    allocator.set_readiness(ready)
+    if allocator.allocate(np.zeros(6)).lost_dofs:
+        return
+    result = allocator.allocate(tau)
+    f = result.thrust_n
+    assert np.all(f <= high + 1e-9) and np.all(f >= low - 1e-9) and np.all(f[~ready] == 0.0)
+    others = []
+    for options in ({"saturation": Saturation.SCALE},
+                    {"priority_levels": tuple(int(levels.max()) + 1 - levels)}):
+        other = ThrustAllocator(B, low, high, **options)
+        other.set_readiness(ready)
+        others.append(other.allocate(tau).thrust_n)
+    others += [thrusts_in_box(rng.uniform(-1, 1, size=B.shape[1]), low, high, ready)
+               for _ in range(20)]
+    ours = level_errors(B, f, tau, levels)
+    tol = 1e-4 * (1.0 + np.abs(tau).max())
+    for other in others:
+        assert lexicographically_no_worse(ours, level_errors(B, other, tau, levels), tol)
 
-    def weighted_error(result):
-        return float(np.sum(np.array(weights) * (result.tau_achieved - target) ** 2))
 
-    assert (weighted_error(results[Saturation.PRIORITY])
-            <= weighted_error(results[Saturation.SCALE]) * (1 + 1e-6) + 1e-6)
+def test_the_allocation_parameters_pick_the_method_and_the_levels_the_vehicle_builds() -> None:
+    assert AllocationConfig.from_params({}) == AllocationConfig(Saturation.PRIORITY,
+                                                                (4, 4, 2, 1, 1, 3))
+    config = AllocationConfig.from_params({"ALLOC_SAT": 0, "ALLOC_LVL_N": 1})
+    assert config == AllocationConfig(Saturation.SCALE, (4, 4, 2, 1, 1, 1))
+    names = [p.name for p in all_parameters()]
+    assert {"ALLOC_SAT", "ALLOC_LVL_X", "ALLOC_LVL_N"} <= set(names)
+    assert len(names) == len(set(names))

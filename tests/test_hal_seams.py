@@ -77,7 +77,8 @@ def test_quaternion_and_rotation_agree(phi: float, theta: float, psi: float) -> 
     ])
     np.testing.assert_allclose(from_q, rotation_ned_from_body(phi, theta, psi), atol=1e-12)
     back = euler_from_quaternion((w, x, y, z))
-    np.testing.assert_allclose(back[:2], (phi, theta), atol=1e-9)
+    assert abs(wrap_pi(back[0] - phi)) < 1e-9           # roll ±π are one angle
+    assert back[1] == pytest.approx(theta, abs=1e-9)
     assert abs(wrap_pi(back[2] - psi)) < 1e-9
 
 

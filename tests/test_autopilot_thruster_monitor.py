@@ -114,6 +114,15 @@ def test_a_dead_motor_barely_commanded_is_named_dead_by_its_escs_desync_errors()
     assert "dead motor" in case.event.text and len(case.event.text) <= STATUSTEXT_CHARS
 
 
+def test_a_stalled_rotor_barely_commanded_is_named_stalled_not_over_current():
+    """Under 1 % thrust, inside the rpm band: the jammed rotor's stall current is over the load
+    model's, but a rotor that should turn and does not is stalled (the campaign's vertical
+    thruster at hover was "over-current 1.7 A")."""
+    case = run_fault_case(UKWIAL, 4, "stalled", amplitude=0.008)
+    assert case.event is not None and case.event.faults == (Fault.STALLED,), case.event
+    assert "jammed" in case.event.text
+
+
 @pytest.mark.parametrize("thruster", HORIZONTAL)
 def test_degraded_thrust_with_normal_telemetry_goes_undetected(thruster):
     """The documented blind spot: thrust × 0.5 with a healthy thruster's rpm and current."""

@@ -37,8 +37,10 @@ rule                  condition (debounce)                                fault 
 ``rpm_held``          over ``STK_WIN`` s the expected rpm moved by ≥       stuck
                       ``STK_MOVE``·n_max and the reported one by less
                       than ``STK_FRAC`` of that (the window)
-``over_current``      current > ``OC_FRAC``·model + ``OC_MIN``·I_max while  over_current
-                      the rpm follows (``CUR_TIME``)
+``over_current``      current > ``OC_FRAC``·model + ``OC_MIN``·I_max while  over_current;
+                      the rpm follows (``CUR_TIME``)                      stalled when the rotor
+                                                                          should turn and does
+                                                                          not
 ``over_temperature``  ESC temperature > ``TEMP_MAX`` °C (``TEMP_TIME``)     over_temperature
 ``error_count``       ≥ ``ERR_N`` new ESC errors within ``ERR_WIN`` s       esc_errors; dead or
                                                                           stalled when the rotor
@@ -733,18 +735,20 @@ class ThrusterMonitor:
                                         finite)
         if held and finding is None:
             finding = self._stuck(channel, name, rpm, RPM_HELD)
+        not_turning = stopped and fastest - abs(rpm) >= c.stk_move * t.max_rpm
         if channel.over_rule.feed(over and not under, at_s) and finding is None:
-            finding = _Finding(OVER_CURRENT, f"{name} over-current {current:.1f} A",
-                               (Fault.OVER_CURRENT,), Condition.FAILED_UNKNOWN_FORCE)
+            finding = (_Finding(OVER_CURRENT, f"{name} jammed, rpm {rpm:.0f} at {current:.1f} A",
+                                (Fault.STALLED,), Condition.FAILED_NO_FORCE) if not_turning else
+                       _Finding(OVER_CURRENT, f"{name} over-current {current:.1f} A",
+                                (Fault.OVER_CURRENT,), Condition.FAILED_UNKNOWN_FORCE))
         if channel.temp_rule.feed(hot, at_s) and finding is None:
             finding = _Finding(OVER_TEMPERATURE, f"{name} over-temperature "
                                f"{s.temperature_k - KELVIN_OFFSET:.0f} C",
                                (Fault.OVER_TEMPERATURE,), Condition.FAILED_UNKNOWN_FORCE)
         errors = self._new_errors(channel, at_s, s.error_count)
         if errors >= c.err_n and finding is None:
-            finding = self._errors_finding(
-                name, errors, stopped and fastest - abs(rpm) >= c.stk_move * t.max_rpm,
-                finite and current >= c.uc_min * t.max_current_a)
+            finding = self._errors_finding(name, errors, not_turning,
+                                           finite and current >= c.uc_min * t.max_current_a)
         return finding, under or off_band or held or over or hot or errors > 0
 
     def _rpm_finding(self, channel: _Channel, name: str, rpm: float, current: float,

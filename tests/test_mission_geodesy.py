@@ -53,10 +53,12 @@ def test_agrees_with_the_simulators_usbl_conversion_within_a_micrometre_at_100_m
 
 @given(st.floats(-5e4, 5e4), st.floats(-5e4, 5e4), st.floats(-100, 1000),
        st.floats(-80, 80), st.floats(-179, 179))
-def test_geodetic_inverts_local_ned_to_a_micrometre(north, east, down, lat0, lon0):
+def test_geodetic_inverts_local_ned_to_a_few_micrometres(north, east, down, lat0, lon0):
+    """Within 50 km of the origin the round trip is good to 2 µm (pymap3d's ECEF → geodetic
+    iteration stops near 1 µm: hypothesis found 1.02 µm at 18 km north against a 1 µm bound)."""
     origin = GeodeticOrigin(lat0, lon0, 10.0)
     got = local_ned(*geodetic(north, east, down, origin), origin)
-    assert math.hypot(got[0] - north, got[1] - east) < 1e-6
+    assert math.hypot(got[0] - north, got[1] - east) < 2e-6
     assert got[2] == pytest.approx(down, abs=1e-9)
 
 

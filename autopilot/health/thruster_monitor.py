@@ -784,14 +784,23 @@ class ThrusterMonitor:
         the expected rpm moved by ``STK_MOVE``, a reported rpm that stayed (less than
         ``STK_FRAC`` of that move) is a stuck ESC, one that moved with it a lost propeller (its
         rotor follows the command, only faster); None while the window cannot tell."""
+        held = self._window_held(channel)
+        if held is None:
+            return None
+        if held:
+            return self._stuck(channel, name, rpm, rule)
+        return _Finding(rule, f"{name} propeller lost: {rpm:.0f} rpm", (Fault.PROPELLER_LOST,),
+                        Condition.FAILED_NO_FORCE)
+
+    def _window_held(self, channel: _Channel) -> bool | None:
+        """Over the ``rpm_held`` window: None while the expected rpm moved less than
+        ``STK_MOVE`` of max rpm (nothing to tell by), else whether the reported rpm stayed
+        (moved less than ``STK_FRAC`` of the expected move)."""
         c = self.config
         moved = channel.expected_range.spread()
         if moved < c.stk_move * channel.thruster.max_rpm:
             return None
-        if channel.reported_range.spread() < c.stk_frac * moved:
-            return self._stuck(channel, name, rpm, rule)
-        return _Finding(rule, f"{name} propeller lost: {rpm:.0f} rpm", (Fault.PROPELLER_LOST,),
-                        Condition.FAILED_NO_FORCE)
+        return channel.reported_range.spread() < c.stk_frac * moved
 
     def _errors_finding(self, name: str, errors: int, not_turning: bool,
                         loaded: bool) -> _Finding:
@@ -822,9 +831,7 @@ class ThrusterMonitor:
         reported.push(t_s, rpm)
         if t_s - expected.first_s < c.stk_win - c.skew - 1e-9 or self._read_late_s > c.skew:
             return False     # the window not yet full, or this Status read late: judged on time
-        moved = expected.spread()
-        return (moved >= c.stk_move * channel.thruster.max_rpm
-                and reported.spread() < c.stk_frac * moved)
+        return self._window_held(channel) is True
 
     def _new_errors(self, channel: _Channel, t_s: float, count: int) -> int:
         """ESC errors counted within the last ``THR_FD_ERR_WIN`` s (a count that went down, an

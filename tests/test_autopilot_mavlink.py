@@ -154,7 +154,10 @@ def test_streams_rates_interval_and_a_failed_thruster(stack: Stack) -> None:
     assert stack.fault("3:dead").startswith("ok")
     failed = stack.gcs.wait(("STATUSTEXT",), 20.0, lambda m: m.text.startswith("Thruster 3"))
     assert failed is not None and "failed" in failed.text
-    stack.gcs.pump(2.0)
+    # half stick forward: the horizontal thrusters left (1 ahead of all) carry the surge
+    for _ in range(20):
+        stack.gcs.conn.mav.manual_control_send(stack.gcs.target_system, 500, 0, 500, 0, 0)
+        stack.gcs.pump(0.1)
     escs = stack.of("ESC_TELEMETRY_1_TO_4")[-1]
     assert escs.rpm[2] == 0 and escs.rpm[0] > 0
 

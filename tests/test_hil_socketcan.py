@@ -173,17 +173,18 @@ def test_the_whole_stack_on_vcan0_flies_the_leg_with_thruster_3_failing(boot: Bo
 
 
 def test_both_sides_carry_on_after_vcan0_goes_down_and_up(boot: Boot) -> None:
-    """vcan0 down: both processes' CAN links say so once (ENETDOWN on their sockets), the
-    autopilot fails the silent thrusters; up: both links say so, lockstep goes on, every thruster
-    but 3 is re-admitted and the vehicle holds at the leg's end."""
+    """vcan0 down: both processes' CAN links say so once (ENETDOWN on their sockets), and the
+    autopilot takes the silence of every ESC at once for the common-mode gap it is, failing no
+    thruster (issue 22); up: both links say so, lockstep goes on, the telemetry is back, thruster
+    3 is still failed and the vehicle holds at the leg's end on the other five."""
     phases = (boot.stack / "phases.log").read_text()
     assert "recovered" in phases and "status 0" in phases, f"{phases}\n{boot.failure()}"
     events = _events(boot)
     complete = _first(events, "Mission complete")
-    for number in (1, 2, 4, 5, 6):
-        down = _first(events, f"Thruster {number} failed", complete)
-        _first(events, f"Thruster {number} back", down)
-    assert not [text for _, text in events if text.startswith("Thruster 3 back")]
+    lost = _first(events, "ESC telemetry lost on all thrusters", complete)
+    last_back = _first(events, "ESC telemetry back after", lost)
+    thrusters = [text for _, text in events if text.startswith("Thruster")]
+    assert thrusters and all(text.startswith("Thruster 3 failed") for text in thrusters), events
     for name in ("autopilot", "simulator"):
         log = (boot.stack / f"{name}.log").read_text()
         assert len(re.findall(r"network interface is down", log)) == 1, log[-3000:]
@@ -196,8 +197,7 @@ def test_both_sides_carry_on_after_vcan0_goes_down_and_up(boot: Boot) -> None:
     assert unanswered >= 1 and answered + unanswered == frames
     truth = np.load(boot.stack / "truth.npz")
     t_s, eta = truth["t_s"], truth["eta"]
-    last_back = max(t for t, text in events if " back" in text)
-    assert t_s[-1] > last_back + 1.0   # it held on the recovered thrusters for a while
+    assert t_s[-1] > last_back + 1.0   # it held on the thrusters for a while after the gap
     assert math.hypot(eta[-1, 0] - LEG_END[0], eta[-1, 1] - LEG_END[1]) < 2.0
     assert abs(eta[-1, 2] - LEG_END[2]) < 0.5
     assert np.any(truth["command"][t_s > last_back][:, [0, 1, 3]] != 0)

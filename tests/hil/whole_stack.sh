@@ -5,13 +5,13 @@
 #   whole_stack.sh PYTHON MISSION OUT
 #
 # The autopilot loads MISSION (the first 15 m of the paper's first leg), enters AUTO and arms by
-# itself (no ground station in the guest); thruster fault detection re-admits a thruster after
-# THR_FD_REC_TIME healthy (THR_FD_RECOVER 1). The simulator starts at the leg's start and at
+# itself (no ground station in the guest). The simulator starts at the leg's start and at
 # 4 s simulated thruster 3's ESC goes offline (no thrust, no telemetry): the autopilot must
 # detect it, re-allocate and finish the leg. Then, with the vehicle holding at the leg's end,
-# vcan0 goes down (ip link set vcan0 down) until every thruster's telemetry has stopped long
-# enough for the autopilot to fail them; once vcan0 is up again both processes must carry on,
-# the autopilot must re-admit every thruster but 3, and the vehicle hold its position.
+# vcan0 goes down (ip link set vcan0 down): every ESC's telemetry stops at once, a common-mode
+# gap that must fail no thruster ("ESC telemetry lost on all thrusters"); vcan0 stays down a
+# while, and once it is up again both processes must carry on ("ESC telemetry back after"),
+# thruster 3 still failed, the others never failed, and the vehicle hold its position.
 # Everything the test checks is in OUT: the processes' logs, the autopilot's log folder (its
 # CAN log can.asc, events.csv), the simulator's truth.npz, and phases.log (when each phase
 # began, wall clock).
@@ -42,7 +42,7 @@ phase start
 "$py" -m autopilot --vehicle ukwial --can socketcan:vcan0 --lockstep \
     --params "$out/params.parm" --log-dir "$out/log" --gcs "udpout:127.0.0.1:14550" \
     --mission "$mission" --mode AUTO --arm \
-    --set THR_FD_RECOVER=1 --set THR_FD_REC_TIME=1 --set WPNAV_SPEED=150 > "$out/autopilot.log" 2>&1 &
+    --set WPNAV_SPEED=150 > "$out/autopilot.log" 2>&1 &
 autopilot=$!
 "$py" -m sim_bridge --vehicle ukwial --can socketcan:vcan0 --lockstep --start 10,10,5,90 \
     --loop-rate 20 --fault 3:esc_offline@4 --startup-timeout 600 \
@@ -55,18 +55,14 @@ if wait_for "Thruster 3 failed" "$out/autopilot.log" 600 \
     phase "vcan0 down"
     ip link set vcan0 down
     # lockstep steps on after 1 s without an answer, so simulated time passes slowly now: stay
-    # down until the autopilot has failed every thruster but 3 (60 s each at most), in whatever
-    # order their telemetry timeouts come
-    for thruster in 1 2 4 5 6; do
-        wait_for "Thruster $thruster failed" "$out/autopilot.log" 60
-    done
+    # down until the autopilot has seen the gap, and some seconds more (each a simulated step)
+    wait_for "ESC telemetry lost on all thrusters" "$out/autopilot.log" 120 || status=1
+    sleep 10
     ip link set vcan0 up
     phase "vcan0 up"
-    for thruster in 1 2 4 5 6; do
-        wait_for "Thruster $thruster back" "$out/autopilot.log" 300 || status=1
-    done
-    # hold a little longer on the recovered thrusters
-    sleep 5
+    wait_for "ESC telemetry back after" "$out/autopilot.log" 120 || status=1
+    # hold a little longer on the thrusters that came through the gap
+    sleep 10
     phase "recovered"
 else
     status=1

@@ -52,7 +52,7 @@ def test_parameters_are_checked_and_the_defaults_are_the_documented_ones(tmp_pat
 
 def _estimate(**values: float) -> SimpleNamespace:
     base = dict(u_m_s=0.0, v_m_s=0.0, w_m_s=0.0, p_rad_s=0.0, q_rad_s=0.0, r_rad_s=0.0,
-                roll_rad=0.0, pitch_rad=0.0, yaw_rad=0.0)
+                roll_rad=0.0, pitch_rad=0.0, yaw_rad=0.0, velocity_ok=True, heading_ok=True)
     return SimpleNamespace(**{**base, **values})
 
 

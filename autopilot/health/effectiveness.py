@@ -188,6 +188,14 @@ the one asked of it, and what the fit made of the difference would be blamed on 
 _SETTLE_S = 3.0
 """After such a roll-back the fit learns nothing for this long (three of its filters' time
 constants): the filtered thrusts still hold the failing thruster's past."""
+_COMMON_SIGMA = 0.1
+"""1σ (steady state) at which every update's pseudo-measurement holds the mean e of the judged
+thrusters that have not failed at 1. A loss common to all of them is not judged (it cannot be told
+from model error), and on a straight leg in a strong current a common e trades against the
+current: the fit once settled on "the water moves with the vehicle and every thruster gives 10 %"
+(e ≈ 0.1, the current 0.5 m/s off, σ 0.02; seeds 9 and 12 of the campaign's fault-free runs in
+0.5 m/s) and never left it, and the wrong current then moved the e's apart by ±30 %. One thruster
+at 0.5 of four moves the mean by an eighth: 1.25 σ, so a real loss is kept."""
 _USED_DOFS = (0, 1, 5)
 """X, Y, N: the DOFs whose velocities (u, v, r) the navigation filter measures."""
 _PARALLEL_COS = 0.999
@@ -349,7 +357,10 @@ class EffectivenessEstimator:
         ``known_n`` the force (N) of each failed thruster that still pushes (a stuck one; 0 for
         the others: a failed thruster gives none), ``hold`` True while some thruster's force is
         in doubt (the monitor sees an anomaly on it, or it failed with an unknown force): then
-        the fit learns nothing and judges nothing, so no healthy thruster takes the blame.
+        the fit learns nothing and judges nothing, so no healthy thruster takes the blame. Nor
+        does it while the navigation filter's velocity or heading is not healthy: a lockstep run
+        of the paper's track in 0.5 m/s current learnt "every thruster at 10 %" in the second
+        the estimate was unhealthy after the start.
         """
         if not self.config.enable:
             return self._disabled
@@ -369,9 +380,10 @@ class EffectivenessEstimator:
             return self._report
         self._next_update_s = now_s + _UPDATE_S
         known = np.zeros(self._n) if known_n is None else np.asarray(known_n, dtype=float)
+        navigation_ok = bool(estimate.velocity_ok and estimate.heading_ok)  # type: ignore[attr-defined]
         events = self._step(self._sum_s, self._thrust_sum / self._sum_s, estimate, now_s,
                             np.asarray(ready, dtype=bool), known,
-                            hold or now_s < self._hold_until_s)
+                            hold or not navigation_ok or now_s < self._hold_until_s)
         self._thrust_sum[:] = 0.0
         self._sum_s = 0.0
         report = self._make_report(events)
@@ -467,9 +479,29 @@ class EffectivenessEstimator:
         self.updates += 1
         fit.R = self._R + np.diag((_HULL_MODEL_SHARE * self._g_f) ** 2)
         fit.update(z[:, None], jac, hx)
+        self._anchor_common_mode(dt)
         self._clip()
         self._lock_in(now_s, z, H, offset + self._jg_f @ current)
         return self._judge(now_s)
+
+    def _anchor_common_mode(self, dt: float) -> None:
+        """One pseudo-measurement: the mean e of the judged thrusters not failed is 1, with the
+        noise that holds it at ``_COMMON_SIGMA`` against the fit's forgetting over ``dt``."""
+        working = ~self._failed[list(self.judged)]
+        if not working.any():
+            return
+        row = np.zeros((1, self._k + 2))
+        row[0, :self._k] = working / working.sum()
+        variance = _COMMON_SIGMA ** 2 / (self.config.forget_per_s * dt)
+
+        def jac(_: np.ndarray) -> np.ndarray:
+            return row
+
+        def hx(x: np.ndarray) -> np.ndarray:
+            return np.asarray(row @ x)
+
+        self.fit.update(np.ones((1, 1)), jac, hx, R=np.array([[variance]]))
+        self._clip()
 
     def _restart(self, isolation: Isolation) -> None:
         """The isolator found one thruster's loss (``autopilot.health.fault_isolation``): the fit

@@ -19,7 +19,13 @@ What the paper gives, and what we add:
   [(S V_f*)ᵀ S V_f*]⁻¹, an m×m matrix of rank ≤ 3 — singular for m > 3 — so we use the
   minimum-norm form f′ = (S V_f*)ᵀ [(S V_f*)(S V_f*)ᵀ]⁻¹ Uᵀ τ, which equals eq. 4.10 at m = 3.
 * Rank loss (the ready thrusters cannot span the block's DOFs): the DOF-weighted least-squares
-  best, minimum norm among those; the lost directions are reported.
+  best, minimum norm among those; the lost directions are reported. On a hull whose righting
+  moment holds roll or pitch (:func:`righted_dofs`: Ukwiał's pitch) such a DOF is reported
+  apart (``hull_held_dofs``), not among the lost ones a failsafe acts on: with one vertical
+  thruster left Ukwiał holds its depth with it, and the fit still gives the pitch controller its
+  share, which damps the hull's lightly damped pitch (0.46 Hz). Given up altogether (weighted
+  out of the fit, asked nothing), the depth loop pumped that pitch to ±25°; with its share the
+  paper's mission with thruster 5 dead kept the pitch within 8° and the depth within 0.13 m.
 * Saturation (not in the paper), decided per block when the answer above breaks a limit:
 
   - Whether the demand is attainable, and the largest share λ of it that is, come from the
@@ -117,6 +123,13 @@ is rounding, not a reason to scale the demand down."""
 
 _AT_LIMIT_N = 1e-6
 """A thrust this close (N) to one of its limits is reported as saturated."""
+
+_HULL_TRIM_MAX_RAD = math.radians(5.0)
+"""Roll or pitch is left to the hull when its righting moment (W·BG) holds the trim that the
+net buoyancy, carried by the vertical thruster farthest out on that axis, would give within this
+angle: Ukwiał's pitch 1.2° (17 N at 0.35 m against 279 N·m); not BlueROV2 Heavy's roll (11°) or
+pitch (6°; 2 N at 0.22 and 0.12 m against 2.3 N·m), nor need they be: with four vertical
+thrusters no single failure loses a DOF."""
 
 _LOST_DOF_EPS = 1e-9
 """A DOF whose column in the lost directions has a larger norm than this is reported lost."""
@@ -310,7 +323,9 @@ class _MaskSolution:
     slack: the fast path never passes a limit) and τ has no component the ready thrusters cannot
     produce (lost or uncontrolled directions, to rounding): then A τ is the answer and the
     demand is met; otherwise the slow path decides. ``reach_rhs``: the bounds of the rows after
-    the 2n thrust rows (the unreachable directions) alone. ``B_effective`` = B P (what the
+    the 2n thrust rows (the unreachable directions) alone. ``lost_dofs``: the DOFs lost even
+    with those the hull holds given up; ``hull_held``: the DOFs the thrusters lost that the
+    hull's righting moment holds. ``B_effective`` = B P (what the
     commanded thrusts produce). ``null_space`` (n×r): orthonormal columns, B P N = 0, zero rows
     for thrusters not ready.
     """
@@ -324,6 +339,7 @@ class _MaskSolution:
     blocks: tuple[_BlockSolution, ...]
     lost_dofs: tuple[str, ...]
     lost_directions: FloatArray
+    hull_held: tuple[str, ...]
 
 
 def find_blocks(B: FloatArray) -> list[tuple[IndexArray, IndexArray]]:
@@ -609,6 +625,33 @@ def _null_space_move(bs: _BlockSolution, base: FloatArray) -> FloatArray | None:
     return bs.null_space.dot(z) if flag >= 1 else None
 
 
+def _lost_with_free(lost: FloatArray, free: BoolArray) -> FloatArray:
+    """The lost directions (rows, τ space) that stay lost when the DOFs ``free`` may take any
+    value: the combinations of ``lost``'s orthonormal rows with no component on them."""
+    if not free.any():
+        return lost
+    on_free = lost[:, free]                                 # r × f
+    _, s, vt = np.linalg.svd(on_free.T)
+    rank = int((s > _LOST_DOF_EPS).sum())
+    return np.asarray(vt[rank:] @ lost)
+
+
+def righted_dofs(vehicle: VehicleDescription) -> tuple[int, ...]:
+    """Indices of the DOFs (K 3, M 4) the hull's righting moment holds well enough that their
+    loss is no reason for a failsafe: those on which the net buoyancy, carried by the
+    vertical-force thruster farthest out on that axis, trims the hull by at most
+    ``_HULL_TRIM_MAX_RAD``."""
+    rb = vehicle.rigid_body
+    held = []
+    for dof, axis in ((3, 1), (4, 0)):                       # K: lever along y; M: along x
+        arms = [abs(t.position_m[axis]) for t in vehicle.thrusters if abs(t.direction[2]) > 0.0]
+        trim_nm = abs(rb.net_buoyancy_n) * max(arms, default=0.0)
+        if rb.righting_moment_nm > 0.0 and trim_nm <= rb.righting_moment_nm * math.sin(
+                _HULL_TRIM_MAX_RAD):
+            held.append(dof)
+    return tuple(held)
+
+
 def _scaled_into_box(f0: FloatArray, bs: _BlockSolution) -> tuple[FloatArray, float]:
     """(λ·f0, λ) with λ ≤ 1 the largest share of f0 within the block's limits (low ≤ 0 ≤ high).
 
@@ -634,7 +677,9 @@ class ThrustAllocator:
     per-thruster thrust limits (N, low ≤ 0 ≤ high, low < high). ``dof_priority``: six weights
     (X…N) for rank loss and, within a level, for ``Saturation.PRIORITY``; larger is more
     important. ``priority_levels``: six positive integers (X…N), the level of each DOF for
-    ``Saturation.PRIORITY`` (1 is met first; equal numbers share a level). The readiness
+    ``Saturation.PRIORITY`` (1 is met first; equal numbers share a level). ``hull_dofs``:
+    indices of the DOFs (K 3, M 4) the hull's righting moment holds (:func:`righted_dofs`):
+    lost, they are reported in ``hull_held_dofs``, not in ``lost_dofs``. The readiness
     mask starts all-ready; change it with :meth:`set_readiness`. One allocator serves one loop
     thread: the cached DAQP workspaces are reused call after call.
     """
@@ -642,7 +687,8 @@ class ThrustAllocator:
     def __init__(self, B: npt.ArrayLike, low_n: npt.ArrayLike, high_n: npt.ArrayLike, *,
                  dof_priority: Sequence[float] = (1.0,) * 6,
                  saturation: Saturation = Saturation.PRIORITY,
-                 priority_levels: Sequence[int] = DEFAULT_PRIORITY_LEVELS) -> None:
+                 priority_levels: Sequence[int] = DEFAULT_PRIORITY_LEVELS,
+                 hull_dofs: Sequence[int] = ()) -> None:
         B = np.array(B, dtype=float)
         if B.ndim != 2 or B.shape[0] != 6 or B.shape[1] < 1 or not np.isfinite(B).all():
             raise AllocationError(f"B must be a finite 6×n matrix, got shape {B.shape}")
@@ -664,6 +710,8 @@ class ThrustAllocator:
             raise AllocationError("priority_levels must be six integers ≥ 1 (X Y Z K M N; 1 is "
                                   f"met first), got {priority_levels!r}")
         self.priority_levels: IndexArray = levels.astype(np.intp)
+        self._hull = np.zeros(6, dtype=bool)
+        self._hull[list(hull_dofs)] = True
         self.B: FloatArray = B
         self._n: int = n
         self.dof_priority: FloatArray = weights
@@ -694,15 +742,24 @@ class ThrustAllocator:
                      dof_priority: Sequence[float] = (1.0,) * 6,
                      saturation: Saturation = Saturation.PRIORITY,
                      priority_levels: Sequence[int] = DEFAULT_PRIORITY_LEVELS) -> ThrustAllocator:
-        """An allocator for a vehicle description's B and thrust limits."""
+        """An allocator for a vehicle description's B and thrust limits; roll and pitch, lost,
+        are reported apart where :func:`righted_dofs` says the hull's righting moment holds
+        them."""
         low, high = vehicle.thrust_limits_n
         return cls(vehicle.configuration_matrix(), low, high, dof_priority=dof_priority,
-                   saturation=saturation, priority_levels=priority_levels)
+                   saturation=saturation, priority_levels=priority_levels,
+                   hull_dofs=righted_dofs(vehicle))
 
     @property
     def thruster_count(self) -> int:
         """Number of thrusters n (columns of B)."""
         return self._n
+
+    @property
+    def hull_held_dofs(self) -> tuple[str, ...]:
+        """The DOFs the ready thrusters lost that the hull's righting moment holds (not in
+        ``lost_dofs``), e.g. ("M",) for Ukwiał with one vertical thruster."""
+        return self._solution.hull_held
 
     @property
     def readiness(self) -> BoolArray:
@@ -799,8 +856,9 @@ class ThrustAllocator:
         for bs in blocks:
             A[np.ix_(bs.active, bs.block.dofs)] = bs.A
         lost = np.vstack([np.zeros((0, 6))] + [bs.lost_directions for bs in blocks])
-        lost_dofs = tuple(DOF_NAMES[j] for j in range(6)
-                          if lost.size and np.linalg.norm(lost[:, j]) > _LOST_DOF_EPS)
+        held = self._hull & (np.linalg.norm(lost, axis=0) > _LOST_DOF_EPS)
+        lost_dofs = tuple(DOF_NAMES[j] for j in np.flatnonzero(
+            np.linalg.norm(_lost_with_free(lost, held), axis=0) > _LOST_DOF_EPS))
         unreachable = np.vstack([lost, np.eye(6)[~self._controlled]])
         rounding = np.full(2 * unreachable.shape[0], _LIMIT_TOL_N)
         null_space = np.zeros((n, sum(bs.redundancy for bs in blocks)))
@@ -820,6 +878,7 @@ class ThrustAllocator:
             blocks=blocks,
             lost_dofs=lost_dofs,
             lost_directions=lost,
+            hull_held=tuple(DOF_NAMES[j] for j in np.flatnonzero(held)),
         )
         if not binary:
             self._weighted_keys.append(key)

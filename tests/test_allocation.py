@@ -6,7 +6,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog, lsq_linear
 
-from autopilot.allocation import AllocationError, Saturation, ThrustAllocator, find_blocks
+from autopilot.allocation import (
+    AllocationError,
+    Saturation,
+    ThrustAllocator,
+    find_blocks,
+    righted_dofs,
+)
 from autopilot.allocation_config import AllocationConfig
 from autopilot.build import all_parameters
 from hal.vehicle import load_vehicle
@@ -114,6 +120,32 @@ def test_printed_eq_4_8_is_singular_for_m_5_and_the_minimum_norm_form_is_not():
     assert result.thrust_n[2] == 0.0
     np.testing.assert_allclose(result.thrust_n[ready], np.linalg.pinv(T[:, ready]) @ tau_xyn,
                                atol=1e-9)
+
+
+def test_one_vertical_thruster_left_loses_pitch_to_the_hull_and_keeps_heave():
+    """Ukwiał's pitch is held by its righting moment (279 N·m against the 6 N·m trim of its net
+    buoyancy on one vertical thruster): with thruster 5 or 6 alone, M is reported held by the
+    hull, not lost, Z is not lost, and the fit is the weighted least squares of what remains;
+    with both gone Z is lost. BlueROV2 Heavy's hull holds neither roll nor pitch."""
+    assert righted_dofs(load_vehicle("ukwial")) == (3, 4)
+    assert righted_dofs(load_vehicle("bluerov2_heavy")) == ()
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("ukwial"))
+    assert allocator.hull_held_dofs == ()
+    tau = np.array([0.0, 0.0, 17.0, 0.0, 3.0, 0.0])
+    for failed in (4, 5):
+        ready = np.ones(6, dtype=bool)
+        ready[failed] = False
+        allocator.set_readiness(ready)
+        result = allocator.allocate(tau)
+        assert result.lost_dofs == () and allocator.hull_held_dofs == ("M",)
+        column = allocator.B[[2, 4], 5 - failed]
+        best = np.linalg.lstsq(column[:, None], tau[[2, 4]], rcond=None)[0]
+        np.testing.assert_allclose(result.thrust_n[5 - failed], best, atol=1e-9)
+        assert not result.attainable
+    allocator.set_readiness([True] * 4 + [False] * 2)
+    assert allocator.allocate(tau).lost_dofs == ("Z",) and allocator.hull_held_dofs == ("M",)
+    allocator.set_readiness([True] * 6)
+    assert allocator.hull_held_dofs == ()
 
 
 def test_two_of_four_failed_reports_the_lost_direction_and_gives_least_squares_best():

@@ -86,6 +86,40 @@ def test_fault_mid_track_is_detected_reallocated_and_the_track_kept(
     assert np.sqrt(np.mean(xtrack ** 2)) <= 0.25
 
 
+@pytest.mark.parametrize("thruster", [5, 6])
+def test_a_vertical_thruster_dead_mid_track_leaves_pitch_to_the_hull_and_the_mission_goes_on(
+        tmp_path: Path, thruster: int) -> None:
+    """Ukwiał with one vertical thruster holds its depth with it; pitch, lost, is its hull's
+    righting moment's (``allocation.righted_dofs``): said once, no failsafe, the leg flown in
+    AUTO at 5 m."""
+    track = [(10.0, 10.0, 90.0), (10.0, 50.0, 90.0)]
+    fault_s = 25.0
+    loop = ClosedLoop(tmp_path, current=CURRENT, faults=[f"{thruster}:dead@{fault_s}"],
+                      params={"FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        assert v.load_mission(_mission(track)).accepted
+        loop.settle()
+        assert v.arm().accepted and v.set_mode("AUTO").accepted
+        runner = v.auto.runner
+        assert runner is not None
+        while not runner.finished:
+            assert v.clock.now_s() < 120.0, f"mission stuck at item {runner.current}"
+            loop.run_until(v.clock.now_s() + 1.0)
+        texts = [e.text for e in v.events.drain()]
+        mode = v.mode.name
+        truth = loop.truth()
+    finally:
+        loop.close()
+    assert "Lost DOF M: the hull holds it" in texts
+    assert not [t for t in texts if t.startswith("Lost DOF") and t.endswith("thrusters")], texts
+    assert mode == "AUTO" and runner.reached == [1, 2]
+    after = truth["t_s"] >= fault_s
+    eta = truth["eta"][after]
+    assert np.abs(eta[:, 2] - 5.0).max() < 0.3
+    assert np.degrees(np.abs(eta[:, 4]).max()) < 25.0
+
+
 @pytest.mark.parametrize("action, mode", [(0, "POSHOLD"), (1, "POSHOLD"), (2, "SURFACE")])
 def test_two_horizontal_thrusters_failed_lose_a_dof_and_take_fs_dof_action(
         tmp_path: Path, action: int, mode: str) -> None:

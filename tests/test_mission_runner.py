@@ -86,7 +86,9 @@ def test_a_short_run_end_to_end_writes_results_plots_and_logs(tmp_path: Path) ->
 
 
 def test_a_run_ends_when_a_failsafe_takes_the_vehicle_out_of_auto(tmp_path: Path) -> None:
-    scenario = load_scenario(_short_scenario(tmp_path, fault="5:dead:3.0"))  # a vertical one
+    # both vertical thrusters: heave is lost (one alone holds the depth, pitch left to the hull)
+    both = '[[simulator.fault]]\nthruster = 6\nmode = "dead"\nat_s = 3.0\n'
+    scenario = load_scenario(_short_scenario(tmp_path, fault="5:dead:3.0", extra=both))
     results = run_scenario(scenario, RunOptions(out_dir=tmp_path / "run", progress=False))
     assert not results["mission_complete"]
     assert "left AUTO" in results["failure"] and "POSHOLD" in results["failure"]

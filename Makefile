@@ -26,11 +26,13 @@ allocation-demo: $(STAMP)
 	$(PY) -m autopilot.allocation_demo
 
 # The suite on every core (pytest-xdist; one file's tests stay on one worker, so a module's
-# fixture, e.g. the qemu guest, is set up once). TEST_WORKERS=0 runs it in this process.
+# fixture is set up once). TEST_WORKERS=0 runs it in this process. The SocketCAN HIL test's qemu
+# guest boots in the background from the session's start (UKWIAL_HIL_EARLY, tests/conftest.py):
+# its minutes under emulation, mostly waiting, overlap the rest instead of holding a worker.
 TEST_WORKERS ?= auto
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
+	UKWIAL_HIL_EARLY=1 $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 # The fault table: every single-thruster fault mode on every thruster of each shipped frame, the
 # partial faults on the horizontal ones, every pair of horizontal thrusters, at the frame's limits

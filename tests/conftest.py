@@ -13,6 +13,10 @@ Use::
 command inside it. Without root (or without ``ip``/netns support) the tests using them are
 skipped with the reason; with ``UKWIAL_REQUIRE_NETNS=1`` in the environment (for CI) that is a
 failure instead.
+
+With ``UKWIAL_HIL_EARLY=1`` (``make test``) the session starts the SocketCAN HIL test's qemu
+guest in the background first thing (``tests/hil/boot_job.py``; ``UKWIAL_HIL_JOB`` names its
+folder for the workers), so its minutes under emulation overlap the rest of the suite.
 """
 
 from __future__ import annotations
@@ -20,13 +24,20 @@ from __future__ import annotations
 import itertools
 import os
 import shutil
+import signal
 import subprocess
+import sys
+import tempfile
 import uuid
 from collections.abc import Callable, Iterator
 
 import pytest
 
 from hal.can_bus import CanLink
+from tests.hil.qemu_guest import unavailable_reason as hil_unavailable
+
+_HIL_JOB = pytest.StashKey[subprocess.Popen[bytes]]()
+_REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 _SETUP = (
     ("ip", "link", "set", "lo", "up"),
@@ -101,3 +112,31 @@ def virtual_link_pair() -> Iterator[tuple[CanLink, CanLink]]:
     yield autopilot, escs
     autopilot.close()
     escs.close()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Start the HIL guest's boot in the background (``UKWIAL_HIL_EARLY=1``, not in a worker,
+    where a guest can be had): before pytest-xdist starts its workers, which inherit
+    ``UKWIAL_HIL_JOB``."""
+    if (os.environ.get("UKWIAL_HIL_EARLY") != "1" or hasattr(session.config, "workerinput")
+            or "UKWIAL_HIL_JOB" in os.environ or hil_unavailable() is not None):
+        return
+    folder = tempfile.mkdtemp(prefix="ukwial-hil-")
+    with open(os.path.join(folder, "job.log"), "wb") as log:
+        session.config.stash[_HIL_JOB] = subprocess.Popen(
+            [sys.executable, "-m", "tests.hil.boot_job", folder], cwd=_REPO, stdout=log,
+            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    os.environ["UKWIAL_HIL_JOB"] = folder
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """Stop a background HIL boot the session did not wait for (a run cut short: its qemu
+    too, one process group) and remove its folder (the test kept a copy, ``runs/hil/``)."""
+    job = session.config.stash.get(_HIL_JOB, None)
+    if job is None:
+        return
+    if job.poll() is None:
+        os.killpg(job.pid, signal.SIGTERM)
+        job.wait(timeout=30)
+    shutil.rmtree(os.environ.pop("UKWIAL_HIL_JOB"), ignore_errors=True)

@@ -25,10 +25,7 @@ import json
 import math
 import os
 import re
-import shlex
 import shutil
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,21 +33,14 @@ import can
 import numpy as np
 import pytest
 
-from hal.mavlink import mavlink2
 from hal.vehicle import load_vehicle
-from mission.files import save_wpl
-from mission.items import Mission, MissionItem
-
-sys.path.insert(0, str(Path(__file__).parent))
-from hil.qemu_guest import GuestImage, GuestRun, run_in_guest, unavailable_reason  # noqa: E402
+from tests.hil.boot_job import FRAMES, LEG_END, wait_for
+from tests.hil.boot_job import boot as boot_guest
+from tests.hil.qemu_guest import GuestRun, unavailable_reason
 
 REPO = Path(__file__).resolve().parent.parent
-HIL = Path(__file__).parent / "hil"
-FRAMES = ("ukwial", "bluerov2_heavy")
 ARTEFACTS = Path(os.environ.get("UKWIAL_HIL_ARTEFACTS", REPO / "runs" / "hil"))
 """Where the guest's logs are kept after the run (replaced by each run)."""
-LEG_END = (10.0, 25.0, 5.0)
-"""North, east, down (m) of the leg's end: 15 m along the paper's first leg from its start."""
 
 
 @dataclass(frozen=True)
@@ -68,15 +58,6 @@ class Boot:
         return f"guest job:\n{self.run.output}\n--- console ---\n{self.run.console}"
 
 
-def _leg_mission(path: Path) -> None:
-    def waypoint(north: float, east: float, heading_deg: float) -> MissionItem:
-        return MissionItem(command=mavlink2.MAV_CMD_NAV_WAYPOINT,
-                           frame=mavlink2.MAV_FRAME_LOCAL_NED, param2=1.0,
-                           param4=heading_deg, x=north, y=east, z=5.0)
-    save_wpl(path, Mission((waypoint(0, 0, 0), waypoint(10, 10, 90),
-                            waypoint(LEG_END[0], LEG_END[1], 90))))
-
-
 @pytest.fixture(scope="module")
 def boot(tmp_path_factory: pytest.TempPathFactory) -> Boot:
     reason = unavailable_reason()
@@ -84,22 +65,13 @@ def boot(tmp_path_factory: pytest.TempPathFactory) -> Boot:
         if os.environ.get("UKWIAL_REQUIRE_HIL") == "1":
             pytest.fail(f"UKWIAL_REQUIRE_HIL=1 but no qemu guest can be booted: {reason}")
         pytest.skip(f"no qemu guest for the SocketCAN HIL test: {reason}")
-    image = GuestImage.prepare()
-    # the guest's root is read-only: compile our modules here, or every process in the guest
-    # compiles them again under emulation (seconds each)
-    subprocess.run([sys.executable, "-m", "compileall", "-q", "hal", "autopilot", "sim_bridge",
-                    "mission"], cwd=REPO, check=True, capture_output=True)
-    folder = tmp_path_factory.mktemp("hil")
-    _leg_mission(folder / "leg.waypoints")
-    py = shlex.quote(sys.executable)
-    script = (f"cd {shlex.quote(str(REPO))}\n"
-              f"PYTHONDONTWRITEBYTECODE=1 {py} {shlex.quote(str(HIL / 'vcan_esc_roundtrip.py'))}"
-              f" {folder}/roundtrip {' '.join(FRAMES)} > {folder}/roundtrip.txt 2>&1\n"
-              f"echo $? > {folder}/roundtrip.rc\n"
-              f"PYTHONDONTWRITEBYTECODE=1 sh {shlex.quote(str(HIL / 'whole_stack.sh'))} {py} "
-              f"{folder}/leg.waypoints {folder}/whole-stack\n")
-    run = run_in_guest(image, script, folder, timeout_s=1200)
-    (folder / "console.txt").write_text(run.console)
+    early = os.environ.get("UKWIAL_HIL_JOB")      # booted in the background (tests/conftest.py)
+    if early:
+        folder = Path(early)
+        run = wait_for(folder)
+    else:
+        folder = tmp_path_factory.mktemp("hil")
+        run = boot_guest(folder)
     shutil.rmtree(ARTEFACTS, ignore_errors=True)
     shutil.copytree(folder, ARTEFACTS)
     return Boot(folder, run)

@@ -29,6 +29,7 @@ degrees × 10⁷ in global frames, metres × 10⁴ in LOCAL_NED).
 from __future__ import annotations
 
 import math
+import socket
 import time
 from collections.abc import Callable, Iterable
 from functools import partial
@@ -47,6 +48,12 @@ RETRY_S = 1.0
 
 REASON_WAIT_S = 1.0
 """Longest wait (s) for the STATUSTEXT that gives a refusal's reason."""
+
+RECEIVE_BUFFER_BYTES = 1 << 21
+"""Receive buffer asked of a UDP link's socket (bytes; Linux grants up to net.core.rmem_max):
+some 15 s of the vehicle's streams, where the usual 208 KiB hold 256 small messages, a second
+or two. A script busy elsewhere (a test waiting on MAVProxy, a user's loop) then loses nothing
+it reads later: a busy machine once dropped a MISSION_ITEM_REACHED the vehicle sent once."""
 
 
 class GroundStationError(RuntimeError):
@@ -72,6 +79,9 @@ class VehicleLink:
                                                    source_component=GCS_COMPONENT_ID)
         except (OSError, ValueError) as exc:
             raise GroundStationError(f"cannot open {url!r}: {exc}") from exc
+        sock = getattr(self.conn, "port", None)
+        if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         self.on_message = on_message
         self.target_system = 1
         self.target_component = 1

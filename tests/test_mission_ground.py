@@ -65,6 +65,21 @@ def test_drain_reads_what_is_waiting(pair: tuple[VehicleLink, ScriptedVehicle]) 
     assert seen == ["MISSION_ACK"] * 3
 
 
+def test_a_link_not_read_for_a_while_loses_none_of_a_burst(
+        pair: tuple[VehicleLink, ScriptedVehicle]) -> None:
+    """3000 ATTITUDE messages (some 15 s of the vehicle's streams at 200 a second) sent while the
+    ground station reads nothing all come through: its UDP socket's receive buffer holds them
+    (``RECEIVE_BUFFER_BYTES``; the usual 208 KiB held 256 of them)."""
+    gcs, vehicle = pair
+    for k in range(3000):
+        vehicle.send(mavlink2.MAVLink_attitude_message(k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    time.sleep(0.2)
+    seen: list[int] = []
+    gcs.on_message = lambda m: seen.append(m.time_boot_ms)
+    gcs.drain()
+    assert seen == list(range(3000))
+
+
 def test_a_late_accepted_does_not_end_the_next_upload(
         pair: tuple[VehicleLink, ScriptedVehicle]) -> None:
     """The vehicle answers the COUNT, but an ACCEPTED from an earlier exchange comes first."""

@@ -87,9 +87,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from autopilot.attitude import AttitudeFilter
+from autopilot.kalman import ExtendedKalmanFilter
 from autopilot.params import ParamDef
 from autopilot.sensors import (
     DvlMeasurement,

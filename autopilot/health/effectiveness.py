@@ -97,10 +97,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from autopilot.health.excitation import DITHER_PERIOD_S
 from autopilot.health.fault_isolation import Isolation, StepIsolator
+from autopilot.kalman import ExtendedKalmanFilter
 from autopilot.params import ParamDef
 from hal.frames import rotation_ned_from_body
 from hal.vehicle import VehicleDescription

@@ -51,6 +51,7 @@ reliability: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
+	$(VENV)/bin/lint-imports
 
 # Everything type-checks; the bottom layer (hal) and the vehicle process (autopilot) under
 # --strict: every side builds on the first, and the second is what flies.

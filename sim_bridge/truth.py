@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from hal.atomic_file import write_atomically
+
 _FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 TRUTH_ARRAYS = ("t_s", "eta", "nu", "tau", "current_ned", "thrust_n", "rpm", "command", "fault",
                 "thruster_names", "fault_events", "meta")
@@ -135,26 +137,18 @@ def _expand(changes: Sequence[tuple[int, tuple[Any, ...]]], rows: int, width: in
 
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> Path:
-    """Write ``arrays`` as an ``.npz`` readable by ``numpy.load``: deterministic and atomic."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-                for name, value in arrays.items():
-                    buffer = io.BytesIO()
-                    np.lib.format.write_array(buffer, np.asanyarray(value), allow_pickle=False)
-                    info = zipfile.ZipInfo(f"{name}.npy", date_time=_FIXED_ZIP_TIME)
-                    info.compress_type = zipfile.ZIP_DEFLATED
-                    archive.writestr(info, buffer.getvalue())
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``arrays`` as an ``.npz`` readable by ``numpy.load``: deterministic (fixed zip
+    times) and atomic (``hal.atomic_file``: mode 0644, as any run file)."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name, value in arrays.items():
+            array_bytes = io.BytesIO()
+            np.lib.format.write_array(array_bytes, np.asanyarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_FIXED_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            archive.writestr(info, array_bytes.getvalue())
+    write_atomically(path, buffer.getvalue())
+    return Path(path)
 
 
 def check_truth_path(path: str | Path) -> Path:

@@ -198,6 +198,7 @@ def test_control_0_reports_the_port_bound_and_run_time_faults_are_logged(tmp_pat
     assert "faults not reached by the end of the run" in err and "2:dead@9999" in err
     events = load_truth(truth)["fault_events"].tolist()
     assert len(events) == 1 and events[0].startswith("3:dead@")
+    assert truth.stat().st_mode & 0o777 == 0o644       # a run file, not a secret
 
 
 def test_a_fault_after_the_runs_end_is_reported_before_the_run(tmp_path, listener):

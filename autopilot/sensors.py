@@ -47,7 +47,7 @@ from hal.frames import (
     STANDARD_ATMOSPHERE_HPA,
     depth_from_pressure_m,
 )
-from hal.mavlink import mavutil
+from hal.mavlink import open_connection
 from mission.geodesy import GeodeticOrigin, local_ned
 
 DEFAULT_SENSOR_LINK = "udpin:127.0.0.1:14560"
@@ -335,7 +335,7 @@ class SensorLink:
         self.origin = GeodeticOrigin(origin_lat_deg, origin_lon_deg)
         self.config = config or SensorsConfig()
         try:
-            self.connection = mavutil.mavlink_connection(url, dialect="ardupilotmega")
+            self.connection = open_connection(url, dialect="ardupilotmega")
         except (OSError, ValueError, OverflowError) as exc:
             raise SensorLinkError(f"sensor link {url!r}: {exc}") from exc
         self.url = url

@@ -3,18 +3,28 @@
 pymavlink chooses its wire version from the ``MAVLINK20`` environment variable at import time, so
 it must be set before the first ``import pymavlink``; importing ``mavutil`` and the dialect from
 this module guarantees it. The dialect is ardupilotmega (ArduSub's). Imports nothing of ours.
+
+:func:`open_connection` is pymavlink's ``mavlink_connection`` with what pymavlink prints while
+it connects (a TCP link's "[Errno 111] Connection refused sleeping" at each retry) sent to this
+module's logger instead of stdout, which is a process's data channel (the simulator's control
+port line, a CLI's answers) and no place for a library's chatter.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
+from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-__all__ = ["NETWORK_SCHEMES", "is_network_url", "mavlink2", "mavutil"]
+__all__ = ["NETWORK_SCHEMES", "is_network_url", "mavlink2", "mavutil", "open_connection"]
+
+_log = logging.getLogger(__name__)
 
 NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcpin", "tcp")
 """pymavlink's network URL schemes (``SCHEME:HOST:PORT``)."""
@@ -25,3 +35,38 @@ def is_network_url(url: str) -> bool:
     serial device or a file, which no link of ours is."""
     scheme, sep, _ = url.partition(":")
     return bool(sep) and scheme.lower() in NETWORK_SCHEMES
+
+
+class _LogLines:
+    """A text stream whose lines go to the logger as warnings, naming the link."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self._partial = ""
+
+    def write(self, text: str) -> int:
+        lines = (self._partial + text).split("\n")
+        self._partial = lines.pop()
+        for line in lines:
+            if line.strip():
+                _log.warning("MAVLink link %s: %s", self.url, line.strip())
+        return len(text)
+
+    def flush(self) -> None:
+        if self._partial.strip():
+            _log.warning("MAVLink link %s: %s", self.url, self._partial.strip())
+        self._partial = ""
+
+
+def open_connection(url: str, **kwargs: Any) -> Any:
+    """``mavutil.mavlink_connection(url, **kwargs)``, its prints logged (see the module doc).
+
+    Raises what pymavlink raises (``OSError`` for a TCP link nobody accepts, once its retries
+    are spent); the caller says what it means.
+    """
+    lines = _LogLines(url)
+    try:
+        with contextlib.redirect_stdout(lines):
+            return mavutil.mavlink_connection(url, **kwargs)
+    finally:
+        lines.flush()

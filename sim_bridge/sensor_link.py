@@ -42,7 +42,7 @@ from collections.abc import Iterable, Sequence
 import pymap3d
 
 from hal.frames import GRAVITY_M_S2, quaternion_from_euler, rotation_ned_from_body
-from hal.mavlink import is_network_url, mavutil
+from hal.mavlink import is_network_url, mavutil, open_connection
 from hal.timing import Periodic
 from sim_bridge.sensors import (
     BatterySample,
@@ -85,7 +85,7 @@ def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfil
     if not is_network_url(url):
         raise SensorLinkError(f"MAVLink link {url!r}: not a network URL; expected {_URL_FORMS}")
     try:
-        connection = mavutil.mavlink_connection(
+        connection = open_connection(
             url, source_system=source_system, source_component=source_component,
             dialect="ardupilotmega")
     except (OSError, ValueError, OverflowError) as exc:

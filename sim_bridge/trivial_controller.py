@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from hal.can_bus import CanBusError, CanLink
 from hal.cli import OneLineParser, number, usage_error
 from hal.esc_command import EscCommandSender
-from hal.mavlink import is_network_url, mavutil
+from hal.mavlink import is_network_url, open_connection
 from hal.vehicle import VehicleDescription, VehicleDescriptionError, load_vehicle
 
 CommandPattern = Callable[[int], Sequence[int]]
@@ -46,7 +46,7 @@ class TrivialController:
                  pattern: CommandPattern | None = None) -> None:
         self.sender = EscCommandSender(link, vehicle)
         self.pattern = pattern or surge_and_turn(len(vehicle.thrusters))
-        self.connection = mavutil.mavlink_connection(sensor_url, dialect="ardupilotmega")
+        self.connection = open_connection(sensor_url, dialect="ardupilotmega")
         self.answered = 0
         self.last_time_usec: int | None = None
         self._stop = threading.Event()

@@ -1,12 +1,16 @@
-"""pymavlink as ``hal.mavlink`` imports it: MAVLink 2, and its CRC computed in C (fastcrc)."""
+"""pymavlink as ``hal.mavlink`` imports it: MAVLink 2, its CRC computed in C (fastcrc), and its
+connections opened without printing to stdout."""
 
 from __future__ import annotations
+
+import logging
+import socket
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hal.mavlink import is_network_url, mavlink2
+from hal.mavlink import is_network_url, mavlink2, open_connection
 
 
 def test_pymavlink_computes_its_crc_with_fastcrc():
@@ -39,3 +43,17 @@ def test_a_packed_message_parses_back_with_its_crc_checked():
 def test_network_urls_are_told_from_devices_and_files():
     assert is_network_url("udpin:127.0.0.1:14560") and is_network_url("TCP:localhost:5760")
     assert not is_network_url("/dev/ttyUSB0") and not is_network_url("garbage")
+
+
+def test_a_refused_tcp_link_says_so_in_the_log_not_on_stdout(capsys, caplog) -> None:
+    """pymavlink prints "Connection refused sleeping" at each retry of a TCP connect; through
+    open_connection that is a warning naming the link, stdout stays the process's own."""
+    with socket.socket() as probe:                 # a port nobody listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    url = f"tcp:127.0.0.1:{port}"
+    with caplog.at_level(logging.WARNING, logger="hal.mavlink"), pytest.raises(OSError):
+        open_connection(url, retries=2)
+    assert capsys.readouterr().out == ""
+    assert any(r.getMessage().startswith(f"MAVLink link {url}: ") and "refused" in
+               r.getMessage() for r in caplog.records), caplog.records

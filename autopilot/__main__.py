@@ -147,6 +147,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _checked_sets(params: ParamRegistry, texts: Sequence[str]) -> list[tuple[str, float]]:
+    """The ``--set NAME=VALUE`` options as (name, value in the parameter's units), every one
+    checked against its definition before any is stored; :class:`ParamError` naming the option
+    and why if one is bad (nothing is changed then)."""
+    checked = []
+    for text in texts:
+        name, sep, value = (part.strip() for part in text.partition("="))
+        try:
+            if not sep or not name:
+                raise ParamError("expected NAME=VALUE")
+            try:
+                number = float(value)
+            except ValueError:
+                raise ParamError(f"value {value!r} is not a number") from None
+            checked.append((name, params.definition(name).check(number)))
+        except ParamError as exc:
+            raise ParamError(f"--set {text}: {str(exc).removeprefix(name + ': ')}") from None
+    return checked
+
+
 def _fail(message: str) -> int:
     print(f"{PROG}: {message}", file=sys.stderr)
     return 2
@@ -164,9 +184,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         description = load_vehicle(args.vehicle)
         params = ParamRegistry(all_parameters(), args.params)
         params.load()
-        for text in args.set:
-            name, _, value = text.partition("=")
-            params.set(name.strip(), float(value))
+        for name, value in _checked_sets(params, args.set):
+            params.set(name, value)
         mission = load_mission_file(args.mission) if args.mission else None
     except (VehicleDescriptionError, ParamError, MissionError, OSError, ValueError) as exc:
         return _fail(str(exc))

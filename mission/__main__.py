@@ -32,12 +32,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hal.cli import OneLineParser, integer, number
+from hal.cli import OneLineParser, integer, number, usage_error
 from hal.mavlink import mavutil
 from mission.compare import load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
 from mission.items import MissionError
+from mission.param_file import ParamInputError, param_value, read_param_file
 from mission.scenario import (
     CAMPAIGN_BASES,
     CAMPAIGN_MODES,
@@ -49,14 +50,15 @@ from mission.scenario import (
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+PROG = "ukwial-mission"
 DEMO_SCENARIOS = ("garus-nominal", "garus-thruster3-off", "garus-thruster3-fails",
                   "bluerov2-nominal", "bluerov2-thruster1-fails")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line (see the module doc)."""
-    parser = OneLineParser(prog="ukwial-mission", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog=PROG, description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--master", default=DEFAULT_MASTER,
                         help=f"pymavlink URL of the vehicle (default {DEFAULT_MASTER})")
     parser.add_argument("--timeout", type=number("s", above=0.0), default=10.0, metavar="S",
@@ -157,15 +159,33 @@ def _download(link: VehicleLink, args: argparse.Namespace) -> None:
         save_wpl(args.file, mission)
 
 
-def _param(link: VehicleLink, args: argparse.Namespace) -> None:
+PARAM_ARGUMENTS = {"get": 1, "set": 2, "list": 0, "save": 1, "load": 1}
+"""How many words each ``param`` action takes after it."""
+
+
+def _param_values(args: argparse.Namespace) -> list[tuple[str, float]]:
+    """The (name, value) pairs ``param set`` or ``param load`` will send, read before the
+    vehicle is reached (none for the other actions); :class:`ParamInputError` naming a wrong
+    count of words, a bad value or a bad file line."""
     action, rest = args.action, args.args
-    need = {"get": 1, "set": 2, "list": 0, "save": 1, "load": 1}[action]
+    need = PARAM_ARGUMENTS[action]
     if len(rest) != need:
-        raise GroundStationError(f"param {action} takes {need} argument(s), got {len(rest)}")
+        raise ParamInputError(f"param {action} takes {need} argument(s), got {len(rest)}")
+    if action == "set":
+        return [(rest[0], param_value(rest[0], rest[1]))]
+    if action == "load":
+        return read_param_file(Path(rest[0]))
+    return []
+
+
+def _param(link: VehicleLink, args: argparse.Namespace, values: list[tuple[str, float]]
+           ) -> None:
+    action, rest = args.action, args.args
     if action == "get":
         print(f"{rest[0]} {link.param_get(rest[0]):g}")
     elif action == "set":
-        print(f"{rest[0]} {link.param_set(rest[0], float(rest[1])):g}")
+        name, value = values[0]
+        print(f"{name} {link.param_set(name, value):g}")
     elif action in ("list", "save"):
         lines = [f"{name} {value:g}" for name, value in link.param_list().items()]
         if action == "list":
@@ -174,14 +194,18 @@ def _param(link: VehicleLink, args: argparse.Namespace) -> None:
             Path(rest[0]).write_text("\n".join(lines) + "\n", encoding="utf-8")
             print(f"saved {len(lines)} parameters to {rest[0]}")
     else:
-        for lineno, raw in enumerate(Path(rest[0]).read_text(encoding="utf-8").splitlines(), 1):
-            line = raw.split("#", 1)[0].replace(",", " ").split()
-            if not line:
-                continue
-            if len(line) != 2:
-                raise GroundStationError(f"{rest[0]}:{lineno}: expected 'NAME VALUE'")
-            link.param_set(line[0], float(line[1]))
-        print(f"loaded {rest[0]}")
+        for name, value in values:
+            link.param_set(name, value)
+        print(f"loaded {len(values)} parameters from {rest[0]}")
+
+
+def _param_command(args: argparse.Namespace) -> int:
+    """``param``: its values checked (exit 2 on a bad one, nothing sent), then the vehicle."""
+    try:
+        values = _param_values(args)
+    except ParamInputError as exc:
+        return usage_error(f"{PROG} param", str(exc))
+    return _with_vehicle(lambda link, a: _param(link, a, values))(args)
 
 
 def _monitor(link: VehicleLink, args: argparse.Namespace) -> None:
@@ -315,7 +339,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "arm": _with_vehicle(lambda link, a: link.arm(force=a.force)),
     "disarm": _with_vehicle(lambda link, _: link.disarm()),
     "start": _with_vehicle(lambda link, _: link.start()),
-    "param": _with_vehicle(_param),
+    "param": _param_command,
     "monitor": _with_vehicle(_monitor),
     "fault": _fault,
     "run": _run,
@@ -338,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except (RuntimeError, MissionError, ScenarioError, FileNotFoundError) as exc:
         # RuntimeError: GroundStationError and the runner's RunError
-        print(f"ukwial-mission {args.command}: {exc}", file=sys.stderr)
+        print(f"{PROG} {args.command}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)

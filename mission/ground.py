@@ -70,7 +70,8 @@ class VehicleLink:
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                    source_component=GCS_COMPONENT_ID)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, OverflowError) as exc:
+            # OverflowError: a port beyond 65535 ("bind(): port must be 0-65535")
             raise GroundStationError(f"cannot open {url!r}: {exc}") from exc
         self.on_message = on_message
         self.target_system = 1

@@ -112,8 +112,8 @@ def _sensor_fault(text: str) -> SensorFault:
 def _start_pose(text: str) -> tuple[float, ...]:
     try:
         x, y, z, heading = (float(v) for v in text.split(","))
-    except ValueError:
-        x = math.nan
+    except ValueError:  # not four numbers
+        x = y = z = heading = math.nan
     if not all(math.isfinite(v) for v in (x, y, z, heading)):
         raise argparse.ArgumentTypeError(
             f"start {text!r}: expected X,Y,Z,HEADING_DEG, finite numbers (m NED, degrees), e.g. "
@@ -164,8 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an ESC stops its motor when its last command is older than this "
                         f"(simulated seconds in lockstep; default: {DEFAULT_COMMAND_TIMEOUT_S})")
     p.add_argument("--current", action="append", default=[], metavar="SPEED@DIR[@START]",
-                   help="sea current: speed m/s flowing toward DIR degrees from north, from START "
-                        "seconds (default 0); repeat for a piecewise current (e.g. 0.3@135); "
+                   help="sea current: speed m/s flowing toward DIR degrees from north "
+                        "(0 <= DIR < 360), from START seconds (default 0); repeat for a "
+                        "piecewise current (e.g. 0.3@135); "
                         "replaces the scenario's current (default: still water)")
     p.add_argument("--fault", action="append", default=[], metavar="N:MODE[@TIME_S]",
                    help="inject a thruster fault at a simulated time; N counts thrusters from 1 "

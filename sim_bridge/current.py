@@ -37,6 +37,9 @@ class CurrentSegment:
                 raise CurrentError(f"current {name} must be finite, got {getattr(self, name)}")
         if self.speed_m_s < 0.0:
             raise CurrentError(f"current speed must be >= 0 m/s, got {self.speed_m_s}")
+        if not 0.0 <= self.direction_deg < 360.0:
+            raise CurrentError(f"current direction must be 0 <= DIR < 360 degrees (toward, "
+                               f"clockwise from north), got {self.direction_deg:g}")
 
     @property
     def velocity_ned(self) -> tuple[float, float, float]:
@@ -85,4 +88,7 @@ def parse_current(text: str) -> CurrentSegment:
     except ValueError as exc:
         raise CurrentError(f"current {text!r}: {exc}") from exc
     start = numbers[2] if len(numbers) == 3 else 0.0
-    return CurrentSegment(start, numbers[0], numbers[1])
+    try:
+        return CurrentSegment(start, numbers[0], numbers[1])
+    except CurrentError as exc:
+        raise CurrentError(f"current {text!r}: {str(exc).removeprefix('current ')}") from None

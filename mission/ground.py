@@ -22,6 +22,12 @@ once the list goes quiet. Messages left over from earlier exchanges are read awa
 upload, a download or a clear starts, and an upload takes no MISSION_ACK ACCEPTED before its last
 item went out, so a late ACK cannot end it.
 
+``log_to(path)`` keeps a tlog of the link as MAVProxy does: every packet pymavlink parsed (its
+message hook) and every packet its packer sent (its send callback), each as pymavlink's own
+logfile records it (the packet behind an 8-byte big-endian time stamp, µs since the epoch);
+``mavlogdump.py`` and ``mavutil.mavlink_connection(path)`` read it. (pymavlink's
+``setup_logfile`` alone would not do: its UDP links never write received packets to it.)
+
 Items go on the wire as the vehicle side reads them (``mission.protocol``'s converters: x, y
 degrees × 10⁷ in global frames, metres × 10⁴ in LOCAL_NED).
 """
@@ -29,10 +35,12 @@ degrees × 10⁷ in global frames, metres × 10⁴ in LOCAL_NED).
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable, Iterable
 from functools import partial
-from typing import Any
+from pathlib import Path
+from typing import Any, BinaryIO
 
 from hal.mavlink import mavlink2, mavutil
 from mission.items import Mission, MissionItem, result_name
@@ -78,6 +86,21 @@ class VehicleLink:
         self.target_component = 1
         self.statustexts: list[str] = []
         self.heartbeat: Any = None
+        self._tlog: BinaryIO | None = None
+
+    def log_to(self, path: Path) -> None:
+        """From now on keep every packet received and sent in the tlog at ``path`` (created or
+        emptied; closed by :meth:`close`)."""
+        self._tlog = open(path, "wb")  # noqa: SIM115  (open until close())
+        self.conn.message_hooks.append(lambda _conn, msg: self._log(msg))
+        self.conn.mav.set_send_callback(self._log)
+
+    def _log(self, msg: Any) -> None:
+        """``msg`` (just parsed or packed) into the tlog, stamped as pymavlink's logfile stamps
+        what it receives (µs since the epoch, the low two bits the link: 0)."""
+        if self._tlog is not None and msg.get_type() != "BAD_DATA":
+            usec = int(time.time() * 1.0e6) & ~3
+            self._tlog.write(struct.pack(">Q", usec) + msg.get_msgbuf())
 
     # --- receiving
     def _receive(self, timeout_s: float) -> Any:
@@ -371,8 +394,11 @@ class VehicleLink:
         return dict(sorted(values.values()))
 
     def close(self) -> None:
-        """Close the connection."""
+        """Close the connection and its tlog (if :meth:`log_to` opened one)."""
         self.conn.close()
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
 
 
 def _mission_type_ok(msg: Any) -> bool:

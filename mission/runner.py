@@ -361,7 +361,7 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
         link = VehicleLink(f"udpin:127.0.0.1:{gcs_port}", timeout_s=PROCESS_START_TIMEOUT_S,
                            on_message=flight.take)
         stack.callback(link.close)
-        link.conn.setup_logfile(str(folder / "ground.tlog"))
+        link.log_to(folder / "ground.tlog")
         procs.start("autopilot", autopilot_argv, env)
         procs.start("simulator", simulator_argv, env)
         try:

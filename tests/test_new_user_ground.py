@@ -1,0 +1,52 @@
+"""The ground station's tlog (issue 23), against a vehicle played by a
+pymavlink connection over real UDP on 127.0.0.1; the tlog is read back by ``mavlogdump.py`` as a
+user would."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from hal.mavlink import mavlink2, mavutil
+from mission.ground import VehicleLink
+from mission.runner import free_port
+
+
+def test_the_tlog_holds_both_directions_and_mavlogdump_reads_it(tmp_path: Path) -> None:
+    port = free_port()
+    gcs = VehicleLink(f"udpin:127.0.0.1:{port}", timeout_s=3.0)
+    tlog = tmp_path / "ground.tlog"
+    gcs.log_to(tlog)
+    vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                         source_component=1)
+    try:
+        vehicle.mav.heartbeat_send(mavlink2.MAV_TYPE_SUBMARINE,
+                                   mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 19, 3)
+        vehicle.mav.statustext_send(mavlink2.MAV_SEVERITY_INFO, b"hello from the vehicle")
+        gcs.connect()
+        gcs.pump(0.3)
+        gcs.send_heartbeat()
+    finally:
+        gcs.close()
+        vehicle.close()
+    dump = subprocess.run([sys.executable, str(Path(sys.executable).parent / "mavlogdump.py"),
+                           "--types", "HEARTBEAT,STATUSTEXT", str(tlog)],
+                          capture_output=True, text=True, timeout=60)
+    assert dump.returncode == 0, dump.stderr
+    lines = dump.stdout.splitlines()
+    assert any("HEARTBEAT {type : 12" in line for line in lines), lines  # received: the vehicle
+    assert any("HEARTBEAT {type : 6" in line for line in lines), lines  # sent: ours, a GCS
+    assert any("hello from the vehicle" in line for line in lines), lines
+    stamps = [msg._timestamp for msg in _read(tlog)]
+    assert stamps == sorted(stamps) and abs(stamps[-1] - time.time()) < 60.0
+
+
+def _read(path: Path) -> list[object]:
+    log = mavutil.mavlink_connection(str(path))
+    messages = []
+    while (msg := log.recv_match()) is not None:
+        messages.append(msg)
+    log.close()
+    return messages

@@ -12,9 +12,9 @@ Imports ``hal`` and ``mission`` only; the simulator (``python -m sim_bridge``) a
    to ``autopilot.log`` and ``simulator.log``;
 4. over MAVLink as a ground station would: wait for the heartbeat, upload the mission, set the
    scenario's parameters, arm, MISSION_START; follow MISSION_CURRENT / MISSION_ITEM_REACHED and
-   the STATUSTEXTs (a tqdm bar over simulated time) until the last waypoint is reached, the
-   vehicle leaves AUTO (a failsafe took over: the mission is over, not complete), the timeout
-   passes in simulated time, or a process dies;
+   the STATUSTEXTs (a tqdm bar over simulated time, closed at 100 % of what was run), until
+   the last waypoint is reached, the vehicle leaves AUTO (a failsafe took over: the mission is
+   over, not complete), the timeout passes in simulated time, or a process dies;
 5. stop cleanly (disarm, SIGTERM to the simulator, which writes its truth file, then to the
    autopilot) — also on Ctrl-C or when either process crashes (its last log lines are shown);
 6. score the run from the truth file (:mod:`mission.results`) into ``results.json``, plots and a
@@ -410,7 +410,7 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
                     break
         finally:
             if bar is not None:
-                bar.close()
+                _finish_progress(bar, flight.sim_time_s, f"wp {flight.mission_seq}/{last_nav}")
         try:
             link.disarm(force=True)
         except GroundStationError:
@@ -480,10 +480,20 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
     }
 
 
+def _finish_progress(bar: Any, sim_time_s: float, postfix: str) -> None:
+    """Close the progress bar at 100 %: its total becomes the simulated seconds run
+    (``sim_time_s``), so a run that ends before its timeout shows what it took, not a share of
+    the timeout."""
+    bar.total = max(sim_time_s, bar.n, 1e-9)
+    bar.n = bar.total
+    bar.set_postfix_str(postfix, refresh=False)
+    bar.close()
+
+
 def _progress(enabled: bool, scenario: RunScenario) -> Any:
     if not enabled:
         return None
     from tqdm import tqdm
     return tqdm(total=scenario.timeout_s, desc=scenario.name, unit="sim s", mininterval=2.0,
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s "
-                           "[{elapsed}] {postfix}")
+                           "[{elapsed}{postfix}]")

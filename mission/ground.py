@@ -53,6 +53,12 @@ RETRY_S = 1.0
 """Seconds without an answer before a request is sent again (QGC and MAVProxy: about 1 s)."""
 
 
+JOYSTICK_PERIOD_S = 0.04
+"""Wall seconds between the neutral MANUAL_CONTROLs of :meth:`VehicleLink.hold_sticks_neutral`
+(QGroundControl sends its joystick's MANUAL_CONTROL at 25 Hz)."""
+NEUTRAL_STICKS = (0, 0, 500, 0)
+"""MANUAL_CONTROL x, y, z, r with the sticks centred (ArduSub's z: 0…1000, 500 neutral)."""
+
 REASON_WAIT_S = 1.0
 """Longest wait (s) for the STATUSTEXT that gives a refusal's reason."""
 
@@ -86,6 +92,7 @@ class VehicleLink:
         self.target_component = 1
         self.statustexts: list[str] = []
         self.heartbeat: Any = None
+        self._sticks_sent_s: float | None = None
         self._tlog: BinaryIO | None = None
 
     def log_to(self, path: Path) -> None:
@@ -102,10 +109,26 @@ class VehicleLink:
             usec = int(time.time() * 1.0e6) & ~3
             self._tlog.write(struct.pack(">Q", usec) + msg.get_msgbuf())
 
+    def hold_sticks_neutral(self) -> None:
+        """From now on, while this link waits for anything, send MANUAL_CONTROL with the sticks
+        centred every :data:`JOYSTICK_PERIOD_S`, as QGroundControl does with a joystick
+        attached: the pilot is there, hands off, so the vehicle's pilot-input failsafe
+        (``FS_PILOT_INPUT``) stays quiet in AUTO and still guards a pilot that goes away."""
+        self._sticks_sent_s = -math.inf
+        self._keep_sticks()
+
+    def _keep_sticks(self) -> None:
+        if self._sticks_sent_s is None or time.monotonic() - self._sticks_sent_s \
+                < JOYSTICK_PERIOD_S:
+            return
+        self._sticks_sent_s = time.monotonic()
+        self.conn.mav.manual_control_send(self.target_system, *NEUTRAL_STICKS, 0)
+
     # --- receiving
     def _receive(self, timeout_s: float) -> Any:
         """The next message within ``timeout_s`` (0: only one already here; pymavlink's
         blocking read with a zero timeout gives up before it reads anything)."""
+        self._keep_sticks()
         msg = (self.conn.recv_match(blocking=True, timeout=timeout_s) if timeout_s > 0
                else self.conn.recv_match(blocking=False))
         if msg is None:

@@ -12,7 +12,8 @@ Imports ``hal`` and ``mission`` only; the simulator (``python -m sim_bridge``) a
    to ``autopilot.log`` and ``simulator.log``;
 4. over MAVLink as a ground station would: wait for the heartbeat, upload the mission, set the
    scenario's parameters, arm, MISSION_START; follow MISSION_CURRENT / MISSION_ITEM_REACHED and
-   the STATUSTEXTs (a tqdm bar over simulated time, closed at 100 % of what was run), until
+   the STATUSTEXTs (a tqdm bar over simulated time, closed at 100 % of what was run), holding
+   the sticks neutral as QGroundControl does with a joystick attached (MANUAL_CONTROL), until
    the last waypoint is reached, the vehicle leaves AUTO (a failsafe took over: the mission is
    over, not complete), the timeout passes in simulated time, or a process dies;
 5. stop cleanly (disarm, SIGTERM to the simulator, which writes its truth file, then to the
@@ -366,6 +367,7 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
         procs.start("simulator", simulator_argv, env)
         try:
             link.connect()
+            link.hold_sticks_neutral()
             link.timeout_s = 10.0
             link.upload(mission)
             for name, value in scenario.params.items():

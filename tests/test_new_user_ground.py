@@ -1,4 +1,4 @@
-"""The ground station's tlog (issue 23), against a vehicle played by a
+"""The ground station's tlog and its joystick stand-in (issue 23), against a vehicle played by a
 pymavlink connection over real UDP on 127.0.0.1; the tlog is read back by ``mavlogdump.py`` as a
 user would."""
 
@@ -41,6 +41,28 @@ def test_the_tlog_holds_both_directions_and_mavlogdump_reads_it(tmp_path: Path) 
     assert any("hello from the vehicle" in line for line in lines), lines
     stamps = [msg._timestamp for msg in _read(tlog)]
     assert stamps == sorted(stamps) and abs(stamps[-1] - time.time()) < 60.0
+
+
+def test_neutral_sticks_go_out_as_qgroundcontrol_sends_them(tmp_path: Path) -> None:
+    port = free_port()
+    gcs = VehicleLink(f"udpin:127.0.0.1:{port}", timeout_s=3.0)
+    vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                         source_component=1)
+    try:
+        vehicle.mav.heartbeat_send(mavlink2.MAV_TYPE_SUBMARINE,
+                                   mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 19, 3)
+        gcs.connect()
+        gcs.hold_sticks_neutral()
+        gcs.pump(1.0)
+        sticks = []
+        while (msg := vehicle.recv_match(type="MANUAL_CONTROL", blocking=True,
+                                         timeout=0.5)) is not None:
+            sticks.append(msg)
+    finally:
+        gcs.close()
+        vehicle.close()
+    assert len(sticks) >= 5  # at least 5 Hz while the link waits (25 Hz when messages flow)
+    assert {(m.target, m.x, m.y, m.z, m.r, m.buttons) for m in sticks} == {(1, 0, 0, 500, 0, 0)}
 
 
 def _read(path: Path) -> list[object]:

@@ -45,8 +45,15 @@ def test_ground_tlog_holds_the_ground_stations_traffic(short_run: tuple[Path, st
     while (msg := log.recv_match()) is not None:
         kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
     log.close()
-    for sent in ("MISSION_COUNT", "MISSION_ITEM_INT", "COMMAND_LONG"):
+    for sent in ("MISSION_COUNT", "MISSION_ITEM_INT", "COMMAND_LONG", "MANUAL_CONTROL"):
         assert kinds.get(sent), (sent, kinds)
     for received in ("MISSION_ACK", "COMMAND_ACK", "MISSION_ITEM_REACHED", "STATUSTEXT",
                      "GLOBAL_POSITION_INT"):
         assert kinds.get(received), (received, kinds)
+
+
+def test_an_auto_run_has_no_pilot_input_failsafe(short_run: tuple[Path, str]) -> None:
+    run, _ = short_run
+    texts = [e["text"] for e in json.loads((run / "results.json").read_text())["events"]]
+    assert "Mission complete" in texts
+    assert not [t for t in texts if "ilot input" in t or "manual control" in t], texts

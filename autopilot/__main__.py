@@ -52,6 +52,9 @@ from mission.store import MissionStoreError
 log = logging.getLogger("autopilot")
 
 PROG = "ukwial-autopilot"
+DURATION_SLACK_S = 1e-6
+"""How far (s) short of ``--duration`` the iterations may end and still count as covering it
+(the lockstep clock is the frames' whole microseconds)."""
 DEFAULT_PARAMS = Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) \
     / "ukwial" / "params.parm"
 
@@ -133,8 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arm", action="store_true",
                    help="arm once the mode is entered (scenario runs without a ground station)")
     p.add_argument("--duration", type=float, default=math.inf, metavar="S",
-                   help="stop after this many seconds on the loop's clock (default: until "
-                        "stopped)")
+                   help="stop once the iterations run cover this many seconds on the loop's "
+                        "clock (in lockstep: the simulator's --duration S, every frame answered; "
+                        "default: until stopped)")
     p.add_argument("--priority", type=integer(0, 99), default=DEFAULT_PRIORITY, metavar="N",
                    help="SCHED_FIFO priority of the wall-clock loop, with its memory locked, as "
                         f"ArduPilot's Linux HAL runs its main loop (default: {DEFAULT_PRIORITY}; "
@@ -292,16 +296,20 @@ def _new_run_dir(log_dir: Path) -> Path:
 
 def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float,
          rebooting: Callable[[], bool]) -> None:
-    """Iterate until stopped (or a ground station asked for a reboot); enter ``mode`` and arm as
-    soon as the estimate allows."""
+    """Iterate until stopped, a ground station asked for a reboot, or the iterations cover
+    ``duration_s`` (s on the loop's clock); enter ``mode`` and arm as soon as the estimate
+    allows."""
     pending_mode, pending_arm = mode, arm
     start_s: float | None = None
+    last_s: float | None = None
 
     def until(v: Vehicle) -> bool:
-        nonlocal pending_mode, pending_arm, start_s
+        nonlocal pending_mode, pending_arm, start_s, last_s
         now = v.clock.now_s()
         if start_s is None and v.iterations:
             start_s = now
+        period = 0.0 if last_s is None else now - last_s
+        last_s = now
         if pending_mode is not None and v.iterations \
                 and v.modes[pending_mode].refusal(v.estimate) is None:
             if v.set_mode(pending_mode).accepted:
@@ -309,7 +317,10 @@ def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, d
         if pending_arm and pending_mode is None and v.arming_refusal() is None:
             if v.arm().accepted:
                 pending_arm = False
-        return rebooting() or (start_s is not None and now - start_s >= duration_s)
+        # done once the iterations run cover duration_s, the last one's period included: in
+        # lockstep, the simulator's --duration of the same seconds, answered frame for frame
+        return rebooting() or (start_s is not None
+                               and now - start_s + period >= duration_s - DURATION_SLACK_S)
 
     vehicle.run(stop, until)
 

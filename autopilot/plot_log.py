@@ -1,4 +1,9 @@
-"""Plot a run's loop log: ``python -m autopilot.plot_log RUN_DIR [-o FILE.png]``.
+"""Plot runs' loop logs: ``python -m autopilot.plot_log RUN_DIR... [-o FILE.png]``.
+
+Each RUN_DIR (a run folder of ``--log-dir``, holding ``loop.csv``) gets its ``loop.png``; an
+argument that is no such folder (a shell glob such as ``runs/*/`` also matches the demo's
+``runs/demo/``) is skipped with a line saying so on stderr. Exit 0 when at least one was drawn,
+2 when none was (or ``-o`` was given with more than one folder).
 
 Imports ``autopilot.loop_log``, ``autopilot.thrust_limit`` (the shares) and matplotlib (Agg
 backend: no display needed); never ``sim_bridge``. Six panels: the track (north/east,
@@ -23,6 +28,7 @@ from autopilot.thrust_limit import dof_shares
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
 
+PROG = "python -m autopilot.plot_log"
 DOFS = "XYZKMN"
 """The loop log's τ columns, tau_d_X … tau_d_N."""
 
@@ -70,16 +76,28 @@ def plot(folder: str | Path, output: str | Path) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Plot RUN_DIR/loop.csv to RUN_DIR/loop.png (or ``-o``)."""
-    p = argparse.ArgumentParser(prog="python -m autopilot.plot_log", description=__doc__)
-    p.add_argument("run_dir", help="a run folder of --log-dir (holds loop.csv)")
-    p.add_argument("-o", "--output", help="PNG file (default: RUN_DIR/loop.png)")
+    """Plot each RUN_DIR/loop.csv to RUN_DIR/loop.png (or ``-o`` for a single one); returns
+    the exit code (see the module doc)."""
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__)
+    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
+                   help="run folders of --log-dir (each holds loop.csv)")
+    p.add_argument("-o", "--output", help="PNG file (one RUN_DIR only; default: RUN_DIR/loop.png)")
     args = p.parse_args(argv)
-    folder = Path(args.run_dir)
-    if not (folder / "loop.csv").is_file():
-        print(f"plot_log: {folder / 'loop.csv'}: no such file", file=sys.stderr)
+    if args.output is not None and len(args.run_dirs) > 1:
+        print(f"{PROG}: error: -o takes one RUN_DIR, got {len(args.run_dirs)}", file=sys.stderr)
         return 2
-    print(plot(folder, args.output or folder / "loop.png"))
+    drawn = 0
+    for folder in map(Path, args.run_dirs):
+        if not (folder / "loop.csv").is_file():
+            print(f"{PROG}: skipped {folder}: no loop.csv (not a run folder of --log-dir)",
+                  file=sys.stderr)
+            continue
+        print(plot(folder, args.output or folder / "loop.png"))
+        drawn += 1
+    if not drawn:
+        print(f"{PROG}: error: no run folder among {len(args.run_dirs)} argument(s)",
+              file=sys.stderr)
+        return 2
     return 0
 
 

@@ -15,7 +15,7 @@ exits 1; bad usage exits 2; Ctrl-C exits 130.
   monitor                 live: mode, armed, waypoint and distance, cross-track, thrusters
   fault N:MODE --control PORT   inject a fault into a running simulator (its --control port)
   run SCENARIO            simulator + autopilot + this ground station: a whole run, scored
-  compare RUN_DIR...      runs side by side (markdown table)
+  compare RUN_DIR...      finished runs side by side (markdown table; others skipped)
   campaign                fault campaign on a process pool or a Dask cluster
   demo                    the paper's experiment: nominal, thruster 3 off, thruster 3 failing
   scenarios               the shipped scenarios
@@ -34,7 +34,7 @@ from typing import Any
 
 from hal.cli import OneLineParser, integer, number, usage_error
 from hal.mavlink import mavutil
-from mission.compare import load_results, markdown_table
+from mission.compare import finished_runs, load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
 from mission.items import MissionError
@@ -263,7 +263,15 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    print(markdown_table(load_results(args.runs)))
+    """The finished runs among the arguments side by side; every other argument is named on
+    stderr as skipped, and none at all is a failure."""
+    runs, skipped = finished_runs(args.runs)
+    for note in skipped:
+        print(f"{PROG} compare: skipped {note}", file=sys.stderr)
+    if not runs:
+        raise FileNotFoundError(f"no finished run folder (with results.json) among the "
+                                f"{len(args.runs)} argument(s)")
+    print(markdown_table(load_results(runs)))
     return 0
 
 

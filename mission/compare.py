@@ -35,6 +35,22 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+def finished_runs(paths: Iterable[Path]) -> tuple[list[Path], list[str]]:
+    """The finished run folders among ``paths`` (those holding ``results.json``), in order, and
+    for every other path a note naming it and why it is no run (a shell glob such as
+    ``runs/demo/*`` also matches the demo's ``demo.json`` and ``demo.md``)."""
+    runs, notes = [], []
+    for path in map(Path, paths):
+        if (path / "results.json").is_file():
+            runs.append(path)
+        elif path.is_dir():
+            notes.append(f"{path}: no results.json (not a finished run folder)")
+        else:
+            notes.append(f"{path}: {'a file' if path.exists() else 'no such folder'}, "
+                         "not a run folder")
+    return runs, notes
+
+
 def load_results(folders: Iterable[Path]) -> list[dict[str, Any]]:
     """``results.json`` of each run folder (a folder without one is an error naming it)."""
     out = []

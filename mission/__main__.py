@@ -33,11 +33,11 @@ from pathlib import Path
 from typing import Any
 
 from hal.cli import OneLineParser, integer, number, usage_error
-from hal.mavlink import mavutil
 from mission.compare import finished_runs, load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
 from mission.items import MissionError
+from mission.monitor import status_line
 from mission.param_file import ParamInputError, param_value, read_param_file
 from mission.scenario import (
     CAMPAIGN_BASES,
@@ -210,29 +210,19 @@ def _param_command(args: argparse.Namespace) -> int:
 
 def _monitor(link: VehicleLink, args: argparse.Namespace) -> None:
     from tqdm import tqdm
-    state: dict[str, Any] = {}
+    latest: dict[str, Any] = {}
 
     def take(msg: Any) -> None:
-        state[msg.get_type()] = msg
+        latest[msg.get_type()] = msg
     link.on_message = take
-    with tqdm(total=1, desc="mission", unit="wp", bar_format="{desc} {n}/{total} |{bar}| "
-              "{postfix}") as bar:
+    with tqdm(total=1, unit="wp", bar_format="mission {n}/{total} |{bar}| {desc}") as bar:
         while True:
             link.pump(1.0)
             link.send_heartbeat()
-            beat = link.heartbeat
-            mode = mavutil.mode_string_v10(beat) if beat is not None else "?"
-            armed = bool(beat is not None and beat.base_mode & 128)
-            current, nav = state.get("MISSION_CURRENT"), state.get("NAV_CONTROLLER_OUTPUT")
+            current = latest.get("MISSION_CURRENT")
             if current is not None and current.total != 65535:
                 bar.total, bar.n = max(current.total, 1), min(current.seq, current.total)
-            escs = [state[k] for k in ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8")
-                    if k in state]
-            thrusters = " ".join(f"{rpm}rpm/{cur / 100:.1f}A" for e in escs
-                                 for rpm, cur in zip(e.rpm, e.current, strict=True))
-            nav_text = f"dist {nav.wp_dist} m xtrack {nav.xtrack_error:.2f} m " if nav else ""
-            bar.set_postfix_str(f"{mode} {'ARMED' if armed else 'disarmed'} {nav_text}"
-                                f"| {thrusters or '–'}")
+            bar.set_description_str(status_line(latest, link.heartbeat))
             for text in link.statustexts:
                 bar.write(f"! {text}")
             link.statustexts.clear()

@@ -153,10 +153,23 @@ def _download(link: VehicleLink, args: argparse.Namespace) -> None:
     mission = link.download()
     if args.file is None:
         print(wpl_text(mission), end="")
-    elif args.file.suffix == ".plan":
+        return
+    if args.file.suffix == ".plan":
         save_plan(args.file, mission)
     else:
         save_wpl(args.file, mission)
+    print(f"downloaded {len(mission.items)} items (home + {len(mission.items) - 1}) "
+          f"to {args.file}")
+
+
+def _done(action: Callable[[VehicleLink, argparse.Namespace], object],
+          said: Callable[[argparse.Namespace], str]
+          ) -> Callable[[VehicleLink, argparse.Namespace], None]:
+    """``action``, then the one line ``said(args)`` saying what the vehicle accepted."""
+    def run(link: VehicleLink, args: argparse.Namespace) -> None:
+        action(link, args)
+        print(said(args))
+    return run
 
 
 PARAM_ARGUMENTS = {"get": 1, "set": 2, "list": 0, "save": 1, "load": 1}
@@ -332,11 +345,15 @@ def _scenarios(args: argparse.Namespace) -> int:
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "upload": _with_vehicle(_upload),
     "download": _with_vehicle(_download),
-    "clear": _with_vehicle(lambda link, _: link.clear()),
-    "mode": _with_vehicle(lambda link, a: link.set_mode(a.name)),
-    "arm": _with_vehicle(lambda link, a: link.arm(force=a.force)),
-    "disarm": _with_vehicle(lambda link, _: link.disarm()),
-    "start": _with_vehicle(lambda link, _: link.start()),
+    "clear": _with_vehicle(_done(lambda link, _: link.clear(), lambda _: "mission cleared")),
+    "mode": _with_vehicle(_done(lambda link, a: link.set_mode(a.name),
+                                lambda a: f"mode {a.name.upper()} set")),
+    "arm": _with_vehicle(_done(lambda link, a: link.arm(force=a.force),
+                               lambda a: "armed" + (" (forced past the pre-arm checks)"
+                                                    if a.force else ""))),
+    "disarm": _with_vehicle(_done(lambda link, _: link.disarm(), lambda _: "disarmed")),
+    "start": _with_vehicle(_done(lambda link, _: link.start(),
+                                 lambda _: "mission started (AUTO from item 1)")),
     "param": _param_command,
     "monitor": _with_vehicle(_monitor),
     "fault": _fault,

@@ -5,9 +5,11 @@ argument that is no such folder (a shell glob such as ``runs/*/`` also matches t
 ``runs/demo/``) is skipped with a line saying so on stderr. Exit 0 when at least one was drawn,
 2 when none was (or ``-o`` was given with more than one folder).
 
-Imports ``autopilot.loop_log``, ``autopilot.thrust_limit`` (the shares) and matplotlib (Agg
-backend: no display needed); never ``sim_bridge``. Six panels: the track (north/east,
-estimate and position setpoints), depth and its setpoint, heading and its setpoint, thrust per
+Imports ``autopilot.loop_log``, ``autopilot.thrust_limit`` (the shares), ``hal.frames`` and
+matplotlib (Agg backend: no display needed); never ``sim_bridge``. Six panels: the track
+(north/east: the estimate from the first position fix, and the position setpoints where one was
+held), depth and its setpoint, heading and its setpoint (unwrapped, the setpoint at the wrapped
+error from it: ``hal.frames.heading_pair_deg``), thrust per
 thruster, the heave τ Z demanded and achieved (a depth lost to saturation shows as the two
 parting), and the share of each DOF's demand achieved.
 """
@@ -18,12 +20,14 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 import numpy as np
 
 from autopilot.loop_log import read_loop_log
 from autopilot.thrust_limit import dof_shares
+from hal.frames import heading_pair_deg
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
@@ -35,11 +39,26 @@ DOFS = "XYZKMN"
 
 def plot(folder: str | Path, output: str | Path) -> Path:
     """Draw the loop log of ``folder`` into ``output`` (PNG); returns its path."""
+    fig = figure(folder)
+    out = Path(output)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def figure(folder: str | Path) -> Any:
+    """The loop log of ``folder`` as a matplotlib ``Figure`` of six panels (the module doc);
+    the caller closes it. Panel [0, 0] is the track, [1, 0] the heading."""
     log = read_loop_log(folder)
     t = log["t_s"]
     fig, ax = plt.subplots(3, 2, figsize=(12, 11))
-    ax[0, 0].plot(log["east_m"], log["north_m"], label="estimate")
-    ax[0, 0].plot(log["sp_east_m"], log["sp_north_m"], ".", ms=2, label="position setpoint")
+    fixed = log["pos_ok"] > 0  # before the first position fix the estimate sits at (0, 0)
+    ax[0, 0].plot(np.where(fixed, log["east_m"], np.nan), np.where(fixed, log["north_m"], np.nan),
+                  label="estimate")
+    held = np.isfinite(log["sp_north_m"]) & np.isfinite(log["sp_east_m"])
+    if held.any():
+        ax[0, 0].plot(log["sp_east_m"][held], log["sp_north_m"][held], "o", ms=3,
+                      label="position setpoint (where held)")
     ax[0, 0].set(xlabel="east (m)", ylabel="north (m)", aspect="equal", title="track")
     ax[0, 0].legend()
     ax[0, 1].plot(t, log["depth_m"], label="depth")
@@ -47,8 +66,9 @@ def plot(folder: str | Path, output: str | Path) -> Path:
     ax[0, 1].set(xlabel="t (s)", ylabel="depth (m)", title="depth")
     ax[0, 1].invert_yaxis()
     ax[0, 1].legend()
-    ax[1, 0].plot(t, np.degrees(log["yaw"]), label="heading")
-    ax[1, 0].plot(t, np.degrees(log["sp_yaw"]), "--", label="setpoint")
+    heading, wanted = heading_pair_deg(log["yaw"], log["sp_yaw"])
+    ax[1, 0].plot(t, heading, label="heading")
+    ax[1, 0].plot(t, wanted, "--", label="setpoint")
     ax[1, 0].set(xlabel="t (s)", ylabel="deg", title="heading")
     ax[1, 0].legend()
     names = [n for n in log.dtype.names or () if n.startswith("thrust_")]
@@ -69,10 +89,7 @@ def plot(folder: str | Path, output: str | Path) -> Path:
     ax[2, 1].set(xlabel="t (s)", ylabel="share", title="share of each DOF's demand achieved")
     ax[2, 1].legend(fontsize="small", ncol=6)
     fig.tight_layout()
-    out = Path(output)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return fig
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -47,6 +47,21 @@ def wrap_pi(angle_rad: float) -> float:
     return wrapped - math.pi
 
 
+def heading_pair_deg(real_rad: np.ndarray, desired_rad: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Real and desired headings (rad, same length) as degrees to draw on one axis: the real one
+    unwrapped (no 360° jumps where it crosses ±180°), the desired one at the real one minus their
+    difference wrapped into [−180°, 180°), so the gap between the two lines is the heading
+    error; both moved by one multiple of 360° that puts the first real sample in (−180°, 180°].
+    NaN stays NaN (a heading not held, or not known yet)."""
+    real = np.asarray(real_rad, dtype=float).copy()
+    known = np.isfinite(real)
+    real[known] = np.unwrap(real[known])
+    error = (real - np.asarray(desired_rad, dtype=float) + math.pi) % _TWO_PI - math.pi
+    shift = real[known][0] - wrap_pi(float(real[known][0])) if known.any() else 0.0
+    return np.degrees(real - shift), np.degrees(real - error - shift)
+
+
 def rotation_ned_from_body(phi: float, theta: float, psi: float) -> np.ndarray:
     """R_zyx(φ, θ, ψ) (3×3, angles in rad): a body-frame vector v_b is ``R @ v_b`` in NED."""
     cphi, sphi = math.cos(phi), math.sin(phi)

@@ -11,7 +11,9 @@ folder:
   waypoints, the path flown and where each fault was injected.
 
 "Desired" is the point of the current leg nearest the vehicle and the leg's heading: the
-reference the track-keeping controller follows.
+reference the track-keeping controller follows. ψ real is drawn unwrapped and ψ desired beside
+it at the wrapped heading error (``hal.frames.heading_pair_deg``), so a leg at 270° flown at
+−90° is one line, not two 360° apart.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
+from hal.frames import heading_pair_deg  # noqa: E402
 from mission.results import Waypoint, track_errors  # noqa: E402
 
 
@@ -42,13 +45,22 @@ def desired_pose(eta: np.ndarray, track: Sequence[Waypoint]) -> np.ndarray:
     return np.column_stack([foot, headings])
 
 
-def _wrap_deg(values: np.ndarray) -> np.ndarray:
-    return (values + 180.0) % 360.0 - 180.0
-
-
 def plot_run(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: str,
              window: tuple[float, float], faults: Sequence[dict[str, Any]] = ()) -> list[Path]:
     """Write ``tracking.png`` and ``track.png`` for the truth arrays over ``window`` (sim s)."""
+    fig = tracking_figure(truth, track, title=title, window=window, faults=faults)
+    tracking = folder / "tracking.png"
+    fig.savefig(tracking, dpi=90)
+    plt.close(fig)
+    return [tracking, _plot_plane(truth, track, folder, title=title, window=window,
+                                  faults=faults)]
+
+
+def tracking_figure(truth: Any, track: Sequence[Waypoint], *, title: str,
+                    window: tuple[float, float], faults: Sequence[dict[str, Any]] = ()) -> Any:
+    """The ``tracking.png`` figure (matplotlib ``Figure``; the caller closes it) for the truth
+    arrays over ``window`` (sim s): its first row x, y, ψ desired (dashed) and real, its second
+    the deviations (ψ's wrapped into [−180°, 180°))."""
     t_all = truth["t_s"]
     keep = (t_all >= window[0]) & (t_all <= window[1])
     t = t_all[keep] - window[0]
@@ -59,15 +71,15 @@ def plot_run(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: str,
     fault_times = [f["injected_at_s"] - window[0] for f in faults]
 
     fig, axes = plt.subplots(4, 4, figsize=(18, 11), sharex=True)
-    real = (eta[:, 0], eta[:, 1], _wrap_deg(np.degrees(eta[:, 5])))
-    wanted = (desired[:, 0], desired[:, 1], _wrap_deg(np.degrees(desired[:, 2])))
+    psi_real, psi_wanted = heading_pair_deg(eta[:, 5], desired[:, 2])
+    real = (eta[:, 0], eta[:, 1], psi_real)
+    wanted = (desired[:, 0], desired[:, 1], psi_wanted)
     for col, (label, unit) in enumerate((("x", "m"), ("y", "m"), ("ψ", "deg"))):
         axes[0, col].plot(t, wanted[col], "--", label=f"{label}d")
         axes[0, col].plot(t, real[col], label=f"{label}r")
         axes[0, col].set_ylabel(f"{label} [{unit}]")
         axes[0, col].legend(loc="best", fontsize=8)
-        deviation = real[col] - wanted[col]
-        axes[1, col].plot(t, _wrap_deg(deviation) if col == 2 else deviation)
+        axes[1, col].plot(t, real[col] - wanted[col])  # ψ: the wrapped error by construction
         axes[1, col].set_ylabel(f"Δ{label} [{unit}]")
     for col, (index, label, unit) in enumerate(((0, "X", "N"), (1, "Y", "N"), (5, "N", "N·m"))):
         axes[2, col].plot(t, tau[:, index])
@@ -98,10 +110,15 @@ def plot_run(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: str,
             ax.axvline(ft, color="red", alpha=0.5, linewidth=1)
     fig.suptitle(title)
     fig.tight_layout()
-    tracking = folder / "tracking.png"
-    fig.savefig(tracking, dpi=90)
-    plt.close(fig)
+    return fig
 
+
+def _plot_plane(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: str,
+                window: tuple[float, float], faults: Sequence[dict[str, Any]]) -> Path:
+    """Write ``track.png``: the x–y plane over ``window`` (sim s); returns its path."""
+    t_all = truth["t_s"]
+    keep = (t_all >= window[0]) & (t_all <= window[1])
+    eta = truth["eta"][keep]
     fig, ax = plt.subplots(figsize=(7, 6))
     ax.plot([p.east_m for p in track], [p.north_m for p in track], "o--", color="grey",
             label="waypoints")
@@ -122,4 +139,4 @@ def plot_run(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: str,
     plane = folder / "track.png"
     fig.savefig(plane, dpi=90)
     plt.close(fig)
-    return [tracking, plane]
+    return plane

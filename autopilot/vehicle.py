@@ -74,6 +74,8 @@ PARAMETERS: tuple[ParamDef, ...] = (
 
 FRAME_TIMEOUT_S = 0.5
 """Lockstep: wall-clock seconds one :meth:`Vehicle.step` waits for a sensor frame."""
+MISSION_REPLACED_TEXT = "Mission replaced in flight: flown from next start"
+"""What the pilot is told when a mission arrives while AUTO flies armed (a STATUSTEXT: ≤ 50)."""
 
 
 class SensorSource(Protocol):
@@ -295,14 +297,20 @@ class Vehicle:
 
     def load_mission(self, mission: Any) -> Result:
         """Store ``mission`` (a ``mission.items.Mission``, item 0 home) for AUTO; every item is
-        validated first and a bad one refuses the whole mission."""
+        validated first and a bad one refuses the whole mission. One loaded while AUTO flies
+        armed is said as :data:`MISSION_REPLACED_TEXT` (a warning): the run in progress goes
+        on, the new mission is flown from AUTO's next start."""
         code, reason, index = validate_mission(mission)
         if code != ACCEPTED or len(mission.items) < 2:
             text = f"item {index}: {reason}" if code != ACCEPTED else "no items after home"
             self._say(Severity.WARNING, f"Mission refused: {text}"[:50])
             return Result(False, text)
+        flying = self.armed and self._mode is self.auto
         self.auto.load(mission)
         self._say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")
+        if flying:
+            # the run in progress goes on; AUTO's next entry (or MISSION_START) flies the new one
+            self._say(Severity.WARNING, MISSION_REPLACED_TEXT)
         return Result(True)
 
     def start_mission(self, first_item: int = 0) -> Result:

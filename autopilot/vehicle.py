@@ -46,6 +46,7 @@ from autopilot.allocation import AllocationError, AllocationResult, ThrustAlloca
 from autopilot.control.controller import ControlConfig, Controller, Setpoints
 from autopilot.events import EventQueue, Severity
 from autopilot.failsafe import Action, FailsafeConfig, Failsafes
+from autopilot.fence import Refusal, mission_outside_fence
 from autopilot.health.effectiveness import (
     EffectivenessConfig,
     EffectivenessEstimator,
@@ -295,14 +296,24 @@ class Vehicle:
         FS_GCS_*)."""
         self.failsafes.gcs_heartbeat(self.clock.now_s() if now_s is None else now_s)
 
+    def mission_refusal(self, mission: Any) -> Refusal | None:
+        """Why ``mission`` cannot be flown, as (MAV_MISSION_RESULT, reason, item index): an
+        item that is no valid mission item, or one outside the fence (:mod:`autopilot.fence`);
+        None when it can. Asks, changes nothing, says nothing."""
+        code, reason, index = validate_mission(mission)
+        if code != ACCEPTED:
+            return code, reason, index
+        return mission_outside_fence(mission.items, self.auto.to_local, self.params)
+
     def load_mission(self, mission: Any) -> Result:
         """Store ``mission`` (a ``mission.items.Mission``, item 0 home) for AUTO; every item is
-        validated first and a bad one refuses the whole mission. One loaded while AUTO flies
+        validated first (:meth:`mission_refusal`: the items, the fence) and a bad one refuses
+        the whole mission. One loaded while AUTO flies
         armed is said as :data:`MISSION_REPLACED_TEXT` (a warning): the run in progress goes
         on, the new mission is flown from AUTO's next start."""
-        code, reason, index = validate_mission(mission)
-        if code != ACCEPTED or len(mission.items) < 2:
-            text = f"item {index}: {reason}" if code != ACCEPTED else "no items after home"
+        refusal = self.mission_refusal(mission)
+        if refusal is not None or len(mission.items) < 2:
+            text = f"item {refusal[2]}: {refusal[1]}" if refusal else "no items after home"
             self._say(Severity.WARNING, f"Mission refused: {text}"[:50])
             return Result(False, text)
         flying = self.armed and self._mode is self.auto

@@ -204,8 +204,11 @@ class MissionProtocol:
     ``set_current(seq) -> bool`` for MISSION_SET_CURRENT (True: accepted; without it the
     protocol only remembers the number); ``current_seq() -> int`` the item being run (marked
     ``current`` on download and reported in MISSION_CURRENT); ``home() -> MissionItem | None``
-    the vehicle's home, downloaded as item 0. ``system_id``/``component_id`` are this vehicle's,
-    for telling which messages are addressed to it.
+    the vehicle's home, downloaded as item 0; ``check(mission) -> (MAV_MISSION_RESULT, reason,
+    item index) | None`` the vehicle's own refusal of a whole uploaded mission (its fence),
+    asked when the last item arrived: a refusal ends the upload with that result and a
+    STATUSTEXT "Item N: reason", the stored mission unchanged. ``system_id``/``component_id``
+    are this vehicle's, for telling which messages are addressed to it.
     """
 
     def __init__(self, store: MissionStorage, *, system_id: int = 1, component_id: int = 1,
@@ -213,6 +216,7 @@ class MissionProtocol:
                  set_current: Callable[[int], bool] | None = None,
                  current_seq: Callable[[], int] | None = None,
                  home: Callable[[], MissionItem | None] | None = None,
+                 check: Callable[[Mission], tuple[int, str, int] | None] | None = None,
                  upload_timeout_s: float = UPLOAD_TIMEOUT_S,
                  request_retry_s: float = REQUEST_RETRY_S) -> None:
         self.store = store
@@ -223,6 +227,7 @@ class MissionProtocol:
         self._set_current = set_current
         self._current_seq = current_seq
         self._home = home
+        self._check = check
         self.upload_timeout_s = upload_timeout_s
         self.request_retry_s = request_retry_s
         self.counters = ProtocolCounters()
@@ -390,7 +395,14 @@ class MissionProtocol:
         if len(up.items) < up.count:
             return [self._request_next(up, now_s)]
         self._upload = None
-        out = self._replace(Mission(tuple(up.items)), source)
+        mission = Mission(tuple(up.items))
+        refusal = self._check(mission) if self._check is not None else None
+        if refusal is not None:
+            code, reason, index = refusal
+            self.counters.uploads_refused += 1
+            return [_ack(source, code),
+                    _statustext(mav.MAV_SEVERITY_WARNING, f"Item {index}: {reason}")]
+        out = self._replace(mission, source)
         if out[0].type == ACCEPTED:
             self.counters.uploads_completed += 1
             self._completed = (source, up.count)

@@ -98,7 +98,7 @@ def build_links(vehicle: Any, urls: Sequence[str], clock: Clock, *, origin: Geod
     missions = MissionProtocol(MissionStore(state_dir / MISSION_FILE), system_id=system_id,
                                on_mission=_mission_to_vehicle(vehicle),
                                set_current=_set_current(vehicle), current_seq=face.current_seq,
-                               home=face.home_item)
+                               home=face.home_item, check=vehicle.mission_refusal)
     if len(missions.mission.items) >= 2:
         vehicle.load_mission(missions.mission)
     stations = GroundStations(endpoints, face, params, vehicle.events, missions=missions,

@@ -1,0 +1,56 @@
+"""The fence: how far from the origin and how deep a mission may send the vehicle.
+
+Imports ``autopilot.params``, ``hal.mavlink`` and ``mission.items``; never the loop.
+ArduPilot's parameter names: ``FENCE_ENABLE`` (0 off, 1 on), ``FENCE_RADIUS`` (m, a circle
+about the origin every local position is about: the vehicle's home), ``FENCE_ALT_MIN`` (m, the
+deepest point as an altitude, negative below the surface, as ArduSub reads it). A mission with
+a position outside is refused at upload, naming the item and why, with the MAV_MISSION_RESULT
+of the field at fault (INVALID_PARAM5_X for the distance, INVALID_PARAM7 for the depth); the
+stored mission stays. Departure from ArduSub: ``FENCE_ENABLE`` is 1 by default (ArduSub's is
+0), so a waypoint 100 km away is never flown by mistake. Not done yet: the fence in flight
+(a breach and its action).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from autopilot.params import ParamDef
+from hal.mavlink import mavlink2
+from mission.items import has_position
+
+PARAMETERS: tuple[ParamDef, ...] = (
+    ParamDef("FENCE_ENABLE", 1, 0, 1, "", "Fence: 0 off, 1 missions checked against it at "
+             "upload", integer=True),
+    ParamDef("FENCE_RADIUS", 300.0, 30.0, 10000.0, "m", "Fence: largest horizontal distance "
+             "from the origin (home)"),
+    ParamDef("FENCE_ALT_MIN", -100.0, -1000.0, 0.0, "m", "Fence: the deepest point, as an "
+             "altitude (negative: below the surface)"),
+)
+
+Refusal = tuple[int, str, int]
+"""(MAV_MISSION_RESULT, reason, index of the item at fault)."""
+
+
+def mission_outside_fence(items: Sequence[Any], to_local: Callable[[Any], tuple[float, ...]],
+                          params: Mapping[str, float]) -> Refusal | None:
+    """The first item of ``items`` (item 0, home, excepted) whose position lies outside the
+    fence of ``params``, as a :data:`Refusal`; None when every one is inside or the fence is off.
+    ``to_local`` gives an item's (north, east, down) in m about the origin."""
+    if not params["FENCE_ENABLE"]:
+        return None
+    radius_m, deepest_m = params["FENCE_RADIUS"], -params["FENCE_ALT_MIN"]
+    for index, item in enumerate(items[1:], start=1):
+        if not has_position(item):
+            continue
+        north, east, down = to_local(item)[:3]
+        distance = math.hypot(north, east)
+        if distance > radius_m:
+            return (mavlink2.MAV_MISSION_INVALID_PARAM5_X,
+                    f"{distance:.0f} m out, fence {radius_m:.0f} m", index)
+        if down > deepest_m:
+            return (mavlink2.MAV_MISSION_INVALID_PARAM7,
+                    f"{down:.0f} m deep, fence {deepest_m:.0f} m", index)
+    return None

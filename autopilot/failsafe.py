@@ -29,6 +29,9 @@ FS_DOF_ACTION    (ours; ArduSub has none) the ready thrusters lost a degree of f
 FS_DEPTH_ERR     (ours) the depth is off its target by more than this (m; 0 off) and has not
                  come ``DEPTH_PROGRESS`` of it closer for ``DEPTH_STALL_S`` (a commanded
                  descent closes at its rate and never fires): warn
+FENCE_ACTION     the estimated position is outside the fence while armed (the vehicle
+                 passes :func:`autopilot.fence.breach`'s reason: FENCE_ENABLE, FENCE_RADIUS,
+                 FENCE_ALT_MIN): 0 report only, 1 surface (ArduPilot's name)
 ================ ============================================================================
 
 A failed thruster that costs no DOF is the thruster monitor's event alone: the allocator
@@ -50,6 +53,8 @@ PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("FS_GCS_ENABLE", 0, 0, 4, "", "GCS failsafe: 0 off, 1 warn, 2 disarm, 3 depth "
              "hold, 4 surface", integer=True),
     ParamDef("FS_GCS_TIMEOUT", 5.0, 0.1, 120.0, "s", "GCS heartbeat timeout"),
+    ParamDef("FENCE_ACTION", 1, 0, 1, "", "Fence breached in flight: 0 report only, 1 surface",
+             integer=True),
     ParamDef("FS_PILOT_INPUT", 1, 0, 2, "", "Pilot input failsafe: 0 off, 1 warn and neutral "
              "sticks, 2 disarm", integer=True),
     ParamDef("FS_PILOT_TIMEOUT", 3.0, 0.1, 10.0, "s", "Pilot input timeout"),
@@ -115,6 +120,7 @@ class FailsafeConfig:
     ekf_sigma_limit_m: float
     dof_action: int
     depth_error_m: float
+    fence_action: int
 
     @classmethod
     def from_params(cls, values: Mapping[str, float]) -> FailsafeConfig:
@@ -126,7 +132,7 @@ class FailsafeConfig:
                    v["BATT_CRT_VOLT"], v["BATT_CRT_MAH"], int(v["BATT_FS_LOW_ACT"]),
                    int(v["BATT_FS_CRT_ACT"]), int(v["FS_EKF_ACTION"]),
                    v["FS_EKF_THRESH"] * float(values.get("WP_RADIUS", 1.0)),
-                   int(v["FS_DOF_ACTION"]), v["FS_DEPTH_ERR"])
+                   int(v["FS_DOF_ACTION"]), v["FS_DEPTH_ERR"], int(v["FENCE_ACTION"]))
 
 
 _GCS_ACTIONS = {1: Action.WARN, 2: Action.DISARM, 3: Action.DEPTH_HOLD, 4: Action.SURFACE}
@@ -135,6 +141,7 @@ _LEAK_ACTIONS = {1: Action.WARN, 2: Action.SURFACE}
 _BATT_ACTIONS = {1: Action.WARN, 2: Action.DISARM, 3: Action.SURFACE}
 _EKF_ACTIONS = {1: Action.WARN, 2: Action.DISARM, 3: Action.DEPTH_HOLD}
 _DOF_ACTIONS = {0: Action.WARN, 1: Action.HOLD, 2: Action.SURFACE}
+_FENCE_ACTIONS = {0: Action.WARN, 1: Action.SURFACE}
 
 
 class Failsafes:
@@ -188,8 +195,10 @@ class Failsafes:
     # --- one iteration
     def update(self, now_s: float, *, armed: bool, estimate: Any, needs_position: bool,
                needs_depth: bool, lost_dofs: Sequence[str],
-               depth_target_m: float | None = None) -> list[Action]:
+               depth_target_m: float | None = None,
+               fence_breach: str | None = None) -> list[Action]:
         """Check every failsafe at ``now_s``; returns the actions that fired now.
+        ``fence_breach``: why the vehicle is outside the fence (None: inside, or unknown).
         ``depth_target_m``: the depth the mode holds (m, down; None: not held)."""
         c = self.config
         actions: list[Action] = []
@@ -245,6 +254,10 @@ class Failsafes:
         off = armed and (stalled or ("depth" in self.active and error > c.depth_error_m > 0.0))
         self._edge(now_s, "depth", off, Action.WARN, actions,
                    f"Depth error: {error:.1f} m off target", "Depth error cleared")
+
+        self._edge(now_s, "fence", armed and fence_breach is not None,
+                   _FENCE_ACTIONS.get(c.fence_action), actions,
+                   f"Fence breached: {fence_breach}"[:50], "Fence: back inside")
         return actions
 
     def _depth_stalled(self, now_s: float, error_m: float) -> bool:

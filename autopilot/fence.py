@@ -7,14 +7,17 @@ deepest point as an altitude, negative below the surface, as ArduSub reads it). 
 a position outside is refused at upload, naming the item and why, with the MAV_MISSION_RESULT
 of the field at fault (INVALID_PARAM5_X for the distance, INVALID_PARAM7 for the depth); the
 stored mission stays. Departure from ArduSub: ``FENCE_ENABLE`` is 1 by default (ArduSub's is
-0), so a waypoint 100 km away is never flown by mistake. Not done yet: the fence in flight
-(a breach and its action).
+0), so a waypoint 100 km away is never flown by mistake. In flight the vehicle checks its estimate
+against the same fence each iteration (:func:`breach`) and the failsafes
+(:mod:`autopilot.failsafe`) take ``FENCE_ACTION``: 0 report only, 1 surface (the default:
+ArduSub's failsafes surface where a copter would return to launch).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from autopilot.params import ParamDef
@@ -34,23 +37,42 @@ Refusal = tuple[int, str, int]
 """(MAV_MISSION_RESULT, reason, index of the item at fault)."""
 
 
+@dataclass(frozen=True)
+class Breach:
+    """How a position is outside the fence: ``deep`` (below the depth limit; else too far out)
+    and the reason, e.g. "312 m out, fence 300 m"."""
+
+    deep: bool
+    reason: str
+
+
+def breach(north_m: float, east_m: float, down_m: float, params: Mapping[str, float]
+           ) -> Breach | None:
+    """How the position (m NED about the origin) is outside the fence of ``params``; None
+    inside it or with the fence off."""
+    if not params["FENCE_ENABLE"]:
+        return None
+    radius_m, deepest_m = params["FENCE_RADIUS"], -params["FENCE_ALT_MIN"]
+    distance = math.hypot(north_m, east_m)
+    if distance > radius_m:
+        return Breach(False, f"{distance:.0f} m out, fence {radius_m:.0f} m")
+    if down_m > deepest_m:
+        return Breach(True, f"{down_m:.0f} m deep, fence {deepest_m:.0f} m")
+    return None
+
+
 def mission_outside_fence(items: Sequence[Any], to_local: Callable[[Any], tuple[float, ...]],
                           params: Mapping[str, float]) -> Refusal | None:
     """The first item of ``items`` (item 0, home, excepted) whose position lies outside the
     fence of ``params``, as a :data:`Refusal`; None when every one is inside or the fence is off.
     ``to_local`` gives an item's (north, east, down) in m about the origin."""
-    if not params["FENCE_ENABLE"]:
-        return None
-    radius_m, deepest_m = params["FENCE_RADIUS"], -params["FENCE_ALT_MIN"]
     for index, item in enumerate(items[1:], start=1):
         if not has_position(item):
             continue
         north, east, down = to_local(item)[:3]
-        distance = math.hypot(north, east)
-        if distance > radius_m:
-            return (mavlink2.MAV_MISSION_INVALID_PARAM5_X,
-                    f"{distance:.0f} m out, fence {radius_m:.0f} m", index)
-        if down > deepest_m:
-            return (mavlink2.MAV_MISSION_INVALID_PARAM7,
-                    f"{down:.0f} m deep, fence {deepest_m:.0f} m", index)
+        outside = breach(north, east, down, params)
+        if outside is not None:
+            code = (mavlink2.MAV_MISSION_INVALID_PARAM7 if outside.deep
+                    else mavlink2.MAV_MISSION_INVALID_PARAM5_X)
+            return code, outside.reason, index
     return None

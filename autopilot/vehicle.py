@@ -46,7 +46,7 @@ from autopilot.allocation import AllocationError, AllocationResult, ThrustAlloca
 from autopilot.control.controller import ControlConfig, Controller, Setpoints
 from autopilot.events import EventQueue, Severity
 from autopilot.failsafe import Action, FailsafeConfig, Failsafes
-from autopilot.fence import Refusal, mission_outside_fence
+from autopilot.fence import Refusal, breach, mission_outside_fence
 from autopilot.health.effectiveness import (
     EffectivenessConfig,
     EffectivenessEstimator,
@@ -493,7 +493,8 @@ class Vehicle:
                                         needs_position=self._mode.needs_position,
                                         needs_depth=self._mode.needs_depth,
                                         lost_dofs=result.lost_dofs,
-                                        depth_target_m=self.setpoints.depth_m)
+                                        depth_target_m=self.setpoints.depth_m,
+                                        fence_breach=self._fence_breach())
         self._apply(actions)
         self.thrusters.publish_node_status(now)
         if self.recorder is not None:
@@ -589,6 +590,15 @@ class Vehicle:
                 reach.append(abs(float(self.allocator.allocate(demand).tau_achieved[i])))
             out.append(min(reach))
         return tuple(out)
+
+    def _fence_breach(self) -> str | None:
+        """Why the estimated position is outside the fence; None inside, with the fence off,
+        or without a position."""
+        e = self._estimate
+        if not e.position_ok:
+            return None
+        outside = breach(e.north_m, e.east_m, e.depth_m, self.params)
+        return None if outside is None else outside.reason
 
     def _apply(self, actions: Sequence[Action]) -> None:
         for action in actions:

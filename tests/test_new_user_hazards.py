@@ -87,3 +87,22 @@ def test_a_mission_uploaded_while_auto_flies_is_said(stack: tuple[Stack, str]) -
     gcs.pump(1.0)
     assert "Mission replaced in flight: flown from next start" in gcs.statustexts, \
         gcs.statustexts
+
+
+@pytest.mark.parametrize(("action", "mode"), [(1, "SURFACE"), (0, "ALT_HOLD")])
+def test_outside_the_fence_in_flight_the_fence_action_is_taken(
+        action: int, mode: str, tmp_path: Path) -> None:
+    from tests.closed_loop import ClosedLoop  # the autopilot and the simulator in one process
+    loop = ClosedLoop(tmp_path, start=(40.0, 0.0, 5.0, 0.0),
+                      params={"FENCE_RADIUS": 30.0, "FENCE_ACTION": action,
+                              "FS_PILOT_INPUT": 0})
+    try:
+        v = loop.vehicle
+        loop.settle()
+        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
+        loop.run_until(v.clock.now_s() + 1.0)
+        texts = [e.text for e in v.events.drain()]
+    finally:
+        loop.close()
+    assert [t for t in texts if t.startswith("Fence")] == ["Fence breached: 40 m out, fence 30 m"]
+    assert v.mode.name == mode

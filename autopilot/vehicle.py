@@ -308,9 +308,9 @@ class Vehicle:
     def load_mission(self, mission: Any) -> Result:
         """Store ``mission`` (a ``mission.items.Mission``, item 0 home) for AUTO; every item is
         validated first (:meth:`mission_refusal`: the items, the fence) and a bad one refuses
-        the whole mission. One loaded while AUTO flies
-        armed is said as :data:`MISSION_REPLACED_TEXT` (a warning): the run in progress goes
-        on, the new mission is flown from AUTO's next start."""
+        the whole mission. One loaded while AUTO flies armed is said as
+        :data:`MISSION_REPLACED_TEXT` (a warning): the run in progress goes on, the new mission
+        is flown from AUTO's next start."""
         refusal = self.mission_refusal(mission)
         if refusal is not None or len(mission.items) < 2:
             text = f"item {refusal[2]}: {refusal[1]}" if refusal else "no items after home"

@@ -98,7 +98,7 @@ class VehicleLink:
     def log_to(self, path: Path) -> None:
         """From now on keep every packet received and sent in the tlog at ``path`` (created or
         emptied; closed by :meth:`close`)."""
-        self._tlog = open(path, "wb")  # noqa: SIM115  (open until close())
+        self._tlog = open(path, "wb")  # open until close()
         self.conn.message_hooks.append(lambda _conn, msg: self._log(msg))
         self.conn.mav.set_send_callback(self._log)
 

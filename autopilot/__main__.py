@@ -158,16 +158,16 @@ def _checked_sets(params: ParamRegistry, texts: Sequence[str]) -> list[tuple[str
     checked = []
     for text in texts:
         name, sep, value = (part.strip() for part in text.partition("="))
+        if not sep or not name:
+            raise ParamError(f"--set {text}: expected NAME=VALUE")
         try:
-            if not sep or not name:
-                raise ParamError("expected NAME=VALUE")
-            try:
-                number = float(value)
-            except ValueError:
-                raise ParamError(f"value {value!r} is not a number") from None
+            number = float(value)
+        except ValueError:
+            raise ParamError(f"{name}: value {value!r} is not a number (--set {text})") from None
+        try:
             checked.append((name, params.definition(name).check(number)))
         except ParamError as exc:
-            raise ParamError(f"--set {text}: {str(exc).removeprefix(name + ': ')}") from None
+            raise ParamError(f"{exc} (--set {text})") from None
     return checked
 
 

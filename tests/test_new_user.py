@@ -100,10 +100,11 @@ def test_simulator_bad_start_or_current_is_one_line(argv: list[str], message: st
 
 
 @pytest.mark.parametrize(("sets", "message"), [
-    (["WPNAV_SPEED=abc"], "--set WPNAV_SPEED=abc: value 'abc' is not a number"),
-    (["WPNAV_SPEED=100", "WPNAV_SPEED=abc"], "--set WPNAV_SPEED=abc: value 'abc' is not a number"),
+    (["WPNAV_SPEED=abc"], "WPNAV_SPEED: value 'abc' is not a number (--set WPNAV_SPEED=abc)"),
+    (["WPNAV_SPEED=100", "WPNAV_SPEED=abc"],
+     "WPNAV_SPEED: value 'abc' is not a number (--set WPNAV_SPEED=abc)"),
     (["WPNAV_SPEED"], "--set WPNAV_SPEED: expected NAME=VALUE"),
-    (["WPNAV_SPEED=100", "NOPE=1"], "--set NOPE=1: unknown parameter 'NOPE'"),
+    (["WPNAV_SPEED=100", "NOPE=1"], "unknown parameter 'NOPE' (--set NOPE=1)"),
 ])
 def test_autopilot_bad_set_names_the_parameter_and_changes_nothing(
         sets: list[str], message: str, tmp_path: Path) -> None:

@@ -39,7 +39,7 @@ from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, 
 from autopilot.vehicle import Vehicle
 from hal.atomic_file import remove_leftovers
 from hal.can_bus import CanBusError
-from hal.cli import OneLineParser, integer
+from hal.cli import OneLineParser, integer, number
 from hal.realtime import DEFAULT_PRIORITY, enter_realtime
 from hal.thruster_bus import ThrusterBus
 from hal.timing import Clock, LockstepClock, WallClock
@@ -135,7 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: MANUAL)")
     p.add_argument("--arm", action="store_true",
                    help="arm once the mode is entered (scenario runs without a ground station)")
-    p.add_argument("--duration", type=float, default=math.inf, metavar="S",
+    p.add_argument("--duration", type=number("s", above=0.0, finite=False), default=math.inf,
+                   metavar="S",
                    help="stop once the iterations run cover this many seconds on the loop's "
                         "clock (in lockstep: the simulator's --duration S, every frame answered; "
                         "default: until stopped)")

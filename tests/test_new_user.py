@@ -115,3 +115,14 @@ def test_autopilot_bad_set_names_the_parameter_and_changes_nothing(
     line = _one_line(done)
     assert line == f"ukwial-autopilot: {message}", line
     assert not params.exists()  # the good --set before the bad one was not stored either
+
+
+@pytest.mark.parametrize("duration", ["nan", "0", "-5", "soon"])
+def test_autopilot_bad_duration_is_one_line(duration: str, tmp_path: Path) -> None:
+    done = _run("autopilot", ["--params", str(tmp_path / "p.parm"), "--duration", duration],
+                tmp_path)
+    assert done.returncode == 2
+    line = _one_line(done)
+    assert line.startswith("ukwial-autopilot: error: argument --duration: must be > 0 s, got "), \
+        line
+    assert line.split(", got ", 1)[1].split(" (see")[0].strip("'") == duration

@@ -39,7 +39,7 @@ from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, 
 from autopilot.vehicle import Vehicle
 from hal.atomic_file import remove_leftovers
 from hal.can_bus import CanBusError
-from hal.cli import OneLineParser, integer
+from hal.cli import OneLineParser, integer, number
 from hal.realtime import DEFAULT_PRIORITY, enter_realtime
 from hal.thruster_bus import ThrusterBus
 from hal.timing import Clock, LockstepClock, WallClock
@@ -52,6 +52,9 @@ from mission.store import MissionStoreError
 log = logging.getLogger("autopilot")
 
 PROG = "ukwial-autopilot"
+DURATION_SLACK_S = 1e-6
+"""How far (s) short of ``--duration`` the iterations may end and still count as covering it
+(the lockstep clock is the frames' whole microseconds)."""
 DEFAULT_PARAMS = Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) \
     / "ukwial" / "params.parm"
 
@@ -132,9 +135,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: MANUAL)")
     p.add_argument("--arm", action="store_true",
                    help="arm once the mode is entered (scenario runs without a ground station)")
-    p.add_argument("--duration", type=float, default=math.inf, metavar="S",
-                   help="stop after this many seconds on the loop's clock (default: until "
-                        "stopped)")
+    p.add_argument("--duration", type=number("s", above=0.0, finite=False), default=math.inf,
+                   metavar="S",
+                   help="stop once the iterations run cover this many seconds on the loop's "
+                        "clock (in lockstep: the simulator's --duration S, every frame answered; "
+                        "default: until stopped)")
     p.add_argument("--priority", type=integer(0, 99), default=DEFAULT_PRIORITY, metavar="N",
                    help="SCHED_FIFO priority of the wall-clock loop, with its memory locked, as "
                         f"ArduPilot's Linux HAL runs its main loop (default: {DEFAULT_PRIORITY}; "
@@ -145,6 +150,26 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                    help="level of the messages on stderr (default: INFO)")
     return p
+
+
+def _checked_sets(params: ParamRegistry, texts: Sequence[str]) -> list[tuple[str, float]]:
+    """The ``--set NAME=VALUE`` options as (name, value in the parameter's units), every one
+    checked against its definition before any is stored; :class:`ParamError` naming the option
+    and why if one is bad (nothing is changed then)."""
+    checked = []
+    for text in texts:
+        name, sep, value = (part.strip() for part in text.partition("="))
+        if not sep or not name:
+            raise ParamError(f"--set {text}: expected NAME=VALUE")
+        try:
+            number = float(value)
+        except ValueError:
+            raise ParamError(f"{name}: value {value!r} is not a number (--set {text})") from None
+        try:
+            checked.append((name, params.definition(name).check(number)))
+        except ParamError as exc:
+            raise ParamError(f"{exc} (--set {text})") from None
+    return checked
 
 
 def _fail(message: str) -> int:
@@ -164,9 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         description = load_vehicle(args.vehicle)
         params = ParamRegistry(all_parameters(), args.params)
         params.load()
-        for text in args.set:
-            name, _, value = text.partition("=")
-            params.set(name.strip(), float(value))
+        for name, value in _checked_sets(params, args.set):
+            params.set(name, value)
         mission = load_mission_file(args.mission) if args.mission else None
     except (VehicleDescriptionError, ParamError, MissionError, OSError, ValueError) as exc:
         return _fail(str(exc))
@@ -273,16 +297,20 @@ def _new_run_dir(log_dir: Path) -> Path:
 
 def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float,
          rebooting: Callable[[], bool]) -> None:
-    """Iterate until stopped (or a ground station asked for a reboot); enter ``mode`` and arm as
-    soon as the estimate allows."""
+    """Iterate until stopped, a ground station asked for a reboot, or the iterations cover
+    ``duration_s`` (s on the loop's clock); enter ``mode`` and arm as soon as the estimate
+    allows."""
     pending_mode, pending_arm = mode, arm
     start_s: float | None = None
+    last_s: float | None = None
 
     def until(v: Vehicle) -> bool:
-        nonlocal pending_mode, pending_arm, start_s
+        nonlocal pending_mode, pending_arm, start_s, last_s
         now = v.clock.now_s()
         if start_s is None and v.iterations:
             start_s = now
+        period = 0.0 if last_s is None else now - last_s
+        last_s = now
         if pending_mode is not None and v.iterations \
                 and v.modes[pending_mode].refusal(v.estimate) is None:
             if v.set_mode(pending_mode).accepted:
@@ -290,7 +318,10 @@ def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, d
         if pending_arm and pending_mode is None and v.arming_refusal() is None:
             if v.arm().accepted:
                 pending_arm = False
-        return rebooting() or (start_s is not None and now - start_s >= duration_s)
+        # done once the iterations run cover duration_s, the last one's period included: in
+        # lockstep, the simulator's --duration of the same seconds, answered frame for frame
+        return rebooting() or (start_s is not None
+                               and now - start_s + period >= duration_s - DURATION_SLACK_S)
 
     vehicle.run(stop, until)
 

@@ -46,6 +46,7 @@ from autopilot.allocation import AllocationError, AllocationResult, ThrustAlloca
 from autopilot.control.controller import ControlConfig, Controller, Setpoints
 from autopilot.events import EventQueue, Severity
 from autopilot.failsafe import Action, FailsafeConfig, Failsafes
+from autopilot.fence import Refusal, breach, mission_outside_fence
 from autopilot.health.effectiveness import (
     EffectivenessConfig,
     EffectivenessEstimator,
@@ -74,6 +75,8 @@ PARAMETERS: tuple[ParamDef, ...] = (
 
 FRAME_TIMEOUT_S = 0.5
 """Lockstep: wall-clock seconds one :meth:`Vehicle.step` waits for a sensor frame."""
+MISSION_REPLACED_TEXT = "Mission replaced in flight: flown from next start"
+"""What the pilot is told when a mission arrives while AUTO flies armed (a STATUSTEXT: ≤ 50)."""
 
 
 class SensorSource(Protocol):
@@ -293,16 +296,32 @@ class Vehicle:
         FS_GCS_*)."""
         self.failsafes.gcs_heartbeat(self.clock.now_s() if now_s is None else now_s)
 
+    def mission_refusal(self, mission: Any) -> Refusal | None:
+        """Why ``mission`` cannot be flown, as (MAV_MISSION_RESULT, reason, item index): an
+        item that is no valid mission item, or one outside the fence (:mod:`autopilot.fence`);
+        None when it can. Asks, changes nothing, says nothing."""
+        code, reason, index = validate_mission(mission)
+        if code != ACCEPTED:
+            return code, reason, index
+        return mission_outside_fence(mission.items, self.auto.to_local, self.params)
+
     def load_mission(self, mission: Any) -> Result:
         """Store ``mission`` (a ``mission.items.Mission``, item 0 home) for AUTO; every item is
-        validated first and a bad one refuses the whole mission."""
-        code, reason, index = validate_mission(mission)
-        if code != ACCEPTED or len(mission.items) < 2:
-            text = f"item {index}: {reason}" if code != ACCEPTED else "no items after home"
+        validated first (:meth:`mission_refusal`: the items, the fence) and a bad one refuses
+        the whole mission. One loaded while AUTO flies armed is said as
+        :data:`MISSION_REPLACED_TEXT` (a warning): the run in progress goes on, the new mission
+        is flown from AUTO's next start."""
+        refusal = self.mission_refusal(mission)
+        if refusal is not None or len(mission.items) < 2:
+            text = f"item {refusal[2]}: {refusal[1]}" if refusal else "no items after home"
             self._say(Severity.WARNING, f"Mission refused: {text}"[:50])
             return Result(False, text)
+        flying = self.armed and self._mode is self.auto
         self.auto.load(mission)
         self._say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")
+        if flying:
+            # the run in progress goes on; AUTO's next entry (or MISSION_START) flies the new one
+            self._say(Severity.WARNING, MISSION_REPLACED_TEXT)
         return Result(True)
 
     def start_mission(self, first_item: int = 0) -> Result:
@@ -474,7 +493,8 @@ class Vehicle:
                                         needs_position=self._mode.needs_position,
                                         needs_depth=self._mode.needs_depth,
                                         lost_dofs=result.lost_dofs,
-                                        depth_target_m=self.setpoints.depth_m)
+                                        depth_target_m=self.setpoints.depth_m,
+                                        fence_breach=self._fence_breach())
         self._apply(actions)
         self.thrusters.publish_node_status(now)
         if self.recorder is not None:
@@ -570,6 +590,15 @@ class Vehicle:
                 reach.append(abs(float(self.allocator.allocate(demand).tau_achieved[i])))
             out.append(min(reach))
         return tuple(out)
+
+    def _fence_breach(self) -> str | None:
+        """Why the estimated position is outside the fence; None inside, with the fence off,
+        or without a position."""
+        e = self._estimate
+        if not e.position_ok:
+            return None
+        outside = breach(e.north_m, e.east_m, e.depth_m, self.params)
+        return None if outside is None else outside.reason
 
     def _apply(self, actions: Sequence[Action]) -> None:
         for action in actions:

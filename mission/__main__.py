@@ -15,7 +15,7 @@ exits 1; bad usage exits 2; Ctrl-C exits 130.
   monitor                 live: mode, armed, waypoint and distance, cross-track, thrusters
   fault N:MODE --control PORT   inject a fault into a running simulator (its --control port)
   run SCENARIO            simulator + autopilot + this ground station: a whole run, scored
-  compare RUN_DIR...      runs side by side (markdown table)
+  compare RUN_DIR...      finished runs side by side (markdown table; others skipped)
   campaign                fault campaign on a process pool or a Dask cluster
   demo                    the paper's experiment: nominal, thruster 3 off, thruster 3 failing
   scenarios               the shipped scenarios
@@ -32,12 +32,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hal.cli import OneLineParser, integer, number
-from hal.mavlink import mavutil
-from mission.compare import load_results, markdown_table
+from hal.cli import OneLineParser, integer, number, usage_error
+from mission.compare import finished_runs, load_results, markdown_table
 from mission.files import load_mission_file, save_plan, save_wpl, wpl_text
 from mission.ground import DEFAULT_MASTER, GroundStationError, VehicleLink
 from mission.items import MissionError
+from mission.monitor import status_line
+from mission.param_file import ParamInputError, param_value, read_param_file
 from mission.scenario import (
     CAMPAIGN_BASES,
     CAMPAIGN_MODES,
@@ -49,14 +50,15 @@ from mission.scenario import (
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+PROG = "ukwial-mission"
 DEMO_SCENARIOS = ("garus-nominal", "garus-thruster3-off", "garus-thruster3-fails",
                   "bluerov2-nominal", "bluerov2-thruster1-fails")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line (see the module doc)."""
-    parser = OneLineParser(prog="ukwial-mission", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog=PROG, description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--master", default=DEFAULT_MASTER,
                         help=f"pymavlink URL of the vehicle (default {DEFAULT_MASTER})")
     parser.add_argument("--timeout", type=number("s", above=0.0), default=10.0, metavar="S",
@@ -151,21 +153,52 @@ def _download(link: VehicleLink, args: argparse.Namespace) -> None:
     mission = link.download()
     if args.file is None:
         print(wpl_text(mission), end="")
-    elif args.file.suffix == ".plan":
+        return
+    if args.file.suffix == ".plan":
         save_plan(args.file, mission)
     else:
         save_wpl(args.file, mission)
+    print(f"downloaded {len(mission.items)} items (home + {len(mission.items) - 1}) "
+          f"to {args.file}")
 
 
-def _param(link: VehicleLink, args: argparse.Namespace) -> None:
+def _done(action: Callable[[VehicleLink, argparse.Namespace], object],
+          said: Callable[[argparse.Namespace], str]
+          ) -> Callable[[VehicleLink, argparse.Namespace], None]:
+    """``action``, then the one line ``said(args)`` saying what the vehicle accepted."""
+    def run(link: VehicleLink, args: argparse.Namespace) -> None:
+        action(link, args)
+        print(said(args))
+    return run
+
+
+PARAM_ARGUMENTS = {"get": 1, "set": 2, "list": 0, "save": 1, "load": 1}
+"""How many words each ``param`` action takes after it."""
+
+
+def _param_values(args: argparse.Namespace) -> list[tuple[str, float]]:
+    """The (name, value) pairs ``param set`` or ``param load`` will send, read before the
+    vehicle is reached (none for the other actions); :class:`ParamInputError` naming a wrong
+    count of words, a bad value or a bad file line."""
     action, rest = args.action, args.args
-    need = {"get": 1, "set": 2, "list": 0, "save": 1, "load": 1}[action]
+    need = PARAM_ARGUMENTS[action]
     if len(rest) != need:
-        raise GroundStationError(f"param {action} takes {need} argument(s), got {len(rest)}")
+        raise ParamInputError(f"param {action} takes {need} argument(s), got {len(rest)}")
+    if action == "set":
+        return [(rest[0], param_value(rest[0], rest[1]))]
+    if action == "load":
+        return read_param_file(Path(rest[0]))
+    return []
+
+
+def _param(link: VehicleLink, args: argparse.Namespace, values: list[tuple[str, float]]
+           ) -> None:
+    action, rest = args.action, args.args
     if action == "get":
         print(f"{rest[0]} {link.param_get(rest[0]):g}")
     elif action == "set":
-        print(f"{rest[0]} {link.param_set(rest[0], float(rest[1])):g}")
+        name, value = values[0]
+        print(f"{name} {link.param_set(name, value):g}")
     elif action in ("list", "save"):
         lines = [f"{name} {value:g}" for name, value in link.param_list().items()]
         if action == "list":
@@ -174,41 +207,35 @@ def _param(link: VehicleLink, args: argparse.Namespace) -> None:
             Path(rest[0]).write_text("\n".join(lines) + "\n", encoding="utf-8")
             print(f"saved {len(lines)} parameters to {rest[0]}")
     else:
-        for lineno, raw in enumerate(Path(rest[0]).read_text(encoding="utf-8").splitlines(), 1):
-            line = raw.split("#", 1)[0].replace(",", " ").split()
-            if not line:
-                continue
-            if len(line) != 2:
-                raise GroundStationError(f"{rest[0]}:{lineno}: expected 'NAME VALUE'")
-            link.param_set(line[0], float(line[1]))
-        print(f"loaded {rest[0]}")
+        for name, value in values:
+            link.param_set(name, value)
+        print(f"loaded {len(values)} parameters from {rest[0]}")
+
+
+def _param_command(args: argparse.Namespace) -> int:
+    """``param``: its values checked (exit 2 on a bad one, nothing sent), then the vehicle."""
+    try:
+        values = _param_values(args)
+    except ParamInputError as exc:
+        return usage_error(f"{PROG} param", str(exc))
+    return _with_vehicle(lambda link, a: _param(link, a, values))(args)
 
 
 def _monitor(link: VehicleLink, args: argparse.Namespace) -> None:
     from tqdm import tqdm
-    state: dict[str, Any] = {}
+    latest: dict[str, Any] = {}
 
     def take(msg: Any) -> None:
-        state[msg.get_type()] = msg
+        latest[msg.get_type()] = msg
     link.on_message = take
-    with tqdm(total=1, desc="mission", unit="wp", bar_format="{desc} {n}/{total} |{bar}| "
-              "{postfix}") as bar:
+    with tqdm(total=1, unit="wp", bar_format="mission {n}/{total} |{bar}| {desc}") as bar:
         while True:
             link.pump(1.0)
             link.send_heartbeat()
-            beat = link.heartbeat
-            mode = mavutil.mode_string_v10(beat) if beat is not None else "?"
-            armed = bool(beat is not None and beat.base_mode & 128)
-            current, nav = state.get("MISSION_CURRENT"), state.get("NAV_CONTROLLER_OUTPUT")
+            current = latest.get("MISSION_CURRENT")
             if current is not None and current.total != 65535:
                 bar.total, bar.n = max(current.total, 1), min(current.seq, current.total)
-            escs = [state[k] for k in ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8")
-                    if k in state]
-            thrusters = " ".join(f"{rpm}rpm/{cur / 100:.1f}A" for e in escs
-                                 for rpm, cur in zip(e.rpm, e.current, strict=True))
-            nav_text = f"dist {nav.wp_dist} m xtrack {nav.xtrack_error:.2f} m " if nav else ""
-            bar.set_postfix_str(f"{mode} {'ARMED' if armed else 'disarmed'} {nav_text}"
-                                f"| {thrusters or '–'}")
+            bar.set_description_str(status_line(latest, link.heartbeat))
             for text in link.statustexts:
                 bar.write(f"! {text}")
             link.statustexts.clear()
@@ -239,7 +266,15 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    print(markdown_table(load_results(args.runs)))
+    """The finished runs among the arguments side by side; every other argument is named on
+    stderr as skipped, and none at all is a failure."""
+    runs, skipped = finished_runs(args.runs)
+    for note in skipped:
+        print(f"{PROG} compare: skipped {note}", file=sys.stderr)
+    if not runs:
+        raise FileNotFoundError(f"no finished run folder (with results.json) among the "
+                                f"{len(args.runs)} argument(s)")
+    print(markdown_table(load_results(runs)))
     return 0
 
 
@@ -310,12 +345,16 @@ def _scenarios(args: argparse.Namespace) -> int:
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "upload": _with_vehicle(_upload),
     "download": _with_vehicle(_download),
-    "clear": _with_vehicle(lambda link, _: link.clear()),
-    "mode": _with_vehicle(lambda link, a: link.set_mode(a.name)),
-    "arm": _with_vehicle(lambda link, a: link.arm(force=a.force)),
-    "disarm": _with_vehicle(lambda link, _: link.disarm()),
-    "start": _with_vehicle(lambda link, _: link.start()),
-    "param": _with_vehicle(_param),
+    "clear": _with_vehicle(_done(lambda link, _: link.clear(), lambda _: "mission cleared")),
+    "mode": _with_vehicle(_done(lambda link, a: link.set_mode(a.name),
+                                lambda a: f"mode {a.name.upper()} set")),
+    "arm": _with_vehicle(_done(lambda link, a: link.arm(force=a.force),
+                               lambda a: "armed" + (" (forced past the pre-arm checks)"
+                                                    if a.force else ""))),
+    "disarm": _with_vehicle(_done(lambda link, _: link.disarm(), lambda _: "disarmed")),
+    "start": _with_vehicle(_done(lambda link, _: link.start(),
+                                 lambda _: "mission started (AUTO from item 1)")),
+    "param": _param_command,
     "monitor": _with_vehicle(_monitor),
     "fault": _fault,
     "run": _run,
@@ -338,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except (RuntimeError, MissionError, ScenarioError, FileNotFoundError) as exc:
         # RuntimeError: GroundStationError and the runner's RunError
-        print(f"ukwial-mission {args.command}: {exc}", file=sys.stderr)
+        print(f"{PROG} {args.command}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)

@@ -22,6 +22,12 @@ once the list goes quiet. Messages left over from earlier exchanges are read awa
 upload, a download or a clear starts, and an upload takes no MISSION_ACK ACCEPTED before its last
 item went out, so a late ACK cannot end it.
 
+``log_to(path)`` keeps a tlog of the link as MAVProxy does: every packet pymavlink parsed (its
+message hook) and every packet its packer sent (its send callback), each as pymavlink's own
+logfile records it (the packet behind an 8-byte big-endian time stamp, µs since the epoch);
+``mavlogdump.py`` and ``mavutil.mavlink_connection(path)`` read it. (pymavlink's
+``setup_logfile`` alone would not do: its UDP links never write received packets to it.)
+
 Items go on the wire as the vehicle side reads them (``mission.protocol``'s converters: x, y
 degrees × 10⁷ in global frames, metres × 10⁴ in LOCAL_NED).
 """
@@ -30,10 +36,12 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import time
 from collections.abc import Callable, Iterable
 from functools import partial
-from typing import Any
+from pathlib import Path
+from typing import Any, BinaryIO
 
 from hal.mavlink import mavlink2, mavutil
 from mission.items import Mission, MissionItem, result_name
@@ -45,6 +53,12 @@ GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
 RETRY_S = 1.0
 """Seconds without an answer before a request is sent again (QGC and MAVProxy: about 1 s)."""
 
+
+JOYSTICK_PERIOD_S = 0.04
+"""Wall seconds between the neutral MANUAL_CONTROLs of :meth:`VehicleLink.hold_sticks_neutral`
+(QGroundControl sends its joystick's MANUAL_CONTROL at 25 Hz)."""
+NEUTRAL_STICKS = (0, 0, 500, 0)
+"""MANUAL_CONTROL x, y, z, r with the sticks centred (ArduSub's z: 0…1000, 500 neutral)."""
 
 REASON_WAIT_S = 1.0
 """Longest wait (s) for the STATUSTEXT that gives a refusal's reason."""
@@ -77,7 +91,8 @@ class VehicleLink:
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                    source_component=GCS_COMPONENT_ID)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, OverflowError) as exc:
+            # OverflowError: a port beyond 65535 ("bind(): port must be 0-65535")
             raise GroundStationError(f"cannot open {url!r}: {exc}") from exc
         sock = getattr(self.conn, "port", None)
         if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
@@ -87,11 +102,43 @@ class VehicleLink:
         self.target_component = 1
         self.statustexts: list[str] = []
         self.heartbeat: Any = None
+        self._sticks_sent_s: float | None = None
+        self._tlog: BinaryIO | None = None
+
+    def log_to(self, path: Path) -> None:
+        """From now on keep every packet received and sent in the tlog at ``path`` (created or
+        emptied; closed by :meth:`close`)."""
+        self._tlog = open(path, "wb")  # open until close()
+        self.conn.message_hooks.append(lambda _conn, msg: self._log(msg))
+        self.conn.mav.set_send_callback(self._log)
+
+    def _log(self, msg: Any) -> None:
+        """``msg`` (just parsed or packed) into the tlog, stamped as pymavlink's logfile stamps
+        what it receives (µs since the epoch, the low two bits the link: 0)."""
+        if self._tlog is not None and msg.get_type() != "BAD_DATA":
+            usec = int(time.time() * 1.0e6) & ~3
+            self._tlog.write(struct.pack(">Q", usec) + msg.get_msgbuf())
+
+    def hold_sticks_neutral(self) -> None:
+        """From now on, while this link waits for anything, send MANUAL_CONTROL with the sticks
+        centred every :data:`JOYSTICK_PERIOD_S`, as QGroundControl does with a joystick
+        attached: the pilot is there, hands off, so the vehicle's pilot-input failsafe
+        (``FS_PILOT_INPUT``) stays quiet in AUTO and still guards a pilot that goes away."""
+        self._sticks_sent_s = -math.inf
+        self._keep_sticks()
+
+    def _keep_sticks(self) -> None:
+        if self._sticks_sent_s is None or time.monotonic() - self._sticks_sent_s \
+                < JOYSTICK_PERIOD_S:
+            return
+        self._sticks_sent_s = time.monotonic()
+        self.conn.mav.manual_control_send(self.target_system, *NEUTRAL_STICKS, 0)
 
     # --- receiving
     def _receive(self, timeout_s: float) -> Any:
         """The next message within ``timeout_s`` (0: only one already here; pymavlink's
         blocking read with a zero timeout gives up before it reads anything)."""
+        self._keep_sticks()
         msg = (self.conn.recv_match(blocking=True, timeout=timeout_s) if timeout_s > 0
                else self.conn.recv_match(blocking=False))
         if msg is None:
@@ -380,8 +427,11 @@ class VehicleLink:
         return dict(sorted(values.values()))
 
     def close(self) -> None:
-        """Close the connection."""
+        """Close the connection and its tlog (if :meth:`log_to` opened one)."""
         self.conn.close()
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
 
 
 def _mission_type_ok(msg: Any) -> bool:

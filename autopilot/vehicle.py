@@ -198,6 +198,9 @@ class Vehicle:
         self._stop = threading.Event()
         self.links: LinkService | None = None
         self._motor_test: tuple[int, float, float] | None = None
+        self._driven: tuple[tuple[float, ...], bool] = (self.thrusts_n, False)
+        """The thrusts (N) of the last RawCommand and whether they were driven (armed, or a
+        motor test while disarmed): what the thruster monitor expects the ESCs to follow."""
 
     # --- state the ground station reads
     @property
@@ -384,17 +387,19 @@ class Vehicle:
         self._say(Severity.INFO, f"Motor test: thruster {thruster + 1} {throttle:+.0%}")
         return Result(True)
 
-    def _send(self, thrusts: list[float], now: float) -> None:
-        """The iteration's one RawCommand: the thrusts, or a motor test's while disarmed."""
+    def _send(self, thrusts: list[float], now: float) -> tuple[tuple[float, ...], bool]:
+        """The iteration's one RawCommand: the thrusts, or a motor test's while disarmed.
+        Returns the thrusts sent (N) and whether they were driven (else neutral went out)."""
         test = self._motor_test
         if test is not None and (self.armed or now >= test[2]):
             self._motor_test = test = None
         if test is None:
             self.thrusters.send_thrusts(thrusts, armed=self.armed)
-            return
+            return tuple(thrusts), self.armed
         single = [0.0] * len(thrusts)
         single[test[0]] = test[1]
         self.thrusters.send_thrusts(single, armed=True)
+        return tuple(single), True
 
     # --- the loop
     def step(self) -> bool:
@@ -437,10 +442,10 @@ class Vehicle:
                                  self.controller.speed_fit.factor, armed=self.armed)
         thrusts = (self.dither.apply(now, result.thrust_n, self.allocator.null_space)
                    if self.armed else result.thrust_n).tolist()
-        self._send(thrusts, now)
+        (sent, driven), self._driven = self._driven, self._send(thrusts, now)
         previous, self.thrusts_n = self.thrusts_n, tuple(thrusts)
 
-        report = self.monitor.update(now, previous, armed=self.armed,
+        report = self.monitor.update(now, sent, armed=driven,
                                      statuses=self.thrusters.thruster_statuses(),
                                      node_statuses=self.thrusters.thruster_node_statuses())
         for ev in report.events:

@@ -10,6 +10,7 @@ order" are ordered like ``vehicle.thrusters``; ESC indices and node ids are the 
 
     with ThrusterBus(load_vehicle("ukwial"), "auto", clock=loop_clock) as thrusters:
         thrusters.send_thrusts(f_n, armed=armed)         # once per control loop (N per thruster)
+        thrusters.sent_commands()                        # what that RawCommand said, thruster order
         thrusters.publish_node_status(loop_clock.now_s())  # the autopilot node's 1 Hz NodeStatus
         thrusters.poll()                                 # or reader_thread=True
         statuses = thrusters.thruster_statuses()         # EscSample | None per thruster
@@ -45,6 +46,11 @@ class Thrusters(Protocol):
 
     def send_neutral(self) -> bool:
         """Every motor stopped (command 0)."""
+        ...
+
+    def sent_commands(self) -> tuple[int, ...]:
+        """The ESC commands of the last RawCommand sent (−8191…8191, thruster order; 0 before
+        the first): what the thrusters were told, whichever call sent it."""
         ...
 
     def publish_node_status(self, now_s: float, *, health: Health = Health.OK,
@@ -119,6 +125,11 @@ class ThrusterBus:
     def send_neutral(self) -> bool:
         """A RawCommand with every entry 0."""
         return self.commands.send_neutral()
+
+    def sent_commands(self) -> tuple[int, ...]:
+        """The last RawCommand's entry of each thruster (thruster order)."""
+        last = self.commands.last_commands
+        return tuple(last[t.esc_index] for t in self.vehicle.thrusters)
 
     def publish_node_status(self, now_s: float, *, health: Health = Health.OK,
                             mode: Mode = Mode.OPERATIONAL) -> bool:

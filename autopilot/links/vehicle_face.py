@@ -215,8 +215,7 @@ class VehicleFace:
             s.status.rpm, s.status.current_a, s.status.voltage_v,
             s.status.temperature_k - KELVIN_OFFSET,
             s.status.error_count) for s in statuses)
-        commands = tuple(t.command_for_thrust(f) if v.armed else 0
-                         for t, f in zip(v.description.thrusters, v.thrusts_n, strict=True))
+        commands = v.thrusters.sent_commands()
         healthy = telemetry.SENSORS_PRESENT
         if not e.heading_ok:
             healthy &= ~(mavlink2.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink2.MAV_SYS_STATUS_AHRS)
@@ -270,21 +269,16 @@ class VehicleFace:
                    **thrust_limit_values(v.thrust_limit.shares, v.controller.speed_fit.factor)})
 
     def _nav(self, e: Any) -> tuple[float | None, float | None, float | None]:
-        """Bearing (deg) and distance (m) to the target, cross-track error (m) of the leg."""
+        """Bearing (deg) and distance (m) to the target, and the guidance's own cross-track
+        error of the leg (m, + right of the leg looking along it: ``TrackCommand``'s sign)."""
         runner = self.vehicle.auto.runner
         if runner is None or self.vehicle.mode is not self.vehicle.auto or runner.target is None:
             return None, None, None
         tn, te, _ = runner.target
         dn, de = tn - e.north_m, te - e.east_m
         bearing = math.degrees(math.atan2(de, dn)) % 360
-        xtrack = None
-        if runner.leg_start is not None:
-            sn, se = runner.leg_start
-            ln, le = tn - sn, te - se
-            length = math.hypot(ln, le)
-            if length > 1e-6:
-                xtrack = ((e.north_m - sn) * le - (e.east_m - se) * ln) / length
-        return bearing, math.hypot(dn, de), xtrack
+        track = runner.track
+        return bearing, math.hypot(dn, de), track.cross_track_m if track is not None else None
 
 
 def effectiveness_values(report: Any) -> dict[str, float]:

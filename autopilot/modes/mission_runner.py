@@ -36,7 +36,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from autopilot.control.controller import Setpoints
-from autopilot.control.track import track_velocity
+from autopilot.control.track import TrackCommand, track_velocity
 from autopilot.events import Severity
 from autopilot.modes.base import ModeContext
 from hal.frames import wrap_pi
@@ -85,6 +85,7 @@ class MissionRunner:
         self._hold_depth: float | None = None
         self._hold_yaw: float | None = None
         self._jump_pending = False
+        self._track: TrackCommand | None = None
 
     def start(self, ctx: ModeContext) -> None:
         """Begin at item 1 from the vehicle's position."""
@@ -106,6 +107,12 @@ class MissionRunner:
     def leg_start(self) -> tuple[float, float] | None:
         """Where the present leg starts (north, east m): the cross-track reference."""
         return self._leg_start
+
+    @property
+    def track(self) -> TrackCommand | None:
+        """The guidance's command on the leg being flown, from the last :meth:`run` (its
+        ``cross_track_m``: + right of the leg looking along it); None while not on a leg."""
+        return self._track
 
     def set_current(self, seq: int) -> bool:
         """MISSION_SET_CURRENT: fly item ``seq`` next (from where the vehicle is); False for a
@@ -197,6 +204,7 @@ class MissionRunner:
             self._leg_start = (est.north_m, est.east_m)
             self._begin(ctx)
         sp = Setpoints()
+        self._track = None
         if self.finished or self._holding or (self._target is None and not self._surfacing):
             if self._holding and self._hold_until is not None and ctx.now_s >= self._hold_until:
                 self._advance(ctx)
@@ -222,6 +230,7 @@ class MissionRunner:
         cmd = track_velocity(start, (tn, te), (est.north_m, est.east_m), speed,
                              cross_track_gain=c.xtrack_gain, approach_gain=c.approach_gain,
                              speed_factor=ctx.speed_factor)
+        self._track = cmd
         heading = self._leg_heading(item, start, (tn, te))
         self._hold_ne, self._hold_depth, self._hold_yaw = (tn, te), td, heading
         radius = item.param2 if item.command == NAV_WAYPOINT and item.param2 > 0 else \

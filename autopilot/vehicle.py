@@ -194,7 +194,9 @@ class Vehicle:
         self._estimate = estimator.estimate()
         self._mode = modes[MODE_NUMBERS["MANUAL"]]
         self._ctx = ModeContext(clock.now_s(), 0.0, self._estimate, self.pilot,
-                                self.mode_config, self.axis_max, self.events)
+                                self.mode_config, self.axis_max, self.events,
+                                thrust_lag_s=max(t.time_constant_s
+                                                 for t in description.thrusters))
         self._stop = threading.Event()
         self.links: LinkService | None = None
         self._motor_test: tuple[int, float, float] | None = None

@@ -28,6 +28,12 @@ class Est:
     roll_rad: float = 0.0
     pitch_rad: float = 0.0
     yaw_rad: float = 0.0
+    u_m_s: float = 0.0
+    v_m_s: float = 0.0
+    w_m_s: float = 0.0
+    p_rad_s: float = 0.0
+    q_rad_s: float = 0.0
+    r_rad_s: float = 0.0
     position_ok: bool = True
     depth_ok: bool = True
     heading_ok: bool = True
@@ -64,17 +70,30 @@ def test_modes_that_need_a_position_are_refused_without_one_with_the_reason() ->
         assert modes[MODE_NUMBERS[name]].refusal(no_position) is None
 
 
-def test_alt_hold_stick_changes_depth_at_pilot_speed_and_holds_on_release() -> None:
+def test_alt_hold_stick_ramps_to_pilot_speed_and_on_release_brakes_to_the_stopping_point(
+        ) -> None:
+    """On a point that moves at the depth rate asked: the rate ramps at PILOT_ACCEL_Z (1 m/s²)
+    to PILOT_SPEED_UP; released at 0.5 m/s up, the target brakes to 0.5²/(2·1) m above where it
+    was let go and holds there."""
     modes = build_modes(lambda item: (item.x, item.y, item.z))
     mode = modes[MODE_NUMBERS["ALT_HOLD"]]
-    ctx = _ctx(PILOT_SPEED_UP=50.0)
+    ctx = _ctx(PILOT_SPEED_UP=50.0, PILOT_ACCEL_Z=100.0)
     mode.enter(ctx)
     ctx.pilot = PilotInput(z=1.0)
     sp = mode.run(ctx)
-    assert sp.depth_rate_m_s == pytest.approx(-0.5) and sp.depth_m == pytest.approx(4.99)
+    assert sp.depth_rate_m_s == pytest.approx(-0.02) and sp.depth_m == pytest.approx(4.9998)
+    for _ in range(50):
+        sp = mode.run(ctx)
+        ctx.estimate = replace(ctx.estimate, depth_m=ctx.estimate.depth_m
+                               + sp.depth_rate_m_s * ctx.dt_s, w_m_s=sp.depth_rate_m_s)
+    assert sp.depth_rate_m_s == pytest.approx(-0.5)
+    released_at = ctx.estimate.depth_m
     ctx.pilot = PilotInput()
-    sp = mode.run(ctx)
-    assert sp.depth_rate_m_s == 0.0 and sp.depth_m == pytest.approx(4.99)
+    for _ in range(40):
+        sp = mode.run(ctx)
+    assert sp.depth_rate_m_s == 0.0
+    assert sp.depth_m == pytest.approx(released_at - 0.125, abs=1e-3)
+    assert mode.run(ctx).depth_m == sp.depth_m
 
 
 def _wp(n: float, e: float, d: float = 5.0, hold: float = 0.0, heading: float = math.nan,

@@ -8,12 +8,15 @@ angle → rate → acceleration), the acceleration times the vehicle's inertia (
 mass, from the description), plus feed-forward where the model knows the force:
 
 - depth hold: the net buoyancy (``rigid_body.net_buoyancy_n``, 17 N for Ukwiał) pushed down in
-  the NED frame, rotated into the body with the attitude, so it stays right when pitched;
+  the NED frame, rotated into the body with the attitude, so it stays right when pitched; the
+  heave damping at the climb rate target (``CTL_DRAG_FF``) and the target's own acceleration,
+  so a target that brakes is followed without the integral's drag share overshooting it;
 - horizontal velocity and position hold in the NED frame (north, east): the integral lives in
   NED, where a sea current is constant, so it stays valid through a turn; the hull's damping at
   the target velocity relative to the water (the estimator's current) is fed forward
   (``CTL_DRAG_FF`` scales it, 0 off);
-- heading, pitch and roll hold on ZYX Euler angles with their rates from the body rates.
+- heading, pitch and roll hold on ZYX Euler angles with their rates from the body rates; the
+  heading target's acceleration and the yaw damping at the rate target fed forward.
 
 The speed that fits (:mod:`autopilot.control.speed_fit`, ``WPNAV_FIT_*``): the share of the
 horizontal demand the allocator delivered sets a speed factor k; the position hold goes no
@@ -141,18 +144,22 @@ class Setpoints:
     """What a mode asks of the controllers in one iteration.
 
     For each group a hold target, or ``None`` and a direct force/moment (body frame, N or N·m):
-    depth ``depth_m`` (m, down) with ``depth_rate_m_s`` its feed-forward rate (down +), else
-    ``heave_n``; heading ``yaw_rad`` with ``yaw_rate_rad_s``, else ``yaw_moment_nm``; pitch and
+    depth ``depth_m`` (m, down) with ``depth_rate_m_s`` and ``depth_accel_m_s2`` its
+    feed-forward rate and acceleration (down +), else ``heave_n``; heading ``yaw_rad`` with
+    ``yaw_rate_rad_s`` and ``yaw_accel_rad_s2``, else ``yaw_moment_nm``; pitch and
     roll ``pitch_rad``/``roll_rad`` (None: free); horizontal position ``north_m``/``east_m`` with
-    the velocity ``vel_north_m_s``/``vel_east_m_s`` (NED) as feed-forward, or, with
+    the velocity ``vel_north_m_s``/``vel_east_m_s`` and acceleration
+    ``accel_north_m_s2``/``accel_east_m_s2`` (NED) as feed-forward, or, with
     ``velocity_hold``, that velocity alone, else ``surge_n``/``sway_n``.
     """
 
     depth_m: float | None = None
     depth_rate_m_s: float = 0.0
+    depth_accel_m_s2: float = 0.0
     heave_n: float = 0.0
     yaw_rad: float | None = None
     yaw_rate_rad_s: float = 0.0
+    yaw_accel_rad_s2: float = 0.0
     yaw_moment_nm: float = 0.0
     pitch_rad: float | None = 0.0
     roll_rad: float | None = 0.0
@@ -160,6 +167,8 @@ class Setpoints:
     east_m: float | None = None
     vel_north_m_s: float = 0.0
     vel_east_m_s: float = 0.0
+    accel_north_m_s2: float = 0.0
+    accel_east_m_s2: float = 0.0
     velocity_hold: bool = False
     surge_n: float = 0.0
     sway_n: float = 0.0
@@ -247,8 +256,10 @@ class Controller:
 
         if sp.depth_m is not None and ctl[2]:
             a = self.depth.hold(sp.depth_m - est.depth_m, vd, dt_s, rate_ff=sp.depth_rate_m_s,
-                                blocked=blocked[2])
-            f_ned[2] = m[2] * a + self.buoyancy_n
+                                accel_ff=sp.depth_accel_m_s2, blocked=blocked[2])
+            rt = self.depth.rate_target
+            drag = (self.d_lin[2] + self.d_quad[2] * abs(rt)) * rt
+            f_ned[2] = m[2] * a + self.buoyancy_n + self.config.drag_ff * drag
         else:
             self.depth.reset()
             tau[2] += sp.heave_n
@@ -270,8 +281,10 @@ class Controller:
             bx = blocked[0] if ctl[0] else 0
             by = blocked[1] if ctl[1] else 0
             bn, be = cp * bx - sp_ * by, sp_ * bx + cp * by
-            an = self.north.track_rate(tn, vn, dt_s, blocked=int(round(bn)))
-            ae = self.east.track_rate(te, ve, dt_s, blocked=int(round(be)))
+            an = self.north.track_rate(tn, vn, dt_s, accel_ff=sp.accel_north_m_s2,
+                                       blocked=int(round(bn)))
+            ae = self.east.track_rate(te, ve, dt_s, accel_ff=sp.accel_east_m_s2,
+                                      blocked=int(round(be)))
             # body surge/sway acceleration (yaw rotation) times inertia, plus drag feed-forward
             ax, ay = cp * an + sp_ * ae, -sp_ * an + cp * ae
             cn, ce = est.current_north_m_s, est.current_east_m_s
@@ -296,7 +309,8 @@ class Controller:
         if sp.yaw_rad is not None and ctl[5]:
             yaw_rate = (q * sf + r * cf) / ct
             a = self.yaw.hold(wrap_pi(sp.yaw_rad - psi), yaw_rate, dt_s,
-                              rate_ff=sp.yaw_rate_rad_s, blocked=blocked[5])
+                              rate_ff=sp.yaw_rate_rad_s, accel_ff=sp.yaw_accel_rad_s2,
+                              blocked=blocked[5])
             rt = self.yaw.rate_target
             drag = (self.d_lin[5] + self.d_quad[5] * abs(rt)) * rt
             tau[5] = m[5] * a + self.config.drag_ff * drag

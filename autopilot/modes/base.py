@@ -36,7 +36,7 @@ PARAMETERS: tuple[ParamDef, ...] = (
 
 @dataclass(frozen=True)
 class ModeConfig:
-    """Parameters of the modes in SI units (m, m/s, rad/s)."""
+    """Parameters of the modes in SI units (m, m/s, m/s², rad/s, rad/s²)."""
 
     pilot_gain: float
     deadzone: float
@@ -48,6 +48,9 @@ class ModeConfig:
     climb_rate_m_s: float
     descent_rate_m_s: float
     yaw_rate_rad_s: float
+    accel_z_m_s2: float
+    accel_xy_m_s2: float
+    yaw_accel_rad_s2: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, float]) -> ModeConfig:
@@ -59,7 +62,11 @@ class ModeConfig:
                    speed_m_s=float(values.get("WPNAV_SPEED", 100.0)) / 100.0,
                    climb_rate_m_s=float(values.get("PILOT_SPEED_UP", 50.0)) / 100.0,
                    descent_rate_m_s=float(values.get("PILOT_SPEED_DN", 50.0)) / 100.0,
-                   yaw_rate_rad_s=math.radians(float(values.get("ATC_RATE_Y_MAX", 45.0))))
+                   yaw_rate_rad_s=math.radians(float(values.get("ATC_RATE_Y_MAX", 45.0))),
+                   accel_z_m_s2=float(values.get("PILOT_ACCEL_Z", 100.0)) / 100.0,
+                   accel_xy_m_s2=float(values.get("WPNAV_ACCEL", 100.0)) / 100.0,
+                   yaw_accel_rad_s2=math.radians(float(values.get("ATC_ACCEL_Y_MAX", 9000.0))
+                                                 / 100.0))
 
 
 @dataclass
@@ -112,6 +119,9 @@ class ModeContext:
     guided: GuidedTarget | None = None
     speed_factor: float = 1.0
     """The share of a leg's speed the thrusters hold now (``autopilot.control.speed_fit``)."""
+    thrust_lag_s: float = 0.0
+    """How long the thrust lags a command (s): the thrusters' time constant, from the vehicle
+    description. A vehicle released at rate v goes on for about v·lag before it brakes."""
     extra: dict[str, Any] = field(default_factory=dict)
 
 

@@ -43,6 +43,7 @@ from hal.cli import (
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S
 from hal.realtime import DEFAULT_PRIORITY, enter_realtime
 from hal.vehicle import VehicleDescriptionError, available_vehicles, load_vehicle
+from sim_bridge.buoyancy import BuoyancyError, BuoyancyOffset, parse_buoyancy
 from sim_bridge.control import ControlPort
 from sim_bridge.current import CurrentError, SeaCurrent, parse_current
 from sim_bridge.drivers import LockstepDriver, LockstepStartupError, RealTimeDriver
@@ -167,6 +168,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sea current: speed m/s flowing toward DIR degrees from north, from START "
                         "seconds (default 0); repeat for a piecewise current (e.g. 0.3@135); "
                         "replaces the scenario's current (default: still water)")
+    p.add_argument("--buoyancy", action="append", default=[], metavar="N[@START]",
+                   help="buoyancy offset (ArduPilot's SIM_BUOYANCY): N newtons up (negative: "
+                        "heavier) beyond the vehicle description's net buoyancy, from START "
+                        "seconds (default 0); repeat for steps (e.g. 0 --buoyancy 10@20); "
+                        "replaces the scenario's")
     p.add_argument("--fault", action="append", default=[], metavar="N:MODE[@TIME_S]",
                    help="inject a thruster fault at a simulated time; N counts thrusters from 1 "
                         "(the paper's numbering); repeatable; modes below")
@@ -265,7 +271,9 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
         seed=seed, eta0=eta0, current=SeaCurrent(segments), faults=tuple(faults),
         sensors=sensors, sensor_faults=tuple(args.sensor_fault),
         record_truth=args.truth is not None, truth_every=args.truth_every,
-        damping_scale=damping)
+        damping_scale=damping,
+        buoyancy=BuoyancyOffset(sorted((parse_buoyancy(text) for text in args.buoyancy),
+                                       key=lambda b: b.start_s) or scenario.buoyancy))
 
 
 def _check_faults_in_run(sim: Simulator, duration_s: float) -> None:
@@ -321,8 +329,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sim = Simulator(vehicle, config)
         if args.truth is not None:
             check_truth_path(args.truth)
-    except (VehicleDescriptionError, ScenarioError, CurrentError, FaultError, SimulatorError,
-            TruthFileError, ValueError) as exc:
+    except (VehicleDescriptionError, ScenarioError, CurrentError, BuoyancyError, FaultError,
+            SimulatorError, TruthFileError, ValueError) as exc:
         return usage_error(PROG, str(exc))
     duration = args.duration if args.duration is not None else scenario.duration_s or math.inf
     if args.priority and not args.lockstep:

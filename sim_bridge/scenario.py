@@ -1,4 +1,5 @@
-"""Simulator scenario files (TOML): start pose, sea current, faults, sensor settings, seed.
+"""Simulator scenario files (TOML): start pose, sea current, buoyancy offset, faults, sensor
+settings, seed.
 
 Imports ``sim_bridge`` model modules only; never ``autopilot``. Every key is checked: an unknown
 key or a bad value raises :class:`ScenarioError` naming the file and the key. Example::
@@ -16,6 +17,10 @@ key or a bad value raises :class:`ScenarioError` naming the file and the key. Ex
     [[current]]              # piecewise constant; flows toward direction_deg
     speed_m_s = 0.3
     direction_deg = 135.0
+    start_s = 0.0
+
+    [[buoyancy]]             # SIM_BUOYANCY: N up beyond the description's (steps)
+    offset_n = -10.0
     start_s = 0.0
 
     [[fault]]                # thruster numbered from 1, as the paper's "thruster 3"
@@ -43,6 +48,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from sim_bridge.buoyancy import BuoyancyError, BuoyancyStep
 from sim_bridge.current import CurrentError, CurrentSegment
 from sim_bridge.faults import Fault, FaultError, parse_fault
 from sim_bridge.sensors import SensorConfig
@@ -63,13 +69,16 @@ class Scenario:
     faults: tuple[Fault, ...] = ()
     sensor_overrides: dict[str, Any] = field(default_factory=dict)
     damping_scale: float | None = None
+    buoyancy: tuple[BuoyancyStep, ...] = ()
 
     def sensors(self, base: SensorConfig | None = None) -> SensorConfig:
         """``base`` (default settings) with this scenario's ``[sensors]`` values."""
         return dataclasses.replace(base or SensorConfig(), **self.sensor_overrides)
 
 
-_TOP = {"seed", "duration_s", "start", "current", "fault", "sensors", "damping_scale"}
+_TOP = {"seed", "duration_s", "start", "current", "fault", "sensors", "damping_scale",
+        "buoyancy"}
+_BUOYANCY = {"offset_n", "start_s"}
 _START = {"x_m", "y_m", "z_m", "heading_deg"}
 _CURRENT = {"speed_m_s", "direction_deg", "start_s"}
 _FAULT = {"thruster", "mode", "at_s", "factor"}
@@ -125,6 +134,15 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
                 _number(source, f"current[{i}].direction_deg", entry.get("direction_deg"))))
         except CurrentError as exc:
             raise ScenarioError(f"{source}: current[{i}]: {exc}") from exc
+    buoyancy = []
+    for i, entry in enumerate(_list(source, "buoyancy", data.get("buoyancy", []))):
+        entry = _table(source, f"buoyancy[{i}]", entry, _BUOYANCY)
+        try:
+            buoyancy.append(BuoyancyStep(
+                _number(source, f"buoyancy[{i}].start_s", entry.get("start_s", 0.0)),
+                _number(source, f"buoyancy[{i}].offset_n", entry.get("offset_n"))))
+        except BuoyancyError as exc:
+            raise ScenarioError(f"{source}: buoyancy[{i}]: {exc}") from exc
     faults = []
     for i, entry in enumerate(_list(source, "fault", data.get("fault", []))):
         entry = _table(source, f"fault[{i}]", entry, _FAULT)
@@ -150,7 +168,8 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
         SensorConfig(**overrides)
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{source}: sensors: {exc}") from exc
-    return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides, damping)
+    return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides, damping,
+                    tuple(sorted(buoyancy, key=lambda b: b.start_s)))
 
 
 def _list(source: str, key: str, value: Any) -> list[Any]:

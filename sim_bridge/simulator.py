@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 from hal.dronecan_codec import EscStatus
 from hal.vehicle import VehicleDescription
+from sim_bridge.buoyancy import BuoyancyOffset
 from sim_bridge.current import SeaCurrent
 from sim_bridge.faults import Fault, FaultMode, FaultSchedule, parse_fault
 from sim_bridge.plant import Plant, PlantParameters
@@ -61,6 +62,9 @@ class SimulatorConfig:
     damping_scale: float = 1.0
     """The plant's damping (linear and quadratic) is the description's times this: a plant that
     differs from the model the autopilot reads (mis-calibration tests: 1.1 is 10 % more)."""
+    buoyancy: BuoyancyOffset = field(default_factory=BuoyancyOffset)
+    """Net buoyancy beyond the description's (N, + up; ``SIM_BUOYANCY``), see
+    :mod:`sim_bridge.buoyancy`."""
 
     def __post_init__(self) -> None:
         rate = self.physics_rate_hz
@@ -88,7 +92,8 @@ class Simulator:
 
     ``t_s`` simulated time (s); ``plant`` (η, ν); ``thrusters`` (rpm, thrust, motor state);
     ``faults`` (mode per thruster); ``sensors``; ``truth`` (None when not recorded);
-    ``tau`` the τ applied over the last physics step.
+    ``tau`` the thrusters' τ over the last physics step (the buoyancy offset, applied with it,
+    is not in it).
     """
 
     def __init__(self, vehicle: VehicleDescription, config: SimulatorConfig | None = None) -> None:
@@ -113,6 +118,7 @@ class Simulator:
                 {"vehicle": vehicle.name, "seed": c.seed, "physics_rate_hz": c.physics_rate_hz,
                  "loop_rate_hz": c.loop_rate_hz, "eta0": list(c.eta0),
                  "damping_scale": c.damping_scale,
+                 "buoyancy_steps": [[b.start_s, b.offset_n] for b in c.buoyancy.steps],
                  "current_segments": [[g.start_s, g.speed_m_s, g.direction_deg]
                                       for g in c.current.segments],
                  "fault_modes": {m.name.lower(): int(m) for m in FaultMode}},
@@ -169,7 +175,9 @@ class Simulator:
                 if truth is not None:
                     truth.set_current(current)
             tau = thrusters.step(commands, faults.modes, faults.factors, dt, self.t_s)
-            state = plant.step(tau, current, dt)
+            offset = self.config.buoyancy.at(self.t_s)
+            state = plant.step(_with_buoyancy(tau, offset, plant.state) if offset else tau,
+                               current, dt)
             self.tau = tau
             self._step_count += 1
             self.t_s = self._step_count * dt
@@ -190,3 +198,14 @@ class Simulator:
         """The ``esc.Status`` thruster ``i``'s ESC reports now (see ``sim_bridge.thrusters``)."""
         return self.thrusters.telemetry(i, self.faults.modes[i])
 
+
+def _with_buoyancy(tau: Sequence[float], offset_n: float, state: Sequence[float]
+                   ) -> tuple[float, ...]:
+    """τ (body) plus a force of ``offset_n`` (N) up in NED at the centre of gravity, for the
+    attitude in ``state`` (η, ν): −offset on NED z rotated into the body (Rᵀ's last column)."""
+    phi, theta = state[3], state[4]
+    down = -offset_n
+    fx = -math.sin(theta) * down
+    fy = math.cos(theta) * math.sin(phi) * down
+    fz = math.cos(theta) * math.cos(phi) * down
+    return (tau[0] + fx, tau[1] + fy, tau[2] + fz, *tau[3:])

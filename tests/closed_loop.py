@@ -27,6 +27,7 @@ from hal.can_bus import CanLink
 from hal.thruster_bus import ThrusterBus
 from hal.timing import LockstepClock
 from hal.vehicle import load_vehicle
+from sim_bridge.buoyancy import BuoyancyOffset, parse_buoyancy
 from sim_bridge.current import SeaCurrent
 from sim_bridge.drivers import LockstepDriver
 from sim_bridge.esc_bus import EscBus
@@ -74,7 +75,8 @@ class ClosedLoop:
     subclass may put frames on the bus, :attr:`channel`, before each poll). ``damping_scale``:
     the simulated plant's damping is the description's times this (the autopilot's model is not
     changed: a mis-calibration run). ``sensor_faults``: the simulator's, in the text form of
-    ``sim_bridge.sensor_faults``.
+    ``sim_bridge.sensor_faults``. ``buoyancy``: the simulator's buoyancy offset steps, in the
+    text form of ``sim_bridge.buoyancy`` (``"10"``, ``"-10@20"``).
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
@@ -85,7 +87,8 @@ class ClosedLoop:
                  leak_at_s: float = math.inf, battery_mah: float | None = None,
                  truth_estimator: bool = False,
                  thruster_bus: Callable[..., ThrusterBus] = ThrusterBus,
-                 damping_scale: float = 1.0, sensor_faults: Iterable[str] = ()) -> None:
+                 damping_scale: float = 1.0, sensor_faults: Iterable[str] = (),
+                 buoyancy: Iterable[str] = ()) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
         x, y, z, heading_deg = start
@@ -97,7 +100,8 @@ class ClosedLoop:
             sensor_faults=tuple(parse_sensor_fault(f) for f in sensor_faults),
             sensors=SensorConfig(leak_at_s=leak_at_s),
             motor=MotorModel(battery_capacity_mah=battery_mah) if battery_mah else MotorModel(),
-            damping_scale=damping_scale))
+            damping_scale=damping_scale,
+            buoyancy=BuoyancyOffset([parse_buoyancy(b) for b in buoyancy])))
         self.channel = channel = f"virtual:closed-loop-{next(_channels)}"
         port = free_udp_port()
         self.clock = LockstepClock()

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from autopilot.control.stopping import stopping_point
 from autopilot.vehicle import Vehicle
@@ -26,12 +27,14 @@ NEUTRAL = (0, 0, 500, 0)
 
 def _release(tmp_path: Path, mode: str, stick: tuple[int, int, int, int],
              released: Callable[[ClosedLoop], bool], hold_s: float, *,
-             truth_estimator: bool, start_depth_m: float = 5.0,
+             truth_estimator: bool, start_depth_m: float = 5.0, buoyancy: str = "0",
              ) -> tuple[dict[str, np.ndarray], float, Vehicle]:
     """``mode`` entered, 1 s centred, then ``stick`` (MANUAL_CONTROL x, y, z, r) until
-    ``released``, then centred for ``hold_s``: the truth, the release time and the vehicle."""
+    ``released``, then centred for ``hold_s``: the truth, the release time and the vehicle;
+    ``buoyancy`` the simulator's offset (N, + up)."""
     loop = ClosedLoop(tmp_path, start=(0.0, 0.0, start_depth_m, 0.0),
-                      params={"FS_PILOT_INPUT": 0}, truth_estimator=truth_estimator)
+                      params={"FS_PILOT_INPUT": 0}, truth_estimator=truth_estimator,
+                      buoyancy=[buoyancy])
     try:
         v = loop.vehicle
         entry_s = loop.settle()
@@ -52,15 +55,16 @@ def _ned_velocity(eta: np.ndarray, nu: np.ndarray) -> np.ndarray:
     return rotation_ned_from_body(*eta[3:6]) @ nu[:3]
 
 
+@pytest.mark.parametrize("buoyancy", ["0", "10", "-10"])
 def test_alt_hold_after_a_full_rate_descent_to_20_m_stops_at_the_stopping_point_and_holds(
-        tmp_path: Path) -> None:
+        tmp_path: Path, buoyancy: str) -> None:
     """Full stick down (PILOT_SPEED_DN 0.5 m/s) from 18 m, released at 20 m: stopped within
     0.15 m beyond the stopping point (the rate going on for the thrusters' lag, then braked at
     PILOT_ACCEL_Z 1 m/s²), then within ±0.1 m of the depth held for 30 s, never back up by more
-    than 0.1 m."""
+    than 0.1 m; neutral, 10 N light and 10 N heavy (ArduSub's autotest buoyancy)."""
     truth, release_s, v = _release(
         tmp_path, "ALT_HOLD", (0, 0, 0, 0), lambda loop: loop.sim.plant.state[2] >= 20.0,
-        32.0, truth_estimator=False, start_depth_m=18.0)
+        32.0, truth_estimator=False, start_depth_m=18.0, buoyancy=buoyancy)
     t, eta, nu = truth["t_s"], truth["eta"], truth["nu"]
     i = int(np.searchsorted(t, release_s))
     rate = _ned_velocity(eta[i], nu[i])[2]

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from autopilot import allocation_config, failsafe, loop_log, thrust_limit, vehicle
+from autopilot import allocation_config, failsafe, joystick, loop_log, thrust_limit, vehicle
 from autopilot import estimator as estimator_module
 from autopilot import sensors as sensors_module
 from autopilot.allocation import ThrustAllocator
@@ -37,7 +37,7 @@ def all_parameters() -> tuple[ParamDef, ...]:
     """Every parameter the vehicle process declares (each module's ``PARAMETERS``)."""
     modules: list[Any] = [controller, mode_base, failsafe, vehicle, allocation_config, loop_log,
                           sensors_module, estimator_module, monitor_module, effectiveness_module,
-                          excitation_module, thrust_limit, gcs, streams]
+                          excitation_module, thrust_limit, gcs, streams, joystick]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 

@@ -39,7 +39,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
@@ -53,6 +53,7 @@ from autopilot.health.effectiveness import (
 )
 from autopilot.health.excitation import NullSpaceDither, dither_share
 from autopilot.health.state import HEALTHY, Condition, ThrusterState, with_effectiveness
+from autopilot.joystick import Joystick, JoystickConfig
 from autopilot.modes import MODE_NUMBERS
 from autopilot.modes.auto import Auto
 from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
@@ -175,7 +176,8 @@ class Vehicle:
                                      controllable)
         self.failsafes = Failsafes(FailsafeConfig.from_params(params), self.events)
         self.thrust_limit = ThrustLimitWatch(ThrustLimitConfig.from_params(params), self.events)
-        self.mode_config = ModeConfig.from_params(params)
+        self.joystick = Joystick(JoystickConfig.from_params(params))
+        self.mode_config = replace(ModeConfig.from_params(params), pilot_gain=self.joystick.gain)
         params.on_change(self._param_changed)
         self.armed = False
         self.iterations = 0
@@ -247,12 +249,12 @@ class Vehicle:
         if not force:
             reason = self.arming_refusal()
             if reason is not None:
-                self._say(Severity.WARNING, f"Arming refused: {reason}"[:50])
+                self.say(Severity.WARNING, f"Arming refused: {reason}"[:50])
                 return Result(False, reason)
         self.armed = True
         self.controller.reset()
         self._enter(self._mode)
-        self._say(Severity.INFO, "Armed")
+        self.say(Severity.INFO, "Armed")
         return Result(True)
 
     def disarm(self, force: bool = False) -> Result:
@@ -264,7 +266,7 @@ class Vehicle:
         self.monitor.disarmed(self.clock.now_s())
         self.effectiveness.disarmed()
         self.controller.reset()
-        self._say(Severity.INFO, "Disarmed")
+        self.say(Severity.INFO, "Disarmed")
         return Result(True)
 
     def set_mode(self, mode: int | str) -> Result:
@@ -274,22 +276,27 @@ class Vehicle:
         target = self.modes.get(number) if number is not None else None
         if target is None:
             reason = f"no mode {mode!r}"
-            self._say(Severity.WARNING, f"Mode change refused: {reason}"[:50])
+            self.say(Severity.WARNING, f"Mode change refused: {reason}"[:50])
             return Result(False, reason)
         refusal = target.refusal(self._estimate)
         if refusal is not None:
-            self._say(Severity.WARNING, refusal[:50])
+            self.say(Severity.WARNING, refusal[:50])
             return Result(False, refusal)
         self._mode.exit(self._ctx)
         self._mode = target
         self.controller.reset()
         self._enter(target)
-        self._say(Severity.INFO, f"Mode {target.name}")
+        self.say(Severity.INFO, f"Mode {target.name}")
         return Result(True)
 
     def pilot_input(self, x: float, y: float, z: float, r: float, buttons: int = 0) -> None:
-        """MANUAL_CONTROL as ArduSub reads it (x, y, r −1000…1000; z 0…1000, 500 neutral)."""
+        """MANUAL_CONTROL as ArduSub reads it (x, y, r −1000…1000; z 0…1000, 500 neutral; the
+        buttons through :class:`~autopilot.joystick.Joystick`, its input hold added)."""
         now = self.clock.now_s()
+        self.joystick.update(int(buttons), int(x), int(y), int(z), self)
+        if self.joystick.gain != self.mode_config.pilot_gain:
+            self._use_gain()
+        x, y, z = self.joystick.sticks(int(x), int(y), int(z))
         self.pilot = PilotInput.from_manual_control(x, y, z, r, buttons, now)
         self.failsafes.pilot_input(now)
 
@@ -304,10 +311,10 @@ class Vehicle:
         code, reason, index = validate_mission(mission)
         if code != ACCEPTED or len(mission.items) < 2:
             text = f"item {index}: {reason}" if code != ACCEPTED else "no items after home"
-            self._say(Severity.WARNING, f"Mission refused: {text}"[:50])
+            self.say(Severity.WARNING, f"Mission refused: {text}"[:50])
             return Result(False, text)
         self.auto.load(mission)
-        self._say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")
+        self.say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")
         return Result(True)
 
     def start_mission(self, first_item: int = 0) -> Result:
@@ -315,7 +322,7 @@ class Vehicle:
         MAVLink ``first_item`` is accepted and the run starts at item 1 as ArduSub's does."""
         if self._mode is self.auto:
             self.auto.enter(self._ctx)
-            self._say(Severity.INFO, "Mission restarted")
+            self.say(Severity.INFO, "Mission restarted")
             return Result(True)
         return self.set_mode("AUTO")
 
@@ -386,7 +393,7 @@ class Vehicle:
         t = self.description.thrusters[thruster]
         thrust = throttle * (t.max_forward_n if throttle >= 0 else t.max_reverse_n)
         self._motor_test = (thruster, thrust, self.clock.now_s() + duration_s)
-        self._say(Severity.INFO, f"Motor test: thruster {thruster + 1} {throttle:+.0%}")
+        self.say(Severity.INFO, f"Motor test: thruster {thruster + 1} {throttle:+.0%}")
         return Result(True)
 
     def _send(self, thrusts: list[float], now: float) -> tuple[tuple[float, ...], bool]:
@@ -545,7 +552,7 @@ class Vehicle:
                 return self.allocator.allocate_with_known(tau, self.known_n)
             return self.allocator.allocate(tau)
         except AllocationError as exc:
-            self._say(Severity.ERROR, "Control output invalid: thrust 0")
+            self.say(Severity.ERROR, "Control output invalid: thrust 0")
             log.error("allocation refused τ %s: %s", list(tau), exc)
             self.controller.reset()
             return self.allocator.allocate([0.0] * 6)
@@ -601,14 +608,24 @@ class Vehicle:
         ctx.estimate, ctx.now_s = self._estimate, self.clock.now_s()
         mode.enter(ctx)
 
-    def _say(self, severity: int, text: str) -> None:
+    def say(self, severity: int, text: str) -> None:
+        """Tell the pilot (an event: log line and STATUSTEXT, cut to 50 characters)."""
         self.events.post(self.clock.now_s(), severity, text[:50])
+
+
+    def _use_gain(self) -> None:
+        """The joystick's pilot gain into the modes' configuration."""
+        self.mode_config = replace(self.mode_config, pilot_gain=self.joystick.gain)
+        self._ctx.config = self.mode_config
 
     def _param_changed(self, name: str, value: float) -> None:
         self.controller.configure(ControlConfig.from_params(self.params))
         self.failsafes.config = FailsafeConfig.from_params(self.params)
         self.thrust_limit.config = ThrustLimitConfig.from_params(self.params)
+        self.joystick.config = JoystickConfig.from_params(self.params)
+        if name == "JS_GAIN_DEFAULT":
+            self.joystick.gain = value
         self.mode_config = ModeConfig.from_params(self.params)
-        self._ctx.config = self.mode_config
+        self._use_gain()
         self.effectiveness.config = EffectivenessConfig.from_params(self.params)
         self.dither.share = dither_share(self.params, self.effectiveness.config.enable)

@@ -6,8 +6,9 @@ the estimator module or ``sim_bridge`` (the estimate is any object with NavEstim
 
 Pilot input arrives as MANUAL_CONTROL units and is kept normalised (:class:`PilotInput`): x
 forward, y right, r yaw right in −1…1 from −1000…1000; z from 0…1000 with 500 neutral to
-−1…1, positive **up** (ArduSub's throttle: stick up ascends). Manual forces are the stick times
-``JS_GAIN_DEFAULT`` times the largest force the thrusters give on that axis alone.
+−1…1, positive **up** (ArduSub's throttle: stick up ascends). Manual forces are the stick times the
+pilot gain (``JS_GAIN_DEFAULT``, then the joystick's gain buttons, ``autopilot.joystick``) times
+the largest force the thrusters give on that axis alone.
 """
 
 from __future__ import annotations

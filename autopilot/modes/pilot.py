@@ -4,14 +4,15 @@ that follow the sticks and, on release, stop where the vehicle can stop.
 Imports ``autopilot.control`` (setpoints, stopping points), ``autopilot.modes.base`` and
 ``hal.frames``; never the loop.
 
-Each hold's target is a :class:`~autopilot.control.stopping.ShapedTarget`: with the stick out,
-its rate follows the stick's rate at no more than the axis' acceleration limit (depth
-``PILOT_ACCEL_Z``, heading ``ATC_ACCEL_Y_MAX``) and it never leads the vehicle by more than the
-distance to stop from full rate, v²/(2a); on release it starts from the vehicle's own position
-and rate (led by the thrust's lag, ``ModeContext.thrust_lag_s``) and brakes at that limit to
-the vehicle's stopping point, where it is held. POSHOLD's
-sticks fly a velocity (the controller's ``WPNAV_ACCEL`` shapes it); on release the position
-target brakes from the vehicle's position and velocity at ``WPNAV_ACCEL`` the same way.
+Each hold's target is a :class:`StickTarget` (``autopilot.control.stopping``): with the stick
+out, a ``ShapedTarget`` whose rate follows the stick's at no more than the axis' acceleration
+limit (depth ``PILOT_ACCEL_Z``, heading ``ATC_ACCEL_Y_MAX``) and which never leads the vehicle
+by more than the distance to stop from full rate, v²/(2a); on release, a ``Brake`` from the
+vehicle's own position and rate (led by the thrust's lag, ``ModeContext.thrust_lag_s``) at that
+limit to the vehicle's stopping point, where it is held. POSHOLD's sticks fly a velocity (the
+controller's ``WPNAV_ACCEL`` shapes it); on release the position target brakes from the
+vehicle's position and velocity at ``WPNAV_ACCEL`` the same way. The pilot gain is the
+joystick's (``autopilot.joystick``: JS_GAIN_DEFAULT, then the gain buttons).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from hal.frames import rotation_ned_from_body, wrap_pi
 
 def manual_forces(ctx: ModeContext, sp: Setpoints, *, heave: bool = True,
                   yaw: bool = True) -> None:
-    """Sticks straight to body forces: stick × JS_GAIN_DEFAULT × the axis' largest force."""
+    """Sticks straight to body forces: stick × the pilot gain × the axis' largest force."""
     g, p, m = ctx.config.pilot_gain, ctx.pilot, ctx.axis_max
     sp.surge_n = g * p.x * m[0]
     sp.sway_n = g * p.y * m[1]

@@ -39,7 +39,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
@@ -54,6 +54,7 @@ from autopilot.health.effectiveness import (
 )
 from autopilot.health.excitation import NullSpaceDither, dither_share
 from autopilot.health.state import HEALTHY, Condition, ThrusterState, with_effectiveness
+from autopilot.joystick import Joystick, JoystickConfig
 from autopilot.modes import MODE_NUMBERS
 from autopilot.modes.auto import Auto
 from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
@@ -178,7 +179,8 @@ class Vehicle:
                                      controllable)
         self.failsafes = Failsafes(FailsafeConfig.from_params(params), self.events)
         self.thrust_limit = ThrustLimitWatch(ThrustLimitConfig.from_params(params), self.events)
-        self.mode_config = ModeConfig.from_params(params)
+        self.joystick = Joystick(JoystickConfig.from_params(params))
+        self.mode_config = replace(ModeConfig.from_params(params), pilot_gain=self.joystick.gain)
         params.on_change(self._param_changed)
         self.armed = False
         self.iterations = 0
@@ -197,10 +199,15 @@ class Vehicle:
         self._estimate = estimator.estimate()
         self._mode = modes[MODE_NUMBERS["MANUAL"]]
         self._ctx = ModeContext(clock.now_s(), 0.0, self._estimate, self.pilot,
-                                self.mode_config, self.axis_max, self.events)
+                                self.mode_config, self.axis_max, self.events,
+                                thrust_lag_s=max(t.time_constant_s
+                                                 for t in description.thrusters))
         self._stop = threading.Event()
         self.links: LinkService | None = None
         self._motor_test: tuple[int, float, float] | None = None
+        self._driven: tuple[tuple[float, ...], bool] = (self.thrusts_n, False)
+        """The thrusts (N) of the last RawCommand and whether they were driven (armed, or a
+        motor test while disarmed): what the thruster monitor expects the ESCs to follow."""
 
     # --- state the ground station reads
     @property
@@ -245,12 +252,12 @@ class Vehicle:
         if not force:
             reason = self.arming_refusal()
             if reason is not None:
-                self._say(Severity.WARNING, f"Arming refused: {reason}"[:50])
+                self.say(Severity.WARNING, f"Arming refused: {reason}"[:50])
                 return Result(False, reason)
         self.armed = True
         self.controller.reset()
         self._enter(self._mode)
-        self._say(Severity.INFO, "Armed")
+        self.say(Severity.INFO, "Armed")
         return Result(True)
 
     def disarm(self, force: bool = False) -> Result:
@@ -262,7 +269,7 @@ class Vehicle:
         self.monitor.disarmed(self.clock.now_s())
         self.effectiveness.disarmed()
         self.controller.reset()
-        self._say(Severity.INFO, "Disarmed")
+        self.say(Severity.INFO, "Disarmed")
         return Result(True)
 
     def set_mode(self, mode: int | str) -> Result:
@@ -272,22 +279,27 @@ class Vehicle:
         target = self.modes.get(number) if number is not None else None
         if target is None:
             reason = f"no mode {mode!r}"
-            self._say(Severity.WARNING, f"Mode change refused: {reason}"[:50])
+            self.say(Severity.WARNING, f"Mode change refused: {reason}"[:50])
             return Result(False, reason)
         refusal = target.refusal(self._estimate)
         if refusal is not None:
-            self._say(Severity.WARNING, refusal[:50])
+            self.say(Severity.WARNING, refusal[:50])
             return Result(False, refusal)
         self._mode.exit(self._ctx)
         self._mode = target
         self.controller.reset()
         self._enter(target)
-        self._say(Severity.INFO, f"Mode {target.name}")
+        self.say(Severity.INFO, f"Mode {target.name}")
         return Result(True)
 
     def pilot_input(self, x: float, y: float, z: float, r: float, buttons: int = 0) -> None:
-        """MANUAL_CONTROL as ArduSub reads it (x, y, r −1000…1000; z 0…1000, 500 neutral)."""
+        """MANUAL_CONTROL as ArduSub reads it (x, y, r −1000…1000; z 0…1000, 500 neutral; the
+        buttons through :class:`~autopilot.joystick.Joystick`, its input hold added)."""
         now = self.clock.now_s()
+        self.joystick.update(int(buttons), int(x), int(y), int(z), self)
+        if self.joystick.gain != self.mode_config.pilot_gain:
+            self._use_gain()
+        x, y, z = self.joystick.sticks(int(x), int(y), int(z))
         self.pilot = PilotInput.from_manual_control(x, y, z, r, buttons, now)
         self.failsafes.pilot_input(now)
 
@@ -314,14 +326,14 @@ class Vehicle:
         refusal = self.mission_refusal(mission)
         if refusal is not None or len(mission.items) < 2:
             text = f"item {refusal[2]}: {refusal[1]}" if refusal else "no items after home"
-            self._say(Severity.WARNING, f"Mission refused: {text}"[:50])
+            self.say(Severity.WARNING, f"Mission refused: {text}"[:50])
             return Result(False, text)
         flying = self.armed and self._mode is self.auto
         self.auto.load(mission)
-        self._say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")
+        self.say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")
         if flying:
             # the run in progress goes on; AUTO's next entry (or MISSION_START) flies the new one
-            self._say(Severity.WARNING, MISSION_REPLACED_TEXT)
+            self.say(Severity.WARNING, MISSION_REPLACED_TEXT)
         return Result(True)
 
     def start_mission(self, first_item: int = 0) -> Result:
@@ -329,7 +341,7 @@ class Vehicle:
         MAVLink ``first_item`` is accepted and the run starts at item 1 as ArduSub's does."""
         if self._mode is self.auto:
             self.auto.enter(self._ctx)
-            self._say(Severity.INFO, "Mission restarted")
+            self.say(Severity.INFO, "Mission restarted")
             return Result(True)
         return self.set_mode("AUTO")
 
@@ -400,20 +412,22 @@ class Vehicle:
         t = self.description.thrusters[thruster]
         thrust = throttle * (t.max_forward_n if throttle >= 0 else t.max_reverse_n)
         self._motor_test = (thruster, thrust, self.clock.now_s() + duration_s)
-        self._say(Severity.INFO, f"Motor test: thruster {thruster + 1} {throttle:+.0%}")
+        self.say(Severity.INFO, f"Motor test: thruster {thruster + 1} {throttle:+.0%}")
         return Result(True)
 
-    def _send(self, thrusts: list[float], now: float) -> None:
-        """The iteration's one RawCommand: the thrusts, or a motor test's while disarmed."""
+    def _send(self, thrusts: list[float], now: float) -> tuple[tuple[float, ...], bool]:
+        """The iteration's one RawCommand: the thrusts, or a motor test's while disarmed.
+        Returns the thrusts sent (N) and whether they were driven (else neutral went out)."""
         test = self._motor_test
         if test is not None and (self.armed or now >= test[2]):
             self._motor_test = test = None
         if test is None:
             self.thrusters.send_thrusts(thrusts, armed=self.armed)
-            return
+            return tuple(thrusts), self.armed
         single = [0.0] * len(thrusts)
         single[test[0]] = test[1]
         self.thrusters.send_thrusts(single, armed=True)
+        return tuple(single), True
 
     # --- the loop
     def step(self) -> bool:
@@ -456,10 +470,10 @@ class Vehicle:
                                  self.controller.speed_fit.factor, armed=self.armed)
         thrusts = (self.dither.apply(now, result.thrust_n, self.allocator.null_space)
                    if self.armed else result.thrust_n).tolist()
-        self._send(thrusts, now)
+        (sent, driven), self._driven = self._driven, self._send(thrusts, now)
         previous, self.thrusts_n = self.thrusts_n, tuple(thrusts)
 
-        report = self.monitor.update(now, previous, armed=self.armed,
+        report = self.monitor.update(now, sent, armed=driven,
                                      statuses=self.thrusters.thruster_statuses(),
                                      node_statuses=self.thrusters.thruster_node_statuses())
         for ev in report.events:
@@ -558,7 +572,7 @@ class Vehicle:
                 return self.allocator.allocate_with_known(tau, self.known_n)
             return self.allocator.allocate(tau)
         except AllocationError as exc:
-            self._say(Severity.ERROR, "Control output invalid: thrust 0")
+            self.say(Severity.ERROR, "Control output invalid: thrust 0")
             log.error("allocation refused τ %s: %s", list(tau), exc)
             self.controller.reset()
             return self.allocator.allocate([0.0] * 6)
@@ -623,14 +637,24 @@ class Vehicle:
         ctx.estimate, ctx.now_s = self._estimate, self.clock.now_s()
         mode.enter(ctx)
 
-    def _say(self, severity: int, text: str) -> None:
+    def say(self, severity: int, text: str) -> None:
+        """Tell the pilot (an event: log line and STATUSTEXT, cut to 50 characters)."""
         self.events.post(self.clock.now_s(), severity, text[:50])
+
+
+    def _use_gain(self) -> None:
+        """The joystick's pilot gain into the modes' configuration."""
+        self.mode_config = replace(self.mode_config, pilot_gain=self.joystick.gain)
+        self._ctx.config = self.mode_config
 
     def _param_changed(self, name: str, value: float) -> None:
         self.controller.configure(ControlConfig.from_params(self.params))
         self.failsafes.config = FailsafeConfig.from_params(self.params)
         self.thrust_limit.config = ThrustLimitConfig.from_params(self.params)
+        self.joystick.config = JoystickConfig.from_params(self.params)
+        if name == "JS_GAIN_DEFAULT":
+            self.joystick.gain = value
         self.mode_config = ModeConfig.from_params(self.params)
-        self._ctx.config = self.mode_config
+        self._use_gain()
         self.effectiveness.config = EffectivenessConfig.from_params(self.params)
         self.dither.share = dither_share(self.params, self.effectiveness.config.enable)

@@ -1,7 +1,7 @@
 """Buoyancy offset: the simulated vehicle lighter or heavier than its description says, as
 ArduPilot SITL's ``SIM_BUOYANCY`` (N, + up), constant or stepping at given times.
 
-Imports nothing of ours; never ``autopilot``.
+Imports ``sim_bridge.schedule`` only; never ``autopilot``.
 
 The description's net buoyancy (``rigid_body.net_buoyancy_n``, B − W) is what the autopilot
 feeds forward; a real vehicle is never trimmed to it (foam, payload, a flooded tube). The
@@ -12,10 +12,11 @@ the plant's own restoring forces. Text form, as ``--buoyancy``: ``N[@START_S]``,
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+from sim_bridge.schedule import StepTimes
 
 
 class BuoyancyError(ValueError):
@@ -40,16 +41,12 @@ class BuoyancyOffset:
     before the first)."""
 
     def __init__(self, steps: Sequence[BuoyancyStep] = ()) -> None:
-        starts = [s.start_s for s in steps]
-        if starts != sorted(starts) or len(set(starts)) != len(starts):
-            raise BuoyancyError(f"buoyancy steps must have strictly increasing start times, "
-                                f"got {starts}")
+        self._times = StepTimes([s.start_s for s in steps], "buoyancy steps", BuoyancyError)
         self.steps = tuple(steps)
-        self._starts = starts
 
     def at(self, t_s: float) -> float:
         """The offset (N, + up) at simulated time ``t_s``."""
-        i = bisect.bisect_right(self._starts, t_s) - 1
+        i = self._times.index_at(t_s)
         return self.steps[i].offset_n if i >= 0 else 0.0
 
 

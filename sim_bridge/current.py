@@ -1,6 +1,6 @@
 """Sea current: constant or piecewise constant in time, as a water velocity in NED.
 
-Imports nothing of ours; never ``autopilot``.
+Imports ``sim_bridge.schedule`` only; never ``autopilot``.
 
 A current is given as a speed (m/s) and the direction *toward which it flows* (degrees from
 north, clockwise: 90° flows east), the oceanographic convention the paper uses ("0.3 m/s,
@@ -9,10 +9,11 @@ direction 135°" flows toward the south-east). It is uniform in space and horizo
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+from sim_bridge.schedule import StepTimes
 
 STILL_WATER = (0.0, 0.0, 0.0)
 """Velocity of still water (NED, m/s)."""
@@ -55,12 +56,8 @@ class SeaCurrent:
     """
 
     def __init__(self, segments: Sequence[CurrentSegment] = ()) -> None:
-        starts = [s.start_s for s in segments]
-        if starts != sorted(starts) or len(set(starts)) != len(starts):
-            raise CurrentError(f"current segments must have strictly increasing start times, "
-                               f"got {starts}")
+        self._times = StepTimes([s.start_s for s in segments], "current segments", CurrentError)
         self.segments = tuple(segments)
-        self._starts = starts
         self._velocities = [s.velocity_ned for s in segments]
 
     @classmethod
@@ -71,7 +68,7 @@ class SeaCurrent:
     def velocity_ned(self, t_s: float) -> tuple[float, float, float]:
         """Water velocity [north, east, down] (m/s) at simulated time ``t_s``; the same tuple
         object for as long as one segment lasts (callers may detect changes with ``is``)."""
-        i = bisect.bisect_right(self._starts, t_s) - 1
+        i = self._times.index_at(t_s)
         if i < 0:
             return STILL_WATER
         return self._velocities[i]

@@ -43,10 +43,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from sim_bridge.buoyancy import BuoyancyError, BuoyancyStep
 from sim_bridge.current import CurrentError, CurrentSegment
@@ -78,6 +79,8 @@ class Scenario:
 
 _TOP = {"seed", "duration_s", "start", "current", "fault", "sensors", "damping_scale",
         "buoyancy"}
+T = TypeVar("T")
+
 _BUOYANCY = {"offset_n", "start_s"}
 _START = {"x_m", "y_m", "z_m", "heading_deg"}
 _CURRENT = {"speed_m_s", "direction_deg", "start_s"}
@@ -124,25 +127,11 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
         x, y, z, heading = (_number(source, f"start.{k}", start.get(k, 0.0))
                             for k in ("x_m", "y_m", "z_m", "heading_deg"))
         eta0 = (x, y, z, 0.0, 0.0, math.radians(heading))
-    segments = []
-    for i, entry in enumerate(_list(source, "current", data.get("current", []))):
-        entry = _table(source, f"current[{i}]", entry, _CURRENT)
-        try:
-            segments.append(CurrentSegment(
-                _number(source, f"current[{i}].start_s", entry.get("start_s", 0.0)),
-                _number(source, f"current[{i}].speed_m_s", entry.get("speed_m_s")),
-                _number(source, f"current[{i}].direction_deg", entry.get("direction_deg"))))
-        except CurrentError as exc:
-            raise ScenarioError(f"{source}: current[{i}]: {exc}") from exc
-    buoyancy = []
-    for i, entry in enumerate(_list(source, "buoyancy", data.get("buoyancy", []))):
-        entry = _table(source, f"buoyancy[{i}]", entry, _BUOYANCY)
-        try:
-            buoyancy.append(BuoyancyStep(
-                _number(source, f"buoyancy[{i}].start_s", entry.get("start_s", 0.0)),
-                _number(source, f"buoyancy[{i}].offset_n", entry.get("offset_n"))))
-        except BuoyancyError as exc:
-            raise ScenarioError(f"{source}: buoyancy[{i}]: {exc}") from exc
+    segments = _steps(source, data, "current", _CURRENT, CurrentError,
+                      lambda number: CurrentSegment(number("start_s", 0.0), number("speed_m_s"),
+                                                    number("direction_deg")))
+    buoyancy = _steps(source, data, "buoyancy", _BUOYANCY, BuoyancyError,
+                      lambda number: BuoyancyStep(number("start_s", 0.0), number("offset_n")))
     faults = []
     for i, entry in enumerate(_list(source, "fault", data.get("fault", []))):
         entry = _table(source, f"fault[{i}]", entry, _FAULT)
@@ -170,6 +159,25 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
         raise ScenarioError(f"{source}: sensors: {exc}") from exc
     return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides, damping,
                     tuple(sorted(buoyancy, key=lambda b: b.start_s)))
+
+
+def _steps(source: str, data: dict[str, Any], key: str, allowed: set[str],
+           error: type[ValueError], build: Callable[[Callable[..., float]], T]) -> list[T]:
+    """The array of tables ``key`` (``[[current]]``, ``[[buoyancy]]``), each built by ``build``
+    from its numbers (``number(name, default)``); a bad entry is a ScenarioError naming it."""
+    out = []
+    for i, entry in enumerate(_list(source, key, data.get(key, []))):
+        table = _table(source, f"{key}[{i}]", entry, allowed)
+
+        def number(name: str, default: float | None = None,
+                   i: int = i, table: dict[str, Any] = table) -> float:
+            return _number(source, f"{key}[{i}].{name}", table.get(name, default))
+
+        try:
+            out.append(build(number))
+        except error as exc:
+            raise ScenarioError(f"{source}: {key}[{i}]: {exc}") from exc
+    return out
 
 
 def _list(source: str, key: str, value: Any) -> list[Any]:

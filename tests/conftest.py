@@ -25,6 +25,7 @@ import itertools
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -140,3 +141,13 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
         os.killpg(job.pid, signal.SIGTERM)
         job.wait(timeout=30)
     shutil.rmtree(os.environ.pop("UKWIAL_HIL_JOB"), ignore_errors=True)
+
+
+@pytest.fixture
+def listener() -> Iterator[socket.socket]:
+    """A non-blocking UDP socket on a free 127.0.0.1 port: a link's far end (the autopilot's
+    sensor link) or a place nothing should reach."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.setblocking(False)
+        yield sock

@@ -10,19 +10,9 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-
-
-@pytest.fixture
-def listener() -> Iterator[socket.socket]:
-    """A UDP socket on a free loopback port that nothing should reach."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        sock.setblocking(False)
-        yield sock
 
 
 def _heard(sock: socket.socket) -> bytes:

@@ -14,7 +14,6 @@ import signal
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -26,15 +25,6 @@ from sim_bridge.simulator import Simulator, SimulatorConfig
 from sim_bridge.truth import TruthFileError, load_truth
 
 SIM = [sys.executable, "-m", "sim_bridge"]
-
-
-@pytest.fixture
-def listener() -> Iterator[socket.socket]:
-    """A UDP socket on 127.0.0.1 standing in for the autopilot's sensor link."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        sock.setblocking(False)
-        yield sock
 
 
 def _received(sock: socket.socket) -> int:

@@ -583,11 +583,9 @@ class Vehicle:
         self.ready = ready
         after = self.allocator.hull_held_dofs
         if after and after != before:     # roll or pitch left to the hull's righting moment
-            self.events.post(self.clock.now_s(), Severity.WARNING,
-                             f"Lost DOF {' '.join(after)}: the hull holds it")
+            self.say(Severity.WARNING, f"Lost DOF {' '.join(after)}: the hull holds it")
         elif before and not after:
-            self.events.post(self.clock.now_s(), Severity.INFO,
-                             f"DOF {' '.join(before)} on the thrusters again")
+            self.say(Severity.INFO, f"DOF {' '.join(before)} on the thrusters again")
         self.axis_max = self._axis_max()
         self._ctx.axis_max = self.axis_max
 

@@ -187,6 +187,24 @@ _BELOW_ONE = math.nextafter(1.0, 0.0)
 _NO_MOVE = np.zeros(1)
 """The null-space move of a block without redundant thrusters (added to its answer: 0)."""
 
+KNOWN_FORCE_MARGIN = 0.1
+"""A failed thruster's known force (a stuck one's) costs a DOF when the ready thrusters, having
+cancelled it and holding every other DOF, cannot also give this share of the DOF's reach
+(:meth:`ThrustAllocator.dof_reach`) in both directions: the vehicle could hold still on it, at
+best, but not steer. Ukwiał at ±75 N with thruster 1 stuck at its limit: the other three must
+all be at +75 N to cancel it, X, Y and N have no margin, and the vehicle was carried 300 m off
+the track while the mission "went on"; at ±750 N the same ESC stuck at 75 N leaves 90 % of the
+reach. The margin the track needs is of the order of the drag of a 0.3 m/s current at cruise
+against a reach sized for 1 m/s: a tenth."""
+
+KNOWN_FORCE_CLEAR = 0.2
+"""A DOF lost to a known force is given back once this share of its reach is left both ways
+(hysteresis: a stuck force read from a noisy rpm near the margin does not flap the failsafe)."""
+
+_KNOWN_FORCE_QUANTUM_N = 0.5
+"""Known forces are compared in steps of this (N): the lost DOFs are worked out again only when
+one moved by more (a stuck thruster's force is refreshed from each ESC Status)."""
+
 _new_tuple = tuple.__new__
 """Builds the fast path's AllocationResult without the NamedTuple's Python-level ``__new__``
 (what ``_make`` does too): 0.1 µs of the 2 µs that path takes."""
@@ -736,6 +754,9 @@ class ThrustAllocator:
         self._readiness = np.ones(n, dtype=bool)
         self._levels = full
         self._solution = self._mask_solution(full)
+        self._reach: tuple[_MaskSolution, tuple[float, ...]] | None = None
+        self._known_key: tuple[_MaskSolution, bytes] | None = None
+        self._known_lost: tuple[str, ...] = ()
 
     @classmethod
     def from_vehicle(cls, vehicle: VehicleDescription, *,
@@ -760,6 +781,24 @@ class ThrustAllocator:
         """The DOFs the ready thrusters lost that the hull's righting moment holds (not in
         ``lost_dofs``), e.g. ("M",) for Ukwiał with one vertical thruster."""
         return self._solution.hull_held
+
+    def dof_reach(self) -> tuple[float, ...]:
+        """Per DOF X…N, the largest |τᵢ| (N, N·m) the ready thrusters give on DOF i alone (every
+        other DOF held at 0), the weaker of its two directions; 0 for a lost DOF. Worked out
+        once per readiness and effectiveness (twelve allocations)."""
+        if self._reach is not None and self._reach[0] is self._solution:
+            return self._reach[1]
+        big = 10.0 * float(abs(self.low_n).sum() + abs(self.high_n).sum()) + 1.0
+        reach = []
+        for i in range(6):
+            ends = []
+            for sign in (1.0, -1.0):
+                demand = np.zeros(6)
+                demand[i] = sign * big
+                ends.append(abs(float(self.allocate(demand).tau_achieved[i])))
+            reach.append(min(ends))
+        self._reach = (self._solution, tuple(reach))
+        return self._reach[1]
 
     @property
     def readiness(self) -> BoolArray:
@@ -1008,8 +1047,9 @@ class ThrustAllocator:
         known forces ``known_n`` (N, one per thruster; 0 for every other): τ_rest = τ − B f_known
         is distributed over the ready thrusters by the SVD method (eq. 4.6–4.10 as
         :meth:`allocate`, limits kept), and the result's ``tau_demanded`` is τ, its
-        ``tau_achieved`` B P f + B f_known, the τ the vehicle really gets. A known force on a
-        thruster that is ready, or values that are not n finite numbers, raise
+        ``tau_achieved`` B P f + B f_known, the τ the vehicle really gets, and its ``lost_dofs``
+        add those the known forces leave no margin on (:meth:`lost_to_known`). A known force on
+        a thruster that is ready, or values that are not n finite numbers, raise
         :class:`AllocationError` and change nothing."""
         try:
             known = np.array(known_n, dtype=float)
@@ -1030,5 +1070,42 @@ class ThrustAllocator:
             raise AllocationError(f"tau must be 6 real numbers [X Y Z K M N], got {tau!r}") from exc
         tau_known = self.B.dot(known)
         result = self.allocate(demand - tau_known if demand.shape == (6,) else demand)
+        lost = self._lost_to_known(known, tau_known)
+        if lost:
+            lost = tuple(d for d in DOF_NAMES if d in lost or d in result.lost_dofs)
         return result._replace(tau_demanded=result.tau_demanded + tau_known,
-                               tau_achieved=result.tau_achieved + tau_known, known_n=known)
+                               tau_achieved=result.tau_achieved + tau_known, known_n=known,
+                               lost_dofs=lost or result.lost_dofs)
+
+    @property
+    def lost_to_known(self) -> tuple[str, ...]:
+        """The DOFs the last :meth:`allocate_with_known` found its known forces leave no margin
+        on: the ready thrusters, cancelling them and holding every other DOF, cannot give
+        ``KNOWN_FORCE_MARGIN`` of the DOF's reach both ways (``KNOWN_FORCE_CLEAR`` to give it
+        back). Only blocks of full rank are judged: in one that lost a direction (Ukwiał's
+        vertical pair with one failed) the mask's lost and hull-held DOFs say it already."""
+        return self._known_lost
+
+    def _lost_to_known(self, known: FloatArray, tau_known: FloatArray) -> tuple[str, ...]:
+        sol = self._solution
+        key = np.rint(known / _KNOWN_FORCE_QUANTUM_N).astype(np.int64).tobytes()
+        if self._known_key is not None and self._known_key[0] is sol and self._known_key[1] == key:
+            return self._known_lost
+        reach = self.dof_reach()
+        lost = []
+        for bs in sol.blocks:
+            if bs.lost_directions.size:       # its lost or hull-held DOFs are said already
+                continue
+            for j in bs.block.dofs.tolist():
+                share = (KNOWN_FORCE_CLEAR if DOF_NAMES[j] in self._known_lost
+                         else KNOWN_FORCE_MARGIN)
+                for sign in (1.0, -1.0):
+                    demand = np.zeros(6)
+                    demand[bs.block.dofs] = -tau_known[bs.block.dofs]
+                    demand[j] += sign * share * reach[j]
+                    if not self.allocate(demand).attainable:
+                        lost.append(DOF_NAMES[j])
+                        break
+        lost.sort(key=DOF_NAMES.index)
+        self._known_key, self._known_lost = (sol, key), tuple(lost)
+        return self._known_lost

@@ -24,8 +24,9 @@ FS_EKF_ACTION    the estimate the mode needs is unhealthy for 1 s: a health flag
                  relative to the acceptance radius): 0 off, 1 warn, 2 disarm, 3 depth hold
                  (ours: keeps depth and heading, which need no position)
 FS_DOF_ACTION    (ours; ArduSub has none) the ready thrusters lost a degree of freedom (the
-                 allocator's ``lost_dofs``): 0 warn, 1 hold (stop and hold what is still
-                 controlled: POSHOLD, else ALT_HOLD), 2 surface
+                 allocator's ``lost_dofs``, among them those a stuck thruster's force leaves
+                 no margin on): 0 warn, 1 hold (stop and hold what is still controlled:
+                 POSHOLD, else ALT_HOLD; ALT_HOLD when X or Y is lost), 2 surface
 FS_DEPTH_ERR     (ours) the depth is off its target by more than this (m; 0 off) and has not
                  come ``DEPTH_PROGRESS`` of it closer for ``DEPTH_STALL_S`` (a commanded
                  descent closes at its rate and never fires): warn
@@ -194,11 +195,12 @@ class Failsafes:
 
     # --- one iteration
     def update(self, now_s: float, *, armed: bool, estimate: Any, needs_position: bool,
-               needs_depth: bool, lost_dofs: Sequence[str],
+               needs_depth: bool, lost_dofs: Sequence[str], dof_cause: str = "thrusters",
                depth_target_m: float | None = None,
                fence_breach: str | None = None) -> list[Action]:
         """Check every failsafe at ``now_s``; returns the actions that fired now.
         ``fence_breach``: why the vehicle is outside the fence (None: inside, or unknown).
+        ``dof_cause``: what cost the ``lost_dofs``, for the text ("thrusters", "stuck thruster 1").
         ``depth_target_m``: the depth the mode holds (m, down; None: not held)."""
         c = self.config
         actions: list[Action] = []
@@ -246,7 +248,7 @@ class Failsafes:
 
         lost = tuple(lost_dofs)
         self._edge(now_s, "dof", armed and bool(lost), _DOF_ACTIONS.get(c.dof_action), actions,
-                   f"Lost DOF {' '.join(lost)}: thrusters"[:50], "DOF control restored")
+                   f"Lost DOF {' '.join(lost)}: {dof_cause}"[:50], "DOF control restored")
 
         error = (abs(depth_target_m - estimate.depth_m) if depth_target_m is not None
                  and estimate.depth_ok else 0.0)

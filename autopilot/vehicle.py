@@ -194,7 +194,7 @@ class Vehicle:
         self.thrusts_n: tuple[float, ...] = (0.0,) * allocator.thruster_count
         self.setpoints = Setpoints()
         self.result: AllocationResult | None = None
-        self.axis_max = self._axis_max()
+        self.axis_max = self.allocator.dof_reach()
         self._last_s: float | None = None
         self._estimate = estimator.estimate()
         self._mode = modes[MODE_NUMBERS["MANUAL"]]
@@ -500,13 +500,14 @@ class Vehicle:
         if ready != self.ready:
             self._set_readiness(ready)
         if self.allocator.set_effectiveness(weak.allocate):
-            self.axis_max = self._axis_max()
+            self.axis_max = self.allocator.dof_reach()
             self._ctx.axis_max = self.axis_max
 
         actions = self.failsafes.update(now, armed=self.armed, estimate=self._estimate,
                                         needs_position=self._mode.needs_position,
                                         needs_depth=self._mode.needs_depth,
                                         lost_dofs=result.lost_dofs,
+                                        dof_cause=self._dof_cause(),
                                         depth_target_m=self.setpoints.depth_m,
                                         fence_breach=self._fence_breach())
         self._apply(actions)
@@ -586,22 +587,15 @@ class Vehicle:
             self.say(Severity.WARNING, f"Lost DOF {' '.join(after)}: the hull holds it")
         elif before and not after:
             self.say(Severity.INFO, f"DOF {' '.join(before)} on the thrusters again")
-        self.axis_max = self._axis_max()
+        self.axis_max = self.allocator.dof_reach()
         self._ctx.axis_max = self.axis_max
 
-    def _axis_max(self) -> tuple[float, ...]:
-        """Largest |τ_i| the ready thrusters give on DOF i alone, the weaker direction."""
-        low, high = self.allocator.low_n, self.allocator.high_n
-        big = 10.0 * float(abs(low).sum() + abs(high).sum()) + 1.0
-        out = []
-        for i in range(6):
-            reach = []
-            for sign in (1.0, -1.0):
-                demand = [0.0] * 6
-                demand[i] = sign * big
-                reach.append(abs(float(self.allocator.allocate(demand).tau_achieved[i])))
-            out.append(min(reach))
-        return tuple(out)
+    def _dof_cause(self) -> str:
+        """What cost the allocation's lost DOFs: the failed thrusters, or a stuck one's force."""
+        stuck = [str(i + 1) for i, f in enumerate(self.known_n) if f]
+        if stuck and self.allocator.lost_to_known:
+            return f"stuck thruster{'s' if len(stuck) > 1 else ''} {' '.join(stuck)}"
+        return "thrusters"
 
     def _fence_breach(self) -> str | None:
         """Why the estimated position is outside the fence; None inside, with the fence off,
@@ -624,7 +618,10 @@ class Vehicle:
             elif action is Action.HOLD:
                 if self._mode.number not in (MODE_NUMBERS["POSHOLD"], MODE_NUMBERS["ALT_HOLD"],
                                              MODE_NUMBERS["SURFACE"]):
-                    for fallback in ("POSHOLD", "ALT_HOLD", "SURFACE"):
+                    lost = self.result.lost_dofs if self.result is not None else ()
+                    drifting = {"X", "Y"} & set(lost)          # no position to hold
+                    for fallback in ("ALT_HOLD", "SURFACE") if drifting else (
+                            "POSHOLD", "ALT_HOLD", "SURFACE"):
                         if self.set_mode(fallback).accepted:
                             break
             elif action is Action.NEUTRAL_PILOT:

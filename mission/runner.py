@@ -126,17 +126,25 @@ def vehicle_toml(name_or_path: str) -> dict[str, Any]:
     return tomllib.loads(resource.read_text(encoding="utf-8"))
 
 
-def write_vehicle(scenario: RunScenario, folder: Path) -> Path:
-    """The run's vehicle description (the scenario's thrust limit written into every thruster)."""
-    data = vehicle_toml(scenario.vehicle)
-    if scenario.thrust_limit_n is not None:
-        limit = scenario.thrust_limit_n
-        data.setdefault("thruster_defaults", {}).update(max_forward_n=limit, max_reverse_n=limit)
+def limited_vehicle_toml(name_or_path: str, limit_n: float | None) -> dict[str, Any]:
+    """A vehicle description's TOML data with every thruster's limit set to ``limit_n`` (N,
+    both ways; None: as described)."""
+    data = vehicle_toml(name_or_path)
+    if limit_n is not None:
+        data.setdefault("thruster_defaults", {}).update(max_forward_n=limit_n,
+                                                        max_reverse_n=limit_n)
         for thruster in data.get("thrusters", []):
             for key in ("max_forward_n", "max_reverse_n"):
                 if key in thruster:
-                    thruster[key] = limit
-        data["summary"] = f"{data.get('summary', data.get('name', ''))} (limited to ±{limit:g} N)"
+                    thruster[key] = limit_n
+        data["summary"] = (f"{data.get('summary', data.get('name', ''))} "
+                           f"(limited to ±{limit_n:g} N)")
+    return data
+
+
+def write_vehicle(scenario: RunScenario, folder: Path) -> Path:
+    """The run's vehicle description (the scenario's thrust limit written into every thruster)."""
+    data = limited_vehicle_toml(scenario.vehicle, scenario.thrust_limit_n)
     path = folder / "vehicle.toml"
     write_atomically(path, tomli_w.dumps(data).encode("utf-8"))
     load_vehicle_file(path)

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog, lsq_linear
 
 from autopilot.allocation import (
+    KNOWN_FORCE_MARGIN,
     AllocationError,
     Saturation,
     ThrustAllocator,
@@ -361,6 +362,49 @@ def test_a_known_force_for_a_ready_thruster_or_a_bad_one_is_refused_and_changes_
     stuck = allocator.allocate_with_known(tau_of([0.0, 0.0, 0.0]), [0.0, 300.0, 0.0, 0.0])
     np.testing.assert_allclose(stuck.tau_achieved, 0.0, atol=1e-9)
     assert stuck.thrust_n[1] == 0.0 and stuck.known_n[1] == 300.0
+
+
+def test_a_known_force_that_leaves_no_margin_costs_its_dofs_and_gives_them_back_with_hysteresis():
+    """At ±75 N, thruster 1 stuck at its limit takes all three others to their limits just to
+    cancel it: X, Y and N are lost (the failsafe's cue); stuck at 20 N it costs nothing. Each
+    DOF not lost has KNOWN_FORCE_MARGIN of its reach both ways around the known force; one lost
+    comes back only at KNOWN_FORCE_CLEAR."""
+    allocator = ThrustAllocator(planar_B(PAPER_T), -75.0 * np.ones(4), 75.0 * np.ones(4))
+    allocator.set_readiness([False, True, True, True])
+    reach = allocator.dof_reach()
+    assert reach[2:5] == (0.0, 0.0, 0.0) and min(reach[i] for i in HORIZONTAL) > 50.0
+    at_limit = allocator.allocate_with_known(np.zeros(6), [75.0, 0.0, 0.0, 0.0])
+    assert at_limit.lost_dofs == ("X", "Y", "N") == allocator.lost_to_known
+    assert at_limit.attainable          # holding still is just possible: no margin to steer
+    light = allocator.allocate_with_known(np.zeros(6), [20.0, 0.0, 0.0, 0.0])
+    assert light.lost_dofs == () == allocator.lost_to_known
+    tau_known = allocator.B @ np.array([20.0, 0.0, 0.0, 0.0])
+    for j in HORIZONTAL:
+        for sign in (1.0, -1.0):
+            demand = -tau_known
+            demand[j] += sign * KNOWN_FORCE_MARGIN * reach[j]
+            assert allocator.allocate(demand).attainable
+    # between the two margins: lost stays lost, kept stays kept
+    for force in np.linspace(20.0, 75.0, 111):
+        allocator.allocate_with_known(np.zeros(6), [force, 0.0, 0.0, 0.0])
+        if allocator.lost_to_known:
+            break
+    edge = float(force)
+    allocator.allocate_with_known(np.zeros(6), [edge - 1.0, 0.0, 0.0, 0.0])
+    assert allocator.lost_to_known, "given back below the clearing margin"
+    allocator.allocate_with_known(np.zeros(6), [20.0, 0.0, 0.0, 0.0])
+    assert allocator.lost_to_known == ()
+    allocator.allocate_with_known(np.zeros(6), [edge - 1.0, 0.0, 0.0, 0.0])
+    assert allocator.lost_to_known == ()
+
+
+def test_a_known_force_in_a_block_that_lost_rank_is_left_to_the_hull_and_mask_report():
+    """Ukwiał with vertical thruster 5 stuck: its block (Z, M) has one thruster left, so what
+    it lost is the mask's word (M, held by the hull), and the horizontal block keeps X, Y, N."""
+    allocator = ThrustAllocator.from_vehicle(load_vehicle("ukwial"))
+    allocator.set_readiness([True, True, True, True, False, True])
+    result = allocator.allocate_with_known(np.zeros(6), [0.0, 0.0, 0.0, 0.0, 60.0, 0.0])
+    assert result.lost_dofs == () and allocator.hull_held_dofs == ("M",)
 
 
 @settings(max_examples=150, deadline=None)

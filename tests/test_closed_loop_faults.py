@@ -5,15 +5,18 @@ configured action is taken. Errors against the simulator's truth."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 
 from autopilot.health.state import Condition
 from hal.mavlink import mavutil
 from mission.fault_names import blamed_thrusters, named_modes
 from mission.items import Mission, MissionItem
+from mission.runner import limited_vehicle_toml
 from tests.closed_loop import ClosedLoop
 from tests.test_closed_loop_navigation import CURRENT, cross_track_m
 
@@ -137,3 +140,36 @@ def test_two_horizontal_thrusters_failed_lose_a_dof_and_take_fs_dof_action(
         assert v.mode.name == mode and v.armed
     finally:
         loop.close()
+
+
+def test_a_thruster_stuck_at_its_limit_with_no_margin_left_loses_its_dofs_and_holds_depth(
+        tmp_path: Path) -> None:
+    """Ukwiał limited to ±75 N at full surge: thruster 1 sticks at +75 N (seen once the sticks
+    are released and its command leaves the limit it is held at). The other three can
+    at best cancel it (``allocation.KNOWN_FORCE_MARGIN``), so X, Y and N are lost to its force:
+    said, naming it, and FS_DOF_ACTION's hold is ALT_HOLD (no position to hold), depth kept."""
+    path = tmp_path / "ukwial-75n.toml"
+    path.write_text(tomli_w.dumps(limited_vehicle_toml("ukwial", 75.0)), encoding="utf-8")
+    loop = ClosedLoop(tmp_path, str(path), faults=["1:stuck@14"],
+                      params={"FS_PILOT_INPUT": 0, "JS_GAIN_DEFAULT": 1.0})
+    try:
+        v = loop.vehicle
+        entry_s = loop.settle(sigma_m=math.inf)
+        assert v.set_mode("MANUAL").accepted and v.arm().accepted
+        loop.run_until(16.0, lambda v: v.pilot_input(1000, 0, 500, 0))
+        loop.run_until(20.0, lambda v: v.pilot_input(0, 0, 500, 0))     # sticks released
+        texts = [e.text for e in v.events.drain()]
+        mode, armed, lost = v.mode.name, v.armed, v.result.lost_dofs
+        depth_target = v.setpoints.depth_m
+        loop.run_until(30.0)
+        truth = loop.truth()
+    finally:
+        loop.close()
+    assert entry_s < 14.0
+    assert "Thruster 1 failed: stuck at 75 N" in texts, texts
+    assert "Lost DOF X Y N: stuck thruster 1" in texts, texts
+    assert blamed_thrusters(texts, [1]) == [], texts
+    assert (mode, armed, lost) == ("ALT_HOLD", True, ("X", "Y", "N"))
+    held = truth["t_s"] > 22.0
+    assert depth_target is not None
+    assert np.abs(truth["eta"][held, 2] - depth_target).max() < 0.3

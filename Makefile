@@ -13,6 +13,7 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -c "import autopilot.priority_kernel"   # numba compiles the kernel into its cache once
 	touch $(STAMP)
 
 # The paper's experiment flown end to end: simulator + autopilot + ground station per run,

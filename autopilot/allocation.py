@@ -96,11 +96,13 @@ import daqp
 import numpy as np
 import numpy.typing as npt
 
+from autopilot.priority_kernel import NOT_SOLVED, OK, pack_levels, priority_fit
 from hal.vehicle import DOF_NAMES, VehicleDescription
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 IndexArray = npt.NDArray[np.intp]
+IntTable = npt.NDArray[np.int64]
 
 _FLOAT64 = np.dtype(np.float64)
 """What a demand is computed in (builtin dtypes are singletons: an identity test suffices)."""
@@ -304,7 +306,9 @@ class _BlockSolution:
     ``G``: T_active in that basis (rank × k). ``priority_dofs``: the block's DOFs (indices
     into τ) in priority-level order; ``priority``: its levels (:class:`_PriorityLevel`; empty
     under rank loss, where ``Saturation.PRIORITY`` scales as SCALE does); ``priority_A``: the
-    minimum-norm thrusts of a demand in that order (A's columns reordered).
+    minimum-norm thrusts of a demand in that order (A's columns reordered);
+    ``priority_table``, ``priority_buffer``: the levels packed for the compiled kernel
+    (:func:`autopilot.priority_kernel.pack_levels`).
     """
 
     block: Block
@@ -325,6 +329,8 @@ class _BlockSolution:
     priority_dofs: IndexArray
     priority: tuple[_PriorityLevel, ...]
     priority_A: FloatArray
+    priority_table: IntTable
+    priority_buffer: FloatArray
     high_list: list[float]
     low_list: list[float]
     high_slack: list[float]
@@ -463,9 +469,13 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray, levels:
     order = np.argsort(levels[block.dofs], kind="stable")
     priority_dofs = block.dofs[order]
     redundancy = local.size - rank
-    null_space = np.ascontiguousarray(Vt_a[rank:].T) if redundancy else np.zeros((0, 0))
+    null_space = np.ascontiguousarray(Vt_a[rank:].T) if redundancy else np.zeros((local.size, 0))
     no_facets = np.zeros((0, rank))                      # no redundancy: λ from the box alone
     gauge, blocking = facet_gauge(G, low, high) if redundancy else (no_facets, no_facets)
+    priority = (priority_levels_of(T_active[order], levels[priority_dofs],
+                                   weights[priority_dofs], low, high)
+                if rank == m and local.size else ())
+    priority_table, priority_buffer = pack_levels(priority)
     return _BlockSolution(
         block=block, form=form, active=thrusters, A=A, low_n=low, high_n=high,
         lost_directions=lost,
@@ -477,10 +487,9 @@ def _block_solution(block: Block, ready: BoolArray, weights: FloatArray, levels:
         null_list=null_space[:, 0].tolist() if redundancy == 1 else [],
         G=G,
         priority_dofs=priority_dofs,
-        priority=(priority_levels_of(T_active[order], levels[priority_dofs],
-                                     weights[priority_dofs], low, high)
-                  if rank == m and local.size else ()),
+        priority=priority,
         priority_A=np.ascontiguousarray(A[:, order]),
+        priority_table=priority_table, priority_buffer=priority_buffer,
         high_list=high.tolist(), low_list=low.tolist(),
         high_slack=(high + _LIMIT_TOL_N).tolist(), low_slack=(low - _LIMIT_TOL_N).tolist())
 
@@ -697,7 +706,10 @@ class ThrustAllocator:
     important. ``priority_levels``: six positive integers (X…N), the level of each DOF for
     ``Saturation.PRIORITY`` (1 is met first; equal numbers share a level). ``hull_dofs``:
     indices of the DOFs (K 3, M 4) the hull's righting moment holds (:func:`righted_dofs`):
-    lost, they are reported in ``hull_held_dofs``, not in ``lost_dofs``. The readiness
+    lost, they are reported in ``hull_held_dofs``, not in ``lost_dofs``. ``compiled``: an
+    unattainable demand under PRIORITY goes through the compiled kernel
+    (:mod:`autopilot.priority_kernel`); False runs its reference (``priority_demand`` and DAQP),
+    which the tests pin the kernel to. The readiness
     mask starts all-ready; change it with :meth:`set_readiness`. One allocator serves one loop
     thread: the cached DAQP workspaces are reused call after call.
     """
@@ -706,7 +718,7 @@ class ThrustAllocator:
                  dof_priority: Sequence[float] = (1.0,) * 6,
                  saturation: Saturation = Saturation.PRIORITY,
                  priority_levels: Sequence[int] = DEFAULT_PRIORITY_LEVELS,
-                 hull_dofs: Sequence[int] = ()) -> None:
+                 hull_dofs: Sequence[int] = (), compiled: bool = True) -> None:
         B = np.array(B, dtype=float)
         if B.ndim != 2 or B.shape[0] != 6 or B.shape[1] < 1 or not np.isfinite(B).all():
             raise AllocationError(f"B must be a finite 6×n matrix, got shape {B.shape}")
@@ -734,6 +746,7 @@ class ThrustAllocator:
         self._n: int = n
         self.dof_priority: FloatArray = weights
         self.saturation = Saturation(saturation)
+        self.compiled = compiled
         self.blocks = tuple(_decompose(d, t, B) for d, t in find_blocks(B))
         controlled = np.zeros(6, dtype=bool)
         for block in self.blocks:
@@ -1014,10 +1027,11 @@ class ThrustAllocator:
         ‖f‖² = λ²‖f0‖² + ‖z‖² and this is the minimum-norm f with T f = λ T f0, a QP in the
         null-space coordinates only. PRIORITY replaces both, for an unattainable demand, by the
         level-by-level demand (:func:`priority_demand`) and its minimum-norm thrusts, and
-        reports as λ the share of
-        the block's attainable part of the demand met along it (< 1). Should a QP have no solution
-        (it has not in any test),
-        λ f0 scaled into the box is the answer: within the limits, and reported as it is.
+        reports as λ the share of the block's attainable part of the demand met along it (< 1):
+        by the compiled kernel (:mod:`autopilot.priority_kernel`), or by its reference in Python
+        where the kernel is off or could not converge. Should a QP have no solution (it has not
+        in any test), λ f0 scaled into the box is the answer: within the limits, and reported
+        as it is.
         """
         if not bs.redundancy:
             base, lam = _scaled_into_box(f0, bs)
@@ -1029,18 +1043,37 @@ class ThrustAllocator:
                 lam = 0.0
             base = f0 if lam == 1.0 else lam * f0
         if lam < 1.0 and self.saturation is Saturation.PRIORITY and bs.priority:
-            demand = priority_demand(bs.priority, tau[bs.priority_dofs])
-            fit = bs.priority_A.dot(demand) if demand is not None else f0
-            move = (_null_space_move(bs, fit) if bs.redundancy else _NO_MOVE
-                    ) if demand is not None else None
-            if move is not None:
-                y = bs.G.dot(f0)
-                fit = fit + move
-                return fit, min(float(y.dot(bs.G.dot(fit)) / y.dot(y)), _BELOW_ONE)
+            status = NOT_SOLVED
+            if self.compiled:
+                status, fit, share = priority_fit(
+                    bs.priority_table, bs.priority_buffer, tau[bs.priority_dofs], bs.priority_A,
+                    bs.null_space, bs.low_n, bs.high_n, bs.G, f0)
+                if status == OK:
+                    return fit, share
+            reference = (self._priority_reference(bs, f0, tau) if status == NOT_SOLVED
+                         else None)
+            if reference is not None:
+                return reference
         if not bs.redundancy:
             return base, lam
         move = _null_space_move(bs, base)
         return (base + move, lam) if move is not None else _scaled_into_box(f0, bs)
+
+    @staticmethod
+    def _priority_reference(bs: _BlockSolution, f0: FloatArray,
+                            tau: FloatArray) -> tuple[FloatArray, float] | None:
+        """PRIORITY's thrusts and share for a saturated block in Python (``priority_demand``,
+        DAQP): the compiled kernel's reference; None where a QP has no answer."""
+        demand = priority_demand(bs.priority, tau[bs.priority_dofs])
+        if demand is None:
+            return None
+        fit = bs.priority_A.dot(demand)
+        move = _null_space_move(bs, fit) if bs.redundancy else _NO_MOVE
+        if move is None:
+            return None
+        y = bs.G.dot(f0)
+        fit = fit + move
+        return fit, min(float(y.dot(bs.G.dot(fit)) / y.dot(y)), _BELOW_ONE)
 
     def allocate_with_known(self, tau: npt.ArrayLike, known_n: npt.ArrayLike) -> AllocationResult:
         """Thrusts (N) for ``tau`` (N, N·m, body frame) when failed thrusters still push with

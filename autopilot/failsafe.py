@@ -1,7 +1,7 @@
 """Failsafes: each watches one thing on the loop's clock, fires within its timeout, says so (an
 Event) and asks the vehicle for its action; it clears (and says so) when the cause goes away.
 
-Imports ``autopilot.events`` and ``autopilot.params``; never the loop, the modes or
+Imports ``autopilot.events``, ``autopilot.params`` and ``hal.vehicle``; never the loop, the modes or
 ``sim_bridge`` (inputs are plain values and the estimate's fields). ArduSub's names, values and
 defaults where ArduSub has them:
 
@@ -28,8 +28,15 @@ FS_DOF_ACTION    (ours; ArduSub has none) the ready thrusters lost a degree of f
                  no margin on): 0 warn, 1 hold (stop and hold what is still controlled:
                  POSHOLD, else ALT_HOLD; ALT_HOLD when X or Y is lost), 2 surface
 FS_DEPTH_ERR     (ours) the depth is off its target by more than this (m; 0 off) and has not
-                 come ``DEPTH_PROGRESS`` of it closer for ``DEPTH_STALL_S`` (a commanded
+                 come ``ERROR_PROGRESS`` of it closer for ``ERROR_STALL_S`` (a commanded
                  descent closes at its rate and never fires): warn
+FS_POS_ERR       (ours) likewise the horizontal position, off the leg (AUTO's cross-track) or
+                 off the held target (POSHOLD, GUIDED) by more than this (m; 0 off): warn; and
+                 while a failed thruster pushes with a known force (a stuck one) the vehicle
+                 was carried off by it: X and Y count as lost to it (FS_DOF_ACTION) until no
+                 thruster pushes. At ±75 N Ukwiał's thruster 2 stuck at −53 N left the others
+                 the margin to cancel it at rest, not against the 0.3 m/s current: carried
+                 290 m off the track, it flew on "in AUTO" until the run's timeout.
 FENCE_ACTION     the estimated position is outside the fence while armed (the vehicle
                  passes :func:`autopilot.fence.breach`'s reason: FENCE_ENABLE, FENCE_RADIUS,
                  FENCE_ALT_MIN): 0 report only, 1 surface (ArduPilot's name)
@@ -49,6 +56,7 @@ from typing import Any
 
 from autopilot.events import EventQueue, Severity
 from autopilot.params import ParamDef, values_for
+from hal.vehicle import DOF_NAMES
 
 PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("FS_GCS_ENABLE", 0, 0, 4, "", "GCS failsafe: 0 off, 1 warn, 2 disarm, 3 depth "
@@ -77,16 +85,38 @@ PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("FS_DOF_ACTION", 1, 0, 2, "", "Lost DOF: 0 warn, 1 hold, 2 surface", integer=True),
     ParamDef("FS_DEPTH_ERR", 0.5, 0.0, 100.0, "m", "Depth error warning: off the target depth "
              "by more than this, not closing (0 off)"),
+    ParamDef("FS_POS_ERR", 5.0, 0.0, 1000.0, "m", "Position error warning: off the track or "
+             "the held position by more than this, not closing (0 off)"),
 )
 
 EKF_DEBOUNCE_S = 1.0
 """An unhealthy estimate must last this long before FS_EKF_ACTION fires (ArduPilot's 1 s)."""
 
-DEPTH_STALL_S = 2.0
-"""A depth error beyond FS_DEPTH_ERR that has not shrunk for this long (s) is warned of."""
+ERROR_STALL_S = 2.0
+"""A depth or position error beyond its limit that has not shrunk for this long (s) is warned
+of."""
 
-DEPTH_PROGRESS = 0.1
-"""Shrinking by this share of FS_DEPTH_ERR counts as closing on the target."""
+ERROR_PROGRESS = 0.1
+"""Shrinking by this share of its limit (FS_DEPTH_ERR, FS_POS_ERR) counts as closing."""
+
+
+class ErrorStall:
+    """Whether an error (m) beyond ``limit`` has not come ``ERROR_PROGRESS`` of it closer for
+    ``ERROR_STALL_S``: fed each iteration's error, held until the error is back within it."""
+
+    def __init__(self) -> None:
+        self._mark: tuple[float, float] | None = None
+        """(time s, error m) when the error last came closer, while beyond the limit."""
+
+    def update(self, now_s: float, error_m: float, limit_m: float) -> bool:
+        """True while ``error_m`` is beyond ``limit_m`` (> 0) and stalled."""
+        if limit_m <= 0.0 or error_m <= limit_m:
+            self._mark = None
+            return False
+        mark = self._mark
+        if mark is None or error_m < mark[1] - ERROR_PROGRESS * limit_m:
+            self._mark = mark = (now_s, error_m)
+        return now_s - mark[0] >= ERROR_STALL_S
 
 
 class Action(enum.Enum):
@@ -122,6 +152,7 @@ class FailsafeConfig:
     dof_action: int
     depth_error_m: float
     fence_action: int
+    position_error_m: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, float]) -> FailsafeConfig:
@@ -133,7 +164,8 @@ class FailsafeConfig:
                    v["BATT_CRT_VOLT"], v["BATT_CRT_MAH"], int(v["BATT_FS_LOW_ACT"]),
                    int(v["BATT_FS_CRT_ACT"]), int(v["FS_EKF_ACTION"]),
                    v["FS_EKF_THRESH"] * float(values.get("WP_RADIUS", 1.0)),
-                   int(v["FS_DOF_ACTION"]), v["FS_DEPTH_ERR"], int(v["FENCE_ACTION"]))
+                   int(v["FS_DOF_ACTION"]), v["FS_DEPTH_ERR"], int(v["FENCE_ACTION"]),
+                   v["FS_POS_ERR"])
 
 
 _GCS_ACTIONS = {1: Action.WARN, 2: Action.DISARM, 3: Action.DEPTH_HOLD, 4: Action.SURFACE}
@@ -162,8 +194,11 @@ class Failsafes:
         self._low_volt_since: float | None = None
         self._crt_volt_since: float | None = None
         self._ekf_bad_since: float | None = None
-        self._depth_mark: tuple[float, float] | None = None
-        """(time s, |depth error| m) when the error last came closer, while beyond FS_DEPTH_ERR."""
+        self._depth_stall = ErrorStall()
+        self._position_stall = ErrorStall()
+        self._carried_off = False
+        """A stuck thruster's force carried the vehicle off its track (FS_POS_ERR) and pushes
+        still: X and Y are lost to it."""
         self._wet = False
         self._battery: Any = None
 
@@ -196,11 +231,14 @@ class Failsafes:
     # --- one iteration
     def update(self, now_s: float, *, armed: bool, estimate: Any, needs_position: bool,
                needs_depth: bool, lost_dofs: Sequence[str], dof_cause: str = "thrusters",
-               depth_target_m: float | None = None,
+               pushed: bool = False, depth_target_m: float | None = None,
+               position_error_m: float | None = None,
                fence_breach: str | None = None) -> list[Action]:
         """Check every failsafe at ``now_s``; returns the actions that fired now.
         ``fence_breach``: why the vehicle is outside the fence (None: inside, or unknown).
-        ``dof_cause``: what cost the ``lost_dofs``, for the text ("thrusters", "stuck thruster 1").
+        ``dof_cause``: what cost the ``lost_dofs``, for the text ("thrusters", "stuck thruster 1");
+        ``pushed``: a failed thruster pushes with a known force. ``position_error_m``: the
+        horizontal distance (m) off the leg or the held target (None: no position held).
         ``depth_target_m``: the depth the mode holds (m, down; None: not held)."""
         c = self.config
         actions: list[Action] = []
@@ -246,13 +284,25 @@ class Failsafes:
         self._edge(now_s, "ekf", ekf_bad, _EKF_ACTIONS.get(c.ekf_action), actions,
                    "EKF failsafe: estimate unhealthy", "EKF healthy again")
 
+        c_pos = c.position_error_m
+        off_track = (armed and position_error_m is not None
+                     and (self._position_stall.update(now_s, position_error_m, c_pos)
+                          or ("position" in self.active and position_error_m > c_pos > 0.0)))
+        if position_error_m is not None or not armed:
+            self._edge(now_s, "position", off_track, Action.WARN, actions,
+                       f"Position error: {position_error_m or 0.0:.1f} m off target",
+                       "Position error cleared")
+        self._carried_off = pushed and armed and (self._carried_off or off_track)
         lost = tuple(lost_dofs)
+        if self._carried_off:
+            lost = tuple(d for d in DOF_NAMES
+                         if d in lost or d in ("X", "Y"))
         self._edge(now_s, "dof", armed and bool(lost), _DOF_ACTIONS.get(c.dof_action), actions,
                    f"Lost DOF {' '.join(lost)}: {dof_cause}"[:50], "DOF control restored")
 
         error = (abs(depth_target_m - estimate.depth_m) if depth_target_m is not None
                  and estimate.depth_ok else 0.0)
-        stalled = self._depth_stalled(now_s, error)      # held until back within the limit
+        stalled = self._depth_stall.update(now_s, error, c.depth_error_m)   # held until back
         off = armed and (stalled or ("depth" in self.active and error > c.depth_error_m > 0.0))
         self._edge(now_s, "depth", off, Action.WARN, actions,
                    f"Depth error: {error:.1f} m off target", "Depth error cleared")
@@ -261,17 +311,6 @@ class Failsafes:
                    _FENCE_ACTIONS.get(c.fence_action), actions,
                    f"Fence breached: {fence_breach}"[:50], "Fence: back inside")
         return actions
-
-    def _depth_stalled(self, now_s: float, error_m: float) -> bool:
-        """The depth error is beyond FS_DEPTH_ERR and has not shrunk for DEPTH_STALL_S."""
-        limit = self.config.depth_error_m
-        if limit <= 0.0 or error_m <= limit:
-            self._depth_mark = None
-            return False
-        mark = self._depth_mark
-        if mark is None or error_m < mark[1] - DEPTH_PROGRESS * limit:
-            self._depth_mark = mark = (now_s, error_m)
-        return now_s - mark[0] >= DEPTH_STALL_S
 
     def _battery_state(self, now_s: float) -> tuple[bool, bool]:
         c, b = self.config, self._battery

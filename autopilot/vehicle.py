@@ -508,7 +508,9 @@ class Vehicle:
                                         needs_depth=self._mode.needs_depth,
                                         lost_dofs=result.lost_dofs,
                                         dof_cause=self._dof_cause(),
+                                        pushed=any(self.known_n),
                                         depth_target_m=self.setpoints.depth_m,
+                                        position_error_m=self._position_error(),
                                         fence_breach=self._fence_breach())
         self._apply(actions)
         self.thrusters.publish_node_status(now)
@@ -591,11 +593,25 @@ class Vehicle:
         self._ctx.axis_max = self.axis_max
 
     def _dof_cause(self) -> str:
-        """What cost the allocation's lost DOFs: the failed thrusters, or a stuck one's force."""
+        """What cost the lost DOFs: the failed thrusters, or a stuck one's force."""
         stuck = [str(i + 1) for i, f in enumerate(self.known_n) if f]
-        if stuck and self.allocator.lost_to_known:
+        if stuck:
             return f"stuck thruster{'s' if len(stuck) > 1 else ''} {' '.join(stuck)}"
         return "thrusters"
+
+    def _position_error(self) -> float | None:
+        """How far (m) the vehicle is off its leg (AUTO: the guidance's cross-track) or off the
+        position its mode holds; None where no position is held or known."""
+        e, sp = self._estimate, self.setpoints
+        if not e.position_ok:
+            return None
+        runner = self.auto.runner
+        track = runner.track if runner is not None and self._mode is self.auto else None
+        if track is not None:
+            return abs(track.cross_track_m)
+        if sp.north_m is None or sp.east_m is None:
+            return None
+        return math.hypot(sp.north_m - e.north_m, sp.east_m - e.east_m)
 
     def _fence_breach(self) -> str | None:
         """Why the estimated position is outside the fence; None inside, with the fence off,

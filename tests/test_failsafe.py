@@ -149,7 +149,7 @@ def test_depth_error_warns_once_the_depth_is_off_and_not_closing_and_clears_back
         fs.update(k * 0.01, armed=True, estimate=AtDepth(depth_m=min(5.0, 0.005 * k)),
                   needs_position=False, needs_depth=True, lost_dofs=(), depth_target_m=5.0)
     assert "depth" not in fs.active
-    # risen to 4 m and staying there: said once, DEPTH_STALL_S later
+    # risen to 4 m and staying there: said once, ERROR_STALL_S later
     fired = _run(fs, 10.0, 14.0, estimate=AtDepth(depth_m=4.0), depth_target_m=5.0)
     assert list(fired) == [12.0] and fired[12.0] == [Action.WARN]
     texts = [e.text for e in events.drain()]
@@ -167,3 +167,35 @@ def test_depth_error_is_off_at_zero_and_without_a_depth_target() -> None:
     fs2, events2 = _failsafes(FS_DEPTH_ERR=0.5)
     _run(fs2, 0.0, 5.0, estimate=AtDepth(depth_m=0.0), depth_target_m=None)
     assert not events.drain() and not events2.drain()
+
+
+def test_position_error_warns_when_off_and_not_closing_and_a_stuck_force_loses_x_and_y() -> None:
+    """Carried off at 0.3 m/s: said ERROR_STALL_S after passing FS_POS_ERR; with no failed
+    thruster pushing that is all; with one pushing (``pushed``), X and Y are lost to it and
+    FS_DOF_ACTION's hold is asked for, until no thruster pushes."""
+    for pushed in (False, True):
+        fs, events = _failsafes(FS_POS_ERR=5.0, FS_DOF_ACTION=1)
+        drift = {}
+        for k in range(3001):
+            t = 0.01 * k
+            actions = fs.update(t, armed=True, estimate=Health(), needs_position=True,
+                                needs_depth=False, lost_dofs=(), pushed=pushed,
+                                dof_cause="stuck thruster 2", position_error_m=0.3 * t)
+            if actions:
+                drift[round(t, 6)] = actions
+        texts = [e.text for e in events.drain()]
+        assert list(drift) == [18.67]                  # 5 m at 16.67 s, not closing 2 s later
+        assert texts[0] == "Position error: 5.6 m off target"
+        if pushed:
+            assert drift[18.67] == [Action.WARN, Action.HOLD]
+            assert texts[1] == "Lost DOF X Y: stuck thruster 2" and "dof" in fs.active
+            _run(fs, 30.0, 30.1, position_error_m=None, pushed=False)
+            assert "dof" not in fs.active
+        else:
+            assert drift[18.67] == [Action.WARN] and texts == texts[:1]
+    fs, events = _failsafes(FS_POS_ERR=5.0)       # a GUIDED run to a far target closes on it
+    _run(fs, 0.0, 20.0, position_error_m=None)
+    for k in range(2001):
+        fs.update(0.01 * k, armed=True, estimate=Health(), needs_position=True,
+                  needs_depth=False, lost_dofs=(), position_error_m=100.0 - 0.5 * 0.01 * k)
+    assert not events.drain()

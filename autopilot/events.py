@@ -68,8 +68,9 @@ class EventQueue:
         self.posted = 0
 
     def post(self, time_s: float, severity: int, text: str) -> Event:
-        """Make, log and queue an event; returns it."""
-        event = Event(time_s, int(severity), text)
+        """Make, log and queue an event; returns it. The log line has the whole ``text``, the
+        event (one STATUSTEXT) its first ``TEXT_MAX_CHARS``: the one place it is cut."""
+        event = Event(time_s, int(severity), text[:TEXT_MAX_CHARS])
         log.log(_LOG_LEVEL[Severity(event.severity)], "t=%.3f s %s: %s", time_s,
                 Severity(event.severity).name, text)
         if len(self._queue) == self._queue.maxlen:

@@ -298,7 +298,7 @@ class Failsafes:
             lost = tuple(d for d in DOF_NAMES
                          if d in lost or d in ("X", "Y"))
         self._edge(now_s, "dof", armed and bool(lost), _DOF_ACTIONS.get(c.dof_action), actions,
-                   f"Lost DOF {' '.join(lost)}: {dof_cause}"[:50], "DOF control restored")
+                   f"Lost DOF {' '.join(lost)}: {dof_cause}", "DOF control restored")
 
         error = (abs(depth_target_m - estimate.depth_m) if depth_target_m is not None
                  and estimate.depth_ok else 0.0)
@@ -309,7 +309,7 @@ class Failsafes:
 
         self._edge(now_s, "fence", armed and fence_breach is not None,
                    _FENCE_ACTIONS.get(c.fence_action), actions,
-                   f"Fence breached: {fence_breach}"[:50], "Fence: back inside")
+                   f"Fence breached: {fence_breach}", "Fence: back inside")
         return actions
 
     def _battery_state(self, now_s: float) -> tuple[bool, bool]:

@@ -128,7 +128,7 @@ class Joystick:
         if function == ARM or (function == ARM_TOGGLE and not vehicle.armed):
             reason = None if vehicle.armed else vehicle.arming_refusal()
             if reason is not None:
-                vehicle.say(Severity.WARNING, f"PreArm: {reason}"[:50])
+                vehicle.say(Severity.WARNING, f"PreArm: {reason}")
             vehicle.arm()
         elif function in (DISARM, ARM_TOGGLE):
             vehicle.disarm()

@@ -252,7 +252,7 @@ class Vehicle:
         if not force:
             reason = self.arming_refusal()
             if reason is not None:
-                self.say(Severity.WARNING, f"Arming refused: {reason}"[:50])
+                self.say(Severity.WARNING, f"Arming refused: {reason}")
                 return Result(False, reason)
         self.armed = True
         self.controller.reset()
@@ -279,11 +279,11 @@ class Vehicle:
         target = self.modes.get(number) if number is not None else None
         if target is None:
             reason = f"no mode {mode!r}"
-            self.say(Severity.WARNING, f"Mode change refused: {reason}"[:50])
+            self.say(Severity.WARNING, f"Mode change refused: {reason}")
             return Result(False, reason)
         refusal = target.refusal(self._estimate)
         if refusal is not None:
-            self.say(Severity.WARNING, refusal[:50])
+            self.say(Severity.WARNING, refusal)
             return Result(False, refusal)
         self._mode.exit(self._ctx)
         self._mode = target
@@ -326,7 +326,7 @@ class Vehicle:
         refusal = self.mission_refusal(mission)
         if refusal is not None or len(mission.items) < 2:
             text = f"item {refusal[2]}: {refusal[1]}" if refusal else "no items after home"
-            self.say(Severity.WARNING, f"Mission refused: {text}"[:50])
+            self.say(Severity.WARNING, f"Mission refused: {text}")
             return Result(False, text)
         flying = self.armed and self._mode is self.auto
         self.auto.load(mission)
@@ -479,7 +479,7 @@ class Vehicle:
         for ev in report.events:
             severity = (Severity.INFO if not ev.failed else
                         Severity.WARNING if ev.thruster is None else Severity.CRITICAL)
-            self.events.post(ev.time_s, severity, ev.text[:50])
+            self.events.post(ev.time_s, severity, ev.text)
             if ev.failed and ev.thruster is not None:
                 self.effectiveness.forget_recent(now)
         doubt = any(report.suspect) or any(
@@ -649,9 +649,8 @@ class Vehicle:
         mode.enter(ctx)
 
     def say(self, severity: int, text: str) -> None:
-        """Tell the pilot (an event: log line and STATUSTEXT, cut to 50 characters)."""
-        self.events.post(self.clock.now_s(), severity, text[:50])
-
+        """Tell the pilot now (an event: its log line and STATUSTEXT)."""
+        self.events.post(self.clock.now_s(), severity, text)
 
     def _use_gain(self) -> None:
         """The joystick's pilot gain into the modes' configuration."""

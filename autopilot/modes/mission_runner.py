@@ -133,7 +133,7 @@ class MissionRunner:
 
     # --- item sequencing
     def _say(self, ctx: ModeContext, severity: int, text: str) -> None:
-        ctx.events.post(ctx.now_s, severity, text[:50])
+        ctx.events.post(ctx.now_s, severity, text)
 
     def _begin(self, ctx: ModeContext) -> None:
         """Start the item at ``self.current``, running the immediate (DO/CONDITION) ones."""

@@ -10,10 +10,11 @@ Lockstep (DESIGN.md "Clock"): after sending a frame's sensors the driver waits, 
 RawCommand after the sensors went out"). A frame without an answer is logged (the first, then
 every ``log_every`` th) and stepped with what the ESC nodes hold, as real ESCs would: the last
 command until the ESC timeout (simulated time), then 0. The first frame is re-sent every
-``answer_timeout_s`` until ``startup_timeout_s`` so an autopilot started after the simulator
-still joins in; when nobody has answered by then, :meth:`LockstepDriver.run` raises
-:class:`LockstepStartupError` rather than crawl on at one frame per answer timeout. The startup
-wait looks at the ``stop`` event at least every :data:`STOP_POLL_S`, so Ctrl-C ends it at once.
+:data:`STARTUP_RESEND_S` (or ``answer_timeout_s`` if shorter) until ``startup_timeout_s`` so an
+autopilot started after the simulator still joins in; when nobody has answered by then,
+:meth:`LockstepDriver.run` raises :class:`LockstepStartupError` rather than crawl on at one
+frame per answer timeout. Every wait for an answer looks at the ``stop`` event at least every
+:data:`STOP_POLL_S`, so Ctrl-C ends a run at once, at startup or mid-run.
 Lockstep runs are deterministic for a seed as long as every frame is answered.
 
 Optionally, both send the true state as HIL_STATE_QUATERNION on a :class:`StateLink`, and
@@ -40,9 +41,14 @@ from sim_bridge.simulator import Simulator
 
 log = logging.getLogger("sim_bridge")
 
+STARTUP_RESEND_S = 1.0
+"""Frame 0 is sent again this often (s, or each answer timeout if shorter) until answered: an
+autopilot that starts after the simulator (its sensor socket not bound when the first copy went
+out) is answered within a second, whatever ``--answer-timeout`` a slow machine was given."""
+
 STOP_POLL_S = 0.1
-"""Longest wall-clock wait (s) between two looks at the stop event while waiting for the
-autopilot's first answer."""
+"""Longest wall-clock wait (s) between two looks at the stop event while waiting for an
+autopilot's answer."""
 
 
 class LockstepStartupError(RuntimeError):
@@ -113,10 +119,12 @@ class LockstepDriver(_FrameDriver):
         self.startup_timeout_s = startup_timeout_s
         self.log_every = max(1, log_every)
 
-    def _wait_for_first_answer(self, count: int, stop: threading.Event | None) -> bool:
-        """Wait ``answer_timeout_s`` at most for a command after the ``count``-th, looking at
-        ``stop`` every :data:`STOP_POLL_S`; True if one came."""
-        deadline = time.monotonic() + self.answer_timeout_s
+    def _wait_for_answer(self, count: int, stop: threading.Event | None,
+                         timeout_s: float) -> bool:
+        """Wait ``timeout_s`` at most for a command after the ``count``-th, looking at ``stop``
+        every :data:`STOP_POLL_S` (so Ctrl-C ends a run whose autopilot went silent at once, not
+        an answer timeout later); True if one came."""
+        deadline = time.monotonic() + timeout_s
         while True:
             remaining = deadline - time.monotonic()
             if self.escs.wait_for_command(count, max(0.0, min(remaining, STOP_POLL_S))):
@@ -142,7 +150,7 @@ class LockstepDriver(_FrameDriver):
             count = escs.commands_received
             self.link.send(samples)
             copies += 1
-            if self._wait_for_first_answer(count, stop):
+            if self._wait_for_answer(count, stop, min(self.answer_timeout_s, STARTUP_RESEND_S)):
                 for _ in range(copies - 1):
                     if not escs.wait_for_command(escs.commands_received,
                                                  min(self.answer_timeout_s, 0.25)):
@@ -158,13 +166,14 @@ class LockstepDriver(_FrameDriver):
                     f"give a longer --startup-timeout")
             if copies == 1:
                 log.info("lockstep: waiting for the autopilot's first RawCommand; re-sending "
-                         "frame 0 every %g s for up to %g s", self.answer_timeout_s,
+                         "frame 0 every %g s for up to %g s",
+                         min(self.answer_timeout_s, STARTUP_RESEND_S),
                          self.startup_timeout_s)
 
     def run(self, duration_s: float = math.inf, stop: threading.Event | None = None) -> RunStats:
         """Run until ``duration_s`` of simulated time has passed or ``stop`` is set; raises
         :class:`LockstepStartupError` when nobody answers the first frame in time."""
-        sim, escs, stats = self.sim, self.escs, self.stats
+        sim, stats = self.sim, self.stats
         frames = math.inf if math.isinf(duration_s) else round(duration_s / sim.frame_s)
         start_wall = time.monotonic()
         answered = self._startup(stop)
@@ -175,7 +184,7 @@ class LockstepDriver(_FrameDriver):
                 break
             if stats.frames > 0:
                 count = self._send_sensors(service_escs=True)
-                answered = escs.wait_for_command(count, self.answer_timeout_s)
+                answered = self._wait_for_answer(count, stop, self.answer_timeout_s)
             if answered:
                 stats.answered += 1
             else:

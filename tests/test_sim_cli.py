@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from hal.can_bus import CanLink
+from hal.can_bus import MULTICAST_SPEC, CanLink
 from hal.esc_command import EscCommandSender
 from hal.mavlink import mavutil
 from hal.vehicle import load_vehicle
@@ -134,3 +134,42 @@ def test_a_vehicle_that_pitches_over_stops_the_run_with_exit_3_and_its_truth(tmp
     assert code == 3
     assert "stopped at t=" in caplog.text and "90°" in caplog.text
     assert abs(load_truth(truth)["eta"][-1, 4]) > 1.2
+
+
+def test_ctrl_c_ends_a_lockstep_run_whose_autopilot_went_silent_without_its_answer_timeout(
+        tmp_path, listener):
+    """The trivial controller answers (the truth overlay shows the run stepping), then is
+    stopped (SIGSTOP: silent, as a hung autopilot); Ctrl-C to the simulator then ends the run at
+    once (the driver looks at its stop event every 0.1 s), not after the 60 s
+    ``--answer-timeout`` it was given: exit 130, truth written."""
+    port, can_port = free_udp_port(), free_udp_port()
+    assert can_port != port
+    can = f"{MULTICAST_SPEC},port={can_port}"
+    controller = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge.trivial_controller", "--can", can, "--sensor-link",
+         f"udpin:127.0.0.1:{port}", "--idle-timeout", "120"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    truth = tmp_path / "truth.npz"
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "sim_bridge", "--lockstep", "--can", can, "--sensor-link",
+         f"udpout:127.0.0.1:{port}", "--answer-timeout", "60", "--duration", "3600",
+         "--truth", str(truth), "--gcs-truth", f"udpout:127.0.0.1:{listener.getsockname()[1]}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        listener.settimeout(60.0)
+        listener.recv(512)                       # the run is stepping: frames are answered
+        controller.send_signal(signal.SIGSTOP)
+        time.sleep(0.5)                          # the simulator now waits on an answer
+        sent = time.monotonic()
+        sim.send_signal(signal.SIGINT)
+        code = sim.wait(timeout=30)
+        took = time.monotonic() - sent
+    finally:
+        controller.send_signal(signal.SIGCONT)
+        controller.kill()
+        controller.wait(timeout=10)
+        if sim.poll() is None:
+            sim.kill()
+    assert code == 128 + signal.SIGINT, sim.stderr.read()
+    assert took < 20.0, f"Ctrl-C took {took:.1f} s: an answer timeout was waited out"
+    assert load_truth(truth)["t_s"][-1] > 0.0

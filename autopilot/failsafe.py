@@ -30,13 +30,15 @@ FS_DOF_ACTION    (ours; ArduSub has none) the ready thrusters lost a degree of f
 FS_DEPTH_ERR     (ours) the depth is off its target by more than this (m; 0 off) and has not
                  come ``ERROR_PROGRESS`` of it closer for ``ERROR_STALL_S`` (a commanded
                  descent closes at its rate and never fires): warn
-FS_POS_ERR       (ours) likewise the horizontal position, off the leg (AUTO's cross-track) or
-                 off the held target (POSHOLD, GUIDED) by more than this (m; 0 off): warn; and
+FS_POS_ERR       (ours) likewise the horizontal position, off its leg (AUTO: off the line, or
+                 back along it from the furthest point reached) or off the held target
+                 (POSHOLD, GUIDED) by more than this (m; 0 off): warn; and
                  while a failed thruster pushes with a known force (a stuck one) the vehicle
                  was carried off by it: X and Y count as lost to it (FS_DOF_ACTION) until no
                  thruster pushes. At ±75 N Ukwiał's thruster 2 stuck at −53 N left the others
                  the margin to cancel it at rest, not against the 0.3 m/s current: carried
-                 290 m off the track, it flew on "in AUTO" until the run's timeout.
+                 backwards along its leg and then 290 m off it, it flew on "in AUTO" until the
+                 run's timeout.
 FENCE_ACTION     the estimated position is outside the fence while armed (the vehicle
                  passes :func:`autopilot.fence.breach`'s reason: FENCE_ENABLE, FENCE_RADIUS,
                  FENCE_ALT_MIN): 0 report only, 1 surface (ArduPilot's name)
@@ -196,6 +198,9 @@ class Failsafes:
         self._ekf_bad_since: float | None = None
         self._depth_stall = ErrorStall()
         self._position_stall = ErrorStall()
+        self.lost_dofs: tuple[str, ...] = ()
+        """The DOFs the last :meth:`update` counted lost (the allocator's, and X and Y when a
+        stuck thruster carried the vehicle off)."""
         self._carried_off = False
         """A stuck thruster's force carried the vehicle off its track (FS_POS_ERR) and pushes
         still: X and Y are lost to it."""
@@ -297,6 +302,7 @@ class Failsafes:
         if self._carried_off:
             lost = tuple(d for d in DOF_NAMES
                          if d in lost or d in ("X", "Y"))
+        self.lost_dofs = lost
         self._edge(now_s, "dof", armed and bool(lost), _DOF_ACTIONS.get(c.dof_action), actions,
                    f"Lost DOF {' '.join(lost)}: {dof_cause}", "DOF control restored")
 

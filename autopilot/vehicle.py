@@ -600,15 +600,16 @@ class Vehicle:
         return "thrusters"
 
     def _position_error(self) -> float | None:
-        """How far (m) the vehicle is off its leg (AUTO: the guidance's cross-track) or off the
-        position its mode holds; None where no position is held or known."""
+        """How far (m) the vehicle is off its leg (AUTO: ``MissionRunner.track_error_m``) or
+        off the position its mode holds; None where no position is held or known."""
         e, sp = self._estimate, self.setpoints
         if not e.position_ok:
             return None
         runner = self.auto.runner
-        track = runner.track if runner is not None and self._mode is self.auto else None
-        if track is not None:
-            return abs(track.cross_track_m)
+        track_error = (runner.track_error_m if runner is not None and self._mode is self.auto
+                       else None)
+        if track_error is not None:
+            return track_error
         if sp.north_m is None or sp.east_m is None:
             return None
         return math.hypot(sp.north_m - e.north_m, sp.east_m - e.east_m)
@@ -634,8 +635,7 @@ class Vehicle:
             elif action is Action.HOLD:
                 if self._mode.number not in (MODE_NUMBERS["POSHOLD"], MODE_NUMBERS["ALT_HOLD"],
                                              MODE_NUMBERS["SURFACE"]):
-                    lost = self.result.lost_dofs if self.result is not None else ()
-                    drifting = {"X", "Y"} & set(lost)          # no position to hold
+                    drifting = {"X", "Y"} & set(self.failsafes.lost_dofs)   # nothing to hold
                     for fallback in ("ALT_HOLD", "SURFACE") if drifting else (
                             "POSHOLD", "ALT_HOLD", "SURFACE"):
                         if self.set_mode(fallback).accepted:

@@ -165,3 +165,21 @@ def test_delay_land_and_unsupported_items() -> None:
     assert ctx.estimate.depth_m <= 0.3
     texts = [e.text for e in ctx.events.drain()]
     assert "Mission item 2: command 181 skipped" in texts
+
+
+def test_the_track_error_counts_off_the_line_and_back_along_it_from_the_best_point() -> None:
+    """On a leg east: 2 m forward then 3 m back and 1 m to the side is 3.16 m from the best
+    point reached (the FS_POS_ERR failsafe's AUTO error); a new leg starts again at 0."""
+    ctx = _ctx(WPNAV_SPEED=1.0, WP_RADIUS=0.5)
+    runner = MissionRunner([_wp(0, 0), _wp(0, 50), _wp(50, 50)],
+                           lambda item: (item.x, item.y, item.z))
+    runner.start(ctx)
+    for east, north, expected in ((0.0, 0.0, 0.0), (2.0, 0.0, 0.0),
+                                  (-1.0, 1.0, math.hypot(3.0, 1.0))):
+        ctx.estimate = replace(ctx.estimate, north_m=north, east_m=east)
+        runner.run(ctx)
+        assert runner.track_error_m == pytest.approx(expected, abs=1e-9)
+    ctx.estimate = replace(ctx.estimate, north_m=0.0, east_m=50.0)
+    runner.run(ctx)                         # reached #1: the next leg north starts here
+    runner.run(ctx)
+    assert runner.reached == [1] and runner.track_error_m == pytest.approx(0.0, abs=1e-9)

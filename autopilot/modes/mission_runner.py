@@ -75,6 +75,8 @@ class MissionRunner:
         self.reached: list[int] = []
         self._jumps_done: dict[int, int] = {}
         self._leg_start: tuple[float, float] | None = None
+        self._best_to_go: float | None = None
+        """The least distance still to go along the present leg (m) reached so far."""
         self._target: tuple[float, float, float] | None = None
         self._hold_until: float | None = None
         self._holding = False
@@ -93,7 +95,7 @@ class MissionRunner:
         self.current, self.finished, self.reached = 1, False, []
         self._jumps_done.clear()
         self._speed_m_s = self._yaw_override = None
-        self._leg_start = (est.north_m, est.east_m)
+        self._leg_start, self._best_to_go = (est.north_m, est.east_m), None
         self._hold_ne, self._hold_depth, self._hold_yaw = ((est.north_m, est.east_m),
                                                            est.depth_m, est.yaw_rad)
         self._begin(ctx)
@@ -113,6 +115,16 @@ class MissionRunner:
         """The guidance's command on the leg being flown, from the last :meth:`run` (its
         ``cross_track_m``: + right of the leg looking along it); None while not on a leg."""
         return self._track
+
+    @property
+    def track_error_m(self) -> float | None:
+        """How far (m) the vehicle is from the best point of its leg: off the line (the
+        cross-track error) and back along it from the furthest it came (a vehicle carried
+        backwards along its leg is as lost as one carried sideways); None while not on a leg."""
+        track = self._track
+        if track is None or self._best_to_go is None:
+            return None
+        return math.hypot(track.cross_track_m, track.along_to_go_m - self._best_to_go)
 
     def set_current(self, seq: int) -> bool:
         """MISSION_SET_CURRENT: fly item ``seq`` next (from where the vehicle is); False for a
@@ -186,7 +198,7 @@ class MissionRunner:
         self.reached.append(self.current)
         self._say(ctx, Severity.INFO, f"Reached command #{self.current}")
         if self._target is not None:
-            self._leg_start = (self._target[0], self._target[1])
+            self._leg_start, self._best_to_go = (self._target[0], self._target[1]), None
         self.current += 1
         self._begin(ctx)
 
@@ -201,7 +213,7 @@ class MissionRunner:
         est, c = ctx.estimate, ctx.config
         if self._jump_pending:
             self._jump_pending = False
-            self._leg_start = (est.north_m, est.east_m)
+            self._leg_start, self._best_to_go = (est.north_m, est.east_m), None
             self._begin(ctx)
         sp = Setpoints()
         self._track = None
@@ -231,6 +243,8 @@ class MissionRunner:
                              cross_track_gain=c.xtrack_gain, approach_gain=c.approach_gain,
                              speed_factor=ctx.speed_factor)
         self._track = cmd
+        if self._best_to_go is None or cmd.along_to_go_m < self._best_to_go:
+            self._best_to_go = cmd.along_to_go_m
         heading = self._leg_heading(item, start, (tn, te))
         self._hold_ne, self._hold_depth, self._hold_yaw = (tn, te), td, heading
         radius = item.param2 if item.command == NAV_WAYPOINT and item.param2 > 0 else \

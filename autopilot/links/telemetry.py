@@ -18,13 +18,13 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
+from hal.dronecan_codec import RAW_COMMAND_MAX
 from hal.frames import rotation_ned_from_body
 from hal.mavlink import mavlink2
 from mission.protocol import mission_current_message
 
 PWM_NEUTRAL_US = 1500
 PWM_SPAN_US = 400
-ESC_COMMAND_FULL_SCALE = 8191
 
 SENSORS_PRESENT = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                    | mavlink2.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -161,7 +161,7 @@ def heartbeat(s: VehicleStatus) -> Any:
 
 def pwm_for_command(command: int) -> int:
     """Servo PWM (µs) for an ESC command (±8191): 1500 ± 400, ArduSub's thruster range."""
-    return PWM_NEUTRAL_US + round(PWM_SPAN_US * command / ESC_COMMAND_FULL_SCALE)
+    return PWM_NEUTRAL_US + round(PWM_SPAN_US * command / RAW_COMMAND_MAX)
 
 
 def attitude(s: VehicleStatus) -> Any:

@@ -24,6 +24,7 @@ from autopilot.links import telemetry
 from autopilot.links.commands import Result
 from autopilot.links.streams import STREAMS
 from autopilot.links.telemetry import EscReading, VehicleStatus
+from hal.dronecan_codec import RAW_COMMAND_MAX
 from hal.frames import KELVIN_OFFSET
 from hal.mavlink import mavlink2
 from mission.geodesy import GeodeticOrigin, geodetic, local_ned
@@ -254,7 +255,8 @@ class VehicleFace:
             battery_consumed_mah=battery.consumed_mah if battery else math.nan,
             battery_remaining_pct=int(battery.remaining_pct)
             if battery and battery.remaining_pct is not None else -1,
-            throttle_pct=int(round(100 * max((abs(c) for c in commands), default=0) / 8191)),
+            throttle_pct=int(round(100 * max((abs(c) for c in commands), default=0)
+                                   / RAW_COMMAND_MAX)),
             esc_commands=commands, escs=escs,
             mission_seq=self.current_seq(), mission_total=max(total, 0),
             mission_state=_mission_state(v, runner),

@@ -39,7 +39,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any, Protocol
 
 from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
@@ -59,6 +59,7 @@ from autopilot.modes import MODE_NUMBERS
 from autopilot.modes.auto import Auto
 from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
 from autopilot.params import ParamDef, ParamRegistry
+from autopilot.result import Result
 from autopilot.sensors import BatteryMeasurement, LeakMeasurement
 from autopilot.thrust_limit import ThrustLimitConfig, ThrustLimitWatch
 from hal.thruster_bus import Thrusters
@@ -131,14 +132,6 @@ class LoopRecorder(Protocol):
         ...
 
     def close(self) -> None: ...
-
-
-@dataclass(frozen=True)
-class Result:
-    """The answer to a command: accepted, or refused with the reason."""
-
-    accepted: bool
-    reason: str = ""
 
 
 class Vehicle:

@@ -21,15 +21,10 @@ from autopilot.links.gcs import GroundStations
 from autopilot.links.signing import SigningKeyStore
 from autopilot.links.telemetry import VehicleStatus
 from autopilot.params import ParamDef, ParamRegistry
+from autopilot.result import Result
 from hal.mavlink import mavlink2, mavutil
 from hal.timing import LockstepClock
 from tests.ports import free_udp_port
-
-
-@dataclass(frozen=True)
-class Answer:
-    accepted: bool
-    reason: str = ""
 
 
 @dataclass
@@ -44,49 +39,49 @@ class StandInVehicle:
     heartbeats: list[float] = field(default_factory=list)
     calls: list[str] = field(default_factory=list)
 
-    def arm(self, force: bool = False) -> Answer:
+    def arm(self, force: bool = False) -> Result:
         if not (self.can_arm or force):
-            return Answer(False, "no position estimate")
+            return Result(False, "no position estimate")
         self.armed = True
-        return Answer(True)
+        return Result(True)
 
-    def disarm(self, force: bool = False) -> Answer:
+    def disarm(self, force: bool = False) -> Result:
         self.armed = False
-        return Answer(True)
+        return Result(True)
 
-    def set_mode(self, mode: int) -> Answer:
+    def set_mode(self, mode: int) -> Result:
         if mode not in (0, 2, 3, 4, 9, 16, 19):
-            return Answer(False, f"unknown mode {mode}")
+            return Result(False, f"unknown mode {mode}")
         self.mode = mode
-        return Answer(True)
+        return Result(True)
 
-    def start_mission(self, first_item: int = 0) -> Answer:
+    def start_mission(self, first_item: int = 0) -> Result:
         self.calls.append(f"start {first_item}")
-        return Answer(True)
+        return Result(True)
 
-    def set_home(self, lat: Any, lon: Any, depth: Any) -> Answer:
+    def set_home(self, lat: Any, lon: Any, depth: Any) -> Result:
         self.calls.append(f"home {lat} {lon} {depth}")
-        return Answer(True)
+        return Result(True)
 
-    def set_origin(self, lat: float, lon: float, alt: float) -> Answer:
+    def set_origin(self, lat: float, lon: float, alt: float) -> Result:
         self.calls.append(f"origin {lat:.7f} {lon:.7f}")
-        return Answer(True)
+        return Result(True)
 
-    def change_speed(self, speed: float) -> Answer:
-        return Answer(True)
+    def change_speed(self, speed: float) -> Result:
+        return Result(True)
 
     def condition_yaw(self, heading: float, rate: float, direction: int,
-                      relative: bool) -> Answer:
-        return Answer(True)
+                      relative: bool) -> Result:
+        return Result(True)
 
-    def motor_test(self, thruster: int, throttle: float, duration: float) -> Answer:
+    def motor_test(self, thruster: int, throttle: float, duration: float) -> Result:
         if self.armed:
-            return Answer(False, "vehicle is armed")
+            return Result(False, "vehicle is armed")
         self.calls.append(f"motor {thruster} {throttle:.2f} {duration:.1f}")
-        return Answer(True)
+        return Result(True)
 
-    def reboot(self) -> Answer:
-        return Answer(False, "disarm first") if self.armed else Answer(True)
+    def reboot(self) -> Result:
+        return Result(False, "disarm first") if self.armed else Result(True)
 
     def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int) -> None:
         self.pilot.append((x, y, z, r, buttons))

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from autopilot.links.outgoing import Outgoing, statustext
+from autopilot.result import Result
 from hal.mavlink import mavlink2
 
 FORCE_ARM_MAGIC = 21196
@@ -28,16 +29,6 @@ FORCE_ARM_MAGIC = 21196
 
 MAX_MESSAGE_ID = 65535
 """The largest message id MESSAGE_INTERVAL carries (uint16)."""
-
-
-class Result(Protocol):
-    """What a vehicle call answers: done or refused, and why."""
-
-    @property
-    def accepted(self) -> bool: ...
-
-    @property
-    def reason(self) -> str: ...
 
 
 class VehicleCommands(Protocol):

@@ -17,13 +17,12 @@ position and the sensor link's conversion are about it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 from autopilot.links import telemetry
-from autopilot.links.commands import Result
 from autopilot.links.streams import STREAMS
 from autopilot.links.telemetry import EscReading, VehicleStatus
+from autopilot.result import Result
 from hal.dronecan_codec import RAW_COMMAND_MAX
 from hal.frames import KELVIN_OFFSET
 from hal.mavlink import mavlink2
@@ -41,14 +40,6 @@ AUTOPILOT_CAPABILITIES = (
 
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
 """0.1.0, official release (the last byte: FIRMWARE_VERSION_TYPE_OFFICIAL)."""
-
-@dataclass(frozen=True)
-class Answer:
-    """A refusal or an acceptance of a MAVLink-only command, with the reason."""
-
-    accepted: bool
-    reason: str = ""
-
 
 class VehicleFace:
     """Wraps a :class:`autopilot.vehicle.Vehicle` for :class:`autopilot.links.gcs.GroundStations`.
@@ -116,39 +107,39 @@ class VehicleFace:
 
     # --- MAVLink-only commands
     def set_home(self, lat_deg: float | None, lon_deg: float | None,
-                 depth_m: float | None) -> Answer:
+                 depth_m: float | None) -> Result:
         """DO_SET_HOME: here (all None, needs a position estimate) or at a latitude/longitude."""
         if lat_deg is None or lon_deg is None:
             estimate = self.vehicle.estimate
             if not estimate.position_ok:
-                return Answer(False, "no position estimate for home")
+                return Result(False, "no position estimate for home")
             self.home_ned = (estimate.north_m, estimate.east_m, estimate.depth_m)
-            return Answer(True)
+            return Result(True)
         north, east, _ = local_ned(lat_deg, lon_deg, self.origin.alt_m, self.origin)
         self.home_ned = (north, east, depth_m or 0.0)
-        return Answer(True)
+        return Result(True)
 
-    def set_origin(self, lat_deg: float, lon_deg: float, alt_m: float) -> Answer:
+    def set_origin(self, lat_deg: float, lon_deg: float, alt_m: float) -> Result:
         """SET_GPS_GLOBAL_ORIGIN: accepted only for the origin the vehicle has (see module doc)."""
         same = (abs(lat_deg - self.origin.lat_deg) < 1e-7
                 and abs(lon_deg - self.origin.lon_deg) < 1e-7)
-        return Answer(True) if same else Answer(False, "origin fixed at start (--origin)")
+        return Result(True) if same else Result(False, "origin fixed at start (--origin)")
 
     def motor_test(self, thruster: int, throttle: float, duration_s: float) -> Result:
         """DO_MOTOR_TEST: one thruster (0-based) at ``throttle`` (−1…1) for ``duration_s``."""
         count = len(self.vehicle.description.thrusters)
         if not 0 <= thruster < count:
-            return Answer(False, f"no thruster {thruster + 1} (1..{count})")
+            return Result(False, f"no thruster {thruster + 1} (1..{count})")
         result: Result = self.vehicle.motor_test(thruster, throttle, duration_s)
         return result
 
-    def reboot(self) -> Answer:
+    def reboot(self) -> Result:
         """PREFLIGHT_REBOOT_SHUTDOWN: refused while armed; else the process restarts itself."""
         if self.vehicle.armed:
-            return Answer(False, "disarm first")
+            return Result(False, "disarm first")
         self.reboot_requested = True
         self.vehicle.stop()
-        return Answer(True)
+        return Result(True)
 
     # --- messages on request
     def home_item(self) -> MissionItem | None:

@@ -1,5 +1,6 @@
 """Failsafes: each watches one thing on the loop's clock, fires within its timeout, says so (an
-Event) and asks the vehicle for its action; it clears (and says so) when the cause goes away.
+Event) and asks the vehicle for its action; it clears (and says so, but for the pilot input,
+which ArduSub clears without a word) when the cause goes away.
 
 Imports ``autopilot.events`` and ``autopilot.params``; never the loop, the modes or
 ``sim_bridge`` (inputs are plain values and the estimate's fields). ArduSub's names, values and
@@ -10,7 +11,8 @@ FS_GCS_ENABLE    no GCS heartbeat for FS_GCS_TIMEOUT s while armed (after a firs
                  heard; the MAVLink layer calls :meth:`Failsafes.gcs_heartbeat`): 0 off, 1 warn,
                  2 disarm, 3 depth hold (ALT_HOLD), 4 surface
 FS_PILOT_INPUT   no pilot input for FS_PILOT_TIMEOUT s while armed (counted from arming): 0
-                 off, 1 warn and centre the sticks, 2 disarm
+                 off, 1 warn and centre the sticks, 2 disarm; said as ArduSub says it,
+                 :data:`PILOT_LOST_TEXT`, once per loss
 FS_LEAK_ENABLE   the leak detector is wet: 0 off, 1 warn, 2 surface
 BATT_FS_LOW_ACT  voltage below BATT_LOW_VOLT for BATT_LOW_TIMER s, or less than BATT_LOW_MAH
                  left of BATT_CAPACITY: 0 none, 1 warn, 2 disarm, 3 surface (ArduSub's
@@ -49,6 +51,9 @@ from typing import Any
 
 from autopilot.events import EventQueue, Severity
 from autopilot.params import ParamDef, values_for
+
+PILOT_LOST_TEXT = "Lost manual control"
+"""What FS_PILOT_INPUT says when it fires (ArduSub's ``failsafe_pilot_input_check`` text)."""
 
 PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("FS_GCS_ENABLE", 0, 0, 4, "", "GCS failsafe: 0 off, 1 warn, 2 disarm, 3 depth "
@@ -220,7 +225,7 @@ class Failsafes:
         pilot_lost = (armed and c.pilot_enable > 0 and since is not None
                       and now_s - since > c.pilot_timeout_s)
         self._edge(now_s, "pilot", pilot_lost, _PILOT_ACTIONS.get(c.pilot_enable), actions,
-                   "Pilot input failsafe: no input", "Pilot input back")
+                   PILOT_LOST_TEXT, None)
         if pilot_lost and c.pilot_enable == 1:
             actions.append(Action.NEUTRAL_PILOT)
 
@@ -297,8 +302,9 @@ class Failsafes:
         return low, critical
 
     def _edge(self, now_s: float, name: str, bad: bool, action: Action | None,
-              actions: list[Action], fired_text: str, cleared_text: str) -> None:
-        """Fire ``name`` on its rising edge (event + action), clear it on the falling edge."""
+              actions: list[Action], fired_text: str, cleared_text: str | None) -> None:
+        """Fire ``name`` on its rising edge (event + action), clear it on the falling edge
+        (with ``cleared_text``, if any)."""
         if bad and name not in self.active:
             self.active.add(name)
             self.events.post(now_s, Severity.CRITICAL, fired_text)
@@ -306,4 +312,5 @@ class Failsafes:
                 actions.append(action)
         elif not bad and name in self.active:
             self.active.discard(name)
-            self.events.post(now_s, Severity.INFO, cleared_text)
+            if cleared_text is not None:
+                self.events.post(now_s, Severity.INFO, cleared_text)

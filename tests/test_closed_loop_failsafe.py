@@ -68,7 +68,7 @@ def test_pilot_input_loss_disarms_when_fs_pilot_input_is_2(tmp_path: Path) -> No
         loop.run_until(last, lambda v: v.pilot_input(0, 0, 500, 0))
         t = _first(loop, last + 5.0, lambda v: not v.armed)
         assert t is not None and last + 1.0 <= t <= last + 1.0 + 0.05
-        assert "Pilot input failsafe: no input" in _texts(v)
+        assert _texts(v).count("Lost manual control") == 1
     finally:
         loop.close()
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from autopilot.events import EventQueue
+from autopilot.events import EventQueue, Severity
 from autopilot.failsafe import EKF_DEBOUNCE_S, Action, FailsafeConfig, Failsafes
 from autopilot.sensors import BatteryMeasurement
 
@@ -70,9 +70,11 @@ def test_pilot_input_failsafe_counts_from_arming_and_centres_or_disarms() -> Non
     fs, events = _failsafes(FS_PILOT_INPUT=1, FS_PILOT_TIMEOUT=1.0)
     fired = _run(fs, 0.0, 3.0)
     assert min(fired) == pytest.approx(1.01) and fired[min(fired)] == [Action.NEUTRAL_PILOT]
-    assert "Pilot input failsafe" in events.drain()[0].text
+    said = events.drain()
+    assert [(e.severity, e.text) for e in said] == [(Severity.CRITICAL, "Lost manual control")]
     fs.pilot_input(3.0)
     assert _run(fs, 3.0, 3.5) == {} and "pilot" not in fs.active
+    assert len(events) == 0  # cleared without a word, as ArduSub does
     fs, _ = _failsafes(FS_PILOT_INPUT=2, FS_PILOT_TIMEOUT=0.5)
     fs.pilot_input(0.0)
     fired = _run(fs, 0.0, 2.0)

@@ -22,7 +22,8 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
    now, so the next τ is allocated without it (a stuck one's known force taken off τ first), and
    a degraded one is allocated with its effectiveness (P = diag(e),
    ``autopilot.health.effectiveness``); a telemetry gap on every ESC at once is said once and
-   changes nothing;
+   changes nothing; a node id the thrusters' bus found sending from two nodes (a second
+   simulator on the bus: ``hal.node_conflict``) is said once, CRITICAL;
 9. failsafes, and their actions;
 10. the loop log row;
 11. the ground-station links again: what arrived meanwhile is answered, what is due is sent.
@@ -78,6 +79,8 @@ FRAME_TIMEOUT_S = 0.5
 """Lockstep: wall-clock seconds one :meth:`Vehicle.step` waits for a sensor frame."""
 MISSION_REPLACED_TEXT = "Mission replaced in flight: flown from next start"
 """What the pilot is told when a mission arrives while AUTO flies armed (a STATUSTEXT: ≤ 50)."""
+NODE_CONFLICT_TEXT = "CAN node {node_id}: two nodes with one ID"
+"""What the pilot is told when two nodes on the thrusters' bus send with one node id."""
 
 
 class SensorSource(Protocol):
@@ -476,6 +479,8 @@ class Vehicle:
         report = self.monitor.update(now, sent, armed=driven,
                                      statuses=self.thrusters.thruster_statuses(),
                                      node_statuses=self.thrusters.thruster_node_statuses())
+        for node_id in self.thrusters.new_node_conflicts():
+            self.say(Severity.CRITICAL, NODE_CONFLICT_TEXT.format(node_id=node_id))
         for ev in report.events:
             severity = (Severity.INFO if not ev.failed else
                         Severity.WARNING if ev.thruster is None else Severity.CRITICAL)

@@ -69,6 +69,7 @@ from hal.dronecan_codec import (
     NodeStatus,
 )
 from hal.loop_thread import LoopThread
+from hal.node_conflict import ForeignFrameWatch
 from hal.timing import Clock, Periodic, WallClock
 from hal.vehicle import VehicleDescription, VehicleDescriptionError, load_vehicle
 
@@ -193,9 +194,13 @@ class EscNodeHost:
     def __init__(self, link: CanLink, escs: Iterable[SimulatedEsc], *,
                  status_rate_hz: float = DEFAULT_STATUS_RATE_HZ,
                  node_status_rate_hz: float = DEFAULT_NODE_STATUS_RATE_HZ,
-                 max_frames_per_service: int = 2000) -> None:
+                 max_frames_per_service: int = 2000,
+                 on_foreign_node: Callable[[int], None] | None = None) -> None:
         """``link``: the bus; ``escs``: the nodes (distinct node ids and ESC indices);
-        ``max_frames_per_service``: most frames one :meth:`service` call reads (a flood bound)."""
+        ``max_frames_per_service``: most frames one :meth:`service` call reads (a flood bound);
+        ``on_foreign_node``: called with a hosted node's id, once, when a NodeStatus with that
+        id arrives that this host did not send (another node has the id: see
+        :class:`~hal.node_conflict.ForeignFrameWatch`); in real time from the host's thread."""
         self.link = link
         self.nodes = tuple(escs)
         if status_rate_hz <= 0 or node_status_rate_hz <= 0:
@@ -210,6 +215,8 @@ class EscNodeHost:
         self._by_index = {n.esc_index: n for n in self.nodes}
         self._decoder = Decoder(wanted=(RAW_COMMAND_ID,),
                                 own_node_ids=[n.node_id for n in self.nodes])
+        self._foreign = ForeignFrameWatch(n.node_id for n in self.nodes)
+        self.on_foreign_node = on_foreign_node
         self._lock = threading.RLock()
         self._command_arrived = threading.Condition(self._lock)
         self._now_s: float | None = None
@@ -249,6 +256,9 @@ class EscNodeHost:
                                              Periodic(self.node_status_rate_hz, first_s))
 
     def _handle(self, msg: can.Message) -> None:
+        foreign = self._foreign.check(msg)
+        if foreign is not None and self.on_foreign_node is not None:
+            self.on_foreign_node(foreign)
         received = self._decoder.feed(msg)
         if received is None:
             return
@@ -260,6 +270,7 @@ class EscNodeHost:
         self._command_arrived.notify_all()
 
     def _send(self, frames: list[can.Message]) -> bool:
+        self._foreign.sent(frames)
         sent = self.link.send_all(frames)
         self.frames_sent += sent
         if sent < len(frames):

@@ -9,7 +9,8 @@ It keeps, per ESC index, the latest ``esc.Status`` with its receive time on the 
 or node id, or for every thruster at once in the vehicle description's thruster order. Only the
 nodes of the vehicle description are listened to; a frame from any other node is counted and
 dropped, even if it claims a known ESC index, and so is a known node reporting an ESC index that
-is not its own.
+is not its own. Every NodeStatus also goes to a :class:`~hal.node_conflict.NodeConflictDetector`:
+:meth:`~EscTelemetry.new_node_conflicts` names each node id found sending from two nodes, once.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from hal.dronecan_codec import (
     check_node_id,
 )
 from hal.loop_thread import LoopThread
+from hal.node_conflict import NodeConflictDetector
 from hal.timing import Clock
 from hal.vehicle import VehicleDescription
 
@@ -101,6 +103,8 @@ class EscTelemetry:
         self._status_counts: dict[int, int] = {}
         self._node_status_counts: dict[int, int] = {}
         self._wrong_esc_index = 0
+        self._conflicts = NodeConflictDetector()
+        self._new_conflicts: list[int] = []
         self._reader_thread = LoopThread("esc-telemetry", lambda: self.poll(timeout_s=0.05))
 
     def poll(self, max_frames: int = 256, timeout_s: float = 0.0) -> int:
@@ -133,6 +137,8 @@ class EscTelemetry:
             return
         node = received.source_node_id
         if received.data_type_id == NODE_STATUS_ID:
+            if self._conflicts.feed(node, received.value.uptime_s, received.transfer_id, now_s):
+                self._new_conflicts.append(node)
             self._node_status[node] = NodeSample(received.value, now_s)
             self._node_status_received += 1
             self._node_status_counts[node] = self._node_status_counts.get(node, 0) + 1
@@ -170,6 +176,13 @@ class EscTelemetry:
         """Latest NodeStatus of each thruster's ESC node, in thruster order (None: none yet)."""
         with self._lock:
             return tuple(self._node_status.get(n) for n in self._node_ids)
+
+    def new_node_conflicts(self) -> tuple[int, ...]:
+        """Node ids found sending from two nodes since the last call (each conflict once; see
+        :mod:`hal.node_conflict`)."""
+        with self._lock:
+            found, self._new_conflicts = tuple(self._new_conflicts), []
+            return found
 
     def status_counts(self) -> dict[int, int]:
         """How many Status messages were accepted per ESC index (e.g. to judge a rate)."""

@@ -14,6 +14,7 @@ order" are ordered like ``vehicle.thrusters``; ESC indices and node ids are the 
         thrusters.publish_node_status(loop_clock.now_s())  # the autopilot node's 1 Hz NodeStatus
         thrusters.poll()                                 # or reader_thread=True
         statuses = thrusters.thruster_statuses()         # EscSample | None per thruster
+        thrusters.new_node_conflicts()                   # node ids two nodes send with, once
         thrusters.counters(), thrusters.health()
 """
 
@@ -72,6 +73,10 @@ class Thrusters(Protocol):
 
     def status(self, esc_index: int) -> EscSample | None:
         """Latest Status of ESC ``esc_index`` (None before the first)."""
+        ...
+
+    def new_node_conflicts(self) -> tuple[int, ...]:
+        """Node ids found sending from two nodes on the bus since the last call (each once)."""
         ...
 
     def node_status(self, node_id: int) -> NodeSample | None:
@@ -155,6 +160,11 @@ class ThrusterBus:
     def node_status(self, node_id: int) -> NodeSample | None:
         """Latest NodeStatus of node ``node_id``."""
         return self.telemetry.node_status(node_id)
+
+    def new_node_conflicts(self) -> tuple[int, ...]:
+        """Node ids found sending from two nodes since the last call (see
+        :meth:`EscTelemetry.new_node_conflicts`)."""
+        return self.telemetry.new_node_conflicts()
 
     def counters(self) -> TelemetryCounters:
         """Telemetry and send counters (unknown nodes, malformed, CRC, send failures, …)."""

@@ -11,17 +11,30 @@ entry, or 0 once it is older than the ESC timeout). How each fault shows on the 
 ``esc_offline`` → node offline (no frames, commands ignored); ``telemetry_lost`` → no Status,
 NodeStatus goes on; ``dead`` and ``stalled`` → NodeStatus health WARNING (the ESC sees its motor
 desynchronise); everything else shows only in the Status values (``sim_bridge.thrusters``).
+
+A NodeStatus with one of the nodes' ids that these nodes did not send (another node on the bus
+has the id: a second simulator on the same bus) is said once per node id, as a warning of the
+``sim_bridge`` logger (stderr).
 """
 
 from __future__ import annotations
 
 import functools
+import logging
 
 from hal.can_bus import CanLink
 from hal.dronecan_codec import Health
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_STATUS_RATE_HZ, EscNodeHost
 from sim_bridge.faults import FaultMode
 from sim_bridge.simulator import Simulator
+
+log = logging.getLogger("sim_bridge")
+
+
+def _say_foreign_node(node_id: int) -> None:
+    """Warn (stderr) that another node on the bus sends with our node id ``node_id``."""
+    log.warning("CAN node %d: another node on the bus sends with this node's ID "
+                "(a second simulator on the same bus?)", node_id)
 
 
 class EscBus:
@@ -33,7 +46,8 @@ class EscBus:
         self.sim = sim
         self.link = link
         self.host = EscNodeHost.from_vehicle(sim.vehicle, link, timeout_s=timeout_s,
-                                             status_rate_hz=status_rate_hz)
+                                             status_rate_hz=status_rate_hz,
+                                             on_foreign_node=_say_foreign_node)
         self.nodes = [self.host.esc(t.esc_index) for t in sim.vehicle.thrusters]
         for i, node in enumerate(self.nodes):
             node.telemetry_source = functools.partial(sim.telemetry, i)

@@ -1,0 +1,167 @@
+"""DroneCAN node-ID conflicts: two nodes on one bus sending with one node ID.
+
+Imports nothing of ours but ``hal`` itself. Two small pure classes, one for each end of the bus:
+
+- :class:`NodeConflictDetector` (a receiver: the autopilot's ESC telemetry): fed the
+  ``uavcan.protocol.NodeStatus`` of each node as it arrives (node id, uptime, transfer id, time),
+  it tells when one node id's NodeStatus comes from two sources. One node's NodeStatus is one
+  sequence: its uptime counts up with the time, its transfer id steps by one (mod 32, more when a
+  frame was lost). Two sources interleave two such sequences, so a message either goes back in
+  uptime (the younger after the older), jumps ahead in uptime (the older after the younger), or
+  repeats or steps back in transfer id (two sources of about one age). Each message is judged
+  against the one before it from the same node id:
+
+  * **restart**: the uptime went back by more than :data:`UPTIME_BACK_S`;
+  * **out of sequence**: the transfer id is not 1…16 ahead (mod 32) of the one before (a lost
+    frame skips it forward, never back or not at all), or the uptime is more than
+    :data:`UPTIME_AHEAD_S` further ahead than the time that passed.
+
+  A conflict is :data:`CONFLICT_MESSAGES` such messages within :data:`CONFLICT_WINDOW_S`, at
+  least one of them out of sequence. A node that restarts (uptime back to 0, transfer ids from
+  0) makes one restart and then a clean sequence again: not a conflict, however often it
+  restarts, and it is not reported here (the thruster monitor sees a rebooting ESC by its
+  telemetry). Two sources at DroneCAN's 1 Hz NodeStatus are found on the first or second message
+  of the second source, within about a second. A conflict is reported once (:meth:`feed` is True
+  that one time) and held while the suspect messages go on; after :data:`CONFLICT_CLEAR_S`
+  without one it is over (the second source has gone) and a new one would be reported again.
+
+- :class:`ForeignFrameWatch` (a sender: the simulated ESC nodes): it remembers the NodeStatus
+  frames it sent and tells, once per node id, when a NodeStatus of one of its own node ids
+  arrives that is not one of the last it sent (``udp_multicast`` loops our own frames back at
+  once; those match). A second source started at the same second as ours sends frames equal to
+  ours to the bit (same uptime, transfer id and health): those cannot be told from ours, and on
+  a real CAN bus they even merge into one frame.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import can
+
+from hal.dronecan_codec import NODE_STATUS_ID, source_node_id
+
+UPTIME_BACK_S = 1.0
+"""An uptime more than this (s) below the one before is a restart (DroneCAN's uptime is whole
+seconds: one source never goes back)."""
+UPTIME_AHEAD_S = 2.0
+"""An uptime more than this (s) further ahead than the receive times are apart is out of
+sequence (whole-second uptimes and receive jitter stay within it)."""
+TRANSFER_ID_AHEAD_MAX = 16
+"""The most a transfer id may step ahead (mod 32) and still be in sequence: up to 15 NodeStatus
+lost in a row; a step of 17…31 is a step back."""
+CONFLICT_MESSAGES = 2
+"""Suspect messages (restart or out of sequence) within :data:`CONFLICT_WINDOW_S` that make a
+conflict, at least one of them out of sequence."""
+CONFLICT_WINDOW_S = 10.0
+"""The window (s) in which :data:`CONFLICT_MESSAGES` suspect messages make a conflict."""
+CONFLICT_CLEAR_S = 30.0
+"""A conflict is over after this long (s) without a suspect message from its node id."""
+
+_TRANSFER_ID_MODULO = 32
+_SENT_KEPT = 2
+"""NodeStatus frames remembered per node id: the last two (2 s at 1 Hz). A loopback comes back
+within milliseconds; an older frame of ours arriving again is another node, started later,
+going through the same uptimes and transfer ids."""
+
+
+@dataclass
+class _NodeTrack:
+    """What the detector keeps of one node id."""
+
+    uptime_s: int
+    transfer_id: int
+    time_s: float
+    suspects: deque[tuple[float, bool]] = field(default_factory=deque)
+    """(time s, out of sequence) of the suspect messages within the window."""
+    conflict_since_s: float | None = None
+    last_suspect_s: float = float("-inf")
+
+
+class NodeConflictDetector:
+    """Finds node ids whose NodeStatus comes from two sources (see the module docstring).
+
+    Pure: no clock, no bus; times are the caller's (s, any clock that does not go back).
+    """
+
+    def __init__(self) -> None:
+        self._nodes: dict[int, _NodeTrack] = {}
+
+    def feed(self, node_id: int, uptime_s: int, transfer_id: int, time_s: float) -> bool:
+        """One NodeStatus of ``node_id`` (``uptime_s`` its uptime field, s; ``transfer_id``
+        0…31) received at ``time_s`` (s); True when it makes a new conflict of this node id
+        (once, until the conflict is over)."""
+        track = self._nodes.get(node_id)
+        if track is None:
+            self._nodes[node_id] = _NodeTrack(uptime_s, transfer_id, time_s)
+            return False
+        elapsed_s = time_s - track.time_s
+        restart = uptime_s < track.uptime_s - UPTIME_BACK_S
+        step = (transfer_id - track.transfer_id) % _TRANSFER_ID_MODULO
+        out_of_sequence = not restart and (
+            not 1 <= step <= TRANSFER_ID_AHEAD_MAX
+            or uptime_s - track.uptime_s > elapsed_s + UPTIME_AHEAD_S)
+        track.uptime_s, track.transfer_id, track.time_s = uptime_s, transfer_id, time_s
+        suspects = track.suspects
+        while suspects and suspects[0][0] < time_s - CONFLICT_WINDOW_S:
+            suspects.popleft()
+        if track.conflict_since_s is not None and time_s - track.last_suspect_s > \
+                CONFLICT_CLEAR_S:
+            track.conflict_since_s = None
+        if not (restart or out_of_sequence):
+            return False
+        suspects.append((time_s, out_of_sequence))
+        track.last_suspect_s = time_s
+        if track.conflict_since_s is not None or len(suspects) < CONFLICT_MESSAGES \
+                or not any(out for _, out in suspects):
+            return False
+        track.conflict_since_s = time_s
+        return True
+
+    def conflicting(self) -> tuple[int, ...]:
+        """The node ids in conflict now (sorted): found, and not over yet."""
+        return tuple(sorted(n for n, t in self._nodes.items() if t.conflict_since_s is not None))
+
+
+class ForeignFrameWatch:
+    """A sender's watch for its own node ids on frames it did not send (see the module
+    docstring): :meth:`sent` each NodeStatus frame that goes out, :meth:`check` each frame that
+    comes in."""
+
+    def __init__(self, node_ids: Iterable[int]) -> None:
+        """``node_ids``: the node ids this sender sends with."""
+        self._sent: dict[int, deque[bytes]] = {n: deque(maxlen=_SENT_KEPT) for n in node_ids}
+        self._said: set[int] = set()
+
+    def sent(self, frames: Sequence[can.Message]) -> None:
+        """Frames this sender put on the bus (only its NodeStatus frames are kept)."""
+        for msg in frames:
+            kept = self._sent.get(source_node_id(msg))
+            if kept is not None and _is_node_status(msg):
+                kept.append(_key(msg))
+
+    def check(self, msg: can.Message) -> int | None:
+        """A frame received: its node id if it is a NodeStatus with one of our node ids that we
+        did not send, the first time for that node id; else None."""
+        node = source_node_id(msg)
+        kept = self._sent.get(node)
+        if kept is None or node in self._said or not _is_node_status(msg) or _key(msg) in kept:
+            return None
+        self._said.add(node)
+        return node
+
+    @property
+    def foreign_node_ids(self) -> tuple[int, ...]:
+        """Our node ids that another sender has used (sorted)."""
+        return tuple(sorted(self._said))
+
+
+def _is_node_status(msg: can.Message) -> bool:
+    return bool(msg.is_extended_id) and (msg.arbitration_id >> 8) & 0xFFFF == NODE_STATUS_ID \
+        and not msg.arbitration_id & 0x80
+
+
+def _key(msg: can.Message) -> bytes:
+    return msg.arbitration_id.to_bytes(4, "big") + bytes(msg.data)

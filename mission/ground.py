@@ -55,8 +55,9 @@ RETRY_S = 1.0
 
 
 JOYSTICK_PERIOD_S = 0.04
-"""Wall seconds between the neutral MANUAL_CONTROLs of :meth:`VehicleLink.hold_sticks_neutral`
-(QGroundControl sends its joystick's MANUAL_CONTROL at 25 Hz)."""
+"""Seconds between the neutral MANUAL_CONTROLs of :meth:`VehicleLink.hold_sticks_neutral`
+(QGroundControl sends its joystick's MANUAL_CONTROL at 25 Hz), on the wall clock or on the
+vehicle's, whichever runs faster."""
 NEUTRAL_STICKS = (0, 0, 500, 0)
 """MANUAL_CONTROL x, y, z, r with the sticks centred (ArduSub's z: 0…1000, 500 neutral)."""
 
@@ -103,6 +104,10 @@ class VehicleLink:
         self.statustexts: list[str] = []
         self.heartbeat: Any = None
         self._sticks_sent_s: float | None = None
+        self._sticks_sent_vehicle_s = -math.inf
+        self.vehicle_time_s: float | None = None
+        """The vehicle's time (s since its boot: the latest ``time_boot_ms`` it sent; simulated
+        time in lockstep), None before the first."""
         self._tlog: BinaryIO | None = None
 
     def log_to(self, path: Path) -> None:
@@ -123,15 +128,25 @@ class VehicleLink:
         """From now on, while this link waits for anything, send MANUAL_CONTROL with the sticks
         centred every :data:`JOYSTICK_PERIOD_S`, as QGroundControl does with a joystick
         attached: the pilot is there, hands off, so the vehicle's pilot-input failsafe
-        (``FS_PILOT_INPUT``) stays quiet in AUTO and still guards a pilot that goes away."""
+        (``FS_PILOT_INPUT``) stays quiet in AUTO and still guards a pilot that goes away.
+
+        The period is kept on the vehicle's clock too (:attr:`vehicle_time_s`): a lockstep
+        vehicle's failsafe counts simulated seconds, and one running more than
+        FS_PILOT_TIMEOUT / JOYSTICK_PERIOD_S (75) times faster than real time had gone past its
+        3 s between two sticks sent on the wall clock alone."""
         self._sticks_sent_s = -math.inf
         self._keep_sticks()
 
     def _keep_sticks(self) -> None:
-        if self._sticks_sent_s is None or time.monotonic() - self._sticks_sent_s \
-                < JOYSTICK_PERIOD_S:
+        if self._sticks_sent_s is None:
             return
-        self._sticks_sent_s = time.monotonic()
+        now, vehicle_s = time.monotonic(), self.vehicle_time_s
+        vehicle_due = (vehicle_s is not None  # abs: a vehicle restarted (its time back) too
+                       and abs(vehicle_s - self._sticks_sent_vehicle_s) >= JOYSTICK_PERIOD_S)
+        if now - self._sticks_sent_s < JOYSTICK_PERIOD_S and not vehicle_due:
+            return
+        self._sticks_sent_s = now
+        self._sticks_sent_vehicle_s = vehicle_s if vehicle_s is not None else -math.inf
         self.conn.mav.manual_control_send(self.target_system, *NEUTRAL_STICKS, 0)
 
     # --- receiving
@@ -144,6 +159,9 @@ class VehicleLink:
         if msg is None:
             return None
         kind = msg.get_type()
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None and msg.get_srcSystem() == self.target_system:
+            self.vehicle_time_s = boot_ms / 1000.0
         if kind == "HEARTBEAT" and msg.type == mavlink2.MAV_TYPE_SUBMARINE:
             self.heartbeat = msg
             self.target_system = msg.get_srcSystem()

@@ -65,6 +65,34 @@ def test_neutral_sticks_go_out_as_qgroundcontrol_sends_them(tmp_path: Path) -> N
     assert {(m.target, m.x, m.y, m.z, m.r, m.buttons) for m in sticks} == {(1, 0, 0, 500, 0, 0)}
 
 
+def test_neutral_sticks_keep_the_vehicles_time_when_it_runs_faster_than_the_wall() -> None:
+    """A lockstep vehicle 200 times faster than real time (its ATTITUDE's time_boot_ms one
+    second further every 5 ms): sticks keep coming every second or two of the vehicle's time,
+    within its FS_PILOT_TIMEOUT of 3 s, where the wall clock's 25 Hz alone left 8 s between
+    two of them."""
+    port = free_port()
+    gcs = VehicleLink(f"udpin:127.0.0.1:{port}", timeout_s=3.0)
+    vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                         source_component=1)
+    heard_at_s = []  # the vehicle's time (s) at each stick it heard
+    try:
+        vehicle.mav.heartbeat_send(mavlink2.MAV_TYPE_SUBMARINE,
+                                   mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 19, 3)
+        gcs.connect()
+        gcs.hold_sticks_neutral()
+        for second in range(1, 41):
+            vehicle.mav.attitude_send(second * 1000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            gcs.pump(0.005)
+            while vehicle.recv_match(type="MANUAL_CONTROL", blocking=False) is not None:
+                heard_at_s.append(second)
+    finally:
+        gcs.close()
+        vehicle.close()
+    gaps = [b - a for a, b in zip([1, *heard_at_s], [*heard_at_s, 40], strict=True)]
+    assert max(gaps) <= 2, heard_at_s
+    assert gcs.vehicle_time_s == 40.0
+
+
 def _read(path: Path) -> list[object]:
     log = mavutil.mavlink_connection(str(path))
     messages = []

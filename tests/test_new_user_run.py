@@ -3,6 +3,7 @@ mission flown by the real simulator and autopilot in lockstep; what it leaves mu
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 import subprocess
@@ -54,10 +55,27 @@ def test_ground_tlog_holds_the_ground_stations_traffic(short_run: tuple[Path, st
 
 
 def test_an_auto_run_has_no_pilot_input_failsafe(short_run: tuple[Path, str]) -> None:
+    """Neither in what the ground station heard (results.json) nor in what the vehicle said
+    (its events.csv); the neutral sticks reached the vehicle well within FS_PILOT_TIMEOUT (3 s)
+    of its own (simulated) time, from arming to the end."""
     run, _ = short_run
     texts = [e["text"] for e in json.loads((run / "results.json").read_text())["events"]]
     assert "Mission complete" in texts
-    assert not [t for t in texts if "ilot input" in t or "manual control" in t], texts
+    (events_csv,) = run.glob("*/events.csv")
+    said = [row["text"] for row in csv.DictReader(events_csv.open(encoding="utf-8"))]
+    assert "Armed" in said
+    for heard in (texts, said):
+        assert not [t for t in heard if "ilot input" in t or "manual control" in t], heard
+    log = mavutil.mavlink_connection(str(run / "ground.tlog"))
+    vehicle_s, sticks_s = 0.0, []
+    while (msg := log.recv_match()) is not None:
+        if msg.get_type() == "MANUAL_CONTROL":
+            sticks_s.append(vehicle_s)
+        elif getattr(msg, "time_boot_ms", None) is not None:
+            vehicle_s = msg.time_boot_ms / 1000.0
+    log.close()
+    gaps = [b - a for a, b in zip(sticks_s, [*sticks_s[1:], vehicle_s], strict=True)]
+    assert sticks_s and sticks_s[0] < 1.0 and max(gaps) < 1.0, max(gaps)
 
 
 def _glob(pattern: str, cwd: Path) -> list[str]:

@@ -76,7 +76,7 @@ class _NodeTrack:
     time_s: float
     suspects: deque[tuple[float, bool]] = field(default_factory=deque)
     """(time s, out of sequence) of the suspect messages within the window."""
-    conflict_since_s: float | None = None
+    in_conflict: bool = False
     last_suspect_s: float = float("-inf")
 
 
@@ -107,22 +107,21 @@ class NodeConflictDetector:
         suspects = track.suspects
         while suspects and suspects[0][0] < time_s - CONFLICT_WINDOW_S:
             suspects.popleft()
-        if track.conflict_since_s is not None and time_s - track.last_suspect_s > \
-                CONFLICT_CLEAR_S:
-            track.conflict_since_s = None
+        if track.in_conflict and time_s - track.last_suspect_s > CONFLICT_CLEAR_S:
+            track.in_conflict = False
         if not (restart or out_of_sequence):
             return False
         suspects.append((time_s, out_of_sequence))
         track.last_suspect_s = time_s
-        if track.conflict_since_s is not None or len(suspects) < CONFLICT_MESSAGES \
+        if track.in_conflict or len(suspects) < CONFLICT_MESSAGES \
                 or not any(out for _, out in suspects):
             return False
-        track.conflict_since_s = time_s
+        track.in_conflict = True
         return True
 
     def conflicting(self) -> tuple[int, ...]:
         """The node ids in conflict now (sorted): found, and not over yet."""
-        return tuple(sorted(n for n, t in self._nodes.items() if t.conflict_since_s is not None))
+        return tuple(sorted(n for n, t in self._nodes.items() if t.in_conflict))
 
 
 class ForeignFrameWatch:
@@ -151,11 +150,6 @@ class ForeignFrameWatch:
             return None
         self._said.add(node)
         return node
-
-    @property
-    def foreign_node_ids(self) -> tuple[int, ...]:
-        """Our node ids that another sender has used (sorted)."""
-        return tuple(sorted(self._said))
 
 
 def _is_node_status(msg: can.Message) -> bool:

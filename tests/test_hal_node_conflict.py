@@ -115,7 +115,6 @@ def test_the_foreign_frame_watch_knows_its_own_frames_and_says_a_stranger_once()
     assert watch.check(theirs.esc_status(EscStatus(0, rpm=5))[0]) is None  # only NodeStatus
     later = [theirs.node_status(NodeStatus(uptime_s=u))[0] for u in (0, 1, 2)]
     assert [watch.check(f) for f in later] == [21, None, None]  # said once
-    assert watch.foreign_node_ids == (21,)
 
 
 def test_a_twin_sent_in_the_same_second_cannot_be_told_from_ours():

@@ -78,6 +78,15 @@ def test_an_auto_run_has_no_pilot_input_failsafe(short_run: tuple[Path, str]) ->
     assert sticks_s and sticks_s[0] < 1.0 and max(gaps) < 1.0, max(gaps)
 
 
+def test_one_simulator_on_its_bus_is_no_node_id_conflict(short_run: tuple[Path, str]) -> None:
+    """The run's own udp_multicast bus loops every frame back to its sender: neither end takes
+    its own frames, or one node's NodeStatus, for a second node with its id."""
+    run, _ = short_run
+    texts = [e["text"] for e in json.loads((run / "results.json").read_text())["events"]]
+    assert not [t for t in texts if t.startswith("CAN node")], texts
+    assert "another node on the bus" not in (run / "simulator.log").read_text()
+
+
 def _glob(pattern: str, cwd: Path) -> list[str]:
     """What the shell makes of ``pattern`` in ``cwd`` (sorted; a trailing / keeps folders)."""
     matches = sorted(str(p.relative_to(cwd)) for p in cwd.glob(pattern.rstrip("/")))

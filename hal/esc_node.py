@@ -33,7 +33,8 @@ API (times are seconds on the host's clock; commands are RawCommand values −81
 
     host.start(); ...; host.stop()          # wait_for_command then waits for the thread
 
-As a bench ESC emulator (real time, prints the commands once a second)::
+As a bench ESC emulator (real time, prints the commands once a second, and on stderr, once per
+node id, a NodeStatus of one of its node ids that it did not send: another node has the id)::
 
     python -m hal.esc_node --bus socketcan:can0 --vehicle bluerov2_heavy [--log bus.asc]
 
@@ -49,6 +50,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -69,7 +71,7 @@ from hal.dronecan_codec import (
     NodeStatus,
 )
 from hal.loop_thread import LoopThread
-from hal.node_conflict import ForeignFrameWatch
+from hal.node_conflict import FOREIGN_NODE_TEXT, ForeignFrameWatch
 from hal.timing import Clock, Periodic, WallClock
 from hal.vehicle import VehicleDescription, VehicleDescriptionError, load_vehicle
 
@@ -256,21 +258,21 @@ class EscNodeHost:
                                              Periodic(self.node_status_rate_hz, first_s))
 
     def _handle(self, msg: can.Message) -> None:
-        foreign = self._foreign.check(msg)
+        now_s = self._now_s if self._now_s is not None else 0.0
+        foreign = self._foreign.check(msg, now_s)
         if foreign is not None and self.on_foreign_node is not None:
             self.on_foreign_node(foreign)
         received = self._decoder.feed(msg)
         if received is None:
             return
-        now_s = self._now_s if self._now_s is not None else 0.0
         for node in self.nodes:
             node._take_command(received.value, now_s)
         self.raw_commands_received += 1
         self.last_raw_command = received.value
         self._command_arrived.notify_all()
 
-    def _send(self, frames: list[can.Message]) -> bool:
-        self._foreign.sent(frames)
+    def _send(self, frames: list[can.Message], now_s: float) -> bool:
+        self._foreign.sent(frames, now_s)
         sent = self.link.send_all(frames)
         self.frames_sent += sent
         if sent < len(frames):
@@ -290,12 +292,12 @@ class EscNodeHost:
         for node in self.nodes:
             status_due, node_status_due = self._schedules[node.node_id]
             if status_due.due(now_s) and node.online and node.telemetry_enabled:
-                if self._send(node.encoder.esc_status(node.status_to_send())):
+                if self._send(node.encoder.esc_status(node.status_to_send()), now_s):
                     node.status_sent += 1
             if node_status_due.due(now_s) and node.online:
                 status = NodeStatus(uptime_s=uptime_s, health=node.health, mode=node.mode,
                                     vendor_specific_status_code=node.vendor_specific_status_code)
-                if self._send(node.encoder.node_status(status)):
+                if self._send(node.encoder.node_status(status), now_s):
                     node.node_status_sent += 1
         self._next_send_s = min((s.fires_from_s for pair in self._schedules.values()
                                  for s in pair), default=math.inf)
@@ -401,7 +403,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             except OSError as exc:
                 return usage_error(prog, f"CAN log {args.log}: {exc.strerror or exc}")
         stop, signals = stop_on_signals(stack)
-        host = EscNodeHost.from_vehicle(vehicle, link, timeout_s=args.timeout)
+        host = EscNodeHost.from_vehicle(
+            vehicle, link, timeout_s=args.timeout, on_foreign_node=lambda node_id: print(
+                f"{prog}: {FOREIGN_NODE_TEXT.format(node_id=node_id)}", file=sys.stderr,
+                flush=True))
         host.start()
         stack.callback(host.stop)
         end_s = math.inf if args.seconds is None else time.monotonic() + args.seconds

@@ -26,11 +26,12 @@ Imports nothing of ours but ``hal`` itself. Two small pure classes, one for each
   without one it is over (the second source has gone) and a new one would be reported again.
 
 - :class:`ForeignFrameWatch` (a sender: the simulated ESC nodes): it remembers the NodeStatus
-  frames it sent and tells, once per node id, when a NodeStatus of one of its own node ids
-  arrives that is not one of the last it sent (``udp_multicast`` loops our own frames back at
-  once; those match). A second source started at the same second as ours sends frames equal to
-  ours to the bit (same uptime, transfer id and health): those cannot be told from ours, and on
-  a real CAN bus they even merge into one frame.
+  frames it sent for :data:`LOOPBACK_S` and tells, once per node id, when a NodeStatus of one
+  of its own node ids arrives that is not one of those (``udp_multicast`` loops our own frames
+  back at once; those match). A second source started within :data:`LOOPBACK_S` of ours sends
+  frames equal to ours to the bit (same uptime, transfer id and health) at about the same
+  moments: those cannot be told from ours (on a real CAN bus they even merge into one frame),
+  but the receiver's :class:`NodeConflictDetector` sees their transfer ids repeat.
 """
 
 from __future__ import annotations
@@ -60,11 +61,16 @@ CONFLICT_WINDOW_S = 10.0
 CONFLICT_CLEAR_S = 30.0
 """A conflict is over after this long (s) without a suspect message from its node id."""
 
+FOREIGN_NODE_TEXT = "CAN node {node_id}: another node on the bus sends with this node's ID"
+"""What a sender says when :meth:`ForeignFrameWatch.check` finds its node id ``node_id``
+used by another node."""
+
 _TRANSFER_ID_MODULO = 32
-_SENT_KEPT = 2
-"""NodeStatus frames remembered per node id: the last two (2 s at 1 Hz). A loopback comes back
-within milliseconds; an older frame of ours arriving again is another node, started later,
-going through the same uptimes and transfer ids."""
+LOOPBACK_S = 0.25
+"""A NodeStatus frame of ours that comes back within this long (s, the sender's clock) of its
+sending is our own, looped back (``udp_multicast`` echoes within a step of the sender's
+clock). The same frame later is another node with our id going through the same uptimes and
+transfer ids: one started that much or more after or before us."""
 
 
 @dataclass
@@ -131,25 +137,37 @@ class ForeignFrameWatch:
 
     def __init__(self, node_ids: Iterable[int]) -> None:
         """``node_ids``: the node ids this sender sends with."""
-        self._sent: dict[int, deque[bytes]] = {n: deque(maxlen=_SENT_KEPT) for n in node_ids}
+        self._sent: dict[int, deque[tuple[float, bytes]]] = {n: deque() for n in node_ids}
         self._said: set[int] = set()
 
-    def sent(self, frames: Sequence[can.Message]) -> None:
-        """Frames this sender put on the bus (only its NodeStatus frames are kept)."""
+    def sent(self, frames: Sequence[can.Message], time_s: float) -> None:
+        """Frames this sender put on the bus at ``time_s`` (s, its clock); only its NodeStatus
+        frames are kept, for :data:`LOOPBACK_S`."""
         for msg in frames:
             kept = self._sent.get(source_node_id(msg))
             if kept is not None and _is_node_status(msg):
-                kept.append(_key(msg))
+                _forget_before(kept, time_s - LOOPBACK_S)
+                kept.append((time_s, _key(msg)))
 
-    def check(self, msg: can.Message) -> int | None:
-        """A frame received: its node id if it is a NodeStatus with one of our node ids that we
-        did not send, the first time for that node id; else None."""
+    def check(self, msg: can.Message, time_s: float) -> int | None:
+        """A frame received at ``time_s`` (s, the clock of :meth:`sent`): its node id if it is a
+        NodeStatus with one of our node ids that is not ours looped back, the first time for
+        that node id; else None."""
         node = source_node_id(msg)
         kept = self._sent.get(node)
-        if kept is None or node in self._said or not _is_node_status(msg) or _key(msg) in kept:
+        if kept is None or node in self._said or not _is_node_status(msg):
+            return None
+        _forget_before(kept, time_s - LOOPBACK_S)
+        key = _key(msg)
+        if any(sent_key == key for _, sent_key in kept):
             return None
         self._said.add(node)
         return node
+
+
+def _forget_before(kept: deque[tuple[float, bytes]], time_s: float) -> None:
+    while kept and kept[0][0] < time_s:
+        kept.popleft()
 
 
 def _is_node_status(msg: can.Message) -> bool:

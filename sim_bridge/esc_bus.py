@@ -25,6 +25,7 @@ import logging
 from hal.can_bus import CanLink
 from hal.dronecan_codec import Health
 from hal.esc_node import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_STATUS_RATE_HZ, EscNodeHost
+from hal.node_conflict import FOREIGN_NODE_TEXT
 from sim_bridge.faults import FaultMode
 from sim_bridge.simulator import Simulator
 
@@ -33,8 +34,8 @@ log = logging.getLogger("sim_bridge")
 
 def _say_foreign_node(node_id: int) -> None:
     """Warn (stderr) that another node on the bus sends with our node id ``node_id``."""
-    log.warning("CAN node %d: another node on the bus sends with this node's ID "
-                "(a second simulator on the same bus?)", node_id)
+    log.warning("%s (a second simulator on the same bus?)",
+                FOREIGN_NODE_TEXT.format(node_id=node_id))
 
 
 class EscBus:

@@ -90,6 +90,24 @@ def test_sigterm_closes_the_can_log_whole_with_stamps_in_order(suffix, netns_com
         assert log.read_text().rstrip().endswith("End TriggerBlock")
 
 
+def test_two_emulators_on_one_bus_each_say_every_shared_node_id_once(netns_command):
+    spec = f"udp_multicast:239.74.163.2,port={free_udp_port()}"
+    first = subprocess.Popen(netns_command(*ESC_NODE, "--bus", spec),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert first.stdout is not None
+    first.stdout.readline()  # the first status line: the node runs
+    second = subprocess.run(netns_command(*ESC_NODE, "--bus", spec, "--seconds", "2.5"),
+                            capture_output=True, text=True, timeout=60)
+    first.send_signal(signal.SIGTERM)
+    _, first_err = first.communicate(timeout=30)
+    assert first.returncode == second.returncode == 0, (first_err, second.stderr)
+    for err in (first_err, second.stderr):
+        said = [line for line in err.splitlines() if "another node on the bus" in line]
+        assert sorted(said) == [f"python -m hal.esc_node: CAN node {n}: another node on the bus "
+                                "sends with this node's ID" for n in range(20, 26)], (
+                                    first_err, second.stderr, second.stdout)
+
+
 def test_sigterm_cuts_a_bounded_run_short_with_exit_143(tmp_path):
     log = tmp_path / "bus.asc"
     node = subprocess.Popen([*ESC_NODE, "--bus", "virtual:esc-node-term", "--seconds", "300",

@@ -7,7 +7,12 @@ import random
 from collections.abc import Iterable
 
 from hal.dronecan_codec import Encoder, EscStatus, NodeStatus
-from hal.node_conflict import CONFLICT_CLEAR_S, ForeignFrameWatch, NodeConflictDetector
+from hal.node_conflict import (
+    CONFLICT_CLEAR_S,
+    LOOPBACK_S,
+    ForeignFrameWatch,
+    NodeConflictDetector,
+)
 
 
 class Source:
@@ -103,22 +108,30 @@ def test_nodes_are_judged_apart():
 
 
 def test_the_foreign_frame_watch_knows_its_own_frames_and_says_a_stranger_once():
-    ours = Encoder(21)
+    """Ours, looped back a step after each send, are ours; a second node with our id started
+    1.5 s after us, the same frames 1.5 s later, is said once; other nodes and other message
+    types are not looked at."""
+    ours, theirs = Encoder(21), Encoder(21)
     watch = ForeignFrameWatch([21, 22])
-    for uptime in range(5):
+    said = []
+    for uptime in range(6):
         frames = ours.node_status(NodeStatus(uptime_s=uptime))
         frames += ours.esc_status(EscStatus(0, rpm=100))
-        watch.sent(frames)
-        assert all(watch.check(f) is None for f in frames)  # looped back: ours
-    assert watch.check(Encoder(40).node_status(NodeStatus(uptime_s=3))[0]) is None  # not ours
-    theirs = Encoder(21)  # started later: our sequence again, uptime and transfer id from 0
-    assert watch.check(theirs.esc_status(EscStatus(0, rpm=5))[0]) is None  # only NodeStatus
-    later = [theirs.node_status(NodeStatus(uptime_s=u))[0] for u in (0, 1, 2)]
-    assert [watch.check(f) for f in later] == [21, None, None]  # said once
+        watch.sent(frames, uptime + 0.3)
+        assert all(watch.check(f, uptime + 0.3025) is None for f in frames)
+        if uptime >= 1:  # theirs, from 1.8 s: uptime and transfer id from 0
+            said.append(watch.check(theirs.node_status(NodeStatus(uptime_s=uptime - 1))[0],
+                                    uptime + 0.8))
+            assert watch.check(theirs.esc_status(EscStatus(0, rpm=5))[0], uptime + 0.8) is None
+    assert said == [21, None, None, None, None]
+    assert watch.check(Encoder(40).node_status(NodeStatus(uptime_s=3))[0], 6.0) is None
 
 
-def test_a_twin_sent_in_the_same_second_cannot_be_told_from_ours():
+def test_a_twin_sent_at_about_the_same_moment_cannot_be_told_from_ours():
     ours, twin = Encoder(21), Encoder(21)
     watch = ForeignFrameWatch([21])
-    watch.sent(ours.node_status(NodeStatus(uptime_s=7)))
-    assert watch.check(twin.node_status(NodeStatus(uptime_s=7))[0]) is None
+    watch.sent(ours.node_status(NodeStatus(uptime_s=7)), 7.3)
+    assert watch.check(twin.node_status(NodeStatus(uptime_s=7))[0], 7.4) is None
+    later_twin = twin.node_status(NodeStatus(uptime_s=8))[0]
+    watch.sent(ours.node_status(NodeStatus(uptime_s=8)), 8.3)
+    assert watch.check(later_twin, 8.3 + LOOPBACK_S + 0.1) == 21  # later than any loopback

@@ -25,13 +25,18 @@ Imports nothing of ours but ``hal`` itself. Two small pure classes, one for each
   that one time) and held while the suspect messages go on; after :data:`CONFLICT_CLEAR_S`
   without one it is over (the second source has gone) and a new one would be reported again.
 
-- :class:`ForeignFrameWatch` (a sender: the simulated ESC nodes): it remembers the NodeStatus
-  frames it sent for :data:`LOOPBACK_S` and tells, once per node id, when a NodeStatus of one
-  of its own node ids arrives that is not one of those (``udp_multicast`` loops our own frames
-  back at once; those match). A second source started within :data:`LOOPBACK_S` of ours sends
-  frames equal to ours to the bit (same uptime, transfer id and health) at about the same
-  moments: those cannot be told from ours (on a real CAN bus they even merge into one frame),
-  but the receiver's :class:`NodeConflictDetector` sees their transfer ids repeat.
+- :class:`ForeignFrameWatch` (a sender: the simulated ESC nodes): it keeps each NodeStatus frame
+  it sends for :data:`LOOPBACK_S`, and a NodeStatus with one of its node ids that arrives is its
+  own if it equals a kept frame, which it then takes off (a bus that loops our frames back,
+  python-can's own ``udp_multicast`` with ``leave_host=true``, brings each back once); any
+  other is another node's, said once per node id. Most buses loop nothing back to the sender
+  (``socketcan``, ``virtual``, and the default host-local ``udp_multicast``,
+  :mod:`hal.host_local_multicast`), and there every NodeStatus with our id is another node's,
+  but for one that equals a frame we sent less than :data:`LOOPBACK_S` before: a second node
+  with our id goes through the same uptimes and transfer ids, so its frames equal ours sent as
+  long before as it started after us. So a node started within :data:`LOOPBACK_S` of us is
+  not found here (on a looping bus it is: our loopback and its copy both arrive); the
+  receiver's :class:`NodeConflictDetector` sees its transfer ids repeat.
 """
 
 from __future__ import annotations
@@ -67,10 +72,10 @@ used by another node."""
 
 _TRANSFER_ID_MODULO = 32
 LOOPBACK_S = 0.25
-"""A NodeStatus frame of ours that comes back within this long (s, the sender's clock) of its
-sending is our own, looped back (``udp_multicast`` echoes within a step of the sender's
-clock). The same frame later is another node with our id going through the same uptimes and
-transfer ids: one started that much or more after or before us."""
+"""How long (s, the sender's clock) a NodeStatus frame of ours is kept for its loopback: a bus
+that loops our frames back does so within a step of our clock. (Longer would hide a second
+node started that much after us on a bus that loops nothing back; a loopback read later than
+this by a starved process is taken for another node's.)"""
 
 
 @dataclass
@@ -151,15 +156,19 @@ class ForeignFrameWatch:
 
     def check(self, msg: can.Message, time_s: float) -> int | None:
         """A frame received at ``time_s`` (s, the clock of :meth:`sent`): its node id if it is a
-        NodeStatus with one of our node ids that is not ours looped back, the first time for
-        that node id; else None."""
+        NodeStatus with one of our node ids that is not one of our kept frames (a match is
+        ours, looped back, and is taken off), the first time for that node id; else None."""
         node = source_node_id(msg)
         kept = self._sent.get(node)
-        if kept is None or node in self._said or not _is_node_status(msg):
+        if kept is None or not _is_node_status(msg):
             return None
         _forget_before(kept, time_s - LOOPBACK_S)
         key = _key(msg)
-        if any(sent_key == key for _, sent_key in kept):
+        for entry in kept:
+            if entry[1] == key:
+                kept.remove(entry)
+                return None
+        if node in self._said:
             return None
         self._said.add(node)
         return node

@@ -18,7 +18,7 @@ from sim_bridge.esc_bus import EscBus
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from tests.closed_loop import ClosedLoop
 
-JOINS_AT_S = 2.0
+JOINS_AT_S = 3.0
 """Simulated time (s) at which the second simulator's nodes join the bus."""
 
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import random
 from collections.abc import Iterable
 
+import pytest
+
 from hal.dronecan_codec import Encoder, EscStatus, NodeStatus
 from hal.node_conflict import (
     CONFLICT_CLEAR_S,
@@ -127,11 +129,27 @@ def test_the_foreign_frame_watch_knows_its_own_frames_and_says_a_stranger_once()
     assert watch.check(Encoder(40).node_status(NodeStatus(uptime_s=3))[0], 6.0) is None
 
 
-def test_a_twin_sent_at_about_the_same_moment_cannot_be_told_from_ours():
+def test_on_a_looping_bus_even_a_twin_is_found():
+    """A second node started at our very moment sends our frames to the bit: our loopback
+    and its copy arrive, one of them more than we sent."""
     ours, twin = Encoder(21), Encoder(21)
     watch = ForeignFrameWatch([21])
-    watch.sent(ours.node_status(NodeStatus(uptime_s=7)), 7.3)
-    assert watch.check(twin.node_status(NodeStatus(uptime_s=7))[0], 7.4) is None
-    later_twin = twin.node_status(NodeStatus(uptime_s=8))[0]
-    watch.sent(ours.node_status(NodeStatus(uptime_s=8)), 8.3)
-    assert watch.check(later_twin, 8.3 + LOOPBACK_S + 0.1) == 21  # later than any loopback
+    sent = ours.node_status(NodeStatus(uptime_s=7))
+    watch.sent(sent, 7.3)
+    assert watch.check(sent[0], 7.3) is None  # our loopback
+    assert watch.check(twin.node_status(NodeStatus(uptime_s=7))[0], 7.31) == 21
+
+
+@pytest.mark.parametrize(("behind_s", "said"), [(0.1, None), (1.5 * LOOPBACK_S, 21)])
+def test_on_a_bus_that_loops_nothing_back_a_node_later_than_loopback_s_is_found(behind_s, said):
+    """Nothing of ours comes back: a node with our id ``behind_s`` behind us sends our frames
+    that much later; within LOOPBACK_S they cannot be told from ours, beyond it they are
+    said, once."""
+    ours, theirs = Encoder(21), Encoder(21)
+    watch = ForeignFrameWatch([21])
+    heard = []
+    for uptime in range(8):
+        watch.sent(ours.node_status(NodeStatus(uptime_s=uptime)), uptime + 0.1)
+        frame = theirs.node_status(NodeStatus(uptime_s=uptime))[0]
+        heard.append(watch.check(frame, uptime + 0.1 + behind_s))
+    assert heard == [said] + [None] * 7

@@ -5,25 +5,25 @@ Imports nothing of ours but ``hal`` itself. Two small pure classes, one for each
 - :class:`NodeConflictDetector` (a receiver: the autopilot's ESC telemetry): fed the
   ``uavcan.protocol.NodeStatus`` of each node as it arrives (node id, uptime, transfer id, time),
   it tells when one node id's NodeStatus comes from two sources. One node's NodeStatus is one
-  sequence: its uptime counts up with the time, its transfer id steps by one (mod 32, more when a
-  frame was lost). Two sources interleave two such sequences, so a message either goes back in
-  uptime (the younger after the older), jumps ahead in uptime (the older after the younger), or
-  repeats or steps back in transfer id (two sources of about one age). Each message is judged
-  against the one before it from the same node id:
-
-  * **restart**: the uptime went back by more than :data:`UPTIME_BACK_S`;
-  * **out of sequence**: the transfer id is not 1…16 ahead (mod 32) of the one before (a lost
-    frame skips it forward, never back or not at all), or the uptime is more than
-    :data:`UPTIME_AHEAD_S` further ahead than the time that passed.
-
-  A conflict is :data:`CONFLICT_MESSAGES` such messages within :data:`CONFLICT_WINDOW_S`, at
-  least one of them out of sequence. A node that restarts (uptime back to 0, transfer ids from
-  0) makes one restart and then a clean sequence again: not a conflict, however often it
-  restarts, and it is not reported here (the thruster monitor sees a rebooting ESC by its
-  telemetry). Two sources at DroneCAN's 1 Hz NodeStatus are found on the first or second message
-  of the second source, within about a second. A conflict is reported once (:meth:`feed` is True
-  that one time) and held while the suspect messages go on; after :data:`CONFLICT_CLEAR_S`
-  without one it is over (the second source has gone) and a new one would be reported again.
+  sequence: its uptime counts up with the time and its transfer id steps by one (mod 32; more
+  when frames were lost). A message *continues* a sequence when its transfer id is 1 to
+  :data:`TRANSFER_ID_AHEAD_MAX` ahead of the sequence's last and its uptime is within
+  :data:`UPTIME_TOLERANCE_S` of the last one plus the time that passed; it goes to the sequence
+  it fits best, or starts a new one. Two sources are two sequences, each continued in turn, and
+  their transfer ids, which count apart, step back or repeat from one message to the next at
+  least every other message. A conflict is a message that does both: it continues a sequence
+  other than the one continued last (interleaved), and its transfer id is not 1 to
+  :data:`TRANSFER_ID_AHEAD_MAX` ahead of the node's message just before. A node that restarts
+  (uptime and transfer id back to 0) starts a new sequence and never continues the old one:
+  not a conflict, however often it restarts, and not reported here (the thruster monitor sees a
+  rebooting ESC by its telemetry). A receiver that reads late (a starved process) may split one
+  source's messages over two sequences by their receive times, but they arrive in order, each
+  transfer id ahead of the one before: not a conflict either. A sequence not continued for
+  :data:`SEQUENCE_GONE_S` is forgotten. A second source at DroneCAN's 1 Hz NodeStatus is found
+  on its first or second message, within about a second of joining. A conflict is reported once
+  (:meth:`feed` is True that one time) and held while such messages go on; after
+  :data:`CONFLICT_CLEAR_S` without that it is over (the second source has gone) and a new one
+  would be reported again.
 
 - :class:`ForeignFrameWatch` (a sender: the simulated ESC nodes): it keeps each NodeStatus frame
   it sends for :data:`LOOPBACK_S`, and a NodeStatus with one of its node ids that arrives is its
@@ -49,22 +49,19 @@ import can
 
 from hal.dronecan_codec import NODE_STATUS_ID, source_node_id
 
-UPTIME_BACK_S = 1.0
-"""An uptime more than this (s) below the one before is a restart (DroneCAN's uptime is whole
-seconds: one source never goes back)."""
-UPTIME_AHEAD_S = 2.0
-"""An uptime more than this (s) further ahead than the receive times are apart is out of
-sequence (whole-second uptimes and receive jitter stay within it)."""
+UPTIME_TOLERANCE_S = 2.0
+"""How far (s) a message's uptime may be from its sequence's last uptime plus the time passed
+and still continue it: whole-second uptimes (1 s), send and receive jitter, a late read."""
 TRANSFER_ID_AHEAD_MAX = 16
-"""The most a transfer id may step ahead (mod 32) and still be in sequence: up to 15 NodeStatus
-lost in a row; a step of 17…31 is a step back."""
-CONFLICT_MESSAGES = 2
-"""Suspect messages (restart or out of sequence) within :data:`CONFLICT_WINDOW_S` that make a
-conflict, at least one of them out of sequence."""
-CONFLICT_WINDOW_S = 10.0
-"""The window (s) in which :data:`CONFLICT_MESSAGES` suspect messages make a conflict."""
+"""The most a transfer id may step ahead (mod 32) and still continue its sequence: up to 15
+NodeStatus lost in a row; a step of 0 or of 17…31 is a repeat or a step back."""
+SEQUENCE_GONE_S = 10.0
+"""A sequence not continued for this long (s) is forgotten (its node restarted, or it was a
+second source that has left)."""
+SEQUENCES_KEPT = 4
+"""The most sequences kept per node id (the newest), against a flood of stray NodeStatus."""
 CONFLICT_CLEAR_S = 30.0
-"""A conflict is over after this long (s) without a suspect message from its node id."""
+"""A conflict is over after this long (s) without another such message from its node id."""
 
 FOREIGN_NODE_TEXT = "CAN node {node_id}: another node on the bus sends with this node's ID"
 """What a sender says when :meth:`ForeignFrameWatch.check` finds its node id ``node_id``
@@ -78,17 +75,37 @@ node started that much after us on a bus that loops nothing back; a loopback rea
 this by a starved process is taken for another node's.)"""
 
 
+def _ahead(transfer_id: int, before: int) -> bool:
+    """``transfer_id`` is 1 to TRANSFER_ID_AHEAD_MAX ahead of ``before`` (mod 32)."""
+    return 1 <= (transfer_id - before) % _TRANSFER_ID_MODULO <= TRANSFER_ID_AHEAD_MAX
+
+
 @dataclass
-class _NodeTrack:
-    """What the detector keeps of one node id."""
+class _Sequence:
+    """One source's NodeStatus as last heard: uptime (s), transfer id, receive time (s)."""
 
     uptime_s: int
     transfer_id: int
     time_s: float
-    suspects: deque[tuple[float, bool]] = field(default_factory=deque)
-    """(time s, out of sequence) of the suspect messages within the window."""
+
+    def misfit(self, uptime_s: int, transfer_id: int, time_s: float) -> float | None:
+        """How far (s) a message's uptime is from continuing this sequence; None if it does
+        not continue it at all."""
+        off_s = abs(uptime_s - self.uptime_s - (time_s - self.time_s))
+        return off_s if _ahead(transfer_id, self.transfer_id) and off_s <= UPTIME_TOLERANCE_S \
+            else None
+
+
+@dataclass
+class _NodeTrack:
+    """What the detector keeps of one node id."""
+
+    sequences: list[_Sequence] = field(default_factory=list)
+    """Most recently continued last."""
+    transfer_id: int | None = None
+    """The transfer id of the node's latest message, whichever sequence it went to."""
     in_conflict: bool = False
-    last_suspect_s: float = float("-inf")
+    last_conflicting_s: float = float("-inf")
 
 
 class NodeConflictDetector:
@@ -104,28 +121,29 @@ class NodeConflictDetector:
         """One NodeStatus of ``node_id`` (``uptime_s`` its uptime field, s; ``transfer_id``
         0…31) received at ``time_s`` (s); True when it makes a new conflict of this node id
         (once, until the conflict is over)."""
-        track = self._nodes.get(node_id)
-        if track is None:
-            self._nodes[node_id] = _NodeTrack(uptime_s, transfer_id, time_s)
-            return False
-        elapsed_s = time_s - track.time_s
-        restart = uptime_s < track.uptime_s - UPTIME_BACK_S
-        step = (transfer_id - track.transfer_id) % _TRANSFER_ID_MODULO
-        out_of_sequence = not restart and (
-            not 1 <= step <= TRANSFER_ID_AHEAD_MAX
-            or uptime_s - track.uptime_s > elapsed_s + UPTIME_AHEAD_S)
-        track.uptime_s, track.transfer_id, track.time_s = uptime_s, transfer_id, time_s
-        suspects = track.suspects
-        while suspects and suspects[0][0] < time_s - CONFLICT_WINDOW_S:
-            suspects.popleft()
-        if track.in_conflict and time_s - track.last_suspect_s > CONFLICT_CLEAR_S:
+        track = self._nodes.setdefault(node_id, _NodeTrack())
+        back = track.transfer_id is not None and not _ahead(transfer_id, track.transfer_id)
+        track.transfer_id = transfer_id
+        sequences = [q for q in track.sequences if time_s - q.time_s <= SEQUENCE_GONE_S]
+        if track.in_conflict and time_s - track.last_conflicting_s > CONFLICT_CLEAR_S:
             track.in_conflict = False
-        if not (restart or out_of_sequence):
+        fits = [(off_s, i) for i, q in enumerate(sequences)
+                if (off_s := q.misfit(uptime_s, transfer_id, time_s)) is not None]
+        if not fits:
+            sequences.append(_Sequence(uptime_s, transfer_id, time_s))
+            track.sequences = sequences[-SEQUENCES_KEPT:]
             return False
-        suspects.append((time_s, out_of_sequence))
-        track.last_suspect_s = time_s
-        if track.in_conflict or len(suspects) < CONFLICT_MESSAGES \
-                or not any(out for _, out in suspects):
+        _, best = min(fits)
+        latest = sequences[-1]
+        sequence = sequences.pop(best)
+        two_sources = sequence is not latest and back
+        sequence.uptime_s, sequence.transfer_id, sequence.time_s = uptime_s, transfer_id, time_s
+        sequences.append(sequence)
+        track.sequences = sequences
+        if not two_sources:
+            return False
+        track.last_conflicting_s = time_s
+        if track.in_conflict:
             return False
         track.in_conflict = True
         return True

@@ -60,6 +60,31 @@ def test_one_node_is_never_a_conflict_even_with_frames_lost():
     assert detector.conflicting() == ()
 
 
+def test_a_receiver_that_reads_late_and_loses_frames_sees_no_conflict():
+    """A starved reader: every 7 s it stalls for 3 s, reads what waited at the end of the stall
+    (stamped then) and the socket lost one of them; in between it reads on time."""
+    detector, source = NodeConflictDetector(), Source(0.0, 9)
+    messages = []
+    for t in range(300):
+        uptime, tid, _ = source.at(float(t))
+        if t % 7 == 4:
+            continue
+        messages.append((uptime, tid, t - t % 7 + 5.9 if t % 7 in (3, 5) else float(t)))
+    assert feed(detector, 21, messages) == []
+
+
+@pytest.mark.parametrize("started_s", [0.0, 0.5, 1.0, 2.0, 3.0])
+def test_a_second_source_at_the_same_phase_is_found_whatever_its_age(started_s):
+    """Both sources send on the same whole seconds, the second ``started_s`` younger, its
+    uptime and transfer id from 0 (two simulators started that far apart)."""
+    detector, first, second = NodeConflictDetector(), Source(0.0), Source(started_s)
+    messages = alone(first, 0.0, 5.0)
+    for t in range(5, 30):
+        messages += [first.at(float(t)), second.at(float(t))]
+    found = feed(detector, 21, messages)
+    assert len(found) == 1 and found[0] <= 6.0, found
+
+
 def test_a_second_source_started_later_is_a_conflict_within_two_seconds_said_once():
     detector = NodeConflictDetector()
     first = Source(0.0)

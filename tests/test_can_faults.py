@@ -68,12 +68,14 @@ class Held:
         loop = ClosedLoop(tmp_path, seed=3, params={"FS_PILOT_INPUT": 0},
                           thruster_bus=InjectingBus)
         self.trace: list[tuple[tuple[float, ...], tuple[bool, ...]]] = []
+        opened: list[CanLink] = []
         try:
             v = loop.vehicle
             loop.settle()
             assert v.arm().accepted and v.set_mode("POSHOLD").accepted
             if bad is not None:
                 injector = CanLink(loop.channel)
+                opened.append(injector)
 
                 def put() -> None:
                     while injector.recv(0.0) is not None:   # it hears the whole bus: drop that
@@ -91,6 +93,8 @@ class Held:
             self.texts = [e.text for e in v.events.drain()]
         finally:
             loop.close()
+            for link in opened:
+                link.close()
 
 
 def test_bad_frames_at_ten_times_the_esc_rate_change_no_thrust_and_are_each_counted(

@@ -22,6 +22,11 @@ Levels and their matrices are packed per readiness mask into two flat arrays
 compiled for their one signature when this module is imported, into numba's cache beside it
 (``make`` does it once at install, 15-30 s here): a process that imports the allocator pays
 numba's import and the cache's load (0.7 s of CPU here), never a compilation inside the loop.
+The code is generated for numba's ``generic`` x86-64 CPU (``NUMBA_CPU_NAME``, unless the
+environment says otherwise): numba keys its cache by the CPU's name and features, and a cache
+made for this machine's CPU would be compiled again, for minutes under emulation, by the
+SocketCAN test's qemu guest (``-cpu max``) that runs this same tree; the kernel's scalar loops
+gain nothing from the host's vector extensions (same figures in ``make bench``).
 ``tests/test_priority_kernel.py`` pins the kernel to the reference on random frames and demands
 (thrusts within 1e-6 N of DAQP's).
 """
@@ -29,12 +34,15 @@ numba's import and the cache's load (0.7 s of CPU here), never a compilation ins
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-import numpy.typing as npt
-from numba import njit
+os.environ.setdefault("NUMBA_CPU_NAME", "generic")   # read once, when numba is first imported
+
+import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+from numba import njit  # noqa: E402
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

@@ -38,6 +38,17 @@ wait_for() {
     done
 }
 
+# numba reads its cache only from a directory it may write (its cache locator checks), and the
+# host's tree is read-only here: the autopilot's compiled allocation kernel is read from a copy
+# of the host's cache in the job folder (laid out as NUMBA_CACHE_DIR expects: the source
+# folder's name and the SHA-1 of its path), so nothing is compiled under emulation.
+kernel_dir=$(cd "$(dirname "$0")/../../autopilot" && pwd)
+numba_cache="$out/numba-cache"
+kernel_cache="$numba_cache/autopilot_$(printf %s "$kernel_dir" | sha1sum | cut -c1-40)"
+mkdir -p "$kernel_cache"
+cp "$kernel_dir"/__pycache__/priority_kernel.*.nb[ic] "$kernel_cache"/
+export NUMBA_CACHE_DIR="$numba_cache"
+
 phase start
 "$py" -m autopilot --vehicle ukwial --can socketcan:vcan0 --lockstep \
     --params "$out/params.parm" --log-dir "$out/log" --gcs "udpout:127.0.0.1:14550" \

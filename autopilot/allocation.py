@@ -96,7 +96,18 @@ import daqp
 import numpy as np
 import numpy.typing as npt
 
-from autopilot.priority_kernel import NOT_SOLVED, OK, pack_levels, priority_fit
+from autopilot.priority_kernel import (
+    BELOW_ONE,
+    BLOCKED_RTOL,
+    BOUNDARY_SHRINK,
+    BOX_RTOL,
+    NULL_DIRECTION_EPS,
+    OK,
+    PRIMAL_TOL,
+    SCALE_SNAP,
+    pack_levels,
+    saturated_block,
+)
 from hal.vehicle import DOF_NAMES, VehicleDescription
 
 FloatArray = npt.NDArray[np.float64]
@@ -113,15 +124,10 @@ _STRUCTURE_EPS = 1e-9
 _RANK_RTOL = 1e-9
 """Singular values below this fraction of the largest count as zero (rank decisions)."""
 
-_SCALE_SNAP = 1e-9
-"""A scale λ this close to 1 is rounding on a demand at the edge of the attainable set: λ = 1."""
 
 _LIMIT_TOL_N = 1e-9
 """Slack (N, N·m) for rounding in the fast-path check of limits and of unreachable directions."""
 
-_BOX_RTOL = 1e-9
-"""Without redundancy, a thrust past its limit by less than this share of the block's largest
-is rounding, not a reason to scale the demand down."""
 
 _AT_LIMIT_N = 1e-6
 """A thrust this close (N) to one of its limits is reported as saturated."""
@@ -136,9 +142,6 @@ thrusters no single failure loses a DOF."""
 _LOST_DOF_EPS = 1e-9
 """A DOF whose column in the lost directions has a larger norm than this is reported lost."""
 
-_BOUNDARY_SHRINK = 1e-9
-"""An unattainable demand's share λ is taken this fraction below the attainable set's boundary,
-so the QP that finds its thrusts has a feasible set of positive width despite rounding."""
 
 _SUPPORT_FLOOR = 1e-12
 """A facet whose support is below this share of the largest passes through 0 (one-sided
@@ -149,9 +152,6 @@ _NORMAL_DECIMALS = 9
 """Facet normals from different column subsets are the same facet when they agree to this many
 decimals once signed alike (first entry larger than ``_NORMAL_SIGN_EPS`` positive)."""
 
-_BLOCKED_RTOL = 1e-9
-"""A demand y is on the far side of a facet through 0 when c·y exceeds this share of 1 + max |y|
-(below it, rounding)."""
 
 EFFECTIVENESS_STEP = 0.05
 """Quantum of the effectiveness levels the allocator decomposes for (and its hysteresis)."""
@@ -163,8 +163,6 @@ _WEIGHTED_CACHE_MAX = 256
 """Most cached solutions of weighted (non-binary) P kept; beyond it they are dropped (the
 binary ones stay)."""
 
-_NULL_DIRECTION_EPS = 1e-12
-"""An entry of a unit null-space direction this small does not move its thrust."""
 
 _PRIORITY_SHRINK = 1e-6
 """``Saturation.PRIORITY`` meets level j of L (0 first) within the attainable set scaled by
@@ -178,13 +176,11 @@ was cut at the boundary: 2360 of 2651 unattainable BlueROV2 Heavy demands fell b
 _UNBOUNDED = 1e30
 """DAQP's infinity: a lower bound the level QP's facet rows do not have."""
 
-_QP_SETTINGS = {"primal_tol": 1e-9}
+_QP_SETTINGS = {"primal_tol": PRIMAL_TOL}
 """DAQP settings (see https://darnstrom.github.io/daqp/parameters); the bound tolerance is
 tightened from 1e-6 so thrusts leave the solver within a nanonewton of their limits."""
 
 
-_BELOW_ONE = math.nextafter(1.0, 0.0)
-"""The share reported for an unattainable demand's fit: below 1 even where it rounds to 1."""
 
 _NO_MOVE = np.zeros(1)
 """The null-space move of a block without redundant thrusters (added to its answer: 0)."""
@@ -624,9 +620,9 @@ def _nearest_step(direction: list[float], base: list[float], low: list[float],
     """
     z_low, z_high = -math.inf, math.inf
     for d, b, lo, hi in zip(direction, base, low, high, strict=True):
-        if d > _NULL_DIRECTION_EPS:
+        if d > NULL_DIRECTION_EPS:
             least, most = (lo - b) / d, (hi - b) / d
-        elif d < -_NULL_DIRECTION_EPS:
+        elif d < -NULL_DIRECTION_EPS:
             least, most = (hi - b) / d, (lo - b) / d
         else:
             continue
@@ -636,7 +632,7 @@ def _nearest_step(direction: list[float], base: list[float], low: list[float],
             z_high = most
     if z_low <= z_high:
         return min(max(0.0, z_low), z_high)
-    if z_low - z_high <= _QP_SETTINGS["primal_tol"] * (1.0 + abs(z_low)):
+    if z_low - z_high <= PRIMAL_TOL * (1.0 + abs(z_low)):
         return 0.5 * (z_low + z_high)
     return None
 
@@ -682,18 +678,18 @@ def righted_dofs(vehicle: VehicleDescription) -> tuple[int, ...]:
 def _scaled_into_box(f0: FloatArray, bs: _BlockSolution) -> tuple[FloatArray, float]:
     """(λ·f0, λ) with λ ≤ 1 the largest share of f0 within the block's limits (low ≤ 0 ≤ high).
 
-    A thrust past a limit by less than ``_BOX_RTOL`` of the largest is rounding (an ill-
+    A thrust past a limit by less than ``BOX_RTOL`` of the largest is rounding (an ill-
     conditioned T turns an exact 0 into ±1e-9 N) and caps nothing; the caller clips it.
     """
     values = f0.tolist()
-    slack = _BOX_RTOL * (1.0 + max(map(abs, values)))
+    slack = BOX_RTOL * (1.0 + max(map(abs, values)))
     lam = 1.0
     for value, lo, hi in zip(values, bs.low_list, bs.high_list, strict=True):
         if value > hi + slack:
             lam = min(lam, hi / value)
         elif value < lo - slack:
             lam = min(lam, lo / value)
-    lam = 1.0 if lam > 1.0 - _SCALE_SNAP else lam
+    lam = 1.0 if lam > 1.0 - SCALE_SNAP else lam
     return lam * f0, lam
 
 
@@ -1027,53 +1023,49 @@ class ThrustAllocator:
         ‖f‖² = λ²‖f0‖² + ‖z‖² and this is the minimum-norm f with T f = λ T f0, a QP in the
         null-space coordinates only. PRIORITY replaces both, for an unattainable demand, by the
         level-by-level demand (:func:`priority_demand`) and its minimum-norm thrusts, and
-        reports as λ the share of the block's attainable part of the demand met along it (< 1):
-        by the compiled kernel (:mod:`autopilot.priority_kernel`), or by its reference in Python
-        where the kernel is off or could not converge. Should a QP have no solution (it has not
-        in any test), λ f0 scaled into the box is the answer: within the limits, and reported
-        as it is.
+        reports as λ the share of the block's attainable part of the demand met along it
+        (< 1). Should a QP have no solution (it has not in any test), λ f0 scaled into the box
+        is the answer: within the limits, and reported as it is. All of it by the compiled
+        kernel (:func:`autopilot.priority_kernel.saturated_block`), or by its reference in
+        Python where the kernel is off or could not converge.
         """
+        priority = self.saturation is Saturation.PRIORITY and bool(bs.priority)
+        if self.compiled:
+            status, f, lam = saturated_block(
+                f0, tau[bs.priority_dofs], bs.gauge, bs.blocking, bs.G, bs.priority_table,
+                bs.priority_buffer, bs.priority_A, bs.null_space, bs.low_n, bs.high_n, priority)
+            if status == OK:
+                return f, lam
+        return self._saturated_reference(bs, f0, tau, priority)
+
+    @staticmethod
+    def _saturated_reference(bs: _BlockSolution, f0: FloatArray, tau: FloatArray,
+                             priority: bool) -> tuple[FloatArray, float]:
+        """:meth:`_saturated_block` in Python (``priority_demand``, DAQP): the compiled
+        kernel's reference."""
         if not bs.redundancy:
             base, lam = _scaled_into_box(f0, bs)
         else:
             rho = max(bs.gauge.dot(f0).tolist())
-            lam = 1.0 if rho <= 1.0 + _SCALE_SNAP else (1.0 - _BOUNDARY_SHRINK) / rho
-            if bs.blocking.size and float(bs.blocking.dot(f0).max()) > _BLOCKED_RTOL * (
+            lam = 1.0 if rho <= 1.0 + SCALE_SNAP else (1.0 - BOUNDARY_SHRINK) / rho
+            if bs.blocking.size and float(bs.blocking.dot(f0).max()) > BLOCKED_RTOL * (
                     1.0 + float(np.abs(bs.G.dot(f0)).max())):
                 lam = 0.0
             base = f0 if lam == 1.0 else lam * f0
-        if lam < 1.0 and self.saturation is Saturation.PRIORITY and bs.priority:
-            status = NOT_SOLVED
-            if self.compiled:
-                status, fit, share = priority_fit(
-                    bs.priority_table, bs.priority_buffer, tau[bs.priority_dofs], bs.priority_A,
-                    bs.null_space, bs.low_n, bs.high_n, bs.G, f0)
-                if status == OK:
-                    return fit, share
-            reference = (self._priority_reference(bs, f0, tau) if status == NOT_SOLVED
-                         else None)
-            if reference is not None:
-                return reference
+        if lam < 1.0 and priority:
+            demand = priority_demand(bs.priority, tau[bs.priority_dofs])
+            move = None
+            if demand is not None:
+                fit = bs.priority_A.dot(demand)
+                move = _null_space_move(bs, fit) if bs.redundancy else _NO_MOVE
+            if move is not None:
+                y = bs.G.dot(f0)
+                fit = fit + move
+                return fit, min(float(y.dot(bs.G.dot(fit)) / y.dot(y)), BELOW_ONE)
         if not bs.redundancy:
             return base, lam
         move = _null_space_move(bs, base)
         return (base + move, lam) if move is not None else _scaled_into_box(f0, bs)
-
-    @staticmethod
-    def _priority_reference(bs: _BlockSolution, f0: FloatArray,
-                            tau: FloatArray) -> tuple[FloatArray, float] | None:
-        """PRIORITY's thrusts and share for a saturated block in Python (``priority_demand``,
-        DAQP): the compiled kernel's reference; None where a QP has no answer."""
-        demand = priority_demand(bs.priority, tau[bs.priority_dofs])
-        if demand is None:
-            return None
-        fit = bs.priority_A.dot(demand)
-        move = _null_space_move(bs, fit) if bs.redundancy else _NO_MOVE
-        if move is None:
-            return None
-        y = bs.G.dot(f0)
-        fit = fit + move
-        return fit, min(float(y.dot(bs.G.dot(fit)) / y.dot(y)), _BELOW_ONE)
 
     def allocate_with_known(self, tau: npt.ArrayLike, known_n: npt.ArrayLike) -> AllocationResult:
         """Thrusts (N) for ``tau`` (N, N·m, body frame) when failed thrusters still push with

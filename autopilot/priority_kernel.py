@@ -63,16 +63,32 @@ MAX_ITERATIONS = 64
 
 PRIMAL_TOL = 1e-9
 """A constraint violated by less than this (in its own units, N or N·m, times 1 + |b|) is met:
-DAQP's ``primal_tol`` as the allocator sets it."""
+the ``primal_tol`` the allocator gives DAQP too."""
+
+SCALE_SNAP = 1e-9
+"""A scale λ this close to 1 is rounding on a demand at the edge of the attainable set: λ = 1."""
+
+BOX_RTOL = 1e-9
+"""Without redundancy, a thrust past its limit by less than this share of the block's largest
+is rounding, not a reason to scale the demand down."""
+
+BOUNDARY_SHRINK = 1e-9
+"""An unattainable demand's share λ is taken this fraction below the attainable set's boundary,
+so the QP that finds its thrusts has a feasible set of positive width despite rounding."""
+
+BLOCKED_RTOL = 1e-9
+"""A demand y is on the far side of a facet through 0 when c·y exceeds this share of 1 + max |y|
+(below it, rounding)."""
+
+NULL_DIRECTION_EPS = 1e-12
+"""An entry of a unit null-space direction this small does not move its thrust."""
+
+BELOW_ONE = math.nextafter(1.0, 0.0)
+"""The share reported for an unattainable demand's fit: below 1 even where it rounds to 1."""
 
 _PIVOT_EPS = 1e-13
 """A pivot (or a step's curvature) below this share of the matrix's scale is zero: dependent."""
 
-_NULL_DIRECTION_EPS = 1e-12
-"""As ``allocation._NULL_DIRECTION_EPS``: an entry of a unit null direction this small does not
-bound the step."""
-
-_BELOW_ONE = math.nextafter(1.0, 0.0)
 
 # one row of the level table: kind (1: one DOF, 2: several), start, stop, rows, rising,
 # falling, and the offsets into the float buffer of bound, R_before, R_level, weights,
@@ -258,9 +274,9 @@ def _nearest_step(direction: FloatArray, base: FloatArray, low: FloatArray,
     z_low, z_high = -math.inf, math.inf
     for i in range(direction.size):
         d = direction[i]
-        if d > _NULL_DIRECTION_EPS:
+        if d > NULL_DIRECTION_EPS:
             least, most = (low[i] - base[i]) / d, (high[i] - base[i]) / d
-        elif d < -_NULL_DIRECTION_EPS:
+        elif d < -NULL_DIRECTION_EPS:
             least, most = (high[i] - base[i]) / d, (low[i] - base[i]) / d
         else:
             continue
@@ -273,10 +289,47 @@ def _nearest_step(direction: FloatArray, base: FloatArray, low: FloatArray,
     return False, 0.0
 
 
-@njit("Tuple((int64, float64[::1], float64))(int64[:, ::1], float64[::1], float64[::1], "
-      "float64[:, ::1], float64[:, ::1], float64[::1], float64[::1], float64[:, ::1], "
-      "float64[::1])", cache=True)
-def priority_fit(table: IntArray, buffer: FloatArray, y: FloatArray, priority_A: FloatArray,
+@njit(cache=True)
+def _scaled_into_box(f0: FloatArray, low: FloatArray, high: FloatArray) -> tuple[FloatArray, float]:
+    """As ``allocation._scaled_into_box``: (λ·f0, λ), λ the largest share of f0 within limits."""
+    largest = 0.0
+    for i in range(f0.size):
+        largest = max(largest, abs(f0[i]))
+    slack = BOX_RTOL * (1.0 + largest)
+    lam = 1.0
+    for i in range(f0.size):
+        if f0[i] > high[i] + slack:
+            lam = min(lam, high[i] / f0[i])
+        elif f0[i] < low[i] - slack:
+            lam = min(lam, low[i] / f0[i])
+    if lam > 1.0 - SCALE_SNAP:
+        lam = 1.0
+    return lam * f0, lam
+
+
+@njit(cache=True)
+def _null_space_move(null_space: FloatArray, base: FloatArray, low: FloatArray,
+                     high: FloatArray) -> tuple[int, FloatArray]:
+    """As ``allocation._null_space_move``: N z, z the smallest that brings ``base`` + N z within
+    the limits (N): (status, move)."""
+    redundancy = null_space.shape[1]
+    if redundancy == 1:
+        ok, step = _nearest_step(np.ascontiguousarray(null_space[:, 0]), base, low, high)
+        return (0, step * null_space[:, 0]) if ok else (1, base)
+    k = base.size
+    A = np.empty((2 * k, redundancy))
+    b = np.empty(2 * k)
+    for i in range(k):
+        A[i] = null_space[i]
+        A[k + i] = -null_space[i]
+        b[i] = high[i] - base[i]
+        b[k + i] = base[i] - low[i]
+    status, z = project(A, b, np.zeros(redundancy))
+    return status, _matvec(null_space, z) if status == 0 else base
+
+
+@njit(cache=True)
+def _priority_fit(table: IntArray, buffer: FloatArray, y: FloatArray, priority_A: FloatArray,
                  null_space: FloatArray, low: FloatArray, high: FloatArray, G: FloatArray,
                  f0: FloatArray) -> tuple[int, FloatArray, float]:
     """One saturated block under ``Saturation.PRIORITY``: the levels (``priority_demand``) met
@@ -324,25 +377,58 @@ def priority_fit(table: IntArray, buffer: FloatArray, y: FloatArray, priority_A:
             return status, f0, 1.0
         achieved[start:stop] = z
     fit = _matvec(priority_A, achieved)
-    redundancy = null_space.shape[1]
-    if redundancy == 1:
-        ok, step = _nearest_step(np.ascontiguousarray(null_space[:, 0]), fit, low, high)
-        if not ok:
-            return 1, f0, 1.0
-        fit = fit + step * null_space[:, 0]
-    elif redundancy > 1:
-        k = fit.size
-        A = np.empty((2 * k, redundancy))
-        b = np.empty(2 * k)
-        for i in range(k):
-            A[i] = null_space[i]
-            A[k + i] = -null_space[i]
-            b[i] = high[i] - fit[i]
-            b[k + i] = fit[i] - low[i]
-        status, z = project(A, b, np.zeros(redundancy))
-        if status != 0:
+    if null_space.shape[1]:
+        status, move = _null_space_move(null_space, fit, low, high)
+        if status != OK:
             return status, f0, 1.0
-        fit = fit + _matvec(null_space, z)
+        fit = fit + move
     target = _matvec(G, f0)
     share = _dot(target, _matvec(G, fit)) / _dot(target, target)
-    return 0, fit, min(share, _BELOW_ONE)
+    return 0, fit, min(share, BELOW_ONE)
+
+
+@njit("Tuple((int64, float64[::1], float64))(float64[::1], float64[::1], float64[:, ::1], "
+      "float64[:, ::1], float64[:, ::1], int64[:, ::1], float64[::1], float64[:, ::1], "
+      "float64[:, ::1], float64[::1], float64[::1], boolean)", cache=True)
+def saturated_block(f0: FloatArray, y: FloatArray, gauge: FloatArray, blocking: FloatArray,
+                    G: FloatArray, table: IntArray, buffer: FloatArray, priority_A: FloatArray,
+                    null_space: FloatArray, low: FloatArray, high: FloatArray,
+                    priority: bool) -> tuple[int, FloatArray, float]:
+    """``ThrustAllocator._saturated_block`` compiled: the thrusts (N) and λ of a block whose
+    minimum-norm answer ``f0`` breaks a limit: λ from the attainable set's facets (``gauge``,
+    ``blocking``, rows over the ready thrusts), then with ``priority`` and λ < 1 the levels'
+    fit (``_priority_fit``, ``y`` the demand in level order), else λ f0 moved into the
+    limits along the null space, else scaled into them. (status, thrusts, λ): ``NOT_SOLVED``
+    where an active-set QP did not converge (the caller runs the reference)."""
+    redundancy = null_space.shape[1]
+    if redundancy == 0:
+        base, lam = _scaled_into_box(f0, low, high)
+    else:
+        rho = -math.inf
+        for r in range(gauge.shape[0]):
+            rho = max(rho, _dot(gauge[r], f0))
+        lam = 1.0 if rho <= 1.0 + SCALE_SNAP else (1.0 - BOUNDARY_SHRINK) / rho
+        if blocking.shape[0]:
+            block_max = -math.inf
+            for r in range(blocking.shape[0]):
+                block_max = max(block_max, _dot(blocking[r], f0))
+            reach = 0.0
+            for value in _matvec(G, f0):
+                reach = max(reach, abs(value))
+            if block_max > BLOCKED_RTOL * (1.0 + reach):
+                lam = 0.0
+        base = f0.copy() if lam == 1.0 else lam * f0
+    if lam < 1.0 and priority:
+        status, fit, share = _priority_fit(table, buffer, y, priority_A, null_space, low, high, G,
+                                          f0)
+        if status != FALL_THROUGH:
+            return status, fit, share
+    if redundancy == 0:
+        return OK, base, lam
+    status, move = _null_space_move(null_space, base, low, high)
+    if status == OK:
+        return OK, base + move, lam
+    if status == NOT_SOLVED:
+        return NOT_SOLVED, f0, 1.0
+    scaled, lam = _scaled_into_box(f0, low, high)
+    return OK, scaled, lam

@@ -1,6 +1,7 @@
-"""The compiled PRIORITY kernel pinned to its reference: the same thrusts (to 1e-6 N of the
-limits' scale) and share as ``priority_demand`` with DAQP, on random frames and masks and on
-BlueROV2 Heavy's and Ukwiał's own; its QP (the projection onto a polyhedron) against DAQP."""
+"""The compiled saturated-block kernel pinned to its reference: the same thrusts (to 1e-6 N of
+the limits' scale) and share as the Python path (``priority_demand`` and DAQP), for PRIORITY and
+SCALE, saturating and unattainable demands, on random frames and masks and on BlueROV2 Heavy's
+and Ukwiał's own; its QP (the projection onto a polyhedron) against DAQP."""
 
 from __future__ import annotations
 
@@ -9,16 +10,16 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.allocation import ThrustAllocator
+from autopilot.allocation import Saturation, ThrustAllocator
 from autopilot.priority_kernel import FALL_THROUGH, OK, project
 from hal.vehicle import load_vehicle
 from tests.test_allocation import frames, thrusts_in_box
 
 
-def _pair(B, low, high, ready):
+def _pair(B, low, high, ready, saturation=Saturation.PRIORITY):
     pair = []
     for compiled in (True, False):
-        allocator = ThrustAllocator(B, low, high, compiled=compiled)
+        allocator = ThrustAllocator(B, low, high, compiled=compiled, saturation=saturation)
         allocator.set_readiness(ready)
         pair.append(allocator)
     return pair
@@ -39,10 +40,10 @@ def _assert_same(fast, reference, taus) -> int:
 
 
 @settings(max_examples=120, deadline=None)
-@given(frames(), st.floats(1.2, 5.0))
-def test_the_kernel_gives_the_references_thrusts_on_random_frames(frame, over):
+@given(frames(), st.floats(0.5, 5.0), st.sampled_from(Saturation))
+def test_the_kernel_gives_the_references_thrusts_on_random_frames(frame, over, saturation):
     B, low, high, ready, share, rng = frame
-    fast, reference = _pair(B, low, high, ready)
+    fast, reference = _pair(B, low, high, ready, saturation)
     taus = [over * (B @ thrusts_in_box(rng.uniform(-1, 1, size=B.shape[1]), low, high, ready))
             for _ in range(20)]
     _assert_same(fast, reference, taus)
@@ -59,11 +60,11 @@ def test_the_kernel_gives_the_references_thrusts_for_the_shipped_frames_and_each
         for failed in [None, *range(n)]:
             ready = np.arange(n) != failed
             fast, reference = _pair(B, low, high, ready)
-            taus = [rng.uniform(1.5, 4.0) * (B @ thrusts_in_box(rng.uniform(-1, 1, size=n),
+            taus = [rng.uniform(0.7, 4.0) * (B @ thrusts_in_box(rng.uniform(-1, 1, size=n),
                                                                low, high, ready))
                     for _ in range(150)]
             cut += _assert_same(fast, reference, taus)
-        assert cut > 100 * n, f"{name}: too few unattainable demands to pin the kernel ({cut})"
+        assert cut > 80 * n, f"{name}: too few unattainable demands to pin the kernel ({cut})"
 
 
 @settings(max_examples=300, deadline=None)

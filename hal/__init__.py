@@ -20,3 +20,12 @@ Modules, one responsibility each:
 - ``can_log``: every frame sent and received, in a format ``can.LogReader`` reads.
 - ``loop_thread``: the one way a HAL reader or real-time thread starts and stops.
 """
+
+import os
+
+# pymavlink picks its wire version from MAVLINK20 when it is first imported, and not only
+# hal.mavlink imports it: the dronecan package does too (its MAVCAN driver), and hal's codec
+# modules import dronecan. Set here, the package's first code, MAVLink 2 is chosen whichever
+# hal module a process imports first (a test module that imports the allocator before any
+# link had MAVLink 1 chosen, and pymavlink's mission reader then mixed the two).
+os.environ.setdefault("MAVLINK20", "1")

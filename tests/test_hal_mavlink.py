@@ -4,7 +4,10 @@ connections opened without printing to stdout."""
 from __future__ import annotations
 
 import logging
+import os
 import socket
+import subprocess
+import sys
 
 import pytest
 from hypothesis import given
@@ -57,3 +60,14 @@ def test_a_refused_tcp_link_says_so_in_the_log_not_on_stdout(capsys, caplog) -> 
     assert capsys.readouterr().out == ""
     assert any(r.getMessage().startswith(f"MAVLink link {url}: ") and "refused" in
                r.getMessage() for r in caplog.records), caplog.records
+
+
+def test_mavlink_2_is_chosen_whichever_hal_module_a_process_imports_first():
+    """dronecan imports pymavlink too (hal's codec imports dronecan): a process that imports the
+    vehicle description first, with no MAVLINK20 in its environment, still gets MAVLink 2."""
+    env = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}
+    result = subprocess.run(
+        [sys.executable, "-c", "import hal.vehicle\nfrom pymavlink import mavutil\n"
+         "print(mavutil.mavlink.WIRE_PROTOCOL_VERSION)"],
+        capture_output=True, text=True, timeout=120, env=env, check=True)
+    assert result.stdout.split() == ["2.0"]

@@ -35,7 +35,12 @@ from autopilot.links.stage import MISSION_FILE, SIGNING_KEY_FILE, build_links
 from autopilot.links.transport import LinkUrlError
 from autopilot.modes import MODE_NUMBERS
 from autopilot.params import ParamError, ParamRegistry
-from autopilot.sensors import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, SensorsConfig
+from autopilot.sensors import (
+    DEFAULT_SENSOR_LINK,
+    SensorReceiver,
+    SensorReceiverError,
+    SensorsConfig,
+)
 from autopilot.vehicle import Vehicle
 from hal.atomic_file import remove_leftovers
 from hal.can_bus import CanBusError
@@ -203,12 +208,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         clock: Clock = LockstepClock() if args.lockstep else WallClock()
         run_dir = _new_run_dir(Path(args.log_dir)) if args.log_dir else None
         try:
-            sensors = stack.enter_context(contextlib.closing(SensorLink(
+            sensors = stack.enter_context(contextlib.closing(SensorReceiver(
                 args.sensor_link, *args.origin, config=SensorsConfig.from_params(params))))
             thrusters = stack.enter_context(ThrusterBus(
                 description, args.can, clock=clock,
                 log_path=run_dir / "can.asc" if run_dir else None))
-        except (SensorLinkError, CanBusError, OSError, ValueError) as exc:
+        except (SensorReceiverError, CanBusError, OSError, ValueError) as exc:
             return _fail(str(exc))
         vehicle = build_vehicle(
             description, params, clock, sensors=sensors, thrusters=thrusters,
@@ -250,7 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _log_counters(thrusters: ThrusterBus, sensors: SensorLink, estimator: object) -> None:
+def _log_counters(thrusters: ThrusterBus, sensors: SensorReceiver, estimator: object) -> None:
     """What the run received and refused, one line per source (the figures fault tests and
     people read after a run): CAN telemetry, sensor link, estimator by sensor."""
     log.info("CAN telemetry: %s", ", ".join(

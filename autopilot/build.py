@@ -66,7 +66,7 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
                   sensors: Any, thrusters: Any, origin: Sequence[float],
                   estimator: Any, monitor: Any,
                   log_dir: str | Path | None = None) -> Vehicle:
-    """A vehicle on ``sensors`` (a SensorLink) and ``thrusters`` (the Thrusters seam) with
+    """A vehicle on ``sensors`` (a SensorReceiver) and ``thrusters`` (the Thrusters seam) with
     the parts configured from ``params``; ``log_dir`` gets the loop log (``loop.csv``,
     ``events.csv``)."""
     geo = GeodeticOrigin(float(origin[0]), float(origin[1]))

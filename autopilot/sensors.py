@@ -163,7 +163,7 @@ SENSOR_MESSAGES = ("HIL_SENSOR", "VISION_POSITION_DELTA", "GPS_INPUT", "BATTERY_
 """The MAVLink message types this module turns into measurements."""
 
 
-class SensorLinkError(RuntimeError):
+class SensorReceiverError(RuntimeError):
     """The sensor link cannot be opened (bad URL, address in use)."""
 
 
@@ -310,7 +310,7 @@ def _leak(msg: Any) -> LeakMeasurement | None:
 
 @dataclass
 class LinkCounters:
-    """What a :class:`SensorLink` received: messages (all, by type), measurements produced,
+    """What a :class:`SensorReceiver` received: messages (all, by type), measurements produced,
     rejects per kind (see the module docstring), MAVLink bytes it could not decode."""
 
     messages: int = 0
@@ -320,7 +320,7 @@ class LinkCounters:
     bad_data: int = 0
 
 
-class SensorLink:
+class SensorReceiver:
     """The autopilot's end of the sensor link: a pymavlink connection (default
     :data:`DEFAULT_SENSOR_LINK`) turned into measurements about ``origin``.
 
@@ -337,7 +337,7 @@ class SensorLink:
         try:
             self.connection = open_connection(url, dialect="ardupilotmega")
         except (OSError, ValueError, OverflowError) as exc:
-            raise SensorLinkError(f"sensor link {url!r}: {exc}") from exc
+            raise SensorReceiverError(f"sensor link {url!r}: {exc}") from exc
         self.url = url
         self.frame_time_s: float | None = None
         self._counters = LinkCounters()

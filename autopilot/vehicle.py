@@ -85,7 +85,7 @@ NODE_CONFLICT_TEXT = "CAN node {node_id}: two nodes with one ID"
 
 
 class SensorSource(Protocol):
-    """The sensor link as the loop uses it (:class:`autopilot.sensors.SensorLink`)."""
+    """The sensor link as the loop uses it (:class:`autopilot.sensors.SensorReceiver`)."""
 
     frame_time_s: float | None
 

@@ -4,7 +4,7 @@ Run with ``make bench-autopilot`` (or ``python bench/bench_autopilot.py [--quick
 is one function returning its figures, so the loop's stages can add theirs beside it.
 
 Estimator section (:func:`bench_estimator`): the simulator flies a scripted weave in a 0.3 m/s
-current; each frame's samples go over real UDP on 127.0.0.1 into the autopilot's SensorLink.
+current; each frame's samples go over real UDP on 127.0.0.1 into the autopilot's SensorReceiver.
 Printed: µs per frame of the sensor link (receive, MAVLink decode, measurement), against its
 100 µs budget; µs per predict and per update of each kind; µs per 400 Hz iteration (every
 measurement of a frame through ``Estimator.process``: p50, p99, max) against the 300 µs budget;
@@ -43,7 +43,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from autopilot import estimator as est_mod
 from autopilot.allocation import ThrustAllocator
 from autopilot.estimator import Estimator
-from autopilot.sensors import Measurement, SensorLink
+from autopilot.sensors import Measurement, SensorReceiver
 from hal.vehicle import load_vehicle
 from sim_bridge import sensor_link as sim_link
 from sim_bridge.current import SeaCurrent
@@ -72,7 +72,7 @@ def _weave(t: float, state) -> np.ndarray:
 
 
 def record_frames(duration_s: float) -> tuple[list[list[Measurement]], np.ndarray]:
-    """Fly the weave for ``duration_s``; each frame's measurements as the SensorLink gave them,
+    """Fly the weave for ``duration_s``; each frame's measurements as the SensorReceiver gave them,
     and µs per frame the link spent (receive, decode, parse; the datagrams already waiting)."""
     vehicle = load_vehicle("ukwial")
     sim = Simulator(vehicle, SimulatorConfig(seed=3, eta0=(0.0, 0.0, 20.0, 0.0, 0.0, 0.0),
@@ -80,8 +80,8 @@ def record_frames(duration_s: float) -> tuple[list[list[Measurement]], np.ndarra
                                              current=SeaCurrent.constant(0.3, 135.0)))
     allocator = ThrustAllocator.from_vehicle(vehicle)
     port = _free_udp_port()
-    receiver = SensorLink(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
-    sender = sim_link.SensorLink(f"udpout:127.0.0.1:{port}")
+    receiver = SensorReceiver(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+    sender = sim_link.SensorSender(f"udpout:127.0.0.1:{port}")
     frames: list[list[Measurement]] = []
     link_us = []
     clock = time.perf_counter_ns
@@ -302,7 +302,7 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
     from autopilot.estimator import EstimatorConfig
     from autopilot.health.thruster_monitor import MonitorConfig, ThrusterMonitor
     from autopilot.params import ParamRegistry
-    from autopilot.sensors import SensorLink as ApSensorLink
+    from autopilot.sensors import SensorReceiver
     from hal.can_bus import CanLink
     from hal.realtime import enter_realtime
     from hal.thruster_bus import ThrusterBus
@@ -310,7 +310,7 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
     from hal.vehicle import load_vehicle
     from sim_bridge.drivers import RealTimeDriver
     from sim_bridge.esc_bus import EscBus
-    from sim_bridge.sensor_link import SensorLink as SimSensorLink
+    from sim_bridge.sensor_link import SensorSender
     from sim_bridge.sensors import GDYNIA_HARBOUR
     from sim_bridge.simulator import Simulator, SimulatorConfig
 
@@ -327,12 +327,12 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
         sim = Simulator(desc, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0),
                                               record_truth=False))
         escs = EscBus(sim, CanLink(channel))
-        sim_link = SimSensorLink(f"udpout:127.0.0.1:{port}")
+        sim_link = SensorSender(f"udpout:127.0.0.1:{port}")
         driver = RealTimeDriver(sim, escs, sim_link)
         thread = threading.Thread(target=driver.run, args=(duration_s + 3.0, stop), daemon=True)
     else:
         channel = _GROUP
-    sensors = ApSensorLink(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+    sensors = SensorReceiver(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
     thrusters = ThrusterBus(desc, channel, clock=clock)
     if thread is not None:
         thread.start()

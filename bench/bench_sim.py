@@ -50,7 +50,7 @@ from sim_bridge.current import SeaCurrent
 from sim_bridge.drivers import LockstepDriver
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.plant import Plant, PlantParameters
-from sim_bridge.sensor_link import SensorLink
+from sim_bridge.sensor_link import SensorSender
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from sim_bridge.trivial_controller import TrivialController
 
@@ -117,7 +117,7 @@ def bench_lockstep_threads(sim_s: float, loop_rate_hz: float = 400.0) -> str:
     sim = Simulator(VEHICLE, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0),
                                              loop_rate_hz=loop_rate_hz))
     link = CanLink(channel)
-    sensors = SensorLink(f"udpout:127.0.0.1:{port}")
+    sensors = SensorSender(f"udpout:127.0.0.1:{port}")
     try:
         stats = LockstepDriver(sim, EscBus(sim, link), sensors).run(sim_s)
     finally:
@@ -207,7 +207,7 @@ def bench_lockstep_stages(frames: int) -> list[str]:
     controller = TrivialController(VEHICLE, controller_link, f"udpin:127.0.0.1:{port}")
     sim = Simulator(VEHICLE, SimulatorConfig(eta0=(10.0, 10.0, 5.0, 0.0, 0.0, 0.0)))
     link = CanLink(channel)
-    sensors = SensorLink(f"udpout:127.0.0.1:{port}")
+    sensors = SensorSender(f"udpout:127.0.0.1:{port}")
     escs = EscBus(sim, link)
     names = ("ESC nodes: telemetry in (publish)",
              "ESC nodes: Status/NodeStatus encode+send (service)",

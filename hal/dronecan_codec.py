@@ -95,7 +95,7 @@ class Health(enum.IntEnum):
     CRITICAL = 3
 
 
-class Mode(enum.IntEnum):
+class NodeMode(enum.IntEnum):
     """``uavcan.protocol.NodeStatus`` mode (the DSDL's MODE_* constants; 4…6 are reserved and
     decode as plain ints)."""
 
@@ -116,8 +116,8 @@ def _check_enum_against_dsdl(enum_type: type[enum.IntEnum], prefix: str) -> None
 
 
 _check_enum_against_dsdl(Health, "HEALTH_")
-_check_enum_against_dsdl(Mode, "MODE_")
-_MODES: dict[int, int] = {int(m): m for m in Mode}
+_check_enum_against_dsdl(NodeMode, "MODE_")
+_MODES: dict[int, int] = {int(m): m for m in NodeMode}
 _monotonic = time.monotonic
 _HEALTHS = tuple(Health)
 
@@ -143,13 +143,13 @@ class EscStatus:
 class NodeStatus:
     """One ``uavcan.protocol.NodeStatus``: a node's uptime (s), health and mode.
 
-    Decoded, ``health`` is a :class:`Health` and ``mode`` a :class:`Mode` (a reserved mode value
+    Decoded, ``health`` is a :class:`Health` and ``mode`` a :class:`NodeMode` (a reserved mode value
     stays an int).
     """
 
     uptime_s: int = 0
     health: int = Health.OK
-    mode: int = Mode.OPERATIONAL
+    mode: int = NodeMode.OPERATIONAL
     sub_mode: int = 0
     vendor_specific_status_code: int = 0
 

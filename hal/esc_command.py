@@ -22,7 +22,7 @@ from hal.dronecan_codec import (
     RAW_COMMAND_MAX,
     Encoder,
     Health,
-    Mode,
+    NodeMode,
     NodeStatus,
 )
 from hal.timing import Periodic
@@ -103,7 +103,7 @@ class EscCommandSender:
         return self._send((0,) * self.width)
 
     def publish_node_status(self, now_s: float, *, health: Health = Health.OK,
-                            mode: Mode = Mode.OPERATIONAL) -> bool:
+                            mode: NodeMode = NodeMode.OPERATIONAL) -> bool:
         """Send the autopilot's NodeStatus if one is due at ``now_s`` (s, caller's clock; one per
         second on a grid from the first call, which also starts the uptime; see
         :class:`hal.timing.Periodic`). Returns True if one was sent."""

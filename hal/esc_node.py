@@ -18,7 +18,7 @@ API (times are seconds on the host's clock; commands are RawCommand values −81
     esc.online = False               # ESC offline: cut off the bus, sends nothing, hears nothing;
                                      # its motor stops when its last command times out
     esc.telemetry_enabled = False    # telemetry lost: obeys commands, sends no Status
-    esc.health, esc.mode = Health.WARNING, Mode.OPERATIONAL   # what its NodeStatus says
+    esc.health, esc.mode = Health.WARNING, NodeMode.OPERATIONAL   # what its NodeStatus says
     esc.command, esc.timed_out, esc.last_command_s, esc.commands_received   # read by the owner
 
   Lockstep (a caller-supplied clock; nothing runs on its own)::
@@ -67,7 +67,7 @@ from hal.dronecan_codec import (
     Encoder,
     EscStatus,
     Health,
-    Mode,
+    NodeMode,
     NodeStatus,
 )
 from hal.loop_thread import LoopThread
@@ -124,7 +124,7 @@ class SimulatedEsc:
         self.online = True
         self.telemetry_enabled = True
         self.health: int = Health.OK
-        self.mode: int = Mode.OPERATIONAL
+        self.mode: int = NodeMode.OPERATIONAL
         self.vendor_specific_status_code = 0
         self.command = 0
         self.timed_out = True

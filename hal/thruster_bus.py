@@ -26,7 +26,7 @@ from typing import Protocol
 
 from hal.can_bus import BusHealth, CanLink
 from hal.can_log import CanLog, attach_log
-from hal.dronecan_codec import DEFAULT_AUTOPILOT_NODE_ID, Health, Mode
+from hal.dronecan_codec import DEFAULT_AUTOPILOT_NODE_ID, Health, NodeMode
 from hal.esc_command import EscCommandSender
 from hal.esc_telemetry import EscSample, EscTelemetry, NodeSample, TelemetryCounters
 from hal.timing import Clock
@@ -55,7 +55,7 @@ class Thrusters(Protocol):
         ...
 
     def publish_node_status(self, now_s: float, *, health: Health = Health.OK,
-                            mode: Mode = Mode.OPERATIONAL) -> bool:
+                            mode: NodeMode = NodeMode.OPERATIONAL) -> bool:
         """The autopilot node's own status, if due at ``now_s``; True if one was sent."""
         ...
 
@@ -137,7 +137,7 @@ class ThrusterBus:
         return tuple(last[t.esc_index] for t in self.vehicle.thrusters)
 
     def publish_node_status(self, now_s: float, *, health: Health = Health.OK,
-                            mode: Mode = Mode.OPERATIONAL) -> bool:
+                            mode: NodeMode = NodeMode.OPERATIONAL) -> bool:
         """The autopilot node's NodeStatus, if due at ``now_s`` (1 Hz)."""
         return self.commands.publish_node_status(now_s, health=health, mode=mode)
 

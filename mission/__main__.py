@@ -42,7 +42,7 @@ from mission.param_file import ParamInputError, param_value, read_param_file
 from mission.scenario import (
     CAMPAIGN_BASES,
     CAMPAIGN_MODES,
-    ScenarioError,
+    RunScenarioError,
     available_scenarios,
     load_scenario,
 )
@@ -375,7 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except (RuntimeError, MissionError, ScenarioError, FileNotFoundError) as exc:
+    except (RuntimeError, MissionError, RunScenarioError, FileNotFoundError) as exc:
         # RuntimeError: GroundStationError and the runner's RunError
         print(f"{PROG} {args.command}: {exc}", file=sys.stderr)
         return EXIT_FAILED

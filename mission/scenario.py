@@ -50,7 +50,7 @@ CAMPAIGN_BASES = ("garus-thruster3-fails", "bluerov2-thruster1-fails")
 the time of its fault."""
 
 
-class ScenarioError(ValueError):
+class RunScenarioError(ValueError):
     """A scenario that cannot be read or has a field without meaning; the message names both."""
 
 
@@ -82,9 +82,9 @@ def available_scenarios() -> list[str]:
 
 def _number(source: str, key: str, value: Any, *, positive: bool = True) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ScenarioError(f"{source}: {key}: must be a number, got {value!r}")
+        raise RunScenarioError(f"{source}: {key}: must be a number, got {value!r}")
     if positive and value <= 0:
-        raise ScenarioError(f"{source}: {key}: must be > 0, got {value!r}")
+        raise RunScenarioError(f"{source}: {key}: must be > 0, got {value!r}")
     return float(value)
 
 
@@ -92,22 +92,22 @@ def parse_scenario(data: dict[str, Any], name: str, source: str) -> RunScenario:
     """A :class:`RunScenario` from parsed TOML ``data`` (``source`` names it in errors)."""
     unknown = sorted(set(data) - _KEYS)
     if unknown:
-        raise ScenarioError(f"{source}: unknown field(s) {', '.join(unknown)} "
-                            f"(allowed: {', '.join(sorted(_KEYS))})")
+        raise RunScenarioError(f"{source}: unknown field(s) {', '.join(unknown)} "
+                               f"(allowed: {', '.join(sorted(_KEYS))})")
     for key in ("vehicle", "mission"):
         if not isinstance(data.get(key), str) or not data[key]:
-            raise ScenarioError(f"{source}: {key}: must name a {key} (a text), got "
-                                f"{data.get(key)!r}")
+            raise RunScenarioError(f"{source}: {key}: must name a {key} (a text), got "
+                                   f"{data.get(key)!r}")
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ScenarioError(f"{source}: seed: must be an integer ≥ 0, got {seed!r}")
+        raise RunScenarioError(f"{source}: seed: must be an integer ≥ 0, got {seed!r}")
     limit = data.get("thrust_limit_n")
     params = data.get("params", {})
     if not isinstance(params, dict):
-        raise ScenarioError(f"{source}: params: must be a table of NAME = value")
+        raise RunScenarioError(f"{source}: params: must be a table of NAME = value")
     simulator = data.get("simulator", {})
     if not isinstance(simulator, dict):
-        raise ScenarioError(f"{source}: simulator: must be a table")
+        raise RunScenarioError(f"{source}: simulator: must be a table")
     return RunScenario(
         name=name,
         description=str(data.get("description", name)),
@@ -124,21 +124,21 @@ def parse_scenario(data: dict[str, Any], name: str, source: str) -> RunScenario:
 
 
 def load_scenario(name_or_path: str | Path) -> RunScenario:
-    """A shipped scenario by name, or a scenario file by path; :class:`ScenarioError` if not."""
+    """A shipped scenario by name, or a scenario file by path; :class:`RunScenarioError` if not."""
     text_name = str(name_or_path)
     path = Path(text_name)
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
-            raise ScenarioError(f"scenario {text_name!r}: no such file")
+            raise RunScenarioError(f"scenario {text_name!r}: no such file")
         source, name, raw = str(path), path.stem, path.read_bytes()
     else:
         shipped = SHIPPED / f"{text_name}.toml"
         if not shipped.is_file():
-            raise ScenarioError(f"unknown scenario {text_name!r}; shipped: "
-                                f"{', '.join(available_scenarios())} (or give a .toml path)")
+            raise RunScenarioError(f"unknown scenario {text_name!r}; shipped: "
+                                   f"{', '.join(available_scenarios())} (or give a .toml path)")
         source, name, raw = f"{text_name}.toml", text_name, shipped.read_bytes()
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+        raise RunScenarioError(f"{source}: not valid TOML: {exc}") from None
     return parse_scenario(data, name, source)

@@ -50,9 +50,9 @@ from sim_bridge.drivers import LockstepDriver, LockstepStartupError, RealTimeDri
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import FaultError, parse_fault
 from sim_bridge.plant import PlantError
-from sim_bridge.scenario import Scenario, ScenarioError, available_scenarios, load_scenario
+from sim_bridge.scenario import Scenario, SimulatorScenarioError, available_scenarios, load_scenario
 from sim_bridge.sensor_faults import SensorFault, SensorFaultError, parse_sensor_fault
-from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorLink, SensorLinkError, StateLink
+from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorSender, SensorSenderError, StateLink
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
 from sim_bridge.thrusters import MotorModel
 from sim_bridge.truth import TruthFileError, check_truth_path
@@ -330,8 +330,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sim = Simulator(vehicle, config)
         if args.truth is not None:
             check_truth_path(args.truth)
-    except (VehicleDescriptionError, ScenarioError, CurrentError, BuoyancyError, FaultError,
-            SimulatorError, TruthFileError, ValueError) as exc:
+    except (VehicleDescriptionError, SimulatorScenarioError, CurrentError, BuoyancyError,
+            FaultError, SimulatorError, TruthFileError, ValueError) as exc:
         return usage_error(PROG, str(exc))
     duration = args.duration if args.duration is not None else scenario.duration_s or math.inf
     if args.priority and not args.lockstep:
@@ -342,21 +342,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         except CanBusError as exc:
             return usage_error(PROG, f"CAN bus: {exc}")
         try:
-            sensors = SensorLink(args.sensor_link)
+            sensors = SensorSender(args.sensor_link)
             stack.callback(sensors.close)
             state_link = None
             if args.gcs_truth is not None:
                 try:
                     state_link = StateLink(args.gcs_truth, (config.sensors.origin_lat_deg,
                                                             config.sensors.origin_lon_deg))
-                except SensorLinkError as exc:
-                    raise SensorLinkError(f"--gcs-truth: {exc}") from exc
+                except SensorSenderError as exc:
+                    raise SensorSenderError(f"--gcs-truth: {exc}") from exc
                 stack.callback(state_link.close)
             control = None
             if args.control is not None:
                 control = ControlPort(sim, args.control)
                 stack.callback(control.close)
-        except (SensorLinkError, OSError) as exc:
+        except (SensorSenderError, OSError) as exc:
             return usage_error(PROG, str(exc))
         if control is not None:
             print(f"control 127.0.0.1:{control.port}", flush=True)

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 from sim_bridge.control import ControlPort
 from sim_bridge.esc_bus import EscBus
-from sim_bridge.sensor_link import SensorLink, StateLink
+from sim_bridge.sensor_link import SensorSender, StateLink
 from sim_bridge.simulator import Simulator
 
 log = logging.getLogger("sim_bridge")
@@ -71,7 +71,7 @@ class RunStats:
 class _FrameDriver:
     """The per-frame body both drivers share; they differ in how they keep time."""
 
-    def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink,
+    def __init__(self, sim: Simulator, escs: EscBus, link: SensorSender,
                  state_link: StateLink | None, control: ControlPort | None) -> None:
         self.sim = sim
         self.escs = escs
@@ -108,7 +108,7 @@ class _FrameDriver:
 class LockstepDriver(_FrameDriver):
     """Steps ``sim`` one frame per answered sensor frame (see the module docstring)."""
 
-    def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
+    def __init__(self, sim: Simulator, escs: EscBus, link: SensorSender, *,
                  answer_timeout_s: float = 1.0, startup_timeout_s: float = 30.0,
                  log_every: int = 100, state_link: StateLink | None = None,
                  control: ControlPort | None = None) -> None:
@@ -203,7 +203,7 @@ class LockstepDriver(_FrameDriver):
 class RealTimeDriver(_FrameDriver):
     """Steps ``sim`` at wall-clock pace (see the module docstring)."""
 
-    def __init__(self, sim: Simulator, escs: EscBus, link: SensorLink, *,
+    def __init__(self, sim: Simulator, escs: EscBus, link: SensorSender, *,
                  max_lag_s: float = 0.5, state_link: StateLink | None = None,
                  control: ControlPort | None = None) -> None:
         super().__init__(sim, escs, link, state_link, control)

@@ -2,7 +2,7 @@
 settings, seed.
 
 Imports ``sim_bridge`` model modules only; never ``autopilot``. Every key is checked: an unknown
-key or a bad value raises :class:`ScenarioError` naming the file and the key. Example::
+key or a bad value raises :class:`SimulatorScenarioError` naming the file and the key. Example::
 
     seed = 7
     duration_s = 600.0
@@ -55,7 +55,7 @@ from sim_bridge.faults import Fault, FaultError, parse_fault
 from sim_bridge.sensors import SensorConfig
 
 
-class ScenarioError(ValueError):
+class SimulatorScenarioError(ValueError):
     """A scenario file that cannot be used; the message names the file and the key."""
 
 
@@ -90,17 +90,17 @@ _SENSOR_FIELDS = {f.name: f for f in dataclasses.fields(SensorConfig)}
 
 def _number(source: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
-        raise ScenarioError(f"{source}: {key}: must be a number, got {value!r}")
+        raise SimulatorScenarioError(f"{source}: {key}: must be a number, got {value!r}")
     return float(value)
 
 
 def _table(source: str, key: str, value: Any, allowed: set[str]) -> dict[str, Any]:
     if not isinstance(value, dict):
-        raise ScenarioError(f"{source}: {key}: must be a table")
+        raise SimulatorScenarioError(f"{source}: {key}: must be a table")
     for name in value:
         if name not in allowed:
-            raise ScenarioError(f"{source}: {key}.{name}: unknown key; known: "
-                                f"{', '.join(sorted(allowed))}")
+            raise SimulatorScenarioError(f"{source}: {key}.{name}: unknown key; known: "
+                                         f"{', '.join(sorted(allowed))}")
     return value
 
 
@@ -109,18 +109,18 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
     _table(source, "(top level)", data, _TOP)
     seed = data.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-        raise ScenarioError(f"{source}: seed: must be an integer >= 0, got {seed!r}")
+        raise SimulatorScenarioError(f"{source}: seed: must be an integer >= 0, got {seed!r}")
     duration = data.get("duration_s")
     if duration is not None:
         duration = _number(source, "duration_s", duration)
         if duration <= 0.0:
-            raise ScenarioError(f"{source}: duration_s: must be > 0, got {duration}")
+            raise SimulatorScenarioError(f"{source}: duration_s: must be > 0, got {duration}")
     damping = data.get("damping_scale")
     if damping is not None:
         damping = _number(source, "damping_scale", damping)
         if not (math.isfinite(damping) and damping > 0.0):
-            raise ScenarioError(f"{source}: damping_scale: must be a finite number > 0, got "
-                                f"{damping}")
+            raise SimulatorScenarioError(f"{source}: damping_scale: must be a finite number > 0, "
+                                         f"got {damping}")
     eta0 = None
     if "start" in data:
         start = _table(source, "start", data["start"], _START)
@@ -142,12 +142,13 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
         try:
             faults.append(parse_fault(text, thruster_count))
         except FaultError as exc:
-            raise ScenarioError(f"{source}: fault[{i}]: {exc}") from exc
+            raise SimulatorScenarioError(f"{source}: fault[{i}]: {exc}") from exc
     overrides = dict(_table(source, "sensors", data.get("sensors", {}), set(_SENSOR_FIELDS)))
     for key, value in overrides.items():
         if isinstance(_SENSOR_FIELDS[key].default, tuple):
             if not isinstance(value, list) or len(value) != 3:
-                raise ScenarioError(f"{source}: sensors.{key}: must be a list of 3 numbers")
+                raise SimulatorScenarioError(
+                    f"{source}: sensors.{key}: must be a list of 3 numbers")
             overrides[key] = tuple(_number(source, f"sensors.{key}", v) for v in value)
         elif key.startswith("gps_start"):
             overrides[key] = int(_number(source, f"sensors.{key}", value))
@@ -156,7 +157,7 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
     try:
         SensorConfig(**overrides)
     except (TypeError, ValueError) as exc:
-        raise ScenarioError(f"{source}: sensors: {exc}") from exc
+        raise SimulatorScenarioError(f"{source}: sensors: {exc}") from exc
     return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides, damping,
                     tuple(sorted(buoyancy, key=lambda b: b.start_s)))
 
@@ -164,7 +165,8 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
 def _steps(source: str, data: dict[str, Any], key: str, allowed: set[str],
            error: type[ValueError], build: Callable[[Callable[..., float]], T]) -> list[T]:
     """The array of tables ``key`` (``[[current]]``, ``[[buoyancy]]``), each built by ``build``
-    from its numbers (``number(name, default)``); a bad entry is a ScenarioError naming it."""
+    from its numbers (``number(name, default)``); a bad entry is a SimulatorScenarioError naming
+    it."""
     out = []
     for i, entry in enumerate(_list(source, key, data.get(key, []))):
         table = _table(source, f"{key}[{i}]", entry, allowed)
@@ -176,13 +178,13 @@ def _steps(source: str, data: dict[str, Any], key: str, allowed: set[str],
         try:
             out.append(build(number))
         except error as exc:
-            raise ScenarioError(f"{source}: {key}[{i}]: {exc}") from exc
+            raise SimulatorScenarioError(f"{source}: {key}[{i}]: {exc}") from exc
     return out
 
 
 def _list(source: str, key: str, value: Any) -> list[Any]:
     if not isinstance(value, list):
-        raise ScenarioError(f"{source}: {key}: must be an array of tables ([[{key}]])")
+        raise SimulatorScenarioError(f"{source}: {key}: must be an array of tables ([[{key}]])")
     return value
 
 
@@ -201,16 +203,16 @@ def load_scenario(name_or_path: str | Path, thruster_count: int) -> Scenario:
             path = Path(str(resources.files(__package__).joinpath("scenarios",
                                                                   f"{name_or_path}.toml")))
         elif path.suffix != ".toml":
-            raise ScenarioError(f"{name_or_path}: no such scenario; shipped scenarios: "
-                                f"{', '.join(shipped)} (or a path to a .toml file)")
+            raise SimulatorScenarioError(f"{name_or_path}: no such scenario; shipped scenarios: "
+                                         f"{', '.join(shipped)} (or a path to a .toml file)")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a folder; expected a scenario .toml file or a shipped "
-                            f"scenario ({', '.join(shipped)})") from None
+        raise SimulatorScenarioError(f"{path}: is a folder; expected a scenario .toml file or a "
+                                     f"shipped scenario ({', '.join(shipped)})") from None
     except (OSError, UnicodeDecodeError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise ScenarioError(f"{path}: cannot read: {reason}") from None
+        raise SimulatorScenarioError(f"{path}: cannot read: {reason}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: TOML syntax: {exc}") from exc
+        raise SimulatorScenarioError(f"{path}: TOML syntax: {exc}") from exc
     return parse_scenario(data, str(path), thruster_count)

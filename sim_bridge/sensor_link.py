@@ -60,7 +60,7 @@ _UINT16_MAX = 65535
 _MODULE_MAX_MV = 65534
 
 
-class SensorLinkError(RuntimeError):
+class SensorSenderError(RuntimeError):
     """The sensor link cannot be opened (bad URL, address in use) or is not MAVLink 2."""
 
 
@@ -81,18 +81,18 @@ def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfil
     """Open ``url`` and check that a first send can reach its destination (pymavlink's UDP
     sender drops send errors silently, so an unusable address is refused here)."""
     if not url.strip():
-        raise SensorLinkError(f"MAVLink link: the URL is empty; expected {_URL_FORMS}")
+        raise SensorSenderError(f"MAVLink link: the URL is empty; expected {_URL_FORMS}")
     if not is_network_url(url):
-        raise SensorLinkError(f"MAVLink link {url!r}: not a network URL; expected {_URL_FORMS}")
+        raise SensorSenderError(f"MAVLink link {url!r}: not a network URL; expected {_URL_FORMS}")
     try:
         connection = open_connection(
             url, source_system=source_system, source_component=source_component,
             dialect="ardupilotmega")
     except (OSError, ValueError, OverflowError) as exc:
-        raise SensorLinkError(f"MAVLink link {url!r}: {exc}; expected {_URL_FORMS}") from exc
+        raise SensorSenderError(f"MAVLink link {url!r}: {exc}; expected {_URL_FORMS}") from exc
     if connection.WIRE_PROTOCOL_VERSION != "2.0":
         connection.close()
-        raise SensorLinkError("MAVLink link: pymavlink was imported for MAVLink 1; set "
+        raise SensorSenderError("MAVLink link: pymavlink was imported for MAVLink 1; set "
                               "MAVLINK20=1 before anything imports pymavlink.mavutil")
     destination = getattr(connection, "destination_addr", None)
     if isinstance(connection, mavutil.mavudp) and destination is not None:
@@ -107,12 +107,13 @@ def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfil
                 problem = f"host {host!r} does not resolve ({exc.strerror or exc})"
         if problem is not None:
             connection.close()
-            raise SensorLinkError(f"MAVLink link {url!r}: {problem}; expected {_URL_FORMS}")
+            raise SensorSenderError(f"MAVLink link {url!r}: {problem}; expected {_URL_FORMS}")
     return connection
 
 
-class SensorLink:
-    """A MAVLink 2 connection that sends sensor samples (see the module docstring's table)."""
+class SensorSender:
+    """The simulator's end of the sensor link: a MAVLink 2 connection that sends the sensor
+    samples (see the module docstring's table)."""
 
     def __init__(self, url: str = DEFAULT_SENSOR_LINK, *, source_system: int = 1,
                  source_component: int = COMPANION_COMPONENT_ID) -> None:

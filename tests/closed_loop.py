@@ -21,7 +21,7 @@ from autopilot.build import all_parameters, build_vehicle
 from autopilot.estimator import Estimator, EstimatorConfig, NavEstimate
 from autopilot.health.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.params import ParamRegistry
-from autopilot.sensors import SensorLink as AutopilotSensorLink
+from autopilot.sensors import SensorReceiver
 from autopilot.vehicle import Vehicle
 from hal.can_bus import CanLink
 from hal.thruster_bus import ThrusterBus
@@ -33,7 +33,7 @@ from sim_bridge.drivers import LockstepDriver
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import parse_fault
 from sim_bridge.sensor_faults import parse_sensor_fault
-from sim_bridge.sensor_link import SensorLink as SimSensorLink
+from sim_bridge.sensor_link import SensorSender
 from sim_bridge.sensors import GDYNIA_HARBOUR, SensorConfig
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from sim_bridge.thrusters import MotorModel
@@ -105,7 +105,7 @@ class ClosedLoop:
         self.channel = channel = f"virtual:closed-loop-{next(_channels)}"
         port = free_udp_port()
         self.clock = LockstepClock()
-        self.sensor_link = AutopilotSensorLink(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+        self.sensor_link = SensorReceiver(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
         self.thrusters = thruster_bus(self.description, link=CanLink(channel), clock=self.clock)
         registry = ParamRegistry(all_parameters(), tmp_path / "params.parm")
         for name, value in (params or {}).items():
@@ -119,7 +119,7 @@ class ClosedLoop:
             log_dir=tmp_path / "log" if log else None)
         self._esc_link = CanLink(channel)
         self.escs = EscBus(self.sim, self._esc_link)
-        self._sim_link = SimSensorLink(f"udpout:127.0.0.1:{port}")
+        self._sim_link = SensorSender(f"udpout:127.0.0.1:{port}")
         self.driver = LockstepDriver(self.sim, self.escs, self._sim_link, answer_timeout_s=5.0,
                                      startup_timeout_s=10.0)
         self._stop = threading.Event()

@@ -1,6 +1,6 @@
 """The estimator against the real simulator's sensors: the plant moves under a scripted thrust in
 a 0.3 m/s current, its noisy samples go through the real MAVLink encoding over UDP on 127.0.0.1
-into the autopilot's SensorLink, and the estimate is compared with the plant's true state.
+into the autopilot's SensorReceiver, and the estimate is compared with the plant's true state.
 
 One 150 s run (module fixture) carries every event, so each test reads its own stretch of it:
 
@@ -32,7 +32,7 @@ from autopilot.params import NAME_MAX_CHARS
 from autopilot.sensors import (
     DvlMeasurement,
     ImuMeasurement,
-    SensorLink,
+    SensorReceiver,
     UsblMeasurement,
 )
 from hal.frames import wrap_pi
@@ -131,8 +131,8 @@ def simulate() -> Run:
         current=SeaCurrent.constant(0.3, 135.0)))
     allocator = ThrustAllocator.from_vehicle(vehicle)
     port = free_udp_port()
-    receiver = SensorLink(f"udpin:127.0.0.1:{port}", *ORIGIN)
-    sender = sim_link.SensorLink(f"udpout:127.0.0.1:{port}")
+    receiver = SensorReceiver(f"udpin:127.0.0.1:{port}", *ORIGIN)
+    sender = sim_link.SensorSender(f"udpout:127.0.0.1:{port}")
     estimator = Estimator(EstimatorConfig.from_params({}))
     out = Run(estimator=estimator)
     rng = np.random.default_rng(1)

@@ -13,8 +13,8 @@ from autopilot.sensors import (
     DvlMeasurement,
     ImuMeasurement,
     LeakMeasurement,
-    SensorLink,
-    SensorLinkError,
+    SensorReceiver,
+    SensorReceiverError,
     SensorsConfig,
     UsblMeasurement,
 )
@@ -37,8 +37,8 @@ DT = 1.0 / 400.0
 @pytest.fixture
 def link_pair():
     port = free_udp_port()
-    receiver = SensorLink(f"udpin:127.0.0.1:{port}", *ORIGIN)
-    sender = sim_link.SensorLink(f"udpout:127.0.0.1:{port}")
+    receiver = SensorReceiver(f"udpin:127.0.0.1:{port}", *ORIGIN)
+    sender = sim_link.SensorSender(f"udpout:127.0.0.1:{port}")
     yield sender, receiver
     sender.close()
     receiver.close()
@@ -280,5 +280,5 @@ def test_water_density_and_surface_pressure_are_parameters():
 
 
 def test_a_bad_url_is_a_clear_error():
-    with pytest.raises(SensorLinkError, match="sensor link"):
-        SensorLink("udpin:127.0.0.1:99999", *ORIGIN)
+    with pytest.raises(SensorReceiverError, match="sensor link"):
+        SensorReceiver("udpin:127.0.0.1:99999", *ORIGIN)

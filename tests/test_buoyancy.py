@@ -14,7 +14,7 @@ import pytest
 from hal.vehicle import load_vehicle
 from sim_bridge.__main__ import build_parser, config_from_args
 from sim_bridge.buoyancy import BuoyancyError, BuoyancyOffset, parse_buoyancy
-from sim_bridge.scenario import ScenarioError, parse_scenario
+from sim_bridge.scenario import SimulatorScenarioError, parse_scenario
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from tests.closed_loop import ClosedLoop
 
@@ -35,9 +35,10 @@ def test_the_scenario_file_and_the_command_line_carry_the_offset() -> None:
     scenario = parse_scenario({"buoyancy": [{"offset_n": 10.0, "start_s": 15.0},
                                             {"offset_n": -10.0}]}, "s.toml", 6)
     assert [(b.start_s, b.offset_n) for b in scenario.buoyancy] == [(0.0, -10.0), (15.0, 10.0)]
-    with pytest.raises(ScenarioError, match="s.toml: buoyancy\\[0\\].offset_n"):
+    with pytest.raises(SimulatorScenarioError, match="s.toml: buoyancy\\[0\\].offset_n"):
         parse_scenario({"buoyancy": [{"offset_n": "heavy"}]}, "s.toml", 6)
-    with pytest.raises(ScenarioError, match="s.toml: buoyancy\\[0\\].newtons: unknown key"):
+    with pytest.raises(SimulatorScenarioError,
+                       match="s.toml: buoyancy\\[0\\].newtons: unknown key"):
         parse_scenario({"buoyancy": [{"newtons": 1.0}]}, "s.toml", 6)
     args = build_parser().parse_args(["--buoyancy", "10@20", "--buoyancy", "-5"])
     offset = config_from_args(args, 6, scenario).buoyancy      # the options replace the file's

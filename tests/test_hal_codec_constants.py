@@ -28,7 +28,7 @@ def test_the_constants_are_the_dsdls():
     assert (codec.NODE_ID_MIN, codec.NODE_ID_MAX, codec.MAX_REGULAR_NODE_ID) == (1, 127, 125)
     constants = {c.name: c.value for c in dronecan.uavcan.protocol.NodeStatus.constants}
     assert {f"HEALTH_{h.name}": int(h) for h in codec.Health}.items() <= constants.items()
-    assert {f"MODE_{m.name}": int(m) for m in codec.Mode}.items() <= constants.items()
+    assert {f"MODE_{m.name}": int(m) for m in codec.NodeMode}.items() <= constants.items()
 
 
 def test_the_vehicle_loader_and_the_thrust_curve_use_them():
@@ -79,7 +79,7 @@ def test_a_received_minus_8192_and_reserved_modes_decode_as_sent():
     value = decoder.feed(can.Message(arbitration_id=status.message_id, data=status.bytes,
                                      is_extended_id=True)).value
     assert value.health is codec.Health.CRITICAL and value.mode == 5
-    assert not isinstance(value.mode, codec.Mode)
+    assert not isinstance(value.mode, codec.NodeMode)
 
 
 def test_a_record_with_a_float_where_the_dsdl_has_an_integer_is_a_codec_error():

@@ -15,7 +15,7 @@ from hal.dronecan_codec import (
     Encoder,
     EscStatus,
     Health,
-    Mode,
+    NodeMode,
 )
 from hal.esc_node import EscNodeError, EscNodeHost, SimulatedEsc
 from hal.vehicle import load_vehicle
@@ -97,7 +97,7 @@ def test_telemetry_values_and_node_health_are_sent(virtual_link_pair):
     node = host.esc(3)
     node.set_telemetry(rpm=-1234.4, current_a=3.5, voltage_v=298.0, temperature_k=305.5,
                        error_count=9, power_rating_pct=42)
-    node.health, node.mode = Health.WARNING, Mode.MAINTENANCE
+    node.health, node.mode = Health.WARNING, NodeMode.MAINTENANCE
     for k in range(201):
         host.service(k * 0.01)
     received = [r for r in _drain(autopilot, Decoder()) if r.source_node_id == node.node_id]
@@ -107,7 +107,7 @@ def test_telemetry_values_and_node_health_are_sent(virtual_link_pair):
                 3, -1234, 3.5, 298.0, 305.5, 9, 42)
     node_status = [r.value for r in received if r.data_type_id == NODE_STATUS_ID][-1]
     assert (node_status.health, node_status.mode, node_status.uptime_s) == (
-        Health.WARNING, Mode.MAINTENANCE, 1)
+        Health.WARNING, NodeMode.MAINTENANCE, 1)
     with pytest.raises(TypeError, match="unknown telemetry field"):
         node.set_telemetry(rpms=1)
 

@@ -15,7 +15,7 @@ from mission.compare import fault_table, markdown_table
 from mission.fault_names import blamed_thrusters, named_modes
 from mission.files import load_mission_file, shipped_mission_path
 from mission.runner import track_of, write_vehicle
-from mission.scenario import CAMPAIGN_BASES, ScenarioError, available_scenarios, load_scenario
+from mission.scenario import CAMPAIGN_BASES, RunScenarioError, available_scenarios, load_scenario
 
 PAPER = [(10, 10, 0), (10, 90, 90), (30, 90, 0), (30, 10, 270), (60, 10, 0), (60, 90, 90)]
 
@@ -107,12 +107,13 @@ def test_bad_scenarios_are_refused_naming_the_field(tmp_path: Path, text: str,
                                                     message: str) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    with pytest.raises(ScenarioError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(RunScenarioError, match=message.replace("(", r"\(").replace(")", r"\)")):
         load_scenario(path)
 
 
 def test_unknown_scenario_lists_the_shipped_ones() -> None:
-    with pytest.raises(ScenarioError, match="shipped: bluerov2-25n-nominal, .*garus-75n-nominal"):
+    with pytest.raises(RunScenarioError,
+                       match="shipped: bluerov2-25n-nominal, .*garus-75n-nominal"):
         load_scenario("nope")
 
 

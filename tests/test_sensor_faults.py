@@ -3,7 +3,7 @@ magnetometer step, depth spikes, NaN and ±inf in every field: rejected and coun
 holds or takes FS_EKF_ACTION, nothing non-finite reaches a thruster.
 
 - Every float field of every sensor message, NaN, +inf and −inf in turn, and the integer fields
-  at their extremes, over real UDP into the autopilot's SensorLink and on into the estimator: a
+  at their extremes, over real UDP into the autopilot's SensorReceiver and on into the estimator: a
   field the measurement uses gets the message (or its optional part) refused and counted, a
   field it does not use changes nothing, and the estimate stays finite.
 - The estimator on its own: a time stamp far ahead is refused at once and leaves the filter
@@ -30,7 +30,7 @@ from autopilot.estimator import Estimator
 from autopilot.sensors import (
     DvlMeasurement,
     ImuMeasurement,
-    SensorLink,
+    SensorReceiver,
     SensorsConfig,
     UsblMeasurement,
     parse_sensor_message,
@@ -142,7 +142,7 @@ def _warm(estimator: Estimator, until_s: float) -> None:
 
 def test_nan_and_inf_in_every_float_field_are_refused_and_counted_or_change_nothing() -> None:
     port = free_udp_port()
-    link = SensorLink(f"udpin:127.0.0.1:{port}", ORIGIN.lat_deg, ORIGIN.lon_deg)
+    link = SensorReceiver(f"udpin:127.0.0.1:{port}", ORIGIN.lat_deg, ORIGIN.lon_deg)
     sender = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
                                         source_component=191)
     estimator = Estimator()

@@ -9,7 +9,7 @@ import pytest
 
 from hal.vehicle import load_vehicle
 from sim_bridge.plant import PlantError, PlantParameters
-from sim_bridge.scenario import ScenarioError, parse_scenario
+from sim_bridge.scenario import SimulatorScenarioError, parse_scenario
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
 
 
@@ -50,9 +50,9 @@ def test_a_damping_scale_that_is_not_positive_and_finite_is_refused(bad):
 def test_the_scenario_file_carries_the_damping_scale():
     assert parse_scenario({"damping_scale": 1.1}, "s.toml", 6).damping_scale == 1.1
     assert parse_scenario({}, "s.toml", 6).damping_scale is None
-    with pytest.raises(ScenarioError, match="s.toml: damping_scale"):
+    with pytest.raises(SimulatorScenarioError, match="s.toml: damping_scale"):
         parse_scenario({"damping_scale": 0}, "s.toml", 6)
-    with pytest.raises(ScenarioError, match="s.toml: damping_scale"):
+    with pytest.raises(SimulatorScenarioError, match="s.toml: damping_scale"):
         parse_scenario({"damping_scale": "more"}, "s.toml", 6)
 
 

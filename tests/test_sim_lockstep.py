@@ -22,7 +22,7 @@ from sim_bridge.current import SeaCurrent
 from sim_bridge.drivers import LockstepDriver
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import parse_fault
-from sim_bridge.sensor_link import SensorLink
+from sim_bridge.sensor_link import SensorSender
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from sim_bridge.trivial_controller import TrivialController, surge_and_turn
 from sim_bridge.truth import load_truth
@@ -77,7 +77,7 @@ def _run_in_process(tmp_path, name: str, *, seed: int, duration_s: float = 2.0,
         current=SeaCurrent.constant(0.3, 135.0), faults=(parse_fault("3:dead@1.0"),))
     sim = Simulator(UKWIAL, config)
     link = CanLink(channel)
-    sensors = SensorLink(f"udpout:127.0.0.1:{port}")
+    sensors = SensorSender(f"udpout:127.0.0.1:{port}")
     try:
         driver = LockstepDriver(sim, EscBus(sim, link, timeout_s=esc_timeout_s), sensors,
                                 answer_timeout_s=answer_timeout_s,

@@ -8,7 +8,7 @@ import pymap3d
 import pytest
 
 from hal.mavlink import mavutil
-from sim_bridge.sensor_link import SensorLink, StateLink, battery_module_voltages_mv
+from sim_bridge.sensor_link import SensorSender, StateLink, battery_module_voltages_mv
 from sim_bridge.sensors import (
     BatterySample,
     DvlSample,
@@ -27,7 +27,7 @@ DT = 1.0 / 400.0
 def link_pair():
     port = free_udp_port()
     receiver = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="ardupilotmega")
-    sender = SensorLink(f"udpout:127.0.0.1:{port}")
+    sender = SensorSender(f"udpout:127.0.0.1:{port}")
     yield sender, receiver
     sender.close()
     receiver.close()
@@ -100,7 +100,7 @@ def test_voltages_above_one_cell_entry_are_split_into_modules():
 
 def test_a_bad_url_is_refused_with_its_name():
     with pytest.raises(Exception, match="nosuchscheme|sensor link"):
-        SensorLink("nosuchscheme:1.2.3.4")
+        SensorSender("nosuchscheme:1.2.3.4")
 
 
 def test_true_state_goes_to_the_ground_station_as_hil_state_quaternion():

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from hal.vehicle import load_vehicle
 from sim_bridge.faults import Fault, FaultMode
-from sim_bridge.scenario import ScenarioError, available_scenarios, load_scenario
+from sim_bridge.scenario import SimulatorScenarioError, available_scenarios, load_scenario
 from sim_bridge.sensors import BatterySample, ImuSample
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
 from sim_bridge.thrusters import MotorModel, ThrusterBank
@@ -174,7 +174,7 @@ leak_at_s = 300.0
 def test_bad_scenario_files_are_refused_naming_the_key(tmp_path, text, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    with pytest.raises(ScenarioError, match=message):
+    with pytest.raises(SimulatorScenarioError, match=message):
         load_scenario(path, 6)
 
 

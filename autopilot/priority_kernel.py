@@ -1,8 +1,10 @@
-"""The compiled fast path of ``Saturation.PRIORITY``: one call per saturated block, in numba.
+"""The allocator's saturated blocks compiled: one numba call per block whose answer breaks a limit.
 
-``autopilot.allocation`` meets an unattainable demand level by level (``priority_demand``, its
-reference in Python with DAQP) and then finds the minimum-norm thrusts of what it met
-(``_null_space_move``). Profiled on BlueROV2 Heavy's unattainable demands (cProfile, 1000
+``autopilot.allocation`` decides λ from the attainable set's facets, meets an unattainable
+demand level by level under ``Saturation.PRIORITY`` (``priority_demand``, its reference in
+Python with DAQP) and then finds the minimum-norm thrusts of what it met
+(``_null_space_move``); :func:`saturated_block` does all of it, for SCALE as for PRIORITY.
+Profiled on BlueROV2 Heavy's unattainable demands (cProfile, 1000
 calls): 69 µs a call at the median, 55 % of it in ``priority_demand``'s Python and numpy glue
 around small products, the rest in DAQP calls and the result's assembly; no one operation
 dominates, so no rewrite in numpy could reach the 20 µs the loop's budget sets. This module does
@@ -87,7 +89,11 @@ BELOW_ONE = math.nextafter(1.0, 0.0)
 """The share reported for an unattainable demand's fit: below 1 even where it rounds to 1."""
 
 _PIVOT_EPS = 1e-13
-"""A pivot (or a step's curvature) below this share of the matrix's scale is zero: dependent."""
+"""A pivot below this share of the matrix's scale is zero: the rows are dependent."""
+
+_CURVATURE_EPS = 1e-12
+"""A constraint whose normal keeps less than this share of its squared length once projected on
+the active ones' null space (a_pᵀ P a_p ≤ this · |a_p|²) lies in their span: no full step."""
 
 
 # one row of the level table: kind (1: one DOF, 2: several), start, stop, rows, rising,
@@ -228,8 +234,9 @@ def project(A: FloatArray, b: FloatArray, u0: FloatArray) -> tuple[int, FloatArr
                 return 2, u0
             curvature = -_dot(A[p], step)           # a_pᵀ P a_p ≥ 0
             violation = _dot(A[p], u) - b[p]
-            full = (violation / curvature if curvature > _PIVOT_EPS * (1.0 + _dot(A[p], A[p]))
-                    else math.inf)
+            # with d constraints held no direction is left (P = 0): rounding must not make one
+            full = (violation / curvature
+                    if count < d and curvature > _CURVATURE_EPS * _dot(A[p], A[p]) else math.inf)
             partial, blocking = math.inf, -1
             for i in range(count):
                 if rate[i] < 0.0:

@@ -18,7 +18,17 @@ Modules, one responsibility each:
   ``ThrusterBus``, its implementation on a bus named by a spec (the two above, health, log).
 - ``esc_node``: ESC side, simulated DroneCAN ESC nodes (simulator, bench emulator).
 - ``can_log``: every frame sent and received, in a format ``can.LogReader`` reads.
+- ``host_local_multicast``: python-can's ``udp_multicast`` bus kept on this host (the default
+  multi-process CAN bus).
+- ``node_conflict``: two nodes on one bus with one DroneCAN node ID, noticed at either end.
 - ``loop_thread``: the one way a HAL reader or real-time thread starts and stops.
+- ``realtime``: real-time scheduling of a loop process on Linux (ArduPilot's Linux HAL's way).
+- ``timing``: the one ``Clock`` every timer reads (wall or lockstep) and ``Periodic``.
+- ``mavlink``: pymavlink imported once with MAVLink 2 chosen; ``open_connection``.
+- ``frames``: rotations, angle wrapping and water physics every side shares.
+- ``atomic_file``: files written whole or not at all (every persistent state).
+- ``child_process``: children that do not outlive their parent.
+- ``cli``: one-line argument errors and checked number types for the command lines.
 """
 
 import os

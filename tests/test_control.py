@@ -4,7 +4,7 @@ track guidance geometry."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import pytest
 
@@ -14,27 +14,9 @@ from autopilot.control.pid import PID, blocked_directions
 from autopilot.control.speed_fit import SpeedFit, horizontal_share
 from autopilot.control.track import track_velocity
 from hal.vehicle import load_vehicle
+from tests.estimates import estimate
 
 UKWIAL = load_vehicle("ukwial")
-
-
-@dataclass(frozen=True)
-class Est:
-    time_s: float = 0.0
-    north_m: float = 0.0
-    east_m: float = 0.0
-    depth_m: float = 5.0
-    roll_rad: float = 0.0
-    pitch_rad: float = 0.0
-    yaw_rad: float = 0.0
-    u_m_s: float = 0.0
-    v_m_s: float = 0.0
-    w_m_s: float = 0.0
-    p_rad_s: float = 0.0
-    q_rad_s: float = 0.0
-    r_rad_s: float = 0.0
-    current_north_m_s: float = 0.0
-    current_east_m_s: float = 0.0
 
 
 def test_pid_integral_stops_at_its_output_limit_and_when_the_allocator_is_short() -> None:
@@ -63,9 +45,9 @@ def test_blocked_directions_name_the_dofs_the_allocator_could_not_deliver() -> N
 
 def test_depth_hold_feeds_the_buoyancy_forward_in_the_body_frame() -> None:
     ctl = Controller(UKWIAL, ControlConfig.from_params({}))
-    tau = ctl.compute(Setpoints(depth_m=5.0, pitch_rad=None, roll_rad=None), Est(), 0.02)
+    tau = ctl.compute(Setpoints(depth_m=5.0, pitch_rad=None, roll_rad=None), estimate(), 0.02)
     assert tau[2] == pytest.approx(UKWIAL.rigid_body.net_buoyancy_n)
-    pitched = Est(pitch_rad=math.radians(30))
+    pitched = estimate(pitch_rad=math.radians(30))
     tau = ctl.compute(Setpoints(depth_m=5.0, pitch_rad=None, roll_rad=None), pitched, 0.02)
     b = UKWIAL.rigid_body.net_buoyancy_n
     assert tau[0] == pytest.approx(-b * math.sin(math.radians(30)), abs=1e-9)
@@ -76,7 +58,7 @@ def test_position_hold_feeds_the_current_drag_forward_and_roll_is_not_demanded_o
     allocator = ThrustAllocator.from_vehicle(UKWIAL)
     controllable = [n not in allocator.uncontrolled_dofs for n in "XYZKMN"]
     ctl = Controller(UKWIAL, ControlConfig.from_params({}), controllable)
-    est = Est(current_north_m_s=0.3, roll_rad=0.2)
+    est = estimate(current_north_m_s=0.3, roll_rad=0.2)
     tau = ctl.compute(Setpoints(north_m=0.0, east_m=0.0, depth_m=5.0, yaw_rad=0.0), est, 0.02)
     d = UKWIAL.hydrodynamics
     assert tau[0] == pytest.approx(-(d.linear_damping[0] + d.quadratic_damping[0] * 0.3) * 0.3)
@@ -85,16 +67,16 @@ def test_position_hold_feeds_the_current_drag_forward_and_roll_is_not_demanded_o
 
 def test_heading_hold_turns_the_short_way_across_north() -> None:
     ctl = Controller(UKWIAL, ControlConfig.from_params({}))
-    est = Est(yaw_rad=math.radians(179))
+    est = estimate(yaw_rad=math.radians(179))
     tau = ctl.compute(Setpoints(yaw_rad=math.radians(-179)), est, 0.02)
     assert tau[5] > 0.0                                            # right turn through 180°
     config = replace(ControlConfig.from_params({"ATC_RATE_Y_MAX": 10.0}))
     ctl.configure(config)
     ctl.reset()
-    ctl.compute(Setpoints(yaw_rad=math.radians(90)), Est(), 0.02)
+    ctl.compute(Setpoints(yaw_rad=math.radians(90)), estimate(), 0.02)
     assert ctl.yaw.rate_target == pytest.approx(math.radians(90 * 0.02))   # ATC_ACCEL_Y_MAX
     for _ in range(50):
-        ctl.compute(Setpoints(yaw_rad=math.radians(90)), Est(), 0.02)
+        ctl.compute(Setpoints(yaw_rad=math.radians(90)), estimate(), 0.02)
     assert ctl.yaw.rate_target == pytest.approx(math.radians(10))  # the rate limit holds
 
 
@@ -143,7 +125,7 @@ def test_track_velocity_slows_along_the_line_but_keeps_its_correction_toward_it(
 def test_position_hold_goes_no_faster_than_the_fitted_share_of_its_speed() -> None:
     ctl = Controller(UKWIAL, ControlConfig.from_params({}))
     ctl.speed_fit.factor = 0.25
-    ctl.compute(Setpoints(north_m=50.0, east_m=0.0, depth_m=5.0, yaw_rad=0.0), Est(), 0.01)
+    ctl.compute(Setpoints(north_m=50.0, east_m=0.0, depth_m=5.0, yaw_rad=0.0), estimate(), 0.01)
     for _ in range(200):
-        ctl.compute(Setpoints(north_m=50.0, east_m=0.0, depth_m=5.0, yaw_rad=0.0), Est(), 0.01)
+        ctl.compute(Setpoints(north_m=50.0, east_m=0.0, depth_m=5.0, yaw_rad=0.0), estimate(), 0.01)
     assert math.hypot(*ctl.velocity_target_ne) == pytest.approx(0.25)

@@ -4,43 +4,25 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import pytest
 
+from autopilot.estimator import NavEstimate
 from autopilot.events import EventQueue
 from autopilot.modes import MODE_NUMBERS, build_modes
 from autopilot.modes.base import ModeConfig, ModeContext, PilotInput
 from autopilot.modes.mission_runner import MissionRunner
 from hal.mavlink import mavutil
 from mission.items import MissionItem
+from tests.estimates import estimate
 
 M = mavutil.mavlink
 LOCAL = M.MAV_FRAME_LOCAL_NED
 
 
-@dataclass(frozen=True)
-class Est:
-    time_s: float = 0.0
-    north_m: float = 0.0
-    east_m: float = 0.0
-    depth_m: float = 5.0
-    roll_rad: float = 0.0
-    pitch_rad: float = 0.0
-    yaw_rad: float = 0.0
-    u_m_s: float = 0.0
-    v_m_s: float = 0.0
-    w_m_s: float = 0.0
-    p_rad_s: float = 0.0
-    q_rad_s: float = 0.0
-    r_rad_s: float = 0.0
-    position_ok: bool = True
-    depth_ok: bool = True
-    heading_ok: bool = True
-
-
-def _ctx(est: Est | None = None, **config: float) -> ModeContext:
-    return ModeContext(0.0, 0.02, est or Est(), PilotInput(), ModeConfig.from_params(config),
+def _ctx(est: NavEstimate | None = None, **config: float) -> ModeContext:
+    return ModeContext(0.0, 0.02, est or estimate(), PilotInput(), ModeConfig.from_params(config),
                        (100.0, 50.0, 80.0, 0.0, 40.0, 30.0), EventQueue())
 
 
@@ -62,10 +44,10 @@ def test_manual_mode_is_stick_times_gain_times_axis_authority() -> None:
 
 def test_modes_that_need_a_position_are_refused_without_one_with_the_reason() -> None:
     modes = build_modes(lambda item: (item.x, item.y, item.z))
-    no_position = Est(position_ok=False)
+    no_position = estimate(position_ok=False)
     for name in ("POSHOLD", "GUIDED"):
         assert modes[MODE_NUMBERS[name]].refusal(no_position) == f"{name} needs a position estimate"
-    assert modes[MODE_NUMBERS["AUTO"]].refusal(Est()) == "AUTO needs a mission"
+    assert modes[MODE_NUMBERS["AUTO"]].refusal(estimate()) == "AUTO needs a mission"
     for name in ("MANUAL", "STABILIZE", "ALT_HOLD", "SURFACE"):
         assert modes[MODE_NUMBERS[name]].refusal(no_position) is None
 

@@ -184,6 +184,13 @@ _DOF_ACTIONS = {0: Action.WARN, 1: Action.HOLD, 2: Action.SURFACE}
 _FENCE_ACTIONS = {0: Action.WARN, 1: Action.SURFACE}
 
 
+def _dof_cause(stuck: Sequence[int]) -> str:
+    """What cost the lost DOFs, for their text: the failed thrusters, or the stuck ones' force."""
+    if not stuck:
+        return "thrusters"
+    return f"stuck thruster{'s' if len(stuck) > 1 else ''} {' '.join(map(str, stuck))}"
+
+
 class Failsafes:
     """Every failsafe of the vehicle; :meth:`update` once per loop iteration.
 
@@ -240,15 +247,16 @@ class Failsafes:
 
     # --- one iteration
     def update(self, now_s: float, *, armed: bool, estimate: Any, needs_position: bool,
-               needs_depth: bool, lost_dofs: Sequence[str], dof_cause: str = "thrusters",
-               pushed: bool = False, depth_target_m: float | None = None,
+               needs_depth: bool, lost_dofs: Sequence[str], stuck: Sequence[int] = (),
+               depth_target_m: float | None = None,
                position_error_m: float | None = None,
                fence_breach: str | None = None) -> list[Action]:
         """Check every failsafe at ``now_s``; returns the actions that fired now.
         ``fence_breach``: why the vehicle is outside the fence (None: inside, or unknown).
-        ``dof_cause``: what cost the ``lost_dofs``, for the text ("thrusters", "stuck thruster 1");
-        ``pushed``: a failed thruster pushes with a known force. ``position_error_m``: the
-        horizontal distance (m) off the leg or the held target (None: no position held).
+        ``stuck``: the failed thrusters (from 1) that push with a known force; the lost DOFs'
+        text names them ("Lost DOF X Y: stuck thruster 2", else "…: thrusters").
+        ``position_error_m``: the horizontal distance (m) off the leg or the held target (None:
+        no position held).
         ``depth_target_m``: the depth the mode holds (m, down; None: not held)."""
         c = self.config
         actions: list[Action] = []
@@ -302,14 +310,14 @@ class Failsafes:
             self._edge(now_s, "position", off_track, Action.WARN, actions,
                        f"Position error: {position_error_m or 0.0:.1f} m off target",
                        "Position error cleared")
-        self._carried_off = pushed and armed and (self._carried_off or off_track)
+        self._carried_off = bool(stuck) and armed and (self._carried_off or off_track)
         lost = tuple(lost_dofs)
         if self._carried_off:
             lost = tuple(d for d in DOF_NAMES
                          if d in lost or d in ("X", "Y"))
         self.lost_dofs = lost
         self._edge(now_s, "dof", armed and bool(lost), _DOF_ACTIONS.get(c.dof_action), actions,
-                   f"Lost DOF {' '.join(lost)}: {dof_cause}", "DOF control restored")
+                   f"Lost DOF {' '.join(lost)}: {_dof_cause(stuck)}", "DOF control restored")
 
         error = (abs(depth_target_m - estimate.depth_m) if depth_target_m is not None
                  and estimate.depth_ok else 0.0)

@@ -505,8 +505,7 @@ class Vehicle:
                                         needs_position=self._mode.needs_position,
                                         needs_depth=self._mode.needs_depth,
                                         lost_dofs=result.lost_dofs,
-                                        dof_cause=self._dof_cause(),
-                                        pushed=any(self.known_n),
+                                        stuck=[i + 1 for i, f in enumerate(self.known_n) if f],
                                         depth_target_m=self.setpoints.depth_m,
                                         position_error_m=self._position_error(),
                                         fence_breach=self._fence_breach())
@@ -589,13 +588,6 @@ class Vehicle:
             self.say(Severity.INFO, f"DOF {' '.join(before)} on the thrusters again")
         self.axis_max = self.allocator.dof_reach()
         self._ctx.axis_max = self.axis_max
-
-    def _dof_cause(self) -> str:
-        """What cost the lost DOFs: the failed thrusters, or a stuck one's force."""
-        stuck = [str(i + 1) for i, f in enumerate(self.known_n) if f]
-        if stuck:
-            return f"stuck thruster{'s' if len(stuck) > 1 else ''} {' '.join(stuck)}"
-        return "thrusters"
 
     def _position_error(self) -> float | None:
         """How far (m) the vehicle is off its leg (AUTO: ``MissionRunner.track_error_m``) or

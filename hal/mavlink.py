@@ -1,8 +1,9 @@
 """pymavlink, imported once with MAVLink 2 selected: every MAVLink user imports it from here.
 
 pymavlink chooses its wire version from the ``MAVLINK20`` environment variable at import time, so
-it must be set before the first ``import pymavlink``; importing ``mavutil`` and the dialect from
-this module guarantees it. The dialect is ardupilotmega (ArduSub's). Imports nothing of ours.
+it must be set before the first ``import pymavlink``: ``hal``'s package init sets it (dronecan
+imports pymavlink too), so importing ``mavutil`` and the dialect from here gets MAVLink 2. The
+dialect is ardupilotmega (ArduSub's). Imports nothing of ours.
 
 :func:`open_connection` is pymavlink's ``mavlink_connection`` with what pymavlink prints while
 it connects (a TCP link's "[Errno 111] Connection refused sleeping" at each retry) sent to this
@@ -14,13 +15,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+from pymavlink import mavutil  # MAVLink 2: hal/__init__.py set MAVLINK20 before this import
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 __all__ = ["NETWORK_SCHEMES", "is_network_url", "mavlink2", "mavutil", "open_connection"]
 

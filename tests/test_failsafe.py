@@ -173,7 +173,7 @@ def test_depth_error_is_off_at_zero_and_without_a_depth_target() -> None:
 
 def test_position_error_warns_when_off_and_not_closing_and_a_stuck_force_loses_x_and_y() -> None:
     """Carried off at 0.3 m/s: said ERROR_STALL_S after passing FS_POS_ERR; with no failed
-    thruster pushing that is all; with one pushing (``pushed``), X and Y are lost to it and
+    thruster pushing that is all; with one pushing (``stuck``), X and Y are lost to it and
     FS_DOF_ACTION's hold is asked for, until no thruster pushes."""
     for pushed in (False, True):
         fs, events = _failsafes(FS_POS_ERR=5.0, FS_DOF_ACTION=1)
@@ -181,8 +181,8 @@ def test_position_error_warns_when_off_and_not_closing_and_a_stuck_force_loses_x
         for k in range(3001):
             t = 0.01 * k
             actions = fs.update(t, armed=True, estimate=Health(), needs_position=True,
-                                needs_depth=False, lost_dofs=(), pushed=pushed,
-                                dof_cause="stuck thruster 2", position_error_m=0.3 * t)
+                                needs_depth=False, lost_dofs=(), stuck=[2] if pushed else [],
+                                position_error_m=0.3 * t)
             if actions:
                 drift[round(t, 6)] = actions
         texts = [e.text for e in events.drain()]
@@ -191,7 +191,7 @@ def test_position_error_warns_when_off_and_not_closing_and_a_stuck_force_loses_x
         if pushed:
             assert drift[18.67] == [Action.WARN, Action.HOLD]
             assert texts[1] == "Lost DOF X Y: stuck thruster 2" and "dof" in fs.active
-            _run(fs, 30.0, 30.1, position_error_m=None, pushed=False)
+            _run(fs, 30.0, 30.1, position_error_m=None, stuck=[])
             assert "dof" not in fs.active
         else:
             assert drift[18.67] == [Action.WARN] and texts == texts[:1]

@@ -88,5 +88,11 @@ bench-scenario: $(STAMP)
 bench-telemetry: $(STAMP)
 	$(PY) bench/bench_telemetry_gaps.py
 
+# The autopilot's CPU share at 400 Hz real time and the lockstep speed, side by side with a
+# baseline revision (BASELINE=REV; default the code before issue 27's cuts); a few minutes.
+BASELINE ?= d205815
+bench-loop-cost: $(STAMP)
+	$(PY) bench/bench_loop_cost.py --baseline $(BASELINE)
+
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache runs

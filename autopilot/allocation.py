@@ -762,6 +762,7 @@ class ThrustAllocator:
             self._mask_solution(np.where(np.arange(n) != failed, full, 0))
         self._readiness = np.ones(n, dtype=bool)
         self._levels = full
+        self._effectiveness_given: object = None
         self._solution = self._mask_solution(full)
         self._reach: tuple[_MaskSolution, tuple[float, ...]] | None = None
         self._known_key: tuple[_MaskSolution, bytes] | None = None
@@ -861,8 +862,11 @@ class ThrustAllocator:
         level) only when its eᵢ is more than one step away from it, so P and its cached
         decomposition change only when an estimate really moves. Returns True when P changed.
         Values that are not n finite numbers in [0, 1] raise :class:`AllocationError` and
-        change nothing.
+        change nothing. The tuple given last time, given again, returns False at once (the
+        loop passes the fit's report every step; it changes at the fit's 20 Hz).
         """
+        if effectiveness is self._effectiveness_given:
+            return False
         try:
             e = np.array(effectiveness, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -872,6 +876,9 @@ class ThrustAllocator:
                 or not ((e >= 0.0) & (e <= 1.0)).all()):
             raise AllocationError(f"effectiveness must be {self.thruster_count} numbers in "
                                   f"[0, 1], got {effectiveness!r}")
+        # a tuple cannot change, and given twice it moves nothing: a level is within half a
+        # step of the e it was set from, and one not set was within a step of e already
+        self._effectiveness_given = effectiveness if isinstance(effectiveness, tuple) else None
         current = self._levels / float(_LEVELS)
         moved = np.abs(e - current) > EFFECTIVENESS_STEP + 1e-12
         if not moved.any():

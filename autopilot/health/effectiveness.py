@@ -293,10 +293,11 @@ class EffectivenessEstimator:
         self._B = vehicle.configuration_matrix()[list(_USED_DOFS)]       # 3 × n
         rb, hy = vehicle.rigid_body, vehicle.hydrodynamics
         self._mass = np.array(rb.mass_matrix_diag)
-        self._linear = np.array(hy.linear_damping)
-        self._quadratic = np.array(hy.quadratic_damping)
-        self._a = np.array(hy.coriolis_translational)
-        self._b = np.array(hy.coriolis_rotational)
+        self._mass_list = [float(m) for m in rb.mass_matrix_diag]          # the hull model's
+        self._linear_list = [float(d) for d in hy.linear_damping]           # terms as floats
+        self._quadratic_list = [float(d) for d in hy.quadratic_damping]     # (see _hull)
+        self._a_list = [float(c) for c in hy.coriolis_translational]
+        self._b_list = [float(c) for c in hy.coriolis_rotational]
         self._max_rpm = np.array([t.max_rpm for t in thrusters])
         self._forward = np.array([t.max_forward_n for t in thrusters])
         self._reverse = np.array([t.max_reverse_n for t in thrusters])
@@ -400,19 +401,31 @@ class EffectivenessEstimator:
         thrust = np.where(ratio >= 0.0, self._forward, self._reverse) * ratio * np.abs(ratio)
         return np.asarray(thrust)
 
-    def _hull(self, nu: np.ndarray, rotation_t: np.ndarray, current: np.ndarray) -> np.ndarray:
-        """[C(ν_r)ν_r + D(ν_r)ν_r − M ν̇_c] on the used DOFs for the current ``current`` (NED)."""
-        nu_c = rotation_t[:, :2] @ current
-        v1 = nu[:3] - nu_c
-        v2 = nu[3:]
-        a1 = self._a * v1
-        coriolis = np.concatenate([np.cross(v2, a1), np.cross(v1, a1) + np.cross(v2, self._b * v2)])
-        nu_r = np.concatenate([v1, v2])
-        damping = (self._linear + self._quadratic * np.abs(nu_r)) * nu_r
-        nu_c_dot = -np.cross(v2, nu_c)
-        total = coriolis + damping
-        total[:3] -= self._mass[:3] * nu_c_dot
-        return np.asarray(total[list(_USED_DOFS)])
+    def _hull(self, nu: Sequence[float], rotation_t: Sequence[Sequence[float]],
+              current: Sequence[float]) -> list[float]:
+        """[C(ν_r)ν_r + D(ν_r)ν_r − M ν̇_c] on the used DOFs (X, Y: N; N: N·m) for the sea
+        current ``current`` (north, east, m/s); ``nu`` is ν (body, m/s and rad/s) and
+        ``rotation_t`` Rᵀ (NED → body), both as plain lists.
+
+        Plain floats over the three DOFs it is used on: numpy's cross products on 3-vectors
+        cost more than the whole sum (tests/test_effectiveness.py pins it to the matrix form).
+        """
+        c_n, c_e = current
+        u, v, w, p, q, r = nu
+        nc = [row[0] * c_n + row[1] * c_e for row in rotation_t]        # ν_c, body (m/s)
+        v1x, v1y, v1z = u - nc[0], v - nc[1], w - nc[2]                  # ν_r, translation
+        a = self._a_list
+        a1x, a1y, a1z = a[0] * v1x, a[1] * v1y, a[2] * v1z
+        b = self._b_list
+        lin, quad, mass = self._linear_list, self._quadratic_list, self._mass_list
+        # ν̇_c = −ω × ν_c (a current fixed in NED, seen from the turning body)
+        nc_dot_x, nc_dot_y = -(q * nc[2] - r * nc[1]), -(r * nc[0] - p * nc[2])
+        return [
+            q * a1z - r * a1y + (lin[0] + quad[0] * abs(v1x)) * v1x - mass[0] * nc_dot_x,
+            r * a1x - p * a1z + (lin[1] + quad[1] * abs(v1y)) * v1y - mass[1] * nc_dot_y,
+            (v1x * a1y - v1y * a1x + p * b[1] * q - q * b[0] * p
+             + (lin[5] + quad[5] * abs(r)) * r),
+        ]
 
     def _step(self, dt: float, command_n: np.ndarray, e: object, now_s: float,
               ready: np.ndarray, known_n: np.ndarray,
@@ -423,14 +436,17 @@ class EffectivenessEstimator:
                        e.r_rad_s])                                         # type: ignore[attr-defined]
         thrust = self._thrust_after_lag(np.where(ready, command_n, 0.0), dt)
         thrust = np.where(ready | (known_n == 0.0), thrust, known_n)
-        rotation_t = rotation_ned_from_body(e.roll_rad, e.pitch_rad, e.yaw_rad).T  # type: ignore[attr-defined]
+        rotation_t = rotation_ned_from_body(e.roll_rad, e.pitch_rad, e.yaw_rad).T.tolist()  # type: ignore[attr-defined]
         fit = self.fit
         current = fit.x[self._k:, 0].copy()
-        hull = self._hull(nu, rotation_t, current)
+        nu_list, (c_n, c_e) = nu.tolist(), current.tolist()
+        at = self._hull(nu_list, rotation_t, (c_n, c_e))
         step = 1e-3
-        jacobian = np.column_stack([
-            (self._hull(nu, rotation_t, current + step * np.eye(2)[j]) - hull) / step
-            for j in range(2)])
+        north = self._hull(nu_list, rotation_t, (c_n + step, c_e))
+        east = self._hull(nu_list, rotation_t, (c_n, c_e + step))
+        hull = np.array(at)
+        jacobian = np.array([[(n - h) / step, (e_ - h) / step]
+                             for h, n, e_ in zip(at, north, east, strict=True)])
         alpha = 1.0 - math.exp(-dt / _FILTER_S)
         if self._nu_f is None:
             self._nu_f = nu.copy()

@@ -74,6 +74,8 @@ class NullSpaceDither:
         self._unit_n = float(limits.min()) if self.judged else 0.0
         self._basis: FloatArray | None = None
         self._direction = np.zeros(self.low_n.size)
+        self._direction_list = self._direction.tolist()
+        self._low_list, self._high_list = self.low_n.tolist(), self.high_n.tolist()
 
     def direction(self, null_space: FloatArray) -> FloatArray:
         """The dither's shape d (n thrusters) in ``null_space`` (n×r, orthonormal columns):
@@ -94,20 +96,29 @@ class NullSpaceDither:
 
     def apply(self, now_s: float, thrusts_n: FloatArray, null_space: FloatArray) -> FloatArray:
         """``thrusts_n`` (N) plus the dither at ``now_s`` (s) along :meth:`direction`, kept
-        within the limits: the same τ for the P whose ``null_space`` it is."""
+        within the limits: the same τ for the P whose ``null_space`` it is.
+
+        Plain floats over the n thrusters (every loop iteration; numpy's calls on six numbers
+        cost more than the sums)."""
         thrusts = np.asarray(thrusts_n, dtype=float)
         size = self.share * self._unit_n
-        if not self.judged or float(np.abs(thrusts[self.judged]).max()) < size:
+        values = thrusts.tolist()
+        if not self.judged or max(abs(values[i]) for i in self.judged) < size:
             return thrusts
         amplitude = size * math.sin(2.0 * math.pi * now_s / DITHER_PERIOD_S)
         if amplitude == 0.0:
             return thrusts
         if null_space is not self._basis:                # a new P: the allocator's new array
             self._basis, self._direction = null_space, self.direction(null_space)
-        step = amplitude * self._direction
-        room = np.where(step > 0.0, self.high_n - thrusts, thrusts - self.low_n)
-        moving = np.abs(step) > 1e-12
-        if not moving.any():
+            self._direction_list = self._direction.tolist()
+        steps = [amplitude * d for d in self._direction_list]
+        fit, moving = 1.0, False
+        for value, step, low, high in zip(values, steps, self._low_list, self._high_list,
+                                          strict=True):
+            if step > 1e-12:
+                fit, moving = min(fit, max(high - value, 0.0) / step), True
+            elif step < -1e-12:
+                fit, moving = min(fit, max(value - low, 0.0) / -step), True
+        if not moving:
             return thrusts
-        fit = float(np.min(np.clip(room[moving], 0.0, None) / np.abs(step[moving])))
-        return np.asarray(thrusts + min(1.0, fit) * step)
+        return np.array([value + fit * step for value, step in zip(values, steps, strict=True)])

@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: demo allocation-demo test lint typecheck bench bench-can bench-sim bench-autopilot \
-	bench-mavlink bench-scenario bench-telemetry campaign reliability clean
+	bench-mavlink bench-scenario bench-telemetry bench-loop-cost campaign reliability clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)

@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: demo allocation-demo test lint typecheck bench bench-can bench-sim bench-autopilot \
-	bench-mavlink bench-scenario bench-telemetry bench-loop-cost campaign reliability clean
+	bench-mavlink bench-scenario bench-telemetry bench-loop-cost profile-loop campaign reliability clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -93,6 +93,10 @@ bench-telemetry: $(STAMP)
 BASELINE ?= d205815
 bench-loop-cost: $(STAMP)
 	$(PY) bench/bench_loop_cost.py --baseline $(BASELINE)
+
+# Where the loop's time goes: a py-spy profile of the real-time autopilot, by stage (root).
+profile-loop: $(STAMP)
+	$(PY) bench/profile_loop.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache runs

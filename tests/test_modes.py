@@ -78,6 +78,29 @@ def test_alt_hold_stick_ramps_to_pilot_speed_and_on_release_brakes_to_the_stoppi
     assert mode.run(ctx).depth_m == sp.depth_m
 
 
+def test_a_released_heading_is_held_where_the_vehicle_stops_past_its_stopping_point() -> None:
+    """Released at 170° turning 45°/s (ATC_ACCEL_Y_MAX 90°/s²): the brake ends at 181.25°
+    (across ±180°). A vehicle that stops short of it is brought on to it; one that turns on
+    beyond it and stops there (its rate no longer forward) is held where it stopped, as
+    ArduSub holds the heading reached after a fast yaw: no swing back."""
+    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    for stopped_deg, held_deg in ((178.0, 181.25), (185.0, 185.0)):
+        mode = modes[MODE_NUMBERS["ALT_HOLD"]]
+        turning = estimate(yaw_rad=math.radians(170.0), r_rad_s=math.radians(45.0))
+        ctx = _ctx(turning)
+        mode.enter(ctx)
+        ctx.pilot = PilotInput(r=1.0)
+        mode.run(ctx)
+        ctx.pilot = PilotInput()
+        mode.run(ctx)
+        ctx.estimate = estimate(yaw_rad=math.remainder(math.radians(stopped_deg), 2 * math.pi))
+        for _ in range(100):
+            sp = mode.run(ctx)
+        assert sp.yaw_rad is not None
+        assert math.degrees(sp.yaw_rad) % 360.0 == pytest.approx(held_deg, abs=1e-3)
+        assert sp.yaw_rate_rad_s == pytest.approx(0.0, abs=1e-6)
+
+
 def _wp(n: float, e: float, d: float = 5.0, hold: float = 0.0, heading: float = math.nan,
         command: int = M.MAV_CMD_NAV_WAYPOINT, **params: float) -> MissionItem:
     return MissionItem(command, LOCAL, param1=hold, param4=heading, x=n, y=e, z=d, **params)

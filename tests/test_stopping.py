@@ -11,12 +11,19 @@ from autopilot.control.stopping import Brake, ShapedTarget, stopping_point
 
 
 def test_a_brake_ends_at_the_stopping_point_with_its_lag_and_holds_there() -> None:
+    """Released at 20 m going 0.5 m/s, braked at 1 m/s² through a 0.2 s lag: the path starts at
+    the vehicle at its rate, the brake is commanded at once for 0.5 s, and the path, lagging
+    it, comes to rest at the stopping point 0.5·0.2 + 0.5²/2 m on."""
     brake = Brake((20.0,), (0.5,), 1.0, lag_s=0.2)
     assert stopping_point((20.0,), (0.5,), 1.0, lag_s=0.2) == pytest.approx((20.225,))
-    assert brake.at(0.0) == ((pytest.approx(20.1),), (0.5,), (-1.0,))
-    position, rate, accel = brake.at(0.5)
-    assert position == pytest.approx((20.225,)) and rate == (0.0,) and accel == (0.0,)
-    assert brake.at(30.0)[0] == position
+    assert brake.at(0.0) == ((20.0,), (0.5,), (-1.0,))
+    position, rate, accel = brake.at(0.1)
+    assert 20.0 + 0.1 * 0.45 < position[0] < 20.05 and 0.45 < rate[0] < 0.5   # turning in
+    assert accel == (-1.0,) and brake.at(0.5)[2] == (0.0,)                    # command ends
+    position, rate, _ = brake.at(30.0)
+    assert position == pytest.approx((20.225,)) and rate == pytest.approx((0.0,))
+    without_lag = Brake((20.0,), (0.5,), 1.0)
+    assert without_lag.at(0.5) == ((pytest.approx(20.125),), (0.0,), (0.0,))
 
 
 def test_a_brake_in_two_axes_goes_straight_along_the_velocity() -> None:

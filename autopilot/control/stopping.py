@@ -76,9 +76,13 @@ class ShapedTarget:
 
 
 class Brake:
-    """The path a hold gives a vehicle released at ``position`` moving at ``rate``: from where
-    it will be when its thrust answers (``lag_s`` on at that rate) it brakes straight at
-    ``accel`` (> 0), from release on, to rest at the vehicle's :func:`stopping_point`."""
+    """The path a hold gives a vehicle released at ``position`` moving at ``rate``: the brake
+    is commanded at once (``accel``, > 0, straight against the rate, for speed/accel seconds)
+    and the vehicle follows that command through its thrust's lag (first order, ``lag_s``), so
+    the path goes on at the rate and turns into the brake, coming to rest at the vehicle's
+    :func:`stopping_point` (the lag's share, rate·lag, is the integral of the lagged rate's
+    excess). A target on this path is where the vehicle can be, not ahead of it: the feedback
+    has nothing to push against while the feed-forward brakes."""
 
     def __init__(self, position: Sequence[float], rate: Sequence[float], accel: float,
                  lag_s: float = 0.0) -> None:
@@ -94,15 +98,27 @@ class Brake:
         self.direction = tuple(r / speed for r in rate) if speed > 0.0 else (0.0,) * len(rate)
         self.stop = stopping_point(self.start, rate, accel, lag_s=lag_s)
 
-    def at(self, elapsed_s: float) -> tuple[tuple[float, ...], tuple[float, ...],
-                                            tuple[float, ...]]:
-        """Position, rate and the acceleration to command, ``elapsed_s`` after release."""
+    def _along(self, elapsed_s: float) -> tuple[float, float]:
+        """Distance gone and speed along the path, ``elapsed_s`` (≥ 0) after release."""
         s, a, lag = self.speed, self.accel, self.lag_s
         braking_s = s / a
-        t = min(max(0.0, elapsed_s), braking_s)
-        distance = s * lag + s * t - 0.5 * a * t * t
-        speed = s - a * t
-        command = -a if t < braking_s else 0.0
+        t = min(elapsed_s, braking_s)
+        settled = 1.0 - math.exp(-t / lag) if lag > 0.0 else 1.0
+        speed = s - a * (t - lag * settled)
+        distance = s * t - a * (0.5 * t * t - lag * t + lag * lag * settled)
+        if elapsed_s > braking_s and lag > 0.0:   # the lagged brake fades out after the command
+            fade = math.exp(-(elapsed_s - braking_s) / lag)
+            distance += speed * lag * (1.0 - fade)
+            speed *= fade
+        return distance, speed
+
+    def at(self, elapsed_s: float) -> tuple[tuple[float, ...], tuple[float, ...],
+                                            tuple[float, ...]]:
+        """Position and rate on the path and the acceleration to command (the brake, not its
+        lagged answer), ``elapsed_s`` after release."""
+        t = max(0.0, elapsed_s)
+        distance, speed = self._along(t)
+        command = -self.accel if t < self.speed / self.accel else 0.0
         u = self.direction
         return (tuple(p + d * distance for p, d in zip(self.start, u, strict=True)),
                 tuple(d * speed for d in u), tuple(d * command for d in u))

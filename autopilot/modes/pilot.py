@@ -83,6 +83,7 @@ class StickTarget:
         self.brake: Brake | None = None
         self._hold_at: Axes | None = None
         self._elapsed_s = 0.0
+        self._stopping = False
 
     def hold(self, position: Axes) -> None:
         """Hold ``position`` from the next :meth:`update` on (mode entry)."""
@@ -106,9 +107,24 @@ class StickTarget:
         if self.brake is None:   # released (or never held): brake from the vehicle's motion
             self.shaped = None
             self.brake, self._elapsed_s = Brake(position, rate, accel, lag_s), 0.0
+            self._stopping = self.brake.speed > 0.0
         else:
             self._elapsed_s += dt_s
+        if self._stopping and self._stopped(position, rate):
+            self._stopping = False
+            self.brake, self._elapsed_s = Brake(position, (0.0,) * len(rate), accel), 0.0
         return self.brake.at(self._elapsed_s)
+
+    def _stopped(self, position: Axes, rate: Axes) -> bool:
+        """Whether the vehicle, braking, has come to rest (its rate along the brake no longer
+        forward) beyond the brake's end: then the hold moves to where it stopped, as ArduSub
+        holds the heading and depth where the vehicle stops rather than swing it back."""
+        assert self.brake is not None
+        u = self.brake.direction
+        if sum(d * r for d, r in zip(u, rate, strict=True)) > 0.0:
+            return False
+        self._stopping = False
+        return sum(d * (p - s) for d, p, s in zip(u, position, self.brake.stop, strict=True)) > 0.0
 
 
 class HeadingHold:
@@ -131,6 +147,9 @@ class HeadingHold:
         if rate and shaped is not None:   # keep the turning target within its lead of the yaw
             limit = _lead_limit(c.yaw_rate_rad_s, c.yaw_accel_rad_s2)
             shaped.place((yaw + max(-limit, min(limit, wrap_pi(shaped.position[0] - yaw))),))
+        brake = self.target.brake   # the yaw unwrapped near the brake's end (its path is)
+        if brake is not None:
+            yaw = brake.stop[0] + wrap_pi(yaw - brake.stop[0])
         (target,), (target_rate,), (accel,) = self.target.update(
             (rate,), (yaw,), (_yaw_rate(est),), c.yaw_accel_rad_s2, ctx.thrust_lag_s, ctx.dt_s)
         sp.yaw_rad, sp.yaw_rate_rad_s, sp.yaw_accel_rad_s2 = wrap_pi(target), target_rate, accel

@@ -133,9 +133,13 @@ _DVL_SPEED_MAX_M_S = 10.0
 _POSITION_RANGE_M = 1.0e6
 # The velocity bias starts at 5 mm/s, a bottom-locked DVL's own error: with a wider prior it
 # learns the USBL's noise and dead-reckons on it (in the tests' run, 0.1 m/s gave 1.1 m error
-# after a 30 s USBL outage, 5 mm/s gave 0.5 m).
+# after a 30 s USBL outage, 5 mm/s gave 0.5 m). The gyro z bias starts at 2 mrad/s (0.11°/s), a
+# MEMS gyro's residual after its start-up calibration (the simulator's: 0.5 mrad/s): with
+# 10 mrad/s it took the drift of the tilt-compensated heading, while roll and pitch converge
+# (×tan 70° of dip at Gdynia), for a bias: −0.28°/s 3 s after start against a true −0.03°/s,
+# and the heading ran 1° ahead after a fast yaw (bench/bench_pilot_stopping.py).
 _INITIAL_SIGMA = {N: 1.0e3, E: 1.0e3, D: 1.0e2, PSI: math.pi, U: 1.0, V: 1.0, W: 1.0, R_: 0.5,
-                  BR: 0.01, CN: 0.005, CE: 0.005}
+                  BR: 0.002, CN: 0.005, CE: 0.005}
 GDYNIA_DECLINATION_RAD = math.atan2(0.018, 0.172)
 """Declination of the Earth field at Gdynia (about +6°), the default origin of the simulator and
 the autopilot: ``COMPASS_DEC``'s default. Set it for another site."""

@@ -21,9 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tests.pilot_runs import Figures, figures, release_run  # noqa: E402
-
-CURRENT = (0.3, 45.0)
+from tests.pilot_runs import CURRENT, Figures, figures, release_run  # noqa: E402
 
 
 def _row(label: str, unit: str, f: Figures) -> str:

@@ -20,6 +20,8 @@ from hal.frames import rotation_ned_from_body
 from tests.closed_loop import ClosedLoop
 
 NEUTRAL = (0, 0, 500, 0)
+CURRENT = (0.3, 45.0)
+"""The sea current of the heading and position runs (m/s, toward degrees)."""
 
 
 @dataclass(frozen=True)
@@ -71,14 +73,22 @@ def ned_velocity(eta: np.ndarray, nu: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class Figures:
     """One axis after a release (m or deg): the rate at release, past the stopping point (with
-    the thrust's lag) and past the kinematic one at the peak, the largest excursion from the
-    target held over ``window_s`` from the peak, and how far it came back from the peak."""
+    the thrust's lag) and past the kinematic one where the vehicle first stopped (the peak),
+    the largest excursion from the target held over ``window_s`` from the peak, and how far it
+    came back from the peak."""
 
     rate: float
     past_stop: float
     past_kinematic: float
     excursion: float
     back: float
+
+
+def _first_stop(forward: np.ndarray) -> int:
+    """The index where a motion (values growing forward from the first) first stops: the first
+    sample not beyond the one before it (the last sample if it never stops)."""
+    back = np.flatnonzero(np.diff(forward) <= 0.0)
+    return int(back[0]) if back.size else len(forward) - 1
 
 
 def figures(run: Released, axis: str, window_s: float) -> Figures:
@@ -101,7 +111,7 @@ def figures(run: Released, axis: str, window_s: float) -> Figures:
     sign = 1.0 if rate >= 0 else -1.0
     (stop,) = stopping_point((values[0],), (rate,), accel, lag_s=lag)
     (kinematic,) = stopping_point((values[0],), (rate,), accel)
-    k = int(np.argmax(sign * values))
+    k = _first_stop(sign * values)
     peak = values[k]
     window = t[i:][k:] <= t[i + k] + window_s
     scale = math.degrees(1.0) if axis == "heading" else 1.0

@@ -4,20 +4,18 @@ truth: after a full-rate move and release the vehicle stops near its stopping po
 braked at the configured acceleration from where it was let go), holds there, and does not
 come back.
 
-The depth run uses the real estimator on noisy sensors; the heading and position runs are about
-control alone and read the true state (``truth_estimator``).
+Every run uses the real estimator on the simulator's noisy sensors; the heading and position
+runs fly in a 0.3 m/s current, as the figures of bench/bench_pilot_stopping.py.
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from autopilot.control.stopping import stopping_point
-from tests.pilot_runs import figures, release_run
+from tests.pilot_runs import CURRENT, figures, release_run
 
 
 @pytest.mark.parametrize("buoyancy", ["0", "10", "-10"])
@@ -39,38 +37,32 @@ def test_alt_hold_after_a_full_rate_descent_to_20_m_stops_at_the_stopping_point_
 
 
 def test_heading_after_a_full_rate_yaw_stops_and_holds_within_2_deg(tmp_path: Path) -> None:
-    """Full yaw stick (ATC_RATE_Y_MAX 45°/s) for 3 s in ALT_HOLD, released: the heading comes
-    to rest at the heading held and stays within ±2° of it, without swinging back past it."""
+    """Full yaw stick (ATC_RATE_Y_MAX 45°/s) for 3 s in ALT_HOLD, released, real estimator
+    in a 0.3 m/s current: the heading is held where the vehicle stopped, within ±2° of it for
+    10 s, and does not swing back by more than 1°."""
     run = release_run(tmp_path, "ALT_HOLD", (0, 0, 500, 1000),
-                      lambda loop: loop.clock.now_s() >= 5.0, 10.0, truth_estimator=True)
-    t, eta, nu, v, i = (run.truth["t_s"], run.truth["eta"], run.truth["nu"], run.vehicle,
-                        run.index)
-    release_s = run.release_s
-    assert math.degrees(nu[i, 5]) > 40.0                       # it was turning at full rate
-    held = v.setpoints.yaw_rad
-    assert held is not None
-    error = np.degrees([math.remainder(y - held, 2 * math.pi) for y in eta[i:, 5]])
-    assert np.max(error) <= 3.0                               # at most this far past it
-    settled = t[i:] >= release_s + 2.0
-    assert np.max(np.abs(error[settled])) <= 2.0
-    # braked toward the stopping heading: held within its lag lead of the kinematic point
-    (stop,) = stopping_point((eta[i, 5],), (nu[i, 5],), v.mode_config.yaw_accel_rad_s2)
-    assert 0.0 <= math.degrees(math.remainder(held - stop, 2 * math.pi)) <= 12.0
+                      lambda loop: loop.clock.now_s() >= 5.0, 15.0, truth_estimator=False,
+                      current=CURRENT)
+    f = figures(run, "heading", 10.0)
+    assert f.rate > 40.0                                      # it was turning at full rate
+    assert f.past_stop <= 7.0   # the thrust's reversal answers later than its time constant
+    assert f.excursion <= 2.0
+    assert f.back <= 1.0                                      # no bounce back
 
 
 def test_poshold_after_a_full_speed_surge_stops_and_holds_within_0_3_m(tmp_path: Path) -> None:
-    """Full surge stick (WPNAV_SPEED 1 m/s) for 6 s in POSHOLD, released: the vehicle stops no
-    more than 0.3 m past the position held, holds within 0.3 m and does not come back by more
-    than that."""
+    """Full surge stick (WPNAV_SPEED 1 m/s) for 6 s in POSHOLD, released, real estimator in a
+    0.3 m/s current: the vehicle stops no more than 0.3 m past its stopping point, holds within
+    0.3 m of the point held for 10 s, and comes back from where it stopped by less than that."""
     run = release_run(tmp_path, "POSHOLD", (1000, 0, 500, 0),
-                      lambda loop: loop.clock.now_s() >= 9.0, 10.0, truth_estimator=True)
-    t, eta, v, i, release_s = (run.truth["t_s"], run.truth["eta"], run.vehicle, run.index,
-                               run.release_s)
-    north = eta[i:, 0]
+                      lambda loop: loop.clock.now_s() >= 9.0, 15.0, truth_estimator=False,
+                      current=CURRENT)
+    f = figures(run, "north", 10.0)
+    assert f.rate > 0.9                                       # it was at full speed
+    assert f.past_stop <= 0.3
+    assert f.excursion <= 0.3
+    assert f.back <= 0.25
+    v = run.vehicle
     assert v.setpoints.north_m is not None and v.setpoints.east_m is not None
-    held_n, held_e = v.setpoints.north_m, v.setpoints.east_m
-    peak = int(np.argmax(north))
-    assert north[peak] - held_n <= 0.3
-    assert north[peak] - np.min(north[peak:]) <= 0.3          # no bounce back
-    settled = t[i:] >= release_s + 3.0
-    assert np.max(np.hypot(north[settled] - held_n, eta[i:, 1][settled] - held_e)) <= 0.3
+    eta = run.truth["eta"][run.index:]
+    assert np.max(np.abs(eta[:, 1] - v.setpoints.east_m)) <= 0.3   # and across the track

@@ -150,7 +150,11 @@ class Setpoints:
     roll ``pitch_rad``/``roll_rad`` (None: free); horizontal position ``north_m``/``east_m`` with
     the velocity ``vel_north_m_s``/``vel_east_m_s`` and acceleration
     ``accel_north_m_s2``/``accel_east_m_s2`` (NED) as feed-forward, or, with
-    ``velocity_hold``, that velocity alone, else ``surge_n``/``sway_n``.
+    ``velocity_hold``, that velocity alone, else ``surge_n``/``sway_n``. ``depth_braking``,
+    ``yaw_braking``, ``horizontal_braking``: that target is braking after a release (a
+    ``Brake`` of ``autopilot.control.stopping``), so its loop's integral holds what it had: the
+    error while the thrust catches up with the brake is no force to learn, and learnt it pulls
+    the vehicle back once stopped.
     """
 
     depth_m: float | None = None
@@ -172,6 +176,9 @@ class Setpoints:
     velocity_hold: bool = False
     surge_n: float = 0.0
     sway_n: float = 0.0
+    depth_braking: bool = False
+    yaw_braking: bool = False
+    horizontal_braking: bool = False
 
 
 def _limit_norm(a: float, b: float, limit: float) -> tuple[float, float]:
@@ -256,7 +263,8 @@ class Controller:
 
         if sp.depth_m is not None and ctl[2]:
             a = self.depth.hold(sp.depth_m - est.depth_m, vd, dt_s, rate_ff=sp.depth_rate_m_s,
-                                accel_ff=sp.depth_accel_m_s2, blocked=blocked[2])
+                                accel_ff=sp.depth_accel_m_s2, blocked=blocked[2],
+                                integrate=not sp.depth_braking)
             rt = self.depth.rate_target
             drag = (self.d_lin[2] + self.d_quad[2] * abs(rt)) * rt
             f_ned[2] = m[2] * a + self.buoyancy_n + self.config.drag_ff * drag
@@ -281,10 +289,11 @@ class Controller:
             bx = blocked[0] if ctl[0] else 0
             by = blocked[1] if ctl[1] else 0
             bn, be = cp * bx - sp_ * by, sp_ * bx + cp * by
+            learn = not sp.horizontal_braking
             an = self.north.track_rate(tn, vn, dt_s, accel_ff=sp.accel_north_m_s2,
-                                       blocked=int(round(bn)))
+                                       blocked=int(round(bn)), integrate=learn)
             ae = self.east.track_rate(te, ve, dt_s, accel_ff=sp.accel_east_m_s2,
-                                      blocked=int(round(be)))
+                                      blocked=int(round(be)), integrate=learn)
             # body surge/sway acceleration (yaw rotation) times inertia, plus drag feed-forward
             ax, ay = cp * an + sp_ * ae, -sp_ * an + cp * ae
             cn, ce = est.current_north_m_s, est.current_east_m_s
@@ -310,7 +319,7 @@ class Controller:
             yaw_rate = (q * sf + r * cf) / ct
             a = self.yaw.hold(wrap_pi(sp.yaw_rad - psi), yaw_rate, dt_s,
                               rate_ff=sp.yaw_rate_rad_s, accel_ff=sp.yaw_accel_rad_s2,
-                              blocked=blocked[5])
+                              blocked=blocked[5], integrate=not sp.yaw_braking)
             rt = self.yaw.rate_target
             drag = (self.d_lin[5] + self.d_quad[5] * abs(rt)) * rt
             tau[5] = m[5] * a + self.config.drag_ff * drag

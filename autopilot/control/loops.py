@@ -47,22 +47,26 @@ class CascadeLoop:
         self._engaged = False
 
     def hold(self, error: float, rate: float, dt_s: float, *, rate_ff: float = 0.0,
-             accel_ff: float = 0.0, blocked: int = 0) -> float:
+             accel_ff: float = 0.0, blocked: int = 0, integrate: bool = True) -> float:
         """Acceleration for a position/angle ``error`` (target − measured) at measured ``rate``;
-        ``rate_ff`` is the target's own rate (feed-forward)."""
+        ``rate_ff`` is the target's own rate (feed-forward); ``integrate`` as
+        :meth:`track_rate`'s."""
         g = self.gains
         target = max(-g.rate_limit, min(g.rate_limit, g.pos_p * error + rate_ff))
         if not self._engaged:
             self.rate_target = rate       # bumpless: start the rate target from the rate
         step = g.rate_slew * dt_s
         target = max(self.rate_target - step, min(self.rate_target + step, target))
-        return self.track_rate(target, rate, dt_s, accel_ff=accel_ff, blocked=blocked)
+        return self.track_rate(target, rate, dt_s, accel_ff=accel_ff, blocked=blocked,
+                               integrate=integrate)
 
     def track_rate(self, rate_target: float, rate: float, dt_s: float, *,
-                   accel_ff: float = 0.0, blocked: int = 0) -> float:
-        """Acceleration to follow ``rate_target`` (the inner loop only)."""
+                   accel_ff: float = 0.0, blocked: int = 0, integrate: bool = True) -> float:
+        """Acceleration to follow ``rate_target`` (the inner loop only); ``integrate`` False
+        holds the integral (the target brakes: its error is the thrust's lag, not a force)."""
         self.rate_target = rate_target
         self._engaged = True
         err = rate_target - rate
-        return self.rate.update(err, dt_s, feed_forward=accel_ff, blocked=blocked)
+        return self.rate.update(err, dt_s, feed_forward=accel_ff, blocked=blocked,
+                                integrate=integrate)
 

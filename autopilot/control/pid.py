@@ -52,14 +52,15 @@ class PID:
         self.integral = _clamp(integral, self.i_limit)
 
     def update(self, error: float, dt_s: float, *, error_rate: float = 0.0,
-               feed_forward: float = 0.0, blocked: int = 0) -> float:
-        """One step: the output for ``error`` over ``dt_s`` seconds (see the class docstring)."""
+               feed_forward: float = 0.0, blocked: int = 0, integrate: bool = True) -> float:
+        """One step: the output for ``error`` over ``dt_s`` seconds (see the class docstring);
+        ``integrate`` False holds the integral as it is (an error that is no force to learn)."""
         p = self.kp * error
         d = self.kd * error_rate
         unlimited = p + self.integral + d + feed_forward
         push = self.ki * error
         at_limit = abs(unlimited) >= self.out_limit and push * unlimited > 0.0
-        if push != 0.0 and not at_limit and not (blocked and blocked * push > 0.0):
+        if integrate and push != 0.0 and not at_limit and not (blocked and blocked * push > 0.0):
             self.integral = _clamp(self.integral + push * dt_s, self.i_limit)
         self.output = _clamp(p + self.integral + d + feed_forward, self.out_limit)
         return self.output

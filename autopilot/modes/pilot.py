@@ -85,6 +85,11 @@ class StickTarget:
         self._elapsed_s = 0.0
         self._stopping = False
 
+    @property
+    def braking(self) -> bool:
+        """Released and braking: the vehicle has not come to rest yet."""
+        return self._stopping
+
     def hold(self, position: Axes) -> None:
         """Hold ``position`` from the next :meth:`update` on (mode entry)."""
         self.shaped, self.brake, self._hold_at = None, None, position
@@ -153,6 +158,7 @@ class HeadingHold:
         (target,), (target_rate,), (accel,) = self.target.update(
             (rate,), (yaw,), (_yaw_rate(est),), c.yaw_accel_rad_s2, ctx.thrust_lag_s, ctx.dt_s)
         sp.yaw_rad, sp.yaw_rate_rad_s, sp.yaw_accel_rad_s2 = wrap_pi(target), target_rate, accel
+        sp.yaw_braking = self.target.braking
 
 
 class DepthHold:
@@ -182,6 +188,7 @@ class DepthHold:
         if target <= 0.0:   # the surface: no higher
             target, target_rate, accel = 0.0, max(0.0, target_rate), 0.0
         sp.depth_m, sp.depth_rate_m_s, sp.depth_accel_m_s2 = target, target_rate, accel
+        sp.depth_braking = self.target.braking
 
 
 class PositionHold:
@@ -210,3 +217,4 @@ class PositionHold:
             (sp.accel_north_m_s2, sp.accel_east_m_s2) = self.target.update(
             (0.0, 0.0), (est.north_m, est.east_m), _horizontal_velocity(est), c.accel_xy_m_s2,
             ctx.thrust_lag_s, ctx.dt_s)
+        sp.horizontal_braking = self.target.braking

@@ -1,7 +1,8 @@
 """The joystick's buttons as ArduSub reads them (``ArduSub/joystick.cpp``): MANUAL_CONTROL's
-``buttons`` bit i is button i; ``BTNi_FUNCTION`` is what it does, ``BTNi_SFUNCTION`` what it
-does while the shift button is held. Functions act on the press (edge-triggered: a button held
-down acts once), with ArduSub's numbers and its default map.
+``buttons`` bit i is button i (0…15) and its extension ``buttons2`` bit i button 16 + i, as
+ArduSub joins them (``buttons | buttons2 << 16``); ``BTNi_FUNCTION`` (i 0…31) is what it does,
+``BTNi_SFUNCTION`` what it does while the shift button is held. Functions act on the press
+(edge-triggered: a button held down acts once), with ArduSub's numbers and its default map.
 
 Imports ``autopilot.events`` and ``autopilot.params``; never the loop (the vehicle is any
 object with :class:`Pilotable`'s methods).
@@ -26,7 +27,8 @@ from typing import Protocol
 from autopilot.events import Severity
 from autopilot.params import ParamDef, values_for
 
-BUTTONS = 16
+BUTTONS = 32
+"""Buttons 0…31: ``buttons`` and ``buttons2`` (ArduSub's BTN0_ … BTN31_)."""
 SHIFT, ARM_TOGGLE, ARM, DISARM = 1, 2, 3, 4
 MODE_FUNCTIONS = {5: "MANUAL", 6: "STABILIZE", 7: "ALT_HOLD", 8: "POSHOLD", 9: "AUTO",
                   11: "GUIDED"}
@@ -40,13 +42,15 @@ DEFAULT_MAP: tuple[tuple[int, int], ...] = (
     (48, 0), (23, 27), (22, 26), (42, 47),
     (43, 46), (33, 45), (32, 44), (0, 0),
 )
-"""ArduSub's ``default_js_buttons``: (function, shift function) of buttons 0…15."""
+"""ArduSub's ``default_js_buttons``: (function, shift function) of buttons 0…15; 16…31 have
+none (ArduSub sets no default for them)."""
 
 PARAMETERS: tuple[ParamDef, ...] = tuple(
     ParamDef(f"BTN{i}_{kind}FUNCTION", float(pair[k]), 0.0, 111.0, "",
              f"Button {i} function{' with shift held' if kind else ''} (ArduSub's numbers)",
              integer=True)
-    for i, pair in enumerate(DEFAULT_MAP) for k, kind in enumerate(("", "S"))) + (
+    for i, pair in enumerate(DEFAULT_MAP + ((0, 0),) * (BUTTONS - len(DEFAULT_MAP)))
+    for k, kind in enumerate(("", "S"))) + (
     ParamDef("JS_GAIN_MIN", 0.25, 0.1, 0.8, "", "Lowest pilot gain the gain buttons set"),
     ParamDef("JS_GAIN_MAX", 1.0, 0.2, 1.0, "", "Highest pilot gain the gain buttons set"),
     ParamDef("JS_GAIN_STEPS", 4.0, 1.0, 10.0, "", "Gain settings from min to max", integer=True),
@@ -104,8 +108,9 @@ class Joystick:
         self._last_sticks = (0, 0, 500)
 
     def update(self, buttons: int, x: int, y: int, z: int, vehicle: Pilotable) -> None:
-        """A MANUAL_CONTROL's ``buttons`` and sticks (x, y −1000…1000, z 0…1000): act on each
-        button pressed since the last one, shift read first."""
+        """A MANUAL_CONTROL's buttons (bits 0…31: ``buttons | buttons2 << 16``) and sticks
+        (x, y −1000…1000, z 0…1000): act on each button pressed since the last one, shift read
+        first."""
         c = self.config
         pressed = buttons & ~self._buttons
         self._buttons = buttons

@@ -288,15 +288,17 @@ class Vehicle:
         self.say(Severity.INFO, f"Mode {target.name}")
         return Result(True)
 
-    def pilot_input(self, x: float, y: float, z: float, r: float, buttons: int = 0) -> None:
+    def pilot_input(self, x: float, y: float, z: float, r: float, buttons: int = 0,
+                    pitch: float = 0.0, roll: float = 0.0) -> None:
         """MANUAL_CONTROL as ArduSub reads it (x, y, r −1000…1000; z 0…1000, 500 neutral; the
-        buttons through :class:`~autopilot.joystick.Joystick`, its input hold added)."""
+        buttons, bits 0…31, through :class:`~autopilot.joystick.Joystick`, its input hold
+        added; ``pitch`` and ``roll`` its ``s`` and ``t``, 0 where absent)."""
         now = self.clock.now_s()
         self.joystick.update(int(buttons), int(x), int(y), int(z), self)
         if self.joystick.gain != self.mode_config.pilot_gain:
             self._use_gain()
         x, y, z = self.joystick.sticks(int(x), int(y), int(z))
-        self.pilot = PilotInput.from_manual_control(x, y, z, r, buttons, now)
+        self.pilot = PilotInput.from_manual_control(x, y, z, r, buttons, now, pitch, roll)
         self.failsafes.pilot_input(now)
 
     def gcs_heartbeat(self, now_s: float | None = None) -> None:

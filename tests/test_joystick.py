@@ -16,7 +16,7 @@ from hal.mavlink import mavlink2, mavutil
 from mission.ground import GroundStationError
 from tests.stack import Stack
 
-B = {i: 1 << i for i in range(16)}
+B = {i: 1 << i for i in range(32)}
 
 
 class Recorder:
@@ -62,6 +62,19 @@ def test_the_default_map_is_ardusubs_and_a_press_acts_once() -> None:
     for buttons in (B[6], 0, B[1], B[3], B[4]):
         js.update(buttons, 0, 0, 500, v)
     assert v.calls[2:] == ["arm", "mode MANUAL", "mode STABILIZE", "disarm"]
+
+
+def test_buttons_16_to_31_of_buttons2_take_their_btn_parameters_and_shift() -> None:
+    """Buttons 16…31 (MANUAL_CONTROL's buttons2, bit i − 16) have ArduSub's BTN16…31
+    parameters, no function by default; set, they act as the first sixteen do."""
+    js, v = _joystick(), Recorder()
+    js.update(B[16] | B[31], 0, 0, 500, v)
+    assert v.calls == [] and v.said == []
+    js = _joystick(BTN20_FUNCTION=8, BTN31_FUNCTION=1, BTN20_SFUNCTION=6)
+    js.update(B[20], 0, 0, 500, v)
+    js.update(0, 0, 0, 500, v)
+    js.update(B[31] | B[20], 0, 0, 500, v)           # button 31 is a shift button now
+    assert v.calls == ["mode POSHOLD", "mode STABILIZE"]
 
 
 def test_gain_steps_between_js_gain_min_and_max_and_says_so() -> None:
@@ -155,3 +168,41 @@ def test_buttons_from_a_pymavlink_manual_control_change_mode_arm_gain_and_disarm
     prearm = [t for t in texts if t.startswith("PreArm:")]
     assert prearm and prearm[0] in str(refused.value)
     assert beat(lambda m: not armed(m))
+
+
+def test_buttons2_and_the_pitch_axis_s_from_a_pymavlink_manual_control(stack: Stack) -> None:
+    """With BTN16_FUNCTION set to 7 from the ground station, button 16 (buttons2 bit 0)
+    changes the mode to ALT_HOLD; in MANUAL, armed, s = 40 (a tenth of full pitch: at full
+    stick Ukwiał's 525 N·m of pitch beat its 279 N·m of righting and flip it) with
+    enabled_extensions bit 0 drives the vertical thrusters V1 and V2 apart, a pitch moment;
+    the same s without the bit, or t (roll, which Ukwiał's thrusters cannot give) with its
+    bit, drives nothing."""
+    gcs = stack.gcs
+    assert gcs.param_set("BTN16_FUNCTION", 7) == 7
+
+    def send(buttons2: int = 0, extensions: int = 0, s: int = 0, t: int = 0,
+             messages: int = 10) -> None:
+        for _ in range(messages):
+            gcs.conn.mav.manual_control_send(gcs.target_system, 0, 0, 500, 0, 0, buttons2,
+                                             extensions, s, t)
+            gcs.pump(0.05)
+
+    send(buttons2=1, messages=5)
+    send(messages=1)
+    beat = gcs.wait(("HEARTBEAT",), 20.0, lambda m: m.type == mavlink2.MAV_TYPE_SUBMARINE
+                    and mavutil.mode_string_v10(m) == "ALT_HOLD")
+    assert beat is not None
+    gcs.set_mode("MANUAL")
+    gcs.arm()
+
+    def vertical(extensions: int, s: int = 0, t: int = 0) -> tuple[int, int]:
+        send(extensions=extensions, s=s, t=t)
+        gcs.wait(("SERVO_OUTPUT_RAW",), 5.0)                  # one that may predate the sticks
+        last = gcs.wait(("SERVO_OUTPUT_RAW",), 5.0)
+        assert last is not None
+        return last.servo5_raw, last.servo6_raw               # V1 (bow), V2 (stern)
+
+    assert vertical(0, s=40) == (1500, 1500)
+    assert vertical(2, t=400) == (1500, 1500)
+    bow, stern = vertical(1, s=40)
+    assert bow - 1500 == -(stern - 1500) and abs(bow - 1500) > 20

@@ -31,14 +31,18 @@ def test_manual_control_units_map_as_ardusub() -> None:
     assert (p.x, p.y, p.z, p.r, p.buttons) == (1.0, -0.5, 0.0, 1.0, 3)
     assert PilotInput.from_manual_control(0, 0, 1000, 0, 0, 0.0).z == 1.0     # full up
     assert PilotInput.from_manual_control(0, 0, 0, 0, 0, 0.0).z == -1.0       # full down
+    # s and t as ArduSub adds them to its pitch and roll channels' 1500 µs: ±400 is full
+    p = PilotInput.from_manual_control(0, 0, 500, 0, 1 << 20, 0.0, pitch=200, roll=-900)
+    assert (p.pitch, p.roll, p.buttons) == (0.5, -1.0, 1 << 20)
 
 
 def test_manual_mode_is_stick_times_gain_times_axis_authority() -> None:
     modes = build_modes(lambda item: (item.x, item.y, item.z))
     ctx = _ctx(JS_GAIN_DEFAULT=0.5)
-    ctx.pilot = PilotInput(x=1.0, y=-1.0, z=1.0, r=0.5)
+    ctx.pilot = PilotInput(x=1.0, y=-1.0, z=1.0, r=0.5, pitch=0.5, roll=-1.0)
     sp = modes[MODE_NUMBERS["MANUAL"]].run(ctx)
     assert (sp.surge_n, sp.sway_n, sp.heave_n, sp.yaw_moment_nm) == (50.0, -25.0, -40.0, 7.5)
+    assert (sp.pitch_moment_nm, sp.roll_moment_nm) == (20.0, 0.0)   # not scaled by the gain
     assert sp.depth_m is None and sp.yaw_rad is None and sp.pitch_rad is None
 
 

@@ -147,7 +147,8 @@ class Setpoints:
     depth ``depth_m`` (m, down) with ``depth_rate_m_s`` and ``depth_accel_m_s2`` its
     feed-forward rate and acceleration (down +), else ``heave_n``; heading ``yaw_rad`` with
     ``yaw_rate_rad_s`` and ``yaw_accel_rad_s2``, else ``yaw_moment_nm``; pitch and
-    roll ``pitch_rad``/``roll_rad`` (None: free); horizontal position ``north_m``/``east_m`` with
+    roll ``pitch_rad``/``roll_rad``, or None and the moments ``pitch_moment_nm`` (nose up +)
+    and ``roll_moment_nm`` (right +); horizontal position ``north_m``/``east_m`` with
     the velocity ``vel_north_m_s``/``vel_east_m_s`` and acceleration
     ``accel_north_m_s2``/``accel_east_m_s2`` (NED) as feed-forward, or, with
     ``velocity_hold``, that velocity alone, else ``surge_n``/``sway_n``. ``depth_braking``,
@@ -167,6 +168,8 @@ class Setpoints:
     yaw_moment_nm: float = 0.0
     pitch_rad: float | None = 0.0
     roll_rad: float | None = 0.0
+    pitch_moment_nm: float = 0.0
+    roll_moment_nm: float = 0.0
     north_m: float | None = None
     east_m: float | None = None
     vel_north_m_s: float = 0.0
@@ -331,10 +334,12 @@ class Controller:
             tau[4] = m[4] * a
         else:
             self.pitch.reset()
+            tau[4] = sp.pitch_moment_nm
         if sp.roll_rad is not None and ctl[3]:
             a = self.roll.hold(wrap_pi(sp.roll_rad - phi), p + (q * sf + r * cf) * st / ct, dt_s,
                                blocked=blocked[3])
             tau[3] = m[3] * a
         else:
             self.roll.reset()
+            tau[3] = sp.roll_moment_nm
         return [t if c else 0.0 for t, c in zip(tau, ctl, strict=True)]

@@ -45,6 +45,9 @@ DEFAULT_GCS_URLS = ("udpout:127.0.0.1:14550", "tcpin:127.0.0.1:5760")
 RC_NO_CHANGE = (0, 65535)
 """RC_CHANNELS_OVERRIDE values that leave a channel as it was."""
 
+EXTENSION_PITCH, EXTENSION_ROLL = 1, 2
+"""MANUAL_CONTROL ``enabled_extensions`` bits: ``s`` (pitch) and ``t`` (roll) are valid."""
+
 FTP_OPCODE_NAK = 129
 FTP_ERROR_UNKNOWN_COMMAND = 7
 
@@ -67,7 +70,8 @@ class MissionService(Protocol):
 class GcsVehicle(VehicleCommands, Protocol):
     """What the ground-station service asks of the vehicle besides commands."""
 
-    def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int) -> None: ...
+    def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int, pitch: int = 0,
+                    roll: int = 0) -> None: ...
 
     def gcs_heartbeat(self, now_s: float) -> None: ...
 
@@ -212,7 +216,12 @@ class GroundStations:
 
     def _manual_control(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
         if msg.target in (0, self.commands.system_id) and self._from_pilot(msg):
-            self.vehicle.pilot_input(msg.x, msg.y, msg.z, msg.r, msg.buttons)
+            # the extensions (0 from a sender without them): buttons 16…31, and the pitch and
+            # roll axes s and t where enabled_extensions says they are valid
+            buttons = msg.buttons | msg.buttons2 << 16
+            pitch = msg.s if msg.enabled_extensions & EXTENSION_PITCH else 0
+            roll = msg.t if msg.enabled_extensions & EXTENSION_ROLL else 0
+            self.vehicle.pilot_input(msg.x, msg.y, msg.z, msg.r, buttons, pitch, roll)
         return []
 
     def _rc_override(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:

@@ -79,9 +79,10 @@ class VehicleFace:
         """CONDITION_YAW."""
         return self.vehicle.condition_yaw(heading_deg, rate_deg_s, direction, relative)
 
-    def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int) -> None:
-        """MANUAL_CONTROL axes as ArduSub reads them."""
-        self.vehicle.pilot_input(x, y, z, r, buttons)
+    def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int, pitch: int = 0,
+                    roll: int = 0) -> None:
+        """MANUAL_CONTROL axes as ArduSub reads them (buttons 0…31, pitch ``s``, roll ``t``)."""
+        self.vehicle.pilot_input(x, y, z, r, buttons, pitch, roll)
 
     def gcs_heartbeat(self, now_s: float) -> None:
         """A heartbeat of the pilot's ground station (the GCS failsafe)."""

@@ -8,7 +8,13 @@ Pilot input arrives as MANUAL_CONTROL units and is kept normalised (:class:`Pilo
 forward, y right, r yaw right in −1…1 from −1000…1000; z from 0…1000 with 500 neutral to
 −1…1, positive **up** (ArduSub's throttle: stick up ascends). Manual forces are the stick times the
 pilot gain (``JS_GAIN_DEFAULT``, then the joystick's gain buttons, ``autopilot.joystick``) times
-the largest force the thrusters give on that axis alone.
+the largest force the thrusters give on that axis alone. MANUAL_CONTROL's extension axes ``s``
+(pitch, nose up +) and ``t`` (roll, right +), when its ``enabled_extensions`` bits 0 and 1 say
+they are there, are ArduSub's pitch and roll inputs: ArduSub adds them to its pitch and roll
+channels' 1500 µs as they are, not scaled by the gain, so ±400 is full stick; MANUAL turns them
+into pitch and roll moments (ArduSub's MANUAL sets the motors' pitch and roll so); the modes
+that hold the attitude level do not read them (ArduSub's lean them to ±ANGLE_MAX; neither
+shipped frame is flown leaning).
 """
 
 from __future__ import annotations
@@ -21,6 +27,9 @@ from typing import Any, ClassVar
 from autopilot.control.controller import Setpoints
 from autopilot.events import EventQueue
 from autopilot.params import ParamDef, values_for
+
+_EXTENSION_FULL = 400.0
+"""MANUAL_CONTROL ``s`` / ``t`` at full pitch / roll stick (ArduSub: 1500 ± 400 µs)."""
 
 PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("JS_GAIN_DEFAULT", 0.5, 0.1, 1.0, "", "Pilot gain: share of full thrust at full "
@@ -80,15 +89,19 @@ class PilotInput:
     r: float = 0.0
     buttons: int = 0
     time_s: float | None = None
+    pitch: float = 0.0
+    roll: float = 0.0
 
     @classmethod
     def from_manual_control(cls, x: float, y: float, z: float, r: float, buttons: int,
-                            time_s: float) -> PilotInput:
-        """From MANUAL_CONTROL units (x, y, r −1000…1000; z 0…1000, 500 neutral), clamped."""
-        def unit(value: float) -> float:
-            return max(-1.0, min(1.0, value / 1000.0))
+                            time_s: float, pitch: float = 0.0, roll: float = 0.0) -> PilotInput:
+        """From MANUAL_CONTROL units (x, y, r −1000…1000; z 0…1000, 500 neutral), clamped;
+        ``pitch`` and ``roll`` its ``s`` and ``t`` as ArduSub reads them: added to its pitch
+        and roll channels' 1500 µs, so ±400 is full stick."""
+        def unit(value: float, full: float = 1000.0) -> float:
+            return max(-1.0, min(1.0, value / full))
         return cls(unit(x), unit(y), max(-1.0, min(1.0, (z - 500.0) / 500.0)), unit(r),
-                   int(buttons), time_s)
+                   int(buttons), time_s, unit(pitch, _EXTENSION_FULL), unit(roll, _EXTENSION_FULL))
 
     def neutral(self) -> PilotInput:
         """Centred sticks (FS_PILOT_INPUT), same time stamp."""

@@ -11,7 +11,9 @@ from autopilot.modes.pilot import manual_forces
 
 
 class Manual(Mode):
-    """Forces and yaw moment from the sticks; roll and pitch free."""
+    """Forces and yaw moment from the sticks, pitch and roll moments from MANUAL_CONTROL's
+    ``s`` and ``t`` (full stick: the axis' largest moment, not scaled by the pilot gain, as
+    ArduSub's); nothing held."""
 
     number = 19
     name = "MANUAL"
@@ -19,4 +21,6 @@ class Manual(Mode):
     def run(self, ctx: ModeContext) -> Setpoints:
         sp = Setpoints(pitch_rad=None, roll_rad=None)
         manual_forces(ctx, sp)
+        p, m = ctx.pilot, ctx.axis_max
+        sp.pitch_moment_nm, sp.roll_moment_nm = p.pitch * m[4], p.roll * m[3]
         return sp

@@ -83,8 +83,9 @@ class StandInVehicle:
     def reboot(self) -> Result:
         return Result(False, "disarm first") if self.armed else Result(True)
 
-    def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int) -> None:
-        self.pilot.append((x, y, z, r, buttons))
+    def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int, pitch: int = 0,
+                    roll: int = 0) -> None:
+        self.pilot.append((x, y, z, r, buttons, pitch, roll))
 
     def gcs_heartbeat(self, now_s: float) -> None:
         self.heartbeats.append(now_s)
@@ -259,9 +260,13 @@ def test_pilot_input_only_from_the_pilots_ground_station(rig: Rig, tmp_path: Pat
     other = mavutil.mavlink_connection(f"udpout:127.0.0.1:{rig.port}", source_system=42)
     other.mav.manual_control_send(1, 1000, 1000, 1000, 1000, 0)
     rig.gcs.mav.rc_channels_override_send(1, 1, 0, 0, 1700, 65535, 1900, 1300, 0, 0)
+    # the extensions: buttons2 is buttons 16…31; s (pitch) counts with bit 0 set, t (roll)
+    # only with bit 1
+    rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0b101, 0b11, 1, 100, 200)
     rig.run(0.1)
     other.close()
-    assert rig.vehicle.pilot == [(500, -250, 700, 100, 0), (1000, -500, 750, 0, 0)]
+    assert rig.vehicle.pilot == [(500, -250, 700, 100, 0, 0, 0), (1000, -500, 750, 0, 0, 0, 0),
+                                 (0, 0, 500, 0, 0b101 | 0b11 << 16, 100, 0)]
 
 
 def test_guided_targets_and_their_refusal(rig: Rig) -> None:

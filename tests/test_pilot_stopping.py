@@ -53,7 +53,8 @@ def test_heading_after_a_full_rate_yaw_stops_and_holds_within_2_deg(tmp_path: Pa
 def test_poshold_after_a_full_speed_surge_stops_and_holds_within_0_3_m(tmp_path: Path) -> None:
     """Full surge stick (WPNAV_SPEED 1 m/s) for 6 s in POSHOLD, released, real estimator in a
     0.3 m/s current: the vehicle stops no more than 0.3 m past its stopping point, holds within
-    0.3 m of the point held for 10 s, and comes back from where it stopped by less than that."""
+    0.3 m of the point held for 10 s, and comes back from where it stopped by no more than
+    0.25 m (the estimate's velocity lags the brake: README, "Flying by hand")."""
     run = release_run(tmp_path, "POSHOLD", (1000, 0, 500, 0),
                       lambda loop: loop.clock.now_s() >= 9.0, 15.0, truth_estimator=False,
                       current=CURRENT)

@@ -8,8 +8,10 @@ Each hold's target is a :class:`StickTarget` (``autopilot.control.stopping``): w
 out, a ``ShapedTarget`` whose rate follows the stick's at no more than the axis' acceleration
 limit (depth ``PILOT_ACCEL_Z``, heading ``ATC_ACCEL_Y_MAX``) and which never leads the vehicle
 by more than the distance to stop from full rate, v²/(2a); on release, a ``Brake`` from the
-vehicle's own position and rate (led by the thrust's lag, ``ModeContext.thrust_lag_s``) at that
-limit to the vehicle's stopping point, where it is held. POSHOLD's sticks fly a velocity (the
+vehicle's own position and rate (through the thrust's lag, ``ModeContext.thrust_lag_s``) at
+that limit to the vehicle's stopping point, where it is held, or, if the vehicle comes to rest
+beyond it, where the vehicle stopped (no swing back). While it brakes the setpoints say so
+(``Setpoints.*_braking``: the loop's integral holds). POSHOLD's sticks fly a velocity (the
 controller's ``WPNAV_ACCEL`` shapes it); on release the position target brakes from the
 vehicle's position and velocity at ``WPNAV_ACCEL`` the same way. The pilot gain is the
 joystick's (``autopilot.joystick``: JS_GAIN_DEFAULT, then the gain buttons).

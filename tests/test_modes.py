@@ -31,14 +31,18 @@ def test_manual_control_units_map_as_ardusub() -> None:
     assert (p.x, p.y, p.z, p.r, p.buttons) == (1.0, -0.5, 0.0, 1.0, 3)
     assert PilotInput.from_manual_control(0, 0, 1000, 0, 0, 0.0).z == 1.0     # full up
     assert PilotInput.from_manual_control(0, 0, 0, 0, 0, 0.0).z == -1.0       # full down
+    # s and t as ArduSub adds them to its pitch and roll channels' 1500 µs: ±400 is full
+    p = PilotInput.from_manual_control(0, 0, 500, 0, 1 << 20, 0.0, pitch=200, roll=-900)
+    assert (p.pitch, p.roll, p.buttons) == (0.5, -1.0, 1 << 20)
 
 
 def test_manual_mode_is_stick_times_gain_times_axis_authority() -> None:
     modes = build_modes(lambda item: (item.x, item.y, item.z))
     ctx = _ctx(JS_GAIN_DEFAULT=0.5)
-    ctx.pilot = PilotInput(x=1.0, y=-1.0, z=1.0, r=0.5)
+    ctx.pilot = PilotInput(x=1.0, y=-1.0, z=1.0, r=0.5, pitch=0.5, roll=-1.0)
     sp = modes[MODE_NUMBERS["MANUAL"]].run(ctx)
     assert (sp.surge_n, sp.sway_n, sp.heave_n, sp.yaw_moment_nm) == (50.0, -25.0, -40.0, 7.5)
+    assert (sp.pitch_moment_nm, sp.roll_moment_nm) == (20.0, 0.0)   # not scaled by the gain
     assert sp.depth_m is None and sp.yaw_rad is None and sp.pitch_rad is None
 
 
@@ -76,6 +80,29 @@ def test_alt_hold_stick_ramps_to_pilot_speed_and_on_release_brakes_to_the_stoppi
     assert sp.depth_rate_m_s == 0.0
     assert sp.depth_m == pytest.approx(released_at - 0.125, abs=1e-3)
     assert mode.run(ctx).depth_m == sp.depth_m
+
+
+def test_a_released_heading_is_held_where_the_vehicle_stops_past_its_stopping_point() -> None:
+    """Released at 170° turning 45°/s (ATC_ACCEL_Y_MAX 90°/s²): the brake ends at 181.25°
+    (across ±180°). A vehicle that stops short of it is brought on to it; one that turns on
+    beyond it and stops there (its rate no longer forward) is held where it stopped, as
+    ArduSub holds the heading reached after a fast yaw: no swing back."""
+    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    for stopped_deg, held_deg in ((178.0, 181.25), (185.0, 185.0)):
+        mode = modes[MODE_NUMBERS["ALT_HOLD"]]
+        turning = estimate(yaw_rad=math.radians(170.0), r_rad_s=math.radians(45.0))
+        ctx = _ctx(turning)
+        mode.enter(ctx)
+        ctx.pilot = PilotInput(r=1.0)
+        mode.run(ctx)
+        ctx.pilot = PilotInput()
+        mode.run(ctx)
+        ctx.estimate = estimate(yaw_rad=math.remainder(math.radians(stopped_deg), 2 * math.pi))
+        for _ in range(100):
+            sp = mode.run(ctx)
+        assert sp.yaw_rad is not None
+        assert math.degrees(sp.yaw_rad) % 360.0 == pytest.approx(held_deg, abs=1e-3)
+        assert sp.yaw_rate_rad_s == pytest.approx(0.0, abs=1e-6)
 
 
 def _wp(n: float, e: float, d: float = 5.0, hold: float = 0.0, heading: float = math.nan,

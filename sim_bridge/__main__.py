@@ -224,6 +224,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the plant's damping is the vehicle description's times K (1.1: 10 %% "
                         "more than the autopilot's model, a mis-calibration test; default: the "
                         "scenario's, else 1)")
+    p.add_argument("--model-error", type=number("", minimum=-0.99, maximum=0.99), default=None,
+                   metavar="E",
+                   help="the plant differs from the vehicle description by E (0.2: mass and "
+                        "added mass 20 %% more, damping 20 %% less; a fixed sign pattern, see "
+                        "sim_bridge/plant.py; default: the scenario's, else 0)")
     p.add_argument("--sensor-fault", action="append", default=[], type=_sensor_fault,
                    metavar="SENSOR:MODE[=V]@START[-END]",
                    help="a sensor fault over simulated time; repeatable: usbl:outage, "
@@ -273,6 +278,8 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
         sensors=sensors, sensor_faults=tuple(args.sensor_fault),
         record_truth=args.truth is not None, truth_every=args.truth_every,
         damping_scale=damping,
+        model_error=args.model_error if args.model_error is not None else (
+            scenario.model_error or 0.0),
         buoyancy=BuoyancyOffset(sorted((parse_buoyancy(text) for text in args.buoyancy),
                                        key=lambda b: b.start_s) or scenario.buoyancy))
 

@@ -109,7 +109,6 @@ class PlantParameters:
             waterplane_stiffness_n_m=waterplane_stiffness_n_m,
         )
 
-
     def with_damping_scale(self, scale: float) -> PlantParameters:
         """These coefficients with the linear and quadratic damping times ``scale`` (> 0)."""
         if not (math.isfinite(scale) and scale > 0.0):
@@ -119,6 +118,30 @@ class PlantParameters:
         return dataclasses.replace(
             self, linear_damping=tuple(scale * d for d in self.linear_damping),
             quadratic_damping=tuple(scale * d for d in self.quadratic_damping))
+
+
+    def with_model_error(self, error: float) -> PlantParameters:
+        """These coefficients as a hull that differs from its description by ``error`` (−1 < e
+        < 1; 0.2 is 20 %), with a fixed sign pattern: M (rigid body and added mass, which the
+        description lumps) and the Coriolis coefficients a, b (built from M) times 1 + e, the
+        linear and quadratic damping times 1 − e; restoring terms unchanged. A positive error
+        is a heavier, less damped plant than the autopilot's model: it accelerates slower than
+        the model predicts and coasts farther."""
+        if not (math.isfinite(error) and -1.0 < error < 1.0):
+            raise PlantError(f"model error must be a finite number in (-1, 1), got {error}")
+        if error == 0.0:
+            return self
+        more, less = 1.0 + error, 1.0 - error
+        return dataclasses.replace(
+            self, mass_diag=tuple(more * m for m in self.mass_diag),
+            coriolis_translational=_scaled3(self.coriolis_translational, more),
+            coriolis_rotational=_scaled3(self.coriolis_rotational, more),
+            linear_damping=tuple(less * d for d in self.linear_damping),
+            quadratic_damping=tuple(less * d for d in self.quadratic_damping))
+
+
+def _scaled3(values: tuple[float, float, float], k: float) -> tuple[float, float, float]:
+    return k * values[0], k * values[1], k * values[2]
 
 
 def _skew(k: np.ndarray) -> np.ndarray:

@@ -7,6 +7,8 @@ key or a bad value raises :class:`SimulatorScenarioError` naming the file and th
     seed = 7
     duration_s = 600.0
     damping_scale = 1.1      # the plant's damping × this (default 1): a mis-calibrated model
+    model_error = 0.2        # mass, added mass × 1.2 and damping × 0.8 (default 0): see
+                             # sim_bridge.plant.PlantParameters.with_model_error
 
     [start]                  # NED metres, heading in degrees from north
     x_m = 10.0
@@ -71,6 +73,7 @@ class Scenario:
     sensor_overrides: dict[str, Any] = field(default_factory=dict)
     damping_scale: float | None = None
     buoyancy: tuple[BuoyancyStep, ...] = ()
+    model_error: float | None = None
 
     def sensors(self, base: SensorConfig | None = None) -> SensorConfig:
         """``base`` (default settings) with this scenario's ``[sensors]`` values."""
@@ -78,7 +81,7 @@ class Scenario:
 
 
 _TOP = {"seed", "duration_s", "start", "current", "fault", "sensors", "damping_scale",
-        "buoyancy"}
+        "buoyancy", "model_error"}
 T = TypeVar("T")
 
 _BUOYANCY = {"offset_n", "start_s"}
@@ -121,6 +124,12 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
         if not (math.isfinite(damping) and damping > 0.0):
             raise SimulatorScenarioError(f"{source}: damping_scale: must be a finite number > 0, "
                                          f"got {damping}")
+    model_error = data.get("model_error")
+    if model_error is not None:
+        model_error = _number(source, "model_error", model_error)
+        if not -1.0 < model_error < 1.0:
+            raise SimulatorScenarioError(f"{source}: model_error: must be in (-1, 1), got "
+                                         f"{model_error}")
     eta0 = None
     if "start" in data:
         start = _table(source, "start", data["start"], _START)
@@ -159,7 +168,7 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
     except (TypeError, ValueError) as exc:
         raise SimulatorScenarioError(f"{source}: sensors: {exc}") from exc
     return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides, damping,
-                    tuple(sorted(buoyancy, key=lambda b: b.start_s)))
+                    tuple(sorted(buoyancy, key=lambda b: b.start_s)), model_error)
 
 
 def _steps(source: str, data: dict[str, Any], key: str, allowed: set[str],

@@ -65,6 +65,11 @@ class SimulatorConfig:
     buoyancy: BuoyancyOffset = field(default_factory=BuoyancyOffset)
     """Net buoyancy beyond the description's (N, + up; ``SIM_BUOYANCY``), see
     :mod:`sim_bridge.buoyancy`."""
+    model_error: float = 0.0
+    """The plant differs from the description the autopilot reads by this share (0.2: 20 %):
+    mass and added mass (and the Coriolis terms) × (1 + e), damping × (1 − e); see
+    :meth:`sim_bridge.plant.PlantParameters.with_model_error`. Applied on top of
+    ``damping_scale``."""
 
     def __post_init__(self) -> None:
         rate = self.physics_rate_hz
@@ -76,6 +81,9 @@ class SimulatorConfig:
         if not (math.isfinite(self.damping_scale) and self.damping_scale > 0.0):
             raise SimulatorError(f"damping scale must be a finite number > 0, got "
                                  f"{self.damping_scale}")
+        if not (math.isfinite(self.model_error) and -1.0 < self.model_error < 1.0):
+            raise SimulatorError(f"model error must be a finite number in (-1, 1), got "
+                                 f"{self.model_error}")
         ratio = self.physics_rate_hz / self.loop_rate_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise SimulatorError(f"physics rate {self.physics_rate_hz:g} Hz must be an integer "
@@ -104,7 +112,7 @@ class Simulator:
         self.frame_s = 1.0 / c.loop_rate_hz
         self._step_count = 0
         self.plant = Plant(PlantParameters.from_vehicle(vehicle).with_damping_scale(
-            c.damping_scale), c.eta0, c.nu0)
+            c.damping_scale).with_model_error(c.model_error), c.eta0, c.nu0)
         self.current = c.current
         self.thrusters = ThrusterBank(vehicle, c.motor)
         self.faults = FaultSchedule(len(vehicle.thrusters), c.faults)
@@ -117,7 +125,7 @@ class Simulator:
                 [t.name for t in vehicle.thrusters],
                 {"vehicle": vehicle.name, "seed": c.seed, "physics_rate_hz": c.physics_rate_hz,
                  "loop_rate_hz": c.loop_rate_hz, "eta0": list(c.eta0),
-                 "damping_scale": c.damping_scale,
+                 "damping_scale": c.damping_scale, "model_error": c.model_error,
                  "buoyancy_steps": [[b.start_s, b.offset_n] for b in c.buoyancy.steps],
                  "current_segments": [[g.start_s, g.speed_m_s, g.direction_deg]
                                       for g in c.current.segments],

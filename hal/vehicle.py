@@ -1,4 +1,5 @@
-"""Vehicle descriptions: thrusters (geometry, limits, curve, ESC wiring), rigid body, hydrodynamics.
+"""Vehicle descriptions: thrusters (geometry, limits, curve, ESC wiring), rigid body, hydrodynamics,
+and the DVL's and the echo sounder's ranges.
 
 One TOML file per frame lives in ``hal/vehicles/``. Both sides read it: the autopilot builds its
 configuration matrix from it, the simulator takes it as truth. Everything is validated on load;
@@ -129,6 +130,27 @@ class Hydrodynamics:
 
 
 @dataclass(frozen=True)
+class Dvl:
+    """The Doppler velocity log's bottom lock: it holds between ``min_altitude_m`` and
+    ``max_altitude_m`` above the seabed (m) and is lost when the body rate |ω| passes
+    ``max_rate_rad_s`` (rad/s: a steep turn smears the beams' Doppler shift)."""
+
+    min_altitude_m: float
+    max_altitude_m: float
+    max_rate_rad_s: float
+
+
+@dataclass(frozen=True)
+class Rangefinder:
+    """A downward echo sounder (Ping-style, on the body z axis): it measures between
+    ``min_distance_m`` and ``max_distance_m`` (m) with a beam ``beam_width_rad`` wide (rad)."""
+
+    min_distance_m: float
+    max_distance_m: float
+    beam_width_rad: float
+
+
+@dataclass(frozen=True)
 class VehicleDescription:
     """A whole frame: thrusters plus the rigid-body and hydrodynamic data of the hull."""
 
@@ -142,6 +164,10 @@ class VehicleDescription:
     supply_resistance_ohm: float = 0.0
     """Resistance of the source, tether or battery leads (Ω): the simulator's bus voltage sags by
     it times the thrusters' total current (optional in the file; 0, an ideal supply, if absent)."""
+    dvl: Dvl | None = None
+    """The DVL's bottom-lock limits (optional ``[dvl]`` table; None: not described)."""
+    rangefinder: Rangefinder | None = None
+    """The downward echo sounder (optional ``[rangefinder]`` table; None: the vehicle has none)."""
 
     @property
     def thrust_limits_n(self) -> tuple[np.ndarray, np.ndarray]:
@@ -165,7 +191,9 @@ class VehicleDescription:
 
 
 _TOP_KEYS = {"name", "summary", "supply_voltage_v", "supply_resistance_ohm", "rigid_body",
-             "hydrodynamics", "thruster_defaults", "thrusters"}
+             "hydrodynamics", "thruster_defaults", "thrusters", "dvl", "rangefinder"}
+_DVL_KEYS = {"min_altitude_m", "max_altitude_m", "max_rate_deg_s"}
+_RANGEFINDER_KEYS = {"min_distance_m", "max_distance_m", "beam_width_deg"}
 _THRUSTER_KEYS = {"name", "position_m", "direction", "max_forward_n", "max_reverse_n", "max_rpm",
                   "time_constant_s", "max_current_a", "esc_index", "node_id"}
 _RIGID_BODY_KEYS = {"mass_matrix_diag", "net_buoyancy_n", "righting_moment_nm"}
@@ -262,6 +290,29 @@ def _thruster(source: str, table: Any, defaults: dict[str, Any], index: int) -> 
     )
 
 
+def _span(r: _Reader, low_key: str, high_key: str) -> tuple[float, float]:
+    """(low, high) of a sensor's range: low >= 0, high > low."""
+    low, high = r.number(low_key, non_negative=True), r.number(high_key, positive=True)
+    if high <= low:
+        raise r.fail(high_key, f"must be > {low_key} ({low:g}), got {high:g}")
+    return low, high
+
+
+def _dvl(source: str, table: Any) -> Dvl:
+    r = _Reader(source, table, "dvl", _DVL_KEYS)
+    low, high = _span(r, "min_altitude_m", "max_altitude_m")
+    return Dvl(low, high, math.radians(r.number("max_rate_deg_s", positive=True)))
+
+
+def _rangefinder(source: str, table: Any) -> Rangefinder:
+    r = _Reader(source, table, "rangefinder", _RANGEFINDER_KEYS)
+    low, high = _span(r, "min_distance_m", "max_distance_m")
+    beam = r.number("beam_width_deg", positive=True)
+    if beam >= 180.0:
+        raise r.fail("beam_width_deg", f"must be < 180, got {beam:g}")
+    return Rangefinder(low, high, math.radians(beam))
+
+
 def parse_vehicle(data: Any, source: str) -> VehicleDescription:
     """Validate a parsed TOML mapping and build a :class:`VehicleDescription`.
 
@@ -315,6 +366,9 @@ def parse_vehicle(data: Any, source: str) -> VehicleDescription:
         source=source,
         supply_resistance_ohm=(top.number("supply_resistance_ohm", non_negative=True)
                                if "supply_resistance_ohm" in top.table else 0.0),
+        dvl=_dvl(source, top.table["dvl"]) if "dvl" in top.table else None,
+        rangefinder=(_rangefinder(source, top.table["rangefinder"])
+                     if "rangefinder" in top.table else None),
     )
 
 

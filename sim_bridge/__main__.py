@@ -51,6 +51,7 @@ from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import FaultError, parse_fault
 from sim_bridge.plant import PlantError
 from sim_bridge.scenario import Scenario, SimulatorScenarioError, available_scenarios, load_scenario
+from sim_bridge.seabed import SeabedError, parse_seabed
 from sim_bridge.sensor_faults import SensorFault, SensorFaultError, parse_sensor_fault
 from sim_bridge.sensor_link import DEFAULT_SENSOR_LINK, SensorSender, SensorSenderError, StateLink
 from sim_bridge.simulator import Simulator, SimulatorConfig, SimulatorError
@@ -229,6 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the plant differs from the vehicle description by E (0.2: mass and "
                         "added mass 20 %% more, damping 20 %% less; a fixed sign pattern, see "
                         "sim_bridge/plant.py; default: the scenario's, else 0)")
+    p.add_argument("--seabed", metavar="DEPTH|DEPTH,GRADE,TOWARD|FILE.csv", default=None,
+                   help="the seabed under the DVL and the echo sounder (sim_bridge/seabed.py): "
+                        "flat at DEPTH m, a slope DEPTH m at the origin deepening GRADE m per m "
+                        "toward TOWARD degrees, or a depth grid from a CSV file; replaces the "
+                        "scenario's (default: none, the DVL holds lock everywhere)")
     p.add_argument("--sensor-fault", action="append", default=[], type=_sensor_fault,
                    metavar="SENSOR:MODE[=V]@START[-END]",
                    help="a sensor fault over simulated time; repeatable: usbl:outage, "
@@ -280,6 +286,7 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
         damping_scale=damping,
         model_error=args.model_error if args.model_error is not None else (
             scenario.model_error or 0.0),
+        seabed=parse_seabed(args.seabed) if args.seabed is not None else scenario.seabed,
         buoyancy=BuoyancyOffset(sorted((parse_buoyancy(text) for text in args.buoyancy),
                                        key=lambda b: b.start_s) or scenario.buoyancy))
 
@@ -338,6 +345,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.truth is not None:
             check_truth_path(args.truth)
     except (VehicleDescriptionError, SimulatorScenarioError, CurrentError, BuoyancyError,
+            SeabedError,
             FaultError, SimulatorError, TruthFileError, ValueError) as exc:
         return usage_error(PROG, str(exc))
     duration = args.duration if args.duration is not None else scenario.duration_s or math.inf

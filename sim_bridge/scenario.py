@@ -1,5 +1,5 @@
-"""Simulator scenario files (TOML): start pose, sea current, buoyancy offset, faults, sensor
-settings, seed.
+"""Simulator scenario files (TOML): start pose, sea current, buoyancy offset, model error,
+seabed, faults, sensor settings, seed.
 
 Imports ``sim_bridge`` model modules only; never ``autopilot``. Every key is checked: an unknown
 key or a bad value raises :class:`SimulatorScenarioError` naming the file and the key. Example::
@@ -31,6 +31,11 @@ key or a bad value raises :class:`SimulatorScenarioError` naming the file and th
     at_s = 120.0             # degraded (with factor = 0..1) stuck
     # factor = 0.5
 
+    [seabed]                 # sim_bridge.seabed: depth_m alone is flat; with grade and
+    depth_m = 12.0           # toward_deg a slope (m per m, deepening toward that heading);
+    grade = 0.05             # or file = "bed.csv" (a depth grid, relative to this file)
+    toward_deg = 0.0
+
     [sensors]                # any field of sim_bridge.sensors.SensorConfig
     usbl_noise_m = 0.5
     leak_at_s = 300.0
@@ -54,6 +59,7 @@ from typing import Any, TypeVar
 from sim_bridge.buoyancy import BuoyancyError, BuoyancyStep
 from sim_bridge.current import CurrentError, CurrentSegment
 from sim_bridge.faults import Fault, FaultError, parse_fault
+from sim_bridge.seabed import FlatSeabed, GridSeabed, Seabed, SeabedError, SlopedSeabed
 from sim_bridge.sensors import SensorConfig
 
 
@@ -74,6 +80,7 @@ class Scenario:
     damping_scale: float | None = None
     buoyancy: tuple[BuoyancyStep, ...] = ()
     model_error: float | None = None
+    seabed: Seabed | None = None
 
     def sensors(self, base: SensorConfig | None = None) -> SensorConfig:
         """``base`` (default settings) with this scenario's ``[sensors]`` values."""
@@ -81,11 +88,12 @@ class Scenario:
 
 
 _TOP = {"seed", "duration_s", "start", "current", "fault", "sensors", "damping_scale",
-        "buoyancy", "model_error"}
+        "buoyancy", "model_error", "seabed"}
 T = TypeVar("T")
 
 _BUOYANCY = {"offset_n", "start_s"}
 _START = {"x_m", "y_m", "z_m", "heading_deg"}
+_SEABED = {"depth_m", "grade", "toward_deg", "file"}
 _CURRENT = {"speed_m_s", "direction_deg", "start_s"}
 _FAULT = {"thruster", "mode", "at_s", "factor"}
 _SENSOR_FIELDS = {f.name: f for f in dataclasses.fields(SensorConfig)}
@@ -105,6 +113,25 @@ def _table(source: str, key: str, value: Any, allowed: set[str]) -> dict[str, An
             raise SimulatorScenarioError(f"{source}: {key}.{name}: unknown key; known: "
                                          f"{', '.join(sorted(allowed))}")
     return value
+
+
+def _seabed(source: str, value: Any) -> Seabed:
+    """The ``[seabed]`` table: ``file`` (relative to the scenario's folder), or ``depth_m`` with
+    ``grade`` and ``toward_deg`` for a slope."""
+    table = _table(source, "seabed", value, _SEABED)
+    try:
+        if "file" in table:
+            if set(table) != {"file"} or not isinstance(table["file"], str):
+                raise SimulatorScenarioError(f"{source}: seabed.file: must be a path (text), "
+                                             f"alone in the table")
+            return GridSeabed.from_csv(Path(source).parent / table["file"])
+        depth = _number(source, "seabed.depth_m", table.get("depth_m"))
+        if "grade" not in table and "toward_deg" not in table:
+            return FlatSeabed(depth)
+        return SlopedSeabed(depth, _number(source, "seabed.grade", table.get("grade", 0.0)),
+                            _number(source, "seabed.toward_deg", table.get("toward_deg", 0.0)))
+    except SeabedError as exc:
+        raise SimulatorScenarioError(f"{source}: seabed: {exc}") from exc
 
 
 def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Scenario:
@@ -168,7 +195,8 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
     except (TypeError, ValueError) as exc:
         raise SimulatorScenarioError(f"{source}: sensors: {exc}") from exc
     return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides, damping,
-                    tuple(sorted(buoyancy, key=lambda b: b.start_s)), model_error)
+                    tuple(sorted(buoyancy, key=lambda b: b.start_s)), model_error,
+                    _seabed(source, data["seabed"]) if "seabed" in data else None)
 
 
 def _steps(source: str, data: dict[str, Any], key: str, allowed: set[str],

@@ -16,7 +16,11 @@ ImuSample            HIL_SENSOR            acc m/s², gyro rad/s, mag gauss, abs
                                            hPa, pressure_alt = −depth m, temperature °C,
                                            fields_updated bits; diff_pressure 0, id 0
 DvlSample            VISION_POSITION_DELTA position_delta m and angle_delta rad (body
-                                           frame), time_delta_usec, confidence %
+                                           frame), time_delta_usec, confidence % (0: no
+                                           bottom lock, the deltas are zero and invalid)
+RangeSample          DISTANCE_SENSOR       min/max/current_distance cm, type ultrasound,
+                                           id 0, orientation PITCH_270 (down), covariance
+                                           unknown, signal_quality % (1: invalid)
 UsblFix              GPS_INPUT             fix_type 3, lat/lon degE7, alt = −depth m,
                                            horiz/vert_accuracy m; velocities and speed
                                            accuracy flagged ignored (a USBL has none)
@@ -49,6 +53,7 @@ from sim_bridge.sensors import (
     DvlSample,
     ImuSample,
     LeakSample,
+    RangeSample,
     Sample,
     UsblFix,
 )
@@ -57,6 +62,7 @@ DEFAULT_SENSOR_LINK = "udpout:127.0.0.1:14560"
 COMPANION_COMPONENT_ID = 191
 _GPS_IGNORE = 8 | 16 | 32  # GPS_INPUT_IGNORE_FLAG_VEL_HORIZ | VEL_VERT | SPEED_ACCURACY
 _UINT16_MAX = 65535
+_UINT8_UNKNOWN = 255  # DISTANCE_SENSOR covariance: unknown
 _MODULE_MAX_MV = 65534
 
 
@@ -134,6 +140,13 @@ class SensorSender:
             elif type(s) is DvlSample:
                 mav.vision_position_delta_send(s.time_us, s.time_delta_us, s.angle_delta_rad,
                                                s.position_delta_m, s.confidence_pct)
+            elif type(s) is RangeSample:
+                mav.distance_sensor_send(
+                    s.time_us // 1000, round(100.0 * s.min_distance_m),
+                    round(100.0 * s.max_distance_m), round(100.0 * s.distance_m),
+                    mavutil.mavlink.MAV_DISTANCE_SENSOR_ULTRASOUND, 0,
+                    mavutil.mavlink.MAV_SENSOR_ROTATION_PITCH_270, _UINT8_UNKNOWN,
+                    signal_quality=s.quality_pct)
             elif type(s) is UsblFix:
                 mav.gps_input_send(s.time_us, 0, _GPS_IGNORE, s.gps_week_ms, s.gps_week, 3,
                                    round(s.lat_deg * 1e7), round(s.lon_deg * 1e7), s.alt_m,

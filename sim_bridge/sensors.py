@@ -1,7 +1,9 @@
-"""Simulated sensors: IMU, magnetometer, pressure (depth), DVL, USBL/underwater GPS, battery, leak.
+"""Simulated sensors: IMU, magnetometer, pressure (depth), DVL, echo sounder, USBL/underwater GPS,
+battery, leak.
 
-Imports numpy and ``hal`` only (no links, no plant): it turns true state into noisy samples; the
-MAVLink encoding is ``sim_bridge.sensor_link``'s job. Never imports ``autopilot``.
+Imports numpy, ``hal`` and ``sim_bridge.seabed`` only (no links, no plant): it turns true state
+into noisy samples; the MAVLink encoding is ``sim_bridge.sensor_link``'s job. Never imports
+``autopilot``.
 
 Every noise stream is seeded (one ``numpy.random.SeedSequence`` child per sensor, so turning one
 sensor's options does not change another's noise), and sampled on simulated time only, so a run
@@ -20,7 +22,19 @@ where MAVLink wants others (gauss, hPa), which the names say.
   ``hal.frames.WATER_TEMPERATURE_C`` by default, the motors' ambient too).
 - DVL (bottom lock): body-frame position delta ∫ν₁dt and angle delta ∫ω dt over the interval,
   with velocity noise σ_v giving σ_v·Δt on the delta; optional random bottom-lock dropouts
-  (confidence 0 and zero deltas while lock is lost).
+  (confidence 0 and zero deltas while lock is lost). Over a seabed (``sim_bridge.seabed``) with
+  the description's DVL limits (``hal.vehicle.Dvl``) the lock follows the altitude a = seabed
+  depth − depth and the body rate |ω|: lost (confidence 0, zero deltas) below the minimum
+  altitude, above the maximum or beyond the rate limit; its quality q falls linearly from 1 to
+  :data:`EDGE_QUALITY` over the top fifth of the altitude span and of the rate limit, and the
+  report carries confidence 100·q % with velocity noise σ_v / q. Without a seabed the DVL
+  holds lock everywhere (as before there was one).
+- Echo sounder (Ping-style, on the body z axis; ``hal.vehicle.Rangefinder``), only over a
+  seabed: the first echo inside its beam off a locally level bed, so the range is a when the
+  tilt α (body z from vertical) is within half the beam β and a / cos(α − β/2) beyond, plus
+  N(0, σ); signal quality 100 % falling to 100·:data:`EDGE_QUALITY` % over the top fifth of its
+  span; out of its span it reports the limit it passed with quality 1 % (MAVLink's "invalid
+  signal").
 - USBL / underwater GPS: the true position ``usbl_latency_s`` earlier, plus N(0, σ) per
   horizontal axis, as latitude/longitude about the origin (``pymap3d.ned2geodetic`` on WGS-84
   at the origin's height, the inverse of the autopilot's ``geodetic2ned``); depth goes in the
@@ -52,6 +66,8 @@ from hal.frames import (
     pressure_at_depth_hpa,
 )
 from hal.timing import Periodic
+from hal.vehicle import Dvl, Rangefinder
+from sim_bridge.seabed import Seabed
 from sim_bridge.sensor_faults import SensorFault, nonfinite
 
 GDYNIA_HARBOUR = (54.5333, 18.5667)
@@ -81,6 +97,8 @@ class SensorConfig:
     dvl_dropout_rate_per_s: float = 0.0
     """Mean number of bottom-lock losses per second (0: never)."""
     dvl_dropout_duration_s: float = 2.0
+    rangefinder_rate_hz: float = 10.0
+    rangefinder_noise_m: float = 0.01
     usbl_rate_hz: float = 1.0
     usbl_noise_m: float = 0.5
     usbl_depth_noise_m: float = 0.1
@@ -100,7 +118,8 @@ class SensorConfig:
                 continue
             if math.isnan(value) or value < 0.0:
                 raise ValueError(f"SensorConfig.{name} must be >= 0, got {value}")
-        for name in ("mag_rate_hz", "pressure_rate_hz", "dvl_rate_hz", "usbl_rate_hz",
+        for name in ("mag_rate_hz", "pressure_rate_hz", "dvl_rate_hz", "rangefinder_rate_hz",
+                     "usbl_rate_hz",
                      "battery_rate_hz", "leak_rate_hz", "water_density_kg_m3"):
             if not 0.0 < getattr(self, name) < math.inf:
                 raise ValueError(f"SensorConfig.{name} must be > 0 and finite")
@@ -136,6 +155,17 @@ class DvlSample(NamedTuple):
     confidence_pct: float
 
 
+class RangeSample(NamedTuple):
+    """An echo sounder report (DISTANCE_SENSOR worth): range to the seabed (m, along the body z
+    axis), the sensor's span (m) and signal quality (%, 1 = invalid signal, 100 = perfect)."""
+
+    time_us: int
+    distance_m: float
+    min_distance_m: float
+    max_distance_m: float
+    quality_pct: int
+
+
 class UsblFix(NamedTuple):
     """An underwater position fix (GPS_INPUT worth): geodetic position and its accuracy."""
 
@@ -167,11 +197,16 @@ class LeakSample(NamedTuple):
     wet: bool
 
 
-Sample = ImuSample | DvlSample | UsblFix | BatterySample | LeakSample
+Sample = ImuSample | DvlSample | RangeSample | UsblFix | BatterySample | LeakSample
 
 BatteryMonitor = Callable[[int], BatterySample]
 """The supply's report at a time (µs): e.g. the simulated thrusters'
 ``ThrusterBank.battery``."""
+
+EDGE_QUALITY = 0.2
+"""A DVL's lock quality and an echo sounder's signal quality at the edge of their span (0…1)."""
+INVALID_SIGNAL_PCT = 1
+"""DISTANCE_SENSOR's signal quality for a reading that is no echo (MAVLink: 1 invalid)."""
 
 FIELDS_IMU = 0x3F
 FIELDS_MAG = 0x1C0
@@ -206,23 +241,38 @@ class _Normals:
         return float(self._rng.random())
 
 
+def edge_quality(value: float, low: float, high: float) -> float:
+    """Quality (0…1) of a reading ``value`` in a sensor's span [``low``, ``high``]: 0 outside,
+    1 up to the top fifth, then falling linearly to :data:`EDGE_QUALITY` at ``high``."""
+    if not low <= value <= high:
+        return 0.0
+    knee = high - 0.2 * (high - low)
+    if value <= knee:
+        return 1.0
+    return 1.0 - (1.0 - EDGE_QUALITY) * (value - knee) / (high - knee)
+
+
 class SensorSuite:
     """All sensors of one vehicle; :meth:`sample` is called once per loop frame.
 
     ``sample(t_s, state, dt_s, battery)`` takes the true plant state [η; ν] at simulated time
     ``t_s`` (``dt_s`` since the previous call) and the supply's battery monitor (asked for its
     :class:`BatterySample` only when one is due), and returns the samples due now: always one
-    :class:`ImuSample`, and a DVL, USBL, battery or leak sample when theirs is due.
+    :class:`ImuSample`, and a DVL, echo sounder, USBL, battery or leak sample when theirs is due.
+    ``seabed`` (None: none), ``dvl`` and ``rangefinder`` (the vehicle description's; None:
+    not described) set the bottom lock and the echo sounder (see the module docstring).
     """
 
     def __init__(self, config: SensorConfig | None = None, seed: int = 0,
-                 faults: Sequence[SensorFault] = ()) -> None:
+                 faults: Sequence[SensorFault] = (), *, seabed: Seabed | None = None,
+                 dvl: Dvl | None = None, rangefinder: Rangefinder | None = None) -> None:
         self.config = c = config or SensorConfig()
+        self.seabed, self.dvl, self.rangefinder = seabed, dvl, rangefinder
         self.faults = tuple(faults)
         """The sensor faults of the run (``sim_bridge.sensor_faults``), applied by time."""
         self._dvl_sent: DvlSample | None = None
         self._nonfinite_counts = {"imu": 0, "dvl": 0, "usbl": 0}
-        streams = np.random.SeedSequence(seed).spawn(6)
+        streams = np.random.SeedSequence(seed).spawn(7)  # the first six as before the sounder
         biases = np.random.default_rng(streams[0])
         self.accel_bias_m_s2 = tuple((biases.standard_normal(3) * c.accel_bias_sigma_m_s2).tolist())
         self.gyro_bias_rad_s = tuple((biases.standard_normal(3) * c.gyro_bias_sigma_rad_s).tolist())
@@ -230,6 +280,8 @@ class SensorSuite:
         self._dvl_noise = _Normals(streams[2], 3)
         self._dvl_dropouts = _Normals(streams[3], 1)
         self._usbl_noise = _Normals(streams[4], 3)
+        self._range_noise = _Normals(streams[6], 1)
+        self._range = Periodic(c.rangefinder_rate_hz)
         self._mag = Periodic(c.mag_rate_hz)
         self._pressure = Periodic(c.pressure_rate_hz)
         self._dvl = Periodic(c.dvl_rate_hz, 1.0 / c.dvl_rate_hz)  # a first delta needs an interval
@@ -258,7 +310,9 @@ class SensorSuite:
         if prev is not None:
             self._integrate_dvl(state, prev, dt_s)
         if self._dvl.due(t_s):
-            samples.append(self._dvl_sample(t_s, time_us))
+            samples.append(self._dvl_sample(t_s, time_us, state))
+        if self._range.due(t_s) and self.seabed is not None and self.rangefinder is not None:
+            samples.append(self._range_sample(time_us, state, self.seabed, self.rangefinder))
         if self._usbl.due(t_s):
             self._usbl_pending.append((t_s + self.config.usbl_latency_s, state[0], state[1],
                                        state[2]))
@@ -408,7 +462,38 @@ class SensorSuite:
                          s2 + h * (w + prev[2]), s3 + h * (p + prev[3]),
                          s4 + h * (q + prev[4]), s5 + h * (r + prev[5]))
 
-    def _dvl_sample(self, t_s: float, time_us: int) -> DvlSample:
+    def altitude_m(self, state: Sequence[float]) -> float:
+        """The true altitude above the seabed (m; inf without one) for the state [η; ν]."""
+        if self.seabed is None:
+            return math.inf
+        return self.seabed.depth_m(state[0], state[1]) - state[2]
+
+    def dvl_lock(self, state: Sequence[float]) -> float:
+        """The DVL's bottom-lock quality (0 lost … 1) in the state [η; ν] (module docstring)."""
+        dvl = self.dvl
+        if self.seabed is None or dvl is None:
+            return 1.0
+        rate = math.sqrt(state[9] * state[9] + state[10] * state[10] + state[11] * state[11])
+        return min(edge_quality(self.altitude_m(state), dvl.min_altitude_m, dvl.max_altitude_m),
+                   edge_quality(rate, 0.0, dvl.max_rate_rad_s))
+
+    def _range_sample(self, time_us: int, state: Sequence[float], seabed: Seabed,
+                      sounder: Rangefinder) -> RangeSample:
+        """The echo sounder's report now (module docstring)."""
+        altitude = seabed.depth_m(state[0], state[1]) - state[2]
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(state[3]) * math.cos(state[4]))))
+        off_beam = max(0.0, tilt - 0.5 * sounder.beam_width_rad)
+        distance = (altitude / math.cos(off_beam) if off_beam < 0.5 * math.pi else math.inf)
+        distance += self.config.rangefinder_noise_m * self._range_noise.draw()[0]
+        low, high = sounder.min_distance_m, sounder.max_distance_m
+        quality = edge_quality(distance, low, high)
+        if quality == 0.0:
+            return RangeSample(time_us, low if distance < low else high, low, high,
+                               INVALID_SIGNAL_PCT)
+        return RangeSample(time_us, distance, low, high, max(INVALID_SIGNAL_PCT + 1,
+                                                             round(100.0 * quality)))
+
+    def _dvl_sample(self, t_s: float, time_us: int, state: Sequence[float]) -> DvlSample:
         """The DVL report of the interval ending now (zero and confidence 0 without lock)."""
         c = self.config
         delta_us = time_us - self._dvl_last_us
@@ -419,13 +504,14 @@ class SensorSuite:
             if self._dvl_dropouts.uniform() < chance:
                 self._dvl_lock_lost_until_s = t_s + c.dvl_dropout_duration_s
         n = self._dvl_noise.draw()
-        if t_s < self._dvl_lock_lost_until_s:
+        lock = self.dvl_lock(state)
+        if t_s < self._dvl_lock_lost_until_s or lock == 0.0:
             sample = DvlSample(time_us, delta_us, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
         else:
-            s = c.dvl_velocity_noise_m_s * interval_s
+            s = c.dvl_velocity_noise_m_s * interval_s / lock
             d = self._dvl_sum
             sample = DvlSample(time_us, delta_us, (d[0] + s * n[0], d[1] + s * n[1],
-                                                   d[2] + s * n[2]), d[3:], 100.0)
+                                                   d[2] + s * n[2]), d[3:], 100.0 * lock)
         self._dvl_sum = (0.0,) * 6
         return sample
 

@@ -24,6 +24,7 @@ from sim_bridge.buoyancy import BuoyancyOffset
 from sim_bridge.current import SeaCurrent
 from sim_bridge.faults import Fault, FaultMode, FaultSchedule, parse_fault
 from sim_bridge.plant import Plant, PlantParameters
+from sim_bridge.seabed import Seabed
 from sim_bridge.sensor_faults import SensorFault
 from sim_bridge.sensors import Sample, SensorConfig, SensorSuite
 from sim_bridge.thrusters import MotorModel, ThrusterBank
@@ -70,6 +71,9 @@ class SimulatorConfig:
     mass and added mass (and the Coriolis terms) × (1 + e), damping × (1 − e); see
     :meth:`sim_bridge.plant.PlantParameters.with_model_error`. Applied on top of
     ``damping_scale``."""
+    seabed: Seabed | None = None
+    """The seabed (``sim_bridge.seabed``) under the DVL and the echo sounder; None: no seabed
+    (the DVL holds lock everywhere, no echo sounder reports)."""
 
     def __post_init__(self) -> None:
         rate = self.physics_rate_hz
@@ -116,7 +120,8 @@ class Simulator:
         self.current = c.current
         self.thrusters = ThrusterBank(vehicle, c.motor)
         self.faults = FaultSchedule(len(vehicle.thrusters), c.faults)
-        self.sensors = SensorSuite(c.sensors, c.seed, c.sensor_faults)
+        self.sensors = SensorSuite(c.sensors, c.seed, c.sensor_faults, seabed=c.seabed,
+                                   dvl=vehicle.dvl, rangefinder=vehicle.rangefinder)
         self.tau: tuple[float, ...] = (0.0,) * 6
         self._current_ned: tuple[float, float, float] | None = None
         self.truth: TruthRecorder | None = None
@@ -126,6 +131,7 @@ class Simulator:
                 {"vehicle": vehicle.name, "seed": c.seed, "physics_rate_hz": c.physics_rate_hz,
                  "loop_rate_hz": c.loop_rate_hz, "eta0": list(c.eta0),
                  "damping_scale": c.damping_scale, "model_error": c.model_error,
+                 "seabed": c.seabed.describe() if c.seabed is not None else "none",
                  "buoyancy_steps": [[b.start_s, b.offset_n] for b in c.buoyancy.steps],
                  "current_segments": [[g.start_s, g.speed_m_s, g.direction_deg]
                                       for g in c.current.segments],

@@ -17,6 +17,7 @@ from autopilot import (
     fence,
     joystick,
     loop_log,
+    rangefinder,
     thrust_limit,
     vehicle,
 )
@@ -46,7 +47,7 @@ def all_parameters() -> tuple[ParamDef, ...]:
     modules: list[Any] = [controller, mode_base, failsafe, fence, vehicle, allocation_config,
                           loop_log, sensors_module, estimator_module, monitor_module,
                           effectiveness_module, excitation_module, thrust_limit, gcs, streams,
-                          joystick]
+                          joystick, rangefinder]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 
@@ -72,6 +73,7 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
     geo = GeodeticOrigin(float(origin[0]), float(origin[1]))
     events = EventQueue()
     alloc = AllocationConfig.from_params(params)
+    tracker = rangefinder.RangeTracker(rangefinder.RangefinderConfig.from_params(params))
     recorder = None
     if log_dir is not None:
         recorder = LoopLog(log_dir, len(description.thrusters), int(params["LOG_LOOP_DIV"]))
@@ -81,5 +83,5 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
                    allocator=ThrustAllocator.from_vehicle(
                        description, saturation=alloc.saturation,
                        priority_levels=alloc.priority_levels),
-                   modes=build_modes(item_to_local(geo)), origin=geo, events=events,
-                   recorder=recorder)
+                   modes=build_modes(item_to_local(geo), tracker), origin=geo, events=events,
+                   recorder=recorder, rangefinder=tracker)

@@ -14,6 +14,9 @@ HIL_SENSOR          :class:`ImuMeasurement` specific force (m/s², body), gyro (
                                           ``fields_updated`` bits say they are fresh
 VISION_POSITION_DELTA :class:`DvlMeasurement` velocity = ``position_delta`` / dt (body),
                                           dt = ``time_delta_usec``, confidence % → 0..1
+DISTANCE_SENSOR     :class:`RangeMeasurement` current/min/max_distance (cm → m), orientation
+                                          (MAV_SENSOR_ORIENTATION, 25 down), signal_quality
+                                          (% ; 0 → None, unknown)
 GPS_INPUT           :class:`UsblMeasurement` lat/lon → north/east about the origin
                                           (``mission.geodesy``), depth = −alt unless ignored,
                                           ``horiz_accuracy`` (0 = not given)
@@ -22,7 +25,8 @@ BATTERY_STATUS      :class:`BatteryMeasurement` voltage (sum of the modules), cu
 NAMED_VALUE_FLOAT   :class:`LeakMeasurement` name ``LEAK``: value ≥ 0.5 is wet
 =================== ===================== ===================================================
 
-Times are seconds on the sender's clock (``time_usec``; ``time_boot_ms`` for NAMED_VALUE_FLOAT;
+Times are seconds on the sender's clock (``time_usec``; ``time_boot_ms`` for NAMED_VALUE_FLOAT and
+DISTANCE_SENSOR;
 BATTERY_STATUS carries no time and takes the latest HIL_SENSOR's). In lockstep that is the
 simulated time the loop runs on.
 
@@ -123,6 +127,23 @@ class DvlMeasurement:
 
 
 @dataclass(frozen=True)
+class RangeMeasurement:
+    """A rangefinder's reading at ``time_s``: ``distance_m`` along its ``orientation``
+    (MAV_SENSOR_ORIENTATION; 25 is down), the span it gave (m), ``sensor_id``, ``sensor_type``
+    (MAV_DISTANCE_SENSOR) and its signal quality (%, 1 invalid … 100 perfect; None when the
+    sender gave none)."""
+
+    time_s: float
+    distance_m: float
+    min_distance_m: float
+    max_distance_m: float
+    orientation: int
+    sensor_id: int
+    sensor_type: int
+    quality_pct: int | None
+
+
+@dataclass(frozen=True)
 class UsblMeasurement:
     """Acoustic position fix stamped ``time_s`` (when it was sent; the fix itself is older by
     the sensor's latency): north/east (m, NED about the origin), depth (m, None if not given),
@@ -155,11 +176,11 @@ class LeakMeasurement:
     wet: bool
 
 
-Measurement = (ImuMeasurement | DvlMeasurement | UsblMeasurement | BatteryMeasurement
-               | LeakMeasurement)
+Measurement = (ImuMeasurement | DvlMeasurement | RangeMeasurement | UsblMeasurement
+               | BatteryMeasurement | LeakMeasurement)
 
-SENSOR_MESSAGES = ("HIL_SENSOR", "VISION_POSITION_DELTA", "GPS_INPUT", "BATTERY_STATUS",
-                   "NAMED_VALUE_FLOAT")
+SENSOR_MESSAGES = ("HIL_SENSOR", "VISION_POSITION_DELTA", "DISTANCE_SENSOR", "GPS_INPUT",
+                   "BATTERY_STATUS", "NAMED_VALUE_FLOAT")
 """The MAVLink message types this module turns into measurements."""
 
 
@@ -202,6 +223,8 @@ def parse_sensor_message(msg: Any, origin: GeodeticOrigin, config: SensorsConfig
             return _imu(msg, config, rejects)
         if kind == "VISION_POSITION_DELTA":
             return _dvl(msg)
+        if kind == "DISTANCE_SENSOR":
+            return _range(msg)
         if kind == "GPS_INPUT":
             return _usbl(msg, origin)
         if kind == "BATTERY_STATUS":
@@ -263,6 +286,19 @@ def _dvl(msg: Any) -> DvlMeasurement:
         raise _Reject(kind, f"{kind}.confidence {msg.confidence} is not in 0..100 %")
     return DvlMeasurement(msg.time_usec / 1e6, (delta[0] / dt_s, delta[1] / dt_s,
                                                  delta[2] / dt_s), dt_s, msg.confidence / 100.0)
+
+
+def _range(msg: Any) -> RangeMeasurement:
+    kind = "DISTANCE_SENSOR"
+    if msg.min_distance > msg.max_distance:
+        raise _Reject(kind, f"{kind}: min_distance {msg.min_distance} cm is above max_distance "
+                            f"{msg.max_distance} cm")
+    quality = int(getattr(msg, "signal_quality", 0))
+    if quality > 100:
+        raise _Reject(kind, f"{kind}.signal_quality {quality} is not in 0..100 %")
+    return RangeMeasurement(msg.time_boot_ms / 1e3, msg.current_distance / 100.0,
+                            msg.min_distance / 100.0, msg.max_distance / 100.0,
+                            int(msg.orientation), int(msg.id), int(msg.type), quality or None)
 
 
 def _usbl(msg: Any, origin: GeodeticOrigin) -> UsblMeasurement:

@@ -8,7 +8,8 @@ into the part that owns it. One iteration (:meth:`Vehicle.step`):
 2. drain the CAN telemetry (``Thrusters.poll``), and read the ground-station links (what
    arrived is answered now, so pilot input and commands act in this iteration);
 3. estimate (each navigation measurement into the estimator; battery and leak to the
-   failsafes);
+   failsafes; the rangefinder's readings, with the new estimate's depth, to its tracker,
+   ``autopilot.rangefinder``, which SURFTRAK reads);
 4. mode and guidance → setpoints;
 5. control → τ demanded (zero when disarmed);
 6. allocate with the readiness mask; what was achieved goes back to the controllers
@@ -60,8 +61,9 @@ from autopilot.modes import MODE_NUMBERS
 from autopilot.modes.auto import Auto
 from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
 from autopilot.params import ParamDef, ParamRegistry
+from autopilot.rangefinder import RangefinderConfig, RangeTracker
 from autopilot.result import Result
-from autopilot.sensors import BatteryMeasurement, LeakMeasurement
+from autopilot.sensors import BatteryMeasurement, LeakMeasurement, RangeMeasurement
 from autopilot.thrust_limit import ThrustLimitConfig, ThrustLimitWatch
 from hal.thruster_bus import Thrusters
 from hal.timing import Clock, LockstepClock, Periodic
@@ -149,7 +151,8 @@ class Vehicle:
                  monitor: Monitor, allocator: ThrustAllocator, modes: dict[int, Mode],
                  origin: GeodeticOrigin = DEFAULT_ORIGIN, events: EventQueue | None = None,
                  recorder: LoopRecorder | None = None,
-                 effectiveness: EffectivenessEstimator | None = None) -> None:
+                 effectiveness: EffectivenessEstimator | None = None,
+                 rangefinder: RangeTracker | None = None) -> None:
         self.description = description
         self.params = params
         self.clock = clock
@@ -167,6 +170,8 @@ class Vehicle:
                               EffectivenessEstimator(description,
                                                      EffectivenessConfig.from_params(params)))
         self.effectiveness_report = self.effectiveness.report
+        self.rangefinder = rangefinder or RangeTracker(RangefinderConfig.from_params(params))
+        """The downward rangefinder's readings and health (the one the modes were built with)."""
         self.dither = NullSpaceDither(judged_thrusters(description), allocator.low_n,
                                       allocator.high_n,
                                       dither_share(params, self.effectiveness.config.enable))
@@ -557,14 +562,21 @@ class Vehicle:
     # --- stages
     def _navigate(self, measurements: Iterable[Any]) -> Any:
         process, failsafes = self.estimator.process, self.failsafes
+        ranges = []
         for m in measurements:
             if isinstance(m, BatteryMeasurement):
                 failsafes.battery(m)
             elif isinstance(m, LeakMeasurement):
                 failsafes.leak(m.wet)
+            elif isinstance(m, RangeMeasurement):
+                ranges.append(m)
             else:
                 process(m)
-        return self.estimator.estimate()
+        estimate = self.estimator.estimate()
+        now = self.clock.now_s()
+        for r in ranges:
+            self.rangefinder.update(r, now, estimate.depth_m if estimate.depth_ok else None)
+        return estimate
 
     def _allocate(self, tau: Sequence[float]) -> AllocationResult:
         try:
@@ -657,4 +669,6 @@ class Vehicle:
         self.mode_config = ModeConfig.from_params(self.params)
         self._use_gain()
         self.effectiveness.config = EffectivenessConfig.from_params(self.params)
+        if name.startswith(("RNGFND", "SURFTRAK")):
+            self.rangefinder.configure(RangefinderConfig.from_params(self.params))
         self.dither.share = dither_share(self.params, self.effectiveness.config.enable)

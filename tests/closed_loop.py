@@ -32,6 +32,7 @@ from sim_bridge.current import SeaCurrent
 from sim_bridge.drivers import LockstepDriver
 from sim_bridge.esc_bus import EscBus
 from sim_bridge.faults import parse_fault
+from sim_bridge.seabed import parse_seabed
 from sim_bridge.sensor_faults import parse_sensor_fault
 from sim_bridge.sensor_link import SensorSender
 from sim_bridge.sensors import GDYNIA_HARBOUR, SensorConfig
@@ -76,7 +77,9 @@ class ClosedLoop:
     the simulated plant's damping is the description's times this (the autopilot's model is not
     changed: a mis-calibration run). ``sensor_faults``: the simulator's, in the text form of
     ``sim_bridge.sensor_faults``. ``buoyancy``: the simulator's buoyancy offset steps, in the
-    text form of ``sim_bridge.buoyancy`` (``"10"``, ``"-10@20"``).
+    text form of ``sim_bridge.buoyancy`` (``"10"``, ``"-10@20"``). ``seabed``: the
+    simulator's, in the text form of ``sim_bridge.seabed`` (``"30"``, ``"10,0.1,0"``, a
+    ``.csv`` path; None: no seabed).
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
@@ -88,7 +91,7 @@ class ClosedLoop:
                  truth_estimator: bool = False,
                  thruster_bus: Callable[..., ThrusterBus] = ThrusterBus,
                  damping_scale: float = 1.0, sensor_faults: Iterable[str] = (),
-                 buoyancy: Iterable[str] = ()) -> None:
+                 buoyancy: Iterable[str] = (), seabed: str | None = None) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
         x, y, z, heading_deg = start
@@ -101,7 +104,8 @@ class ClosedLoop:
             sensors=SensorConfig(leak_at_s=leak_at_s),
             motor=MotorModel(battery_capacity_mah=battery_mah) if battery_mah else MotorModel(),
             damping_scale=damping_scale,
-            buoyancy=BuoyancyOffset([parse_buoyancy(b) for b in buoyancy])))
+            buoyancy=BuoyancyOffset([parse_buoyancy(b) for b in buoyancy]),
+            seabed=parse_seabed(seabed) if seabed is not None else None))
         self.channel = channel = f"virtual:closed-loop-{next(_channels)}"
         port = free_udp_port()
         self.clock = LockstepClock()

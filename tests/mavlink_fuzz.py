@@ -48,7 +48,7 @@ KINDS = ("random", "bad_crc", "truncated", "bad_length", "bitflip", "unknown_id"
 BROKEN_KINDS = frozenset(KINDS[:6])
 
 NON_FINITE = (math.nan, math.inf, -math.inf)
-MODE_NUMBERS = frozenset({0, 1, 2, 3, 4, 7, 9, 16, 19})
+MODE_NUMBERS = frozenset({0, 1, 2, 3, 4, 7, 9, 16, 19, 21})
 """ArduSub's custom mode numbers (the vehicle refuses every other)."""
 
 NAN_MEANS_DEFAULT = frozenset({

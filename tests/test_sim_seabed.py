@@ -40,8 +40,11 @@ def _samples(depth_m: float, *, seabed_m: float = 40.0, rates: tuple[float, ...]
     return out
 
 
-def _confidences(depth_m: float, **kwargs: object) -> set[float]:
-    return {s.confidence_pct for s in _samples(depth_m, **kwargs) if isinstance(s, DvlSample)}
+def _confidences(depth_m: float, *, seabed_m: float = 40.0,
+                 rates: tuple[float, ...] = (0.0,) * 3) -> set[float]:
+    """The DVL's confidences (%) over a second at a fixed state above a flat seabed."""
+    return {s.confidence_pct for s in _samples(depth_m, seabed_m=seabed_m, rates=rates)
+            if isinstance(s, DvlSample)}
 
 
 def test_the_three_seabeds_give_their_depths_and_bad_ones_are_refused(tmp_path: Path) -> None:

@@ -56,6 +56,7 @@ STREAMS: tuple[Stream, ...] = (
     Stream(mavlink2.MAVLINK_MSG_ID_EKF_STATUS_REPORT, "EXTRA3",
            _one(telemetry.ekf_status_report)),
     Stream(mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS, "EXTRA3", _one(telemetry.battery_status)),
+    Stream(mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR, "EXTRA3", telemetry.distance_sensor),
     Stream(mavlink2.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4, "EXTRA3", telemetry.esc_telemetry),
     Stream(mavlink2.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, "EXTRA3", telemetry.allocation_values),
 )

@@ -135,6 +135,11 @@ class VehicleStatus:
     lost_dof_count: int = 0
     links: LinkErrors = LinkErrors()
     extra: dict[str, float] = field(default_factory=dict)
+    rangefinder: Any = None
+    """The downward rangefinder's latest reading (``autopilot.sensors.RangeMeasurement``; None
+    before one came)."""
+    rangefinder_span_m: tuple[float, float] = (0.0, 0.0)
+    """The span (m) the rangefinder's readings are judged by (``autopilot.rangefinder``)."""
 
     @property
     def time_boot_ms(self) -> int:
@@ -273,6 +278,19 @@ def ekf_status_report(s: VehicleStatus) -> Any:
     return mavlink2.MAVLink_ekf_status_report_message(
         flags, _variance(s.velocity_sigma_m_s), _variance(s.position_sigma_m),
         _variance(s.depth_sigma_m), _variance(s.heading_sigma_rad), 0.0)
+
+
+def distance_sensor(s: VehicleStatus) -> list[Any]:
+    """DISTANCE_SENSOR as ArduSub forwards its rangefinder: the latest reading (cm) with the
+    span it is judged by, the sender's type, id and orientation, its signal quality (0:
+    unknown); none before a reading came."""
+    r = s.rangefinder
+    if r is None:
+        return []
+    low, high = s.rangefinder_span_m
+    return [mavlink2.MAVLink_distance_sensor_message(
+        s.time_boot_ms, _u16(100.0 * low), _u16(100.0 * high), _u16(100.0 * r.distance_m),
+        r.sensor_type, r.sensor_id, r.orientation, 0, signal_quality=r.quality_pct or 0)]
 
 
 def battery_status(s: VehicleStatus) -> Any:

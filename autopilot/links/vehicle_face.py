@@ -4,8 +4,8 @@ the :class:`~autopilot.links.telemetry.VehicleStatus` snapshot the streams are b
 
 Imports ``hal``, ``mission`` and ``autopilot.links``; it reads the vehicle through its public
 state (``armed``, ``mode``, ``estimate``, ``result``, ``thrusts_n``, ``ready``, ``thrusters``,
-``failsafes``, ``auto``, ``thrust_limit``, ``controller.speed_fit``) and calls its API for
-everything else, so the loop keeps no MAVLink.
+``failsafes``, ``auto``, ``thrust_limit``, ``controller.speed_fit``, ``rangefinder``) and calls
+its API for everything else, so the loop keeps no MAVLink.
 
 Home is where the vehicle was when it was first armed with a position estimate (ArduPilot sets
 it at arming), or where DO_SET_HOME put it; it goes out as HOME_POSITION and as item 0 of a
@@ -167,7 +167,7 @@ class VehicleFace:
                 int(round(self.origin.alt_m * 1000)))
         for stream in STREAMS:
             if stream.msg_id == msg_id:
-                return stream.build(self.status())[0]
+                return next(iter(stream.build(self.status())), None)
         return None
 
     def home_position(self) -> Any | None:
@@ -259,7 +259,8 @@ class VehicleFace:
             saturated_count=int(result.saturated.sum()) if result is not None else 0,
             lost_dof_count=len(lost),
             extra={**effectiveness_values(v.effectiveness_report),
-                   **thrust_limit_values(v.thrust_limit.shares, v.controller.speed_fit.factor)})
+                   **thrust_limit_values(v.thrust_limit.shares, v.controller.speed_fit.factor)},
+            rangefinder=v.rangefinder.latest, rangefinder_span_m=v.rangefinder.span_m)
 
     def _nav(self, e: Any) -> tuple[float | None, float | None, float | None]:
         """Bearing (deg) and distance (m) to the target, and the guidance's own cross-track

@@ -1,9 +1,9 @@
 """Flight modes, one module each behind :class:`~autopilot.modes.base.Mode`, with ArduSub's
 numbers (``mode_mapping_sub``): STABILIZE 0, ALT_HOLD 2, AUTO 3, GUIDED 4, SURFACE 9,
-POSHOLD 16, MANUAL 19.
+POSHOLD 16, MANUAL 19, SURFTRAK 21 (ArduSub 4.5's; pymavlink's table lacks it so far).
 
-Imports ``autopilot.control``, ``autopilot.events``, ``autopilot.params`` and ``hal``; never the
-loop or ``sim_bridge``.
+Imports ``autopilot.control``, ``autopilot.events``, ``autopilot.params``,
+``autopilot.rangefinder`` and ``hal``; never the loop or ``sim_bridge``.
 """
 
 from __future__ import annotations
@@ -17,16 +17,20 @@ from autopilot.modes.mission_runner import ToLocal
 from autopilot.modes.poshold import PosHold
 from autopilot.modes.stabilize import Stabilize
 from autopilot.modes.surface import Surface
+from autopilot.modes.surftrak import Surftrak
+from autopilot.rangefinder import RangefinderConfig, RangeTracker
 
 
-def build_modes(to_local: ToLocal) -> dict[int, Mode]:
+def build_modes(to_local: ToLocal, rangefinder: RangeTracker | None = None) -> dict[int, Mode]:
     """One instance of every mode, by ArduSub number; AUTO turns items into NED with
-    ``to_local``."""
+    ``to_local``, SURFTRAK follows the seabed from ``rangefinder`` (None: one of its own with
+    the default parameters)."""
+    tracker = rangefinder or RangeTracker(RangefinderConfig.from_params({}))
     modes: list[Mode] = [Stabilize(), AltHold(), Auto(to_local), Guided(), Surface(), PosHold(),
-                         Manual()]
+                         Manual(), Surftrak(tracker)]
     return {m.number: m for m in modes}
 
 
 MODE_NUMBERS = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "SURFACE": 9,
-                "POSHOLD": 16, "MANUAL": 19}
+                "POSHOLD": 16, "MANUAL": 19, "SURFTRAK": 21}
 """Mode names → ArduSub custom mode numbers (as pymavlink's ``mode_mapping_sub``)."""

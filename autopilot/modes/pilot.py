@@ -45,6 +45,11 @@ def _stick(value: float, deadzone: float) -> float:
     return math.copysign((abs(value) - deadzone) / (1.0 - deadzone), value)
 
 
+def stick_out(value: float, deadzone: float) -> bool:
+    """The stick is beyond the dead zone (it asks for a rate)."""
+    return _stick(value, deadzone) != 0.0
+
+
 def _vertical_rate(est: Any) -> float:
     """The vehicle's rate down (m/s, NED) from its body velocity and attitude."""
     r = rotation_ned_from_body(est.roll_rad, est.pitch_rad, est.yaw_rad)[2]

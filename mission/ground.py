@@ -55,11 +55,13 @@ RETRY_S = 1.0
 
 
 JOYSTICK_PERIOD_S = 0.04
-"""Seconds between the neutral MANUAL_CONTROLs of :meth:`VehicleLink.hold_sticks_neutral`
+"""Seconds between the MANUAL_CONTROLs of :meth:`VehicleLink.hold_sticks`
 (QGroundControl sends its joystick's MANUAL_CONTROL at 25 Hz), on the wall clock or on the
 vehicle's, whichever runs faster."""
 NEUTRAL_STICKS = (0, 0, 500, 0)
 """MANUAL_CONTROL x, y, z, r with the sticks centred (ArduSub's z: 0…1000, 500 neutral)."""
+SUB_MODES = {**mavutil.mode_mapping_sub, 21: "SURFTRAK"}
+"""ArduSub's mode numbers → names: pymavlink's table and SURFTRAK (ArduSub 4.5), which it lacks."""
 
 REASON_WAIT_S = 1.0
 """Longest wait (s) for the STATUSTEXT that gives a refusal's reason."""
@@ -104,6 +106,7 @@ class VehicleLink:
         self.statustexts: list[str] = []
         self.heartbeat: Any = None
         self._sticks_sent_s: float | None = None
+        self._sticks = NEUTRAL_STICKS
         self._sticks_sent_vehicle_s = -math.inf
         self.vehicle_time_s: float | None = None
         """The vehicle's time (s since its boot: the latest ``time_boot_ms`` it sent; simulated
@@ -125,16 +128,21 @@ class VehicleLink:
             self._tlog.write(struct.pack(">Q", usec) + msg.get_msgbuf())
 
     def hold_sticks_neutral(self) -> None:
-        """From now on, while this link waits for anything, send MANUAL_CONTROL with the sticks
-        centred every :data:`JOYSTICK_PERIOD_S`, as QGroundControl does with a joystick
-        attached: the pilot is there, hands off, so the vehicle's pilot-input failsafe
-        (``FS_PILOT_INPUT``) stays quiet in AUTO and still guards a pilot that goes away.
+        """:meth:`hold_sticks` centred: the pilot is there, hands off, so the vehicle's
+        pilot-input failsafe (``FS_PILOT_INPUT``) stays quiet in AUTO and still guards a pilot
+        that goes away."""
+        self.hold_sticks(NEUTRAL_STICKS)
+
+    def hold_sticks(self, sticks: tuple[int, int, int, int]) -> None:
+        """From now on, while this link waits for anything, send MANUAL_CONTROL with ``sticks``
+        (x, y, z, r as ArduSub reads them) every :data:`JOYSTICK_PERIOD_S`, as QGroundControl
+        does with a joystick attached.
 
         The period is kept on the vehicle's clock too (:attr:`vehicle_time_s`): a lockstep
         vehicle's failsafe counts simulated seconds, and one running more than
         FS_PILOT_TIMEOUT / JOYSTICK_PERIOD_S (75) times faster than real time had gone past its
         3 s between two sticks sent on the wall clock alone."""
-        self._sticks_sent_s = -math.inf
+        self._sticks, self._sticks_sent_s = sticks, -math.inf
         self._keep_sticks()
 
     def _keep_sticks(self) -> None:
@@ -147,7 +155,7 @@ class VehicleLink:
             return
         self._sticks_sent_s = now
         self._sticks_sent_vehicle_s = vehicle_s if vehicle_s is not None else -math.inf
-        self.conn.mav.manual_control_send(self.target_system, *NEUTRAL_STICKS, 0)
+        self.conn.mav.manual_control_send(self.target_system, *self._sticks, 0)
 
     # --- receiving
     def _receive(self, timeout_s: float) -> Any:
@@ -361,8 +369,7 @@ class VehicleLink:
 
     def set_mode(self, name: str) -> None:
         """Switch to mode ``name`` (MANUAL, STABILIZE, ALT_HOLD, POSHOLD, GUIDED, AUTO, …)."""
-        mapping = mavutil.mode_mapping_sub
-        numbers = {v: k for k, v in mapping.items()}
+        numbers = {v: k for k, v in SUB_MODES.items()}
         if name.upper() not in numbers:
             raise GroundStationError(f"unknown mode {name!r}; ArduSub modes: "
                                      f"{', '.join(sorted(numbers))}")

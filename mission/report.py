@@ -15,6 +15,10 @@ def report_run(folder: Path, results: dict[str, Any]) -> str:
     """A few lines on a finished run: the table row, faults, plots, the folder."""
     lines = [f"{results['scenario']}: {results.get('description', '')}",
              "", markdown_table([results]), ""]
+    if "rms_altitude_error_m" in results:
+        lines.append(f"{results['mode']}: altitude {results['altitude_target_m']:.2f} m held "
+                     f"with RMS error {results['rms_altitude_error_m']:.3f} m, max "
+                     f"{results['max_altitude_error_m']:.3f} m")
     if results.get("faults"):
         lines.append(f"faults: {detection_text(results)}")
     if results.get("can"):

@@ -15,11 +15,15 @@ Imports ``hal`` and ``mission`` only; the simulator (``python -m sim_bridge``) a
    the STATUSTEXTs (a tqdm bar over simulated time, closed at 100 % of what was run), holding
    the sticks neutral as QGroundControl does with a joystick attached (MANUAL_CONTROL), until
    the last waypoint is reached, the vehicle leaves AUTO (a failsafe took over: the mission is
-   over, not complete), the timeout passes in simulated time, or a process dies;
+   over, not complete), the timeout passes in simulated time, or a process dies. A pilot's run
+   (``[pilot]``, :class:`mission.scenario.PilotRun`) instead enters its mode, arms and holds
+   its sticks for its duration, and ends early only as a mission does (it leaves the mode,
+   the timeout, a process dies);
 5. stop cleanly (disarm, SIGTERM to the simulator, which writes its truth file, then to the
    autopilot) — also on Ctrl-C or when either process crashes (its last log lines are shown);
 6. score the run from the truth file (:mod:`mission.results`) into ``results.json``, plots and a
-   summary.
+   summary; a pilot's run over a seabed is scored by its altitude (:func:`score_pilot_run`; no
+   plots).
 """
 
 from __future__ import annotations
@@ -47,17 +51,17 @@ import tomli_w
 from hal.atomic_file import write_atomically
 from hal.can_bus import DEFAULT_MULTICAST_GROUP, socketcan_interface_exists
 from hal.child_process import die_with_parent
-from hal.mavlink import mavlink2, mavutil
+from hal.mavlink import mavlink2
 from hal.vehicle import VehicleDescription, load_vehicle, load_vehicle_file
 from mission import results as scoring
 from mission.fault_names import blamed_thrusters, named_modes
 from mission.files import load_mission_file, shipped_mission_path
 from mission.geodesy import DEFAULT_ORIGIN, local_ned_of_item
-from mission.ground import GroundStationError, VehicleLink
+from mission.ground import SUB_MODES, GroundStationError, VehicleLink
 from mission.items import Mission, has_position
 from mission.plots import plot_run
 from mission.report import write_summary
-from mission.scenario import RunScenario
+from mission.scenario import PilotRun, RunScenario
 
 PROCESS_START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 15.0
@@ -341,9 +345,12 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     vehicle_path = write_vehicle(scenario, folder)
     vehicle = load_vehicle_file(vehicle_path)
     sim_scenario = write_simulator_scenario(scenario, options, folder)
-    mission_path = mission_file(scenario.mission)
-    mission = load_mission_file(mission_path)
-    shutil.copyfile(mission_path, folder / mission_path.name)
+    pilot = scenario.pilot
+    mission = Mission()
+    if pilot is None:
+        mission_path = mission_file(scenario.mission)
+        mission = load_mission_file(mission_path)
+        shutil.copyfile(mission_path, folder / mission_path.name)
     can, can_note = choose_can(options.can)
     sensor_port, gcs_port, control_port = free_port(), free_port(), free_port()
     env = {**os.environ, **options.extra_env}
@@ -365,6 +372,8 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     complete = False
     failure = ""
     last_nav = len(mission.items) - 1
+    flown_mode = AUTO_MODE if pilot is None else {v: k for k, v in SUB_MODES.items()}.get(
+        pilot.mode, -1)
     with ExitStack() as stack:
         procs = stack.enter_context(_processes(folder))
         link = VehicleLink(f"udpin:127.0.0.1:{gcs_port}", timeout_s=PROCESS_START_TIMEOUT_S,
@@ -377,14 +386,20 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
             link.connect()
             link.hold_sticks_neutral()
             link.timeout_s = 10.0
-            link.upload(mission)
+            if pilot is None:
+                link.upload(mission)
             for name, value in scenario.params.items():
                 link.param_set(name, value)
             link.wait_estimate(ESTIMATE_TIMEOUT_S)
+            if pilot is not None:
+                link.set_mode(pilot.mode)
             link.arm()
-            link.start()
+            if pilot is None:
+                link.start()
+            else:
+                link.hold_sticks(pilot.sticks)
             mission_start_s = flight.sim_time_s
-            flight.mode = None  # the next heartbeat says AUTO, or what a failsafe chose
+            flight.mode = None  # the next heartbeat says the mode flown, or a failsafe's
         except GroundStationError as exc:
             crash = procs.crashed()
             raise RunError(f"{scenario.name}: {exc}"
@@ -401,16 +416,18 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
                 if bar is not None and flight.sim_time_s - bar.n >= 1.0:
                     bar.set_postfix_str(f"wp {flight.mission_seq}/{last_nav}", refresh=False)
                     bar.update(min(flight.sim_time_s, scenario.timeout_s) - bar.n)
-                if any(seq == last_nav for _, seq in flight.reached):
+                if (any(seq == last_nav for _, seq in flight.reached) if pilot is None
+                        else flight.sim_time_s >= mission_start_s + pilot.duration_s):
                     complete = True
                     break
                 if flight.sim_time_s >= scenario.timeout_s:
                     failure = f"timeout: {scenario.timeout_s:g} s of simulated time"
                     break
-                if flight.mode is not None and flight.mode != AUTO_MODE:
+                if flight.mode is not None and flight.mode != flown_mode:
                     said = flight.texts[-1][1] if flight.texts else ""
-                    failure = (f"the vehicle left AUTO at {flight.sim_time_s:.1f} s "
-                               f"(mode {mavutil.mode_mapping_sub.get(flight.mode, flight.mode)}"
+                    failure = (f"the vehicle left {SUB_MODES[flown_mode]} at "
+                               f"{flight.sim_time_s:.1f} s (mode "
+                               f"{SUB_MODES.get(flight.mode, flight.mode)}"
                                f"{'; ' + said if said else ''})")
                     break
                 crash = procs.crashed()
@@ -430,14 +447,22 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     truth_path = folder / "truth.npz"
     if not truth_path.exists():
         raise RunError(f"{scenario.name}: no truth file was written; {failure}")
-    results = score_run(scenario, vehicle, mission, truth_path, flight, options,
-                        complete=complete, start_sim_s=mission_start_s, end_sim_s=end_sim_s,
-                        wall_s=wall_s)
+    if pilot is not None:
+        results = score_pilot_run(scenario, pilot, truth_path, flight, options,
+                                  complete=complete, start_sim_s=mission_start_s,
+                                  end_sim_s=end_sim_s, wall_s=wall_s)
+    else:
+        results = score_run(scenario, vehicle, mission, truth_path, flight, options,
+                            complete=complete, start_sim_s=mission_start_s,
+                            end_sim_s=end_sim_s, wall_s=wall_s)
     results["can"] = can_note
     if failure:
         results["failure"] = failure
     write_atomically(folder / "results.json",
                      (json.dumps(results, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    if pilot is not None:
+        write_summary(folder, results)
+        return results
     plot_run(np.load(truth_path), track_of(mission, scenario.simulator.get("start", {})), folder,
              title=f"{scenario.name}: {scenario.description}",
              window=(mission_start_s, end_sim_s), faults=results["faults"])
@@ -483,6 +508,48 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
         "saturated_fraction": scoring.saturated_fraction(thrust, lower, upper),
         "energy_wh": scoring.energy_wh(power_t, power_w),
         "items_reached": sorted({seq for _, seq in flight.reached}),
+        "faults": faults,
+        "blamed": blamed_thrusters((text for _, text in flight.texts),
+                                   (f["thruster"] for f in faults)),
+        "events": [{"t_s": ts, "text": text} for ts, text in flight.texts],
+    }
+
+
+def score_pilot_run(scenario: RunScenario, pilot: PilotRun, truth_path: Path, flight: FlightLog,
+                    options: RunOptions, *, complete: bool, start_sim_s: float,
+                    end_sim_s: float, wall_s: float) -> dict[str, Any]:
+    """A pilot's run's figures from ``pilot.settle_s`` after arming to its end: the altitude
+    above the seabed (truth ``altitude_m``; m) against the altitude held, which is the truth's
+    at arming (``altitude_target_m``): ``rms_altitude_error_m``, ``max_altitude_error_m``;
+    the depth it went through; NaN figures without a seabed."""
+    truth = np.load(truth_path)
+    t = truth["t_s"]
+    window = (t >= start_sim_s + pilot.settle_s) & (t <= (end_sim_s or t[-1]))
+    figures = dict.fromkeys(("altitude_target_m", "rms_altitude_error_m",
+                             "max_altitude_error_m"), math.nan)
+    if "altitude_m" in truth.files and window.any():
+        altitude = truth["altitude_m"]
+        target = float(altitude[int(np.searchsorted(t, start_sim_s))])
+        error = altitude[window] - target
+        figures = {"altitude_target_m": target, "rms_altitude_error_m": scoring.rms(error),
+                   "max_altitude_error_m": float(np.max(np.abs(error)))}
+    depth = truth["eta"][window, 2]
+    faults = _fault_records(scenario, options, flight)
+    return {
+        "scenario": scenario.name,
+        "description": scenario.description,
+        "vehicle": scenario.vehicle,
+        "thrust_limit_n": scenario.thrust_limit_n,
+        "seed": scenario.seed if options.seed is None else options.seed,
+        "mode": pilot.mode,
+        "mission_complete": complete,
+        **figures,
+        "depth_range_m": [float(depth.min()), float(depth.max())] if len(depth) else [],
+        "distance_m": (float(np.hypot(*(truth["eta"][window][-1, :2]
+                                        - truth["eta"][window][0, :2])))
+                       if window.any() else 0.0),
+        "sim_duration_s": float(t[window][-1] - t[window][0]) if window.any() else 0.0,
+        "wall_s": wall_s,
         "faults": faults,
         "blamed": blamed_thrusters((text for _, text in flight.texts),
                                    (f["thruster"] for f in faults)),

@@ -5,14 +5,19 @@ Imports the standard library only. A scenario (``mission/scenarios/NAME.toml``, 
 ============== ===================================================================================
 description    one line for tables and plots
 vehicle        a shipped frame (``ukwial``) or a path to a vehicle description
-mission        a shipped mission file (``mission/missions/``) or a path (WPL 110 or ``.plan``)
+mission        a shipped mission file (``mission/missions/``) or a path (WPL 110 or ``.plan``);
+               not with ``[pilot]``
 seed           the simulator's noise seed (``--seed`` overrides)
 timeout_s      simulated seconds after which an unfinished mission counts as not complete
 thrust_limit_n optional: every thruster's limit (N, both ways) for both the simulator and the
                autopilot, instead of the description's (the ±75 N runs)
 loop_rate_hz   optional: the lockstep loop rate (default 400)
 [params]       optional: autopilot parameters for the run (``WPNAV_SPEED = 50``)
-[simulator]    the simulator's scenario (start, current, faults, sensors): see
+[pilot]        optional, instead of a mission: a pilot's run: ``mode`` (an ArduSub mode name,
+               e.g. ``SURFTRAK``) entered once the estimate is healthy, then armed with the
+               sticks held at ``sticks`` (MANUAL_CONTROL x, y, z, r; 500 z neutral) for
+               ``duration_s`` simulated seconds; scored after ``settle_s`` (default 5)
+[simulator]    the simulator's scenario (start, current, faults, sensors, seabed): see
                ``python -m sim_bridge --help`` and ``sim_bridge/scenario.py``; passed through
 ============== ===================================================================================
 
@@ -30,7 +35,8 @@ from typing import Any
 
 SHIPPED = resources.files("mission") / "scenarios"
 _KEYS = {"description", "vehicle", "mission", "seed", "timeout_s", "thrust_limit_n",
-         "loop_rate_hz", "params", "simulator"}
+         "loop_rate_hz", "params", "simulator", "pilot"}
+_PILOT_KEYS = {"mode", "sticks", "duration_s", "settle_s"}
 
 
 FAULT_MODES = ("dead", "esc_offline", "telemetry_lost", "stalled", "propeller_lost",
@@ -55,6 +61,17 @@ class RunScenarioError(ValueError):
 
 
 @dataclass(frozen=True)
+class PilotRun:
+    """A run flown by a pilot instead of a mission: the mode, the sticks held (MANUAL_CONTROL
+    x, y, z, r), how long (simulated s) and from when after arming it is scored (s)."""
+
+    mode: str
+    sticks: tuple[int, int, int, int]
+    duration_s: float
+    settle_s: float = 5.0
+
+
+@dataclass(frozen=True)
 class RunScenario:
     """One run's scenario (see the module doc for the fields)."""
 
@@ -68,6 +85,7 @@ class RunScenario:
     loop_rate_hz: float = 400.0
     params: dict[str, float] = field(default_factory=dict)
     simulator: dict[str, Any] = field(default_factory=dict)
+    pilot: PilotRun | None = None
 
     def faults(self) -> list[dict[str, Any]]:
         """The simulator faults of the scenario (``thruster``, ``mode``, ``at_s``)."""
@@ -94,7 +112,10 @@ def parse_scenario(data: dict[str, Any], name: str, source: str) -> RunScenario:
     if unknown:
         raise RunScenarioError(f"{source}: unknown field(s) {', '.join(unknown)} "
                                f"(allowed: {', '.join(sorted(_KEYS))})")
-    for key in ("vehicle", "mission"):
+    pilot = _pilot(source, data["pilot"]) if "pilot" in data else None
+    if pilot is not None and "mission" in data:
+        raise RunScenarioError(f"{source}: mission: a [pilot] run flies no mission")
+    for key in ("vehicle",) if pilot is not None else ("vehicle", "mission"):
         if not isinstance(data.get(key), str) or not data[key]:
             raise RunScenarioError(f"{source}: {key}: must name a {key} (a text), got "
                                    f"{data.get(key)!r}")
@@ -112,7 +133,7 @@ def parse_scenario(data: dict[str, Any], name: str, source: str) -> RunScenario:
         name=name,
         description=str(data.get("description", name)),
         vehicle=data["vehicle"],
-        mission=data["mission"],
+        mission=data.get("mission", ""),
         seed=seed,
         timeout_s=_number(source, "timeout_s", data.get("timeout_s", 1800.0)),
         thrust_limit_n=None if limit is None else _number(source, "thrust_limit_n", limit),
@@ -120,7 +141,26 @@ def parse_scenario(data: dict[str, Any], name: str, source: str) -> RunScenario:
         params={str(k): _number(source, f"params.{k}", v, positive=False)
                 for k, v in params.items()},
         simulator=simulator,
+        pilot=pilot,
     )
+
+
+def _pilot(source: str, table: Any) -> PilotRun:
+    """The ``[pilot]`` table (see the module doc)."""
+    if not isinstance(table, dict) or set(table) - _PILOT_KEYS:
+        raise RunScenarioError(f"{source}: pilot: must be a table of "
+                               f"{', '.join(sorted(_PILOT_KEYS))}")
+    mode, sticks = table.get("mode"), table.get("sticks")
+    if not isinstance(mode, str) or not mode:
+        raise RunScenarioError(f"{source}: pilot.mode: must name an ArduSub mode, got {mode!r}")
+    if (not isinstance(sticks, list) or len(sticks) != 4
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in sticks)
+            or not all(-1000 <= v <= 1000 for v in sticks) or not 0 <= sticks[2] <= 1000):
+        raise RunScenarioError(f"{source}: pilot.sticks: must be MANUAL_CONTROL [x, y, z, r] "
+                               f"(x, y, r -1000..1000, z 0..1000), got {sticks!r}")
+    return PilotRun(mode.upper(), (sticks[0], sticks[1], sticks[2], sticks[3]),
+                    _number(source, "pilot.duration_s", table.get("duration_s")),
+                    _number(source, "pilot.settle_s", table.get("settle_s", 5.0), positive=False))
 
 
 def load_scenario(name_or_path: str | Path) -> RunScenario:

@@ -136,7 +136,7 @@ class Simulator:
                  "current_segments": [[g.start_s, g.speed_m_s, g.direction_deg]
                                       for g in c.current.segments],
                  "fault_modes": {m.name.lower(): int(m) for m in FaultMode}},
-                every=c.truth_every)
+                every=c.truth_every, seabed=c.seabed)
         self._apply_due_faults()
 
     def now_s(self) -> float:

@@ -1,7 +1,7 @@
 """Ground truth of a simulated run: η, ν, τ, current, thrust, rpm, commands and faults per step.
 
-Imports numpy only; never ``autopilot``. The mission tools read the file with
-:func:`load_truth` or plain ``numpy.load``.
+Imports numpy and ``sim_bridge.seabed`` only; never ``autopilot``. The mission tools read the
+file with :func:`load_truth` or plain ``numpy.load``.
 
 File format: a ``.npz`` (numpy zip) with arrays
 
@@ -21,6 +21,7 @@ thruster_names  (n,)      names from the vehicle description
 fault_events    (k,)      faults applied, in text form (``3:dead@120``)
 meta            ()        JSON text: vehicle, seed, rates, start pose, current segments
                           ([start_s, speed m/s, toward °]), fault mode names and codes
+altitude_m      (N,)      over a seabed only: its depth under the vehicle less the depth (m)
 =============== ========= ===================================================================
 
 The file is written atomically (temporary file, fsync, rename) with fixed zip timestamps, so two
@@ -45,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from hal.atomic_file import write_atomically
+from sim_bridge.seabed import Seabed
 
 _FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 TRUTH_ARRAYS = ("t_s", "eta", "nu", "tau", "current_ned", "thrust_n", "rpm", "command", "fault",
@@ -60,16 +62,18 @@ class TruthFileError(ValueError):
 class TruthRecorder:
     """Collects one row per recorded step in a compact buffer; :meth:`save` writes the file.
 
-    ``every`` records one step in ``every`` (1: all of them).
+    ``every`` records one step in ``every`` (1: all of them); over a ``seabed`` the file also
+    holds the altitude above it.
     """
 
     def __init__(self, thruster_names: Sequence[str], meta: Mapping[str, Any] | None = None,
-                 every: int = 1) -> None:
+                 every: int = 1, seabed: Seabed | None = None) -> None:
         if every < 1:
             raise ValueError(f"truth decimation must be >= 1 step, got {every}")
         self.thruster_names = tuple(thruster_names)
         self.meta = dict(meta or {})
         self.every = every
+        self.seabed = seabed
         self.fault_events: list[str] = []
         n = len(self.thruster_names)
         self._width = 1 + 12 + 6 + 3 * n
@@ -120,6 +124,10 @@ class TruthRecorder:
         out["thruster_names"] = np.array(self.thruster_names)
         out["fault_events"] = np.array(self.fault_events, dtype=str)
         out["meta"] = np.array(json.dumps(self.meta, sort_keys=True))
+        if self.seabed is not None:
+            eta = out["eta"]
+            out["altitude_m"] = np.array([self.seabed.depth_m(n, e) for n, e in eta[:, :2]]
+                                         ) - eta[:, 2]
         return out
 
     def save(self, path: str | Path) -> Path:

@@ -170,3 +170,23 @@ def test_fault_table_has_a_row_per_mode_a_column_per_thruster_and_the_pairs_and_
            "POSHOLD |" in lines
     assert lines[-1] == ("1 fault-free runs: 1 completed, RMS cross-track 0.137–0.137 m, "
                          "thrusters reported: none")
+
+
+def test_the_shipped_surftrak_scenario_is_a_pilot_run_over_a_slope_and_bad_pilots_are_refused(
+        tmp_path: Path) -> None:
+    scenario = load_scenario("garus-surftrak")
+    assert scenario.pilot is not None and scenario.mission == ""
+    assert (scenario.pilot.mode, scenario.pilot.sticks) == ("SURFTRAK", (80, 0, 500, 0))
+    assert scenario.simulator["seabed"]["grade"] == 0.1
+    path = tmp_path / "bad.toml"
+    for pilot, message in (('mode = "SURFTRAK"\nsticks = [0, 0, 1500, 0]\nduration_s = 9',
+                            "pilot.sticks"),
+                           ('sticks = [0, 0, 500, 0]\nduration_s = 9', "pilot.mode"),
+                           ('mode = "SURFTRAK"\nsticks = [0, 0, 500, 0]\nhow = 1', "pilot:")):
+        path.write_text(f'vehicle = "ukwial"\n[pilot]\n{pilot}\n')
+        with pytest.raises(RunScenarioError, match=message):
+            load_scenario(path)
+    path.write_text('vehicle = "ukwial"\nmission = "m"\n[pilot]\nmode = "SURFTRAK"\n'
+                    'sticks = [0, 0, 500, 0]\nduration_s = 9\n')
+    with pytest.raises(RunScenarioError, match="a \\[pilot\\] run flies no mission"):
+        load_scenario(path)

@@ -12,7 +12,6 @@ import numpy as np
 
 from autopilot.events import Event
 from autopilot.modes.surftrak import LOST_TEXT, Surftrak
-from sim_bridge.seabed import GridSeabed
 from tests.closed_loop import ClosedLoop
 
 NEUTRAL = (0, 0, 500, 0)
@@ -32,7 +31,6 @@ def _slope_then_cliff(folder: Path) -> Path:
 def test_surftrak_holds_2_m_over_a_slope_and_falls_back_to_depth_hold_past_a_cliff(
         tmp_path: Path) -> None:
     bed_file = _slope_then_cliff(tmp_path)
-    bed = GridSeabed.from_csv(bed_file)
     loop = ClosedLoop(tmp_path, start=(5.0, 0.0, 8.5, 0.0), params={"FS_PILOT_INPUT": 0},
                       seabed=str(bed_file))
     events: list[Event] = []
@@ -43,8 +41,8 @@ def test_surftrak_holds_2_m_over_a_slope_and_falls_back_to_depth_hold_past_a_cli
         assert v.set_mode("SURFTRAK").accepted and v.arm().accepted
         surftrak = v.mode
         assert isinstance(surftrak, Surftrak) and surftrak.altitude_target_m is not None
-        x, y, z = loop.sim.plant.state[:3]                      # risen a little, unarmed
-        assert abs(surftrak.altitude_target_m - (bed.depth_m(x, y) - z)) < 0.05   # on entry
+        altitude = loop.sim.sensors.altitude_m(loop.sim.plant.state)    # risen a little, unarmed
+        assert abs(surftrak.altitude_target_m - altitude) < 0.05        # the range on entry
         loop.run_until(entry_s + 1.0, lambda v: v.pilot_input(*NEUTRAL))
         moving_s = v.clock.now_s()
         while loop.sim.plant.state[0] < CLIFF_NORTH_M + 1.0:
@@ -56,8 +54,7 @@ def test_surftrak_holds_2_m_over_a_slope_and_falls_back_to_depth_hold_past_a_cli
         truth = loop.truth()
     finally:
         loop.close()
-    t, eta = truth["t_s"], truth["eta"]
-    altitude = np.array([bed.depth_m(n, e) for n, e in eta[:, :2]]) - eta[:, 2]
+    t, eta, altitude = truth["t_s"], truth["eta"], truth["altitude_m"]
     over_slope = (t >= moving_s + 5.0) & (eta[:, 0] < CLIFF_NORTH_M - 0.5)
     error = altitude[over_slope] - surftrak.altitude_target_m
     assert eta[over_slope, 0].max() - eta[over_slope, 0].min() > 15.0    # ≥ 1.5 m of slope

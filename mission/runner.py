@@ -486,18 +486,11 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
     thrust = truth["thrust_n"][window]
     power_t = np.array([p[0] for p in flight.esc_power])
     power_w = np.array([p[1] for p in flight.esc_power])
-    faults = _fault_records(scenario, options, flight)
     return {
-        "scenario": scenario.name,
-        "description": scenario.description,
-        "vehicle": vehicle.name,
-        "thrust_limit_n": scenario.thrust_limit_n,
-        "seed": scenario.seed if options.seed is None else options.seed,
-        "mission_complete": complete,
+        **_run_record(scenario, vehicle.name, options, flight, t[window], complete=complete,
+                      wall_s=wall_s),
         "waypoints_reached": scoring.waypoints_reached(eta, track, DEFAULT_WP_RADIUS_M),
         "waypoints_total": len(track) - 1,
-        "sim_duration_s": float(t[window][-1] - t[window][0]) if window.any() else 0.0,
-        "wall_s": wall_s,
         "rms_cross_track_m": scoring.rms(errors.cross_track_m),
         "max_cross_track_m": float(np.max(errors.cross_track_m)) if len(eta) else math.nan,
         "rms_heading_error_deg": math.degrees(scoring.rms(errors.heading_error_rad)),
@@ -508,6 +501,24 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
         "saturated_fraction": scoring.saturated_fraction(thrust, lower, upper),
         "energy_wh": scoring.energy_wh(power_t, power_w),
         "items_reached": sorted({seq for _, seq in flight.reached}),
+    }
+
+
+def _run_record(scenario: RunScenario, vehicle_name: str, options: RunOptions,
+                flight: FlightLog, t_s: np.ndarray, *, complete: bool,
+                wall_s: float) -> dict[str, Any]:
+    """What every run's results say: the run, its completion, its scored times ``t_s`` (sim
+    s), the faults and who was blamed, the pilot's messages."""
+    faults = _fault_records(scenario, options, flight)
+    return {
+        "scenario": scenario.name,
+        "description": scenario.description,
+        "vehicle": vehicle_name,
+        "thrust_limit_n": scenario.thrust_limit_n,
+        "seed": scenario.seed if options.seed is None else options.seed,
+        "mission_complete": complete,
+        "sim_duration_s": float(t_s[-1] - t_s[0]) if len(t_s) else 0.0,
+        "wall_s": wall_s,
         "faults": faults,
         "blamed": blamed_thrusters((text for _, text in flight.texts),
                                    (f["thruster"] for f in faults)),
@@ -533,27 +544,14 @@ def score_pilot_run(scenario: RunScenario, pilot: PilotRun, truth_path: Path, fl
         error = altitude[window] - target
         figures = {"altitude_target_m": target, "rms_altitude_error_m": scoring.rms(error),
                    "max_altitude_error_m": float(np.max(np.abs(error)))}
-    depth = truth["eta"][window, 2]
-    faults = _fault_records(scenario, options, flight)
+    eta = truth["eta"][window]
     return {
-        "scenario": scenario.name,
-        "description": scenario.description,
-        "vehicle": scenario.vehicle,
-        "thrust_limit_n": scenario.thrust_limit_n,
-        "seed": scenario.seed if options.seed is None else options.seed,
+        **_run_record(scenario, scenario.vehicle, options, flight, t[window], complete=complete,
+                      wall_s=wall_s),
         "mode": pilot.mode,
-        "mission_complete": complete,
         **figures,
-        "depth_range_m": [float(depth.min()), float(depth.max())] if len(depth) else [],
-        "distance_m": (float(np.hypot(*(truth["eta"][window][-1, :2]
-                                        - truth["eta"][window][0, :2])))
-                       if window.any() else 0.0),
-        "sim_duration_s": float(t[window][-1] - t[window][0]) if window.any() else 0.0,
-        "wall_s": wall_s,
-        "faults": faults,
-        "blamed": blamed_thrusters((text for _, text in flight.texts),
-                                   (f["thruster"] for f in faults)),
-        "events": [{"t_s": ts, "text": text} for ts, text in flight.texts],
+        "depth_range_m": [float(eta[:, 2].min()), float(eta[:, 2].max())] if len(eta) else [],
+        "distance_m": float(np.hypot(*(eta[-1, :2] - eta[0, :2]))) if len(eta) else 0.0,
     }
 
 

@@ -17,6 +17,7 @@ from autopilot.links import telemetry
 from autopilot.links.streams import STREAMS
 from autopilot.modes import MODE_NUMBERS, build_modes
 from autopilot.modes.base import ModeConfig, ModeContext, PilotInput
+from autopilot.modes.surftrak import Surftrak
 from autopilot.rangefinder import TIMEOUT_S, RangefinderConfig, RangeTracker
 from autopilot.sensors import DvlMeasurement, RangeMeasurement, SensorReceiver
 from hal.mavlink import mavlink2
@@ -135,3 +136,31 @@ def test_surftrak_is_refused_without_a_healthy_rangefinder_and_takes_the_range_o
     surftrak.enter(ModeContext(0.2, 0.02, estimate(time_s=0.2), PilotInput(),
                                ModeConfig.from_params({}), (100.0,) * 6, events))
     assert [e.text for e in events.drain()] == ["rangefinder target is 2.00 meters"]
+
+
+def test_the_throttle_moves_surftraks_altitude_target_by_the_depth_the_pilot_changed() -> None:
+    """5 m deep over a seabed at 7 m: the pilot climbs for 2 s (the vehicle following its
+    target exactly), releases, and the target is the new altitude; tracking goes on from it."""
+    tracker = RangeTracker(RangefinderConfig.from_params({}))
+    surftrak = build_modes(lambda item: (item.x, item.y, item.z), tracker)[
+        MODE_NUMBERS["SURFTRAK"]]
+    assert isinstance(surftrak, Surftrak)
+    depth, now = 5.0, 0.0
+    for k in range(3):
+        now = 0.1 * k
+        tracker.update(_reading(7.0 - depth), now, depth)
+    ctx = ModeContext(now, 0.02, estimate(time_s=now, depth_m=depth), PilotInput(),
+                      ModeConfig.from_params({}), (100.0,) * 6, EventQueue())
+    surftrak.enter(ctx)
+    assert surftrak.altitude_target_m == pytest.approx(2.0)
+    for k in range(1, 151):                    # 2 s of full climb, then 1 s released
+        ctx.now_s = now = 0.2 + 0.02 * k
+        ctx.pilot = PilotInput(z=1.0) if k <= 100 else PilotInput()
+        ctx.estimate = estimate(time_s=now, depth_m=depth)
+        if k % 5 == 0:
+            tracker.update(_reading(7.0 - depth), now, depth)
+        setpoints = surftrak.run(ctx)
+        assert setpoints.depth_m is not None
+        depth = setpoints.depth_m
+    assert depth < 4.3 and surftrak.tracking                       # it climbed, and tracks
+    assert surftrak.altitude_target_m == pytest.approx(7.0 - depth, abs=0.01)

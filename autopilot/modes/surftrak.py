@@ -51,6 +51,7 @@ class Surftrak(AltHold):
         """The depth target follows the seabed now (else the depth is held)."""
         self._pilot_from_m: float | None = None
         self._depth_target_m = 0.0
+        self._said: str | None = None
 
     def refusal(self, estimate: Any) -> str | None:
         reason = super().refusal(estimate)
@@ -101,6 +102,9 @@ class Surftrak(AltHold):
         self._depth_target_m = sp.depth_m if sp.depth_m is not None else depth
         return sp
 
+    def exit(self, ctx: ModeContext) -> None:
+        self._said = None
+
     def _take_target(self, ctx: ModeContext) -> None:
         """The current altitude becomes the target (deeper than SURFTRAK_DEPTH only)."""
         rf, depth = self.rangefinder, ctx.estimate.depth_m
@@ -108,8 +112,10 @@ class Surftrak(AltHold):
                 or depth <= rf.config.surftrak_depth_m):
             return
         self.altitude_target_m = rf.seabed_depth_m - depth
-        ctx.events.post(ctx.now_s, Severity.INFO,
-                        TARGET_TEXT.format(altitude_m=self.altitude_target_m))
+        text = TARGET_TEXT.format(altitude_m=self.altitude_target_m)
+        if text != self._said:        # arming enters the mode again: one word for one target
+            ctx.events.post(ctx.now_s, Severity.INFO, text)
+            self._said = text
 
     def _move_target(self, deeper_m: float, span_m: tuple[float, float]) -> None:
         """The pilot moved the vehicle ``deeper_m`` (m, down): the altitude target follows, or

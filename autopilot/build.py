@@ -73,7 +73,7 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
     geo = GeodeticOrigin(float(origin[0]), float(origin[1]))
     events = EventQueue()
     alloc = AllocationConfig.from_params(params)
-    tracker = rangefinder.RangeTracker(rangefinder.RangefinderConfig.from_params(params))
+    tracker = rangefinder.RangeTracker(rangefinder.RangefinderConfig.from_params(params), clock)
     recorder = None
     if log_dir is not None:
         recorder = LoopLog(log_dir, len(description.thrusters), int(params["LOG_LOOP_DIV"]))

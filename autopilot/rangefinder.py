@@ -2,7 +2,8 @@
 (DISTANCE_SENSOR → :class:`~autopilot.sensors.RangeMeasurement`), their health, and the seabed
 depth they give the modes (SURFTRAK).
 
-Imports ``autopilot.params`` and ``autopilot.sensors`` only; never the loop or ``sim_bridge``.
+Imports ``autopilot.params``, ``autopilot.sensors`` and ``hal.timing``; never the loop or
+``sim_bridge``.
 
 Parameters by ArduSub's names (AP_RangeFinder, ``ArduSub/Parameters.cpp``): ``RNGFND1_TYPE``
 (0 none, 10 MAVLink; 10 by default here, 0 in ArduSub, since the simulator sends one),
@@ -15,7 +16,8 @@ SURFTRAK keeps the vehicle deeper than this).
 Health, as ArduSub's ``Sub::read_rangefinder`` and ``rangefinder_alt_ok``: a reading is good
 when it lies in the span and its quality passes; the rangefinder is healthy after
 :data:`GOOD_READINGS_FOR_HEALTH` good readings in a row, and :meth:`RangeTracker.ok` while it is
-healthy and its last good reading is younger than :data:`TIMEOUT_S` on the loop's clock.
+healthy and its last good reading arrived less than :data:`TIMEOUT_S` ago on the loop's clock
+(never the sender's: a companion computer's ``time_boot_ms`` is its own).
 
 The seabed depth (m, NED down) is the estimated depth plus the range, low-passed at
 :data:`FILTER_HZ` (ArduSub's ``RANGEFINDER_WPNAV_FILT_HZ``); the filter restarts after
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 
 from autopilot.params import ParamDef, values_for
 from autopilot.sensors import RangeMeasurement
+from hal.timing import Clock
 
 MAVLINK_TYPE = 10
 """``RNGFND1_TYPE`` of a rangefinder whose readings come as DISTANCE_SENSOR."""
@@ -82,13 +85,14 @@ class RangefinderConfig:
 class RangeTracker:
     """The rangefinder's state: the latest reading, its health, the seabed's depth and rate.
 
-    :meth:`update` takes each reading with the loop time it arrived at and the estimated depth
-    then; :attr:`latest` is the last reading of the configured orientation (good or not: the
-    DISTANCE_SENSOR a ground station is sent).
+    :meth:`update` takes each reading as it arrives, with the estimated depth then; ``clock`` is
+    the loop's, which times the readings' health; :attr:`latest` is the last reading of the
+    configured orientation (good or not: the DISTANCE_SENSOR a ground station is sent).
     """
 
-    def __init__(self, config: RangefinderConfig) -> None:
+    def __init__(self, config: RangefinderConfig, clock: Clock) -> None:
         self.config = config
+        self.clock = clock
         self.latest: RangeMeasurement | None = None
         self.seabed_depth_m: float | None = None
         """The filtered seabed depth (m, down; None before a good reading)."""
@@ -100,10 +104,10 @@ class RangeTracker:
         self._good_in_row = 0
         self._last_good_s = -math.inf
 
-    def update(self, m: RangeMeasurement, now_s: float, depth_m: float | None) -> None:
-        """Take reading ``m`` arriving at ``now_s`` (loop clock) with the vehicle at ``depth_m``
-        (m, down; None: no depth estimate, so no seabed depth from it)."""
-        c = self.config
+    def update(self, m: RangeMeasurement, depth_m: float | None) -> None:
+        """Take reading ``m``, arriving now, with the vehicle at ``depth_m`` (m, down; None: no
+        depth estimate, so no seabed depth from it)."""
+        c, now_s = self.config, self.clock.now_s()
         if not c.enabled or m.orientation != c.orientation:
             return
         self.latest = m
@@ -132,11 +136,11 @@ class RangeTracker:
         """The last :data:`GOOD_READINGS_FOR_HEALTH` readings were all good."""
         return self._good_in_row >= GOOD_READINGS_FOR_HEALTH
 
-    def ok(self, now_s: float) -> bool:
-        """The seabed depth can be used at ``now_s``: healthy, with a good reading younger than
+    def ok(self) -> bool:
+        """The seabed depth can be used now: healthy, with a good reading younger than
         :data:`TIMEOUT_S` (ArduSub's ``rangefinder_alt_ok``)."""
         return (self.healthy and self.seabed_depth_m is not None
-                and now_s - self._last_good_s < TIMEOUT_S)
+                and self.clock.now_s() - self._last_good_s < TIMEOUT_S)
 
     def configure(self, config: RangefinderConfig) -> None:
         """New parameters; the readings so far are judged again from the next one on."""

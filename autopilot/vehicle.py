@@ -170,7 +170,8 @@ class Vehicle:
                               EffectivenessEstimator(description,
                                                      EffectivenessConfig.from_params(params)))
         self.effectiveness_report = self.effectiveness.report
-        self.rangefinder = rangefinder or RangeTracker(RangefinderConfig.from_params(params))
+        self.rangefinder = rangefinder or RangeTracker(RangefinderConfig.from_params(params),
+                                                       clock)
         """The downward rangefinder's readings and health (the one the modes were built with)."""
         self.dither = NullSpaceDither(judged_thrusters(description), allocator.low_n,
                                       allocator.high_n,
@@ -573,9 +574,8 @@ class Vehicle:
             else:
                 process(m)
         estimate = self.estimator.estimate()
-        now = self.clock.now_s()
         for r in ranges:
-            self.rangefinder.update(r, now, estimate.depth_m if estimate.depth_ok else None)
+            self.rangefinder.update(r, estimate.depth_m if estimate.depth_ok else None)
         return estimate
 
     def _allocate(self, tau: Sequence[float]) -> AllocationResult:

@@ -21,6 +21,7 @@ from autopilot.modes.surftrak import Surftrak
 from autopilot.rangefinder import TIMEOUT_S, RangefinderConfig, RangeTracker
 from autopilot.sensors import DvlMeasurement, RangeMeasurement, SensorReceiver
 from hal.mavlink import mavlink2
+from hal.timing import LockstepClock
 from sim_bridge.sensor_link import SensorSender
 from sim_bridge.sensors import GDYNIA_HARBOUR, DvlSample, RangeSample
 from tests.estimates import estimate
@@ -73,34 +74,47 @@ def _reading(distance_m: float, quality: int | None = 100) -> RangeMeasurement:
     return RangeMeasurement(0.0, distance_m, 0.5, 30.0, 25, 0, 1, quality)
 
 
+def _tracker(**params: float) -> RangeTracker:
+    """A tracker on a lockstep clock of its own, with these parameters."""
+    return RangeTracker(RangefinderConfig.from_params(params), LockstepClock())
+
+
+def _at(tracker: RangeTracker, t_s: float) -> RangeTracker:
+    """``tracker`` with its clock set forward to ``t_s``."""
+    clock = tracker.clock
+    assert isinstance(clock, LockstepClock)
+    clock.set_s(t_s)
+    return tracker
+
+
 def test_the_rangefinder_is_healthy_after_three_good_readings_as_ardusub_judges_them() -> None:
-    tracker = RangeTracker(RangefinderConfig.from_params({}))
+    tracker = _tracker()
     for k in range(2):
-        tracker.update(_reading(2.0), 0.1 * k, 8.0)
-    assert not tracker.ok(0.1)
-    tracker.update(_reading(2.0), 0.2, 8.0)
-    assert tracker.ok(0.2) and tracker.seabed_depth_m == 10.0
-    assert not tracker.ok(0.2 + TIMEOUT_S)                         # no good reading for 1 s
-    tracker.update(_reading(2.0, quality=80), 0.3, 8.0)            # below RNGFND_SQ_MIN 90
-    assert not tracker.ok(0.3)
+        _at(tracker, 0.1 * k).update(_reading(2.0), 8.0)
+    assert not tracker.ok()
+    _at(tracker, 0.2).update(_reading(2.0), 8.0)
+    assert tracker.ok() and tracker.seabed_depth_m == 10.0
+    _at(tracker, 0.3).update(_reading(2.0, quality=80), 8.0)      # below RNGFND_SQ_MIN 90
+    assert not tracker.ok()
     for k in range(3):
-        tracker.update(_reading(2.0, quality=None), 0.4 + 0.1 * k, 8.0)   # unknown passes
-    assert tracker.ok(0.6)
-    tracker.update(_reading(31.0), 0.7, 8.0)                        # beyond the message's span
-    assert not tracker.ok(0.7)
-    narrow = RangeTracker(RangefinderConfig.from_params({"RNGFND1_MAX": 1.5}))
+        _at(tracker, 0.4 + 0.1 * k).update(_reading(2.0, quality=None), 8.0)  # unknown passes
+    assert tracker.ok()
+    assert not _at(tracker, 0.6 + TIMEOUT_S).ok()                  # no good reading for 1 s
+    _at(tracker, 1.7).update(_reading(31.0), 8.0)                  # beyond the message's span
+    assert not tracker.ok()
+    narrow = _tracker(RNGFND1_MAX=1.5)
     for k in range(3):
-        narrow.update(_reading(2.0), 0.1 * k, 8.0)
-    assert not narrow.ok(0.2) and narrow.span_m == (0.5, 1.5)      # the narrower span
-    sideways = RangeTracker(RangefinderConfig.from_params({"RNGFND1_ORIENT": 0}))
-    sideways.update(_reading(2.0), 0.0, 8.0)
+        _at(narrow, 0.1 * k).update(_reading(2.0), 8.0)
+    assert not narrow.ok() and narrow.span_m == (0.5, 1.5)         # the narrower span
+    sideways = _tracker(RNGFND1_ORIENT=0)
+    sideways.update(_reading(2.0), 8.0)
     assert sideways.latest is None                                  # not this orientation
 
 
 def test_the_seabed_depth_is_filtered_and_follows_a_slope() -> None:
-    tracker = RangeTracker(RangefinderConfig.from_params({}))
+    tracker = _tracker()
     for k in range(100):                 # 10 s at 10 Hz over a seabed deepening 0.05 m/s
-        tracker.update(_reading(2.0 + 0.005 * k), 0.1 * k, 8.0)
+        _at(tracker, 0.1 * k).update(_reading(2.0 + 0.005 * k), 8.0)
     assert tracker.seabed_depth_m is not None
     assert 10.495 - 0.05 < tracker.seabed_depth_m < 10.495       # lags by ≈ 0.64 s × 0.05 m/s
     assert tracker.seabed_rate_m_s == pytest.approx(0.05, rel=0.05)
@@ -123,12 +137,12 @@ def test_distance_sensor_is_forwarded_in_extra3_as_ardusub_does() -> None:
 
 def test_surftrak_is_refused_without_a_healthy_rangefinder_and_takes_the_range_on_entry(
 ) -> None:
-    tracker = RangeTracker(RangefinderConfig.from_params({}))
+    tracker = _tracker()
     surftrak = build_modes(lambda item: (item.x, item.y, item.z), tracker)[
         MODE_NUMBERS["SURFTRAK"]]
     assert surftrak.refusal(estimate(time_s=0.0)) == "SURFTRAK needs a healthy rangefinder"
     for k in range(3):
-        tracker.update(_reading(2.0), 0.1 * k, 5.0)
+        _at(tracker, 0.1 * k).update(_reading(2.0), 5.0)
     assert surftrak.refusal(estimate(time_s=0.2)) is None
     assert surftrak.refusal(estimate(time_s=0.2, depth_ok=False)) == (
         "SURFTRAK needs a depth estimate")
@@ -141,14 +155,14 @@ def test_surftrak_is_refused_without_a_healthy_rangefinder_and_takes_the_range_o
 def test_the_throttle_moves_surftraks_altitude_target_by_the_depth_the_pilot_changed() -> None:
     """5 m deep over a seabed at 7 m: the pilot climbs for 2 s (the vehicle following its
     target exactly), releases, and the target is the new altitude; tracking goes on from it."""
-    tracker = RangeTracker(RangefinderConfig.from_params({}))
+    tracker = _tracker()
     surftrak = build_modes(lambda item: (item.x, item.y, item.z), tracker)[
         MODE_NUMBERS["SURFTRAK"]]
     assert isinstance(surftrak, Surftrak)
     depth, now = 5.0, 0.0
     for k in range(3):
         now = 0.1 * k
-        tracker.update(_reading(7.0 - depth), now, depth)
+        _at(tracker, now).update(_reading(7.0 - depth), depth)
     ctx = ModeContext(now, 0.02, estimate(time_s=now, depth_m=depth), PilotInput(),
                       ModeConfig.from_params({}), (100.0,) * 6, EventQueue())
     surftrak.enter(ctx)
@@ -157,8 +171,9 @@ def test_the_throttle_moves_surftraks_altitude_target_by_the_depth_the_pilot_cha
         ctx.now_s = now = 0.2 + 0.02 * k
         ctx.pilot = PilotInput(z=1.0) if k <= 100 else PilotInput()
         ctx.estimate = estimate(time_s=now, depth_m=depth)
+        _at(tracker, now)
         if k % 5 == 0:
-            tracker.update(_reading(7.0 - depth), now, depth)
+            tracker.update(_reading(7.0 - depth), depth)
         setpoints = surftrak.run(ctx)
         assert setpoints.depth_m is not None
         depth = setpoints.depth_m

@@ -11,14 +11,22 @@ import pytest
 from autopilot.estimator import NavEstimate
 from autopilot.events import EventQueue
 from autopilot.modes import MODE_NUMBERS, build_modes
-from autopilot.modes.base import ModeConfig, ModeContext, PilotInput
+from autopilot.modes.base import Mode, ModeConfig, ModeContext, PilotInput
 from autopilot.modes.mission_runner import MissionRunner
+from autopilot.rangefinder import RangefinderConfig, RangeTracker
 from hal.mavlink import mavutil
+from hal.timing import LockstepClock
 from mission.items import MissionItem
 from tests.estimates import estimate
 
 M = mavutil.mavlink
 LOCAL = M.MAV_FRAME_LOCAL_NED
+
+
+def _modes() -> dict[int, Mode]:
+    """Every mode, AUTO's items taken as local NED, SURFTRAK's rangefinder without readings."""
+    return build_modes(lambda item: (item.x, item.y, item.z),
+                       RangeTracker(RangefinderConfig.from_params({}), LockstepClock()))
 
 
 def _ctx(est: NavEstimate | None = None, **config: float) -> ModeContext:
@@ -34,7 +42,7 @@ def test_manual_control_units_map_as_ardusub() -> None:
 
 
 def test_manual_mode_is_stick_times_gain_times_axis_authority() -> None:
-    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    modes = _modes()
     ctx = _ctx(JS_GAIN_DEFAULT=0.5)
     ctx.pilot = PilotInput(x=1.0, y=-1.0, z=1.0, r=0.5)
     sp = modes[MODE_NUMBERS["MANUAL"]].run(ctx)
@@ -43,7 +51,7 @@ def test_manual_mode_is_stick_times_gain_times_axis_authority() -> None:
 
 
 def test_modes_that_need_a_position_are_refused_without_one_with_the_reason() -> None:
-    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    modes = _modes()
     no_position = estimate(position_ok=False)
     for name in ("POSHOLD", "GUIDED"):
         assert modes[MODE_NUMBERS[name]].refusal(no_position) == f"{name} needs a position estimate"
@@ -57,7 +65,7 @@ def test_alt_hold_stick_ramps_to_pilot_speed_and_on_release_brakes_to_the_stoppi
     """On a point that moves at the depth rate asked: the rate ramps at PILOT_ACCEL_Z (1 m/s²)
     to PILOT_SPEED_UP; released at 0.5 m/s up, the target brakes to 0.5²/(2·1) m above where it
     was let go and holds there."""
-    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    modes = _modes()
     mode = modes[MODE_NUMBERS["ALT_HOLD"]]
     ctx = _ctx(PILOT_SPEED_UP=50.0, PILOT_ACCEL_Z=100.0)
     mode.enter(ctx)

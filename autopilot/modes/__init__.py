@@ -18,16 +18,14 @@ from autopilot.modes.poshold import PosHold
 from autopilot.modes.stabilize import Stabilize
 from autopilot.modes.surface import Surface
 from autopilot.modes.surftrak import Surftrak
-from autopilot.rangefinder import RangefinderConfig, RangeTracker
+from autopilot.rangefinder import RangeTracker
 
 
-def build_modes(to_local: ToLocal, rangefinder: RangeTracker | None = None) -> dict[int, Mode]:
+def build_modes(to_local: ToLocal, rangefinder: RangeTracker) -> dict[int, Mode]:
     """One instance of every mode, by ArduSub number; AUTO turns items into NED with
-    ``to_local``, SURFTRAK follows the seabed from ``rangefinder`` (None: one of its own with
-    the default parameters)."""
-    tracker = rangefinder or RangeTracker(RangefinderConfig.from_params({}))
+    ``to_local``, SURFTRAK follows the seabed from ``rangefinder``."""
     modes: list[Mode] = [Stabilize(), AltHold(), Auto(to_local), Guided(), Surface(), PosHold(),
-                         Manual(), Surftrak(tracker)]
+                         Manual(), Surftrak(rangefinder)]
     return {m.number: m for m in modes}
 
 

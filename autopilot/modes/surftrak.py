@@ -55,7 +55,7 @@ class Surftrak(AltHold):
 
     def refusal(self, estimate: Any) -> str | None:
         reason = super().refusal(estimate)
-        if reason is None and not self.rangefinder.ok(estimate.time_s):
+        if reason is None and not self.rangefinder.ok():
             reason = f"{self.name} needs a healthy rangefinder"
         return reason
 
@@ -63,7 +63,7 @@ class Surftrak(AltHold):
         super().enter(ctx)
         self.altitude_target_m, self._pilot_from_m = None, None
         self._depth_target_m = ctx.estimate.depth_m
-        self.tracking = self.rangefinder.ok(ctx.now_s)
+        self.tracking = self.rangefinder.ok()
         self._take_target(ctx)
 
     def run(self, ctx: ModeContext) -> Setpoints:
@@ -71,7 +71,7 @@ class Surftrak(AltHold):
         manual_forces(ctx, sp, heave=False, yaw=False)
         self.heading.apply(ctx, sp)
         rf, depth = self.rangefinder, ctx.estimate.depth_m
-        ok = rf.ok(ctx.now_s)
+        ok = rf.ok()
         if ok != self.tracking:
             self.tracking = ok
             if ok and self.altitude_target_m is not None:
@@ -108,7 +108,7 @@ class Surftrak(AltHold):
     def _take_target(self, ctx: ModeContext) -> None:
         """The current altitude becomes the target (deeper than SURFTRAK_DEPTH only)."""
         rf, depth = self.rangefinder, ctx.estimate.depth_m
-        if (rf.seabed_depth_m is None or not rf.ok(ctx.now_s)
+        if (rf.seabed_depth_m is None or not rf.ok()
                 or depth <= rf.config.surftrak_depth_m):
             return
         self.altitude_target_m = rf.seabed_depth_m - depth

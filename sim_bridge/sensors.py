@@ -28,7 +28,7 @@ where MAVLink wants others (gauss, hPa), which the names say.
   altitude, above the maximum or beyond the rate limit; its quality q falls linearly from 1 to
   :data:`EDGE_QUALITY` over the top fifth of the altitude span and of the rate limit, and the
   report carries confidence 100·q % with velocity noise σ_v / q. Without a seabed the DVL
-  holds lock everywhere (as before there was one).
+  holds lock everywhere.
 - Echo sounder (Ping-style, on the body z axis; ``hal.vehicle.Rangefinder``), only over a
   seabed: the first echo inside its beam off a locally level bed, so the range is a when the
   tilt α (body z from vertical) is within half the beam β and a / cos(α − β/2) beyond, plus
@@ -98,7 +98,9 @@ class SensorConfig:
     """Mean number of bottom-lock losses per second (0: never)."""
     dvl_dropout_duration_s: float = 2.0
     rangefinder_rate_hz: float = 10.0
+    """Echo sounder reports per second (Ping: about 10)."""
     rangefinder_noise_m: float = 0.01
+    """Echo sounder range noise (1σ, m)."""
     usbl_rate_hz: float = 1.0
     usbl_noise_m: float = 0.5
     usbl_depth_noise_m: float = 0.1
@@ -119,8 +121,7 @@ class SensorConfig:
             if math.isnan(value) or value < 0.0:
                 raise ValueError(f"SensorConfig.{name} must be >= 0, got {value}")
         for name in ("mag_rate_hz", "pressure_rate_hz", "dvl_rate_hz", "rangefinder_rate_hz",
-                     "usbl_rate_hz",
-                     "battery_rate_hz", "leak_rate_hz", "water_density_kg_m3"):
+                     "usbl_rate_hz", "battery_rate_hz", "leak_rate_hz", "water_density_kg_m3"):
             if not 0.0 < getattr(self, name) < math.inf:
                 raise ValueError(f"SensorConfig.{name} must be > 0 and finite")
         if not -90.0 <= self.origin_lat_deg <= 90.0 or not -180.0 <= self.origin_lon_deg <= 180.0:

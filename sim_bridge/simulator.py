@@ -24,6 +24,7 @@ from sim_bridge.buoyancy import BuoyancyOffset
 from sim_bridge.current import SeaCurrent
 from sim_bridge.faults import Fault, FaultMode, FaultSchedule, parse_fault
 from sim_bridge.plant import Plant, PlantParameters
+from sim_bridge.seabed import Seabed
 from sim_bridge.sensor_faults import SensorFault
 from sim_bridge.sensors import Sample, SensorConfig, SensorSuite
 from sim_bridge.thrusters import MotorModel, ThrusterBank
@@ -65,6 +66,14 @@ class SimulatorConfig:
     buoyancy: BuoyancyOffset = field(default_factory=BuoyancyOffset)
     """Net buoyancy beyond the description's (N, + up; ``SIM_BUOYANCY``), see
     :mod:`sim_bridge.buoyancy`."""
+    model_error: float = 0.0
+    """The plant differs from the description the autopilot reads by this share (0.2: 20 %):
+    mass and added mass (and the Coriolis terms) × (1 + e), damping × (1 − e); see
+    :meth:`sim_bridge.plant.PlantParameters.with_model_error`. Applied on top of
+    ``damping_scale``."""
+    seabed: Seabed | None = None
+    """The seabed (``sim_bridge.seabed``) under the DVL and the echo sounder; None: no seabed
+    (the DVL holds lock everywhere, no echo sounder reports)."""
 
     def __post_init__(self) -> None:
         rate = self.physics_rate_hz
@@ -76,6 +85,9 @@ class SimulatorConfig:
         if not (math.isfinite(self.damping_scale) and self.damping_scale > 0.0):
             raise SimulatorError(f"damping scale must be a finite number > 0, got "
                                  f"{self.damping_scale}")
+        if not (math.isfinite(self.model_error) and -1.0 < self.model_error < 1.0):
+            raise SimulatorError(f"model error must be a finite number in (-1, 1), got "
+                                 f"{self.model_error}")
         ratio = self.physics_rate_hz / self.loop_rate_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise SimulatorError(f"physics rate {self.physics_rate_hz:g} Hz must be an integer "
@@ -104,11 +116,12 @@ class Simulator:
         self.frame_s = 1.0 / c.loop_rate_hz
         self._step_count = 0
         self.plant = Plant(PlantParameters.from_vehicle(vehicle).with_damping_scale(
-            c.damping_scale), c.eta0, c.nu0)
+            c.damping_scale).with_model_error(c.model_error), c.eta0, c.nu0)
         self.current = c.current
         self.thrusters = ThrusterBank(vehicle, c.motor)
         self.faults = FaultSchedule(len(vehicle.thrusters), c.faults)
-        self.sensors = SensorSuite(c.sensors, c.seed, c.sensor_faults)
+        self.sensors = SensorSuite(c.sensors, c.seed, c.sensor_faults, seabed=c.seabed,
+                                   dvl=vehicle.dvl, rangefinder=vehicle.rangefinder)
         self.tau: tuple[float, ...] = (0.0,) * 6
         self._current_ned: tuple[float, float, float] | None = None
         self.truth: TruthRecorder | None = None
@@ -117,12 +130,13 @@ class Simulator:
                 [t.name for t in vehicle.thrusters],
                 {"vehicle": vehicle.name, "seed": c.seed, "physics_rate_hz": c.physics_rate_hz,
                  "loop_rate_hz": c.loop_rate_hz, "eta0": list(c.eta0),
-                 "damping_scale": c.damping_scale,
+                 "damping_scale": c.damping_scale, "model_error": c.model_error,
+                 "seabed": c.seabed.describe() if c.seabed is not None else "none",
                  "buoyancy_steps": [[b.start_s, b.offset_n] for b in c.buoyancy.steps],
                  "current_segments": [[g.start_s, g.speed_m_s, g.direction_deg]
                                       for g in c.current.segments],
                  "fault_modes": {m.name.lower(): int(m) for m in FaultMode}},
-                every=c.truth_every)
+                every=c.truth_every, seabed=c.seabed)
         self._apply_due_faults()
 
     def now_s(self) -> float:

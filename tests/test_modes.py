@@ -95,7 +95,7 @@ def test_a_released_heading_is_held_where_the_vehicle_stops_past_its_stopping_po
     (across ±180°). A vehicle that stops short of it is brought on to it; one that turns on
     beyond it and stops there (its rate no longer forward) is held where it stopped, as
     ArduSub holds the heading reached after a fast yaw: no swing back."""
-    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    modes = _modes()
     for stopped_deg, held_deg in ((178.0, 181.25), (185.0, 185.0)):
         mode = modes[MODE_NUMBERS["ALT_HOLD"]]
         turning = estimate(yaw_rad=math.radians(170.0), r_rad_s=math.radians(45.0))

@@ -50,11 +50,11 @@ UKWIAL = load_vehicle("ukwial")
 BLUEROV = load_vehicle("bluerov2_heavy")
 HORIZONTAL = (0, 1, 2, 3)  # the horizontal thrusters of both frames (thruster order)
 HEALTHY_MINUTES = 30.0
-HEALTHY_MINUTES_SHORT = 5.0
-"""The healthy run's length in ``make test`` (the 30-minute one is marked ``long``: 3.5 min of
-the suite's time on one worker; 10 minutes here took 63-92 s of the suite's, the most of any
-test, and 5 still hold every thruster at full forward, full reverse and idle for over a minute
-each)."""
+HEALTHY_MINUTES_SHORT = 2.5
+"""The healthy run's length in ``make test`` (the 30-minute one is marked ``long``, in ``make
+reliability``). It is the suite's longest test by far (5 minutes took 90 s of one worker on a
+quiet machine, 214 s loaded), and 2.5 minutes still hold the thrusters at full forward, full
+reverse and idle for over a minute of frames each and reverse them hundreds of times."""
 STATUSTEXT_CHARS = 50
 
 
@@ -136,7 +136,7 @@ def test_degraded_thrust_with_normal_telemetry_goes_undetected(thruster):
 @pytest.mark.parametrize("minutes", [
     HEALTHY_MINUTES_SHORT, pytest.param(HEALTHY_MINUTES, marks=pytest.mark.long)])
 def test_no_false_alarm_over_a_long_healthy_run_with_varying_commands(minutes):
-    """Simulated minutes (5 in ``make test``, 30 in ``make reliability``) of holds at full
+    """Simulated minutes (2.5 in ``make test``, 30 in ``make reliability``) of holds at full
     forward/reverse and idle, ramps, steps and sines through zero on every thruster: not one
     event."""
     rig = Rig(UKWIAL, random_profile(UKWIAL, seed=7))

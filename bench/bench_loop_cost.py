@@ -62,6 +62,17 @@ def _run(tree: Path, out: Path, realtime: bool) -> subprocess.Popen[bytes]:
                             start_new_session=True)
 
 
+def stop(run: subprocess.Popen[bytes]) -> None:
+    """Ctrl-C to the run's process group (the runner stops its processes cleanly); killed if it
+    has not ended within a minute (its scoring is not needed here)."""
+    os.killpg(run.pid, signal.SIGINT)
+    try:
+        run.wait(60)
+    except subprocess.TimeoutExpired:
+        os.killpg(run.pid, signal.SIGKILL)
+        run.wait()
+
+
 def realtime_share(tree: Path, out: Path, window_s: float) -> float:
     """The autopilot's CPU share of one core, real time with one ground station (see module)."""
     run = _run(tree, out, realtime=True)
@@ -72,8 +83,7 @@ def realtime_share(tree: Path, out: Path, window_s: float) -> float:
         time.sleep(window_s)
         return (_cpu_s(pid) - before) / (time.monotonic() - started)
     finally:
-        os.killpg(run.pid, signal.SIGINT)
-        run.wait(60)
+        stop(run)
 
 
 def lockstep_factor(tree: Path, out: Path) -> float:

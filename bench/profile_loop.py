@@ -17,7 +17,6 @@ import argparse
 import collections
 import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -26,7 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_loop_cost import REPO, SCENARIO, SETTLE_S, _autopilot_pid, _cpu_s  # noqa: E402
+from bench_loop_cost import REPO, SCENARIO, SETTLE_S, _autopilot_pid, _cpu_s, stop  # noqa: E402
 
 LOOP_PERIOD_US = 2500.0
 """One iteration at SCHED_LOOP_RATE 400 Hz."""
@@ -94,8 +93,7 @@ def main() -> None:
                             "--output", str(raw)], check=True, capture_output=True)
             share = (_cpu_s(pid) - before) / (time.monotonic() - started)
         finally:
-            os.killpg(run.pid, signal.SIGINT)
-            run.wait(60)
+            stop(run)
         counts, total = by_stage(raw)
     print(f"{SCENARIO} in real time, 400 Hz, one ground station; load "
           f"{os.getloadavg()[0]:.2f}: the autopilot used {100 * share:.1f} % of a core")

@@ -44,10 +44,10 @@ from autopilot import estimator as est_mod
 from autopilot.allocation import ThrustAllocator
 from autopilot.estimator import Estimator
 from autopilot.sensors import Measurement, SensorReceiver
+from hal.geodesy import DEFAULT_ORIGIN
 from hal.vehicle import load_vehicle
 from sim_bridge import sensor_link as sim_link
 from sim_bridge.current import SeaCurrent
-from sim_bridge.sensors import GDYNIA_HARBOUR
 from sim_bridge.simulator import Simulator, SimulatorConfig
 
 BUDGET_US = {"sensor link": 100.0, "estimator": 300.0}
@@ -80,7 +80,8 @@ def record_frames(duration_s: float) -> tuple[list[list[Measurement]], np.ndarra
                                              current=SeaCurrent.constant(0.3, 135.0)))
     allocator = ThrustAllocator.from_vehicle(vehicle)
     port = _free_udp_port()
-    receiver = SensorReceiver(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+    receiver = SensorReceiver(f"udpin:127.0.0.1:{port}",
+                                      DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg)
     sender = sim_link.SensorSender(f"udpout:127.0.0.1:{port}")
     frames: list[list[Measurement]] = []
     link_us = []
@@ -311,7 +312,6 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
     from sim_bridge.drivers import RealTimeDriver
     from sim_bridge.esc_bus import EscBus
     from sim_bridge.sensor_link import SensorSender
-    from sim_bridge.sensors import GDYNIA_HARBOUR
     from sim_bridge.simulator import Simulator, SimulatorConfig
 
     where = "simulator in its own process" if port is not None else "simulator in a thread"
@@ -332,7 +332,8 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
         thread = threading.Thread(target=driver.run, args=(duration_s + 3.0, stop), daemon=True)
     else:
         channel = _GROUP
-    sensors = SensorReceiver(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+    sensors = SensorReceiver(f"udpin:127.0.0.1:{port}",
+                                      DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg)
     thrusters = ThrusterBus(desc, channel, clock=clock)
     if thread is not None:
         thread.start()
@@ -341,7 +342,7 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
     stage: dict[str, list[float]] = {}
     starts: list[float] = []
     est = Estimator(EstimatorConfig.from_params(params))
-    v = build_vehicle(desc, params, clock, origin=GDYNIA_HARBOUR,
+    v = build_vehicle(desc, params, clock, origin=(DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg),
                       sensors=_Timed(sensors, stage, {"poll": "sensor parse"}, starts),
                       thrusters=_Timed(thrusters, stage, {"poll": "telemetry decode",
                                                           "send_thrusts": "CAN send"}),

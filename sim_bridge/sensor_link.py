@@ -1,7 +1,8 @@
 """The MAVLink sensor link: sensor samples out to the autopilot, as a companion computer sends them.
 
 Imports ``hal`` (pymavlink through ``hal.mavlink``, rotations and quaternions from
-``hal.frames``, Periodic), pymap3d and ``sim_bridge.sensors`` (the sample types); never
+``hal.frames``, latitude/longitude from ``hal.geodesy``, Periodic) and ``sim_bridge.sensors``
+(the sample types); never
 ``autopilot``.
 
 MAVLink 2, ardupilotmega dialect, from system 1 component 191 (MAV_COMP_ID_ONBOARD_COMPUTER,
@@ -43,9 +44,8 @@ import math
 import socket
 from collections.abc import Iterable, Sequence
 
-import pymap3d
-
 from hal.frames import GRAVITY_M_S2, quaternion_from_euler, rotation_ned_from_body
+from hal.geodesy import GeodeticOrigin, geodetic
 from hal.mavlink import is_network_url, mavutil, open_connection
 from hal.timing import Periodic
 from sim_bridge.sensors import (
@@ -177,6 +177,7 @@ class StateLink:
             raise ValueError(f"truth stream rate must be > 0 Hz, got {rate_hz}")
         self.connection = _open(url, source_system, source_component)
         self.origin_deg = origin_deg
+        self._origin = GeodeticOrigin(*origin_deg)
         self._tick = Periodic(rate_hz)
         self.sent = 0
 
@@ -187,7 +188,7 @@ class StateLink:
             return False
         x, y, z, phi, theta, psi, u, v, w, p, q, r = state
         velocity_ned = (rotation_ned_from_body(phi, theta, psi) @ (u, v, w)).tolist()
-        lat, lon, _ = pymap3d.ned2geodetic(x, y, 0.0, *self.origin_deg, 0.0)
+        lat, lon, _ = geodetic(x, y, 0.0, self._origin)
         vn, ve, vd = (max(-32768, min(32767, round(100.0 * c))) for c in velocity_ned)
         acc = [max(-32768, min(32767, round(1000.0 * f / GRAVITY_M_S2)))
                for f in specific_force_m_s2]

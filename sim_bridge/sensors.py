@@ -36,9 +36,9 @@ where MAVLink wants others (gauss, hPa), which the names say.
   span; out of its span it reports the limit it passed with quality 1 % (MAVLink's "invalid
   signal").
 - USBL / underwater GPS: the true position ``usbl_latency_s`` earlier, plus N(0, σ) per
-  horizontal axis, as latitude/longitude about the origin (``pymap3d.ned2geodetic`` on WGS-84
-  at the origin's height, the inverse of the autopilot's ``geodetic2ned``); depth goes in the
-  altitude (−depth).
+  horizontal axis, as latitude/longitude about the origin (``hal.geodesy.geodetic``: pymap3d's
+  WGS-84 tangent plane, the exact inverse of the ``local_ned`` the autopilot reads it with);
+  depth goes in the altitude (−depth).
 - Sensor faults (``sim_bridge.sensor_faults``: USBL outages and outliers, DVL outages, lost
   lock and a stuck DVL, a magnetometer step, depth spikes) change the samples last, each while
   it is active; the noise streams are drawn as without them.
@@ -56,7 +56,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import pymap3d
 
 from hal.frames import (
     GRAVITY_M_S2,
@@ -65,12 +64,12 @@ from hal.frames import (
     WATER_TEMPERATURE_C,
     pressure_at_depth_hpa,
 )
+from hal.geodesy import DEFAULT_ORIGIN, GeodeticOrigin, geodetic
 from hal.timing import Periodic
 from hal.vehicle import Dvl, Rangefinder
 from sim_bridge.seabed import Seabed
 from sim_bridge.sensor_faults import SensorFault, nonfinite
 
-GDYNIA_HARBOUR = (54.5333, 18.5667)
 """Default origin of the local NED frame (latitude, longitude in degrees)."""
 
 
@@ -105,8 +104,10 @@ class SensorConfig:
     usbl_noise_m: float = 0.5
     usbl_depth_noise_m: float = 0.1
     usbl_latency_s: float = 0.5
-    origin_lat_deg: float = GDYNIA_HARBOUR[0]
-    origin_lon_deg: float = GDYNIA_HARBOUR[1]
+    origin_lat_deg: float = DEFAULT_ORIGIN.lat_deg
+    """The local frame's origin (``hal.geodesy``): latitude, degrees (WGS-84)."""
+    origin_lon_deg: float = DEFAULT_ORIGIN.lon_deg
+    """The origin's longitude, degrees (WGS-84)."""
     gps_start_week: int = 2400
     gps_start_week_ms: int = 0
     battery_rate_hz: float = 1.0
@@ -116,7 +117,7 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            if isinstance(value, tuple):
+            if isinstance(value, tuple) or name in ("origin_lat_deg", "origin_lon_deg"):
                 continue
             if math.isnan(value) or value < 0.0:
                 raise ValueError(f"SensorConfig.{name} must be >= 0, got {value}")
@@ -124,9 +125,12 @@ class SensorConfig:
                      "usbl_rate_hz", "battery_rate_hz", "leak_rate_hz", "water_density_kg_m3"):
             if not 0.0 < getattr(self, name) < math.inf:
                 raise ValueError(f"SensorConfig.{name} must be > 0 and finite")
-        if not -90.0 <= self.origin_lat_deg <= 90.0 or not -180.0 <= self.origin_lon_deg <= 180.0:
-            raise ValueError(f"origin ({self.origin_lat_deg}, {self.origin_lon_deg}) is not a "
-                             f"latitude/longitude in degrees")
+        self.origin  # noqa: B018  (a latitude and longitude, or GeodesyError naming which)
+
+    @property
+    def origin(self) -> GeodeticOrigin:
+        """The local frame's origin at the sea surface."""
+        return GeodeticOrigin(self.origin_lat_deg, self.origin_lon_deg)
 
 
 class ImuSample(NamedTuple):
@@ -268,6 +272,7 @@ class SensorSuite:
                  faults: Sequence[SensorFault] = (), *, seabed: Seabed | None = None,
                  dvl: Dvl | None = None, rangefinder: Rangefinder | None = None) -> None:
         self.config = c = config or SensorConfig()
+        self._origin = c.origin
         self.seabed, self.dvl, self.rangefinder = seabed, dvl, rangefinder
         self.faults = tuple(faults)
         """The sensor faults of the run (``sim_bridge.sensor_faults``), applied by time."""
@@ -363,9 +368,9 @@ class SensorSuite:
                 if ("usbl", "outage") in active:
                     continue
                 if ("usbl", "outlier") in active:
-                    lat, lon, _ = pymap3d.ned2geodetic(active["usbl", "outlier"], 0.0, 0.0,
-                                                       sample.lat_deg, sample.lon_deg, 0.0)
-                    sample = sample._replace(lat_deg=float(lat), lon_deg=float(lon))
+                    lat, lon, _ = geodetic(active["usbl", "outlier"], 0.0, 0.0,
+                                           GeodeticOrigin(sample.lat_deg, sample.lon_deg))
+                    sample = sample._replace(lat_deg=lat, lon_deg=lon)
                 if ("usbl", "nonfinite") in active:
                     v = nonfinite((sample.alt_m, sample.horiz_accuracy_m,
                                    sample.vert_accuracy_m), self._next_nonfinite("usbl"))
@@ -520,8 +525,8 @@ class SensorSuite:
         """A fix of the position (x, y, z NED, m) recorded ``usbl_latency_s`` ago, sent now."""
         c = self.config
         n = self._usbl_noise.draw()
-        lat, lon, _ = pymap3d.ned2geodetic(x + c.usbl_noise_m * n[0], y + c.usbl_noise_m * n[1],
-                                           0.0, c.origin_lat_deg, c.origin_lon_deg, 0.0)
+        lat, lon, _ = geodetic(x + c.usbl_noise_m * n[0], y + c.usbl_noise_m * n[1], 0.0,
+                               self._origin)
         week_ms = c.gps_start_week_ms + time_us // 1000
         week_length_ms = 7 * 24 * 3600 * 1000
         return UsblFix(time_us, float(lat), float(lon), -(z + c.usbl_depth_noise_m * n[2]),

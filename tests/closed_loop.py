@@ -24,6 +24,7 @@ from autopilot.params import ParamRegistry
 from autopilot.sensors import SensorReceiver
 from autopilot.vehicle import Vehicle
 from hal.can_bus import CanLink
+from hal.geodesy import DEFAULT_ORIGIN
 from hal.thruster_bus import ThrusterBus
 from hal.timing import LockstepClock
 from hal.vehicle import load_vehicle
@@ -35,7 +36,7 @@ from sim_bridge.faults import parse_fault
 from sim_bridge.seabed import parse_seabed
 from sim_bridge.sensor_faults import parse_sensor_fault
 from sim_bridge.sensor_link import SensorSender
-from sim_bridge.sensors import GDYNIA_HARBOUR, SensorConfig
+from sim_bridge.sensors import SensorConfig
 from sim_bridge.simulator import Simulator, SimulatorConfig
 from sim_bridge.thrusters import MotorModel
 from tests.ports import free_udp_port
@@ -109,14 +110,15 @@ class ClosedLoop:
         self.channel = channel = f"virtual:closed-loop-{next(_channels)}"
         port = free_udp_port()
         self.clock = LockstepClock()
-        self.sensor_link = SensorReceiver(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+        self.sensor_link = SensorReceiver(f"udpin:127.0.0.1:{port}",
+                                      DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg)
         self.thrusters = thruster_bus(self.description, link=CanLink(channel), clock=self.clock)
         registry = ParamRegistry(all_parameters(), tmp_path / "params.parm")
         for name, value in (params or {}).items():
             registry.set(name, value)
         self.vehicle: Vehicle = build_vehicle(
             self.description, registry, self.clock, sensors=self.sensor_link,
-            thrusters=self.thrusters, origin=GDYNIA_HARBOUR,
+            thrusters=self.thrusters, origin=(DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg),
             estimator=(TruthEstimator(self.sim) if truth_estimator
                        else Estimator(EstimatorConfig.from_params(registry))),
             monitor=ThrusterMonitor(self.description, MonitorConfig.from_params(registry)),

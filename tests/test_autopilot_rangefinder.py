@@ -20,10 +20,11 @@ from autopilot.modes.base import ModeConfig, ModeContext, PilotInput
 from autopilot.modes.surftrak import Surftrak
 from autopilot.rangefinder import TIMEOUT_S, RangefinderConfig, RangeTracker
 from autopilot.sensors import DvlMeasurement, RangeMeasurement, SensorReceiver
+from hal.geodesy import DEFAULT_ORIGIN
 from hal.mavlink import mavlink2
 from hal.timing import LockstepClock
 from sim_bridge.sensor_link import SensorSender
-from sim_bridge.sensors import GDYNIA_HARBOUR, DvlSample, RangeSample
+from sim_bridge.sensors import DvlSample, RangeSample
 from tests.estimates import estimate
 from tests.ports import free_udp_port
 
@@ -31,7 +32,8 @@ from tests.ports import free_udp_port
 @pytest.fixture
 def link() -> Iterator[tuple[SensorSender, SensorReceiver]]:
     port = free_udp_port()
-    receiver = SensorReceiver(f"udpin:127.0.0.1:{port}", *GDYNIA_HARBOUR)
+    receiver = SensorReceiver(f"udpin:127.0.0.1:{port}",
+                                      DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg)
     sender = SensorSender(f"udpout:127.0.0.1:{port}")
     yield sender, receiver
     sender.close()

@@ -17,11 +17,10 @@ from typing import Any
 import pytest
 
 from autopilot.links.stage import MISSION_FILE, build_links
+from hal.geodesy import DEFAULT_ORIGIN
 from hal.mavlink import mavlink2
 from mission.files import load_mission_file, shipped_mission_path
-from mission.geodesy import GeodeticOrigin
 from mission.store import MissionStore
-from sim_bridge.sensors import GDYNIA_HARBOUR
 from tests.closed_loop import ClosedLoop
 from tests.mavlink_fuzz import BROKEN_KINDS, KINDS, Datagram, Fuzzer, refusals
 from tests.ports import free_udp_port
@@ -39,7 +38,7 @@ class FuzzRig:
         vehicle = self.loop.vehicle
         vehicle.links = self.stage = build_links(
             vehicle, [f"udpin:127.0.0.1:{self.port}"], self.loop.clock,
-            origin=GeodeticOrigin(*GDYNIA_HARBOUR), state_dir=self.state, log_dir=None,
+            origin=DEFAULT_ORIGIN, state_dir=self.state, log_dir=None,
             unix_time_s=time.time)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))

@@ -16,12 +16,11 @@ from typing import Any
 import pytest
 
 from autopilot.links.stage import build_links
+from hal.geodesy import DEFAULT_ORIGIN
 from hal.mavlink import mavlink2, mavutil
 from mission.files import load_mission_file, shipped_mission_path
-from mission.geodesy import GeodeticOrigin
 from mission.ground import GroundStationError, VehicleLink
 from mission.items import Mission, MissionItem
-from sim_bridge.sensors import GDYNIA_HARBOUR
 from tests.closed_loop import ClosedLoop
 from tests.ports import free_udp_port
 
@@ -45,7 +44,7 @@ class Flying:
     def attach(self) -> None:
         self.loop.vehicle.links = build_links(
             self.loop.vehicle, [f"udpin:127.0.0.1:{self.port}"], self.loop.clock,
-            origin=GeodeticOrigin(*GDYNIA_HARBOUR), state_dir=self.state,
+            origin=DEFAULT_ORIGIN, state_dir=self.state,
             log_dir=self.state / "log", unix_time_s=time.time)
 
     def _start(self) -> None:

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from hal.mavlink import mavlink2 as mav
 from mission.geodesy import (
     DEFAULT_ORIGIN,
+    GeodesyError,
     GeodeticOrigin,
     geodetic,
     item_in_frame,
@@ -17,7 +18,7 @@ from mission.geodesy import (
     local_ned_of_item,
 )
 from mission.items import MissionError, MissionItem
-from sim_bridge.sensors import GDYNIA_HARBOUR
+from sim_bridge.sensors import SensorConfig, SensorSuite
 
 WP = mav.MAV_CMD_NAV_WAYPOINT
 FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -25,8 +26,7 @@ FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_R
 
 
 def test_default_origin_is_the_simulators():
-    assert (DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg) == GDYNIA_HARBOUR
-    assert DEFAULT_ORIGIN.alt_m == 0.0
+    assert SensorConfig().origin == DEFAULT_ORIGIN == GeodeticOrigin(54.5333, 18.5667, 0.0)
 
 
 def test_a_millidegree_of_latitude_at_the_equator_is_the_wgs84_meridian_radius():
@@ -44,11 +44,13 @@ def test_horizontal_is_pymap3ds_tangent_plane_and_depth_is_altitude_difference()
     assert local_ned(lat, lon, -3.0, origin) == pytest.approx((n, e, 5.0), abs=1e-9)
 
 
-def test_agrees_with_the_simulators_usbl_conversion_within_a_micrometre_at_100_m():
-    # the simulator puts its fixes at pymap3d.ned2geodetic(north, east, 0) about the origin
-    lat, lon, _ = pymap3d.ned2geodetic(60.0, 90.0, 0.0, *GDYNIA_HARBOUR, 0.0)
-    north, east, _ = local_ned(lat, lon, 0.0, DEFAULT_ORIGIN)
-    assert math.hypot(north - 60.0, east - 90.0) < 1e-6
+def test_the_simulators_usbl_fix_reads_back_at_its_position_within_a_micrometre():
+    """The simulator makes its fixes with hal.geodesy as the autopilot reads them: a noiseless
+    fix 108 m from the origin comes back where the vehicle was."""
+    suite = SensorSuite(SensorConfig(usbl_noise_m=0.0, usbl_depth_noise_m=0.0), seed=1)
+    fix = suite._usbl_fix(0, 60.0, 90.0, 5.0)
+    north, east, down = local_ned(fix.lat_deg, fix.lon_deg, fix.alt_m, DEFAULT_ORIGIN)
+    assert math.hypot(north - 60.0, east - 90.0) < 1e-6 and down == pytest.approx(5.0)
 
 
 @given(st.floats(-5e4, 5e4), st.floats(-5e4, 5e4), st.floats(-100, 1000),
@@ -92,5 +94,5 @@ def test_items_without_a_position_are_refused_by_local_ned_of_item():
 @pytest.mark.parametrize("lat, lon, alt", [(91, 0, 0), (0, 181, 0), (math.nan, 0, 0),
                                            (0, 0, math.inf)])
 def test_bad_origin_is_refused_with_the_field(lat, lon, alt):
-    with pytest.raises(MissionError, match="origin (lat_deg|lon_deg|alt_m)"):
+    with pytest.raises(GeodesyError, match="origin (lat_deg|lon_deg|alt_m)"):
         GeodeticOrigin(lat, lon, alt)

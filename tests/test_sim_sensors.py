@@ -212,5 +212,10 @@ def test_enabling_dvl_dropouts_leaves_the_imu_noise_alone():
 @pytest.mark.parametrize("change", [{"accel_noise_m_s2": -1.0}, {"dvl_rate_hz": 0.0},
                                     {"origin_lat_deg": 95.0}])
 def test_bad_sensor_settings_are_refused(change):
-    with pytest.raises(ValueError, match="SensorConfig|latitude"):
+    with pytest.raises(ValueError, match="SensorConfig|origin lat_deg"):
         SensorConfig(**change)
+
+
+def test_an_origin_south_and_west_is_a_place_like_any_other():
+    """The settings' "≥ 0" check once refused a negative latitude or longitude (Valparaíso)."""
+    assert SensorConfig(origin_lat_deg=-33.03, origin_lon_deg=-71.63).origin.lat_deg == -33.03

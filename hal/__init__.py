@@ -26,6 +26,8 @@ Modules, one responsibility each:
 - ``timing``: the one ``Clock`` every timer reads (wall or lockstep) and ``Periodic``.
 - ``mavlink``: pymavlink imported once with MAVLink 2 chosen; ``open_connection``.
 - ``frames``: rotations, angle wrapping and water physics every side shares.
+- ``geodesy``: latitude, longitude, altitude ↔ local NED about an origin (pymap3d's WGS-84), the
+  default origin; the simulator, the autopilot and the mission tools all convert here.
 - ``atomic_file``: files written whole or not at all (every persistent state).
 - ``child_process``: children that do not outlive their parent.
 - ``cli``: one-line argument errors and checked number types for the command lines.

@@ -20,9 +20,19 @@ from typing import Any
 from pymavlink import mavutil  # MAVLink 2: hal/__init__.py set MAVLINK20 before this import
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-__all__ = ["NETWORK_SCHEMES", "is_network_url", "mavlink2", "mavutil", "open_connection"]
+__all__ = ["ARDUSUB_MODE_NAMES", "ARDUSUB_MODE_NUMBERS", "NETWORK_SCHEMES", "is_network_url",
+           "mavlink2", "mavutil", "open_connection"]
 
 _log = logging.getLogger(__name__)
+
+ARDUSUB_MODE_NAMES: dict[int, str] = {**mavutil.mode_mapping_sub, 21: "SURFTRAK"}
+"""ArduSub's custom mode numbers → names, the one table both sides read: pymavlink's
+``mode_mapping_sub`` (what MAVProxy and scripts resolve names with) and SURFTRAK (ArduSub 4.5),
+which it lacks."""
+
+ARDUSUB_MODE_NUMBERS: dict[str, int] = {name: number for number, name
+                                        in ARDUSUB_MODE_NAMES.items()}
+"""ArduSub's mode names → custom mode numbers (:data:`ARDUSUB_MODE_NAMES` turned round)."""
 
 NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcpin", "tcp")
 """pymavlink's network URL schemes (``SCHEME:HOST:PORT``)."""

@@ -43,7 +43,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from hal.mavlink import mavlink2, mavutil
+from hal.mavlink import ARDUSUB_MODE_NUMBERS, mavlink2, mavutil
 from mission.items import Mission, MissionItem, result_name
 from mission.protocol import item_from_message, item_int_message
 
@@ -60,8 +60,6 @@ JOYSTICK_PERIOD_S = 0.04
 vehicle's, whichever runs faster."""
 NEUTRAL_STICKS = (0, 0, 500, 0)
 """MANUAL_CONTROL x, y, z, r with the sticks centred (ArduSub's z: 0…1000, 500 neutral)."""
-SUB_MODES = {**mavutil.mode_mapping_sub, 21: "SURFTRAK"}
-"""ArduSub's mode numbers → names: pymavlink's table and SURFTRAK (ArduSub 4.5), which it lacks."""
 
 REASON_WAIT_S = 1.0
 """Longest wait (s) for the STATUSTEXT that gives a refusal's reason."""
@@ -369,7 +367,7 @@ class VehicleLink:
 
     def set_mode(self, name: str) -> None:
         """Switch to mode ``name`` (MANUAL, STABILIZE, ALT_HOLD, POSHOLD, GUIDED, AUTO, …)."""
-        numbers = {v: k for k, v in SUB_MODES.items()}
+        numbers = ARDUSUB_MODE_NUMBERS
         if name.upper() not in numbers:
             raise GroundStationError(f"unknown mode {name!r}; ArduSub modes: "
                                      f"{', '.join(sorted(numbers))}")

@@ -51,13 +51,13 @@ import tomli_w
 from hal.atomic_file import write_atomically
 from hal.can_bus import DEFAULT_MULTICAST_GROUP, socketcan_interface_exists
 from hal.child_process import die_with_parent
-from hal.mavlink import mavlink2
+from hal.mavlink import ARDUSUB_MODE_NAMES, ARDUSUB_MODE_NUMBERS, mavlink2
 from hal.vehicle import VehicleDescription, load_vehicle, load_vehicle_file
 from mission import results as scoring
 from mission.fault_names import blamed_thrusters, named_modes
 from mission.files import load_mission_file, shipped_mission_path
 from mission.geodesy import DEFAULT_ORIGIN, local_ned_of_item
-from mission.ground import SUB_MODES, GroundStationError, VehicleLink
+from mission.ground import GroundStationError, VehicleLink
 from mission.items import Mission, has_position
 from mission.plots import plot_run
 from mission.report import write_summary
@@ -67,8 +67,6 @@ PROCESS_START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 15.0
 LOG_TAIL_LINES = 15
 DEFAULT_WP_RADIUS_M = 2.0
-AUTO_MODE = 3
-"""ArduSub's AUTO: a run ends when the vehicle leaves it (a failsafe took over)."""
 EFFECTIVENESS_PREFIX = "THR_EFF_"
 """NAMED_VALUE_FLOAT ``THR_EFF_i``: thruster i's estimated effectiveness (the autopilot's)."""
 SIGMA_PREFIX = "THR_SIG_"
@@ -372,8 +370,8 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     complete = False
     failure = ""
     last_nav = len(mission.items) - 1
-    flown_mode = AUTO_MODE if pilot is None else {v: k for k, v in SUB_MODES.items()}.get(
-        pilot.mode, -1)
+    # the mode flown (a mission: AUTO); the run ends when the vehicle leaves it (a failsafe)
+    flown_mode = ARDUSUB_MODE_NUMBERS["AUTO" if pilot is None else pilot.mode.upper()]
     with ExitStack() as stack:
         procs = stack.enter_context(_processes(folder))
         link = VehicleLink(f"udpin:127.0.0.1:{gcs_port}", timeout_s=PROCESS_START_TIMEOUT_S,
@@ -425,9 +423,9 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
                     break
                 if flight.mode is not None and flight.mode != flown_mode:
                     said = flight.texts[-1][1] if flight.texts else ""
-                    failure = (f"the vehicle left {SUB_MODES[flown_mode]} at "
+                    failure = (f"the vehicle left {ARDUSUB_MODE_NAMES[flown_mode]} at "
                                f"{flight.sim_time_s:.1f} s (mode "
-                               f"{SUB_MODES.get(flight.mode, flight.mode)}"
+                               f"{ARDUSUB_MODE_NAMES.get(flight.mode, flight.mode)}"
                                f"{'; ' + said if said else ''})")
                     break
                 crash = procs.crashed()

@@ -33,6 +33,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from hal.mavlink import ARDUSUB_MODE_NUMBERS
+
 SHIPPED = resources.files("mission") / "scenarios"
 _KEYS = {"description", "vehicle", "mission", "seed", "timeout_s", "thrust_limit_n",
          "loop_rate_hz", "params", "simulator", "pilot"}
@@ -151,8 +153,9 @@ def _pilot(source: str, table: Any) -> PilotRun:
         raise RunScenarioError(f"{source}: pilot: must be a table of "
                                f"{', '.join(sorted(_PILOT_KEYS))}")
     mode, sticks = table.get("mode"), table.get("sticks")
-    if not isinstance(mode, str) or not mode:
-        raise RunScenarioError(f"{source}: pilot.mode: must name an ArduSub mode, got {mode!r}")
+    if not isinstance(mode, str) or mode.upper() not in ARDUSUB_MODE_NUMBERS:
+        raise RunScenarioError(f"{source}: pilot.mode: must name an ArduSub mode "
+                               f"({', '.join(sorted(ARDUSUB_MODE_NUMBERS))}), got {mode!r}")
     if (not isinstance(sticks, list) or len(sticks) != 4
             or not all(isinstance(v, int) and not isinstance(v, bool) for v in sticks)
             or not all(-1000 <= v <= 1000 for v in sticks) or not 0 <= sticks[2] <= 1000):

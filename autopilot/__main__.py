@@ -234,7 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         vehicle.links = links
         stack.callback(links.close)
         if mission is not None:
-            result = vehicle.load_mission(mission)
+            result = vehicle.commands.load_mission(mission)
             if not result.accepted:
                 return _fail(f"--mission {args.mission}: {result.reason}")
         log.info("%s on %s, sensors %s, %s clock, params %s (%d changed), log %s, GCS %s",
@@ -316,12 +316,13 @@ def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, d
             start_s = now
         period = 0.0 if last_s is None else now - last_s
         last_s = now
+        commands = v.commands
         if pending_mode is not None and v.iterations \
-                and v.modes[pending_mode].refusal(v.estimate) is None:
-            if v.set_mode(pending_mode).accepted:
+                and commands.modes[pending_mode].refusal(v.snapshot.estimate) is None:
+            if commands.set_mode(pending_mode).accepted:
                 pending_mode = None
-        if pending_arm and pending_mode is None and v.arming_refusal() is None:
-            if v.arm().accepted:
+        if pending_arm and pending_mode is None and commands.arming_refusal() is None:
+            if commands.arm().accepted:
                 pending_arm = False
         # done once the iterations run cover duration_s, the last one's period included: in
         # lockstep, the simulator's --duration of the same seconds, answered frame for frame

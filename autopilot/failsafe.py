@@ -126,6 +126,20 @@ class ErrorStall:
         return now_s - mark[0] >= ERROR_STALL_S
 
 
+def position_error_m(estimate: Any, setpoints: Any, track_error_m: float | None
+                     ) -> float | None:
+    """How far (m) the vehicle is off its leg (``track_error_m``, the mode's, where it flies
+    one) or off the position its mode holds (``setpoints``' north/east, m NED); None where no
+    position is held or known (the position failsafe's measure)."""
+    if not estimate.position_ok:
+        return None
+    if track_error_m is not None:
+        return track_error_m
+    if setpoints.north_m is None or setpoints.east_m is None:
+        return None
+    return math.hypot(setpoints.north_m - estimate.north_m, setpoints.east_m - estimate.east_m)
+
+
 class Action(enum.Enum):
     """What a failsafe asks the vehicle to do (beyond its event)."""
 
@@ -201,7 +215,9 @@ class Failsafes:
     def __init__(self, config: FailsafeConfig, events: EventQueue) -> None:
         self.config = config
         self.events = events
-        self.active: set[str] = set()
+        self.active: frozenset[str] = frozenset()
+        """Replaced, never changed, when a failsafe fires or clears (the loop's snapshot holds
+        it as is)."""
         self._last_gcs_s: float | None = None
         self._last_pilot_s: float | None = None
         self._armed_s: float | None = None
@@ -359,11 +375,11 @@ class Failsafes:
         """Fire ``name`` on its rising edge (event + action), clear it on the falling edge
         (with ``cleared_text``, if any)."""
         if bad and name not in self.active:
-            self.active.add(name)
+            self.active = self.active | {name}
             self.events.post(now_s, Severity.CRITICAL, fired_text)
             if action is not None and action is not Action.NEUTRAL_PILOT:
                 actions.append(action)
         elif not bad and name in self.active:
-            self.active.discard(name)
+            self.active = self.active - {name}
             if cleared_text is not None:
                 self.events.post(now_s, Severity.INFO, cleared_text)

@@ -61,6 +61,15 @@ def breach(north_m: float, east_m: float, down_m: float, params: Mapping[str, fl
     return None
 
 
+def breach_reason(estimate: Any, params: Mapping[str, float]) -> str | None:
+    """Why the estimated position (m NED about the origin) is outside the fence; None inside,
+    with the fence off, or without a position."""
+    if not estimate.position_ok:
+        return None
+    outside = breach(estimate.north_m, estimate.east_m, estimate.depth_m, params)
+    return None if outside is None else outside.reason
+
+
 def mission_outside_fence(items: Sequence[Any], to_local: Callable[[Any], tuple[float, ...]],
                           params: Mapping[str, float]) -> Refusal | None:
     """The first item of ``items`` (item 0, home, excepted) whose position lies outside the

@@ -1,6 +1,7 @@
 """The compact loop log: one CSV row per logged iteration, and the run's events.
 
-Imports ``autopilot.events`` and the allocator's result type; never ``sim_bridge``. A run folder
+Imports ``autopilot.events`` and ``autopilot.snapshot``; never the loop or ``sim_bridge``: a row
+is one :class:`~autopilot.snapshot.VehicleSnapshot`. A run folder
 (``--log-dir``) holds ``loop.csv`` (columns below), ``events.csv`` (time_s, severity, text) and
 the HAL's CAN log. Read ``loop.csv`` with ``numpy.genfromtxt(path, delimiter=",", names=True)``
 or :func:`read_loop_log`; ``python -m autopilot.plot_log RUN_DIR`` draws it.
@@ -26,12 +27,13 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 import numpy as np
 
 from autopilot.events import Event
 from autopilot.params import ParamDef
+from autopilot.snapshot import VehicleSnapshot
 
 PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("LOG_LOOP_DIV", 4, 1, 1000, "", "Loop log: one row every N iterations",
@@ -76,25 +78,26 @@ class LoopLog:
         """One event row (subscribe this to the vehicle's event queue)."""
         self._event_rows.writerow([f"{event.time_s:.4f}", event.severity, event.text])
 
-    def record(self, vehicle: Any, setpoints: Any, result: Any) -> None:
-        """One loop row every ``every`` calls."""
+    def record(self, snapshot: VehicleSnapshot) -> None:
+        """One loop row every ``every`` calls, from the step's snapshot."""
         self._count += 1
         if (self._count - 1) % self.every:
             return
-        e, sp = vehicle.estimate, setpoints
+        e, sp, result = snapshot.estimate, snapshot.setpoints, snapshot.allocation
+        assert result is not None, "a step's snapshot carries its allocation"
         vn, ve = sp.vel_north_m_s, sp.vel_east_m_s
-        row = [vehicle.mode.number, int(vehicle.armed), e.north_m, e.east_m,
+        row = [snapshot.mode, int(snapshot.armed), e.north_m, e.east_m,
                e.depth_m, e.roll_rad, e.pitch_rad, e.yaw_rad, e.u_m_s, e.v_m_s, e.w_m_s,
                e.r_rad_s, int(e.position_ok), _opt(sp.depth_m), _opt(sp.yaw_rad),
                _opt(sp.north_m), _opt(sp.east_m), vn, ve]
         row += result.tau_demanded.tolist() + result.tau_achieved.tolist() + [result.scale]
-        row += list(vehicle.thrusts_n)
-        eff = vehicle.effectiveness_report
-        row += list(eff.effectiveness) + list(eff.sigma) + vehicle.allocator.P.tolist()
-        row += list(eff.current_ned_m_s) + list(vehicle.known_n)
-        text = [f"{vehicle.time_s:.6f}"]
+        row += list(snapshot.thrusts_n)
+        eff = snapshot.effectiveness
+        row += list(eff.effectiveness) + list(eff.sigma) + list(snapshot.p_diag)
+        row += list(eff.current_ned_m_s) + list(snapshot.known_n)
+        text = [f"{snapshot.time_s:.6f}"]
         text += [f"{v:.6g}" if isinstance(v, float) else str(v) for v in row]
-        states = vehicle.thruster_states
+        states = snapshot.thruster_states
         text.append("".join(s.condition.letter for s in states))
         text.append(" ".join(f"{i + 1}:{'|'.join(f.value for f in s.faults)}"
                              for i, s in enumerate(states) if s.faults))

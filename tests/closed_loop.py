@@ -150,7 +150,7 @@ class ClosedLoop:
         v = self.vehicle
         while True:
             self.step()
-            e = v.estimate
+            e = v.snapshot.estimate
             if e.position_ok and e.depth_ok and e.heading_ok and e.position_sigma_m < sigma_m:
                 return self.clock.now_s()
             assert self.clock.now_s() < limit_s, f"estimate not healthy after {limit_s} s: {e}"

@@ -50,13 +50,13 @@ def release_run(tmp_path: Path, mode: str, stick: tuple[int, int, int, int],
     try:
         v = loop.vehicle
         entry_s = loop.settle()
-        assert v.set_mode(mode).accepted and v.arm().accepted
-        loop.run_until(entry_s + 1.0, lambda v: v.pilot_input(*NEUTRAL))
+        assert v.commands.set_mode(mode).accepted and v.commands.arm().accepted
+        loop.run_until(entry_s + 1.0, lambda v: v.commands.pilot_input(*NEUTRAL))
         while not released(loop):
-            v.pilot_input(*stick)
+            v.commands.pilot_input(*stick)
             loop.step()
         release_s = v.clock.now_s()
-        loop.run_until(release_s + hold_s, lambda v: v.pilot_input(*NEUTRAL))
+        loop.run_until(release_s + hold_s, lambda v: v.commands.pilot_input(*NEUTRAL))
         truth = loop.truth()
     finally:
         loop.close()
@@ -85,7 +85,7 @@ def figures(run: Released, axis: str, window_s: float) -> Figures:
     """:class:`Figures` of ``axis`` "depth" (m), "heading" (deg) or "north" (m)."""
     t, eta, nu = run.truth["t_s"], run.truth["eta"], run.truth["nu"]
     i, v = run.index, run.vehicle
-    c, sp = v.mode_config, v.setpoints
+    c, sp = v.commands.ctx.config, v.snapshot.setpoints
     lag = max(th.time_constant_s for th in v.description.thrusters)
     if axis == "depth":
         values, rate, accel, held = eta[i:, 2], ned_velocity(eta[i], nu[i])[2], \

@@ -73,9 +73,9 @@ def _hold(tmp_path: Path, vehicle: str, buoyancy: list[str], until_s: float
     try:
         v = loop.vehicle
         entry_s = loop.settle()
-        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
-        loop.run_until(until_s, lambda v: v.pilot_input(0, 0, 500, 0))
-        held = v.setpoints.depth_m
+        assert v.commands.set_mode("ALT_HOLD").accepted and v.commands.arm().accepted
+        loop.run_until(until_s, lambda v: v.commands.pilot_input(0, 0, 500, 0))
+        held = v.snapshot.setpoints.depth_m
         truth = loop.truth()
     finally:
         loop.close()

@@ -72,7 +72,7 @@ class Held:
         try:
             v = loop.vehicle
             loop.settle()
-            assert v.arm().accepted and v.set_mode("POSHOLD").accepted
+            assert v.commands.arm().accepted and v.commands.set_mode("POSHOLD").accepted
             if bad is not None:
                 injector = CanLink(loop.channel)
                 opened.append(injector)
@@ -87,7 +87,7 @@ class Held:
                 loop.thrusters.inject = put
             before = asdict(loop.thrusters.counters())
             loop.run_until(v.clock.now_s() + hold_s,
-                           lambda v: self.trace.append((v.thrusts_n, v.ready)))
+                           lambda v: self.trace.append((v.snapshot.thrusts_n, v.snapshot.ready)))
             after = asdict(loop.thrusters.counters())
             self.added = {name: after[name] - before[name] for name in after}
             self.texts = [e.text for e in v.events.drain()]
@@ -138,25 +138,26 @@ def test_a_silent_bus_is_said_once_and_fails_no_thruster_the_mission_goes_on(
     try:
         v = loop.vehicle
         assert loop.settle() < SILENT_AT_S - 4.0
-        assert v.load_mission(_mission()).accepted
-        assert v.arm().accepted and v.set_mode("AUTO").accepted
+        assert v.commands.load_mission(_mission()).accepted
+        assert v.commands.arm().accepted and v.commands.set_mode("AUTO").accepted
         failed: list[float] = []
 
         def watch(v) -> None:
-            if not all(v.ready) or (v.result is not None and v.result.lost_dofs):
+            snap = v.snapshot
+            if not all(snap.ready) or (snap.allocation is not None and snap.allocation.lost_dofs):
                 failed.append(v.clock.now_s())
         loop.run_until(BACK_AT_S - 0.1, watch)
-        assert not failed and v.mode.name == "AUTO" and v.armed
-        assert any(abs(f) > 1.0 for f in v.thrusts_n), "the thrusters are still driven"
+        assert not failed and v.commands.mode.name == "AUTO" and v.commands.armed
+        assert any(abs(f) > 1.0 for f in v.snapshot.thrusts_n), "the thrusters are still driven"
         texts = [e.text for e in v.events.drain()]
         assert [t for t in texts if "ESC" in t or t.startswith(("Thruster", "Lost DOF"))] == [
             "ESC telemetry lost on all thrusters"]
         loop.run_until(BACK_AT_S + 2.0, watch)
         texts = [e.text for e in v.events.drain()]
-        assert not failed and v.mode.name == "AUTO"
+        assert not failed and v.commands.mode.name == "AUTO"
         told = [t for t in texts if "ESC" in t or t.startswith("Thruster")]
         assert len(told) == 1 and told[0].startswith("ESC telemetry back after 4.0"), told
-        assert all(math.isfinite(f) for f in v.thrusts_n)
+        assert all(math.isfinite(f) for f in v.snapshot.thrusts_n)
     finally:
         loop.close()
 

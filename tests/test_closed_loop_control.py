@@ -24,9 +24,9 @@ def _surge_run(tmp_path: Path, vehicle: str, depth_m: float, stick_x: int, gain:
     try:
         v = loop.vehicle
         entry_s = loop.settle(sigma_m=math.inf)
-        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
-        loop.run_until(entry_s + duration_s, lambda v: v.pilot_input(stick_x, 0, 500, 0))
-        target_depth, target_yaw = v.setpoints.depth_m, v.setpoints.yaw_rad
+        assert v.commands.set_mode("ALT_HOLD").accepted and v.commands.arm().accepted
+        loop.run_until(entry_s + duration_s, lambda v: v.commands.pilot_input(stick_x, 0, 500, 0))
+        target_depth, target_yaw = v.snapshot.setpoints.depth_m, v.snapshot.setpoints.yaw_rad
         truth = loop.truth()
     finally:
         loop.close()
@@ -63,10 +63,10 @@ def test_guided_goes_straight_to_its_target_and_holds_there_with_its_heading(
     try:
         v = loop.vehicle
         loop.settle()
-        assert not v.set_position_target(20.0, 15.0, 8.0, None)    # only in GUIDED
-        assert v.set_mode("GUIDED").accepted and v.arm().accepted
+        assert not v.commands.set_position_target(20.0, 15.0, 8.0, None)    # only in GUIDED
+        assert v.commands.set_mode("GUIDED").accepted and v.commands.arm().accepted
         entry_s = v.clock.now_s()
-        assert v.set_position_target(20.0, 15.0, 8.0, math.radians(45.0))
+        assert v.commands.set_position_target(20.0, 15.0, 8.0, math.radians(45.0))
         loop.run_until(40.0)
         truth = loop.truth()
     finally:

@@ -29,15 +29,15 @@ def test_leak_surfaces_when_fs_leak_enable_is_2(tmp_path: Path) -> None:
     try:
         v = loop.vehicle
         loop.settle(sigma_m=math.inf)
-        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
+        assert v.commands.set_mode("ALT_HOLD").accepted and v.commands.arm().accepted
         assert v.clock.now_s() < 4.0
-        t = _first(loop, 10.0, lambda v: v.mode.name == "SURFACE")
+        t = _first(loop, 10.0, lambda v: v.commands.mode.name == "SURFACE")
         # the LEAK message comes at 1 Hz: the first wet one is at most 1 s after the leak
         assert t is not None and 4.0 <= t <= 5.0 + 0.05
         assert "Leak detected!" in _texts(v)
-        depth_at_switch = v.estimate.depth_m
+        depth_at_switch = v.snapshot.estimate.depth_m
         loop.run_until(t + 4.0)
-        assert v.estimate.depth_m < depth_at_switch - 1.0      # going up
+        assert v.snapshot.estimate.depth_m < depth_at_switch - 1.0      # going up
     finally:
         loop.close()
 
@@ -48,12 +48,12 @@ def test_gcs_loss_enters_depth_hold_after_fs_gcs_timeout(tmp_path: Path) -> None
     try:
         v = loop.vehicle
         loop.settle(sigma_m=math.inf)
-        assert v.set_mode("STABILIZE").accepted and v.arm().accepted
+        assert v.commands.set_mode("STABILIZE").accepted and v.commands.arm().accepted
         last = v.clock.now_s() + 1.0
-        loop.run_until(last, lambda v: v.gcs_heartbeat())
-        t = _first(loop, last + 5.0, lambda v: v.mode.name == "ALT_HOLD")
+        loop.run_until(last, lambda v: v.commands.gcs_heartbeat())
+        t = _first(loop, last + 5.0, lambda v: v.commands.mode.name == "ALT_HOLD")
         assert t is not None and last + 1.5 <= t <= last + 1.5 + 0.05
-        assert "GCS failsafe: no heartbeat" in _texts(v) and v.armed
+        assert "GCS failsafe: no heartbeat" in _texts(v) and v.commands.armed
     finally:
         loop.close()
 
@@ -63,10 +63,10 @@ def test_pilot_input_loss_disarms_when_fs_pilot_input_is_2(tmp_path: Path) -> No
     try:
         v = loop.vehicle
         loop.settle(sigma_m=math.inf)
-        assert v.arm().accepted
+        assert v.commands.arm().accepted
         last = v.clock.now_s() + 2.0
-        loop.run_until(last, lambda v: v.pilot_input(0, 0, 500, 0))
-        t = _first(loop, last + 5.0, lambda v: not v.armed)
+        loop.run_until(last, lambda v: v.commands.pilot_input(0, 0, 500, 0))
+        t = _first(loop, last + 5.0, lambda v: not v.commands.armed)
         assert t is not None and last + 1.0 <= t <= last + 1.0 + 0.05
         assert _texts(v).count("Lost manual control") == 1
     finally:
@@ -80,8 +80,8 @@ def test_critical_battery_disarms_when_batt_fs_crt_act_is_2(tmp_path: Path) -> N
     try:
         v = loop.vehicle
         loop.settle(sigma_m=math.inf)
-        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
-        t = _first(loop, 20.0, lambda v: not v.armed)
+        assert v.commands.set_mode("ALT_HOLD").accepted and v.commands.arm().accepted
+        t = _first(loop, 20.0, lambda v: not v.commands.armed)
         assert t is not None
         assert "Battery critical" in _texts(v)
     finally:
@@ -97,11 +97,11 @@ def test_ekf_failsafe_leaves_poshold_for_depth_hold_when_the_position_is_too_unc
     try:
         v = loop.vehicle
         loop.settle()
-        assert v.set_mode("POSHOLD").accepted and v.arm().accepted
+        assert v.commands.set_mode("POSHOLD").accepted and v.commands.arm().accepted
         entered = v.clock.now_s()
-        t = _first(loop, entered + 5.0, lambda v: v.mode.name == "ALT_HOLD")
+        t = _first(loop, entered + 5.0, lambda v: v.commands.mode.name == "ALT_HOLD")
         assert t is not None and entered + 1.0 <= t <= entered + 1.0 + 0.05
-        assert "EKF failsafe: estimate unhealthy" in _texts(v) and v.armed
+        assert "EKF failsafe: estimate unhealthy" in _texts(v) and v.commands.armed
     finally:
         loop.close()
 
@@ -113,17 +113,19 @@ def test_arming_is_refused_while_a_thruster_is_found_failed_unless_forced(
     try:
         v = loop.vehicle
         loop.settle(sigma_m=math.inf)
-        assert v.set_mode("ALT_HOLD").accepted
-        assert v.ready[2] is False
-        refused = v.arm()
+        assert v.commands.set_mode("ALT_HOLD").accepted
+        assert v.snapshot.ready[2] is False
+        refused = v.commands.arm()
         assert not refused.accepted and refused.reason.startswith("Thruster 3 failed: ")
-        assert not v.armed and any(t.startswith("Arming refused: Thruster 3") for t in _texts(v))
-        v.monitor.set_manual(2, False)          # the pilot puts it out by hand: then it may arm
+        assert not v.commands.armed
+        assert any(t.startswith("Arming refused: Thruster 3") for t in _texts(v))
+        v.health.monitor.set_manual(2, False)   # the pilot puts it out by hand: then it may arm
         loop.run_until(v.clock.now_s() + 0.1)
-        assert v.arming_refusal() is None and v.arm().accepted
-        assert v.disarm().accepted
-        v.monitor.set_manual(2, None)
+        assert v.commands.arming_refusal() is None and v.commands.arm().accepted
+        assert v.commands.disarm().accepted
+        v.health.monitor.set_manual(2, None)
         loop.run_until(v.clock.now_s() + 0.5)
-        assert v.arming_refusal() is not None and v.arm(force=True).accepted   # forced: armed
+        assert v.commands.arming_refusal() is not None
+        assert v.commands.arm(force=True).accepted   # forced: armed
     finally:
         loop.close()

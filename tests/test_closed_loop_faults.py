@@ -49,24 +49,24 @@ def test_fault_mid_track_is_detected_reallocated_and_the_track_kept(
     out_at: list[float] = []
     try:
         v = loop.vehicle
-        assert v.load_mission(_mission(track)).accepted
+        assert v.commands.load_mission(_mission(track)).accepted
         start_s = loop.settle()
         assert start_s < fault_s - 10.0
-        assert v.arm().accepted and v.set_mode("AUTO").accepted
-        runner = v.auto.runner
+        assert v.commands.arm().accepted and v.commands.set_mode("AUTO").accepted
+        runner = v.commands.auto.runner
         assert runner is not None
 
         def watch(v) -> None:
-            if not out_at and not v.ready[thruster - 1]:
+            if not out_at and not v.snapshot.ready[thruster - 1]:
                 out_at.append(v.clock.now_s())
 
         while not runner.finished:
             assert v.clock.now_s() < 120.0, f"mission stuck at item {runner.current}"
             loop.run_until(v.clock.now_s() + 1.0, watch)
         texts = [e.text for e in v.events.drain()]
-        ready = v.ready
-        state = v.thruster_states[thruster - 1]
-        known = v.result.known_n.copy()
+        ready = v.snapshot.ready
+        state = v.snapshot.thruster_states[thruster - 1]
+        known = v.snapshot.allocation.known_n.copy()
         truth = loop.truth()
     finally:
         loop.close()
@@ -82,7 +82,7 @@ def test_fault_mid_track_is_detected_reallocated_and_the_track_kept(
         assert state.force_n == known[thruster - 1] != 0.0
     else:
         assert not known.any()
-    assert runner.reached == [1, 2]
+    assert runner.reached == (1, 2)
     t, eta = truth["t_s"], truth["eta"]
     after = t >= fault_s
     xtrack = cross_track_m(eta[after, :2], [(n, e) for n, e, _ in track])
@@ -101,22 +101,22 @@ def test_a_vertical_thruster_dead_mid_track_leaves_pitch_to_the_hull_and_the_mis
                       params={"FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        assert v.load_mission(_mission(track)).accepted
+        assert v.commands.load_mission(_mission(track)).accepted
         loop.settle()
-        assert v.arm().accepted and v.set_mode("AUTO").accepted
-        runner = v.auto.runner
+        assert v.commands.arm().accepted and v.commands.set_mode("AUTO").accepted
+        runner = v.commands.auto.runner
         assert runner is not None
         while not runner.finished:
             assert v.clock.now_s() < 120.0, f"mission stuck at item {runner.current}"
             loop.run_until(v.clock.now_s() + 1.0)
         texts = [e.text for e in v.events.drain()]
-        mode = v.mode.name
+        mode = v.commands.mode.name
         truth = loop.truth()
     finally:
         loop.close()
     assert "Lost DOF M: the hull holds it" in texts
     assert not [t for t in texts if t.startswith("Lost DOF") and t.endswith("thrusters")], texts
-    assert mode == "AUTO" and runner.reached == [1, 2]
+    assert mode == "AUTO" and runner.reached == (1, 2)
     after = truth["t_s"] >= fault_s
     eta = truth["eta"][after]
     assert np.abs(eta[:, 2] - 5.0).max() < 0.3
@@ -131,13 +131,14 @@ def test_two_horizontal_thrusters_failed_lose_a_dof_and_take_fs_dof_action(
     try:
         v = loop.vehicle
         loop.settle()
-        assert v.arm().accepted and v.set_mode("POSHOLD").accepted
+        assert v.commands.arm().accepted and v.commands.set_mode("POSHOLD").accepted
         loop.run_until(14.0)
         texts = [e.text for e in v.events.drain()]
-        assert v.result is not None and set(v.result.lost_dofs) == {"Y", "N"}
-        assert v.ready[:2] == (False, False)
+        result = v.snapshot.allocation
+        assert result is not None and set(result.lost_dofs) == {"Y", "N"}
+        assert v.snapshot.ready[:2] == (False, False)
         assert any(t.startswith("Lost DOF Y N") for t in texts)
-        assert v.mode.name == mode and v.armed
+        assert v.commands.mode.name == mode and v.commands.armed
     finally:
         loop.close()
 
@@ -155,12 +156,12 @@ def test_a_thruster_stuck_at_its_limit_with_no_margin_left_loses_its_dofs_and_ho
     try:
         v = loop.vehicle
         entry_s = loop.settle(sigma_m=math.inf)
-        assert v.set_mode("MANUAL").accepted and v.arm().accepted
-        loop.run_until(16.0, lambda v: v.pilot_input(1000, 0, 500, 0))
-        loop.run_until(20.0, lambda v: v.pilot_input(0, 0, 500, 0))     # sticks released
+        assert v.commands.set_mode("MANUAL").accepted and v.commands.arm().accepted
+        loop.run_until(16.0, lambda v: v.commands.pilot_input(1000, 0, 500, 0))
+        loop.run_until(20.0, lambda v: v.commands.pilot_input(0, 0, 500, 0))     # sticks released
         texts = [e.text for e in v.events.drain()]
-        mode, armed, lost = v.mode.name, v.armed, v.result.lost_dofs
-        depth_target = v.setpoints.depth_m
+        mode, armed, lost = v.commands.mode.name, v.commands.armed, v.snapshot.allocation.lost_dofs
+        depth_target = v.snapshot.setpoints.depth_m
         loop.run_until(30.0)
         truth = loop.truth()
     finally:

@@ -30,7 +30,7 @@ def test_position_hold_drifts_less_than_1_m_in_60_s_of_current(tmp_path: Path) -
     try:
         v = loop.vehicle
         start_s = loop.settle()
-        assert v.set_mode("POSHOLD").accepted and v.arm().accepted
+        assert v.commands.set_mode("POSHOLD").accepted and v.commands.arm().accepted
         loop.run_until(start_s + 65.0)
         truth = loop.truth()
     finally:
@@ -47,10 +47,10 @@ def test_auto_flies_the_paper_track_in_the_current_within_0_25_m_rms(tmp_path: P
     loop = ClosedLoop(tmp_path, current=CURRENT, params={"FS_PILOT_INPUT": 0})
     try:
         v = loop.vehicle
-        assert v.load_mission(mission).accepted
+        assert v.commands.load_mission(mission).accepted
         start_s = loop.settle()
-        assert v.arm().accepted and v.set_mode("AUTO").accepted
-        runner = v.auto.runner
+        assert v.commands.arm().accepted and v.commands.set_mode("AUTO").accepted
+        runner = v.commands.auto.runner
         assert runner is not None
         while not runner.finished:
             assert v.clock.now_s() < start_s + 400.0, f"mission stuck at item {runner.current}"
@@ -58,7 +58,7 @@ def test_auto_flies_the_paper_track_in_the_current_within_0_25_m_rms(tmp_path: P
         truth = loop.truth()
     finally:
         loop.close()
-    assert runner.reached == list(range(1, len(mission.items)))   # every waypoint, in order
+    assert runner.reached == tuple(range(1, len(mission.items)))   # every waypoint, in order
     track = [(item.x, item.y) for item in mission.items[1:]]
     t, eta = truth["t_s"], truth["eta"]
     flying = t >= start_s

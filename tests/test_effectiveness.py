@@ -112,16 +112,17 @@ def _fly(tmp_path: Path, vehicle: str, track, start, *, faults=(), params=None,
     times, effectiveness, P, sigma = [], [], [], []
     try:
         v = loop.vehicle
-        assert v.load_mission(_mission(track) if isinstance(track, list) else track).accepted
+        mission = _mission(track) if isinstance(track, list) else track
+        assert v.commands.load_mission(mission).accepted
         loop.settle()
-        assert v.arm().accepted and v.set_mode("AUTO").accepted
-        runner = v.auto.runner
+        assert v.commands.arm().accepted and v.commands.set_mode("AUTO").accepted
+        runner = v.commands.auto.runner
         assert runner is not None
 
         def record(v) -> None:
             times.append(v.clock.now_s())
-            effectiveness.append(v.effectiveness_report.effectiveness)
-            sigma.append(v.effectiveness_report.sigma)
+            effectiveness.append(v.snapshot.effectiveness.effectiveness)
+            sigma.append(v.snapshot.effectiveness.sigma)
             P.append(v.allocator.P.tolist())
 
         while not runner.finished:
@@ -264,22 +265,22 @@ def test_a_healthy_30_minute_run_has_no_thruster_below_085_and_no_alarm(tmp_path
     lowest = 1.0
     try:
         v = loop.vehicle
-        assert v.load_mission(_mission(points)).accepted
+        assert v.commands.load_mission(_mission(points)).accepted
         loop.settle()
-        assert v.arm().accepted and v.set_mode("AUTO").accepted
+        assert v.commands.arm().accepted and v.commands.set_mode("AUTO").accepted
         confident_max = EffectivenessConfig().sigma_max
 
         def watch(v) -> None:
             nonlocal lowest
-            r = v.effectiveness_report
+            r = v.snapshot.effectiveness
             for e, s in zip(r.effectiveness, r.sigma, strict=True):
                 if s <= confident_max:
                     lowest = min(lowest, e)
             assert np.all(v.allocator.P == 1.0)
 
         while v.clock.now_s() < 1800.0:
-            if v.auto.runner is not None and v.auto.runner.finished:
-                assert v.start_mission().accepted
+            if v.commands.auto.runner is not None and v.commands.auto.runner.finished:
+                assert v.commands.start_mission().accepted
             loop.run_until(v.clock.now_s() + 10.0, watch)
         texts = [e.text for e in v.events.drain()]
     finally:

@@ -81,10 +81,10 @@ def _hold(rig: FuzzRig) -> tuple[float, float, float]:
     mission = load_mission_file(PAPER)
     MissionStore(rig.state / MISSION_FILE).save(mission)
     rig.stage.stations.missions.mission = mission  # as a completed upload leaves it
-    assert v.load_mission(mission).accepted
-    assert v.set_mode("POSHOLD").accepted and v.arm().accepted
+    assert v.commands.load_mission(mission).accepted
+    assert v.commands.set_mode("POSHOLD").accepted and v.commands.arm().accepted
     rig.loop.run_until(rig.loop.clock.now_s() + 2.0)
-    e = v.estimate
+    e = v.snapshot.estimate
     return e.north_m, e.east_m, e.depth_m
 
 
@@ -94,7 +94,7 @@ def test_fuzz_changes_nothing_raises_nothing_and_is_counted(rig: FuzzRig) -> Non
     mission_file = (rig.state / MISSION_FILE).read_bytes()
     params_file = Path(v.params.path).read_bytes()
     params = {name: v.params[name] for name in v.params.names()}
-    mission = v.auto.mission
+    mission = v.commands.auto.mission
     before = rig.stage.stations.link_errors()
     fuzz = list(Fuzzer(1, param_names=tuple(params)).datagrams(4000))
     expected = [refusals(d.data) for d in fuzz]
@@ -104,8 +104,9 @@ def test_fuzz_changes_nothing_raises_nothing_and_is_counted(rig: FuzzRig) -> Non
             rig.send(datagram)
         time.sleep(0.0005)
         assert v.step()
-        assert (v.mode.name, v.armed, v.auto.mission) == ("POSHOLD", True, mission)
-        e = v.estimate
+        c = v.commands
+        assert (c.mode.name, c.armed, c.auto.mission) == ("POSHOLD", True, mission)
+        e = v.snapshot.estimate
         worst = max(worst, math.dist((e.north_m, e.east_m, e.depth_m), (north, east, depth)))
         rig.read_replies()
     rig.loop.run_until(rig.loop.clock.now_s() + 1.0, lambda _: rig.read_replies())

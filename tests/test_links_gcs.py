@@ -29,7 +29,8 @@ from tests.ports import free_udp_port
 
 @dataclass
 class StandInVehicle:
-    """Records what the ground station asked; refuses to arm without ``can_arm``."""
+    """Records what the ground station asked; refuses to arm without ``can_arm``. Both the
+    flight commands (the commander's) and the face's (home, origin, reboot, messages)."""
 
     mode: int = 19
     armed: bool = False
@@ -120,7 +121,8 @@ class Rig:
         self.vehicle = StandInVehicle()
         self.events = EventQueue()
         self.endpoint = GcsEndpoint(f"udpin:127.0.0.1:{self.port}", self.clock)
-        self.gcs_service = GroundStations([self.endpoint], self.vehicle, self.params, self.events,
+        self.gcs_service = GroundStations([self.endpoint], self.vehicle, self.vehicle,
+                                          self.params, self.events,
                                           signing_store=SigningKeyStore(tmp_path / "key"),
                                           unix_time_s=time.time)
         self.gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.port}",

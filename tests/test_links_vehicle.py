@@ -98,11 +98,11 @@ def test_heartbeat_modes_and_arming(flying: Flying) -> None:
     flying.gcs.set_mode("ALT_HOLD")
     flying.gcs.arm()
     flying.gcs.pump(1.5)
-    assert flying.loop.vehicle.armed
+    assert flying.loop.vehicle.commands.armed
     assert mavutil.mode_string_v10(flying.gcs.heartbeat) == "ALT_HOLD"
     assert flying.gcs.heartbeat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
     flying.gcs.disarm()
-    assert not flying.loop.vehicle.armed
+    assert not flying.loop.vehicle.commands.armed
 
 
 def test_mission_upload_download_bad_item_and_restart(flying: Flying) -> None:

@@ -17,7 +17,7 @@ def test_loop_log_rows_events_and_plot(tmp_path: Path) -> None:
     try:
         v = loop.vehicle
         loop.settle()
-        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
+        assert v.commands.set_mode("ALT_HOLD").accepted and v.commands.arm().accepted
         loop.run_until(3.0)
         # lockstep: exactly one RawCommand answered each sensor frame, armed or not (the last
         # one may still be on its way into the simulator's thread)

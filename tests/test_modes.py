@@ -112,7 +112,7 @@ def _fly(items: list[MissionItem], seconds: float, dt: float = 0.1) -> tuple[Mis
 def test_waypoints_are_reached_in_order_with_their_heading_and_hold_time() -> None:
     items = [_wp(0, 0), _wp(0, 10, heading=90.0, hold=3.0), _wp(10, 10, heading=0.0)]
     runner, ctx = _fly(items, 60.0)
-    assert runner.finished and runner.reached == [1, 2]
+    assert runner.finished and runner.reached == (1, 2)
     assert ctx.estimate.north_m == pytest.approx(10.0, abs=0.6)
     texts = [e.text for e in ctx.events.drain()]
     assert texts == ["Reached command #1", "Reached command #2", "Mission complete"]
@@ -133,7 +133,7 @@ def test_do_jump_repeats_change_speed_and_condition_yaw_apply() -> None:
              _wp(2, 2),
              MissionItem(M.MAV_CMD_DO_JUMP, LOCAL, param1=1, param2=2)]
     runner, ctx = _fly(items, 200.0)
-    assert runner.finished and runner.reached == [1, 4, 1, 4, 1, 4]
+    assert runner.finished and runner.reached == (1, 4, 1, 4, 1, 4)
     assert ctx.estimate.yaw_rad == pytest.approx(math.radians(45.0))
     assert runner._speed_m_s == 0.5
 
@@ -143,7 +143,7 @@ def test_delay_land_and_unsupported_items() -> None:
              MissionItem(M.MAV_CMD_DO_SET_RELAY, LOCAL),
              MissionItem(M.MAV_CMD_NAV_LAND, LOCAL)]
     runner, ctx = _fly(items, 60.0)
-    assert runner.finished and runner.reached == [1, 3]
+    assert runner.finished and runner.reached == (1, 3)
     assert ctx.estimate.depth_m <= 0.3
     texts = [e.text for e in ctx.events.drain()]
     assert "Mission item 2: command 181 skipped" in texts
@@ -164,4 +164,4 @@ def test_the_track_error_counts_off_the_line_and_back_along_it_from_the_best_poi
     ctx.estimate = replace(ctx.estimate, north_m=0.0, east_m=50.0)
     runner.run(ctx)                         # reached #1: the next leg north starts here
     runner.run(ctx)
-    assert runner.reached == [1] and runner.track_error_m == pytest.approx(0.0, abs=1e-9)
+    assert runner.reached == (1,) and runner.track_error_m == pytest.approx(0.0, abs=1e-9)

@@ -99,10 +99,10 @@ def test_outside_the_fence_in_flight_the_fence_action_is_taken(
     try:
         v = loop.vehicle
         loop.settle()
-        assert v.set_mode("ALT_HOLD").accepted and v.arm().accepted
+        assert v.commands.set_mode("ALT_HOLD").accepted and v.commands.arm().accepted
         loop.run_until(v.clock.now_s() + 1.0)
         texts = [e.text for e in v.events.drain()]
     finally:
         loop.close()
     assert [t for t in texts if t.startswith("Fence")] == ["Fence breached: 40 m out, fence 30 m"]
-    assert v.mode.name == mode
+    assert v.commands.mode.name == mode

@@ -47,14 +47,14 @@ def test_heading_after_a_full_rate_yaw_stops_and_holds_within_2_deg(tmp_path: Pa
                         run.index)
     release_s = run.release_s
     assert math.degrees(nu[i, 5]) > 40.0                       # it was turning at full rate
-    held = v.setpoints.yaw_rad
+    held = v.snapshot.setpoints.yaw_rad
     assert held is not None
     error = np.degrees([math.remainder(y - held, 2 * math.pi) for y in eta[i:, 5]])
     assert np.max(error) <= 3.0                               # at most this far past it
     settled = t[i:] >= release_s + 2.0
     assert np.max(np.abs(error[settled])) <= 2.0
     # braked toward the stopping heading: held within its lag lead of the kinematic point
-    (stop,) = stopping_point((eta[i, 5],), (nu[i, 5],), v.mode_config.yaw_accel_rad_s2)
+    (stop,) = stopping_point((eta[i, 5],), (nu[i, 5],), v.commands.ctx.config.yaw_accel_rad_s2)
     assert 0.0 <= math.degrees(math.remainder(held - stop, 2 * math.pi)) <= 12.0
 
 
@@ -67,8 +67,8 @@ def test_poshold_after_a_full_speed_surge_stops_and_holds_within_0_3_m(tmp_path:
     t, eta, v, i, release_s = (run.truth["t_s"], run.truth["eta"], run.vehicle, run.index,
                                run.release_s)
     north = eta[i:, 0]
-    assert v.setpoints.north_m is not None and v.setpoints.east_m is not None
-    held_n, held_e = v.setpoints.north_m, v.setpoints.east_m
+    assert v.snapshot.setpoints.north_m is not None and v.snapshot.setpoints.east_m is not None
+    held_n, held_e = v.snapshot.setpoints.north_m, v.snapshot.setpoints.east_m
     peak = int(np.argmax(north))
     assert north[peak] - held_n <= 0.3
     assert north[peak] - np.min(north[peak:]) <= 0.3          # no bounce back

@@ -320,12 +320,12 @@ def test_poshold_rides_out_usbl_mag_depth_faults_and_takes_fs_ekf_action_without
     try:
         v = loop.vehicle
         loop.settle()
-        assert v.arm().accepted and v.set_mode("POSHOLD").accepted
+        assert v.commands.arm().accepted and v.commands.set_mode("POSHOLD").accepted
         loop.run_until(v.clock.now_s() + 0.05)
-        hold = v.setpoints                          # where POSHOLD holds
+        hold = v.snapshot.setpoints                          # where POSHOLD holds
 
         def check(v) -> None:
-            assert all(math.isfinite(f) for f in v.thrusts_n), v.thrusts_n
+            assert all(math.isfinite(f) for f in v.snapshot.thrusts_n), v.snapshot.thrusts_n
             command = loop.escs.host.last_raw_command
             assert all(isinstance(c, int) and abs(c) <= RAW_COMMAND_MAX for c in command)
             s = loop.sim.plant.state
@@ -346,7 +346,7 @@ def test_poshold_rides_out_usbl_mag_depth_faults_and_takes_fs_ekf_action_without
         events = v.events.drain()
         texts = [e.text for e in events]
         ekf_at = next((e.time_s for e in events if e.text.startswith("EKF failsafe")), None)
-        mode = v.mode.name
+        mode = v.commands.mode.name
     finally:
         loop.close()
     refused = [{k: n for k, n in c.items() if n and not k.endswith("accepted")} for c in counts]

@@ -1,9 +1,11 @@
 """COMMAND_LONG / COMMAND_INT (and SET_MODE) → the vehicle's API → COMMAND_ACK with the right
 MAV_RESULT, as ArduSub answers them.
 
-Imports ``hal`` and ``autopilot.links`` only; the vehicle is reached through the
-:class:`VehicleCommands` protocol (the vehicle process implements it), so these handlers are
-pure functions of a message, the vehicle and the link the command came from.
+Imports ``hal``, ``autopilot.result`` and ``autopilot.links`` only; the vehicle is reached
+through two protocols, :class:`FlightCommands` (the commander,
+``autopilot.vehicle_commands``) and :class:`FaceCommands` (the MAVLink face,
+``autopilot.links.vehicle_face``), so these handlers are pure functions of a message, the
+vehicle and the link the command came from.
 
 Results: ACCEPTED when done; FAILED when the vehicle refused (the reason goes out as a STATUSTEXT
 too, e.g. "PreArm: no position estimate"); DENIED for a command not allowed now (motor test while
@@ -31,11 +33,9 @@ MAX_MESSAGE_ID = 65535
 """The largest message id MESSAGE_INTERVAL carries (uint16)."""
 
 
-class VehicleCommands(Protocol):
-    """The calls a ground station's commands make on the vehicle (positions NED about the
-    origin in m, headings in deg, speeds in m/s)."""
-
-    def arm(self, force: bool = False) -> Result: ...
+class FlightCommands(Protocol):
+    """The flight calls a ground station's commands make (headings in deg, speeds in m/s;
+    thrusters from 0)."""
 
     def disarm(self, force: bool = False) -> Result: ...
 
@@ -43,17 +43,24 @@ class VehicleCommands(Protocol):
 
     def start_mission(self, first_item: int = 0) -> Result: ...
 
-    def set_home(self, lat_deg: float | None, lon_deg: float | None,
-                 depth_m: float | None) -> Result: ...
-
-    def set_origin(self, lat_deg: float, lon_deg: float, alt_m: float) -> Result: ...
-
     def change_speed(self, speed_m_s: float) -> Result: ...
 
     def condition_yaw(self, heading_deg: float, rate_deg_s: float, direction: int,
                       relative: bool) -> Result: ...
 
     def motor_test(self, thruster: int, throttle: float, duration_s: float) -> Result: ...
+
+
+class FaceCommands(Protocol):
+    """The calls about MAVLink rather than flight (home and origin: latitude/longitude deg,
+    depth and altitude m), and arming, which sets home the first time."""
+
+    def arm(self, force: bool = False) -> Result: ...
+
+    def set_home(self, lat_deg: float | None, lon_deg: float | None,
+                 depth_m: float | None) -> Result: ...
+
+    def set_origin(self, lat_deg: float, lon_deg: float, alt_m: float) -> Result: ...
 
     def reboot(self) -> Result: ...
 
@@ -65,11 +72,12 @@ class CommandHandler:
     send it; ``intervals`` is the stream scheduler of the requesting link (set/get interval).
     """
 
-    def __init__(self, vehicle: VehicleCommands, *, system_id: int = 1, component_id: int = 1,
-                 messages: Callable[[int], Any | None],
+    def __init__(self, flight: FlightCommands, face: FaceCommands, *, system_id: int = 1,
+                 component_id: int = 1, messages: Callable[[int], Any | None],
                  set_interval: Callable[[object, int, float], bool],
                  get_interval: Callable[[object, int], int]) -> None:
-        self.vehicle = vehicle
+        self.flight = flight
+        self.face = face
         self.system_id = system_id
         self.component_id = component_id
         self._messages = messages
@@ -144,9 +152,9 @@ class CommandHandler:
     def _arm_disarm(self, c: _Command, link: object) -> list[Outgoing]:
         force = c.p[1] == FORCE_ARM_MAGIC
         if c.p[0] == 1:
-            return self._answer(c, self.vehicle.arm(force=force), link, "PreArm: ")
+            return self._answer(c, self.face.arm(force=force), link, "PreArm: ")
         if c.p[0] == 0:
-            return self._answer(c, self.vehicle.disarm(force=force), link, "Disarm: ")
+            return self._answer(c, self.flight.disarm(force=force), link, "Disarm: ")
         return self._denied(c, link, f"Arm: param1 {c.p[0]} must be 0 or 1")
 
     def _do_set_mode(self, c: _Command, link: object) -> list[Outgoing]:
@@ -154,16 +162,16 @@ class CommandHandler:
             return self._denied(c, link, "Mode: base and custom mode must be numbers")
         if not int(c.p[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return self._denied(c, link, "Mode: only custom modes (ArduSub numbers)")
-        return self._answer(c, self.vehicle.set_mode(int(c.p[1])), link, "Mode change: ")
+        return self._answer(c, self.flight.set_mode(int(c.p[1])), link, "Mode change: ")
 
     def _mode_command(self, mode: int) -> Callable[[_Command, object], list[Outgoing]]:
         def handler(c: _Command, link: object) -> list[Outgoing]:
-            return self._answer(c, self.vehicle.set_mode(mode), link, "Mode change: ")
+            return self._answer(c, self.flight.set_mode(mode), link, "Mode change: ")
         return handler
 
     def _mission_start(self, c: _Command, link: object) -> list[Outgoing]:
         first = int(c.p[0]) if math.isfinite(c.p[0]) and c.p[0] > 0 else 0
-        return self._answer(c, self.vehicle.start_mission(first), link, "Mission: ")
+        return self._answer(c, self.flight.start_mission(first), link, "Mission: ")
 
     def _set_message_interval(self, c: _Command, link: object) -> list[Outgoing]:
         if not math.isfinite(c.p[0]) or not self._set_interval(link, int(c.p[0]), c.p[1]):
@@ -199,24 +207,24 @@ class CommandHandler:
 
     def _set_home(self, c: _Command, link: object) -> list[Outgoing]:
         if c.p[0] == 1:
-            return self._answer(c, self.vehicle.set_home(None, None, None), link, "Home: ")
+            return self._answer(c, self.face.set_home(None, None, None), link, "Home: ")
         lat, lon, alt = c.p[4], c.p[5], c.p[6]
         if not _valid_lat_lon(lat, lon) or not math.isfinite(alt):
             return self._denied(c, link, "Home: latitude/longitude/altitude out of range")
-        return self._answer(c, self.vehicle.set_home(lat, lon, max(0.0, -alt)), link, "Home: ")
+        return self._answer(c, self.face.set_home(lat, lon, max(0.0, -alt)), link, "Home: ")
 
     def _change_speed(self, c: _Command, link: object) -> list[Outgoing]:
         speed = c.p[1]
         if not math.isfinite(speed) or speed <= 0:
             return self._denied(c, link, f"Speed: {speed} m/s must be > 0")
-        return self._answer(c, self.vehicle.change_speed(speed), link, "Speed: ")
+        return self._answer(c, self.flight.change_speed(speed), link, "Speed: ")
 
     def _condition_yaw(self, c: _Command, link: object) -> list[Outgoing]:
         heading, rate, direction, relative = c.p[0], c.p[1], c.p[2], c.p[3] == 1
         if not (math.isfinite(heading) and math.isfinite(rate)) or direction not in (-1, 0, 1):
             return self._denied(c, link, "Yaw: heading/rate/direction out of range")
-        return self._answer(c, self.vehicle.condition_yaw(heading, rate, int(direction),
-                                                          relative), link, "Yaw: ")
+        return self._answer(c, self.flight.condition_yaw(heading, rate, int(direction),
+                                                         relative), link, "Yaw: ")
 
     def _motor_test(self, c: _Command, link: object) -> list[Outgoing]:
         if not (math.isfinite(c.p[0]) and math.isfinite(c.p[1])):
@@ -231,13 +239,13 @@ class CommandHandler:
         if not (math.isfinite(fraction) and -1.0 <= fraction <= 1.0
                 and math.isfinite(duration) and 0 < duration <= 30):
             return self._denied(c, link, "Motor test: throttle or duration out of range")
-        return self._answer(c, self.vehicle.motor_test(thruster - 1, fraction, duration), link,
+        return self._answer(c, self.flight.motor_test(thruster - 1, fraction, duration), link,
                             "Motor test: ")
 
     def _reboot(self, c: _Command, link: object) -> list[Outgoing]:
         if c.p[0] != 1:
             return self._denied(c, link, "Reboot: only param1 = 1 (reboot) is supported")
-        return self._answer(c, self.vehicle.reboot(), link, "Reboot: ")
+        return self._answer(c, self.face.reboot(), link, "Reboot: ")
 
 
 class _Command:

@@ -28,7 +28,7 @@ from dataclasses import replace
 from typing import Any, Protocol
 
 from autopilot.events import EventQueue
-from autopilot.links.commands import CommandHandler, VehicleCommands
+from autopilot.links.commands import CommandHandler, FaceCommands, FlightCommands
 from autopilot.links.endpoint import GcsEndpoint
 from autopilot.links.outgoing import Outgoing, statustext
 from autopilot.links.param_protocol import ParamProtocol
@@ -64,8 +64,10 @@ class MissionService(Protocol):
     def tick(self, now_s: float) -> list[Any]: ...
 
 
-class GcsVehicle(VehicleCommands, Protocol):
-    """What the ground-station service asks of the vehicle besides commands."""
+class GcsFlight(FlightCommands, Protocol):
+    """The flight calls of the ground-station service besides commands (the commander's):
+    pilot input in MANUAL_CONTROL units, the pilot's heartbeat (s), GUIDED targets (m NED
+    about the origin or latitude/longitude deg, depth m, heading rad)."""
 
     def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int) -> None: ...
 
@@ -77,13 +79,18 @@ class GcsVehicle(VehicleCommands, Protocol):
     def set_global_target(self, lat_deg: float, lon_deg: float, depth_m: float | None,
                           yaw_rad: float | None) -> bool: ...
 
+
+class GcsFace(FaceCommands, Protocol):
+    """The MAVLink face's calls of the service besides commands (the messages REQUEST_MESSAGE
+    asks for)."""
+
     def message(self, msg_id: int) -> Any | None: ...
 
 
 class GroundStations:
     """All ground-station endpoints of the vehicle and the protocols behind them."""
 
-    def __init__(self, endpoints: Sequence[GcsEndpoint], vehicle: GcsVehicle,
+    def __init__(self, endpoints: Sequence[GcsEndpoint], flight: GcsFlight, face: GcsFace,
                  params: ParamRegistry, events: EventQueue, *,
                  missions: MissionService | None = None,
                  signing_store: SigningKeyStore | None = None,
@@ -91,7 +98,8 @@ class GroundStations:
         """``unix_time_s``: calendar time (s) for the signing time stamps (wall time, also in
         lockstep: signatures are checked against real time by the ground station)."""
         self.endpoints = list(endpoints)
-        self.vehicle = vehicle
+        self.flight = flight
+        self.face = face
         self.params = params
         self.events = events
         self.missions = missions
@@ -99,7 +107,7 @@ class GroundStations:
         self._unix_time_s = unix_time_s
         self.param_protocol = ParamProtocol(params)
         self.streams = {id(ep): LinkStreams(n, params) for n, ep in enumerate(self.endpoints)}
-        self.commands = CommandHandler(vehicle, messages=vehicle.message,
+        self.commands = CommandHandler(flight, face, messages=face.message,
                                        set_interval=self._set_interval,
                                        get_interval=self._get_interval)
         self._heartbeat = Periodic(1.0)
@@ -207,12 +215,12 @@ class GroundStations:
 
     def _heartbeat_in(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
         if msg.type == mavlink2.MAV_TYPE_GCS and self._from_pilot(msg):
-            self.vehicle.gcs_heartbeat(self._now_s)
+            self.flight.gcs_heartbeat(self._now_s)
         return []
 
     def _manual_control(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
         if msg.target in (0, self.commands.system_id) and self._from_pilot(msg):
-            self.vehicle.pilot_input(msg.x, msg.y, msg.z, msg.r, msg.buttons)
+            self.flight.pilot_input(msg.x, msg.y, msg.z, msg.r, msg.buttons)
         return []
 
     def _rc_override(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
@@ -223,8 +231,8 @@ class GroundStations:
             if value not in RC_NO_CHANGE:
                 self._rc[i] = max(1100, min(1900, value))
         forward, lateral, throttle, yaw = self._rc[4], self._rc[5], self._rc[2], self._rc[3]
-        self.vehicle.pilot_input(_stick(forward), _stick(lateral),
-                                 round((throttle - 1100) * 1000 / 800), _stick(yaw), 0)
+        self.flight.pilot_input(_stick(forward), _stick(lateral),
+                                round((throttle - 1100) * 1000 / 800), _stick(yaw), 0)
         return []
 
     def _position_target_local(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
@@ -236,7 +244,7 @@ class GroundStations:
         if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED or position is None:
             return [Outgoing(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                         "Guided: only LOCAL_NED position targets"), link)]
-        if not self.vehicle.set_position_target(*position, yaw):
+        if not self.flight.set_position_target(*position, yaw):
             return [Outgoing(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                         "Guided: target refused (not in GUIDED?)"), link)]
         return []
@@ -247,7 +255,7 @@ class GroundStations:
         yaw = None if msg.type_mask & mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE else msg.yaw
         depth = None if msg.type_mask & mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE \
             else max(0.0, -float(msg.alt))
-        if not self.vehicle.set_global_target(msg.lat_int * 1e-7, msg.lon_int * 1e-7, depth, yaw):
+        if not self.flight.set_global_target(msg.lat_int * 1e-7, msg.lon_int * 1e-7, depth, yaw):
             return [Outgoing(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                         "Guided: target refused (not in GUIDED?)"), link)]
         return []
@@ -258,7 +266,7 @@ class GroundStations:
             return []
         w, x, y, z = msg.q
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        self.vehicle.set_position_target(None, None, None, yaw)
+        self.flight.set_position_target(None, None, None, yaw)
         return []
 
     def _request_data_stream(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
@@ -297,8 +305,8 @@ class GroundStations:
 
     def _gps_origin(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
         if msg.target_system in (0, self.commands.system_id):
-            result = self.vehicle.set_origin(msg.latitude * 1e-7, msg.longitude * 1e-7,
-                                             msg.altitude * 1e-3)
+            result = self.face.set_origin(msg.latitude * 1e-7, msg.longitude * 1e-7,
+                                          msg.altitude * 1e-3)
             if not result.accepted:
                 return [Outgoing(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                             "Origin: " + result.reason), link)]

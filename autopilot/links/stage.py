@@ -1,8 +1,9 @@
 """The loop's ground-station stage, and the one place that builds it from the command line.
 
-Imports ``hal``, ``mission`` and ``autopilot.links``. :class:`GcsStage` is what
-:class:`autopilot.vehicle.Vehicle` calls once per iteration: MISSION_ITEM_REACHED for every item
-the mission run reached, then :meth:`GroundStations.service` with the vehicle's snapshot.
+Imports ``hal``, ``mission`` and ``autopilot.links``, and the loop's types for
+:func:`build_links`' wiring. :class:`GcsStage` is what :class:`autopilot.vehicle.Vehicle` calls
+once per iteration: MISSION_ITEM_REACHED for every item the mission run reached, then
+:meth:`GroundStations.service` with the status of the step's snapshot.
 :func:`build_links` opens the endpoints (default: DESIGN's ``udpout:127.0.0.1:14550`` and
 ``tcpin:127.0.0.1:5760``), the tlog in the run's log folder, the persistent mission store and
 signing key in the state folder, and the mission protocol, whose completed uploads go to the
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from autopilot.links.endpoint import GcsEndpoint
 from autopilot.links.gcs import DEFAULT_GCS_URLS, GroundStations
@@ -26,6 +27,10 @@ from mission.geodesy import GeodeticOrigin
 from mission.items import Mission
 from mission.protocol import MissionProtocol
 from mission.store import MissionStore
+
+if TYPE_CHECKING:
+    from autopilot.vehicle import Vehicle
+    from autopilot.vehicle_commands import Commander
 
 MISSION_FILE = "mission.json"
 SIGNING_KEY_FILE = "signing.key"
@@ -57,23 +62,23 @@ class GcsStage:
             self.tlog.close()
 
 
-def _mission_to_vehicle(vehicle: Any) -> Callable[[Mission], object]:
+def _mission_to_vehicle(commands: Commander) -> Callable[[Mission], object]:
     def take(mission: Mission) -> object:
         if len(mission.items) < 2:
-            vehicle.auto.load(None)
+            commands.auto.load(None)
             return None
-        return vehicle.load_mission(mission)
+        return commands.load_mission(mission)
     return take
 
 
-def _set_current(vehicle: Any) -> Callable[[int], bool]:
+def _set_current(commands: Commander) -> Callable[[int], bool]:
     def jump(seq: int) -> bool:
-        runner = vehicle.auto.runner
+        runner = commands.auto.runner
         return bool(runner is not None and runner.set_current(seq))
     return jump
 
 
-def build_links(vehicle: Any, urls: Sequence[str], clock: Clock, *, origin: GeodeticOrigin,
+def build_links(vehicle: Vehicle, urls: Sequence[str], clock: Clock, *, origin: GeodeticOrigin,
                 state_dir: Path, log_dir: Path | None,
                 unix_time_s: Callable[[], float]) -> GcsStage:
     """The ground-station stage of ``vehicle`` on ``urls`` (none given: the defaults).
@@ -94,14 +99,16 @@ def build_links(vehicle: Any, urls: Sequence[str], clock: Clock, *, origin: Geod
         for endpoint in endpoints:
             endpoint.close()
         raise
-    face = VehicleFace(vehicle, origin, boot_s=clock.now_s())
+    commands = vehicle.commands
+    face = VehicleFace(lambda: vehicle.snapshot, commands, vehicle.stop, origin, clock)
     missions = MissionProtocol(MissionStore(state_dir / MISSION_FILE), system_id=system_id,
-                               on_mission=_mission_to_vehicle(vehicle),
-                               set_current=_set_current(vehicle), current_seq=face.current_seq,
-                               home=face.home_item, check=vehicle.mission_refusal)
+                               on_mission=_mission_to_vehicle(commands),
+                               set_current=_set_current(commands), current_seq=face.current_seq,
+                               home=face.home_item, check=commands.mission_refusal)
     if len(missions.mission.items) >= 2:
-        vehicle.load_mission(missions.mission)
-    stations = GroundStations(endpoints, face, params, vehicle.events, missions=missions,
+        commands.load_mission(missions.mission)
+    stations = GroundStations(endpoints, commands, face, params, vehicle.events,
+                              missions=missions,
                               signing_store=SigningKeyStore(state_dir / SIGNING_KEY_FILE),
                               unix_time_s=unix_time_s)
     return GcsStage(stations, face, tlog)

@@ -117,7 +117,6 @@ class ModeContext:
     axis_max: tuple[float, ...]
     """Largest |τ| the ready thrusters give on each DOF alone (N, N·m)."""
     events: EventQueue
-    guided: GuidedTarget | None = None
     speed_factor: float = 1.0
     """The share of a leg's speed the thrusters hold now (``autopilot.control.speed_fit``)."""
     thrust_lag_s: float = 0.0
@@ -158,3 +157,8 @@ class Mode:
 
     def exit(self, ctx: ModeContext) -> None:
         """Called once when the vehicle leaves this mode."""
+
+    def track_error_m(self) -> float | None:
+        """How far (m) the vehicle is off the track this mode flies (the position failsafe's
+        measure); None for a mode that flies no track."""
+        return None

@@ -63,8 +63,9 @@ ToLocal = Callable[[Any], tuple[float, float, float]]
 class MissionRunner:
     """The state of one mission run: current item, leg, holds, speed, jumps.
 
-    ``reached`` lists the sequence numbers of the items reached so far (for
-    MISSION_ITEM_REACHED); ``current`` is the item being flown (MISSION_CURRENT).
+    ``reached`` holds the sequence numbers of the items reached so far (for
+    MISSION_ITEM_REACHED; a new tuple at each item, so the loop's snapshot holds it as is);
+    ``current`` is the item being flown (MISSION_CURRENT).
     """
 
     def __init__(self, items: Sequence[Any], to_local: ToLocal) -> None:
@@ -72,7 +73,7 @@ class MissionRunner:
         self.to_local = to_local
         self.current = 1
         self.finished = False
-        self.reached: list[int] = []
+        self.reached: tuple[int, ...] = ()
         self._jumps_done: dict[int, int] = {}
         self._leg_start: tuple[float, float] | None = None
         self._best_to_go: float | None = None
@@ -92,7 +93,7 @@ class MissionRunner:
     def start(self, ctx: ModeContext) -> None:
         """Begin at item 1 from the vehicle's position."""
         est = ctx.estimate
-        self.current, self.finished, self.reached = 1, False, []
+        self.current, self.finished, self.reached = 1, False, ()
         self._jumps_done.clear()
         self._speed_m_s = self._yaw_override = None
         self._leg_start, self._best_to_go = (est.north_m, est.east_m), None
@@ -195,7 +196,7 @@ class MissionRunner:
         self._finish(ctx)
 
     def _advance(self, ctx: ModeContext) -> None:
-        self.reached.append(self.current)
+        self.reached += (self.current,)
         self._say(ctx, Severity.INFO, f"Reached command #{self.current}")
         if self._target is not None:
             self._leg_start, self._best_to_go = (self._target[0], self._target[1]), None
@@ -274,7 +275,7 @@ class MissionRunner:
         """At the item's point: hold there for its time, or move on."""
         if item.command == NAV_LOITER_UNLIM:
             self._holding, self._hold_until = True, None
-            self.reached.append(self.current)
+            self.reached += (self.current,)
             self._say(ctx, Severity.INFO, f"Reached command #{self.current}: loitering")
             return
         if item.command == NAV_RETURN_TO_LAUNCH:

@@ -41,7 +41,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 from autopilot.allocation import AllocationError, AllocationResult, ThrustAllocator
 from autopilot.control.controller import Controller, Setpoints
@@ -52,6 +52,7 @@ from autopilot.health.excitation import NullSpaceDither
 from autopilot.health.merge import ThrusterHealth
 from autopilot.modes.base import ModeContext
 from autopilot.params import ParamDef, ParamRegistry
+from autopilot.seams import LinkService, LoopRecorder, NavEstimator, SensorSource
 from autopilot.sensors import BatteryMeasurement, LeakMeasurement
 from autopilot.snapshot import VehicleSnapshot
 from autopilot.thrust_limit import ThrustLimitWatch
@@ -70,44 +71,6 @@ FRAME_TIMEOUT_S = 0.5
 """Lockstep: wall-clock seconds one :meth:`Vehicle.step` waits for a sensor frame."""
 NODE_CONFLICT_TEXT = "CAN node {node_id}: two nodes with one ID"
 """What the pilot is told when two nodes on the thrusters' bus send with one node id."""
-
-
-class SensorSource(Protocol):
-    """The sensor link as the loop uses it (:class:`autopilot.sensors.SensorReceiver`)."""
-
-    frame_time_s: float | None
-
-    def poll(self) -> list[Any]: ...
-
-    def wait_for_frame(self, timeout_s: float) -> list[Any]: ...
-
-    def close(self) -> None: ...
-
-
-class NavEstimator(Protocol):
-    """The estimator as the loop uses it (:class:`autopilot.estimator.Estimator`)."""
-
-    def process(self, m: Any) -> bool: ...
-
-    def estimate(self) -> Any: ...
-
-
-class LinkService(Protocol):
-    """The ground-station links as the loop uses them (:class:`autopilot.links.stage.GcsStage`)."""
-
-    def receive(self, now_s: float) -> None: ...
-
-    def service(self, now_s: float) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class LoopRecorder(Protocol):
-    """Where the loop writes one row per iteration (:class:`autopilot.loop_log.LoopLog`)."""
-
-    def record(self, snapshot: VehicleSnapshot) -> None: ...
-
-    def close(self) -> None: ...
 
 
 class Vehicle:

@@ -25,9 +25,9 @@ built in one place (:func:`autopilot.build.build_vehicle`) and the commands are 
    second simulator on the bus: ``hal.node_conflict``) is said once, CRITICAL;
 9. failsafes, and their actions (the Commander's);
 10. the ground-station links again: what arrived meanwhile is answered;
-11. the step's :class:`~autopilot.snapshot.VehicleSnapshot` published (the commands just taken
-    in it): the loop log's row and the ground-station links read it, never the Vehicle; what is
-    due is sent.
+11. the step's :class:`~autopilot.snapshot.VehicleSnapshot` published (with the commands just
+    taken): the loop log's row and the ground-station links read it, never the Vehicle; the
+    links send what is due.
 
 In lockstep every HIL_SENSOR is answered by exactly one RawCommand (the simulator waits for it);
 on the wall clock :meth:`Vehicle.run` paces the loop at ``SCHED_LOOP_RATE`` with

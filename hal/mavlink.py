@@ -15,17 +15,27 @@ from __future__ import annotations
 
 import contextlib
 import logging
-from typing import Any
+from typing import Any, Protocol
 
 from pymavlink import mavutil  # MAVLink 2: hal/__init__.py set MAVLINK20 before this import
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-__all__ = ["NETWORK_SCHEMES", "is_network_url", "mavlink2", "mavutil", "open_connection"]
+__all__ = ["NETWORK_SCHEMES", "MavlinkMessage", "is_network_url", "mavlink2", "mavutil",
+           "open_connection"]
 
 _log = logging.getLogger(__name__)
 
 NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcpin", "tcp")
 """pymavlink's network URL schemes (``SCHEME:HOST:PORT``)."""
+
+
+class MavlinkMessage(Protocol):
+    """A pymavlink message where a typed boundary hands one over (pymavlink ships no types):
+    its name and id; its fields are the message's own."""
+
+    def get_type(self) -> str: ...
+
+    def get_msgId(self) -> int: ...  # pymavlink's name
 
 
 def is_network_url(url: str) -> bool:

@@ -86,7 +86,7 @@ def figures(run: Released, axis: str, window_s: float) -> Figures:
     t, eta, nu = run.truth["t_s"], run.truth["eta"], run.truth["nu"]
     i, v = run.index, run.vehicle
     c, sp = v.commands.ctx.config, v.snapshot.setpoints
-    lag = max(th.time_constant_s for th in v.description.thrusters)
+    lag = v.commands.ctx.thrust_lag_s          # the thrusters' time constant (s)
     if axis == "depth":
         values, rate, accel, held = eta[i:, 2], ned_velocity(eta[i], nu[i])[2], \
             c.accel_z_m_s2, sp.depth_m

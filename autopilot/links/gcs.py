@@ -1,8 +1,9 @@
 """The ground-station service: every endpoint read, every message routed, every answer sent.
 
 Imports ``hal``, ``autopilot.params``, ``autopilot.events`` and ``autopilot.links`` only. The loop
-calls :meth:`GroundStations.service` once per iteration with the time and a status snapshot; it
-never blocks (the endpoints are non-blocking) and costs nothing when nothing arrived.
+calls :meth:`GroundStations.receive` and :meth:`GroundStations.send_due` (or both at once,
+:meth:`GroundStations.service`) each iteration with the time and a status snapshot; nothing
+blocks (the endpoints are non-blocking) and nothing costs when nothing arrived.
 
 Routing (replies go to the link a request came from, announcements to every link):
 
@@ -130,6 +131,11 @@ class GroundStations:
         streams). ``status`` makes the snapshot; it is called only when a message is due (at
         most once per call), so an iteration with nothing to send costs no snapshot."""
         self.receive(now_s)
+        self.send_due(now_s, status)
+
+    def send_due(self, now_s: float, status: Callable[[], VehicleStatus]) -> None:
+        """Send what is due at ``now_s`` (s): the protocols' retries, the events, the heartbeat
+        and the streams, built from ``status()`` (see :meth:`service`); reads nothing."""
         self._send(self.param_protocol.tick(now_s), None)
         if self.missions is not None:
             self._send([Outgoing(m) for m in self.missions.tick(now_s)], None)

@@ -2,9 +2,10 @@
 
 Imports ``hal``, ``mission`` and ``autopilot.links``, and the loop's types for
 :func:`build_links`' wiring. :class:`GcsStage` is what :class:`autopilot.vehicle.Vehicle` calls
-once per iteration: MISSION_ITEM_REACHED for every item the mission run reached, then
-:meth:`GroundStations.service` with the status of the step's snapshot.
-:func:`build_links` opens the endpoints (default: DESIGN's ``udpout:127.0.0.1:14550`` and
+each iteration: :meth:`GcsStage.receive` (every endpoint read and answered) at the step's start
+and again before the step's snapshot is published, then :meth:`GcsStage.service`:
+MISSION_ITEM_REACHED for every item the mission run reached, and what is due, built from the
+snapshot. :func:`build_links` opens the endpoints (default: DESIGN's ``udpout:127.0.0.1:14550`` and
 ``tcpin:127.0.0.1:5760``), the tlog in the run's log folder, the persistent mission store and
 signing key in the state folder, and the mission protocol, whose completed uploads go to the
 vehicle (and a stored mission is loaded at start, so it survives a restart).
@@ -50,10 +51,11 @@ class GcsStage:
         self.stations.receive(now_s)
 
     def service(self, now_s: float) -> None:
-        """Announce reached items, then serve every endpoint (read, answer, send what is due)."""
+        """Announce reached items, then send what is due (the loop read every endpoint with
+        :meth:`receive` just before it published the step's snapshot)."""
         for seq in self.face.newly_reached():
             self.stations.broadcast(mavlink2.MAVLink_mission_item_reached_message(seq))
-        self.stations.service(now_s, self.face.status)
+        self.stations.send_due(now_s, self.face.status)
 
     def close(self) -> None:
         """Close the endpoints and the tlog."""

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from autopilot.links import telemetry
 from autopilot.links.streams import STREAMS
@@ -29,7 +29,7 @@ from autopilot.result import Result
 from autopilot.snapshot import VehicleSnapshot
 from hal.dronecan_codec import RAW_COMMAND_MAX
 from hal.frames import KELVIN_OFFSET
-from hal.mavlink import mavlink2
+from hal.mavlink import MavlinkMessage, mavlink2
 from hal.timing import Clock
 from mission.geodesy import GeodeticOrigin, geodetic, local_ned
 from mission.items import MissionItem
@@ -127,34 +127,36 @@ class VehicleFace:
                            frame=mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT, x=lat, y=lon,
                            z=-self.home_ned[2])
 
-    def message(self, msg_id: int) -> Any | None:  # a pymavlink message: untyped
+    def message(self, msg_id: int) -> MavlinkMessage | None:
         """The message REQUEST_MESSAGE asks for, or None if we cannot send it."""
+        reply: MavlinkMessage | None = None
         if msg_id == mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return mavlink2.MAVLink_autopilot_version_message(
+            reply = mavlink2.MAVLink_autopilot_version_message(
                 AUTOPILOT_CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                 0, 0, 1, [0] * 18)
-        if msg_id == mavlink2.MAVLINK_MSG_ID_HOME_POSITION:
-            return self.home_position()
-        if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
-            return telemetry.heartbeat(self.status())
-        if msg_id == mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
-            return mavlink2.MAVLink_gps_global_origin_message(
+        elif msg_id == mavlink2.MAVLINK_MSG_ID_HOME_POSITION:
+            reply = self.home_position()
+        elif msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+            reply = telemetry.heartbeat(self.status())
+        elif msg_id == mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            reply = mavlink2.MAVLink_gps_global_origin_message(
                 int(round(self.origin.lat_deg * 1e7)), int(round(self.origin.lon_deg * 1e7)),
                 int(round(self.origin.alt_m * 1000)))
-        for stream in STREAMS:
-            if stream.msg_id == msg_id:
-                return stream.build(self.status())[0]
-        return None
+        else:
+            stream = next((s for s in STREAMS if s.msg_id == msg_id), None)
+            reply = stream.build(self.status())[0] if stream is not None else None
+        return reply
 
-    def home_position(self) -> Any | None:
+    def home_position(self) -> MavlinkMessage | None:
         """HOME_POSITION (lat/lon 1e7 deg, alt mm = −depth, local x/y/z m), None before set."""
         if self.home_ned is None:
             return None
         north, east, down = self.home_ned
         lat, lon, _ = geodetic(north, east, down, self.origin)
-        return mavlink2.MAVLink_home_position_message(
+        home: MavlinkMessage = mavlink2.MAVLink_home_position_message(
             int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(-down * 1000)), north, east,
             down, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+        return home
 
     # --- mission progress for MISSION_ITEM_REACHED
     def newly_reached(self) -> list[int]:

@@ -359,8 +359,8 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
     print(f"loop scheduling (as python -m autopilot on the wall clock): {enter_realtime()}")
     deadline = clock.now_s() + 1.0
     v.run(until=lambda v: clock.now_s() >= deadline)
-    v.set_mode("ALT_HOLD")
-    v.arm()
+    v.commands.set_mode("ALT_HOLD")
+    v.commands.arm()
     starts.clear()
     stage.clear()
     cpu0, wall0 = time.thread_time(), time.perf_counter()

@@ -73,13 +73,6 @@ def _mission_to_vehicle(commands: Commander) -> Callable[[Mission], object]:
     return take
 
 
-def _set_current(commands: Commander) -> Callable[[int], bool]:
-    def jump(seq: int) -> bool:
-        runner = commands.auto.runner
-        return bool(runner is not None and runner.set_current(seq))
-    return jump
-
-
 def build_links(vehicle: Vehicle, urls: Sequence[str], clock: Clock, *, origin: GeodeticOrigin,
                 state_dir: Path, log_dir: Path | None,
                 unix_time_s: Callable[[], float]) -> GcsStage:
@@ -105,7 +98,7 @@ def build_links(vehicle: Vehicle, urls: Sequence[str], clock: Clock, *, origin: 
     face = VehicleFace(lambda: vehicle.snapshot, commands, vehicle.stop, origin, clock)
     missions = MissionProtocol(MissionStore(state_dir / MISSION_FILE), system_id=system_id,
                                on_mission=_mission_to_vehicle(commands),
-                               set_current=_set_current(commands), current_seq=face.current_seq,
+                               set_current=commands.auto.set_current, current_seq=face.current_seq,
                                home=face.home_item, check=commands.mission_refusal)
     if len(missions.mission.items) >= 2:
         commands.load_mission(missions.mission)

@@ -57,10 +57,13 @@ class Auto(Mode):
         self.runner: MissionRunner | None = None
         self.runs = 0
         """How many times AUTO was entered (each entry starts a new run)."""
+        self._progress: MissionProgress | None = None
+        """:meth:`progress` as last built; None once something it shows may have changed."""
 
     def load(self, mission: Any) -> None:
         """The mission to fly on the next entry (a ``mission.items.Mission``; None: none)."""
         self.mission = mission
+        self._progress = None
 
     def refusal(self, estimate: Any) -> str | None:
         if self.mission is None or len(self.mission.items) < 2:
@@ -70,11 +73,19 @@ class Auto(Mode):
     def enter(self, ctx: ModeContext) -> None:
         self.runner = MissionRunner(self.mission.items, self.to_local)
         self.runs += 1
+        self._progress = None
         self.runner.start(ctx)
 
     def run(self, ctx: ModeContext) -> Setpoints:
         assert self.runner is not None
+        self._progress = None
         return self.runner.run(ctx)
+
+    def set_current(self, seq: int) -> bool:
+        """MISSION_SET_CURRENT: fly item ``seq`` next (``MissionRunner.set_current``); False
+        without a run or for an item that is not there."""
+        self._progress = None
+        return self.runner is not None and self.runner.set_current(seq)
 
     def track_error_m(self) -> float | None:
         """How far (m) the vehicle is off its leg (``MissionRunner.track_error_m``)."""
@@ -99,11 +110,14 @@ class Auto(Mode):
         return True
 
     def progress(self) -> MissionProgress:
-        """The mission's progress now (see :class:`MissionProgress`)."""
-        runner = self.runner
-        if runner is None:
-            return MissionProgress(loaded=self.mission is not None, run=self.runs)
-        track = runner.track
-        return MissionProgress(self.mission is not None, self.runs, True, int(runner.current),
-                               max(len(runner.items) - 1, 0), runner.finished, runner.reached,
-                               runner.target, None if track is None else track.cross_track_m)
+        """The mission's progress now (see :class:`MissionProgress`): built again only after a
+        step of AUTO, an entry, a load or a jump, so the loop's snapshot costs nothing outside
+        AUTO."""
+        if self._progress is None:
+            runner, loaded = self.runner, self.mission is not None
+            track = runner.track if runner is not None else None
+            self._progress = MissionProgress(loaded, self.runs) if runner is None else \
+                MissionProgress(loaded, self.runs, True, int(runner.current),
+                                max(len(runner.items) - 1, 0), runner.finished, runner.reached,
+                                runner.target, None if track is None else track.cross_track_m)
+        return self._progress

@@ -1,7 +1,8 @@
 """The answer to a command on the vehicle: done, or refused with the reason.
 
-Imports nothing of ours. The vehicle's calls (arm, set_mode, load_mission, …) and the MAVLink
-face's own (set_home, set_origin, reboot, motor test) answer with it; the ground-station links
+Imports nothing of ours. The commander's calls (arm, set_mode, load_mission, motor test, …;
+``autopilot.vehicle_commands``), the modes' own (GUIDED's target, AUTO's speed) and the MAVLink
+face's (set_home, set_origin, reboot) answer with it; the ground-station links
 turn it into a MAV_RESULT and, for a refusal, a STATUSTEXT with the reason.
 """
 

@@ -11,10 +11,13 @@ import pytest
 from autopilot.estimator import NavEstimate
 from autopilot.events import EventQueue
 from autopilot.modes import MODE_NUMBERS, build_modes
-from autopilot.modes.base import ModeConfig, ModeContext, PilotInput
+from autopilot.modes.auto import Auto, MissionProgress
+from autopilot.modes.base import GuidedTarget, ModeConfig, ModeContext, PilotInput
+from autopilot.modes.guided import Guided
 from autopilot.modes.mission_runner import MissionRunner
+from autopilot.result import Result
 from hal.mavlink import mavutil
-from mission.items import MissionItem
+from mission.items import Mission, MissionItem
 from tests.estimates import estimate
 
 M = mavutil.mavlink
@@ -165,3 +168,36 @@ def test_the_track_error_counts_off_the_line_and_back_along_it_from_the_best_poi
     runner.run(ctx)                         # reached #1: the next leg north starts here
     runner.run(ctx)
     assert runner.reached == (1,) and runner.track_error_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_guided_keeps_the_requested_target_across_entries_and_fills_the_parts_not_given() -> None:
+    guided = build_modes(lambda item: (item.x, item.y, item.z))[MODE_NUMBERS["GUIDED"]]
+    assert isinstance(guided, Guided)
+    ctx = _ctx(est=estimate(north_m=1.0, east_m=2.0, depth_m=3.0, yaw_rad=0.5))
+    assert not guided.set_target(1.0, 2.0, -1.0).accepted            # above the surface
+    assert guided.set_parts(ctx.estimate, 20.0, None, None, None).accepted
+    assert guided.requested == GuidedTarget(20.0, 2.0, 3.0, None)    # the rest from the estimate
+    assert guided.set_parts(ctx.estimate, None, None, 8.0, 1.0).accepted
+    assert guided.requested == GuidedTarget(20.0, 2.0, 8.0, 1.0)     # the rest from the target
+    guided.enter(ctx)
+    sp = guided.run(ctx)
+    assert sp.depth_m == 8.0 and sp.yaw_rad == 1.0 and sp.velocity_hold   # flying to it
+
+
+def test_auto_speed_and_heading_need_a_run_and_its_progress_follows_the_run() -> None:
+    auto = build_modes(lambda item: (item.x, item.y, item.z))[MODE_NUMBERS["AUTO"]]
+    assert isinstance(auto, Auto)
+    assert auto.progress() == MissionProgress()
+    assert auto.change_speed(1.0, flying=False) == Result(False, "not in AUTO")
+    assert auto.change_speed(11.0, flying=True) == Result(False, "speed 11.0 m/s not in (0, 10]")
+    assert not auto.set_heading(0.0)
+    auto.load(Mission((_wp(0.0, 0.0), _wp(10.0, 0.0), _wp(10.0, 10.0))))
+    ctx = _ctx(WPNAV_SPEED=100.0)
+    auto.enter(ctx)
+    auto.run(ctx)
+    progress = auto.progress()
+    assert (progress.loaded, progress.run, progress.running, progress.current) == (True, 1, True, 1)
+    assert progress.total == 2 and progress.target_ned_m == (10.0, 0.0, 5.0)
+    assert auto.progress() is progress                       # nothing changed: the same record
+    assert auto.change_speed(0.5, flying=True).accepted and auto.set_heading(1.0)
+    assert auto.set_current(2) and auto.progress().current == 2

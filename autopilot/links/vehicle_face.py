@@ -54,8 +54,8 @@ AUTO_MODE = 3
 
 
 class Arming(Protocol):
-    """The one flight command the face makes itself (:class:`autopilot.vehicle_commands
-    .Commander`'s): arming, since home is set at the first."""
+    """The one flight command the face makes itself, arming, since home is set at the first
+    (the commander's: :class:`autopilot.vehicle_commands.Commander`)."""
 
     def arm(self, force: bool = False) -> Result: ...
 

@@ -107,7 +107,8 @@ class GuidedTarget:
 
 @dataclass
 class ModeContext:
-    """What a mode sees in one iteration (owned by the vehicle, updated every step)."""
+    """What a mode sees in one iteration (built with the vehicle, filled by the loop every step;
+    the commander enters and leaves modes with it)."""
 
     now_s: float
     dt_s: float

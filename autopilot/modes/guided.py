@@ -2,9 +2,9 @@
 :meth:`Guided.set_target`) along a straight line at WPNAV_SPEED and hold there; without a
 target, hold where GUIDED was entered. Needs a position.
 
-A target set stays requested until the next one (as the vehicle kept it before): GUIDED entered
-again flies to it. Imports ``autopilot.modes``, ``autopilot.control`` and ``autopilot.result``;
-never the loop.
+A target set stays requested until the next one: GUIDED entered again flies to it.
+
+Imports ``autopilot.modes``, ``autopilot.control`` and ``autopilot.result``; never the loop.
 """
 
 from __future__ import annotations

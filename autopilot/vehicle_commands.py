@@ -209,11 +209,6 @@ class Commander:
         return Result(False, "not in AUTO or GUIDED")
 
     # --- GUIDED
-    def set_guided_target(self, north_m: float, east_m: float, depth_m: float,
-                          yaw_rad: float | None = None) -> Result:
-        """GUIDED's goal (m NED about the origin, heading rad or None to keep)."""
-        return self.guided.set_target(north_m, east_m, depth_m, yaw_rad)
-
     def set_position_target(self, north_m: float | None, east_m: float | None,
                             depth_m: float | None, yaw_rad: float | None) -> bool:
         """SET_POSITION_TARGET_LOCAL_NED / SET_ATTITUDE_TARGET in GUIDED (m NED, rad): each None

@@ -2,8 +2,8 @@
 are about MAVLink rather than flight (arming that sets home, home, origin, reboot, requested
 messages), and the :class:`~autopilot.links.telemetry.VehicleStatus` the streams are built from.
 
-Imports ``hal``, ``mission``, ``autopilot.result``, ``autopilot.snapshot`` and
-``autopilot.links``; never the loop. It reads the vehicle only through the step's
+Imports ``hal``, ``mission``, ``autopilot.result``, ``autopilot.snapshot``, ``autopilot.links``
+and AUTO's mode number; never the loop. It reads the vehicle only through the step's
 :class:`~autopilot.snapshot.VehicleSnapshot` (``snapshot()``, the latest) and arms through the
 narrow :class:`Arming` protocol (the flight commands go from :mod:`autopilot.links.gcs` to the
 commander itself), so the loop keeps no MAVLink. A request answered while the links read (at a
@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Protocol
 from autopilot.links import telemetry
 from autopilot.links.streams import STREAMS
 from autopilot.links.telemetry import EscReading, VehicleStatus
+from autopilot.modes.auto import Auto
 from autopilot.result import Result
 from autopilot.snapshot import VehicleSnapshot
 from hal.dronecan_codec import RAW_COMMAND_MAX
@@ -48,10 +49,6 @@ AUTOPILOT_CAPABILITIES = (
 
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
 """0.1.0, official release (the last byte: FIRMWARE_VERSION_TYPE_OFFICIAL)."""
-
-AUTO_MODE = 3
-"""ArduSub's number of AUTO (``autopilot.modes.MODE_NUMBERS``)."""
-
 
 class Arming(Protocol):
     """The one flight command the face makes itself, arming, since home is set at the first
@@ -243,7 +240,7 @@ def _nav(snap: VehicleSnapshot) -> tuple[float | None, float | None, float | Non
     error of the leg (m, + right of the leg looking along it: ``TrackCommand``'s sign); None
     each outside AUTO or while it holds."""
     target = snap.mission.target_ned_m
-    if snap.mode != AUTO_MODE or target is None:
+    if snap.mode != Auto.number or target is None:
         return None, None, None
     e = snap.estimate
     dn, de = target[0] - e.north_m, target[1] - e.east_m
@@ -282,7 +279,7 @@ def _mission_state(snap: VehicleSnapshot) -> int:
         state = mavlink2.MISSION_STATE_NOT_STARTED
     elif mission.finished:
         state = mavlink2.MISSION_STATE_COMPLETE
-    elif snap.mode != AUTO_MODE:
+    elif snap.mode != Auto.number:
         state = mavlink2.MISSION_STATE_PAUSED
     else:
         state = mavlink2.MISSION_STATE_ACTIVE

@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: demo allocation-demo test lint typecheck bench bench-can bench-sim bench-autopilot \
-	bench-mavlink bench-scenario bench-telemetry campaign reliability clean
+	bench-mavlink bench-scenario bench-telemetry bench-loop-cost profile-loop campaign reliability clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -87,6 +87,16 @@ bench-scenario: $(STAMP)
 # relative and common gaps behind THR_FD_TLM_TO; about a minute, no root (host-local bus).
 bench-telemetry: $(STAMP)
 	$(PY) bench/bench_telemetry_gaps.py
+
+# The autopilot's CPU share at 400 Hz real time and the lockstep speed, side by side with a
+# baseline revision (BASELINE=REV; default the code before issue 27's cuts); a few minutes.
+BASELINE ?= d205815
+bench-loop-cost: $(STAMP)
+	$(PY) bench/bench_loop_cost.py --baseline $(BASELINE)
+
+# Where the loop's time goes: a py-spy profile of the real-time autopilot, by stage (root).
+profile-loop: $(STAMP)
+	$(PY) bench/profile_loop.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache runs

@@ -21,6 +21,7 @@ from autopilot import (
     fence,
     joystick,
     loop_log,
+    rangefinder,
     thrust_limit,
     vehicle,
 )
@@ -63,7 +64,7 @@ def all_parameters() -> tuple[ParamDef, ...]:
     modules: list[Any] = [controller, mode_base, failsafe, fence, vehicle, allocation_config,
                           loop_log, sensors_module, estimator_module, monitor_module,
                           effectiveness_module, excitation_module, thrust_limit, gcs, streams,
-                          joystick]
+                          joystick, rangefinder]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
 
 
@@ -91,11 +92,13 @@ class _Configured:
     effectiveness: EffectivenessEstimator
     dither: NullSpaceDither
     ctx: ModeContext
+    tracker: rangefinder.RangeTracker
 
 
 def _reconfigure(parts: _Configured) -> Callable[[str, float], None]:
     """The registry's change hook: every part's config again from the parameters (the
-    joystick's gain back to JS_GAIN_DEFAULT when that one changed)."""
+    joystick's gain back to JS_GAIN_DEFAULT when that one changed; the rangefinder's on its
+    own parameters' change)."""
 
     def changed(name: str, value: float) -> None:
         params = parts.params
@@ -109,6 +112,8 @@ def _reconfigure(parts: _Configured) -> Callable[[str, float], None]:
                                    pilot_gain=parts.joystick.gain)
         parts.effectiveness.config = EffectivenessConfig.from_params(params)
         parts.dither.share = dither_share(params, parts.effectiveness.config.enable)
+        if name.startswith(("RNGFND", "SURFTRAK")):
+            parts.tracker.configure(rangefinder.RangefinderConfig.from_params(params))
 
     return changed
 
@@ -123,6 +128,7 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
     geo = GeodeticOrigin(float(origin[0]), float(origin[1]))
     events = EventQueue()
     alloc = AllocationConfig.from_params(params)
+    tracker = rangefinder.RangeTracker(rangefinder.RangefinderConfig.from_params(params), clock)
     recorder = None
     if log_dir is not None:
         recorder = LoopLog(log_dir, len(description.thrusters), int(params["LOG_LOOP_DIV"]))
@@ -142,12 +148,15 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
                       replace(ModeConfig.from_params(params), pilot_gain=joystick.gain),
                       allocator.dof_reach(), events,
                       thrust_lag_s=max(t.time_constant_s for t in description.thrusters))
-    commands = Commander(description, params, clock, modes=build_modes(item_to_local(geo)),
+    commands = Commander(description, params, clock,
+                         modes=build_modes(item_to_local(geo), tracker),
                          ctx=ctx, events=events, controller=control, failsafes=failsafes,
                          health=health, joystick=joystick, origin=geo)
     params.on_change(_reconfigure(_Configured(params, control, failsafes, thrust_limit,
-                                              joystick, effectiveness, dither, ctx)))
+                                              joystick, effectiveness, dither, ctx,
+                                              tracker)))
     return Vehicle(params, clock, sensors=sensors, thrusters=thrusters, estimator=estimator,
                    allocator=allocator, controller=control, health=health,
                    failsafes=failsafes, thrust_limit=thrust_limit, dither=dither,
-                   commands=commands, ctx=ctx, events=events, recorder=recorder)
+                   commands=commands, ctx=ctx, events=events, recorder=recorder,
+                   rangefinder=tracker)

@@ -21,7 +21,7 @@ if TYPE_CHECKING:     # the types it carries, for the annotations only: no impor
     from autopilot.health.effectiveness import EffectivenessReport
     from autopilot.health.state import ThrusterState
     from autopilot.modes.auto import MissionProgress
-    from autopilot.sensors import BatteryMeasurement
+    from autopilot.sensors import BatteryMeasurement, RangeMeasurement
     from hal.esc_telemetry import EscSample
 
 
@@ -42,7 +42,9 @@ class VehicleSnapshot:
     RawCommand's entries (−8191…8191); ``failsafes``: the names of the failsafes active;
     ``battery``: the latest battery measurement (None before the first); ``dof_shares``: each
     DOF's share of its demand delivered (0…1, X Y Z K M N); ``speed_factor``: the share of its
-    speed a leg flies; ``mission``: AUTO's progress (``autopilot.modes.auto``).
+    speed a leg flies; ``mission``: AUTO's progress (``autopilot.modes.auto``); ``rangefinder``:
+    the downward rangefinder's latest reading (None before one came) and
+    ``rangefinder_span_m`` the span (m) its readings are judged by (``autopilot.rangefinder``).
     """
 
     time_s: float
@@ -66,3 +68,5 @@ class VehicleSnapshot:
     dof_shares: Sequence[float]
     speed_factor: float
     mission: MissionProgress
+    rangefinder: RangeMeasurement | None
+    rangefinder_span_m: tuple[float, float]

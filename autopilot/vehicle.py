@@ -10,7 +10,8 @@ built in one place (:func:`autopilot.build.build_vehicle`) and the commands are 
 2. drain the CAN telemetry (``Thrusters.poll``), and read the ground-station links (what
    arrived is answered now, so pilot input and commands act in this iteration);
 3. estimate (each navigation measurement into the estimator; battery and leak to the
-   failsafes);
+   failsafes; the rangefinder's readings, with the new estimate's depth, to its tracker,
+   ``autopilot.rangefinder``, which SURFTRAK reads);
 4. mode and guidance → setpoints;
 5. control → τ demanded (zero when disarmed);
 6. allocate with the readiness mask; what was achieved goes back to the controllers
@@ -52,8 +53,9 @@ from autopilot.health.excitation import NullSpaceDither
 from autopilot.health.merge import ThrusterHealth
 from autopilot.modes.base import ModeContext
 from autopilot.params import ParamDef, ParamRegistry
+from autopilot.rangefinder import RangeTracker
 from autopilot.seams import LinkService, LoopRecorder, NavEstimator, SensorSource
-from autopilot.sensors import BatteryMeasurement, LeakMeasurement
+from autopilot.sensors import BatteryMeasurement, LeakMeasurement, RangeMeasurement
 from autopilot.snapshot import VehicleSnapshot
 from autopilot.thrust_limit import ThrustLimitWatch
 from autopilot.vehicle_commands import Commander
@@ -82,7 +84,7 @@ class Vehicle:
                  thrusters: Thrusters, estimator: NavEstimator, allocator: ThrustAllocator,
                  controller: Controller, health: ThrusterHealth, failsafes: Failsafes,
                  thrust_limit: ThrustLimitWatch, dither: NullSpaceDither, commands: Commander,
-                 ctx: ModeContext, events: EventQueue,
+                 ctx: ModeContext, events: EventQueue, rangefinder: RangeTracker,
                  recorder: LoopRecorder | None = None) -> None:
         self.params, self.clock = params, clock
         self.lockstep = isinstance(clock, LockstepClock)
@@ -90,6 +92,7 @@ class Vehicle:
         self.allocator, self.controller, self.health = allocator, controller, health
         self.failsafes, self.thrust_limit, self.dither = failsafes, thrust_limit, dither
         self.commands, self.events, self.recorder = commands, events, recorder
+        self.rangefinder = rangefinder
         self.links: LinkService | None = None
         self.iterations = 0
         self._ctx = ctx
@@ -179,7 +182,7 @@ class Vehicle:
             health.ready, health.p_diag, health.report, escs,
             self.thrusters.sent_commands(), failsafes.active, failsafes.last_battery,
             self.thrust_limit.shares, self.controller.speed_fit.factor,
-            commands.auto.progress())
+            commands.auto.progress(), self.rangefinder.latest, self.rangefinder.span_m)
 
     def run(self, stop: threading.Event | None = None,
             until: Callable[[Vehicle], bool] | None = None) -> None:
@@ -220,14 +223,20 @@ class Vehicle:
     # --- stages
     def _navigate(self, measurements: Iterable[Any]) -> Any:
         process, failsafes = self.estimator.process, self.failsafes
+        ranges: list[RangeMeasurement] = []
         for m in measurements:
             if isinstance(m, BatteryMeasurement):
                 failsafes.battery(m)
             elif isinstance(m, LeakMeasurement):
                 failsafes.leak(m.wet)
+            elif isinstance(m, RangeMeasurement):
+                ranges.append(m)
             else:
                 process(m)
-        return self.estimator.estimate()
+        estimate = self.estimator.estimate()
+        for r in ranges:
+            self.rangefinder.update(r, estimate.depth_m if estimate.depth_ok else None)
+        return estimate
 
     def _allocate(self, tau: Sequence[float]) -> AllocationResult:
         try:

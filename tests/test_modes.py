@@ -12,16 +12,24 @@ from autopilot.estimator import NavEstimate
 from autopilot.events import EventQueue
 from autopilot.modes import MODE_NUMBERS, build_modes
 from autopilot.modes.auto import Auto, MissionProgress
-from autopilot.modes.base import GuidedTarget, ModeConfig, ModeContext, PilotInput
+from autopilot.modes.base import GuidedTarget, Mode, ModeConfig, ModeContext, PilotInput
 from autopilot.modes.guided import Guided
 from autopilot.modes.mission_runner import MissionRunner
+from autopilot.rangefinder import RangefinderConfig, RangeTracker
 from autopilot.result import Result
 from hal.mavlink import mavutil
+from hal.timing import LockstepClock
 from mission.items import Mission, MissionItem
 from tests.estimates import estimate
 
 M = mavutil.mavlink
 LOCAL = M.MAV_FRAME_LOCAL_NED
+
+
+def _modes() -> dict[int, Mode]:
+    """Every mode, AUTO's items taken as local NED, SURFTRAK's rangefinder without readings."""
+    return build_modes(lambda item: (item.x, item.y, item.z),
+                       RangeTracker(RangefinderConfig.from_params({}), LockstepClock()))
 
 
 def _ctx(est: NavEstimate | None = None, **config: float) -> ModeContext:
@@ -34,19 +42,23 @@ def test_manual_control_units_map_as_ardusub() -> None:
     assert (p.x, p.y, p.z, p.r, p.buttons) == (1.0, -0.5, 0.0, 1.0, 3)
     assert PilotInput.from_manual_control(0, 0, 1000, 0, 0, 0.0).z == 1.0     # full up
     assert PilotInput.from_manual_control(0, 0, 0, 0, 0, 0.0).z == -1.0       # full down
+    # s and t as ArduSub adds them to its pitch and roll channels' 1500 µs: ±400 is full
+    p = PilotInput.from_manual_control(0, 0, 500, 0, 1 << 20, 0.0, pitch=200, roll=-900)
+    assert (p.pitch, p.roll, p.buttons) == (0.5, -1.0, 1 << 20)
 
 
 def test_manual_mode_is_stick_times_gain_times_axis_authority() -> None:
-    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    modes = _modes()
     ctx = _ctx(JS_GAIN_DEFAULT=0.5)
-    ctx.pilot = PilotInput(x=1.0, y=-1.0, z=1.0, r=0.5)
+    ctx.pilot = PilotInput(x=1.0, y=-1.0, z=1.0, r=0.5, pitch=0.5, roll=-1.0)
     sp = modes[MODE_NUMBERS["MANUAL"]].run(ctx)
     assert (sp.surge_n, sp.sway_n, sp.heave_n, sp.yaw_moment_nm) == (50.0, -25.0, -40.0, 7.5)
+    assert (sp.pitch_moment_nm, sp.roll_moment_nm) == (20.0, 0.0)   # not scaled by the gain
     assert sp.depth_m is None and sp.yaw_rad is None and sp.pitch_rad is None
 
 
 def test_modes_that_need_a_position_are_refused_without_one_with_the_reason() -> None:
-    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    modes = _modes()
     no_position = estimate(position_ok=False)
     for name in ("POSHOLD", "GUIDED"):
         assert modes[MODE_NUMBERS[name]].refusal(no_position) == f"{name} needs a position estimate"
@@ -60,7 +72,7 @@ def test_alt_hold_stick_ramps_to_pilot_speed_and_on_release_brakes_to_the_stoppi
     """On a point that moves at the depth rate asked: the rate ramps at PILOT_ACCEL_Z (1 m/s²)
     to PILOT_SPEED_UP; released at 0.5 m/s up, the target brakes to 0.5²/(2·1) m above where it
     was let go and holds there."""
-    modes = build_modes(lambda item: (item.x, item.y, item.z))
+    modes = _modes()
     mode = modes[MODE_NUMBERS["ALT_HOLD"]]
     ctx = _ctx(PILOT_SPEED_UP=50.0, PILOT_ACCEL_Z=100.0)
     mode.enter(ctx)
@@ -79,6 +91,29 @@ def test_alt_hold_stick_ramps_to_pilot_speed_and_on_release_brakes_to_the_stoppi
     assert sp.depth_rate_m_s == 0.0
     assert sp.depth_m == pytest.approx(released_at - 0.125, abs=1e-3)
     assert mode.run(ctx).depth_m == sp.depth_m
+
+
+def test_a_released_heading_is_held_where_the_vehicle_stops_past_its_stopping_point() -> None:
+    """Released at 170° turning 45°/s (ATC_ACCEL_Y_MAX 90°/s²): the brake ends at 181.25°
+    (across ±180°). A vehicle that stops short of it is brought on to it; one that turns on
+    beyond it and stops there (its rate no longer forward) is held where it stopped, as
+    ArduSub holds the heading reached after a fast yaw: no swing back."""
+    modes = _modes()
+    for stopped_deg, held_deg in ((178.0, 181.25), (185.0, 185.0)):
+        mode = modes[MODE_NUMBERS["ALT_HOLD"]]
+        turning = estimate(yaw_rad=math.radians(170.0), r_rad_s=math.radians(45.0))
+        ctx = _ctx(turning)
+        mode.enter(ctx)
+        ctx.pilot = PilotInput(r=1.0)
+        mode.run(ctx)
+        ctx.pilot = PilotInput()
+        mode.run(ctx)
+        ctx.estimate = estimate(yaw_rad=math.remainder(math.radians(stopped_deg), 2 * math.pi))
+        for _ in range(100):
+            sp = mode.run(ctx)
+        assert sp.yaw_rad is not None
+        assert math.degrees(sp.yaw_rad) % 360.0 == pytest.approx(held_deg, abs=1e-3)
+        assert sp.yaw_rate_rad_s == pytest.approx(0.0, abs=1e-6)
 
 
 def _wp(n: float, e: float, d: float = 5.0, hold: float = 0.0, heading: float = math.nan,
@@ -171,7 +206,7 @@ def test_the_track_error_counts_off_the_line_and_back_along_it_from_the_best_poi
 
 
 def test_guided_keeps_the_requested_target_across_entries_and_fills_the_parts_not_given() -> None:
-    guided = build_modes(lambda item: (item.x, item.y, item.z))[MODE_NUMBERS["GUIDED"]]
+    guided = _modes()[MODE_NUMBERS["GUIDED"]]
     assert isinstance(guided, Guided)
     ctx = _ctx(est=estimate(north_m=1.0, east_m=2.0, depth_m=3.0, yaw_rad=0.5))
     assert not guided.set_target(1.0, 2.0, -1.0).accepted            # above the surface
@@ -185,7 +220,7 @@ def test_guided_keeps_the_requested_target_across_entries_and_fills_the_parts_no
 
 
 def test_auto_speed_and_heading_need_a_run_and_its_progress_follows_the_run() -> None:
-    auto = build_modes(lambda item: (item.x, item.y, item.z))[MODE_NUMBERS["AUTO"]]
+    auto = _modes()[MODE_NUMBERS["AUTO"]]
     assert isinstance(auto, Auto)
     assert auto.progress() == MissionProgress()
     assert auto.change_speed(1.0, flying=False) == Result(False, "not in AUTO")

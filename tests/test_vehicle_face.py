@@ -45,7 +45,8 @@ def _snapshot(**fields: object) -> VehicleSnapshot:
         speed_factor=0.75,
         mission=MissionProgress(loaded=True, run=1, running=True, current=2, total=3,
                                 reached=(1,), target_ned_m=(20.0, 10.0, 6.0),
-                                cross_track_m=0.5))
+                                cross_track_m=0.5),
+        rangefinder=None, rangefinder_span_m=(0.0, 0.0))
     return replace(snap, **fields)  # type: ignore[arg-type]
 
 

@@ -141,7 +141,7 @@ class VehicleFace:
                 int(round(self.origin.alt_m * 1000)))
         else:
             stream = next((s for s in STREAMS if s.msg_id == msg_id), None)
-            reply = stream.build(self.status())[0] if stream is not None else None
+            reply = next(iter(stream.build(self.status())), None) if stream is not None else None
         return reply
 
     def home_position(self) -> MavlinkMessage | None:
@@ -228,7 +228,8 @@ class VehicleFace:
             saturated_count=int(result.saturated.sum()) if result is not None else 0,
             lost_dof_count=len(lost),
             extra={**effectiveness_values(snap.effectiveness),
-                   **thrust_limit_values(snap.dof_shares, snap.speed_factor)})
+                   **thrust_limit_values(snap.dof_shares, snap.speed_factor)},
+            rangefinder=snap.rangefinder, rangefinder_span_m=snap.rangefinder_span_m)
 
 
 def _or_nan(value: float | None) -> float:

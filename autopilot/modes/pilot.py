@@ -8,8 +8,10 @@ Each hold's target is a :class:`StickTarget` (``autopilot.control.stopping``): w
 out, a ``ShapedTarget`` whose rate follows the stick's at no more than the axis' acceleration
 limit (depth ``PILOT_ACCEL_Z``, heading ``ATC_ACCEL_Y_MAX``) and which never leads the vehicle
 by more than the distance to stop from full rate, v²/(2a); on release, a ``Brake`` from the
-vehicle's own position and rate (led by the thrust's lag, ``ModeContext.thrust_lag_s``) at that
-limit to the vehicle's stopping point, where it is held. POSHOLD's sticks fly a velocity (the
+vehicle's own position and rate (through the thrust's lag, ``ModeContext.thrust_lag_s``) at
+that limit to the vehicle's stopping point, where it is held, or, if the vehicle comes to rest
+beyond it, where the vehicle stopped (no swing back). While it brakes the setpoints say so
+(``Setpoints.*_braking``: the loop's integral holds). POSHOLD's sticks fly a velocity (the
 controller's ``WPNAV_ACCEL`` shapes it); on release the position target brakes from the
 vehicle's position and velocity at ``WPNAV_ACCEL`` the same way. The pilot gain is the
 joystick's (``autopilot.joystick``: JS_GAIN_DEFAULT, then the gain buttons).
@@ -43,6 +45,11 @@ def _stick(value: float, deadzone: float) -> float:
     if abs(value) <= deadzone:
         return 0.0
     return math.copysign((abs(value) - deadzone) / (1.0 - deadzone), value)
+
+
+def stick_out(value: float, deadzone: float) -> bool:
+    """The stick is beyond the dead zone (it asks for a rate)."""
+    return _stick(value, deadzone) != 0.0
 
 
 def _vertical_rate(est: Any) -> float:
@@ -83,6 +90,12 @@ class StickTarget:
         self.brake: Brake | None = None
         self._hold_at: Axes | None = None
         self._elapsed_s = 0.0
+        self._stopping = False
+
+    @property
+    def braking(self) -> bool:
+        """Released and braking: the vehicle has not come to rest yet."""
+        return self._stopping
 
     def hold(self, position: Axes) -> None:
         """Hold ``position`` from the next :meth:`update` on (mode entry)."""
@@ -106,9 +119,24 @@ class StickTarget:
         if self.brake is None:   # released (or never held): brake from the vehicle's motion
             self.shaped = None
             self.brake, self._elapsed_s = Brake(position, rate, accel, lag_s), 0.0
+            self._stopping = self.brake.speed > 0.0
         else:
             self._elapsed_s += dt_s
+        if self._stopping and self._stopped(position, rate):
+            self._stopping = False
+            self.brake, self._elapsed_s = Brake(position, (0.0,) * len(rate), accel), 0.0
         return self.brake.at(self._elapsed_s)
+
+    def _stopped(self, position: Axes, rate: Axes) -> bool:
+        """Whether the vehicle, braking, has come to rest (its rate along the brake no longer
+        forward) beyond the brake's end: then the hold moves to where it stopped, as ArduSub
+        holds the heading and depth where the vehicle stops rather than swing it back."""
+        assert self.brake is not None
+        u = self.brake.direction
+        if sum(d * r for d, r in zip(u, rate, strict=True)) > 0.0:
+            return False
+        self._stopping = False
+        return sum(d * (p - s) for d, p, s in zip(u, position, self.brake.stop, strict=True)) > 0.0
 
 
 class HeadingHold:
@@ -131,9 +159,13 @@ class HeadingHold:
         if rate and shaped is not None:   # keep the turning target within its lead of the yaw
             limit = _lead_limit(c.yaw_rate_rad_s, c.yaw_accel_rad_s2)
             shaped.place((yaw + max(-limit, min(limit, wrap_pi(shaped.position[0] - yaw))),))
+        brake = self.target.brake   # the yaw unwrapped near the brake's end (its path is)
+        if brake is not None:
+            yaw = brake.stop[0] + wrap_pi(yaw - brake.stop[0])
         (target,), (target_rate,), (accel,) = self.target.update(
             (rate,), (yaw,), (_yaw_rate(est),), c.yaw_accel_rad_s2, ctx.thrust_lag_s, ctx.dt_s)
         sp.yaw_rad, sp.yaw_rate_rad_s, sp.yaw_accel_rad_s2 = wrap_pi(target), target_rate, accel
+        sp.yaw_braking = self.target.braking
 
 
 class DepthHold:
@@ -163,6 +195,7 @@ class DepthHold:
         if target <= 0.0:   # the surface: no higher
             target, target_rate, accel = 0.0, max(0.0, target_rate), 0.0
         sp.depth_m, sp.depth_rate_m_s, sp.depth_accel_m_s2 = target, target_rate, accel
+        sp.depth_braking = self.target.braking
 
 
 class PositionHold:
@@ -191,3 +224,4 @@ class PositionHold:
             (sp.accel_north_m_s2, sp.accel_east_m_s2) = self.target.update(
             (0.0, 0.0), (est.north_m, est.east_m), _horizontal_velocity(est), c.accel_xy_m_s2,
             ctx.thrust_lag_s, ctx.dt_s)
+        sp.horizontal_braking = self.target.braking

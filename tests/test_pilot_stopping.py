@@ -64,6 +64,6 @@ def test_poshold_after_a_full_speed_surge_stops_and_holds_within_0_3_m(tmp_path:
     assert f.excursion <= 0.3
     assert f.back <= 0.25
     v = run.vehicle
-    assert v.setpoints.north_m is not None and v.setpoints.east_m is not None
+    assert v.snapshot.setpoints.north_m is not None and v.snapshot.setpoints.east_m is not None
     eta = run.truth["eta"][run.index:]
-    assert np.max(np.abs(eta[:, 1] - v.setpoints.east_m)) <= 0.3   # and across the track
+    assert np.max(np.abs(eta[:, 1] - v.snapshot.setpoints.east_m)) <= 0.3   # and across the track

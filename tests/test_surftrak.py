@@ -38,19 +38,19 @@ def test_surftrak_holds_2_m_over_a_slope_and_falls_back_to_depth_hold_past_a_cli
         v = loop.vehicle
         v.events.subscribe(events.append)
         entry_s = loop.settle()
-        assert v.set_mode("SURFTRAK").accepted and v.arm().accepted
-        surftrak = v.mode
+        assert v.commands.set_mode("SURFTRAK").accepted and v.commands.arm().accepted
+        surftrak = v.commands.mode
         assert isinstance(surftrak, Surftrak) and surftrak.altitude_target_m is not None
         altitude = loop.sim.sensors.altitude_m(loop.sim.plant.state)    # risen a little, unarmed
         assert abs(surftrak.altitude_target_m - altitude) < 0.05        # the range on entry
-        loop.run_until(entry_s + 1.0, lambda v: v.pilot_input(*NEUTRAL))
+        loop.run_until(entry_s + 1.0, lambda v: v.commands.pilot_input(*NEUTRAL))
         moving_s = v.clock.now_s()
         while loop.sim.plant.state[0] < CLIFF_NORTH_M + 1.0:
-            v.pilot_input(*FORWARD)
+            v.commands.pilot_input(*FORWARD)
             loop.step()
         past_cliff_s = v.clock.now_s()
-        loop.run_until(past_cliff_s + 4.0, lambda v: v.pilot_input(*NEUTRAL))
-        held_m = v.setpoints.depth_m
+        loop.run_until(past_cliff_s + 4.0, lambda v: v.commands.pilot_input(*NEUTRAL))
+        held_m = v.snapshot.setpoints.depth_m
         truth = loop.truth()
     finally:
         loop.close()

@@ -1,8 +1,9 @@
 """The ground-station service: every endpoint read, every message routed, every answer sent.
 
 Imports ``hal``, ``autopilot.params``, ``autopilot.events`` and ``autopilot.links`` only. The loop
-calls :meth:`GroundStations.service` once per iteration with the time and a status snapshot; it
-never blocks (the endpoints are non-blocking) and costs nothing when nothing arrived.
+calls :meth:`GroundStations.receive` and :meth:`GroundStations.send_due` (or both at once,
+:meth:`GroundStations.service`) each iteration with the time and a status snapshot; nothing
+blocks (the endpoints are non-blocking) and nothing costs when nothing arrived.
 
 Routing (replies go to the link a request came from, announcements to every link):
 
@@ -28,7 +29,7 @@ from dataclasses import replace
 from typing import Any, Protocol
 
 from autopilot.events import EventQueue
-from autopilot.links.commands import CommandHandler, VehicleCommands
+from autopilot.links.commands import CommandHandler, FaceCommands, FlightCommands
 from autopilot.links.endpoint import GcsEndpoint
 from autopilot.links.outgoing import Outgoing, statustext
 from autopilot.links.param_protocol import ParamProtocol
@@ -67,8 +68,10 @@ class MissionService(Protocol):
     def tick(self, now_s: float) -> list[Any]: ...
 
 
-class GcsVehicle(VehicleCommands, Protocol):
-    """What the ground-station service asks of the vehicle besides commands."""
+class GcsFlight(FlightCommands, Protocol):
+    """The flight calls of the ground-station service besides commands (the commander's):
+    pilot input in MANUAL_CONTROL units, the pilot's heartbeat (s), GUIDED targets (m NED
+    about the origin or latitude/longitude deg, depth m, heading rad)."""
 
     def pilot_input(self, x: int, y: int, z: int, r: int, buttons: int, pitch: int = 0,
                     roll: int = 0) -> None: ...
@@ -81,13 +84,18 @@ class GcsVehicle(VehicleCommands, Protocol):
     def set_global_target(self, lat_deg: float, lon_deg: float, depth_m: float | None,
                           yaw_rad: float | None) -> bool: ...
 
+
+class GcsFace(FaceCommands, Protocol):
+    """The MAVLink face's calls of the service besides commands (the messages REQUEST_MESSAGE
+    asks for)."""
+
     def message(self, msg_id: int) -> Any | None: ...
 
 
 class GroundStations:
     """All ground-station endpoints of the vehicle and the protocols behind them."""
 
-    def __init__(self, endpoints: Sequence[GcsEndpoint], vehicle: GcsVehicle,
+    def __init__(self, endpoints: Sequence[GcsEndpoint], flight: GcsFlight, face: GcsFace,
                  params: ParamRegistry, events: EventQueue, *,
                  missions: MissionService | None = None,
                  signing_store: SigningKeyStore | None = None,
@@ -95,7 +103,8 @@ class GroundStations:
         """``unix_time_s``: calendar time (s) for the signing time stamps (wall time, also in
         lockstep: signatures are checked against real time by the ground station)."""
         self.endpoints = list(endpoints)
-        self.vehicle = vehicle
+        self.flight = flight
+        self.face = face
         self.params = params
         self.events = events
         self.missions = missions
@@ -103,7 +112,7 @@ class GroundStations:
         self._unix_time_s = unix_time_s
         self.param_protocol = ParamProtocol(params)
         self.streams = {id(ep): LinkStreams(n, params) for n, ep in enumerate(self.endpoints)}
-        self.commands = CommandHandler(vehicle, messages=vehicle.message,
+        self.commands = CommandHandler(flight, face, messages=face.message,
                                        set_interval=self._set_interval,
                                        get_interval=self._get_interval)
         self._heartbeat = Periodic(1.0)
@@ -126,6 +135,11 @@ class GroundStations:
         streams). ``status`` makes the snapshot; it is called only when a message is due (at
         most once per call), so an iteration with nothing to send costs no snapshot."""
         self.receive(now_s)
+        self.send_due(now_s, status)
+
+    def send_due(self, now_s: float, status: Callable[[], VehicleStatus]) -> None:
+        """Send what is due at ``now_s`` (s): the protocols' retries, the events, the heartbeat
+        and the streams, built from ``status()`` (see :meth:`service`); reads nothing."""
         self._send(self.param_protocol.tick(now_s), None)
         if self.missions is not None:
             self._send([Outgoing(m) for m in self.missions.tick(now_s)], None)
@@ -211,7 +225,7 @@ class GroundStations:
 
     def _heartbeat_in(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
         if msg.type == mavlink2.MAV_TYPE_GCS and self._from_pilot(msg):
-            self.vehicle.gcs_heartbeat(self._now_s)
+            self.flight.gcs_heartbeat(self._now_s)
         return []
 
     def _manual_control(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
@@ -221,7 +235,7 @@ class GroundStations:
             buttons = msg.buttons | msg.buttons2 << 16
             pitch = msg.s if msg.enabled_extensions & EXTENSION_PITCH else 0
             roll = msg.t if msg.enabled_extensions & EXTENSION_ROLL else 0
-            self.vehicle.pilot_input(msg.x, msg.y, msg.z, msg.r, buttons, pitch, roll)
+            self.flight.pilot_input(msg.x, msg.y, msg.z, msg.r, buttons, pitch, roll)
         return []
 
     def _rc_override(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
@@ -232,8 +246,8 @@ class GroundStations:
             if value not in RC_NO_CHANGE:
                 self._rc[i] = max(1100, min(1900, value))
         forward, lateral, throttle, yaw = self._rc[4], self._rc[5], self._rc[2], self._rc[3]
-        self.vehicle.pilot_input(_stick(forward), _stick(lateral),
-                                 round((throttle - 1100) * 1000 / 800), _stick(yaw), 0)
+        self.flight.pilot_input(_stick(forward), _stick(lateral),
+                                round((throttle - 1100) * 1000 / 800), _stick(yaw), 0)
         return []
 
     def _position_target_local(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
@@ -245,7 +259,7 @@ class GroundStations:
         if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED or position is None:
             return [Outgoing(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                         "Guided: only LOCAL_NED position targets"), link)]
-        if not self.vehicle.set_position_target(*position, yaw):
+        if not self.flight.set_position_target(*position, yaw):
             return [Outgoing(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                         "Guided: target refused (not in GUIDED?)"), link)]
         return []
@@ -256,7 +270,7 @@ class GroundStations:
         yaw = None if msg.type_mask & mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE else msg.yaw
         depth = None if msg.type_mask & mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE \
             else max(0.0, -float(msg.alt))
-        if not self.vehicle.set_global_target(msg.lat_int * 1e-7, msg.lon_int * 1e-7, depth, yaw):
+        if not self.flight.set_global_target(msg.lat_int * 1e-7, msg.lon_int * 1e-7, depth, yaw):
             return [Outgoing(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                         "Guided: target refused (not in GUIDED?)"), link)]
         return []
@@ -267,7 +281,7 @@ class GroundStations:
             return []
         w, x, y, z = msg.q
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        self.vehicle.set_position_target(None, None, None, yaw)
+        self.flight.set_position_target(None, None, None, yaw)
         return []
 
     def _request_data_stream(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
@@ -306,8 +320,8 @@ class GroundStations:
 
     def _gps_origin(self, msg: Any, link: GcsEndpoint) -> list[Outgoing]:
         if msg.target_system in (0, self.commands.system_id):
-            result = self.vehicle.set_origin(msg.latitude * 1e-7, msg.longitude * 1e-7,
-                                             msg.altitude * 1e-3)
+            result = self.face.set_origin(msg.latitude * 1e-7, msg.longitude * 1e-7,
+                                          msg.altitude * 1e-3)
             if not result.accepted:
                 return [Outgoing(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                             "Origin: " + result.reason), link)]

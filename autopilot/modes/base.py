@@ -120,7 +120,8 @@ class GuidedTarget:
 
 @dataclass
 class ModeContext:
-    """What a mode sees in one iteration (owned by the vehicle, updated every step)."""
+    """What a mode sees in one iteration (built with the vehicle, filled by the loop every step;
+    the commander enters and leaves modes with it)."""
 
     now_s: float
     dt_s: float
@@ -130,7 +131,6 @@ class ModeContext:
     axis_max: tuple[float, ...]
     """Largest |τ| the ready thrusters give on each DOF alone (N, N·m)."""
     events: EventQueue
-    guided: GuidedTarget | None = None
     speed_factor: float = 1.0
     """The share of a leg's speed the thrusters hold now (``autopilot.control.speed_fit``)."""
     thrust_lag_s: float = 0.0
@@ -171,3 +171,8 @@ class Mode:
 
     def exit(self, ctx: ModeContext) -> None:
         """Called once when the vehicle leaves this mode."""
+
+    def track_error_m(self) -> float | None:
+        """How far (m) the vehicle is off the track this mode flies (the position failsafe's
+        measure); None for a mode that flies no track."""
+        return None

@@ -41,6 +41,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from hal.mavlink import ARDUSUB_MODE_NAMES
 from hal.mavlink import mavlink2 as mav
 
 KINDS = ("random", "bad_crc", "truncated", "bad_length", "bitflip", "unknown_id", "wrong_target",
@@ -48,7 +49,7 @@ KINDS = ("random", "bad_crc", "truncated", "bad_length", "bitflip", "unknown_id"
 BROKEN_KINDS = frozenset(KINDS[:6])
 
 NON_FINITE = (math.nan, math.inf, -math.inf)
-MODE_NUMBERS = frozenset({0, 1, 2, 3, 4, 7, 9, 16, 19, 21})
+MODE_NUMBERS = frozenset(ARDUSUB_MODE_NAMES)
 """ArduSub's custom mode numbers (the vehicle refuses every other)."""
 
 NAN_MEANS_DEFAULT = frozenset({

@@ -1,6 +1,6 @@
-"""Flight modes, one module each behind :class:`~autopilot.modes.base.Mode`, with ArduSub's
-numbers (``mode_mapping_sub``): STABILIZE 0, ALT_HOLD 2, AUTO 3, GUIDED 4, SURFACE 9,
-POSHOLD 16, MANUAL 19, SURFTRAK 21 (ArduSub 4.5's; pymavlink's table lacks it so far).
+"""Flight modes, one module each behind :class:`~autopilot.modes.base.Mode`, numbered as
+ArduSub numbers them (``hal.mavlink.ARDUSUB_MODE_NUMBERS``, pymavlink's table with SURFTRAK):
+STABILIZE 0, ALT_HOLD 2, AUTO 3, GUIDED 4, SURFACE 9, POSHOLD 16, MANUAL 19, SURFTRAK 21.
 
 Imports ``autopilot.control``, ``autopilot.events``, ``autopilot.params``,
 ``autopilot.rangefinder`` and ``hal``; never the loop or ``sim_bridge``.
@@ -29,6 +29,6 @@ def build_modes(to_local: ToLocal, rangefinder: RangeTracker) -> dict[int, Mode]
     return {m.number: m for m in modes}
 
 
-MODE_NUMBERS = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "SURFACE": 9,
-                "POSHOLD": 16, "MANUAL": 19, "SURFTRAK": 21}
-"""Mode names → ArduSub custom mode numbers (as pymavlink's ``mode_mapping_sub``)."""
+MODE_NUMBERS = {mode.name: mode.number for mode in (Stabilize, AltHold, Auto, Guided, Surface,
+                                                    PosHold, Manual, Surftrak)}
+"""The modes this autopilot has: name → ArduSub custom mode number."""

@@ -14,7 +14,6 @@ from autopilot.modes.pilot import DepthHold, HeadingHold, manual_forces
 class AltHold(Mode):
     """Attitude and depth held, horizontal translation manual."""
 
-    number = 2
     name = "ALT_HOLD"
     needs_depth = True
     needs_heading = True

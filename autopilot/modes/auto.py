@@ -45,7 +45,6 @@ class MissionProgress:
 class Auto(Mode):
     """The mission, from item 1, each time AUTO is entered."""
 
-    number = 3
     name = "AUTO"
     needs_position = True
     needs_depth = True

@@ -27,6 +27,7 @@ from typing import Any, ClassVar
 from autopilot.control.controller import Setpoints
 from autopilot.events import EventQueue
 from autopilot.params import ParamDef, values_for
+from hal.mavlink import ARDUSUB_MODE_NUMBERS
 
 _EXTENSION_FULL = 400.0
 """MANUAL_CONTROL ``s`` / ``t`` at full pitch / roll stick (ArduSub: 1500 ± 400 µs)."""
@@ -147,10 +148,15 @@ class Mode:
     """
 
     number: ClassVar[int]
+    """ArduSub's custom mode number, looked up by ``name`` in ``hal.mavlink``'s table."""
     name: ClassVar[str]
     needs_position: ClassVar[bool] = False
     needs_depth: ClassVar[bool] = False
     needs_heading: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.number = ARDUSUB_MODE_NUMBERS[cls.name]
 
     def refusal(self, estimate: Any) -> str | None:
         """Why this mode cannot be entered with ``estimate`` (None: it can)."""

@@ -21,7 +21,6 @@ from autopilot.result import Result
 class Guided(Mode):
     """Straight to the guided target, then hold."""
 
-    number = 4
     name = "GUIDED"
     needs_position = True
     needs_depth = True

@@ -15,7 +15,6 @@ class Manual(Mode):
     ``s`` and ``t`` (full stick: the axis' largest moment, not scaled by the pilot gain, as
     ArduSub's); nothing held."""
 
-    number = 19
     name = "MANUAL"
 
     def run(self, ctx: ModeContext) -> Setpoints:

@@ -14,7 +14,6 @@ from autopilot.modes.pilot import DepthHold, HeadingHold, PositionHold
 class PosHold(Mode):
     """Attitude, depth and position held."""
 
-    number = 16
     name = "POSHOLD"
     needs_position = True
     needs_depth = True

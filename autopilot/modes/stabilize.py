@@ -14,7 +14,6 @@ from autopilot.modes.pilot import HeadingHold, manual_forces
 class Stabilize(Mode):
     """Attitude held, translation manual."""
 
-    number = 0
     name = "STABILIZE"
     needs_heading = True
 

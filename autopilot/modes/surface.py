@@ -19,7 +19,6 @@ BLIND_ASCENT_SHARE = 0.5
 class Surface(Mode):
     """Up to the surface; says so once when there."""
 
-    number = 9
     name = "SURFACE"
 
     def __init__(self) -> None:

@@ -39,7 +39,6 @@ class Surftrak(AltHold):
     """Attitude held, altitude above the seabed held (depth hold without a range), horizontal
     translation manual."""
 
-    number = 21
     name = "SURFTRAK"
 
     def __init__(self, rangefinder: RangeTracker) -> None:

@@ -10,6 +10,7 @@ module's ``PARAMETERS``.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -55,8 +56,7 @@ from autopilot.vehicle import Vehicle
 from autopilot.vehicle_commands import Commander
 from hal.timing import Clock
 from hal.vehicle import DOF_NAMES, VehicleDescription
-from mission.geodesy import GeodeticOrigin, local_ned
-from mission.items import GLOBAL_FRAMES
+from mission.geodesy import GeodeticOrigin, local_ned_of_item
 
 
 def all_parameters() -> tuple[ParamDef, ...]:
@@ -66,18 +66,6 @@ def all_parameters() -> tuple[ParamDef, ...]:
                           effectiveness_module, excitation_module, thrust_limit, gcs, streams,
                           joystick, rangefinder]
     return tuple(p for m in modules for p in getattr(m, "PARAMETERS", ()))
-
-
-def item_to_local(origin: GeodeticOrigin) -> Any:
-    """A mission item → (north, east, down) m about ``origin`` (LOCAL_NED as is; the global
-    frames by pymap3d through ``mission.geodesy``; depth = −altitude as ArduSub)."""
-
-    def to_local(item: Any) -> tuple[float, float, float]:
-        if item.frame in GLOBAL_FRAMES:
-            return local_ned(item.x, item.y, item.z, origin)
-        return item.x, item.y, item.z
-
-    return to_local
 
 
 @dataclass(frozen=True)
@@ -148,8 +136,8 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
                       replace(ModeConfig.from_params(params), pilot_gain=joystick.gain),
                       allocator.dof_reach(), events,
                       thrust_lag_s=max(t.time_constant_s for t in description.thrusters))
-    commands = Commander(description, params, clock,
-                         modes=build_modes(item_to_local(geo), tracker),
+    to_local = functools.partial(local_ned_of_item, origin=geo)    # AUTO's items → NED (m)
+    commands = Commander(description, params, clock, modes=build_modes(to_local, tracker),
                          ctx=ctx, events=events, controller=control, failsafes=failsafes,
                          health=health, joystick=joystick, origin=geo)
     params.on_change(_reconfigure(_Configured(params, control, failsafes, thrust_limit,

@@ -172,7 +172,7 @@ class Commander:
         :data:`MISSION_REPLACED_TEXT` (a warning): the run in progress goes on, the new mission
         is flown from AUTO's next start."""
         refusal = self.mission_refusal(mission)
-        if refusal is not None or len(mission.items) < 2:
+        if refusal is not None or not mission.flyable:
             text = f"item {refusal[2]}: {refusal[1]}" if refusal else "no items after home"
             self.say(Severity.WARNING, f"Mission refused: {text}")
             return Result(False, text)

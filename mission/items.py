@@ -164,6 +164,11 @@ class Mission:
         """Item 0 (the home position), or None for an empty mission."""
         return self.items[0] if self.items else None
 
+    @property
+    def flyable(self) -> bool:
+        """True when there is something to fly: an item after home (item 0)."""
+        return len(self.items) >= 2
+
 
 def has_position(item: MissionItem) -> bool:
     """True when the item's x, y, z are a position the vehicle goes to.

@@ -66,7 +66,7 @@ class GcsStage:
 
 def _mission_to_vehicle(commands: Commander) -> Callable[[Mission], object]:
     def take(mission: Mission) -> object:
-        if len(mission.items) < 2:
+        if not mission.flyable:
             commands.auto.load(None)
             return None
         return commands.load_mission(mission)
@@ -100,7 +100,7 @@ def build_links(vehicle: Vehicle, urls: Sequence[str], clock: Clock, *, origin: 
                                on_mission=_mission_to_vehicle(commands),
                                set_current=commands.auto.set_current, current_seq=face.current_seq,
                                home=face.home_item, check=commands.mission_refusal)
-    if len(missions.mission.items) >= 2:
+    if missions.mission.flyable:
         commands.load_mission(missions.mission)
     stations = GroundStations(endpoints, commands, face, params, vehicle.events,
                               missions=missions,

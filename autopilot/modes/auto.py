@@ -65,7 +65,7 @@ class Auto(Mode):
         self._progress = None
 
     def refusal(self, estimate: Any) -> str | None:
-        if self.mission is None or len(self.mission.items) < 2:
+        if self.mission is None or not self.mission.flyable:
             return "AUTO needs a mission"
         return super().refusal(estimate)
 

@@ -40,7 +40,7 @@ from hal.can_bus import CanLink
 from hal.dronecan_codec import RAW_COMMAND_ID, Decoder
 from hal.mavlink import mavlink2, mavutil
 from hal.realtime import enter_realtime
-from mission.runner import free_port
+from mission.tools.runner import free_port
 
 LOOP_HZ = 400.0
 PERIOD_S = 1.0 / LOOP_HZ

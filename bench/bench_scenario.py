@@ -16,9 +16,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from mission.campaign import campaign_runs, run_many
-from mission.runner import RunOptions, run_scenario
-from mission.scenario import load_scenario
+from mission.tools.campaign import campaign_runs, run_many
+from mission.tools.runner import RunOptions, run_scenario
+from mission.tools.scenario import load_scenario
 
 
 def main() -> None:

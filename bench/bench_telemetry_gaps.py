@@ -63,7 +63,7 @@ from hal.child_process import die_with_parent
 from hal.thruster_bus import ThrusterBus
 from hal.timing import Periodic, WallClock
 from hal.vehicle import load_vehicle
-from mission.runner import free_port
+from mission.tools.runner import free_port
 
 LOOP_HZ = 400.0
 TLM_TO_S = 0.07

@@ -1,5 +1,5 @@
 """Free loopback ports for tests that run beside other test runs on the same machine: the one
-finder the scenario runner uses (``mission.runner.free_port``), for UDP and TCP; and what the
+finder the scenario runner uses (``mission.tools.runner.free_port``), for UDP and TCP; and what the
 kernel dropped for a UDP socket on one of them."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import socket
 from pathlib import Path
 
-from mission.runner import free_port
+from mission.tools.runner import free_port
 
 
 def free_udp_port() -> int:

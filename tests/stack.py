@@ -1,7 +1,8 @@
 """The whole stack as processes for tests: ``python -m autopilot --lockstep`` and ``python -m
 sim_bridge --lockstep`` on a CAN bus of their own (the host-local multicast bus on a free port,
-see hal/host_local_multicast.py) and a pymavlink ground station (mission.ground.VehicleLink) on
-the autopilot's --gcs port. Not a test module: the end-to-end tests import it.
+see hal/host_local_multicast.py) and a pymavlink ground station
+(mission.tools.ground.VehicleLink) on the autopilot's --gcs port. Not a test module: the
+end-to-end tests import it.
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from mission.ground import VehicleLink
-from mission.runner import Processes, free_port
+from mission.tools.ground import VehicleLink
+from mission.tools.runner import Processes, free_port
 
 PYTHON = sys.executable
 

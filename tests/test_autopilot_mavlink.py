@@ -14,9 +14,9 @@ import pytest
 
 from hal.mavlink import mavlink2, mavutil
 from mission.files import load_mission_file, shipped_mission_path
-from mission.ground import GroundStationError
 from mission.items import Mission, MissionItem
 from mission.protocol import item_int_message
+from mission.tools.ground import GroundStationError
 from tests.stack import Stack, sent_while
 
 LOCAL = shipped_mission_path("paper-track-local.waypoints")

@@ -14,9 +14,9 @@ import tomli_w
 
 from autopilot.health.state import Condition
 from hal.mavlink import mavutil
-from mission.fault_names import blamed_thrusters, named_modes
 from mission.items import Mission, MissionItem
-from mission.runner import limited_vehicle_toml
+from mission.tools.fault_names import blamed_thrusters, named_modes
+from mission.tools.runner import limited_vehicle_toml
 from tests.closed_loop import ClosedLoop
 from tests.test_closed_loop_navigation import CURRENT, cross_track_m
 

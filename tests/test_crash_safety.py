@@ -5,7 +5,7 @@ new, and the next start is clean.
 The vehicle process is the real one (``autopilot.__main__.main`` in a process of its own, forked
 from :class:`tests.crash_rig.ForkServer` so a kill costs no interpreter start) on the wall clock
 with no simulator: the ground-station protocols and the stores need none. A pymavlink ground
-station (``mission.ground.VehicleLink``) on its ``tcpin`` port uploads missions and sets
+station (``mission.tools.ground.VehicleLink``) on its ``tcpin`` port uploads missions and sets
 parameters, one after the other; at a random one of its sends it waits a random 0…15 ms and
 kills the vehicle, so the kill falls before, during or after the vehicle's save. The save takes
 well under a millisecond and comes just before the vehicle's answer, so half the kills (once an
@@ -48,9 +48,9 @@ from autopilot.build import all_parameters
 from autopilot.loop_log import read_loop_log
 from autopilot.params import ParamRegistry
 from hal.mavlink import mavlink2, mavutil
-from mission.ground import VehicleLink
 from mission.items import Mission, MissionItem
 from mission.store import MissionStore
+from mission.tools.ground import VehicleLink
 from tests.crash_rig import ROOT, ForkServer
 from tests.ports import free_tcp_port, free_udp_port
 

@@ -174,7 +174,7 @@ def test_ten_percent_more_damping_than_the_model_raises_no_alarm(tmp_path: Path)
 
 PAPER_START = (10.0, 10.0, 5.0, 0.0)
 FAULT_S = 85.0
-"""Mid-leg 2 of the paper's track, as ``mission/scenarios/garus-thruster3-fails.toml``."""
+"""Mid-leg 2 of the paper's track, as ``mission/tools/scenarios/garus-thruster3-fails.toml``."""
 
 
 def _paper_run(tmp_path: Path, vehicle: str, fault: str | None, estimate: bool):
@@ -196,7 +196,7 @@ def _limited(tmp_path: Path, vehicle: str) -> str:
         return name
     import tomli_w
 
-    from mission.runner import vehicle_toml
+    from mission.tools.runner import vehicle_toml
     data = vehicle_toml(name)
     data.setdefault("thruster_defaults", {}).update(max_forward_n=float(limit),
                                                    max_reverse_n=float(limit))

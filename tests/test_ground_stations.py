@@ -35,7 +35,7 @@ from hal.mavlink import mavlink2, mavutil
 from mission.files import load_mission_file, save_wpl, shipped_mission_path
 from mission.geodesy import DEFAULT_ORIGIN, local_ned_of_item, mission_in_frame
 from mission.items import Mission, MissionItem
-from mission.runner import free_port
+from mission.tools.runner import free_port
 from tests.mavproxy import MavProxy
 from tests.stack import Stack
 

@@ -7,7 +7,7 @@ Real processes: ``python -m sim_bridge`` (real time, ``--priority 0``) and ``pyt
 (wall clock, ``--priority 0``, ``--mode ALT_HOLD --arm``) on a host-local CAN bus of their own
 (``udp_multicast`` on a free port) and a sensor link on a free local port, two busy-loop
 processes beside them the whole time (and ``make test`` runs other test files on the two cores
-at once: the load is the point), a ground station (``mission.ground.VehicleLink``) collecting
+at once: the load is the point), a ground station (``mission.tools.ground.VehicleLink``) collecting
 every HEARTBEAT and STATUSTEXT. Once armed in ALT_HOLD and settled, the simulator gets SIGSTOP
 for 0.25 s and SIGCONT, four times, 3 s apart: every ESC Status, NodeStatus and sensor frame
 stops at once, as a stalled ESC host or a power dip would. Then a few seconds more.
@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mission.ground import VehicleLink
-from mission.runner import Processes, free_port
+from mission.tools.ground import VehicleLink
+from mission.tools.runner import Processes, free_port
 from sim_bridge.truth import load_truth
 
 PYTHON = sys.executable

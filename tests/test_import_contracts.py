@@ -23,7 +23,7 @@ def _lint(root: Path) -> subprocess.CompletedProcess[str]:
 def test_the_tree_keeps_every_contract() -> None:
     done = _lint(REPO)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "4 kept, 0 broken" in done.stdout
+    assert "5 kept, 0 broken" in done.stdout
 
 
 def _copy(tmp_path: Path) -> Path:
@@ -35,15 +35,21 @@ def _copy(tmp_path: Path) -> Path:
 
 
 def test_a_forbidden_import_breaks_its_contract(tmp_path: Path) -> None:
-    """The simulator importing the autopilot, and hal importing mission, each named."""
+    """The simulator importing the autopilot, hal importing mission and the mission library
+    importing a tool, each named."""
     root = _copy(tmp_path)
     with open(root / "sim_bridge" / "plant.py", "a") as plant:
         plant.write("\nimport autopilot.allocation  # noqa: E402,F401\n")
     with open(root / "hal" / "frames.py", "a") as frames:
         frames.write("\nfrom mission import items  # noqa: E402,F401\n")
+    with open(root / "mission" / "store.py", "a") as store:
+        store.write("\nimport mission.tools.runner  # noqa: E402,F401\n")
     done = _lint(root)
     assert done.returncode != 0
     assert "the simulator imports hal only BROKEN" in done.stdout
     assert "hal imports nothing of ours BROKEN" in done.stdout
+    assert "the mission library never imports the ground-station tools BROKEN" in done.stdout
+    assert "the autopilot never imports the simulator or the ground-station tools BROKEN" \
+        in done.stdout                  # through the mission store it imports
     assert "sim_bridge.plant -> autopilot.allocation" in done.stdout
-    assert "2 broken" in done.stdout
+    assert "4 broken" in done.stdout

@@ -13,7 +13,7 @@ from autopilot.build import all_parameters
 from autopilot.joystick import DEFAULT_MAP, Joystick, JoystickConfig
 from autopilot.params import ParamError, ParamRegistry
 from hal.mavlink import mavlink2, mavutil
-from mission.ground import GroundStationError
+from mission.tools.ground import GroundStationError
 from tests.stack import Stack
 
 B = {i: 1 << i for i in range(32)}

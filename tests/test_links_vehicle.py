@@ -19,8 +19,8 @@ from autopilot.links.stage import build_links
 from hal.geodesy import DEFAULT_ORIGIN
 from hal.mavlink import mavlink2, mavutil
 from mission.files import load_mission_file, shipped_mission_path
-from mission.ground import GroundStationError, VehicleLink
 from mission.items import Mission, MissionItem
+from mission.tools.ground import GroundStationError, VehicleLink
 from tests.closed_loop import ClosedLoop
 from tests.ports import free_udp_port
 

@@ -1,4 +1,4 @@
-"""The ground-station client (mission.ground.VehicleLink) against a scripted vehicle over real
+"""The ground-station client (mission.tools.ground.VehicleLink) against a scripted vehicle over real
 UDP: what a lossy link showed (tests/test_reliability_lossy.py) pinned where it is cheap — a late
 MISSION_ACK ACCEPTED never ends the next upload, a late PARAM_VALUE is no refusal, the messages
 waiting are read away, and a request goes out again after ``retry_s`` without an answer."""
@@ -14,8 +14,8 @@ import pytest
 
 from hal.mavlink import mavlink2, mavutil
 from mission.files import load_mission_file, shipped_mission_path
-from mission.ground import GroundStationError, VehicleLink
-from mission.runner import free_port
+from mission.tools.ground import GroundStationError, VehicleLink
+from mission.tools.runner import free_port
 
 PAPER = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from mission.campaign import campaign_runs
-from mission.compare import markdown_table, partial_text
-from mission.runner import FlightLog, RunOptions, _fault_records
-from mission.scenario import PARTIAL_FAULTS, load_scenario
+from mission.tools.campaign import campaign_runs
+from mission.tools.compare import markdown_table, partial_text
+from mission.tools.runner import FlightLog, RunOptions, _fault_records
+from mission.tools.scenario import PARTIAL_FAULTS, load_scenario
 
 
 def _named_value(name: str, value: float) -> SimpleNamespace:
@@ -90,7 +90,7 @@ def test_a_run_with_a_partial_fault_end_to_end_scores_the_estimate(tmp_path):
     from hal.mavlink import mavlink2
     from mission.files import save_wpl
     from mission.items import Mission, MissionItem
-    from mission.runner import run_scenario
+    from mission.tools.runner import run_scenario
 
     def wp(north: float, east: float, heading: float) -> MissionItem:
         return MissionItem(command=mavlink2.MAV_CMD_NAV_WAYPOINT,

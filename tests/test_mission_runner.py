@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 
 from hal.mavlink import mavlink2
-from mission.campaign import CampaignRun, run_many
 from mission.files import save_wpl
 from mission.items import Mission, MissionItem
-from mission.runner import RunError, RunOptions, run_scenario
-from mission.scenario import load_scenario
+from mission.tools.campaign import CampaignRun, run_many
+from mission.tools.runner import RunError, RunOptions, run_scenario
+from mission.tools.scenario import load_scenario
 from tests.stack import Stack
 
 SCHEMA = {"scenario": str, "vehicle": str, "seed": int, "mission_complete": bool,
@@ -135,7 +135,7 @@ def _cli(*args: str, master: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_ground_station_cli_against_the_real_autopilot(tmp_path: Path) -> None:
-    from mission.runner import free_port
+    from mission.tools.runner import free_port
     cli_port = free_port()
     stack = Stack(tmp_path, autopilot_args=["--gcs", f"udpout:127.0.0.1:{cli_port}"])
     master = f"udpin:127.0.0.1:{cli_port}"

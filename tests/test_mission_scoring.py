@@ -9,13 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mission import results as scoring
-from mission.campaign import campaign_runs
-from mission.compare import fault_table, markdown_table
-from mission.fault_names import blamed_thrusters, named_modes
 from mission.files import load_mission_file, shipped_mission_path
-from mission.runner import track_of, write_vehicle
-from mission.scenario import CAMPAIGN_BASES, RunScenarioError, available_scenarios, load_scenario
+from mission.tools import results as scoring
+from mission.tools.campaign import campaign_runs
+from mission.tools.compare import fault_table, markdown_table
+from mission.tools.fault_names import blamed_thrusters, named_modes
+from mission.tools.runner import track_of, write_vehicle
+from mission.tools.scenario import (
+    CAMPAIGN_BASES,
+    RunScenarioError,
+    available_scenarios,
+    load_scenario,
+)
 
 PAPER = [(10, 10, 0), (10, 90, 90), (30, 90, 0), (30, 10, 270), (60, 10, 0), (60, 90, 90)]
 

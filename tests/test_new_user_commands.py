@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 
 from hal.mavlink import mavlink2, mavutil
-from mission.runner import free_port
+from mission.tools.runner import free_port
 
 LOCAL = mavlink2.MAV_FRAME_LOCAL_NED
 

@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 from hal.mavlink import mavlink2, mavutil
-from mission.ground import VehicleLink
-from mission.runner import free_port
+from mission.tools.ground import VehicleLink
+from mission.tools.runner import free_port
 
 
 def test_the_tlog_holds_both_directions_and_mavlogdump_reads_it(tmp_path: Path) -> None:

@@ -14,7 +14,7 @@ import pytest
 from hal.mavlink import mavlink2
 from mission.files import save_wpl
 from mission.items import Mission, MissionItem
-from mission.runner import free_port
+from mission.tools.runner import free_port
 from tests.stack import Stack
 
 

@@ -9,7 +9,7 @@ import sys
 import time
 
 from hal.mavlink import mavlink2, mavutil
-from mission.runner import free_port
+from mission.tools.runner import free_port
 
 THRUSTERS = 6
 

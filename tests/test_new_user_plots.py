@@ -13,8 +13,8 @@ import pytest
 
 from autopilot.plot_log import figure
 from hal.frames import heading_pair_deg
-from mission.plots import tracking_figure
-from mission.results import Waypoint, track_errors
+from mission.tools.plots import tracking_figure
+from mission.tools.results import Waypoint, track_errors
 
 
 def test_heading_pair_is_one_line_across_the_wrap() -> None:

@@ -148,7 +148,7 @@ def test_plot_log_over_a_runs_glob_skips_the_demo_folder(
 def test_the_readme_lockstep_pair_with_one_duration_both_stop_every_frame_answered(
         tmp_path: Path) -> None:
     from hal.can_bus import DEFAULT_MULTICAST_GROUP
-    from mission.runner import free_port
+    from mission.tools.runner import free_port
     sensor_port = free_port()
     can = f"udp_multicast:{DEFAULT_MULTICAST_GROUP},port={free_port()}"
     simulator = subprocess.Popen(

@@ -31,7 +31,7 @@ from hal.can_bus import CanLink
 from hal.dronecan_codec import RAW_COMMAND_ID, Decoder
 from hal.mavlink import mavlink2, mavutil
 from mission.files import load_mission_file, shipped_mission_path
-from mission.runner import free_port
+from mission.tools.runner import free_port
 from tests.mavlink_fuzz import Fuzzer, refusals
 from tests.ports import udp_drops
 from tests.stack import Stack

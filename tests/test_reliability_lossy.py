@@ -1,6 +1,7 @@
 """The real autopilot and simulator (two processes, lockstep) behind a lossy link
 (tests/lossy_proxy.py: 20 % of the datagrams dropped, 20 % doubled, 20 % held back behind the
-next, each way, seeded), a pymavlink ground station (mission.ground.VehicleLink) on the far side:
+next, each way, seeded), a pymavlink ground station (mission.tools.ground.VehicleLink) on the
+far side:
 mission upload and download, the parameter list, a parameter set and commands complete through
 the protocols' retries; an upload cut at a random item leaves the stored mission the old one or
 the new one, whole (downloaded, and the store file read), never a mix. RELIABILITY.md section 2
@@ -19,10 +20,10 @@ from pathlib import Path
 import pytest
 
 from mission.files import load_mission_file, shipped_mission_path
-from mission.ground import GroundStationError
 from mission.items import Mission, MissionItem
-from mission.runner import free_port
 from mission.store import MissionStore
+from mission.tools.ground import GroundStationError
+from mission.tools.runner import free_port
 from tests.lossy_proxy import LossyProxy
 from tests.stack import Stack
 

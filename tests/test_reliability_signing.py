@@ -1,6 +1,6 @@
 """MAVLink 2 signing under attack: the real autopilot and simulator (two processes on the wall
 clock, so the ground station's 1 Hz heartbeats and the 3 s GCS failsafe share one time), a
-signed ground station (mission.ground.VehicleLink with pymavlink's signing) and an attacker on
+signed ground station (mission.tools.ground.VehicleLink with pymavlink's signing) and an attacker on
 another UDP port sending 1000 packets a second at the autopilot's ground-station endpoint:
 unsigned commands, commands signed with a wrong key (at the ground station's own stream, with
 time stamps now and a year ahead, which a bare pymavlink parser would let lock the ground station

@@ -16,14 +16,14 @@ Imports ``hal`` and ``mission`` only; the simulator (``python -m sim_bridge``) a
    the sticks neutral as QGroundControl does with a joystick attached (MANUAL_CONTROL), until
    the last waypoint is reached, the vehicle leaves AUTO (a failsafe took over: the mission is
    over, not complete), the timeout passes in simulated time, or a process dies. A pilot's run
-   (``[pilot]``, :class:`mission.scenario.PilotRun`) instead enters its mode, arms and holds
+   (``[pilot]``, :class:`mission.tools.scenario.PilotRun`) instead enters its mode, arms and holds
    its sticks for its duration, and ends early only as a mission does (it leaves the mode,
    the timeout, a process dies);
 5. stop cleanly (disarm, SIGTERM to the simulator, which writes its truth file, then to the
    autopilot) — also on Ctrl-C or when either process crashes (its last log lines are shown);
-6. score the run from the truth file (:mod:`mission.results`) into ``results.json``, plots and a
-   summary; a pilot's run over a seabed is scored by its altitude (:func:`score_pilot_run`; no
-   plots).
+6. score the run from the truth file (:mod:`mission.tools.results`) into ``results.json``,
+   plots and a summary; a pilot's run over a seabed is scored by its altitude
+   (:func:`score_pilot_run`; no plots).
 """
 
 from __future__ import annotations
@@ -53,15 +53,15 @@ from hal.can_bus import DEFAULT_MULTICAST_GROUP, socketcan_interface_exists
 from hal.child_process import die_with_parent
 from hal.mavlink import ARDUSUB_MODE_NAMES, ARDUSUB_MODE_NUMBERS, mavlink2
 from hal.vehicle import VehicleDescription, load_vehicle, load_vehicle_file
-from mission import results as scoring
-from mission.fault_names import blamed_thrusters, named_modes
 from mission.files import load_mission_file, shipped_mission_path
 from mission.geodesy import DEFAULT_ORIGIN, local_ned_of_item
-from mission.ground import GroundStationError, VehicleLink
 from mission.items import Mission, has_position
-from mission.plots import plot_run
-from mission.report import write_summary
-from mission.scenario import PilotRun, RunScenario
+from mission.tools import results as scoring
+from mission.tools.fault_names import blamed_thrusters, named_modes
+from mission.tools.ground import GroundStationError, VehicleLink
+from mission.tools.plots import plot_run
+from mission.tools.report import write_summary
+from mission.tools.scenario import PilotRun, RunScenario
 
 PROCESS_START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 15.0
@@ -472,7 +472,7 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
               truth_path: Path, flight: FlightLog, options: RunOptions, *, complete: bool,
               start_sim_s: float, end_sim_s: float, wall_s: float) -> dict[str, Any]:
     """The run's figures over the mission (MISSION_START to the end), from the truth file (the
-    module doc of :mod:`mission.results` lists them)."""
+    module doc of :mod:`mission.tools.results` lists them)."""
     truth = np.load(truth_path)
     t = truth["t_s"]
     start = scenario.simulator.get("start", {})

@@ -11,7 +11,8 @@ The full campaign: every fault mode on every single thruster, the partial faults
 thrusters dead, on each thrust-limit level (the vehicle's and a lower one, ``LOWER_LIMIT_N``:
 ±75 N for Ukwiał, ±25 N for the BlueROV2 Heavy, unless ``levels`` says otherwise), for each seed,
 on a base scenario (the command line runs that of each shipped frame,
-``mission.scenario.CAMPAIGN_BASES``; runs are named ``FRAME-LEVEL-FAULTS-sSEED``); and, asked for,
+``mission.tools.scenario.CAMPAIGN_BASES``; runs are named ``FRAME-LEVEL-FAULTS-sSEED``); and,
+asked for,
 fault-free runs over seeds, currents and levels, which must raise no report. ``quick``: two fault
 modes and a partial fault on thruster 3 and a pair, one seed, a short timeout — for a test or a
 first look.
@@ -30,9 +31,9 @@ from typing import Any
 
 from hal.atomic_file import write_atomically
 from hal.vehicle import load_vehicle
-from mission.compare import fault_table, markdown_table
-from mission.runner import RunError, RunOptions, run_scenario
-from mission.scenario import CAMPAIGN_MODES, FAULT_MODES, RunScenario, load_scenario
+from mission.tools.compare import fault_table, markdown_table
+from mission.tools.runner import RunError, RunOptions, run_scenario
+from mission.tools.scenario import CAMPAIGN_MODES, FAULT_MODES, RunScenario, load_scenario
 
 LOWER_LIMIT_N = {"ukwial": 75.0, "bluerov2_heavy": 25.0}
 """Per frame, the thrust limit (N, both ways) a campaign also runs at: Ukwiał's level that

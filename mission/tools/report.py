@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from mission.compare import detection_text, markdown_table
+from mission.tools.compare import detection_text, markdown_table
 
 
 def report_run(folder: Path, results: dict[str, Any]) -> str:

@@ -29,7 +29,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 
 from hal.frames import heading_pair_deg  # noqa: E402
-from mission.results import Waypoint, track_errors  # noqa: E402
+from mission.tools.results import Waypoint, track_errors  # noqa: E402
 
 
 def desired_pose(eta: np.ndarray, track: Sequence[Waypoint]) -> np.ndarray:

@@ -1,6 +1,7 @@
 """Scenario files of the mission tools: a vehicle, a mission, the sea and the faults of one run.
 
-Imports the standard library only. A scenario (``mission/scenarios/NAME.toml``, or any path) names
+Imports the standard library and ``hal.mavlink`` (ArduSub's mode table) only. A scenario
+(``mission/tools/scenarios/NAME.toml``, or any path) names
 
 ============== ===================================================================================
 description    one line for tables and plots
@@ -35,7 +36,7 @@ from typing import Any
 
 from hal.mavlink import ARDUSUB_MODE_NUMBERS
 
-SHIPPED = resources.files("mission") / "scenarios"
+SHIPPED = resources.files("mission.tools") / "scenarios"
 _KEYS = {"description", "vehicle", "mission", "seed", "timeout_s", "thrust_limit_n",
          "loop_rate_hz", "params", "simulator", "pilot"}
 _PILOT_KEYS = {"mode", "sticks", "duration_s", "settle_s"}

@@ -236,3 +236,19 @@ def test_auto_speed_and_heading_need_a_run_and_its_progress_follows_the_run() ->
     assert auto.progress() is progress                       # nothing changed: the same record
     assert auto.change_speed(0.5, flying=True).accepted and auto.set_heading(1.0)
     assert auto.set_current(2) and auto.progress().current == 2
+
+
+def test_a_finished_auto_run_stays_on_its_last_item_as_ardupilots_mission_current() -> None:
+    """The runner's index goes past the end when the last item is reached; the progress (and
+    MISSION_CURRENT) stays on the last item, as ArduPilot's, not "item 3 of 2"."""
+    auto = _modes()[MODE_NUMBERS["AUTO"]]
+    assert isinstance(auto, Auto)
+    auto.load(Mission((_wp(0.0, 0.0), _wp(10.0, 0.0), _wp(10.0, 10.0))))
+    auto.enter(_ctx())
+    auto.set_current(2)
+    there = _ctx(estimate(north_m=10.0, east_m=10.0, depth_m=5.0))
+    for _ in range(3):
+        auto.run(there)
+    progress = auto.progress()
+    assert progress.finished and progress.reached[-1] == 2
+    assert (progress.current, progress.total) == (2, 2)

@@ -24,11 +24,11 @@ class MissionProgress:
 
     ``loaded``: a mission is stored for AUTO; ``run``: counts AUTO's runs (0 before the first; a
     new number each time AUTO is entered); ``running``: a run exists (it may be paused or
-    finished); ``current``: the item being flown (0 without a run); ``total``: items after home
-    in the run; ``reached``: the items reached in this run, in order; ``target_ned_m``: the
-    position flown to (north, east, down m, NED about the origin), None while holding;
-    ``cross_track_m``: the guidance's cross-track error of the leg (m, + right of the leg
-    looking along it), None off a leg.
+    finished); ``current``: the item being flown (0 without a run; the last once finished);
+    ``total``: items after home in the run; ``reached``: the items reached in this run, in
+    order; ``target_ned_m``: the position flown to (north, east, down m, NED about the origin),
+    None while holding; ``cross_track_m``: the guidance's cross-track error of the leg (m,
+    + right of the leg looking along it), None off a leg.
     """
 
     loaded: bool = False
@@ -115,8 +115,11 @@ class Auto(Mode):
         if self._progress is None:
             runner, loaded = self.runner, self.mission is not None
             track = runner.track if runner is not None else None
+            last = max(len(runner.items) - 1, 0) if runner is not None else 0
+            # a finished run stays on its last item, as ArduPilot's MISSION_CURRENT does (the
+            # runner's index is then past the end: "wp 3/2" on a ground station)
             self._progress = MissionProgress(loaded, self.runs) if runner is None else \
-                MissionProgress(loaded, self.runs, True, int(runner.current),
-                                max(len(runner.items) - 1, 0), runner.finished, runner.reached,
-                                runner.target, None if track is None else track.cross_track_m)
+                MissionProgress(loaded, self.runs, True, min(int(runner.current), last), last,
+                                runner.finished, runner.reached, runner.target,
+                                None if track is None else track.cross_track_m)
         return self._progress

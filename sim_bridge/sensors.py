@@ -125,7 +125,7 @@ class SensorConfig:
                      "usbl_rate_hz", "battery_rate_hz", "leak_rate_hz", "water_density_kg_m3"):
             if not 0.0 < getattr(self, name) < math.inf:
                 raise ValueError(f"SensorConfig.{name} must be > 0 and finite")
-        self.origin  # noqa: B018  (a latitude and longitude, or GeodesyError naming which)
+        GeodeticOrigin(self.origin_lat_deg, self.origin_lon_deg)  # or GeodesyError, naming which
 
     @property
     def origin(self) -> GeodeticOrigin:

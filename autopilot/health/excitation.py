@@ -73,8 +73,7 @@ class NullSpaceDither:
         limits = np.minimum(self.high_n, -self.low_n)[self.judged]
         self._unit_n = float(limits.min()) if self.judged else 0.0
         self._basis: FloatArray | None = None
-        self._direction = np.zeros(self.low_n.size)
-        self._direction_list = self._direction.tolist()
+        self._direction = [0.0] * self.low_n.size
         self._low_list, self._high_list = self.low_n.tolist(), self.high_n.tolist()
 
     def direction(self, null_space: FloatArray) -> FloatArray:
@@ -109,9 +108,8 @@ class NullSpaceDither:
         if amplitude == 0.0:
             return thrusts
         if null_space is not self._basis:                # a new P: the allocator's new array
-            self._basis, self._direction = null_space, self.direction(null_space)
-            self._direction_list = self._direction.tolist()
-        steps = [amplitude * d for d in self._direction_list]
+            self._basis, self._direction = null_space, self.direction(null_space).tolist()
+        steps = [amplitude * d for d in self._direction]
         fit, moving = 1.0, False
         for value, step, low, high in zip(values, steps, self._low_list, self._high_list,
                                           strict=True):

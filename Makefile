@@ -7,7 +7,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: demo allocation-demo test lint typecheck bench bench-can bench-sim bench-autopilot \
-	bench-mavlink bench-scenario bench-telemetry bench-loop-cost profile-loop campaign reliability clean
+	bench-mavlink bench-scenario bench-one-process bench-telemetry bench-loop-cost profile-loop \
+	campaign reliability clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -82,6 +83,11 @@ bench-mavlink: $(STAMP)
 # Scenario figures: garus-nominal's wall time and simulated/wall factor, campaign runs a minute.
 bench-scenario: $(STAMP)
 	$(PY) bench/bench_scenario.py
+
+# One process against two, side by side: lockstep speed of the paper's track, garus-nominal end
+# to end; DEMO=1 times `mission demo` both ways too (about 10 minutes more).
+bench-one-process: $(STAMP)
+	$(PY) bench/bench_one_process.py $(if $(DEMO),--demo)
 
 # ESC telemetry gaps at the autopilot (real-time simulator, 400 Hz loop, quiet and loaded): the
 # relative and common gaps behind THR_FD_TLM_TO; about a minute, no root (host-local bus).

@@ -24,6 +24,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from autopilot.build import all_parameters, build_vehicle
@@ -31,7 +32,7 @@ from autopilot.estimator import Estimator, EstimatorConfig
 from autopilot.health.thruster_monitor import MonitorConfig, ThrusterMonitor
 from autopilot.links.gcs import DEFAULT_GCS_URLS
 from autopilot.links.signing import SigningKeyError
-from autopilot.links.stage import MISSION_FILE, SIGNING_KEY_FILE, build_links
+from autopilot.links.stage import MISSION_FILE, SIGNING_KEY_FILE, GcsStage, build_links
 from autopilot.links.transport import LinkUrlError
 from autopilot.modes import MODE_NUMBERS
 from autopilot.params import ParamError, ParamRegistry
@@ -182,11 +183,42 @@ def _fail(message: str) -> int:
     return 2
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the vehicle until stopped; returns the exit code."""
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s: %(message)s",
-                        stream=sys.stderr)
+class StartError(Exception):
+    """The vehicle process cannot start: a bad option, or a bus, link or file that cannot be
+    opened; the message says which (exit status 2)."""
+
+
+@dataclass
+class Flight:
+    """A vehicle process set up from its options (:func:`open_flight`): the vehicle with its
+    links, what it flies on, and ``until``, the run's end and its start-up goals (enter
+    ``--mode`` and ``--arm`` once the estimate allows; stop after ``--duration`` or at a ground
+    station's reboot request), for :meth:`autopilot.vehicle.Vehicle.run`."""
+
+    vehicle: Vehicle
+    links: GcsStage
+    thrusters: ThrusterBus
+    sensors: SensorReceiver
+    until: Callable[[Vehicle], bool]
+
+    @property
+    def rebooting(self) -> bool:
+        """True once a ground station asked for a reboot (PREFLIGHT_REBOOT_SHUTDOWN)."""
+        return bool(self.links.face.reboot_requested)
+
+    def log_end(self) -> None:
+        """The run's last lines: where it stopped, then what it received and refused."""
+        vehicle = self.vehicle
+        log.info("stopped at t=%.3f s after %d iterations", vehicle.clock.now_s(),
+                 vehicle.iterations)
+        _log_counters(self.thrusters, self.sensors, vehicle.estimator)
+
+
+def open_flight(args: argparse.Namespace, stack: contextlib.ExitStack) -> Flight:
+    """The vehicle process ``args`` (:func:`build_parser`'s options) ask for, its links opened
+    on ``stack`` (closing it puts the thrusters to neutral and closes every link and log);
+    :class:`StartError` if it cannot start. Both ``python -m autopilot`` and a one-process run
+    (the simulator in the same process: ``mission.tools.one_process``) start a vehicle here."""
     state_dir = Path(args.state_dir) if args.state_dir else Path(args.params).parent
     _clear_interrupted_saves((Path(args.params), state_dir / MISSION_FILE,
                               state_dir / SIGNING_KEY_FILE))
@@ -198,56 +230,66 @@ def main(argv: Sequence[str] | None = None) -> int:
             params.set(name, value)
         mission = load_mission_file(args.mission) if args.mission else None
     except (VehicleDescriptionError, ParamError, MissionError, OSError, ValueError) as exc:
-        return _fail(str(exc))
+        raise StartError(str(exc)) from exc
+    clock: Clock = LockstepClock() if args.lockstep else WallClock()
+    run_dir = _new_run_dir(Path(args.log_dir)) if args.log_dir else None
+    try:
+        sensors = stack.enter_context(contextlib.closing(SensorReceiver(
+            args.sensor_link, *args.origin, config=SensorsConfig.from_params(params))))
+        thrusters = stack.enter_context(ThrusterBus(
+            description, args.can, clock=clock,
+            log_path=run_dir / "can.asc" if run_dir else None))
+    except (SensorReceiverError, CanBusError, OSError, ValueError) as exc:
+        raise StartError(str(exc)) from exc
+    vehicle = build_vehicle(
+        description, params, clock, sensors=sensors, thrusters=thrusters,
+        origin=args.origin,
+        estimator=Estimator(EstimatorConfig.from_params(params)),
+        monitor=ThrusterMonitor(description, MonitorConfig.from_params(params)),
+        log_dir=run_dir)
+    if vehicle.recorder is not None:
+        stack.callback(vehicle.recorder.close)      # last: it logs the disarm
+    stack.callback(vehicle.neutral)
+    try:
+        links = build_links(
+            vehicle, args.gcs, clock,
+            origin=GeodeticOrigin(args.origin[0], args.origin[1]),
+            state_dir=state_dir, log_dir=run_dir, unix_time_s=time.time)
+    except (LinkUrlError, MissionStoreError, SigningKeyError, OSError) as exc:
+        raise StartError(f"--gcs: {exc}") from exc
+    vehicle.links = links
+    stack.callback(links.close)
+    if mission is not None:
+        result = vehicle.commands.load_mission(mission)
+        if not result.accepted:
+            raise StartError(f"--mission {args.mission}: {result.reason}")
+    log.info("%s on %s, sensors %s, %s clock, params %s (%d changed), log %s, GCS %s",
+             description.name, thrusters.link.spec, args.sensor_link,
+             "lockstep" if args.lockstep else "wall", args.params, len(params.changed()),
+             run_dir or "off", ", ".join(args.gcs or DEFAULT_GCS_URLS))
+    until = _until(args.mode, args.arm, args.duration, lambda: links.face.reboot_requested)
+    return Flight(vehicle, links, thrusters, sensors, until)
 
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the vehicle until stopped; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s: %(message)s",
+                        stream=sys.stderr)
     stop = threading.Event()
     with contextlib.ExitStack() as stack:
         for signum in (signal.SIGINT, signal.SIGTERM):
             previous = signal.signal(signum, lambda *_: stop.set())
             stack.callback(signal.signal, signum, previous)
-        clock: Clock = LockstepClock() if args.lockstep else WallClock()
-        run_dir = _new_run_dir(Path(args.log_dir)) if args.log_dir else None
         try:
-            sensors = stack.enter_context(contextlib.closing(SensorReceiver(
-                args.sensor_link, *args.origin, config=SensorsConfig.from_params(params))))
-            thrusters = stack.enter_context(ThrusterBus(
-                description, args.can, clock=clock,
-                log_path=run_dir / "can.asc" if run_dir else None))
-        except (SensorReceiverError, CanBusError, OSError, ValueError) as exc:
+            flight = open_flight(args, stack)
+        except StartError as exc:
             return _fail(str(exc))
-        vehicle = build_vehicle(
-            description, params, clock, sensors=sensors, thrusters=thrusters,
-            origin=args.origin,
-            estimator=Estimator(EstimatorConfig.from_params(params)),
-            monitor=ThrusterMonitor(description, MonitorConfig.from_params(params)),
-            log_dir=run_dir)
-        if vehicle.recorder is not None:
-            stack.callback(vehicle.recorder.close)      # last: it logs the disarm
-        stack.callback(vehicle.neutral)
-        try:
-            links = build_links(
-                vehicle, args.gcs, clock,
-                origin=GeodeticOrigin(args.origin[0], args.origin[1]),
-                state_dir=state_dir, log_dir=run_dir, unix_time_s=time.time)
-        except (LinkUrlError, MissionStoreError, SigningKeyError, OSError) as exc:
-            return _fail(f"--gcs: {exc}")
-        vehicle.links = links
-        stack.callback(links.close)
-        if mission is not None:
-            result = vehicle.commands.load_mission(mission)
-            if not result.accepted:
-                return _fail(f"--mission {args.mission}: {result.reason}")
-        log.info("%s on %s, sensors %s, %s clock, params %s (%d changed), log %s, GCS %s",
-                 description.name, thrusters.link.spec, args.sensor_link,
-                 "lockstep" if args.lockstep else "wall", args.params, len(params.changed()),
-                 run_dir or "off", ", ".join(args.gcs or DEFAULT_GCS_URLS))
         if args.priority and not args.lockstep:
             log.info("loop scheduling: %s", enter_realtime(args.priority))
-        _run(vehicle, stop, args.mode, args.arm, args.duration,
-             lambda: links.face.reboot_requested)
-        log.info("stopped at t=%.3f s after %d iterations", clock.now_s(), vehicle.iterations)
-        _log_counters(thrusters, sensors, vehicle.estimator)
-        rebooting = links.face.reboot_requested
+        flight.vehicle.run(stop, flight.until)
+        flight.log_end()
+        rebooting = flight.rebooting
     if rebooting:
         log.info("restarting on the ground station's PREFLIGHT_REBOOT_SHUTDOWN")
         os.execv(sys.executable, [sys.executable, "-m", "autopilot",
@@ -300,11 +342,11 @@ def _new_run_dir(log_dir: Path) -> Path:
             run_dir = log_dir / f"{stamp}-{attempt}"
 
 
-def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, duration_s: float,
-         rebooting: Callable[[], bool]) -> None:
-    """Iterate until stopped, a ground station asked for a reboot, or the iterations cover
-    ``duration_s`` (s on the loop's clock); enter ``mode`` and arm as soon as the estimate
-    allows."""
+def _until(mode: int | None, arm: bool, duration_s: float,
+           rebooting: Callable[[], bool]) -> Callable[[Vehicle], bool]:
+    """The run's ``until`` for :meth:`Vehicle.run`: true once a ground station asked for a
+    reboot or the iterations cover ``duration_s`` (s on the loop's clock); on the way it enters
+    ``mode`` and arms as soon as the estimate allows."""
     pending_mode, pending_arm = mode, arm
     start_s: float | None = None
     last_s: float | None = None
@@ -329,7 +371,7 @@ def _run(vehicle: Vehicle, stop: threading.Event, mode: int | None, arm: bool, d
         return rebooting() or (start_s is not None
                                and now - start_s + period >= duration_s - DURATION_SLACK_S)
 
-    vehicle.run(stop, until)
+    return until
 
 
 if __name__ == "__main__":

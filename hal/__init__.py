@@ -25,6 +25,7 @@ Modules, one responsibility each:
 - ``realtime``: real-time scheduling of a loop process on Linux (ArduPilot's Linux HAL's way).
 - ``timing``: the one ``Clock`` every timer reads (wall or lockstep) and ``Periodic``.
 - ``mavlink``: pymavlink imported once with MAVLink 2 chosen; ``open_connection``.
+- ``mavlink_memory``: the in-memory MAVLink link (``memory:NAME``) of one-process runs.
 - ``frames``: rotations, angle wrapping and water physics every side shares.
 - ``geodesy``: latitude, longitude, altitude ↔ local NED about an origin (pymap3d's WGS-84), the
   default origin; the simulator, the autopilot and the mission tools all convert here.

@@ -8,7 +8,8 @@ dialect is ardupilotmega (ArduSub's). Imports nothing of ours.
 :func:`open_connection` is pymavlink's ``mavlink_connection`` with what pymavlink prints while
 it connects (a TCP link's "[Errno 111] Connection refused sleeping" at each retry) sent to this
 module's logger instead of stdout, which is a process's data channel (the simulator's control
-port line, a CLI's answers) and no place for a library's chatter.
+port line, a CLI's answers) and no place for a library's chatter; it also opens the in-memory
+links (``memory:NAME``, :mod:`hal.mavlink_memory`) of a simulator and an autopilot in one process.
 """
 
 from __future__ import annotations
@@ -79,8 +80,12 @@ def open_connection(url: str, **kwargs: Any) -> Any:
     """``mavutil.mavlink_connection(url, **kwargs)``, its prints logged (see the module doc).
 
     Raises what pymavlink raises (``OSError`` for a TCP link nobody accepts, once its retries
-    are spent); the caller says what it means.
+    are spent); the caller says what it means. ``memory:NAME`` is an in-memory link
+    (:class:`hal.mavlink_memory.MemoryLink`; ``dialect`` is always ardupilotmega there).
     """
+    from hal.mavlink_memory import MemoryLink, is_memory_url  # it imports this module
+    if is_memory_url(url):
+        return MemoryLink(url.partition(":")[2].strip(), **kwargs)
     lines = _LogLines(url)
     try:
         with contextlib.redirect_stdout(lines):

@@ -26,8 +26,9 @@ import os
 import signal
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from hal.can_bus import CanBusError, CanLink
@@ -336,6 +337,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s: %(message)s",
                         stream=sys.stderr)
+    return simulate(args)
+
+
+def simulate(args: argparse.Namespace, *, stop: threading.Event | None = None,
+             respond: Callable[[], None] | None = None) -> int:
+    """Run the simulator ``args`` (:func:`build_parser`'s options) ask for until its duration
+    ends or it is stopped; returns the exit code (:data:`EXIT_CODES`). ``stop``: the caller's
+    event that ends the run (default: SIGINT and SIGTERM, whose handlers need the main thread,
+    and the control port's line on stdout; given ``stop``, the process is the caller's and the
+    port is only logged);
+    ``respond``: lockstep, called after each frame's sensors went out: the autopilot's iteration
+    when both run in one process (:class:`~sim_bridge.drivers.LockstepDriver`)."""
     try:
         vehicle = load_vehicle(args.vehicle)
         count = len(vehicle.thrusters)
@@ -373,16 +386,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                 stack.callback(control.close)
         except (SensorSenderError, OSError) as exc:
             return usage_error(PROG, str(exc))
-        if control is not None:
-            print(f"control 127.0.0.1:{control.port}", flush=True)
-        stop, signals = stop_on_signals(stack)
+        signals: list[int] = []
+        if stop is None:  # the process is ours: its stdout and its signals
+            if control is not None:
+                print(f"control 127.0.0.1:{control.port}", flush=True)
+            stop, signals = stop_on_signals(stack)
         escs = EscBus(sim, link, timeout_s=args.esc_timeout)
         stack.callback(escs.stop)
         driver: LockstepDriver | RealTimeDriver
         if args.lockstep:
             driver = LockstepDriver(sim, escs, sensors, answer_timeout_s=args.answer_timeout,
                                     startup_timeout_s=args.startup_timeout,
-                                    state_link=state_link, control=control)
+                                    state_link=state_link, control=control,
+                                    respond=respond)
         else:
             driver = RealTimeDriver(sim, escs, sensors, state_link=state_link, control=control)
         log.info("%s on %s, sensors to %s, %s clock, %g Hz physics, seed %d%s%s", vehicle.name,

@@ -17,6 +17,13 @@ frame per answer timeout. Every wait for an answer looks at the ``stop`` event a
 :data:`STOP_POLL_S`, so Ctrl-C ends a run at once, at startup or mid-run.
 Lockstep runs are deterministic for a seed as long as every frame is answered.
 
+One process (the simulator and the autopilot in one, as ArduPilot's SITL runs its physics inside
+the vehicle binary): the driver is given ``respond``, the autopilot's iteration, and calls it
+right after each frame's sensors went out; the autopilot reads the frame from an in-memory link
+and its RawCommand is on the in-process CAN bus (python-can ``virtual``) when ``respond``
+returns, so the wait for it ends at once: one thread, frame after frame, no sleeping and no
+timeout on the way, and frame 0 goes out once.
+
 Optionally, both send the true state as HIL_STATE_QUATERNION on a :class:`StateLink`, and
 take run-time commands (faults, leak) from a :class:`~sim_bridge.control.ControlPort` once per
 frame.
@@ -32,6 +39,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from sim_bridge.control import ControlPort
@@ -111,10 +119,14 @@ class LockstepDriver(_FrameDriver):
     def __init__(self, sim: Simulator, escs: EscBus, link: SensorSender, *,
                  answer_timeout_s: float = 1.0, startup_timeout_s: float = 30.0,
                  log_every: int = 100, state_link: StateLink | None = None,
-                 control: ControlPort | None = None) -> None:
+                 control: ControlPort | None = None,
+                 respond: Callable[[], None] | None = None) -> None:
         if not answer_timeout_s > 0.0 or not startup_timeout_s >= 0.0:
             raise ValueError("answer and startup timeouts must be > 0 s and >= 0 s")
         super().__init__(sim, escs, link, state_link, control)
+        self.respond = respond
+        """Called after each frame's sensors went out (one process: the autopilot's
+        iteration, which answers the frame before the driver waits)."""
         self.answer_timeout_s = answer_timeout_s
         self.startup_timeout_s = startup_timeout_s
         self.log_every = max(1, log_every)
@@ -150,6 +162,8 @@ class LockstepDriver(_FrameDriver):
             count = escs.commands_received
             self.link.send(samples)
             copies += 1
+            if self.respond is not None:
+                self.respond()
             if self._wait_for_answer(count, stop, min(self.answer_timeout_s, STARTUP_RESEND_S)):
                 for _ in range(copies - 1):
                     if not escs.wait_for_command(escs.commands_received,
@@ -184,6 +198,8 @@ class LockstepDriver(_FrameDriver):
                 break
             if stats.frames > 0:
                 count = self._send_sensors(service_escs=True)
+                if self.respond is not None:
+                    self.respond()
                 answered = self._wait_for_answer(count, stop, self.answer_timeout_s)
             if answered:
                 stats.answered += 1

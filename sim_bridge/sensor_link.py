@@ -8,7 +8,8 @@ Imports ``hal`` (pymavlink through ``hal.mavlink``, rotations and quaternions fr
 MAVLink 2, ardupilotmega dialect, from system 1 component 191 (MAV_COMP_ID_ONBOARD_COMPUTER,
 a companion computer on the vehicle). The URL is pymavlink's (default
 ``udpout:127.0.0.1:14560``; the autopilot listens on ``udpin:127.0.0.1:14560``). Every message
-carries simulated time in ``time_usec`` (``time_boot_ms`` for NAMED_VALUE_FLOAT).
+carries simulated time in ``time_usec`` (``time_boot_ms`` for NAMED_VALUE_FLOAT). With the
+simulator and the autopilot in one process the URL is ``memory:NAME`` (``hal.mavlink_memory``).
 
 ==================== ===================== ================================================
 sample               message               fields
@@ -47,6 +48,7 @@ from collections.abc import Iterable, Sequence
 from hal.frames import GRAVITY_M_S2, quaternion_from_euler, rotation_ned_from_body
 from hal.geodesy import GeodeticOrigin, geodetic
 from hal.mavlink import is_network_url, mavutil, open_connection
+from hal.mavlink_memory import is_memory_url
 from hal.timing import Periodic
 from sim_bridge.sensors import (
     BatterySample,
@@ -80,7 +82,7 @@ def battery_module_voltages_mv(voltage_v: float) -> list[int]:
 
 
 _URL_FORMS = ("udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT (pymavlink "
-              "URLs)")
+              "URLs), or memory:NAME (in-memory, one process)")
 
 
 def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfile:
@@ -88,7 +90,7 @@ def _open(url: str, source_system: int, source_component: int) -> mavutil.mavfil
     sender drops send errors silently, so an unusable address is refused here)."""
     if not url.strip():
         raise SensorSenderError(f"MAVLink link: the URL is empty; expected {_URL_FORMS}")
-    if not is_network_url(url):
+    if not (is_network_url(url) or is_memory_url(url)):
         raise SensorSenderError(f"MAVLink link {url!r}: not a network URL; expected {_URL_FORMS}")
     try:
         connection = open_connection(

@@ -34,17 +34,21 @@ def _copy(tmp_path: Path) -> Path:
     return tmp_path
 
 
+def _lint_with(tmp_path: Path, added: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    """The contracts over a copy of the tree with ``added`` import lines (by module file)."""
+    root = _copy(tmp_path)
+    for module, line in added.items():
+        with open(root / module, "a") as source:
+            source.write(f"\n{line}  # noqa: E402,F401\n")
+    return _lint(root)
+
+
 def test_a_forbidden_import_breaks_its_contract(tmp_path: Path) -> None:
     """The simulator importing the autopilot, hal importing mission and the mission library
     importing a tool, each named."""
-    root = _copy(tmp_path)
-    with open(root / "sim_bridge" / "plant.py", "a") as plant:
-        plant.write("\nimport autopilot.allocation  # noqa: E402,F401\n")
-    with open(root / "hal" / "frames.py", "a") as frames:
-        frames.write("\nfrom mission import items  # noqa: E402,F401\n")
-    with open(root / "mission" / "store.py", "a") as store:
-        store.write("\nimport mission.tools.runner  # noqa: E402,F401\n")
-    done = _lint(root)
+    done = _lint_with(tmp_path, {"sim_bridge/plant.py": "import autopilot.allocation",
+                                 "hal/frames.py": "from mission import items",
+                                 "mission/store.py": "import mission.tools.runner"})
     assert done.returncode != 0
     assert "the simulator imports hal only BROKEN" in done.stdout
     assert "hal imports nothing of ours BROKEN" in done.stdout
@@ -53,3 +57,18 @@ def test_a_forbidden_import_breaks_its_contract(tmp_path: Path) -> None:
         in done.stdout                  # through the mission store it imports
     assert "sim_bridge.plant -> autopilot.allocation" in done.stdout
     assert "4 broken" in done.stdout
+
+
+def test_only_the_one_process_runner_reaches_the_two_sides_and_only_their_command_lines(
+        tmp_path: Path) -> None:
+    """mission.tools.one_process may import ``autopilot.__main__`` and ``sim_bridge.__main__``
+    (the set-up both command lines run); the scenario runner importing the autopilot, or the
+    one-process runner importing a part of the simulator beside its command line, breaks the
+    mission contract, each named."""
+    done = _lint_with(tmp_path, {"mission/tools/runner.py": "import autopilot.vehicle",
+                                 "mission/tools/one_process.py": "import sim_bridge.plant"})
+    assert done.returncode != 0
+    assert "mission runs the autopilot and simulator as commands BROKEN" in done.stdout
+    assert "mission.tools.runner -> autopilot.vehicle" in done.stdout
+    assert "mission.tools.one_process -> sim_bridge.plant" in done.stdout
+    assert "1 broken" in done.stdout

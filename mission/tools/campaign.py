@@ -4,7 +4,9 @@ Imports ``mission`` only (and ``dask.distributed`` when given a scheduler). Each
 independent and writes a self-contained folder, so a campaign scales out unchanged: runs go to a
 local process pool (one worker per core) by default, or to a Dask cluster with ``scheduler``
 (``tcp://HOST:8786``; ``dask.distributed``, the ``cluster`` extra), and folders from many
-machines merge by copying.
+machines merge by copying. Each run's simulator and autopilot run in its worker's process by
+default (:mod:`mission.tools.one_process`: no process start-up, no sockets between them);
+``one_process=False`` starts them as two processes, as ``python -m mission run`` does.
 
 The full campaign: every fault mode on every single thruster, the partial faults (``degraded`` of
 0.7, 0.5 and 0.2: ``PARTIAL_FAULTS``) on every horizontal thruster, every pair of horizontal
@@ -124,17 +126,20 @@ def campaign_runs(*, quick: bool, seeds: Sequence[int] = (1,),
     return runs
 
 
-def run_one(scenario: RunScenario, out_dir: str, resume: bool = False) -> dict[str, Any]:
+def run_one(scenario: RunScenario, out_dir: str, resume: bool = False,
+            one_process: bool = True) -> dict[str, Any]:
     """Run one scenario into ``out_dir/scenario.name`` (what a worker executes); a run that
     cannot be made is a result with ``failure`` set, never an exception. With ``resume``, a
     folder that already holds a finished run's ``results.json`` is taken as it is (a campaign
-    stopped part way goes on where it stopped)."""
+    stopped part way goes on where it stopped). ``one_process``: the simulator and the
+    autopilot in the worker's process (:mod:`mission.tools.one_process`), else two processes."""
     folder = Path(out_dir) / scenario.name
     finished = folder / "results.json"
     try:
         result = (json.loads(finished.read_text(encoding="utf-8"))
                   if resume and finished.is_file() else
-                  run_scenario(scenario, RunOptions(out_dir=folder, progress=False)))
+                  run_scenario(scenario, RunOptions(out_dir=folder, progress=False,
+                                                    one_process=one_process)))
     except (RunError, OSError, ValueError) as exc:
         result = {"scenario": scenario.name, "mission_complete": False, "failure": str(exc)}
     result["faults_injected"] = [f"{f['thruster']}:{f['mode']}" for f in scenario.faults()]
@@ -144,10 +149,12 @@ def run_one(scenario: RunScenario, out_dir: str, resume: bool = False) -> dict[s
 def run_many(scenarios: Sequence[RunScenario], out_dir: Path, *, scheduler: str | None = None,
              workers: int | None = None, table_name: str = "campaign",
              progress: Callable[[int, int], None] | None = None,
-             resume: bool = False) -> list[dict[str, Any]]:
+             resume: bool = False, one_process: bool = True) -> list[dict[str, Any]]:
     """Run every scenario (a local process pool, or the Dask cluster at ``scheduler``); write
     ``TABLE.json`` and ``TABLE.md`` in ``out_dir``; returns the results in the given order.
-    ``resume``: keep the runs already finished in ``out_dir`` (:func:`run_one`)."""
+    ``resume``: keep the runs already finished in ``out_dir``; ``one_process``: each run's
+    simulator and autopilot in its worker's process (:func:`run_one`). A one-process run holds
+    one core (Python's GIL): give Dask workers one thread each (``dask worker --nthreads 1``)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     runs = list(scenarios)
     done: dict[str, dict[str, Any]] = {}
@@ -162,12 +169,13 @@ def run_many(scenarios: Sequence[RunScenario], out_dir: Path, *, scheduler: str 
         from dask.distributed import Client
         from dask.distributed import as_completed as dask_completed
         with Client(scheduler) as client:
-            futures = client.map(run_one, runs, out_dir=str(out_dir), resume=resume, pure=False)
+            futures = client.map(run_one, runs, out_dir=str(out_dir), resume=resume,
+                                 one_process=one_process, pure=False)
             collect(f.result() for f in dask_completed(futures))
     else:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-            pending: list[Future[dict[str, Any]]] = [pool.submit(run_one, r, str(out_dir), resume)
-                                                     for r in runs]
+            pending: list[Future[dict[str, Any]]] = [
+                pool.submit(run_one, r, str(out_dir), resume, one_process) for r in runs]
             collect(f.result() for f in as_completed(pending))
     results = [done[r.name] for r in runs]
     write_atomically(out_dir / f"{table_name}.json",

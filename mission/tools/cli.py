@@ -89,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="an extra fault (repeatable)")
     run.add_argument("--seed", type=integer(minimum=0), help="noise seed instead of the scenario's")
     run.add_argument("--can", default="auto", metavar="SPEC", help="CAN bus (default auto)")
+    run.add_argument("--one-process", action="store_true",
+                     help="the simulator and the autopilot in this process, on python-can's "
+                          "virtual bus and an in-memory sensor link (lockstep; default: two "
+                          "processes)")
     compare = sub.add_parser("compare", help="runs side by side")
     compare.add_argument("runs", nargs="+", type=Path)
     campaign = sub.add_parser("campaign", help="fault campaign")
@@ -121,6 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("scenarios", nargs="*", default=list(DEMO_SCENARIOS))
     demo.add_argument("--out", type=Path, default=Path("runs/demo"))
     demo.add_argument("--workers", type=integer(minimum=1), help="parallel runs (default: cores)")
+    for runs in (campaign, demo):
+        runs.add_argument("--two-processes", action="store_true",
+                          help="each run's simulator and autopilot as two processes (default: "
+                               "both in the run's worker process, as run --one-process)")
     sub.add_parser("scenarios", help="list the shipped scenarios")
     return parser
 
@@ -260,7 +268,8 @@ def _run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     out = args.out or Path("runs") / scenario.name
     results = run_scenario(scenario, RunOptions(out_dir=out, realtime=args.realtime,
-                                                faults=args.fault, seed=args.seed, can=args.can))
+                                                faults=args.fault, seed=args.seed, can=args.can,
+                                                one_process=args.one_process))
     print(report_run(out, results))
     return 0 if results["mission_complete"] else EXIT_FAILED
 
@@ -313,7 +322,7 @@ def _campaign(args: argparse.Namespace) -> int:
     with tqdm(total=len(runs), desc="campaign", unit="run") as bar:
         results = run_many(runs, args.out, scheduler=args.scheduler, workers=args.workers,
                            progress=lambda done, _total: bar.update(done - bar.n),
-                           resume=args.resume)
+                           resume=args.resume, one_process=not args.two_processes)
     print(markdown_table(results))
     print(f"\n{sum(bool(r.get('mission_complete')) for r in results)} of {len(results)} runs "
           f"completed their mission; table in {args.out / 'campaign.md'}")
@@ -327,7 +336,8 @@ def _demo(args: argparse.Namespace) -> int:
     scenarios = [load_scenario(name) for name in args.scenarios]
     with tqdm(total=len(scenarios), desc="demo runs", unit="run") as bar:
         results = run_many(scenarios, args.out, workers=args.workers, table_name="demo",
-                           progress=lambda done, _total: bar.update(done - bar.n))
+                           progress=lambda done, _total: bar.update(done - bar.n),
+                           one_process=not args.two_processes)
     print(markdown_table(results))
     for result in results:
         if result.get("failure"):

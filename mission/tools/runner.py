@@ -38,6 +38,7 @@ import subprocess
 import sys
 import time
 import tomllib
+import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
@@ -96,6 +97,9 @@ class RunOptions:
     progress: bool = True
     python: str = sys.executable
     extra_env: dict[str, str] = field(default_factory=dict)
+    one_process: bool = False
+    """The simulator and the autopilot in this process (:mod:`mission.tools.one_process`):
+    lockstep only; ``python`` and ``extra_env`` then play no part."""
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -105,12 +109,16 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return int(sock.getsockname()[1])
 
 
-def choose_can(spec: str) -> tuple[str, str]:
-    """The CAN bus of one run and a line saying why: ``auto`` takes SocketCAN ``vcan0`` where it
-    exists, else python-can's multicast bus on this host with a UDP port of the run's own (it
+def choose_can(spec: str, *, one_process: bool = False) -> tuple[str, str]:
+    """The CAN bus of one run and a line saying why: ``auto`` takes, for a one-process run,
+    python-can's ``virtual`` bus on a channel of the run's own; else SocketCAN ``vcan0`` where
+    it exists, else python-can's multicast bus on this host with a UDP port of the run's own (it
     needs nothing but the loopback interface; see ``hal/host_local_multicast.py``)."""
     if spec != "auto":
         return spec, f"CAN bus {spec} (as asked)"
+    if one_process:
+        chosen = f"virtual:ukwial-{uuid.uuid4().hex[:12]}"
+        return chosen, f"CAN bus {chosen} (auto: one process, python-can's in-process bus)"
     if socketcan_interface_exists("vcan0"):
         return "socketcan:vcan0", "CAN bus socketcan:vcan0 (auto: vcan0 exists)"
     chosen = f"udp_multicast:{DEFAULT_MULTICAST_GROUP},port={free_port()}"
@@ -239,14 +247,38 @@ class Processes:
         return proc.returncode
 
 
+class _TwoProcesses(Processes):
+    """The run's simulator and autopilot as two processes of ``python``, with ``env``."""
+
+    def __init__(self, folder: Path, python: str, env: dict[str, str]) -> None:
+        super().__init__(folder)
+        self.python, self.env = python, env
+
+    def launch(self, simulator_args: Sequence[str], autopilot_args: Sequence[str]) -> None:
+        """The autopilot, then the simulator, each with its options."""
+        self.start("autopilot", [self.python, "-m", "autopilot", *autopilot_args], self.env)
+        self.start("simulator", [self.python, "-m", "sim_bridge", *simulator_args], self.env)
+
+    def close(self) -> None:
+        """Stop the simulator (it writes its truth file), then the autopilot."""
+        self.stop("simulator")
+        self.stop("autopilot")
+
+
 @contextmanager
-def _processes(folder: Path) -> Iterator[Processes]:
-    procs = Processes(folder)
+def _processes(folder: Path, options: RunOptions) -> Iterator[Any]:
+    """The run's simulator and autopilot: two processes, or one (``options.one_process``:
+    :class:`mission.tools.one_process.OneProcess`, imported only then, since it imports both);
+    stopped on the way out."""
+    if options.one_process:
+        from mission.tools.one_process import OneProcess
+        procs: Any = OneProcess(folder)
+    else:
+        procs = _TwoProcesses(folder, options.python, {**os.environ, **options.extra_env})
     try:
         yield procs
     finally:
-        procs.stop("simulator")
-        procs.stop("autopilot")
+        procs.close()
 
 
 @dataclass
@@ -349,17 +381,21 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
         mission_path = mission_file(scenario.mission)
         mission = load_mission_file(mission_path)
         shutil.copyfile(mission_path, folder / mission_path.name)
-    can, can_note = choose_can(options.can)
-    sensor_port, gcs_port, control_port = free_port(), free_port(), free_port()
-    env = {**os.environ, **options.extra_env}
+    if options.one_process and options.realtime:
+        raise RunError(f"{scenario.name}: a one-process run is lockstep (no --realtime)")
+    can, can_note = choose_can(options.can, one_process=options.one_process)
+    gcs_port, control_port = free_port(), free_port()
+    if options.one_process:
+        listen = send = f"memory:ukwial-{uuid.uuid4().hex[:12]}"
+    else:
+        sensor_port = free_port()
+        listen, send = f"udpin:127.0.0.1:{sensor_port}", f"udpout:127.0.0.1:{sensor_port}"
     lockstep = [] if options.realtime else ["--lockstep"]
-    autopilot_argv = [options.python, "-m", "autopilot", "--vehicle", str(vehicle_path),
-                      "--can", can, "--sensor-link", f"udpin:127.0.0.1:{sensor_port}",
+    autopilot_args = ["--vehicle", str(vehicle_path), "--can", can, "--sensor-link", listen,
                       "--params", str(folder / "params.parm"), "--log-dir", str(folder),
                       "--gcs", f"udpout:127.0.0.1:{gcs_port}", *lockstep]
     seed = scenario.seed if options.seed is None else options.seed
-    simulator_argv = [options.python, "-m", "sim_bridge", "--vehicle", str(vehicle_path),
-                      "--can", can, "--sensor-link", f"udpout:127.0.0.1:{sensor_port}",
+    simulator_args = ["--vehicle", str(vehicle_path), "--can", can, "--sensor-link", send,
                       "--scenario", str(sim_scenario), "--seed", str(seed),
                       "--truth", str(folder / "truth.npz"), "--control", str(control_port),
                       "--duration", str(scenario.timeout_s + 60.0),
@@ -373,13 +409,12 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     # the mode flown (a mission: AUTO); the run ends when the vehicle leaves it (a failsafe)
     flown_mode = ARDUSUB_MODE_NUMBERS["AUTO" if pilot is None else pilot.mode.upper()]
     with ExitStack() as stack:
-        procs = stack.enter_context(_processes(folder))
+        procs = stack.enter_context(_processes(folder, options))
         link = VehicleLink(f"udpin:127.0.0.1:{gcs_port}", timeout_s=PROCESS_START_TIMEOUT_S,
                            on_message=flight.take)
         stack.callback(link.close)
         link.log_to(folder / "ground.tlog")
-        procs.start("autopilot", autopilot_argv, env)
-        procs.start("simulator", simulator_argv, env)
+        procs.launch(simulator_args, autopilot_args)
         try:
             link.connect()
             link.hold_sticks_neutral()

@@ -8,15 +8,18 @@ work as on a UDP link, byte for byte the same packets, without a socket or a sys
 simulator and the autopilot in one process (the scenario runner's one-process runs, as
 ArduPilot's SITL runs its physics inside the vehicle binary) talk over it.
 
-Thread-safe: :meth:`MemoryLink.select` waits (bounded) for another thread's write. An end that is
-closed leaves its channel; what is written while no other end is open is dropped (counted in
-:attr:`MemoryLink.dropped`), as a UDP datagram to a port nobody listens on.
+Thread-safe: :meth:`MemoryLink.select` waits (bounded) for another thread's write, or, given a
+:attr:`MemoryLink.waiter`, lets it do the waiting (a one-process run's ground station: the run
+advances while it waits). An end that is closed leaves its channel; what is written while no
+other end is open is dropped (counted in :attr:`MemoryLink.dropped`), as a UDP datagram to a
+port nobody listens on.
 """
 
 from __future__ import annotations
 
 import threading
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 from hal.mavlink import mavutil
@@ -44,6 +47,9 @@ class MemoryLink(mavutil.mavfile):  # type: ignore[misc]  # pymavlink ships no t
         self._inbox: deque[bytes] = deque()
         self._arrived = threading.Condition()
         self.dropped = 0
+        self.waiter: Callable[[Callable[[], bool], float], bool] | None = None
+        """How :meth:`select` waits, when given: called with "has a packet come?" and the
+        timeout (s), it returns whether one has (None: on this end's own condition)."""
         super().__init__(None, f"{MEMORY_SCHEME}:{name}", source_system=source_system,
                          source_component=source_component)
         with _channels_lock:
@@ -72,8 +78,10 @@ class MemoryLink(mavutil.mavfile):  # type: ignore[misc]  # pymavlink ships no t
         return b"".join(chunks)
 
     def select(self, timeout: float) -> bool:
-        """Wait at most ``timeout`` s (wall clock) for a write to this end; True if one is
-        waiting."""
+        """Wait at most ``timeout`` s (wall clock) for a write to this end (through
+        :attr:`waiter` if set); True if one is waiting."""
+        if self.waiter is not None:
+            return self.waiter(lambda: bool(self._inbox), max(timeout, 0.0))
         with self._arrived:
             return self._arrived.wait_for(lambda: bool(self._inbox), max(timeout, 0.0))
 

@@ -200,6 +200,8 @@ class LockstepDriver(_FrameDriver):
                 count = self._send_sensors(service_escs=True)
                 if self.respond is not None:
                     self.respond()
+                    if stop is not None and stop.is_set():
+                        break  # stopped in the autopilot's turn: this frame is not stepped
                 answered = self._wait_for_answer(count, stop, self.answer_timeout_s)
             if answered:
                 stats.answered += 1

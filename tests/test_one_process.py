@@ -57,6 +57,24 @@ def test_an_in_memory_link_carries_whole_packets_to_every_other_end_in_order() -
     sender.close()
 
 
+def test_the_autopilots_memory_transport_moves_whole_packets_and_counts_drops() -> None:
+    from autopilot.links.transport import MemoryTransport, open_transport
+    from hal.timing import WallClock
+    vehicle = open_transport("memory:t-transport", WallClock())
+    assert isinstance(vehicle, MemoryTransport)
+    vehicle.send(b"nobody")                             # no ground station yet: dropped
+    assert vehicle.counters.send_drops == 1 and vehicle.counters.packets_out == 0
+    ground = open_connection("memory:t-transport", source_system=255, source_component=190)
+    ground.mav.heartbeat_send(6, 8, 0, 0, 0)
+    ground.mav.heartbeat_send(6, 8, 0, 0, 0)
+    chunks = vehicle.receive()
+    assert len(chunks) == 1 and vehicle.counters.packets_in == 1 and vehicle.receive() == []
+    vehicle.send(chunks[0][1])
+    assert [ground.recv_msg().get_type() for _ in range(2)] == ["HEARTBEAT", "HEARTBEAT"]
+    vehicle.close()
+    ground.close()
+
+
 def _sides(folder: Path, can: str, sensor_out: str, sensor_in: str) -> tuple[list[str], ...]:
     """The options of a GCS-less lockstep run: the paper's track in its current, thruster 3
     dead mid-leg, 100 Hz frames (the scenario runs' rate), AUTO and armed by the autopilot's

@@ -1,8 +1,9 @@
 """Byte transports of the ground-station links, named by pymavlink's URL syntax; never blocking.
 
-Imports the standard library and ``hal.timing`` only. A transport moves whole datagrams (UDP) or
-byte chunks (TCP) and never blocks the loop: every socket is non-blocking, a full send buffer drops
-the packet and counts it, a TCP client may connect, drop and reconnect at any time.
+Imports the standard library, ``hal.timing`` and ``hal.mavlink_memory`` only. A transport moves
+whole datagrams (UDP, in memory) or byte chunks (TCP) and never blocks the loop: every socket is
+non-blocking, a full send buffer drops the packet and counts it, a TCP client may connect, drop
+and reconnect at any time.
 
 ============================ =================================================================
 URL                          meaning (as MAVProxy and pymavlink's ``mavlink_connection`` read it)
@@ -13,6 +14,8 @@ URL                          meaning (as MAVProxy and pymavlink's ``mavlink_conn
                              heard in the last ``client_timeout_s``
 ``tcpin:HOST:PORT``          TCP server; any number of clients, each may drop and reconnect
 ``tcp:HOST:PORT``            TCP client; reconnects in the background of :meth:`receive` calls
+``memory:NAME``              in-memory link to a ground station in this process
+                             (``hal.mavlink_memory``: a one-process scenario run's)
 ============================ =================================================================
 
 Addresses bind to what the URL says; the defaults elsewhere are 127.0.0.1 (wider binding is the
@@ -27,6 +30,7 @@ import socket
 from dataclasses import dataclass
 from typing import Protocol
 
+from hal.mavlink_memory import MemoryLink, is_memory_url
 from hal.timing import Clock
 
 UDP_MAX_DATAGRAM = 65535
@@ -100,6 +104,8 @@ def parse_link_url(url: str) -> tuple[str, str, int]:
 
 def open_transport(url: str, clock: Clock, *, client_timeout_s: float = 10.0) -> Transport:
     """Open the transport a pymavlink URL names (see the module doc); raises LinkUrlError."""
+    if is_memory_url(url):
+        return MemoryTransport(url)
     kind, host, port = parse_link_url(url)
     try:
         if kind == "udpout":
@@ -373,3 +379,38 @@ class TcpOut:
         for sock in (self._stream.sock if self._stream else None, self._connecting):
             if sock is not None:
                 sock.close()
+
+
+class MemoryTransport:
+    """``memory:NAME``: what the other ends of the in-memory channel write, as datagrams of
+    whole frames; what we send goes to each of them (none there: dropped, counted)."""
+
+    datagrams = True
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.end = MemoryLink(url.partition(":")[2].strip())
+        self.counters = TransportCounters()
+
+    def receive(self) -> list[tuple[Source, bytes]]:
+        """Everything written to us since the last call, as one chunk from the channel."""
+        data = self.end.recv()
+        if not data:
+            return []
+        self.counters.packets_in += 1
+        self.counters.bytes_in += len(data)
+        return [(self.end.name, data)]
+
+    def send(self, data: bytes) -> None:
+        """``data`` to the other ends."""
+        dropped = self.end.dropped
+        self.end.write(data)
+        if self.end.dropped != dropped:
+            self.counters.send_drops += 1
+            return
+        self.counters.packets_out += 1
+        self.counters.bytes_out += len(data)
+
+    def close(self) -> None:
+        """Leave the channel."""
+        self.end.close()

@@ -2,8 +2,9 @@
 
 Imports ``hal`` (pymavlink via ``hal.mavlink``) and ``mission`` only. :class:`VehicleLink` connects
 to a vehicle by a pymavlink URL (``udpin:127.0.0.1:14550`` by default, where ArduSub and our
-autopilot send) and does what a ground station does, each step answered or failed with a
-:class:`GroundStationError` that says what went wrong: wait for the heartbeat, upload / download /
+autopilot send; ``memory:NAME``: a vehicle in this process, ``hal.mavlink_memory``) and does
+what a ground station does, each step answered or failed with a :class:`GroundStationError`
+that says what went wrong: wait for the heartbeat, upload / download /
 clear a mission (the MISSION_COUNT → MISSION_REQUEST_INT → MISSION_ITEM_INT → MISSION_ACK
 exchange, with the vehicle's requests answered as they come and the count re-sent when the
 vehicle is silent), set the mode by name (pymavlink's mode mapping for a submarine), arm and
@@ -43,7 +44,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from hal.mavlink import ARDUSUB_MODE_NUMBERS, mavlink2, mavutil
+from hal.mavlink import ARDUSUB_MODE_NUMBERS, mavlink2, open_connection
 from mission.items import Mission, MissionItem, result_name
 from mission.protocol import item_from_message, item_int_message
 
@@ -90,8 +91,8 @@ class VehicleLink:
         self.timeout_s = timeout_s
         self.retry_s = retry_s
         try:
-            self.conn = mavutil.mavlink_connection(url, source_system=source_system,
-                                                   source_component=GCS_COMPONENT_ID)
+            self.conn = open_connection(url, source_system=source_system,
+                                        source_component=GCS_COMPONENT_ID)
         except (OSError, ValueError, OverflowError) as exc:
             # OverflowError: a port beyond 65535 ("bind(): port must be 0-65535")
             raise GroundStationError(f"cannot open {url!r}: {exc}") from exc

@@ -18,9 +18,15 @@ autopilot still never import each other; this module wires them:
   timeout on the way: the run goes as fast as the two computations, and is deterministic for a
   seed (the same truth file to the bit as two processes whose frame 0 went out once:
   ``tests/test_one_process.py``);
-- the ground-station links stay what the options say (the runner's ground station listens on
-  UDP 127.0.0.1 in its own thread: its waits are on the wall clock, so where its commands land
-  in simulated time is not deterministic, in one process as in two).
+- the runner's ground station is in this process too, in its own thread, on an in-memory link
+  to the autopilot's ground-station endpoint (``--gcs memory:NAME``), and the two threads take
+  turns (:class:`_Turns`): the run steps only while the ground station waits for the vehicle,
+  and hands back at the frame whose packets reach it (or when its wait is over). They never
+  compete for the interpreter (Python's GIL: a ground station thread running beside the run
+  had to win it for every packet, fell behind the streams, and made the runs slower than two
+  processes), and the ground station sees the vehicle's messages at once. Its own timers
+  (heartbeat, the sticks' period, its timeouts) are on the wall clock, so where its commands
+  land in simulated time is not deterministic, in one process as in two.
 
 The thread's log records go to ``autopilot.log`` (loggers ``autopilot`` and ``hal``) and
 ``simulator.log`` (``sim_bridge``) in the run folder, only the run thread's own records, so
@@ -34,12 +40,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
+import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import autopilot.__main__ as autopilot_main
 import sim_bridge.__main__ as simulator_main
+from hal.mavlink_memory import MemoryLink
 
 STOP_TIMEOUT_S = 15.0
 """Wall seconds :meth:`OneProcess.close` waits for the run's thread to end."""
@@ -52,12 +60,13 @@ _FORMAT = "%(asctime)s %(name)s: %(message)s"
 
 
 def run_together(simulator_args: Sequence[str], autopilot_args: Sequence[str],
-                 stop: threading.Event) -> int:
+                 stop: threading.Event, checkpoint: Callable[[], None] | None = None) -> int:
     """Run the simulator (``python -m sim_bridge``'s options ``simulator_args``) and the
     autopilot (``python -m autopilot``'s ``autopilot_args``) in this thread, frame by frame,
     until the simulator's duration ends, the autopilot's run ends (its ``--duration``) or
     ``stop`` is set; returns the simulator's exit code. Both must be ``--lockstep`` and name
-    the same CAN bus (``virtual:NAME``) and sensor link (``memory:NAME``).
+    the same CAN bus (``virtual:NAME``) and sensor link (``memory:NAME``). ``checkpoint`` is
+    called before each of the autopilot's iterations (a ground station's turn: it may wait).
 
     Raises :class:`autopilot.__main__.StartError` when the autopilot cannot start, ValueError
     when a side is not in lockstep, SystemExit (status 2) for options either side refuses."""
@@ -71,6 +80,8 @@ def run_together(simulator_args: Sequence[str], autopilot_args: Sequence[str],
 
         def respond() -> None:
             """The autopilot's iteration on the frame just sent (Vehicle.run's loop body)."""
+            if checkpoint is not None:
+                checkpoint()
             if stop.is_set() or until(vehicle):
                 stop.set()
                 return
@@ -79,6 +90,47 @@ def run_together(simulator_args: Sequence[str], autopilot_args: Sequence[str],
         code = simulator_main.simulate(sim_args, stop=stop, respond=respond)
         flight.log_end()
     return code
+
+
+class _Turns:
+    """A ground station's thread and the run's thread taking turns (see the module doc): the
+    run steps while the ground station waits in :meth:`wait`, and pauses at its next
+    :meth:`checkpoint` once the ground station's packet has come or its wait is over."""
+
+    def __init__(self, stop: threading.Event) -> None:
+        self.stop = stop
+        self.attached = False
+        self._changed = threading.Condition()
+        self._run_turn = False
+        self._ready: Callable[[], bool] = lambda: False
+        self._until_s = 0.0
+
+    def wait(self, ready: Callable[[], bool], timeout_s: float) -> bool:
+        """The ground station's wait (its link's ``select``): the run's turn until ``ready()``
+        or ``timeout_s`` (wall clock) has passed; returns ``ready()``."""
+        with self._changed:
+            self._ready, self._until_s = ready, time.monotonic() + timeout_s
+            self._run_turn = True
+            self._changed.notify_all()
+            self._changed.wait_for(lambda: not self._run_turn, timeout_s)
+            self._run_turn = False
+        return ready()
+
+    def checkpoint(self) -> None:
+        """The run's thread, before each iteration: hand back when the ground station's wait
+        is over, and wait for its next (or the stop); nothing while none is attached."""
+        if not self.attached:
+            return
+        with self._changed:
+            if self._run_turn and (self._ready() or time.monotonic() >= self._until_s):
+                self._run_turn = False
+                self._changed.notify_all()
+            self._changed.wait_for(lambda: self._run_turn or self.stop.is_set())
+
+    def release(self) -> None:
+        """Wake the run's thread (after the stop was set)."""
+        with self._changed:
+            self._changed.notify_all()
 
 
 class _ThisThread(logging.Filter):
@@ -127,9 +179,16 @@ class OneProcess:
     def __init__(self, folder: Path) -> None:
         self.folder = folder
         self.stop_event = threading.Event()
+        self._turns = _Turns(self.stop_event)
         self._thread: threading.Thread | None = None
         self._ended: str | None = None
         self._stopping = False
+
+    def attach(self, connection: MemoryLink) -> None:
+        """Take turns with the ground station on ``connection`` (its end of the in-memory
+        ground-station link): from now on the run steps only while it waits."""
+        connection.waiter = self._turns.wait
+        self._turns.attached = True
 
     def launch(self, simulator_args: Sequence[str], autopilot_args: Sequence[str]) -> None:
         """Start the run (:func:`run_together`) in its thread."""
@@ -140,7 +199,8 @@ class OneProcess:
     def _run(self, simulator_args: Sequence[str], autopilot_args: Sequence[str]) -> None:
         with _run_logs(self.folder):
             try:
-                code = run_together(simulator_args, autopilot_args, self.stop_event)
+                code = run_together(simulator_args, autopilot_args, self.stop_event,
+                                    self._turns.checkpoint)
                 self._ended = f"simulator exited with code {code}"
             except autopilot_main.StartError as exc:
                 logging.getLogger("autopilot").error("%s: %s", autopilot_main.PROG, exc)
@@ -169,6 +229,7 @@ class OneProcess:
         RuntimeError if it has not ended within :data:`STOP_TIMEOUT_S`."""
         self._stopping = True
         self.stop_event.set()
+        self._turns.release()
         if self._thread is not None:
             self._thread.join(STOP_TIMEOUT_S)
             if self._thread.is_alive():

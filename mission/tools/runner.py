@@ -1,15 +1,17 @@
-"""The scenario runner: one simulator and one autopilot process, a mission flown, its results.
+"""The scenario runner: one simulator and one autopilot, a mission flown, its results.
 
 Imports ``hal`` and ``mission`` only; the simulator (``python -m sim_bridge``) and the autopilot
-(``python -m autopilot``) are processes it launches, never modules it imports. One run:
+(``python -m autopilot``) are processes it launches, never modules it imports, or, with
+``RunOptions.one_process``, both run in this process through
+:mod:`mission.tools.one_process` (imported only then), on the same options. One run:
 
 1. the run folder gets what the run is made of: the vehicle description (with the scenario's
    thrust limit written in, when it has one), the simulator's scenario, the mission;
 2. a CAN bus of the run's own (see :func:`choose_can`) and free loopback ports for the sensor
-   link, the ground-station link and the simulator's control port, so runs side by side never
-   hear each other;
-3. the autopilot, then the simulator, in lockstep (or real time with ``realtime``); their logs go
-   to ``autopilot.log`` and ``simulator.log``;
+   link and the ground-station link (one process: in-memory links of the run's own) and the
+   simulator's control port, so runs side by side never hear each other;
+3. the autopilot, then the simulator, in lockstep (or real time with ``realtime``, two processes
+   only); their logs go to ``autopilot.log`` and ``simulator.log``;
 4. over MAVLink as a ground station would: wait for the heartbeat, upload the mission, set the
    scenario's parameters, arm, MISSION_START; follow MISSION_CURRENT / MISSION_ITEM_REACHED and
    the STATUSTEXTs (a tqdm bar over simulated time, closed at 100 % of what was run), holding
@@ -254,6 +256,9 @@ class _TwoProcesses(Processes):
         super().__init__(folder)
         self.python, self.env = python, env
 
+    def attach(self, connection: Any) -> None:
+        """Nothing: the ground station on ``connection`` and the processes run side by side."""
+
     def launch(self, simulator_args: Sequence[str], autopilot_args: Sequence[str]) -> None:
         """The autopilot, then the simulator, each with its options."""
         self.start("autopilot", [self.python, "-m", "autopilot", *autopilot_args], self.env)
@@ -384,16 +389,19 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     if options.one_process and options.realtime:
         raise RunError(f"{scenario.name}: a one-process run is lockstep (no --realtime)")
     can, can_note = choose_can(options.can, one_process=options.one_process)
-    gcs_port, control_port = free_port(), free_port()
+    control_port = free_port()
     if options.one_process:
-        listen = send = f"memory:ukwial-{uuid.uuid4().hex[:12]}"
+        name = f"ukwial-{uuid.uuid4().hex[:12]}"
+        listen = send = f"memory:{name}"
+        vehicle_gcs = ground = f"memory:{name}-gcs"
     else:
-        sensor_port = free_port()
+        sensor_port, gcs_port = free_port(), free_port()
         listen, send = f"udpin:127.0.0.1:{sensor_port}", f"udpout:127.0.0.1:{sensor_port}"
+        vehicle_gcs, ground = f"udpout:127.0.0.1:{gcs_port}", f"udpin:127.0.0.1:{gcs_port}"
     lockstep = [] if options.realtime else ["--lockstep"]
     autopilot_args = ["--vehicle", str(vehicle_path), "--can", can, "--sensor-link", listen,
                       "--params", str(folder / "params.parm"), "--log-dir", str(folder),
-                      "--gcs", f"udpout:127.0.0.1:{gcs_port}", *lockstep]
+                      "--gcs", vehicle_gcs, *lockstep]
     seed = scenario.seed if options.seed is None else options.seed
     simulator_args = ["--vehicle", str(vehicle_path), "--can", can, "--sensor-link", send,
                       "--scenario", str(sim_scenario), "--seed", str(seed),
@@ -410,10 +418,10 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     flown_mode = ARDUSUB_MODE_NUMBERS["AUTO" if pilot is None else pilot.mode.upper()]
     with ExitStack() as stack:
         procs = stack.enter_context(_processes(folder, options))
-        link = VehicleLink(f"udpin:127.0.0.1:{gcs_port}", timeout_s=PROCESS_START_TIMEOUT_S,
-                           on_message=flight.take)
+        link = VehicleLink(ground, timeout_s=PROCESS_START_TIMEOUT_S, on_message=flight.take)
         stack.callback(link.close)
         link.log_to(folder / "ground.tlog")
+        procs.attach(link.conn)
         procs.launch(simulator_args, autopilot_args)
         try:
             link.connect()

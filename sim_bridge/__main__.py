@@ -346,9 +346,9 @@ def simulate(args: argparse.Namespace, *, stop: threading.Event | None = None,
     ends or it is stopped; returns the exit code (:data:`EXIT_CODES`). ``stop``: the caller's
     event that ends the run (default: SIGINT and SIGTERM, whose handlers need the main thread,
     and the control port's line on stdout; given ``stop``, the process is the caller's and the
-    port is only logged);
-    ``respond``: lockstep, called after each frame's sensors went out: the autopilot's iteration
-    when both run in one process (:class:`~sim_bridge.drivers.LockstepDriver`)."""
+    port is only logged); ``respond``: lockstep, called after each frame's sensors went out: the
+    autopilot's iteration when both run in one process
+    (:class:`~sim_bridge.drivers.LockstepDriver`)."""
     try:
         vehicle = load_vehicle(args.vehicle)
         count = len(vehicle.thrusters)

@@ -215,10 +215,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 log_path=run_dir / "can.asc" if run_dir else None))
         except (SensorReceiverError, CanBusError, OSError, ValueError) as exc:
             return _fail(str(exc))
+        estimator = Estimator(EstimatorConfig.from_params(params))
         vehicle = build_vehicle(
             description, params, clock, sensors=sensors, thrusters=thrusters,
-            origin=args.origin,
-            estimator=Estimator(EstimatorConfig.from_params(params)),
+            origin=args.origin, estimator=estimator,
             monitor=ThrusterMonitor(description, MonitorConfig.from_params(params)),
             log_dir=run_dir)
         if vehicle.recorder is not None:
@@ -246,7 +246,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _run(vehicle, stop, args.mode, args.arm, args.duration,
              lambda: links.face.reboot_requested)
         log.info("stopped at t=%.3f s after %d iterations", clock.now_s(), vehicle.iterations)
-        _log_counters(thrusters, sensors, vehicle.estimator)
+        _log_counters(thrusters, sensors, estimator)
         rebooting = links.face.reboot_requested
     if rebooting:
         log.info("restarting on the ground station's PREFLIGHT_REBOOT_SHUTDOWN")

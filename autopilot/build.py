@@ -3,9 +3,9 @@
 Imports every ``autopilot`` part and ``hal``, ``mission``; never ``sim_bridge``. The one place
 that builds the loop's parts (allocator, controller, failsafes, thrust-limit watch, joystick,
 effectiveness fit, dither, thruster health, modes and their context, the commander, the loop
-log), the one place that reads the registry for the pure modules (each gets its config from
-``XConfig.from_params(registry)``, again whenever a parameter changes) and the one list of every
-module's ``PARAMETERS``.
+log, the DVL aiding watch around the estimator), the one place that reads the registry for the
+pure modules (each gets its config from ``XConfig.from_params(registry)``, again whenever a
+parameter changes) and the one list of every module's ``PARAMETERS``.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from autopilot import (
 )
 from autopilot import estimator as estimator_module
 from autopilot import sensors as sensors_module
+from autopilot.aiding import AidingWatch
 from autopilot.allocation import ThrustAllocator
 from autopilot.allocation_config import AllocationConfig
 from autopilot.control import controller
@@ -112,7 +113,9 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
                   log_dir: str | Path | None = None) -> Vehicle:
     """A vehicle on ``sensors`` (a SensorReceiver) and ``thrusters`` (the Thrusters seam) with
     the parts configured from ``params``; ``origin`` the local frame's (latitude, longitude)
-    deg; ``log_dir`` gets the loop log (``loop.csv``, ``events.csv``)."""
+    deg; ``log_dir`` gets the loop log (``loop.csv``, ``events.csv``). The loop's estimator is
+    ``estimator`` inside an :class:`~autopilot.aiding.AidingWatch` (the DVL's loss and return
+    said to the pilot)."""
     geo = GeodeticOrigin(float(origin[0]), float(origin[1]))
     events = EventQueue()
     alloc = AllocationConfig.from_params(params)
@@ -143,7 +146,8 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
     params.on_change(_reconfigure(_Configured(params, control, failsafes, thrust_limit,
                                               joystick, effectiveness, dither, ctx,
                                               tracker)))
-    return Vehicle(params, clock, sensors=sensors, thrusters=thrusters, estimator=estimator,
+    return Vehicle(params, clock, sensors=sensors, thrusters=thrusters,
+                   estimator=AidingWatch(estimator, events, clock),
                    allocator=allocator, controller=control, health=health,
                    failsafes=failsafes, thrust_limit=thrust_limit, dither=dither,
                    commands=commands, ctx=ctx, events=events, recorder=recorder,

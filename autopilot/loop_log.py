@@ -8,7 +8,10 @@ or :func:`read_loop_log`; ``python -m autopilot.plot_log RUN_DIR`` draws it.
 
 Columns: ``t_s`` (the loop clock at the iteration's start, µs resolution), ``mode``,
 ``armed``; the estimate ``north_m east_m depth_m roll pitch yaw``
-(rad) ``u v w`` (m/s) ``r`` (rad/s) ``pos_ok``; setpoints ``sp_depth_m sp_yaw sp_north_m
+(rad) ``u v w`` (m/s) ``r`` (rad/s) ``pos_ok``, its 1σ ``pos_sigma_m`` (the larger principal
+axis of the horizontal position's covariance, m) ``vel_sigma_m_s`` (the largest body velocity
+σ) ``depth_sigma_m`` ``yaw_sigma`` (rad) and the other health flags ``vel_ok depth_ok yaw_ok``
+(what EKF_STATUS_REPORT and the EKF failsafe read); setpoints ``sp_depth_m sp_yaw sp_north_m
 sp_east_m sp_vn sp_ve`` (NaN where not held); ``tau_d_X…tau_d_N`` demanded and ``tau_a_X…
 tau_a_N`` achieved (N, N·m, body); ``scale``; ``thrust_1…thrust_n`` (N); ``eff_1…eff_n``
 (each thruster's estimated effectiveness, 1 where not judged) and ``eff_sigma_1…eff_sigma_n``
@@ -65,8 +68,10 @@ class LoopLog:
         self._event_rows = csv.writer(self._events)
         self._rows.writerow(
             ["t_s", "mode", "armed", "north_m", "east_m", "depth_m", "roll", "pitch", "yaw",
-             "u", "v", "w", "r", "pos_ok", "sp_depth_m", "sp_yaw", "sp_north_m", "sp_east_m",
-             "sp_vn", "sp_ve"] + [f"tau_d_{d}" for d in _DOFS] + [f"tau_a_{d}" for d in _DOFS]
+             "u", "v", "w", "r", "pos_ok", "pos_sigma_m", "vel_sigma_m_s", "depth_sigma_m",
+             "yaw_sigma", "vel_ok", "depth_ok", "yaw_ok", "sp_depth_m", "sp_yaw", "sp_north_m",
+             "sp_east_m", "sp_vn", "sp_ve"]
+            + [f"tau_d_{d}" for d in _DOFS] + [f"tau_a_{d}" for d in _DOFS]
             + ["scale"] + [f"thrust_{i + 1}" for i in range(thruster_count)]
             + [f"eff_{i + 1}" for i in range(thruster_count)]
             + [f"eff_sigma_{i + 1}" for i in range(thruster_count)]
@@ -88,7 +93,9 @@ class LoopLog:
         vn, ve = sp.vel_north_m_s, sp.vel_east_m_s
         row = [snapshot.mode, int(snapshot.armed), e.north_m, e.east_m,
                e.depth_m, e.roll_rad, e.pitch_rad, e.yaw_rad, e.u_m_s, e.v_m_s, e.w_m_s,
-               e.r_rad_s, int(e.position_ok), _opt(sp.depth_m), _opt(sp.yaw_rad),
+               e.r_rad_s, int(e.position_ok), e.position_sigma_m, e.velocity_sigma_m_s,
+               e.depth_sigma_m, e.heading_sigma_rad, int(e.velocity_ok), int(e.depth_ok),
+               int(e.heading_ok), _opt(sp.depth_m), _opt(sp.yaw_rad),
                _opt(sp.north_m), _opt(sp.east_m), vn, ve]
         row += result.tau_demanded.tolist() + result.tau_achieved.tolist() + [result.scale]
         row += list(snapshot.thrusts_n)

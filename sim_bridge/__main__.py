@@ -239,7 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="SENSOR:MODE[=V]@START[-END]",
                    help="a sensor fault over simulated time; repeatable: usbl:outage, "
                         "usbl:outlier=METRES, dvl:outage, dvl:lost, dvl:stuck, mag:step=DEGREES, "
-                        "depth:spike=METRES (e.g. usbl:outlier=30@40-45; no END: to the end)")
+                        "depth:spike=METRES (e.g. usbl:outlier=30@40-45; no END: to the end); "
+                        "added to the scenario's sensor_faults")
     p.add_argument("--dvl-dropouts", type=number("per s", minimum=0.0), default=None,
                    metavar="PER_S",
                    help="mean DVL bottom-lock losses per second (default: 0, none)")
@@ -281,7 +282,7 @@ def config_from_args(args: argparse.Namespace, thruster_count: int,
         physics_rate_hz=args.physics_rate,
         loop_rate_hz=args.physics_rate if args.loop_rate is None else args.loop_rate,
         seed=seed, eta0=eta0, current=SeaCurrent(segments), faults=tuple(faults),
-        sensors=sensors, sensor_faults=tuple(args.sensor_fault),
+        sensors=sensors, sensor_faults=scenario.sensor_faults + tuple(args.sensor_fault),
         record_truth=args.truth is not None, truth_every=args.truth_every,
         damping_scale=damping,
         model_error=args.model_error if args.model_error is not None else (

@@ -1,5 +1,5 @@
 """Simulator scenario files (TOML): start pose, sea current, buoyancy offset, model error,
-seabed, faults, sensor settings, seed.
+seabed, faults, sensor faults, sensor settings, seed.
 
 Imports ``sim_bridge`` model modules only; never ``autopilot``. Every key is checked: an unknown
 key or a bad value raises :class:`SimulatorScenarioError` naming the file and the key. Example::
@@ -31,6 +31,9 @@ key or a bad value raises :class:`SimulatorScenarioError` naming the file and th
     at_s = 120.0             # degraded (with factor = 0..1) stuck
     # factor = 0.5
 
+    sensor_faults = ["dvl:lost@300-360", "usbl:outage@20"]   # sim_bridge.sensor_faults'
+                             # text form; --sensor-fault adds to these
+
     [seabed]                 # sim_bridge.seabed: depth_m alone is flat; with grade and
     depth_m = 12.0           # toward_deg a slope (m per m, deepening toward that heading);
     grade = 0.05             # or file = "bed.csv" (a depth grid, relative to this file)
@@ -60,6 +63,7 @@ from sim_bridge.buoyancy import BuoyancyError, BuoyancyStep
 from sim_bridge.current import CurrentError, CurrentSegment
 from sim_bridge.faults import Fault, FaultError, parse_fault
 from sim_bridge.seabed import FlatSeabed, GridSeabed, Seabed, SeabedError, SlopedSeabed
+from sim_bridge.sensor_faults import SensorFault, SensorFaultError, parse_sensor_fault
 from sim_bridge.sensors import SensorConfig
 
 
@@ -81,6 +85,7 @@ class Scenario:
     buoyancy: tuple[BuoyancyStep, ...] = ()
     model_error: float | None = None
     seabed: Seabed | None = None
+    sensor_faults: tuple[SensorFault, ...] = ()
 
     def sensors(self, base: SensorConfig | None = None) -> SensorConfig:
         """``base`` (default settings) with this scenario's ``[sensors]`` values."""
@@ -88,7 +93,7 @@ class Scenario:
 
 
 _TOP = {"seed", "duration_s", "start", "current", "fault", "sensors", "damping_scale",
-        "buoyancy", "model_error", "seabed"}
+        "buoyancy", "model_error", "seabed", "sensor_faults"}
 T = TypeVar("T")
 
 _BUOYANCY = {"offset_n", "start_s"}
@@ -196,7 +201,19 @@ def parse_scenario(data: dict[str, Any], source: str, thruster_count: int) -> Sc
         raise SimulatorScenarioError(f"{source}: sensors: {exc}") from exc
     return Scenario(seed, duration, eta0, tuple(segments), tuple(faults), overrides, damping,
                     tuple(sorted(buoyancy, key=lambda b: b.start_s)), model_error,
-                    _seabed(source, data["seabed"]) if "seabed" in data else None)
+                    _seabed(source, data["seabed"]) if "seabed" in data else None,
+                    _sensor_faults(source, data.get("sensor_faults", [])))
+
+
+def _sensor_faults(source: str, value: Any) -> tuple[SensorFault, ...]:
+    """``sensor_faults``: a list of texts in :mod:`sim_bridge.sensor_faults`' form."""
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise SimulatorScenarioError(f"{source}: sensor_faults: must be a list of texts such as "
+                                     f"\"dvl:lost@300-360\"")
+    try:
+        return tuple(parse_sensor_fault(text) for text in value)
+    except SensorFaultError as exc:
+        raise SimulatorScenarioError(f"{source}: sensor_faults: {exc}") from exc
 
 
 def _steps(source: str, data: dict[str, Any], key: str, allowed: set[str],

@@ -135,6 +135,10 @@ class Simulator:
                  "buoyancy_steps": [[b.start_s, b.offset_n] for b in c.buoyancy.steps],
                  "current_segments": [[g.start_s, g.speed_m_s, g.direction_deg]
                                       for g in c.current.segments],
+                 "sensor_faults": [{"text": f.describe(), "sensor": f.sensor, "mode": f.mode,
+                                    "start_s": f.start_s,
+                                    "end_s": f.end_s if math.isfinite(f.end_s) else None}
+                                   for f in c.sensor_faults],
                  "fault_modes": {m.name.lower(): int(m) for m in FaultMode}},
                 every=c.truth_every, seabed=c.seabed)
         self._apply_due_faults()

@@ -20,7 +20,9 @@ fault           (N, n)    ``FaultMode`` code per thruster (0 healthy)
 thruster_names  (n,)      names from the vehicle description
 fault_events    (k,)      faults applied, in text form (``3:dead@120``)
 meta            ()        JSON text: vehicle, seed, rates, start pose, current segments
-                          ([start_s, speed m/s, toward °]), fault mode names and codes
+                          ([start_s, speed m/s, toward °]), fault mode names and codes,
+                          sensor faults (``sensor_faults``: ``text`` as ``dvl:lost@300-360``,
+                          ``sensor``, ``mode``, ``start_s``, ``end_s``, null: to the end)
 altitude_m      (N,)      over a seabed only: its depth under the vehicle less the depth (m)
 =============== ========= ===================================================================
 

@@ -15,6 +15,7 @@ exits 1; bad usage exits 2; Ctrl-C exits 130.
   monitor                 live: mode, armed, waypoint and distance, cross-track, thrusters
   fault N:MODE --control PORT   inject a fault into a running simulator (its --control port)
   run SCENARIO            simulator + autopilot + this ground station: a whole run, scored
+                          (--param NAME=VALUE over the scenario's [params], repeatable)
   compare RUN_DIR...      finished runs side by side (markdown table; others skipped)
   campaign                fault campaign on a process pool or a Dask cluster
   demo                    the paper's experiment: nominal, thruster 3 off, thruster 3 failing
@@ -24,6 +25,7 @@ exits 1; bad usage exits 2; Ctrl-C exits 130.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import signal
 import socket
@@ -89,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="an extra fault (repeatable)")
     run.add_argument("--seed", type=integer(minimum=0), help="noise seed instead of the scenario's")
     run.add_argument("--can", default="auto", metavar="SPEC", help="CAN bus (default auto)")
+    run.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                     help="an autopilot parameter for the run over the scenario's [params]; "
+                          "repeatable (e.g. a feature off for a comparison)")
     compare = sub.add_parser("compare", help="runs side by side")
     compare.add_argument("runs", nargs="+", type=Path)
     campaign = sub.add_parser("campaign", help="fault campaign")
@@ -254,10 +259,27 @@ def _fault(args: argparse.Namespace) -> int:
     return 0 if answer.startswith("ok") else EXIT_FAILED
 
 
+def _param_overrides(texts: list[str]) -> dict[str, float]:
+    """``run --param NAME=VALUE`` texts → {NAME: value}; :class:`ParamInputError` naming a text
+    without ``=`` or with a bad value."""
+    overrides = {}
+    for text in texts:
+        name, equals, value = text.partition("=")
+        if not equals or not name.strip():
+            raise ParamInputError(f"--param {text!r}: expected NAME=VALUE, e.g. FS_EKF_ACTION=0")
+        overrides[name.strip()] = param_value(name.strip(), value.strip())
+    return overrides
+
+
 def _run(args: argparse.Namespace) -> int:
     from mission.tools.report import report_run
     from mission.tools.runner import RunOptions, run_scenario
+    try:
+        overrides = _param_overrides(args.param)
+    except ParamInputError as exc:
+        return usage_error(f"{PROG} run", str(exc))
     scenario = load_scenario(args.scenario)
+    scenario = dataclasses.replace(scenario, params={**scenario.params, **overrides})
     out = args.out or Path("runs") / scenario.name
     results = run_scenario(scenario, RunOptions(out_dir=out, realtime=args.realtime,
                                                 faults=args.fault, seed=args.seed, can=args.can))

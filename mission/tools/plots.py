@@ -8,7 +8,11 @@ folder:
   them depth (desired, the leg's; real), its deviation, the heave τ Z and the moments τ K, M, so
   a depth or attitude lost to saturation is seen at a glance;
 - ``track.png``: the x–y plane (x north up, y east right, as the paper draws it) with the
-  waypoints, the path flown and where each fault was injected.
+  waypoints, the path flown and where each fault was injected;
+- ``estimate.png`` (:func:`plot_estimate`, where the run has a loop log): the autopilot's
+  estimate of north and east against the truth with the filter's 3σ band (its horizontal
+  position σ, the larger principal axis, on each axis: a bound on either), and the horizontal
+  error against 3σ, the DVL outages shaded.
 
 "Desired" is the point of the current leg nearest the vehicle and the leg's heading: the
 reference the track-keeping controller follows. ψ real is drawn unwrapped and ψ desired beside
@@ -29,6 +33,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 
 from hal.frames import heading_pair_deg  # noqa: E402
+from mission.tools.estimate_error import EstimateTrack, position_errors  # noqa: E402
 from mission.tools.results import Waypoint, track_errors  # noqa: E402
 
 
@@ -140,3 +145,41 @@ def _plot_plane(truth: Any, track: Sequence[Waypoint], folder: Path, *, title: s
     fig.savefig(plane, dpi=90)
     plt.close(fig)
     return plane
+
+
+def plot_estimate(truth: Any, estimate: EstimateTrack, folder: Path, *, title: str,
+                  window: tuple[float, float],
+                  outages: Sequence[tuple[float, float]] = ()) -> Path:
+    """Write ``estimate.png`` (see the module docstring) over ``window`` (sim s, drawn from its
+    start); returns its path."""
+    keep = (estimate.t_s >= window[0]) & (estimate.t_s <= window[1])
+    t_est = estimate.t_s[keep]
+    t = t_est - window[0]
+    north = np.interp(t_est, truth["t_s"], truth["eta"][:, 0])
+    east = np.interp(t_est, truth["t_s"], truth["eta"][:, 1])
+    band = 3.0 * estimate.sigma_m[keep]
+    error = position_errors(estimate, truth["t_s"], truth["eta"])[keep]
+    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    for ax, real, est, label in ((axes[0], north, estimate.north_m[keep], "x (north)"),
+                                 (axes[1], east, estimate.east_m[keep], "y (east)")):
+        ax.fill_between(t, est - band, est + band, color="tab:orange", alpha=0.25,
+                        label="estimate ± 3σ")
+        ax.plot(t, est, color="tab:orange", label="estimate")
+        ax.plot(t, real, "--", color="tab:blue", label="truth")
+        ax.set_ylabel(f"{label} [m]")
+    axes[2].plot(t, error, label="|estimate − truth| (horizontal)")
+    axes[2].plot(t, band, "--", label="3σ")
+    axes[2].set_ylabel("error [m]")
+    axes[2].set_yscale("symlog", linthresh=1.0)
+    axes[2].set_xlabel("t [s]")
+    for ax in axes:
+        for start, end in outages:
+            ax.axvspan(start - window[0], end - window[0], color="grey", alpha=0.2)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axes[0].set_title(f"{title}\n(grey: DVL outage)" if outages else title)
+    fig.tight_layout()
+    path = folder / "estimate.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

@@ -21,8 +21,9 @@ Imports ``hal`` and ``mission`` only; the simulator (``python -m sim_bridge``) a
    the timeout, a process dies);
 5. stop cleanly (disarm, SIGTERM to the simulator, which writes its truth file, then to the
    autopilot) — also on Ctrl-C or when either process crashes (its last log lines are shown);
-6. score the run from the truth file (:mod:`mission.tools.results`) into ``results.json``,
-   plots and a summary; a pilot's run over a seabed is scored by its altitude
+6. score the run from the truth file (:mod:`mission.tools.results`; the estimate's error
+   against it, from the autopilot's loop log: :mod:`mission.tools.estimate_error`) into
+   ``results.json``, plots and a summary; a pilot's run over a seabed is scored by its altitude
    (:func:`score_pilot_run`; no plots).
 """
 
@@ -57,9 +58,10 @@ from mission.files import load_mission_file, shipped_mission_path
 from mission.geodesy import DEFAULT_ORIGIN, local_ned_of_item
 from mission.items import Mission, has_position
 from mission.tools import results as scoring
+from mission.tools.estimate_error import dvl_outages, read_estimate, run_estimate_figures
 from mission.tools.fault_names import blamed_thrusters, named_modes
 from mission.tools.ground import GroundStationError, VehicleLink
-from mission.tools.plots import plot_run
+from mission.tools.plots import plot_estimate, plot_run
 from mission.tools.report import write_summary
 from mission.tools.scenario import PilotRun, RunScenario
 
@@ -461,9 +463,14 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     if pilot is not None:
         write_summary(folder, results)
         return results
-    plot_run(np.load(truth_path), track_of(mission, scenario.simulator.get("start", {})), folder,
-             title=f"{scenario.name}: {scenario.description}",
-             window=(mission_start_s, end_sim_s), faults=results["faults"])
+    truth = np.load(truth_path)
+    title = f"{scenario.name}: {scenario.description}"
+    plot_run(truth, track_of(mission, scenario.simulator.get("start", {})), folder,
+             title=title, window=(mission_start_s, end_sim_s), faults=results["faults"])
+    estimate = read_estimate(folder)
+    if estimate is not None:
+        plot_estimate(truth, estimate, folder, title=title, window=(mission_start_s, end_sim_s),
+                      outages=dvl_outages(json.loads(str(truth["meta"])), end_sim_s))
     write_summary(folder, results)
     return results
 
@@ -499,6 +506,7 @@ def score_run(scenario: RunScenario, vehicle: VehicleDescription, mission: Missi
         "saturated_fraction": scoring.saturated_fraction(thrust, lower, upper),
         "energy_wh": scoring.energy_wh(power_t, power_w),
         "items_reached": sorted({seq for _, seq in flight.reached}),
+        **run_estimate_figures(options.out_dir, truth, (start_sim_s, end_sim_s or t[-1])),
     }
 
 
@@ -521,6 +529,7 @@ def _run_record(scenario: RunScenario, vehicle_name: str, options: RunOptions,
         "blamed": blamed_thrusters((text for _, text in flight.texts),
                                    (f["thruster"] for f in faults)),
         "events": [{"t_s": ts, "text": text} for ts, text in flight.texts],
+        "params": dict(scenario.params),
     }
 
 
@@ -550,6 +559,8 @@ def score_pilot_run(scenario: RunScenario, pilot: PilotRun, truth_path: Path, fl
         **figures,
         "depth_range_m": [float(eta[:, 2].min()), float(eta[:, 2].max())] if len(eta) else [],
         "distance_m": float(np.hypot(*(eta[-1, :2] - eta[0, :2]))) if len(eta) else 0.0,
+        **run_estimate_figures(options.out_dir, truth, (start_sim_s + pilot.settle_s,
+                                                        end_sim_s or t[-1])),
     }
 
 

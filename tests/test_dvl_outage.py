@@ -1,0 +1,217 @@
+"""The EKF's health through DVL outages (issue 26 item 4), closed loop on the real simulator.
+
+- In one process (:class:`tests.closed_loop.ClosedLoop`, every step seen): POSHOLD with the
+  USBL gone and the DVL's bottom lock lost for 10, 60 (and, marked ``long``, 300) s, with
+  FS_EKF_ACTION 3 (depth hold, as a pilot would set it: in POSHOLD on a filter that only coasts,
+  the position loop chases the estimate's drift and carried the vehicle 130 m off in 60 s,
+  with the error at 3.3σ). The filter's position σ grows through the outage and the true error
+  (the simulator's state) stays inside 3σ; the pilot hears "EKF3 IMU0 DVL lost" a second after
+  the last fused report and "... regained" at the first one after; the EKF failsafe fires
+  exactly ``EKF_DEBOUNCE_S`` after the σ passed FS_EKF_THRESH × WP_RADIUS and never before
+  (the health flags' own limits, EK3_POS_OK_M and EK3_VEL_OK_M_S, are opened so that the σ
+  threshold is the one criterion under test; the failsafe's other inputs are tested in
+  ``test_failsafe.py``). Whether it fires in the 10 s outage depends on how fast the filter's
+  σ grows (today: it does, 4.3 s into it).
+- As processes with a pymavlink ground station (:class:`tests.stack.Stack`): the same
+  STATUSTEXTs reach the client, and every EKF_STATUS_REPORT it reads matches the filter's state
+  in the autopilot's loop log at that time (flags and σ); its velocity variance grows while the
+  DVL is lost and shrinks when it is back, its position variance grows while it is lost.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from autopilot.aiding import DVL_LOST_S, DVL_LOST_TEXT
+from autopilot.failsafe import EKF_DEBOUNCE_S
+from autopilot.loop_log import read_loop_log
+from hal.mavlink import mavlink2
+from mission.tools.estimate_error import loop_log_path
+from tests.closed_loop import ClosedLoop
+from tests.stack import Stack
+
+USBL_GONE_S = 8.0
+"""The USBL's last fixes come before this (s): the position is dead-reckoned after it."""
+LOST_S = 10.0
+"""The DVL's bottom lock is lost from this time (s) on for the outage's length."""
+AFTER_S = 3.0
+"""How long each run goes on after the DVL is back (s)."""
+DVL_PERIOD_S = 0.2
+"""The simulated DVL's report interval (5 Hz)."""
+HEALTH_OPEN = {"EK3_POS_OK_M": 50.0, "EK3_VEL_OK_M_S": 2.0}
+"""The health flags' limits opened (see the module docstring)."""
+
+
+def _outage_run(tmp_path: Path, outage_s: float) -> dict[str, Any]:
+    """POSHOLD through a DVL outage of ``outage_s`` with no USBL: every step's time, the
+    filter's position σ, the true horizontal error, whether the EKF failsafe is active and the
+    flags are healthy; the events; the failsafe's σ limit (m)."""
+    loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 0, "FS_EKF_ACTION": 3,
+                                        **HEALTH_OPEN},
+                      sensor_faults=[f"usbl:outage@{USBL_GONE_S:g}",
+                                     f"dvl:lost@{LOST_S:g}-{LOST_S + outage_s:g}"])
+    rows: list[tuple[float, float, float, bool, bool]] = []
+
+    def note(v: Any) -> None:
+        e, s = v.snapshot.estimate, loop.sim.plant.state
+        rows.append((v.clock.now_s(), e.position_sigma_m,
+                     math.hypot(e.north_m - s[0], e.east_m - s[1]),
+                     "ekf" in v.failsafes.active, e.position_ok and e.velocity_ok))
+
+    try:
+        v = loop.vehicle
+        assert loop.settle() < USBL_GONE_S
+        assert v.commands.arm().accepted and v.commands.set_mode("POSHOLD").accepted
+        loop.run_until(LOST_S + outage_s + AFTER_S, note)
+        limit = v.failsafes.config.ekf_sigma_limit_m
+        events = v.events.drain()
+        mode = v.commands.mode.name
+        assert v.commands.armed
+    finally:
+        loop.close()
+    t, sigma, error, fired, healthy = (np.array(c) for c in zip(*rows, strict=True))
+    return {"t": t, "sigma": sigma, "error": error, "fired": fired, "healthy": healthy,
+            "events": events, "limit": limit, "mode": mode}
+
+
+def _check_outage(run: dict[str, Any], outage_s: float) -> str:
+    """The assertions of the module docstring on one :func:`_outage_run`; a line of figures."""
+    t, sigma, error, fired, limit = run["t"], run["sigma"], run["error"], run["fired"], \
+        run["limit"]
+    back_s = LOST_S + outage_s
+    lost = (t >= LOST_S) & (t < back_s)
+    # σ grows while the DVL is lost, and the true error stays inside 3σ (the truth says how
+    # much the filter is off; an honest filter knows it)
+    assert np.all(np.diff(sigma[lost]) >= -1e-9) and sigma[lost][-1] > 2.0 * sigma[lost][0]
+    assert np.all(error <= 3.0 * sigma + 0.05), float(np.max(error - 3.0 * sigma))
+    end = int(np.searchsorted(t, back_s))
+    # the pilot hears the DVL lost a second after its last fused report, regained at the next
+    texts = [(e.time_s, e.text) for e in run["events"]]
+    lost_at = [ts for ts, text in texts if text == DVL_LOST_TEXT]
+    back_at = [(ts, text) for ts, text in texts if text.startswith("EKF3 IMU0 DVL regained")]
+    assert len(lost_at) == 1 and len(back_at) == 1, texts
+    assert LOST_S - DVL_PERIOD_S + DVL_LOST_S - 1e-6 <= lost_at[0] <= LOST_S + DVL_LOST_S + 0.05
+    assert back_s <= back_at[0][0] <= back_s + DVL_PERIOD_S + 0.05
+    # "... regained after S s": from the last fused report before the outage to the first after
+    assert 0.0 <= float(back_at[0][1].split()[-2]) - outage_s <= 2 * DVL_PERIOD_S + 0.05
+    # the failsafe fires EKF_DEBOUNCE_S after σ passed the limit (and stayed past it), not before
+    over = sigma > limit
+    expected = None
+    for i in np.flatnonzero(over):
+        start = i
+        while start > 0 and over[start - 1]:
+            start -= 1
+        if t[i] - t[start] >= EKF_DEBOUNCE_S - 1e-9:
+            expected = i
+            break
+    first = int(np.argmax(fired)) if fired.any() else None
+    assert first == expected, (first, expected, limit)
+    # until it fired, the flags' opened limits held: the σ was the cause
+    assert np.all(run["healthy"][:len(t) if expected is None else expected + 1])
+    said = [ts for ts, text in texts if text.startswith("EKF failsafe")]
+    assert said == ([] if expected is None else [t[expected]])
+    assert run["mode"] == ("POSHOLD" if expected is None else "ALT_HOLD")   # FS_EKF_ACTION 3
+    fired_at = "no" if expected is None else f"{t[expected] - LOST_S:.1f} s into it"
+    return (f"DVL outage {outage_s:g} s: σ {sigma[lost][0]:.2f} → {sigma[end - 1]:.2f} m, true "
+            f"error at its end {error[end - 1]:.2f} m; EKF failsafe (σ > {limit:g} m) {fired_at}")
+
+
+@pytest.mark.parametrize("outage_s", [10.0, 60.0])
+def test_an_outage_grows_the_sigma_with_the_error_and_fs_ekf_fires_when_it_passes_the_threshold(
+        tmp_path: Path, outage_s: float) -> None:
+    print(_check_outage(_outage_run(tmp_path, outage_s), outage_s))
+
+
+@pytest.mark.long
+def test_a_300_s_outage_grows_the_sigma_with_the_error_and_fires_fs_ekf_once(
+        tmp_path: Path) -> None:
+    print(_check_outage(_outage_run(tmp_path, 300.0), 300.0))
+
+
+def _boot_times(received: list[Any], index: int) -> tuple[float, float]:
+    """The loop times (s) of the messages with a time stamp just before and after
+    ``received[index]`` (the link keeps their order): the step that sent it lies between."""
+    stamped = [(i, m.time_boot_ms / 1000.0) for i, m in enumerate(received)
+               if hasattr(m, "time_boot_ms")]
+    before = max((ts for i, ts in stamped if i < index), default=0.0)
+    after = min((ts for i, ts in stamped if i > index), default=math.inf)
+    return before, after
+
+
+_FLAG_BITS = {"yaw_ok": mavlink2.EKF_ATTITUDE,
+              "vel_ok": mavlink2.EKF_VELOCITY_HORIZ | mavlink2.EKF_VELOCITY_VERT,
+              "pos_ok": mavlink2.EKF_POS_HORIZ_REL | mavlink2.EKF_POS_HORIZ_ABS,
+              "depth_ok": mavlink2.EKF_POS_VERT_ABS}
+
+
+def test_a_pymavlink_client_hears_the_dvl_lost_and_regained_and_reads_the_filters_state(
+        tmp_path: Path) -> None:
+    lost_at, back_at = 8.0, 14.0
+    state = tmp_path / "state"
+    state.mkdir()
+    (state / "params.parm").write_text("LOG_LOOP_DIV 1\n", encoding="utf-8")
+    stack = Stack(tmp_path, sim_args=["--sensor-fault", f"usbl:outage@{lost_at - 2:g}",
+                                      "--sensor-fault", f"dvl:lost@{lost_at:g}-{back_at:g}"])
+    try:
+        received = stack.received
+        while not any(m.get_type() == "STATUSTEXT" and m.text.startswith("EKF3 IMU0 DVL "
+                                                                           "regained")
+                      for m in received):
+            stack.gcs.pump(0.1)
+        end = back_at + 5.0
+        while not received or getattr(received[-1], "time_boot_ms", 0) < end * 1000:
+            stack.gcs.pump(0.1)
+    finally:
+        stack.close()
+    path = loop_log_path(tmp_path / "log")
+    assert path is not None
+    log = read_loop_log(path.parent)
+    t_log = log["t_s"]
+    texts = [(i, m.text) for i, m in enumerate(received) if m.get_type() == "STATUSTEXT"]
+    lost = [_boot_times(received, i)[0] for i, text in texts if text == DVL_LOST_TEXT]
+    back = [_boot_times(received, i)[0] for i, text in texts
+            if text.startswith("EKF3 IMU0 DVL regained")]
+    assert len(lost) == 1 and len(back) == 1, texts
+    assert lost_at + DVL_LOST_S - DVL_PERIOD_S - 0.2 <= lost[0] <= lost_at + DVL_LOST_S + 0.2
+    assert back_at - 0.2 <= back[0] <= back_at + DVL_PERIOD_S + 0.2
+    # every EKF_STATUS_REPORT is the filter's state at the step that sent it: its σ (m; the
+    # message's "variances", float32) and flags are the loop log's in the rows of that step
+    reports = []
+    for i, m in enumerate(received):
+        if m.get_type() != "EKF_STATUS_REPORT":
+            continue
+        before, after = _boot_times(received, i)
+        rows = log[(t_log >= before - 1e-6) & (t_log <= after + 1e-6)]
+        if before < 3.0 or not len(rows):
+            continue   # the filter's first seconds: the loop log of a fresh start
+        ok = []
+        for row in rows:
+            flags = sum(bit for name, bit in _FLAG_BITS.items() if row[name])
+            ok.append(flags == m.flags and all(
+                abs(reported - min(float(row[name]), 10.0)) <= 1e-5 * max(1.0, reported)
+                for reported, name in ((m.pos_horiz_variance, "pos_sigma_m"),
+                                       (m.velocity_variance, "vel_sigma_m_s"),
+                                       (m.pos_vert_variance, "depth_sigma_m"),
+                                       (m.compass_variance, "yaw_sigma"))))
+        assert any(ok), (before, after, m)
+        reports.append((before, m.velocity_variance, m.pos_horiz_variance))
+    times, velocity, position = (np.array(c) for c in zip(*reports, strict=True))
+    print(f"{len(times)} EKF_STATUS_REPORTs matched the loop log; DVL lost at {lost[0]:.2f} s, "
+          f"regained at {back[0]:.2f} s; velocity σ {velocity[times < lost_at].max():.3f} → "
+          f"{velocity.max():.3f} → {velocity[times > back_at + 2.0].max():.3f} m/s, position σ "
+          f"{position[times < lost_at].max():.2f} → {position[times < back_at].max():.2f} m")
+    assert len(times) >= 3 * (end - 5.0)   # EXTRA3 at 3 Hz
+    was = (times > lost_at - 4.0) & (times < lost_at)
+    lost_window = (times > lost_at + DVL_LOST_S) & (times < back_at)
+    again = times > back_at + 2.0
+    # the velocity variance grows while the DVL is lost and shrinks when it is back; the
+    # position's grows while it is lost (no USBL: nothing brings it down)
+    assert velocity[lost_window].max() > 2.0 * velocity[was].max()
+    assert velocity[again].max() < 0.5 * velocity[lost_window].max()
+    assert position[lost_window][-1] > 2.0 * position[was].max()
+    assert np.all(np.diff(position[lost_window]) >= 0.0)

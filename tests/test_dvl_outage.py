@@ -12,6 +12,10 @@
   threshold is the one criterion under test; the failsafe's other inputs are tested in
   ``test_failsafe.py``). Whether it fires in the 10 s outage depends on how fast the filter's
   σ grows (today: it does, 4.3 s into it).
+- Over a seabed (the simulator's grid): a vehicle carried by the current across a trench
+  deeper than the DVL's range loses bottom lock where the truth's altitude passes the range
+  and finds it again beyond; the pilot hears both, and the filter's velocity σ grows while the
+  lock is lost and shrinks when it is back, its position σ grows (no USBL).
 - As processes with a pymavlink ground station (:class:`tests.stack.Stack`): the same
   STATUSTEXTs reach the client, and every EKF_STATUS_REPORT it reads matches the filter's state
   in the autopilot's loop log at that time (flags and σ); its velocity variance grows while the
@@ -31,6 +35,7 @@ from autopilot.aiding import DVL_LOST_S, DVL_LOST_TEXT
 from autopilot.failsafe import EKF_DEBOUNCE_S
 from autopilot.loop_log import read_loop_log
 from hal.mavlink import mavlink2
+from hal.vehicle import load_vehicle
 from mission.tools.estimate_error import loop_log_path
 from tests.closed_loop import ClosedLoop
 from tests.stack import Stack
@@ -133,6 +138,62 @@ def test_a_300_s_outage_grows_the_sigma_with_the_error_and_fires_fs_ekf_once(
     print(_check_outage(_outage_run(tmp_path, 300.0), 300.0))
 
 
+TRENCH_CSV = """north\\east, -100, 100
+-100, 40, 40
+15, 40, 40
+16, 90, 90
+20, 90, 90
+21, 40, 40
+100, 40, 40
+"""
+"""A seabed 40 m deep with a trench 90 m deep from 16 m to 20 m north (m, local NED)."""
+
+
+def test_bottom_lock_comes_and_goes_over_a_trench_and_the_filter_knows_it(
+        tmp_path: Path) -> None:
+    bed = tmp_path / "trench.csv"
+    bed.write_text(TRENCH_CSV, encoding="utf-8")
+    loop = ClosedLoop(tmp_path, current=(0.5, 0.0), seabed=str(bed),
+                      sensor_faults=[f"usbl:outage@{USBL_GONE_S:g}"])
+    rows: list[tuple[float, ...]] = []
+
+    def note(v: Any) -> None:
+        e, s = v.snapshot.estimate, loop.sim.plant.state
+        rows.append((v.clock.now_s(), loop.sim.sensors.altitude_m(s), e.velocity_sigma_m_s,
+                     e.position_sigma_m, math.hypot(e.north_m - s[0], e.east_m - s[1])))
+
+    try:
+        v = loop.vehicle
+        loop.settle()                  # disarmed: the current carries the vehicle north
+        loop.run_until(40.0, note)
+        texts = [(e.time_s, e.text) for e in v.events.drain()]
+    finally:
+        loop.close()
+    t, altitude, velocity, position, error = (np.array(c) for c in zip(*rows, strict=True))
+    dvl = load_vehicle("ukwial").dvl
+    assert dvl is not None
+    out = t[np.argmax(altitude > dvl.max_altitude_m)]            # the truth leaves the range
+    back = t[(t > out) & (altitude <= dvl.max_altitude_m)][0]     # and comes back into it
+    assert 5.0 <= back - out <= 30.0, (out, back)
+    lost_at = [ts for ts, text in texts if text == DVL_LOST_TEXT]
+    back_at = [ts for ts, text in texts if text.startswith("EKF3 IMU0 DVL regained")]
+    assert len(lost_at) == 1 and len(back_at) == 1, texts
+    assert out + DVL_LOST_S - 2 * DVL_PERIOD_S <= lost_at[0] <= out + DVL_LOST_S + 0.05
+    assert back <= back_at[0] <= back + DVL_PERIOD_S + 0.05
+    before = (t > out - 4.0) & (t < out)
+    lost = (t >= out) & (t < back)
+    after = t > back + 2.0
+    assert velocity[lost].max() > 2.0 * velocity[before].max()
+    assert velocity[after].max() < 0.5 * velocity[lost].max()
+    assert np.all(np.diff(position[lost]) >= -1e-9) and position[lost][-1] > position[lost][0]
+    assert np.all(error <= 3.0 * position + 0.05)
+    print(f"trench: lock lost {out:.1f}–{back:.1f} s, said at {lost_at[0]:.2f} / "
+          f"{back_at[0]:.2f} s; velocity σ {velocity[before].max():.3f} → "
+          f"{velocity[lost].max():.3f} → {velocity[after].max():.3f} m/s, position σ "
+          f"{position[lost][0]:.2f} → {position[lost][-1]:.2f} m, error ≤ "
+          f"{error.max():.2f} m")
+
+
 def _boot_times(received: list[Any], index: int) -> tuple[float, float]:
     """The loop times (s) of the messages with a time stamp just before and after
     ``received[index]`` (the link keeps their order): the step that sent it lies between."""
@@ -152,11 +213,9 @@ _FLAG_BITS = {"yaw_ok": mavlink2.EKF_ATTITUDE,
 def test_a_pymavlink_client_hears_the_dvl_lost_and_regained_and_reads_the_filters_state(
         tmp_path: Path) -> None:
     lost_at, back_at = 8.0, 14.0
-    state = tmp_path / "state"
-    state.mkdir()
-    (state / "params.parm").write_text("LOG_LOOP_DIV 1\n", encoding="utf-8")
-    stack = Stack(tmp_path, sim_args=["--sensor-fault", f"usbl:outage@{lost_at - 2:g}",
-                                      "--sensor-fault", f"dvl:lost@{lost_at:g}-{back_at:g}"])
+    stack = Stack(tmp_path, autopilot_args=["--set", "LOG_LOOP_DIV=1"],   # every step logged
+                  sim_args=["--sensor-fault", f"usbl:outage@{lost_at - 2:g}",
+                            "--sensor-fault", f"dvl:lost@{lost_at:g}-{back_at:g}"])
     try:
         received = stack.received
         while not any(m.get_type() == "STATUSTEXT" and m.text.startswith("EKF3 IMU0 DVL "

@@ -22,6 +22,7 @@ from mission.tools.estimate_error import (
 )
 from mission.tools.param_file import ParamInputError
 from mission.tools.plots import plot_estimate
+from mission.tools.report import report_run
 from mission.tools.scenario import load_scenario
 from sim_bridge.scenario import SimulatorScenarioError, parse_scenario
 from sim_bridge.simulator import Simulator, SimulatorConfig
@@ -124,3 +125,14 @@ def test_the_shipped_outage_scenario_and_a_parameter_overridden_for_a_run() -> N
     for bad in ("FS_EKF_ACTION", "=3", "WPNAV_SPEED=fast"):
         with pytest.raises(ParamInputError):
             _param_overrides([bad])
+
+
+def test_the_run_report_says_the_estimates_error_and_each_outages_end(tmp_path: Path) -> None:
+    results = {"scenario": "s", "mission_complete": True, "rms_position_error_m": 0.42,
+               "max_position_error_m": 1.3, "dvl_outages": [
+                   {"start_s": 130.0, "end_s": 190.0, "end_position_error_m": 1.25,
+                    "end_position_sigma_m": 0.9, "distance_m": 60.2}]}
+    assert ("position estimate against the truth: RMS 0.42 m, max 1.30 m; DVL outage 130–190 "
+            "s: 1.25 m off at its end (σ 0.90 m, 60.2 m flown)") in report_run(tmp_path, results)
+    results["rms_position_error_m"] = math.nan           # a run without a loop log
+    assert "position estimate" not in report_run(tmp_path, results)

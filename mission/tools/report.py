@@ -5,6 +5,7 @@ Imports ``mission`` only.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,14 @@ def report_run(folder: Path, results: dict[str, Any]) -> str:
         lines.append(f"{results['mode']}: altitude {results['altitude_target_m']:.2f} m held "
                      f"with RMS error {results['rms_altitude_error_m']:.3f} m, max "
                      f"{results['max_altitude_error_m']:.3f} m")
+    if math.isfinite(results.get("rms_position_error_m", math.nan)):
+        lines.append(f"position estimate against the truth: RMS "
+                     f"{results['rms_position_error_m']:.2f} m, max "
+                     f"{results['max_position_error_m']:.2f} m"
+                     + "".join(f"; DVL outage {o['start_s']:g}–{o['end_s']:g} s: "
+                               f"{o['end_position_error_m']:.2f} m off at its end (σ "
+                               f"{o['end_position_sigma_m']:.2f} m, {o['distance_m']:.1f} m "
+                               f"flown)" for o in results.get("dvl_outages", [])))
     if results.get("faults"):
         lines.append(f"faults: {detection_text(results)}")
     if results.get("can"):

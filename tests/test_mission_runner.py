@@ -25,7 +25,9 @@ SCHEMA = {"scenario": str, "vehicle": str, "seed": int, "mission_complete": bool
           "wall_s": float, "rms_cross_track_m": float, "max_cross_track_m": float,
           "max_depth_error_m": float,
           "rms_heading_error_deg": float, "rms_depth_error_m": float, "max_thrust_n": float,
-          "saturated_fraction": float, "energy_wh": float, "faults": list}
+          "saturated_fraction": float, "energy_wh": float, "faults": list,
+          "rms_position_error_m": float, "max_position_error_m": float, "dvl_outages": list,
+          "params": dict}
 
 
 def _wp(north: float, east: float, heading: float) -> MissionItem:
@@ -74,12 +76,16 @@ def test_a_short_run_end_to_end_writes_results_plots_and_logs(tmp_path: Path) ->
     assert on_disk["items_reached"] == [1, 2]  # MISSION_ITEM_REACHED for the start and the leg
     assert 0.0 <= on_disk["rms_cross_track_m"] < 1.0 and on_disk["rms_depth_error_m"] < 0.3
     assert 0 < on_disk["max_thrust_n"] <= 750.0 and on_disk["energy_wh"] > 0
+    # the estimate against the truth, every sensor working: no outage to score the end of
+    assert on_disk["rms_position_error_m"] <= on_disk["max_position_error_m"] < 1.5
+    assert on_disk["dvl_outages"] == [] and on_disk["outage_end_position_error_m"] is None
     fault = on_disk["faults"][0]
     assert (fault["thruster"], fault["mode"], fault["injected_at_s"]) == (3, "dead", 5.0)
     assert 0 <= fault["detected_at_s"] - 5.0 <= 0.3
     assert fault["reason"].startswith("Thruster 3 failed")
-    for name in ("truth.npz", "tracking.png", "track.png", "summary.md", "autopilot.log",
-                 "simulator.log", "ground.tlog", "vehicle.toml", "simulator.toml"):
+    for name in ("truth.npz", "tracking.png", "track.png", "estimate.png", "summary.md",
+                 "autopilot.log", "simulator.log", "ground.tlog", "vehicle.toml",
+                 "simulator.toml"):
         assert (out / name).is_file(), name
     assert list(out.rglob("*.tlog")) and list(out.rglob("can.asc"))
     assert "a 15 m leg east" in (out / "summary.md").read_text()

@@ -52,6 +52,16 @@ HEALTH_OPEN = {"EK3_POS_OK_M": 50.0, "EK3_VEL_OK_M_S": 2.0}
 """The health flags' limits opened (see the module docstring)."""
 
 
+def _grows(t_s: np.ndarray, values: np.ndarray, over_s: float) -> bool:
+    """Whether a σ series grows over every ``over_s`` (s) of it: each value below every value
+    ``over_s`` or more later. Not step by step: the heading's updates take a little off the
+    position's σ through their correlation (in a 300 s outage, at σ ≈ 400 m, 1.4 % for up to
+    12 s)."""
+    later = np.searchsorted(t_s, t_s + over_s)
+    tail_min = np.minimum.accumulate(values[::-1])[::-1]      # the least value from i on
+    return bool(all(values[i] < tail_min[j] for i, j in enumerate(later) if j < len(values)))
+
+
 def _outage_run(tmp_path: Path, outage_s: float) -> dict[str, Any]:
     """POSHOLD through a DVL outage of ``outage_s`` with no USBL: every step's time, the
     filter's position σ, the true horizontal error, whether the EKF failsafe is active and the
@@ -90,9 +100,9 @@ def _check_outage(run: dict[str, Any], outage_s: float) -> str:
         run["limit"]
     back_s = LOST_S + outage_s
     lost = (t >= LOST_S) & (t < back_s)
-    # σ grows while the DVL is lost, and the true error stays inside 3σ (the truth says how
-    # much the filter is off; an honest filter knows it)
-    assert np.all(np.diff(sigma[lost]) >= -1e-9) and sigma[lost][-1] > 2.0 * sigma[lost][0]
+    # σ grows while the DVL is lost (:func:`_grows`), and the true error stays inside 3σ (the
+    # truth says how much the filter is off; an honest filter knows it)
+    assert _grows(t[lost], sigma[lost], 20.0) and sigma[lost][-1] > 2.0 * sigma[lost][0]
     assert np.all(error <= 3.0 * sigma + 0.05), float(np.max(error - 3.0 * sigma))
     end = int(np.searchsorted(t, back_s))
     # the pilot hears the DVL lost a second after its last fused report, regained at the next
@@ -185,7 +195,7 @@ def test_bottom_lock_comes_and_goes_over_a_trench_and_the_filter_knows_it(
     after = t > back + 2.0
     assert velocity[lost].max() > 2.0 * velocity[before].max()
     assert velocity[after].max() < 0.5 * velocity[lost].max()
-    assert np.all(np.diff(position[lost]) >= -1e-9) and position[lost][-1] > position[lost][0]
+    assert _grows(t[lost], position[lost], 1.0) and position[lost][-1] > position[lost][0]
     assert np.all(error <= 3.0 * position + 0.05)
     print(f"trench: lock lost {out:.1f}–{back:.1f} s, said at {lost_at[0]:.2f} / "
           f"{back_at[0]:.2f} s; velocity σ {velocity[before].max():.3f} → "
@@ -273,4 +283,4 @@ def test_a_pymavlink_client_hears_the_dvl_lost_and_regained_and_reads_the_filter
     assert velocity[lost_window].max() > 2.0 * velocity[was].max()
     assert velocity[again].max() < 0.5 * velocity[lost_window].max()
     assert position[lost_window][-1] > 2.0 * position[was].max()
-    assert np.all(np.diff(position[lost_window]) >= 0.0)
+    assert _grows(times[lost_window], position[lost_window], 1.0)

@@ -371,12 +371,18 @@ def test_poshold_rides_out_usbl_mag_depth_faults_and_takes_fs_ekf_action_without
     assert not any(t.startswith("Control output invalid") for t in texts)
 
 
-def test_the_simulator_takes_sensor_faults_on_its_command_line(
-        capsys: pytest.CaptureFixture[str]) -> None:
-    from sim_bridge.__main__ import build_parser
+def test_the_simulator_takes_sensor_faults_on_its_command_line_beside_its_scenarios(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sim_bridge.__main__ import build_parser, config_from_args
+    from sim_bridge.scenario import load_scenario
     args = build_parser().parse_args(["--sensor-fault", "usbl:outlier=30@40-45",
                                       "--sensor-fault", "dvl:stuck@50"])
     assert [f.describe() for f in args.sensor_fault] == ["usbl:outlier=30@40-45", "dvl:stuck@50"]
+    scenario_file = tmp_path / "s.toml"
+    scenario_file.write_text('sensor_faults = ["dvl:lost@130-190", "usbl:outage@10"]\n')
+    config = config_from_args(args, 6, load_scenario(scenario_file, 6))
+    assert [f.describe() for f in config.sensor_faults] == [
+        "dvl:lost@130-190", "usbl:outage@10", "usbl:outlier=30@40-45", "dvl:stuck@50"]
     with pytest.raises(SystemExit) as stopped:
         build_parser().parse_args(["--sensor-fault", "mag:step@3"])
     assert stopped.value.code == 2

@@ -18,8 +18,8 @@ loop_rate_hz   optional: the lockstep loop rate (default 400)
                e.g. ``SURFTRAK``) entered once the estimate is healthy, then armed with the
                sticks held at ``sticks`` (MANUAL_CONTROL x, y, z, r; 500 z neutral) for
                ``duration_s`` simulated seconds; scored after ``settle_s`` (default 5)
-[simulator]    the simulator's scenario (start, current, faults, sensors, seabed): see
-               ``python -m sim_bridge --help`` and ``sim_bridge/scenario.py``; passed through
+[simulator]    the simulator's scenario (start, current, faults, sensor_faults, sensors, seabed):
+               see ``python -m sim_bridge --help`` and ``sim_bridge/scenario.py``; passed through
 ============== ===================================================================================
 
 Errors name the file and the field, as every file reader of ours does.

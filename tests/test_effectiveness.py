@@ -30,6 +30,7 @@ from hal.mavlink import mavutil
 from hal.vehicle import load_vehicle
 from mission.files import load_mission_file, shipped_mission_path
 from mission.items import Mission, MissionItem
+from mission.tools.fault_names import blamed_thrusters
 from tests.closed_loop import ClosedLoop
 from tests.test_closed_loop_navigation import CURRENT, cross_track_m
 
@@ -325,3 +326,21 @@ def test_the_fits_hull_model_is_the_plants_coriolis_and_damping(frame: str):
         expected = (matrices.C(nu_r) @ nu_r + matrices.D(nu_r) @ nu_r - mass * nu_c_dot)
         got = estimator._hull(nu.tolist(), rotation_t.tolist(), current.tolist())
         np.testing.assert_allclose(got, expected[[0, 1, 5]], rtol=1e-9, atol=1e-9)
+
+
+def test_with_a_horizontal_thruster_dead_the_three_left_are_not_judged(tmp_path: Path):
+    """Thruster 3 dead from the start, failed by the monitor within its first second: three
+    horizontal thrusters are left for X, Y and N, the allocation has no null space among them
+    (no dither), and on a straight leg with the current astern the fit traded their e's against
+    the current (it settled on "the water moves east at 0.7 m/s, thruster 1 gives 35 %" and
+    blamed the healthy thruster 1 27 s into the paper's first leg; here, on the same leg, it
+    had thruster 1 at 3 %, 2 at 30 % and 4 at 170 %). The fit holds instead: nobody else is
+    blamed, the three keep P = 1 and their estimates stay where they were."""
+    times, effectiveness, P, texts, _, _ = _fly(tmp_path, "ukwial", [(10.0, 90.0, 90.0)],
+                                                (10.0, 10.0, 5.0, 0.0), faults=["3:dead@0"])
+    assert any(t.startswith("Thruster 3 failed") for t in texts), texts
+    assert blamed_thrusters(texts, [3]) == [], texts
+    assert times[-1] > 70.0
+    assert (P[:, [0, 1, 3]] == 1.0).all()
+    others = effectiveness[:, [0, 1, 3]]
+    assert others.min() > 0.9 and others.max() < 1.1, (others.min(), others.max())

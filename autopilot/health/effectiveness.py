@@ -57,7 +57,15 @@ ones, so this tells the thrusters apart on any track. What keeps it honest:
   e together, so what is reported and used is each e relative to the median of the judged
   thrusters that have not failed (with at least three of them: both shipped frames have four).
   A loss common to every thruster is therefore not judged (it cannot be told from model error),
-  nor are two of four thrusters losing the same share at once.
+  nor are two of four thrusters losing the same share at once;
+- one out: while a judged thruster is out of the allocation (failed here, or by the thruster
+  monitor) and no more judged thrusters are at work than the DOFs fitted (Ukwiał's and
+  BlueROV2's three horizontal ones left for X, Y and N), the allocation has no null space among
+  them, so there is no dither, and on a straight leg the three e's and the current are five
+  unknowns in three equations: the fit learns nothing and judges nothing until the thruster is
+  back (on disarm). Fitting on, the paper's track with thruster 3 dead settled on "the water
+  moves east at 0.7 m/s with the vehicle and thruster 1 gives 35 %" on its first leg and blamed
+  the healthy thruster 1. A second fault while one is out is the thruster monitor's to find.
 
 **Single-fault step isolation** (``autopilot.health.fault_isolation``): a sudden partial fault is
 one thruster's, and the fit, which spreads a step's residual over every e, took BlueROV2's thruster
@@ -339,6 +347,9 @@ class EffectivenessEstimator:
         self._allocate = np.ones(n)
         self._reported = np.zeros(n, dtype=bool)
         self._failed = np.zeros(n, dtype=bool)
+        self._ready = np.ones(n, dtype=bool)
+        """The readiness the last update's thrusts were allocated with: a thruster the monitor
+        failed is out of the allocation, gives no force and tells the fit nothing of its e."""
         self._report = self._make_report(())
         self._disabled = EffectivenessReport((1.0,) * n, (math.nan,) * n, (1.0,) * n,
                                              (True,) * n, (math.nan, math.nan), ())
@@ -359,7 +370,9 @@ class EffectivenessEstimator:
         the others: a failed thruster gives none), ``hold`` True while some thruster's force is
         in doubt (the monitor sees an anomaly on it, or it failed with an unknown force): then
         the fit learns nothing and judges nothing, so no healthy thruster takes the blame. Nor
-        does it while the navigation filter's velocity or heading is not healthy: a lockstep run
+        does it while no more judged thrusters are at work than the DOFs it fits (X, Y, N; see
+        "one out" in the module docstring), or while the navigation filter's velocity or
+        heading is not healthy: a lockstep run
         of the paper's track in 0.5 m/s current learnt "every thruster at 10 %" in the second
         the estimate was unhealthy after the start.
         """
@@ -382,9 +395,11 @@ class EffectivenessEstimator:
         self._next_update_s = now_s + _UPDATE_S
         known = np.zeros(self._n) if known_n is None else np.asarray(known_n, dtype=float)
         navigation_ok = bool(estimate.velocity_ok and estimate.heading_ok)  # type: ignore[attr-defined]
+        self._ready = np.asarray(ready, dtype=bool)
+        identifiable = np.count_nonzero(self._working()) > len(_USED_DOFS)
         events = self._step(self._sum_s, self._thrust_sum / self._sum_s, estimate, now_s,
-                            np.asarray(ready, dtype=bool), known,
-                            hold or not navigation_ok or now_s < self._hold_until_s)
+                            self._ready, known, hold or not navigation_ok or not identifiable
+                            or now_s < self._hold_until_s)
         self._thrust_sum[:] = 0.0
         self._sum_s = 0.0
         report = self._make_report(events)
@@ -501,9 +516,9 @@ class EffectivenessEstimator:
         return self._judge(now_s)
 
     def _anchor_common_mode(self, dt: float) -> None:
-        """One pseudo-measurement: the mean e of the judged thrusters not failed is 1, with the
+        """One pseudo-measurement: the mean e of the judged thrusters at work is 1, with the
         noise that holds it at ``_COMMON_SIGMA`` against the fit's forgetting over ``dt``."""
-        working = ~self._failed[list(self.judged)]
+        working = self._working()
         if not working.any():
             return
         row = np.zeros((1, self._k + 2))
@@ -602,11 +617,11 @@ class EffectivenessEstimator:
         c = self.config
         events = []
         relative, sigma = self._relative()
-        failed = self._failed[list(self.judged)]
+        working = self._working()
         for slot, i in enumerate(self.judged):
             value = float(relative[slot])
             confident = sigma[slot] <= c.sigma_max and now_s <= self._used_until[i]
-            if not confident or self._failed[i]:
+            if not confident or not working[slot]:
                 continue
             if value >= c.report_below:
                 self._below_since[i] = math.nan
@@ -620,8 +635,8 @@ class EffectivenessEstimator:
             if below_s < _REPORT_HOLD_S - 1e-9:
                 continue
             share = round(100.0 * value)
-            others = [float(v) for j, (v, f) in enumerate(zip(relative, failed, strict=True))
-                      if j != slot and not f]
+            others = [float(v) for j, (v, w) in enumerate(zip(relative, working, strict=True))
+                      if j != slot and w]
             if (value < c.failed_below and below_s >= _FAIL_HOLD_S - 1e-9
                     and all(v >= c.report_below for v in others)):
                 self._failed[i] = True
@@ -640,13 +655,22 @@ class EffectivenessEstimator:
             self._allocate[i] = max(value, c.failed_below)
         return tuple(events)
 
+    def _working(self) -> np.ndarray:
+        """Per judged thruster (``judged`` order), True while it is at work: not failed here and
+        ready (the thruster monitor has not failed it). A thruster out of the allocation gives
+        no force, so the motion says nothing of its e: counted in the common mode's mean or the
+        median, its unobserved e would be free to carry the common mode, and the common mode
+        trades against the current (a dead thruster 3 let the fit settle on "the water moves
+        east with the vehicle at 0.75 m/s and thruster 1 gives 12 %" on the paper's first leg)."""
+        return np.asarray(~(self._failed | ~self._ready)[list(self.judged)])
+
     def _relative(self) -> tuple[np.ndarray, np.ndarray]:
-        """The judged thrusters' e and 1σ relative to the median of those not failed (when at
+        """The judged thrusters' e and 1σ relative to the median of those at work (when at
         least three are): a model error common to all thrusters (damping, thrust curve, the
         current's slow estimate) cancels, one thruster's loss does not."""
         e = self.fit.x[:self._k, 0]
         sigma = np.sqrt(np.diag(self.fit.P)[:self._k])
-        healthy = e[~self._failed[list(self.judged)]]
+        healthy = e[self._working()]
         scale = float(np.median(healthy)) if healthy.size >= 3 else 1.0
         if not scale > 0.2:
             scale = 1.0

@@ -30,7 +30,8 @@ built in one place (:func:`autopilot.build.build_vehicle`) and the commands are 
     taken): the loop log's row and the ground-station links read it, never the Vehicle; the
     links send what is due.
 
-In lockstep every HIL_SENSOR is answered by exactly one RawCommand (the simulator waits for it);
+In lockstep every HIL_SENSOR is answered by exactly one RawCommand (the simulator waits for it;
+a re-sent copy of frame 0 found queued is not answered again: the run would go one frame off);
 on the wall clock :meth:`Vehicle.run` paces the loop at ``SCHED_LOOP_RATE`` with
 :class:`hal.timing.Periodic`. Every timer reads the one clock the vehicle is given.
 """
@@ -112,11 +113,10 @@ class Vehicle:
         sensors, commands, ctx = self.sensors, self.commands, self._ctx
         if self.lockstep:
             measurements = sensors.wait_for_frame(FRAME_TIMEOUT_S)
-            if sensors.frame_time_s is None:
-                return False
+            if sensors.frame_time_s is None or sensors.frame_time_s == self._last_s:
+                return False      # none came, or a re-sent copy of the frame answered last
             assert isinstance(self.clock, LockstepClock)
-            if sensors.frame_time_s > self.clock.now_s():
-                self.clock.set_s(sensors.frame_time_s)
+            self.clock.set_s(max(sensors.frame_time_s, self.clock.now_s()))
         else:
             measurements = sensors.poll()
         now = self.clock.now_s()

@@ -136,9 +136,11 @@ class LockstepDriver(_FrameDriver):
         """Send frame 0 until it is answered (True) or ``stop`` is set (False); raises
         :class:`LockstepStartupError` once the startup timeout has passed.
 
-        When frame 0 went out more than once, a slow autopilot may answer each copy, its answers
-        coming back to back; the extra ones are awaited here (0.25 s each, at most) so that none
-        of them is taken for the answer to frame 1.
+        A slow-starting autopilot may find several copies of frame 0 queued: it answers the
+        first and not the copies of a frame it has answered (``autopilot.vehicle``, and
+        ``sim_bridge.trivial_controller`` likewise), so its next answer is frame 1's. (Waiting
+        here for answers to the copies could not tell how many of them reached it, and an
+        extra answer taken for frame 1's put the run one frame off.)
         """
         sim, escs = self.sim, self.escs
         escs.publish()
@@ -151,10 +153,6 @@ class LockstepDriver(_FrameDriver):
             self.link.send(samples)
             copies += 1
             if self._wait_for_answer(count, stop, min(self.answer_timeout_s, STARTUP_RESEND_S)):
-                for _ in range(copies - 1):
-                    if not escs.wait_for_command(escs.commands_received,
-                                                 min(self.answer_timeout_s, 0.25)):
-                        break
                 return True
             if stop is not None and stop.is_set():
                 return False

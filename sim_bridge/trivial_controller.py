@@ -40,7 +40,8 @@ def surge_and_turn(thruster_count: int) -> CommandPattern:
 
 
 class TrivialController:
-    """Answers every HIL_SENSOR on ``sensor_url`` with ``pattern(time_usec)`` on ``link``."""
+    """Answers every HIL_SENSOR on ``sensor_url`` with ``pattern(time_usec)`` on ``link``, as
+    the autopilot does: once per frame, a re-sent copy of the frame answered last not again."""
 
     def __init__(self, vehicle: VehicleDescription, link: CanLink, sensor_url: str,
                  pattern: CommandPattern | None = None) -> None:
@@ -53,9 +54,10 @@ class TrivialController:
         self._thread: threading.Thread | None = None
 
     def poll(self, timeout_s: float = 0.1) -> bool:
-        """Answer the next HIL_SENSOR if one arrives within ``timeout_s``; True if answered."""
+        """Answer the next HIL_SENSOR if one arrives within ``timeout_s``; True if answered
+        (False too for a copy of the frame answered last)."""
         msg = self.connection.recv_match(type="HIL_SENSOR", blocking=True, timeout=timeout_s)
-        if msg is None:
+        if msg is None or msg.time_usec == self.last_time_usec:
             return False
         self.sender.send_commands(list(self.pattern(msg.time_usec)), armed=True)
         self.last_time_usec = msg.time_usec

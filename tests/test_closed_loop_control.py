@@ -5,6 +5,7 @@ the truth the simulator recorded."""
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -81,3 +82,22 @@ def test_guided_goes_straight_to_its_target_and_holds_there_with_its_heading(
     d = (np.array([20.0, 15.0]) - start) / np.hypot(*(np.array([20.0, 15.0]) - start))
     rel = eta[t >= entry_s, :2] - start
     assert np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])) < 0.5
+
+
+def test_a_vehicle_slow_to_start_answers_each_frame_once(tmp_path: Path) -> None:
+    """The simulator re-sends frame 0 every second until it is answered; a vehicle that steps
+    first 2.5 s after the simulator started finds three copies queued and answers the first
+    only: one RawCommand per frame (an answer to a copy, arriving once the simulator has sent
+    frame 1, is taken for frame 1's, and the loop runs frames behind the plant it commands)."""
+    loop = ClosedLoop(tmp_path)
+    try:
+        time.sleep(2.5)
+        loop.run_until(1.0)
+        time.sleep(0.2)                       # the last answer reaches the simulated ESCs
+        frames = round(loop.clock.now_s() / loop.sim.frame_s) + 1
+        answers = loop.escs.commands_received
+        frames_apart = (loop.sim.t_s - loop.clock.now_s()) / loop.sim.frame_s
+    finally:
+        loop.close()
+    assert answers == frames == 51
+    assert round(frames_apart) == 1, frames_apart

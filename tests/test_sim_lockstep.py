@@ -49,19 +49,20 @@ class AnswersUntil(TrivialController):
 
 
 class SlowToStart(TrivialController):
-    """Answers its first sensor frame only after 0.15 s, so the simulator re-sends it, and the
-    copy 0.05 s later (still busy starting up): two answers to frame 0."""
+    """Takes 0.35 s over its first answer (starting up), so it finds several copies of frame 0
+    queued behind it (the simulator re-sends it every answer timeout, 0.1 s here), and 0.05 s
+    over each of the next three (a cold start): an answer to a copy would come after the
+    simulator has sent frame 1 and be taken for frame 1's."""
 
-    def poll(self, timeout_s: float = 0.1) -> bool:
-        if self.answered < 2:
-            msg = self.connection.recv_match(type="HIL_SENSOR", blocking=True, timeout=timeout_s)
-            if msg is None:
-                return False
-            time.sleep(0.15 if self.answered == 0 else 0.05)
-            self.sender.send_commands(list(self.pattern(msg.time_usec)), armed=True)
-            self.answered += 1
-            return True
-        return super().poll(timeout_s)
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        quick, answers = self.pattern, itertools.count()
+
+        def slow(time_usec: int):
+            time.sleep((0.35, 0.05, 0.05, 0.05)[k] if (k := next(answers)) < 4 else 0.0)
+            return quick(time_usec)
+
+        self.pattern = slow
 
 
 def _run_in_process(tmp_path, name: str, *, seed: int, duration_s: float = 2.0,
@@ -133,11 +134,14 @@ def test_unanswered_frames_keep_the_last_command_until_the_esc_timeout_then_stop
     assert "no RawCommand within 0.100 s after the sensors of t=0.2500 s" in caplog.text
 
 
-def test_a_re_sent_first_frame_answered_twice_does_not_shift_the_answers(tmp_path):
+def test_copies_of_the_first_frame_found_queued_are_answered_once(tmp_path):
+    """The simulator re-sends frame 0 until it is answered; a slow starter answers the first
+    copy and not the others, so every frame's answer is its own (one answer taken for the next
+    frame's would put the run a frame off: commands one frame late)."""
     path, stats = _run_in_process(tmp_path, "slow", seed=1, duration_s=0.1,
                                   controller_class=SlowToStart, loop_rate_hz=100.0,
                                   answer_timeout_s=0.1)
-    assert stats.missed == 0
+    assert stats.missed == 0 and stats.answered == stats.frames == 10
     truth = load_truth(path)
     pattern = surge_and_turn(len(UKWIAL.thrusters))
     frame_start_us = np.floor((truth["t_s"] - 1.0 / 400.0) * 100.0 + 1e-9).astype(int) * 10_000

@@ -19,7 +19,8 @@
 - As processes with a pymavlink ground station (:class:`tests.stack.Stack`): the same
   STATUSTEXTs reach the client, and every EKF_STATUS_REPORT it reads matches the filter's state
   in the autopilot's loop log at that time (flags and σ); its velocity variance grows while the
-  DVL is lost and shrinks when it is back, its position variance grows while it is lost.
+  DVL is lost and shrinks when it is back, its position variance grows while it is lost; the
+  truth file puts the estimate within 3σ of the truth all along.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from autopilot.failsafe import EKF_DEBOUNCE_S
 from autopilot.loop_log import read_loop_log
 from hal.mavlink import mavlink2
 from hal.vehicle import load_vehicle
-from mission.tools.estimate_error import loop_log_path
+from mission.tools.estimate_error import loop_log_path, position_errors, read_estimate
 from tests.closed_loop import ClosedLoop
 from tests.stack import Stack
 
@@ -269,11 +270,22 @@ def test_a_pymavlink_client_hears_the_dvl_lost_and_regained_and_reads_the_filter
                                        (m.compass_variance, "yaw_sigma"))))
         assert any(ok), (before, after, m)
         reports.append((before, m.velocity_variance, m.pos_horiz_variance))
+    # the truth file says how far off the estimate was: inside 3σ all along (the scoring's own
+    # reading of the loop log and the truth, mission/tools/estimate_error.py)
+    truth = np.load(tmp_path / "truth.npz")
+    track = read_estimate(path.parent)
+    assert track is not None
+    settled = track.t_s >= 3.0
+    errors = position_errors(track, truth["t_s"], truth["eta"])
+    assert np.all(errors[settled] <= 3.0 * track.sigma_m[settled] + 0.05)
+    at_end = int(np.searchsorted(track.t_s, back_at)) - 1
     times, velocity, position = (np.array(c) for c in zip(*reports, strict=True))
     print(f"{len(times)} EKF_STATUS_REPORTs matched the loop log; DVL lost at {lost[0]:.2f} s, "
           f"regained at {back[0]:.2f} s; velocity σ {velocity[times < lost_at].max():.3f} → "
           f"{velocity.max():.3f} → {velocity[times > back_at + 2.0].max():.3f} m/s, position σ "
-          f"{position[times < lost_at].max():.2f} → {position[times < back_at].max():.2f} m")
+          f"{position[times < lost_at].max():.2f} → {position[times < back_at].max():.2f} m, "
+          f"true error at the outage's end {errors[at_end]:.2f} m (σ {track.sigma_m[at_end]:.2f} "
+          f"m)")
     assert len(times) >= 3 * (end - 5.0)   # EXTRA3 at 3 Hz
     was = (times > lost_at - 4.0) & (times < lost_at)
     lost_window = (times > lost_at + DVL_LOST_S) & (times < back_at)

@@ -14,6 +14,7 @@ import pytest
 
 from hal.vehicle import load_vehicle
 from mission.tools.cli import _param_overrides
+from mission.tools.compare import markdown_table
 from mission.tools.estimate_error import (
     dvl_outages,
     estimate_figures,
@@ -136,3 +137,16 @@ def test_the_run_report_says_the_estimates_error_and_each_outages_end(tmp_path: 
             "s: 1.25 m off at its end (σ 0.90 m, 60.2 m flown)") in report_run(tmp_path, results)
     results["rms_position_error_m"] = math.nan           # a run without a loop log
     assert "position estimate" not in report_run(tmp_path, results)
+
+
+def test_the_comparison_table_puts_the_estimates_errors_side_by_side() -> None:
+    aided = {"scenario": "garus-dvl-outage", "rms_position_error_m": 0.61,
+             "outage_end_position_error_m": 1.234}
+    unaided = {"scenario": "garus-dvl-outage", "rms_position_error_m": 42.1,
+               "outage_end_position_error_m": None}
+    header, _, *rows = markdown_table([aided, unaided]).splitlines()
+    titles = [c.strip() for c in header.strip("|").split("|")]
+    cells = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
+    nav, end = titles.index("RMS nav error m"), titles.index("DVL outage end error m")
+    assert (cells[0][nav], cells[0][end]) == ("0.61", "1.23")
+    assert (cells[1][nav], cells[1][end]) == ("42.10", "–")

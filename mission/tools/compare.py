@@ -25,6 +25,8 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("max_thrust_n", "max thrust N", "{:.0f}"),
     ("saturated_fraction", "saturated", "{:.1%}"),
     ("energy_wh", "energy Wh", "{:.1f}"),
+    ("rms_position_error_m", "RMS nav error m", "{:.2f}"),
+    ("outage_end_position_error_m", "DVL outage end error m", "{:.2f}"),
     ("sim_duration_s", "sim s", "{:.0f}"),
     ("wall_s", "wall s", "{:.0f}"),
     ("detection", "fault detected after", "{}"),

@@ -157,12 +157,18 @@ class Commander:
 
     # --- AUTO
     def mission_refusal(self, mission: Any) -> Refusal | None:
-        """Why ``mission`` cannot be flown, as (MAV_MISSION_RESULT, reason, item index): an
-        item that is no valid mission item, or one outside the fence (:mod:`autopilot.fence`);
+        """Why ``mission`` (from a file or the store) cannot be flown, as (MAV_MISSION_RESULT,
+        reason, item index): an item that is no valid mission item, or one outside the fence;
         None when it can. Asks, changes nothing, says nothing."""
         code, reason, index = validate_mission(mission)
         if code != ACCEPTED:
             return code, reason, index
+        return self.fence_refusal(mission)
+
+    def fence_refusal(self, mission: Any) -> Refusal | None:
+        """What only the vehicle can refuse in a mission whose items are each valid (a MAVLink
+        upload's, checked one by one as they came): an item outside the fence
+        (:mod:`autopilot.fence`), as :meth:`mission_refusal` gives it. Asks, changes nothing."""
         return mission_outside_fence(mission.items, self.auto.to_local, self.params)
 
     def load_mission(self, mission: Any) -> Result:
@@ -176,6 +182,12 @@ class Commander:
             text = f"item {refusal[2]}: {refusal[1]}" if refusal else "no items after home"
             self.say(Severity.WARNING, f"Mission refused: {text}")
             return Result(False, text)
+        return self.take_mission(mission)
+
+    def take_mission(self, mission: Any) -> Result:
+        """Make ``mission``, checked already (:meth:`mission_refusal`; a MAVLink upload: each
+        item as it came, then :meth:`fence_refusal`) and flyable, the one AUTO flies, as
+        :meth:`load_mission` says it."""
         flying = self.armed and self.mode is self.auto
         self.auto.load(mission)
         self.say(Severity.INFO, f"Mission of {max(0, len(mission.items) - 1)} items loaded")

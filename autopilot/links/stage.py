@@ -65,11 +65,14 @@ class GcsStage:
 
 
 def _mission_to_vehicle(commands: Commander) -> Callable[[Mission], object]:
+    """What the mission protocol calls with a mission it stored: the protocol checked each
+    item as it came and the fence with :meth:`Commander.fence_refusal` before storing it, so
+    the vehicle takes it as it is (a cleared one: AUTO has none)."""
     def take(mission: Mission) -> object:
         if not mission.flyable:
             commands.auto.load(None)
             return None
-        return commands.load_mission(mission)
+        return commands.take_mission(mission)
     return take
 
 
@@ -99,7 +102,7 @@ def build_links(vehicle: Vehicle, urls: Sequence[str], clock: Clock, *, origin: 
     missions = MissionProtocol(MissionStore(state_dir / MISSION_FILE), system_id=system_id,
                                on_mission=_mission_to_vehicle(commands),
                                set_current=commands.auto.set_current, current_seq=face.current_seq,
-                               home=face.home_item, check=commands.mission_refusal)
+                               home=face.home_item, check=commands.fence_refusal)
     if missions.mission.flyable:
         commands.load_mission(missions.mission)
     stations = GroundStations(endpoints, commands, face, params, vehicle.events,

@@ -199,6 +199,7 @@ class Flight:
     links: GcsStage
     thrusters: ThrusterBus
     sensors: SensorReceiver
+    estimator: Estimator
     until: Callable[[Vehicle], bool]
 
     @property
@@ -211,7 +212,7 @@ class Flight:
         vehicle = self.vehicle
         log.info("stopped at t=%.3f s after %d iterations", vehicle.clock.now_s(),
                  vehicle.iterations)
-        _log_counters(self.thrusters, self.sensors, vehicle.estimator)
+        _log_counters(self.thrusters, self.sensors, self.estimator)
 
 
 def open_flight(args: argparse.Namespace, stack: contextlib.ExitStack) -> Flight:
@@ -241,10 +242,10 @@ def open_flight(args: argparse.Namespace, stack: contextlib.ExitStack) -> Flight
             log_path=run_dir / "can.asc" if run_dir else None))
     except (SensorReceiverError, CanBusError, OSError, ValueError) as exc:
         raise StartError(str(exc)) from exc
+    estimator = Estimator(EstimatorConfig.from_params(params))
     vehicle = build_vehicle(
         description, params, clock, sensors=sensors, thrusters=thrusters,
-        origin=args.origin,
-        estimator=Estimator(EstimatorConfig.from_params(params)),
+        origin=args.origin, estimator=estimator,
         monitor=ThrusterMonitor(description, MonitorConfig.from_params(params)),
         log_dir=run_dir)
     if vehicle.recorder is not None:
@@ -268,7 +269,7 @@ def open_flight(args: argparse.Namespace, stack: contextlib.ExitStack) -> Flight
              "lockstep" if args.lockstep else "wall", args.params, len(params.changed()),
              run_dir or "off", ", ".join(args.gcs or DEFAULT_GCS_URLS))
     until = _until(args.mode, args.arm, args.duration, lambda: links.face.reboot_requested)
-    return Flight(vehicle, links, thrusters, sensors, until)
+    return Flight(vehicle, links, thrusters, sensors, estimator, until)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -218,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         vehicle = build_vehicle(
             description, params, clock, sensors=sensors, thrusters=thrusters,
             origin=args.origin,
-            estimator=Estimator(EstimatorConfig.from_params(params)),
+            estimator=Estimator(EstimatorConfig.from_params(params), description),
             monitor=ThrusterMonitor(description, MonitorConfig.from_params(params)),
             log_dir=run_dir)
         if vehicle.recorder is not None:

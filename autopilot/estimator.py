@@ -1,8 +1,8 @@
 """The navigation filter: filterpy's extended Kalman filter over the vehicle's horizontal and
 vertical position, heading and body velocity, fed by the sensor link's measurements.
 
-Imports ``hal.frames``, ``autopilot.params``, ``autopilot.sensors`` (the measurement types),
-``autopilot.attitude`` and filterpy; never ``sim_bridge``.
+Imports ``hal``, ``autopilot.params``, ``autopilot.sensors`` (the measurement types),
+``autopilot.attitude``, ``autopilot.hull_model`` and filterpy; never ``sim_bridge``.
 
 State x (11), NED about the origin and body frame FRD, SI units:
 
@@ -14,8 +14,8 @@ State x (11), NED about the origin and body frame FRD, SI units:
  4-6  u, v, w        body velocity over ground (m/s)
  7    r              yaw rate (rad/s, body z)
  8    b_r            gyro z bias (rad/s): the gyro reads r + b_r
- 9-10 c_N, c_E       horizontal velocity bias (m/s, NED): over-ground motion the USBL sees
-                     and the DVL does not (see "current" below)
+ 9-10 c_N, c_E       sea current (m/s, NED): the water's velocity over ground, the vehicle's
+                     thrust and hull model against the DVL say what it is (see "Current")
 ====  =============  ==========================================================================
 
 Roll φ and pitch θ come from :class:`autopilot.attitude.AttitudeFilter` (a complementary filter
@@ -27,11 +27,36 @@ exact to first order and cheap to write down; a UKF would need 2n + 1 = 23 sigma
 the same model at 400 Hz, an order of magnitude more work inside a 300 µs budget for no accuracy
 an ROV's slow motion would show.
 
-Model (one step dt, the IMU sample's gyro as input): Ṅ, Ė, Ḋ = R(φ, θ, ψ) [u v w]ᵀ + [c_N c_E 0]ᵀ;
-ψ̇ = (q sin φ + r cos φ) / cos θ; u, v, w, r random walks (unmodelled acceleration
-``EK3_ACC_P_NSE``, ``EK3_ANGACC_P_NSE``); b_r, c random walks. F is the Jacobian of one step
-(I + A dt), Q is diagonal on the driven states; filterpy's ``predict`` does P = F P Fᵀ + Q after our
-``predict_x`` (the non-linear step, as filterpy's docstring says to override).
+Model (one step dt, the IMU sample's gyro and the thrusts commanded as inputs): Ṅ, Ė, Ḋ =
+R(φ, θ, ψ) [u v w]ᵀ; ψ̇ = (q sin φ + r cos φ) / cos θ; surge and sway predicted from the vehicle
+model (``EK3_VEL_AID`` = 1, the default, when the estimator is given the vehicle's description),
+Fossen's equation on the velocity through the water ν_r = ν − [Rᵀ c, 0] (``autopilot.hull_model``,
+the one copy of the hull model the autopilot has, pinned to the simulator's plant by a test):
+
+    [u̇ v̇] = M⁻¹ (τ − C(ν_r)ν_r − D(ν_r)ν_r − g(η) + M ν̇_c) on X and Y,   ν̇_c = −ω × ν_c,
+
+τ the thrust the thrusters give (:meth:`Estimator.thrust`: each step's commanded thrusts through
+the thrusters' own lag, ``autopilot.hull_model.ThrustLag``, times the allocator's P, plus the
+known force of a failed thruster that still pushes, through B), the model's error a process
+noise (``EK3_MODEL_P_NSE``, m/s²); w and r random walks (``EK3_ACC_P_NSE``,
+``EK3_ANGACC_P_NSE``: the depth sensor and the gyro measure them far better than a model of
+heave and yaw would predict them), and with ``EK3_VEL_AID`` = 0 (or no description) u, v too,
+the filter as it was before (kept for the side-by-side figure); b_r and c random walks
+(``EK3_GBIAS_P_NSE``, ``EK3_CURR_P_NSE``). F is the Jacobian of one step (I + A dt; the hull's
+rows from :meth:`~autopilot.hull_model.HullModel.surge_sway_jacobian`), Q is diagonal on the
+driven states; filterpy's ``predict`` does P = F P Fᵀ + Q after our ``predict_x`` (the non-linear
+step, as filterpy's docstring says to override).
+
+**Why the model and not the accelerometer**: the body velocity from the specific force,
+ν̇ = f − b_a + Rᵀg − ω × ν, needs roll and pitch to a small fraction of a degree, and the
+attitude filter's wander by 0.1–0.5°, i.e. 0.02–0.09 m/s² of false acceleration that a DVL
+outage freezes in and the position integrates twice (branch ``ekf``: with accelerometer bias
+states, a 60 s DVL outage without USBL in AUTO ended 107 m off, 214 m with the random walk).
+The model's prediction has no such error to integrate: it is damped (a velocity error decays
+through D within seconds), and its steady error on a leg (the hull 20 % off predicts 10 % too
+little speed for the thrust) is taken into the current while the DVL works, so it stays right
+through an outage at the same heading and speed. The accelerometer stays out of the velocity
+(it still levels the attitude filter).
 
 Updates, each filterpy's EKF update (our leaner copy of its equations, see
 :meth:`NavEKF.gated_update`) after a Mahalanobis gate d² = yᵀ S⁻¹ y ≤ gate² (S = H P Hᵀ + R):
@@ -49,11 +74,13 @@ Updates, each filterpy's EKF update (our leaner copy of its equations, see
 **Latency (the USBL, and the DVL's averaging)**: a short history of the estimated position and
 velocity (``_HISTORY_S`` seconds, one entry per predict) gives the estimate at the measurement's
 time t_m; the innovation is formed there, y = z − H x(t_m), and applied to the present state with
-the present covariance, i.e. the fix is carried forward by the displacement the filter estimates
-since t_m (z' = z + H (x_now − x(t_m))). This is the delayed-innovation method: exact when no
-other update moved the states between t_m and now, and slightly conservative otherwise (P now is
-larger than P then). A full re-run from t_m (EKF3's delayed horizon) would cost 200 predicts per
-fix. A fix older than the history is refused as implausible.
+the present covariance, i.e. the fix is carried forward by the displacement the filter predicts
+since t_m (z' = z + H (x_now − x(t_m)), both less the sum of the updates' corrections,
+``NavEKF.corrected``: the DVL's first update after an outage moves the position metres, and a
+fix carried forward by that jump was gated out). This is the delayed-innovation method: exact
+when no other update moved the states between t_m and now, and slightly conservative otherwise
+(P now is larger than P then). A full re-run from t_m (EKF3's delayed horizon) would cost 200
+predicts per fix. A fix older than the history is refused as implausible.
 
 Rejections, counted per sensor (``imu``, ``mag``, ``depth``, ``dvl``, ``usbl``): non-finite
 values; implausible ones (out of range, out of time order or more than 5 s ahead of the filter,
@@ -65,12 +92,16 @@ covariance that would turn non-finite is never kept. After ``EK3_POS_RST_S`` sec
 all gated out the position is reset to the fix (the filter, not the USBL, was wrong: EKF3 resets
 on its GPS the same way).
 
-**Current**: with a bottom-locked DVL (the simulator's, most work-class ROVs') the velocity over
-ground is measured and the water current is not observable without a thrust and drag model; the
-filter estimates instead the horizontal velocity bias c between the DVL and the USBL, reported in
-``NavEstimate.current_north_m_s`` / ``current_east_m_s``. With a bottom-locked DVL it stays near
-zero (the DVL's own error); with a DVL tracking the water it is the current. Controllers reject the
-current by integral action.
+**Current**: a bottom-locked DVL (the simulator's, most work-class ROVs') measures the velocity
+over ground; the thrust and hull model say the velocity through the water, so with both the
+current c is observable (the thrust holds the vehicle against it): reported in
+``NavEstimate.current_north_m_s`` / ``current_east_m_s``, which the controllers' drag
+feed-forward reads. It also takes the model's own steady error on a leg (the current is "what
+makes the model agree with the DVL"): after a turn or a change of speed it moves again, at the
+rate ``EK3_CURR_P_NSE`` allows. With the model aiding off nothing observes c: it stays at 0, as
+the velocity bias between DVL and USBL these two states held before did with a bottom-locked
+DVL (its 5 mm/s prior, the DVL's own error, never moved); the controllers then reject the
+current by integral action alone.
 
 Health (as ArduSub's ``position_ok()``): position_ok once a fix has been taken and the position's
 1σ (the larger principal axis) is within ``EK3_POS_OK_M``; depth_ok, heading_ok, velocity_ok
@@ -83,12 +114,13 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from autopilot.attitude import AttitudeFilter
+from autopilot.hull_model import HullModel, ThrustLag
 from autopilot.kalman import ExtendedKalmanFilter
 from autopilot.params import ParamDef
 from autopilot.sensors import (
@@ -98,6 +130,7 @@ from autopilot.sensors import (
     UsblMeasurement,
 )
 from hal.frames import wrap_pi
+from hal.vehicle import VehicleDescription
 
 N, E, D, PSI, U, V, W, R_, BR, CN, CE = range(11)
 DIM_X = 11
@@ -131,29 +164,34 @@ _ACCEL_SMOOTHING_S = 0.5
 _DEPTH_RANGE_M = (-5.0, 11000.0)
 _DVL_SPEED_MAX_M_S = 10.0
 _POSITION_RANGE_M = 1.0e6
-# The velocity bias starts at 5 mm/s, a bottom-locked DVL's own error: with a wider prior it
-# learns the USBL's noise and dead-reckons on it (in the tests' run, 0.1 m/s gave 1.1 m error
-# after a 30 s USBL outage, 5 mm/s gave 0.5 m). The gyro z bias starts at 2 mrad/s (0.11°/s), a
+# The gyro z bias starts at 2 mrad/s (0.11°/s), a
 # MEMS gyro's residual after its start-up calibration (the simulator's: 0.5 mrad/s): with
 # 10 mrad/s it took the drift of the tilt-compensated heading, while roll and pitch converge
 # (×tan 70° of dip at Gdynia), for a bias: −0.28°/s 3 s after start against a true −0.03°/s,
 # and the heading ran 1° ahead after a fast yaw (bench/bench_pilot_stopping.py).
+# The current starts at 0 ± 0.5 m/s (a strong tidal stream is 1 m/s).
 _INITIAL_SIGMA = {N: 1.0e3, E: 1.0e3, D: 1.0e2, PSI: math.pi, U: 1.0, V: 1.0, W: 1.0, R_: 0.5,
-                  BR: 0.002, CN: 0.005, CE: 0.005}
+                  BR: 0.002, CN: 0.5, CE: 0.5}
 GDYNIA_DECLINATION_RAD = math.atan2(0.018, 0.172)
 """Declination of the Earth field at Gdynia (about +6°), the default origin of the simulator and
 the autopilot: ``COMPASS_DEC``'s default. Set it for another site."""
 
 PARAMETERS: tuple[ParamDef, ...] = (
+    ParamDef("EK3_VEL_AID", 1, 0, 1, "",
+             "Surge and sway velocity prediction: 0 a random walk (EK3_ACC_P_NSE), 1 the vehicle"
+             " model from the thrust (EK3_MODEL_P_NSE)", integer=True),
+    ParamDef("EK3_MODEL_P_NSE", 0.05, 0.001, 2.0, "m/s/s",
+             "Vehicle model error: process noise of surge and sway when EK3_VEL_AID = 1"),
     ParamDef("EK3_ACC_P_NSE", 0.2, 0.01, 2.0, "m/s/s",
-             "Unmodelled acceleration: process noise of the body velocity random walk"),
+             "Unmodelled acceleration: process noise of the velocity random walk (heave; surge"
+             " and sway too when EK3_VEL_AID = 0)"),
     ParamDef("EK3_ANGACC_P_NSE", 0.5, 0.01, 5.0, "rad/s/s",
              "Unmodelled angular acceleration: process noise of the yaw rate"),
     ParamDef("EK3_GYRO_P_NSE", 0.005, 0.0001, 0.1, "rad/s", "Gyro z noise (1 sigma)"),
     ParamDef("EK3_GBIAS_P_NSE", 1.0e-4, 1.0e-6, 1.0e-2, "rad/s/s",
              "Process noise of the gyro z bias"),
-    ParamDef("EK3_VBIAS_P_NSE", 1.0e-4, 0.0, 0.1, "m/s/s",
-             "Process noise of the horizontal velocity bias (DVL vs USBL)"),
+    ParamDef("EK3_CURR_P_NSE", 0.005, 0.0, 0.1, "m/s/s",
+             "Process noise of the sea current (north, east)"),
     ParamDef("COMPASS_M_NSE", 0.01, 0.0005, 0.5, "gauss", "Magnetometer noise (1 sigma)"),
     ParamDef("COMPASS_DEC", GDYNIA_DECLINATION_RAD, -math.pi, math.pi, "rad",
              "Magnetic declination, east positive (default: Gdynia's)"),
@@ -197,11 +235,13 @@ PARAMETERS: tuple[ParamDef, ...] = (
 class EstimatorConfig:
     """The filter's tunables in SI units (see :data:`PARAMETERS` for names and meaning)."""
 
+    model_aided: bool = True
+    model_noise_m_s2: float = 0.05
     accel_noise_m_s2: float = 0.2
     angular_accel_noise_rad_s2: float = 0.5
     gyro_noise_rad_s: float = 0.005
     gyro_bias_noise_rad_s2: float = 1.0e-4
-    velocity_bias_noise_m_s2: float = 1.0e-4
+    current_noise_m_s2: float = 0.005
     mag_noise_gauss: float = 0.01
     declination_rad: float = GDYNIA_DECLINATION_RAD
     depth_noise_m: float = 0.05
@@ -229,9 +269,10 @@ class EstimatorConfig:
         """From parameter values (missing names take their defaults; see :data:`PARAMETERS`)."""
         v = {p.name: float(values.get(p.name, p.default)) for p in PARAMETERS}
         return cls(
+            model_aided=v["EK3_VEL_AID"] >= 1.0, model_noise_m_s2=v["EK3_MODEL_P_NSE"],
             accel_noise_m_s2=v["EK3_ACC_P_NSE"], angular_accel_noise_rad_s2=v["EK3_ANGACC_P_NSE"],
             gyro_noise_rad_s=v["EK3_GYRO_P_NSE"], gyro_bias_noise_rad_s2=v["EK3_GBIAS_P_NSE"],
-            velocity_bias_noise_m_s2=v["EK3_VBIAS_P_NSE"], mag_noise_gauss=v["COMPASS_M_NSE"],
+            current_noise_m_s2=v["EK3_CURR_P_NSE"], mag_noise_gauss=v["COMPASS_M_NSE"],
             declination_rad=v["COMPASS_DEC"], depth_noise_m=v["EK3_ALT_M_NSE"],
             usbl_noise_m=v["EK3_POSNE_M_NSE"], dvl_noise_min_m_s=v["EK3_VIS_VERR_MIN"],
             dvl_noise_max_m_s=max(v["EK3_VIS_VERR_MAX"], v["EK3_VIS_VERR_MIN"]),
@@ -251,7 +292,7 @@ class EstimatorConfig:
 class NavEstimate:
     """The estimate at ``time_s``: position (m, NED about the origin; depth positive down), ZYX
     attitude (rad, yaw in (−π, π]), body velocity over ground (m/s), bias-corrected body rates
-    (rad/s), the horizontal velocity bias / current (m/s, NED; see the module docstring), health
+    (rad/s), the sea current (m/s, NED; see the module docstring), health
     flags and the 1σ behind them."""
 
     time_s: float
@@ -320,8 +361,11 @@ def _selection(*indices: int) -> np.ndarray:
 class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no type hints
     """filterpy's EKF with this model's non-linear step (:meth:`predict_x`) and a gated update.
 
-    ``phi``, ``theta`` (rad) and ``q`` (rad/s) are the attitude filter's values for the step;
-    ``dt`` (s) its length. F, Q are rebuilt by :meth:`set_step` before each ``predict``.
+    ``phi``, ``theta`` (rad) and ``p``, ``q`` (rad/s) are the attitude filter's values for the
+    step; ``dt`` (s) its length; ``hull`` the vehicle model that predicts surge and sway (None:
+    random walks) and ``tau_xy`` the thrust's X, Y (N, body) over the step. F, Q are rebuilt by
+    :meth:`set_step` before each ``predict``. ``corrected`` sums what the updates moved each
+    state (x⁺ − x⁻), so x − ``corrected`` changes by the predictions alone.
     """
 
     x: np.ndarray
@@ -334,9 +378,14 @@ class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no t
         super().__init__(dim_x=DIM_X, dim_z=1)
         self.phi = 0.0
         self.theta = 0.0
+        self.p = 0.0
         self.q = 0.0
         self.dt = 0.0
         self.q_diag = np.zeros(DIM_X)
+        self.hull: HullModel | None = None
+        self.corrected = np.zeros(DIM_X)
+        self.tau_xy = (0.0, 0.0)
+        self._accel_uv = (0.0, 0.0)
 
     def set_step(self, dt: float) -> None:
         """F (Jacobian of one step of ``dt`` s at the present x) and Q for the next predict."""
@@ -356,23 +405,39 @@ class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no t
         F[E, PSI] = dt * (r11 * u + r12 * v + r13 * w)
         F[N, U], F[N, V], F[N, W] = dt * r11, dt * r12, dt * r13
         F[E, U], F[E, V], F[E, W] = dt * r21, dt * r22, dt * r23
-        F[D, U], F[D, V], F[D, W] = -dt * sth, dt * cth * sphi, dt * cth * cphi
-        F[N, CN] = F[E, CE] = dt
+        r31, r32, r33 = -sth, cth * sphi, cth * cphi
+        F[D, U], F[D, V], F[D, W] = dt * r31, dt * r32, dt * r33
         F[PSI, R_] = dt * cphi / cth
+        hull = self.hull
+        if hull is not None:
+            nu = (u, v, w, self.p, self.q, float(x[R_, 0]))
+            rotation_t = ((r11, r21, r31), (r12, r22, r32), (r13, r23, r33))
+            current = (float(x[CN, 0]), float(x[CE, 0]))
+            fx, fy, _ = hull.forces(nu, rotation_t, current)
+            gx, gy = hull.restoring_xy(self.phi, self.theta)
+            mu, mv = hull.mass[0], hull.mass[1]
+            self._accel_uv = ((self.tau_xy[0] - fx - gx) / mu, (self.tau_xy[1] - fy - gy) / mv)
+            jx, jy = hull.surge_sway_jacobian(nu, rotation_t, current)
+            for row, jacobian, mass in ((U, jx, mu), (V, jy, mv)):
+                k = -dt / mass
+                for column, d in zip(_MODEL_COLUMNS, jacobian, strict=True):
+                    F[row, column] += k * d
         self.dt = dt
         np.multiply(self.q_diag, dt, out=self.Q.reshape(-1)[:: DIM_X + 1])
 
     def predict_x(self, u: object = 0) -> None:
-        """The non-linear step: position by the rotated body velocity plus the velocity bias,
-        heading by the Euler yaw rate; the other states are random walks."""
+        """The non-linear step: position by the rotated body velocity, heading by the Euler yaw
+        rate, surge and sway by the vehicle model (the acceleration :meth:`set_step` found;
+        random walks without a model); the other states are random walks."""
         x, dt = self.x, self.dt
         F = self.F
         cphi, cth = math.cos(self.phi), math.cos(self.theta)
         vel = x[U:W + 1, 0]
         # F's velocity columns hold dt · R, so dt · R ν is one small product
         x[N:D + 1, 0] += F[N:D + 1, U:W + 1] @ vel
-        x[N, 0] += dt * x[CN, 0]
-        x[E, 0] += dt * x[CE, 0]
+        if self.hull is not None:
+            x[U, 0] += dt * self._accel_uv[0]
+            x[V, 0] += dt * self._accel_uv[1]
         psi_rate = (self.q * math.sin(self.phi) + float(x[R_, 0]) * cphi) / cth
         x[PSI, 0] = wrap_pi(float(x[PSI, 0]) + dt * psi_rate)
 
@@ -417,12 +482,15 @@ class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no t
             return False
         x_new[PSI, 0] = wrap_pi(float(x_new[PSI, 0]))
         self.y, self.S, self.SI, self.K, self.R = y, S, SI, K, R
+        self.corrected += (x_new - x)[:, 0]
         self.x = self.x_post = x_new
         self.P = self.P_post = P_new
         self._mahalanobis = math.sqrt(d2)
         return True
 
 
+_MODEL_COLUMNS = (U, V, W, R_, CN, CE, PSI)
+"""The states the hull's X and Y depend on, in the order of ``HullModel.surge_sway_jacobian``."""
 _H_RATE = _selection(R_) + _selection(BR)
 _H_HEADING = _selection(PSI)
 _H_DEPTH = _selection(D)
@@ -438,19 +506,30 @@ class Estimator:
     """The vehicle's navigation estimate from its sensors (see the module docstring).
 
     :meth:`process` takes measurements in time order (as the sensor link delivers them);
-    :meth:`estimate` reads the present state. Nothing here reads a clock: time is the
-    measurements' own.
+    :meth:`thrust` the thrusts commanded, once a loop step; :meth:`estimate` reads the present
+    state. Nothing here reads a clock: time is the measurements' own. ``vehicle``: the
+    description whose hull and thrusters predict surge and sway (with ``EK3_VEL_AID`` = 1);
+    None, or the parameter 0: random walks.
     """
 
-    def __init__(self, config: EstimatorConfig | None = None) -> None:
+    def __init__(self, config: EstimatorConfig | None = None,
+                 vehicle: VehicleDescription | None = None) -> None:
         self.config = c = config or EstimatorConfig()
         self.kf = kf = NavEKF()
         kf.P = np.diag([_INITIAL_SIGMA[i] ** 2 for i in range(DIM_X)])
         kf.q_diag = np.zeros(DIM_X)
         kf.q_diag[[U, V, W]] = c.accel_noise_m_s2 ** 2
+        self._lag: ThrustLag | None = None
+        if vehicle is not None and c.model_aided:
+            kf.hull = HullModel(vehicle)
+            kf.q_diag[[U, V]] = c.model_noise_m_s2 ** 2
+            self._lag = ThrustLag(vehicle)
+            self._B_xy = vehicle.configuration_matrix()[:2]
+        n = 0 if vehicle is None else len(vehicle.thrusters)
+        self._command = (np.zeros(n), np.zeros(n), np.zeros(n))
         kf.q_diag[R_] = c.angular_accel_noise_rad_s2 ** 2
         kf.q_diag[BR] = c.gyro_bias_noise_rad_s2 ** 2
-        kf.q_diag[[CN, CE]] = c.velocity_bias_noise_m_s2 ** 2
+        kf.q_diag[[CN, CE]] = c.current_noise_m_s2 ** 2
         self.attitude = AttitudeFilter(c.attitude_k_p, c.attitude_k_i)
         self.time_s: float | None = None
         self.p_rad_s = 0.0
@@ -479,6 +558,11 @@ class Estimator:
             self._remember()
             return
         remaining = t_s - self.time_s
+        if self._lag is not None and remaining > 1e-9:
+            command, p_diag, known = self._command
+            force = p_diag * self._lag.step(command, remaining) + known
+            tau = self._B_xy @ force
+            kf.tau_xy = (float(tau[0]), float(tau[1]))
         longest = max(_MAX_PREDICT_S, remaining / _MAX_PREDICT_STEPS)
         while remaining > 1e-9:
             dt = min(remaining, longest)
@@ -488,16 +572,35 @@ class Estimator:
         self.time_s = t_s
         self._remember()
 
+    def thrust(self, thrusts_n: Sequence[float], driven: bool, p_diag: Sequence[float],
+               known_n: Sequence[float]) -> None:
+        """The thrusts (N, thruster order) commanded from now until the next call and whether
+        they are driven (else every ESC is at neutral), the allocator's P (readiness ×
+        effectiveness: the share of its command each thruster gives) and the force (N) of each
+        failed thruster that still pushes: the τ the model predicts the velocity with (the
+        thrusters' lag is this estimator's own, :class:`~autopilot.hull_model.ThrustLag`).
+        Ignored without a model."""
+        if self._lag is not None:
+            command = np.asarray(thrusts_n, dtype=float)
+            self._command = (command if driven else np.zeros_like(command),
+                             np.asarray(p_diag, dtype=float), np.asarray(known_n, dtype=float))
+
     def _not_before(self, t_s: float) -> float:
         """``t_s``, or the filter's time if ``t_s`` is (slightly) older: time never goes back."""
         return t_s if self.time_s is None else max(t_s, self.time_s)
 
+    def _predicted(self) -> tuple[float, float, float, float, float]:
+        """(N, E, u, v, w) less every update's correction: between two times it changes by the
+        predicted motion alone, so a delayed measurement is carried forward by that and not by
+        the corrections made since (after an outage the first ones are large)."""
+        x, c = self.kf.x, self.kf.corrected
+        return (float(x[N, 0] - c[N]), float(x[E, 0] - c[E]), float(x[U, 0] - c[U]),
+                float(x[V, 0] - c[V]), float(x[W, 0] - c[W]))
+
     def _remember(self) -> None:
-        x = self.kf.x
         t, hx = self._hist_t, self._hist_x
         t.append(self.time_s or 0.0)
-        hx.append((float(x[N, 0]), float(x[E, 0]), float(x[U, 0]), float(x[V, 0]),
-                   float(x[W, 0])))
+        hx.append(self._predicted())
         if t[-1] - t[0] > 2.0 * _HISTORY_S:
             cut = bisect.bisect_left(t, t[-1] - _HISTORY_S)
             del t[:cut]
@@ -582,7 +685,7 @@ class Estimator:
         self._velocity = velocity
         p, q = self.attitude.update(dt, m.gyro_rad_s, m.accel_m_s2, r, velocity,
                                     self._velocity_rate)
-        kf.phi, kf.theta, kf.q = self.attitude.phi, self.attitude.theta, q
+        kf.phi, kf.theta, kf.p, kf.q = self.attitude.phi, self.attitude.theta, p, q
         self.p_rad_s, self.q_rad_s = p, q
         self._predict_to(self._not_before(m.time_s))
         gz = m.gyro_rad_s[2]
@@ -672,11 +775,11 @@ class Estimator:
         quality = (m.confidence - c.dvl_confidence_min) / max(1e-9, 1.0 - c.dvl_confidence_min)
         sigma = c.dvl_noise_max_m_s + (c.dvl_noise_min_m_s - c.dvl_noise_max_m_s) * quality
         kf = self.kf
-        x = kf.x
-        # carry the velocity seen at the interval's middle forward by the filter's change since
-        z = np.array([[m.velocity_m_s[0] + float(x[U, 0]) - past[2]],
-                      [m.velocity_m_s[1] + float(x[V, 0]) - past[3]],
-                      [m.velocity_m_s[2] + float(x[W, 0]) - past[4]]])
+        now = self._predicted()
+        # carry the velocity seen at the interval's middle forward by the predicted change since
+        z = np.array([[m.velocity_m_s[0] + now[2] - past[2]],
+                      [m.velocity_m_s[1] + now[3] - past[3]],
+                      [m.velocity_m_s[2] + now[4] - past[4]]])
         if kf.gated_update(z, _H_DVL, np.eye(3) * sigma * sigma, c.dvl_gate_sigma):
             count.accepted += 1
             return True
@@ -702,10 +805,10 @@ class Estimator:
             count.rejected_implausible += 1
             return False
         kf = self.kf
-        x = kf.x
-        # the fix carried forward by the displacement estimated since its time
-        z = np.array([[m.north_m + float(x[N, 0]) - past[0]],
-                      [m.east_m + float(x[E, 0]) - past[1]]])
+        now = self._predicted()
+        # the fix carried forward by the displacement predicted since its time
+        z = np.array([[m.north_m + now[0] - past[0]],
+                      [m.east_m + now[1] - past[1]]])
         if not self._have_position:
             self._reset(N, float(z[0, 0]), sigma)
             self._reset(E, float(z[1, 0]), sigma)
@@ -728,6 +831,7 @@ class Estimator:
     def _reset(self, index: int, value: float, sigma: float) -> None:
         """Set one state to a measured value with its variance, uncorrelated with the rest."""
         kf = self.kf
+        kf.corrected[index] += value - float(kf.x[index, 0])
         kf.x[index, 0] = value
         kf.P[index, :] = 0.0
         kf.P[:, index] = 0.0

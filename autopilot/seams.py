@@ -9,6 +9,7 @@ Imports ``autopilot.snapshot`` only; never the loop, the links or ``sim_bridge``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 from autopilot.snapshot import VehicleSnapshot
@@ -30,6 +31,9 @@ class NavEstimator(Protocol):
     """The estimator as the loop uses it (:class:`autopilot.estimator.Estimator`)."""
 
     def process(self, m: Any) -> bool: ...
+
+    def thrust(self, thrusts_n: Sequence[float], driven: bool, p_diag: Sequence[float],
+               known_n: Sequence[float]) -> None: ...
 
     def estimate(self) -> Any: ...
 

@@ -19,7 +19,7 @@ built in one place (:func:`autopilot.build.build_vehicle`) and the commands are 
    THR_LIM_TIME is said, ``autopilot.thrust_limit``); armed, with the effectiveness estimate
    on, the null-space dither that excites it (``autopilot.health.excitation``: no net τ);
 7. exactly one RawCommand through the ``Thrusters`` seam (neutral when disarmed, but for a
-   motor test);
+   motor test); the same thrusts to the estimator, whose vehicle model predicts the velocity;
 8. thruster health (``autopilot.health.merge``): the monitor and the effectiveness fit merged
    into one state per thruster and into the allocator's mask, so the next τ is allocated
    without a failed thruster; a node id the thrusters' bus found sending from two nodes (a
@@ -144,6 +144,7 @@ class Vehicle:
         test = commands.motor_test_thrusts(now, len(thrusts))
         out, driven = (thrusts, armed) if test is None else (tuple(test), True)
         self.thrusters.send_thrusts(list(out), armed=driven)
+        self.estimator.thrust(out, driven, self.health.p_diag, self.health.known_n)
         (sent, was_driven), self._driven = self._driven, (out, driven)
 
         health, escs = self.health, self.thrusters.thruster_statuses()
@@ -210,8 +211,7 @@ class Vehicle:
         self.thrusters.send_neutral()
 
     def close(self) -> None:
-        """Neutral thrusters, then close the links, the loop log, the sensor link and the
-        thrusters."""
+        """Neutral thrusters, then close the links, loop log, sensor link and thrusters."""
         self.neutral()
         if self.links is not None:
             self.links.close()

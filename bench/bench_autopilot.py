@@ -10,7 +10,9 @@ Printed: µs per frame of the sensor link (receive, MAVLink decode, measurement)
 measurement of a frame through ``Estimator.process``: p50, p99, max) against the 300 µs budget;
 and, as the baseline measured in the same run, the same updates done the generic way: the
 Mahalanobis gate, then filterpy's ``ExtendedKalmanFilter.update`` (what ``NavEKF.gated_update``
-replaces), for one update and for the whole iteration.
+replaces), for one update and for the whole iteration; and the iteration with the vehicle model
+predicting surge and sway (the estimator given the description and each frame's thrusts,
+``Estimator.thrust`` included in the time) against the random walk (``EK3_VEL_AID`` = 0).
 
 Loop section (:func:`bench_loop`): the whole vehicle (sensor link, estimator, ALT_HOLD,
 controllers, allocator, ThrusterBus on a ``virtual`` bus, thruster monitor, failsafes) at
@@ -71,9 +73,11 @@ def _weave(t: float, state) -> np.ndarray:
                      12.0 * math.sin(0.07 * t) - 40.0 * state[11]])
 
 
-def record_frames(duration_s: float) -> tuple[list[list[Measurement]], np.ndarray]:
+def record_frames(duration_s: float) -> tuple[list[list[Measurement]], np.ndarray,
+                                               list[list[float]]]:
     """Fly the weave for ``duration_s``; each frame's measurements as the SensorReceiver gave them,
-    and µs per frame the link spent (receive, decode, parse; the datagrams already waiting)."""
+    µs per frame the link spent (receive, decode, parse; the datagrams already waiting), and
+    each frame's thrusts (N)."""
     vehicle = load_vehicle("ukwial")
     sim = Simulator(vehicle, SimulatorConfig(seed=3, eta0=(0.0, 0.0, 20.0, 0.0, 0.0, 0.0),
                                              record_truth=False,
@@ -84,6 +88,7 @@ def record_frames(duration_s: float) -> tuple[list[list[Measurement]], np.ndarra
                                       DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg)
     sender = sim_link.SensorSender(f"udpout:127.0.0.1:{port}")
     frames: list[list[Measurement]] = []
+    thrusts: list[list[float]] = []
     link_us = []
     clock = time.perf_counter_ns
     try:
@@ -95,12 +100,13 @@ def record_frames(duration_s: float) -> tuple[list[list[Measurement]], np.ndarra
             frames.append(receiver.wait_for_frame(1.0))
             link_us.append((clock() - start) / 1000.0)
             f = allocator.allocate(_weave(t, state)).thrust_n
+            thrusts.append(f.tolist())
             sim.step([th.command_for_thrust(x) for th, x in zip(vehicle.thrusters, f,
                                                                  strict=True)])
     finally:
         sender.close()
         receiver.close()
-    return frames, np.array(link_us)
+    return frames, np.array(link_us), thrusts
 
 
 def _time(call: Callable[[], object], repeat: int) -> np.ndarray:
@@ -136,8 +142,12 @@ class _GenericNavEKF(est_mod.NavEKF):
         return _generic_gated_update(self, z, H, R, gate_sigma, residual)
 
 
-def _iterations(frames: list[list[Measurement]], generic: bool) -> np.ndarray:
-    estimator = Estimator()
+def _iterations(frames: list[list[Measurement]], generic: bool,
+                thrusts: list[list[float]] | None = None) -> np.ndarray:
+    """µs per frame through ``Estimator.process``; with ``thrusts``, the model-aided estimator
+    and its ``thrust`` call each frame."""
+    estimator = Estimator(vehicle=load_vehicle("ukwial") if thrusts is not None else None)
+    ones, zeros = [1.0] * 6, [0.0] * 6
     if generic:
         kf = _GenericNavEKF()
         kf.x, kf.P, kf.q_diag = estimator.kf.x, estimator.kf.P, estimator.kf.q_diag
@@ -148,15 +158,18 @@ def _iterations(frames: list[list[Measurement]], generic: bool) -> np.ndarray:
         start = clock()
         for m in frame:
             estimator.process(m)
+        if thrusts is not None:
+            estimator.thrust(thrusts[i], True, ones, zeros)
         out[i] = (clock() - start) / 1000.0
     return out
 
 
 def bench_estimator(duration_s: float = 60.0, repeat: int = 5000) -> dict[str, float]:
     """Print and return the estimator's figures (µs; see the module docstring)."""
-    frames, link_us = record_frames(duration_s)
+    frames, link_us, thrusts = record_frames(duration_s)
     generic_iteration_us = _iterations(frames, generic=True)
     iteration_us = _iterations(frames, generic=False)
+    model_iteration_us = _iterations(frames, generic=False, thrusts=thrusts)
     estimator = Estimator()
     for frame in frames:
         for m in frame:
@@ -206,9 +219,13 @@ def bench_estimator(duration_s: float = 60.0, repeat: int = 5000) -> dict[str, f
           f"{p50 / BUDGET_US['estimator']:.2f} of the {BUDGET_US['estimator']:.0f} µs budget)")
     print(f"  baseline iteration         {_percentiles(generic_iteration_us)}   (gate + filterpy "
           f"EKF.update: {generic_p50 / p50:.2f}x ours)")
+    model_p50 = float(np.median(model_iteration_us))
+    print(f"  model-aided iteration      {_percentiles(model_iteration_us)}   (vehicle model "
+          f"predicting u, v, with its thrust input: {model_p50 / p50:.2f}x the random walk; "
+          f"p50 = {model_p50 / BUDGET_US['estimator']:.2f} of the budget)")
     mean = float(iteration_us.mean())
     figures.update(iteration_mean_us=mean, iteration_p50_us=p50,
-                   generic_iteration_p50_us=generic_p50,
+                   generic_iteration_p50_us=generic_p50, model_iteration_p50_us=model_p50,
                    iteration_p99_us=float(np.percentile(iteration_us, 99)),
                    link_p50_us=link_p50,
                    generic_update_us=float(np.median(generic_us)))
@@ -341,12 +358,13 @@ def _measure_loop(duration_s: float, port: int | None) -> None:
     params.set("FS_PILOT_INPUT", 0)
     stage: dict[str, list[float]] = {}
     starts: list[float] = []
-    est = Estimator(EstimatorConfig.from_params(params))
+    est = Estimator(EstimatorConfig.from_params(params), desc)
     v = build_vehicle(desc, params, clock, origin=(DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg),
                       sensors=_Timed(sensors, stage, {"poll": "sensor parse"}, starts),
                       thrusters=_Timed(thrusters, stage, {"poll": "telemetry decode",
                                                           "send_thrusts": "CAN send"}),
                       estimator=_Timed(est, stage, {"process": "estimator update",
+                                                    "thrust": "estimator thrust",
                                                     "estimate": "estimator predict/estimate"}),
                       monitor=_Timed(ThrusterMonitor(desc, MonitorConfig.from_params(params)),
                                      stage, {"update": "thruster monitor"}))

@@ -57,6 +57,9 @@ class TruthEstimator:
     def process(self, m: Any) -> bool:
         return True
 
+    def thrust(self, *args: Any) -> None:
+        """The thrusts commanded: the truth needs none."""
+
     def estimate(self) -> NavEstimate:
         """The true state as the estimator's record, every health flag set, every σ 0."""
         s, t = self.sim.plant.state, self.sim.t_s
@@ -76,11 +79,12 @@ class ClosedLoop:
     thruster monitor is the real one. ``thruster_bus``: the vehicle's ThrusterBus class (a
     subclass may put frames on the bus, :attr:`channel`, before each poll). ``damping_scale``:
     the simulated plant's damping is the description's times this (the autopilot's model is not
-    changed: a mis-calibration run). ``sensor_faults``: the simulator's, in the text form of
-    ``sim_bridge.sensor_faults``. ``buoyancy``: the simulator's buoyancy offset steps, in the
-    text form of ``sim_bridge.buoyancy`` (``"10"``, ``"-10@20"``). ``seabed``: the
-    simulator's, in the text form of ``sim_bridge.seabed`` (``"30"``, ``"10,0.1,0"``, a
-    ``.csv`` path; None: no seabed).
+    changed: a mis-calibration run); ``model_error`` likewise the plant's mass, added mass and
+    Coriolis times 1 + e and damping times 1 − e (``sim_bridge.plant``). ``sensor_faults``: the
+    simulator's, in the text form of ``sim_bridge.sensor_faults``. ``buoyancy``: the
+    simulator's buoyancy offset steps, in the text form of ``sim_bridge.buoyancy`` (``"10"``,
+    ``"-10@20"``). ``seabed``: the simulator's, in the text form of ``sim_bridge.seabed``
+    (``"30"``, ``"10,0.1,0"``, a ``.csv`` path; None: no seabed).
     """
 
     def __init__(self, tmp_path: Path, vehicle: str = "ukwial", *,
@@ -91,7 +95,8 @@ class ClosedLoop:
                  leak_at_s: float = math.inf, battery_mah: float | None = None,
                  truth_estimator: bool = False,
                  thruster_bus: Callable[..., ThrusterBus] = ThrusterBus,
-                 damping_scale: float = 1.0, sensor_faults: Iterable[str] = (),
+                 damping_scale: float = 1.0, model_error: float = 0.0,
+                 sensor_faults: Iterable[str] = (),
                  buoyancy: Iterable[str] = (), seabed: str | None = None) -> None:
         self.description = load_vehicle(vehicle)
         count = len(self.description.thrusters)
@@ -104,7 +109,7 @@ class ClosedLoop:
             sensor_faults=tuple(parse_sensor_fault(f) for f in sensor_faults),
             sensors=SensorConfig(leak_at_s=leak_at_s),
             motor=MotorModel(battery_capacity_mah=battery_mah) if battery_mah else MotorModel(),
-            damping_scale=damping_scale,
+            damping_scale=damping_scale, model_error=model_error,
             buoyancy=BuoyancyOffset([parse_buoyancy(b) for b in buoyancy]),
             seabed=parse_seabed(seabed) if seabed is not None else None))
         self.channel = channel = f"virtual:closed-loop-{next(_channels)}"
@@ -120,7 +125,7 @@ class ClosedLoop:
             self.description, registry, self.clock, sensors=self.sensor_link,
             thrusters=self.thrusters, origin=(DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg),
             estimator=(TruthEstimator(self.sim) if truth_estimator
-                       else Estimator(EstimatorConfig.from_params(registry))),
+                       else Estimator(EstimatorConfig.from_params(registry), self.description)),
             monitor=ThrusterMonitor(self.description, MonitorConfig.from_params(registry)),
             log_dir=tmp_path / "log" if log else None)
         self._esc_link = CanLink(channel)

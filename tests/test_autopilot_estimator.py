@@ -4,7 +4,7 @@ into the autopilot's SensorReceiver, and the estimate is compared with the plant
 
 One 150 s run (module fixture) carries every event, so each test reads its own stretch of it:
 
-- 0–40 s nominal; the USBL fix sent at 30 s is moved 20 m north (an outlier);
+- 0–40 s nominal; the first USBL fix sent at or after 30 s is moved 20 m north (an outlier);
 - 40–70 s no USBL (dead reckoning on the DVL);
 - 70–100 s nominal;
 - 100–130 s neither USBL nor DVL (the position must be declared not ok);
@@ -149,7 +149,7 @@ def simulate() -> Run:
                     continue
                 if isinstance(s, DvlSample) and _inside(t, ALL_OUT):
                     continue
-                if isinstance(s, UsblFix) and abs(t - OUTLIER_AT_S) < 0.5:
+                if isinstance(s, UsblFix) and 0.0 <= t - OUTLIER_AT_S < 1.0:
                     north, east = _usbl_north_east(s)
                     lat, lon, _ = geodetic(north + 20.0, east, 0.0, GeodeticOrigin(*ORIGIN))
                     s = s._replace(lat_deg=lat, lon_deg=lon)
@@ -232,7 +232,9 @@ def test_a_30_s_usbl_outage_is_dead_reckoned_on_the_dvl(run):
     assert all(run.estimates[i].position_ok for i in rows)  # the DVL keeps it usable
     assert all(run.estimates[i].velocity_ok for i in rows)
     back = run.rows(USBL_OUT[1] + 5.0, USBL_OUT[1] + 30.0)
-    assert max(run.estimates[i].position_sigma_m for i in back) < 0.75 * sigma[-1]
+    # dead-reckoned on a DVL with no bias (the simulator's), σ grows by its noise and the
+    # heading's only: 0.18 m after 30 s, against 0.15 m with fixes
+    assert max(run.estimates[i].position_sigma_m for i in back) < 0.9 * sigma[-1]
     assert run.errors(USBL_OUT[1] + 5.0, USBL_OUT[1] + 30.0)["position"].max() < 0.6
 
 

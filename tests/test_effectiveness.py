@@ -302,26 +302,3 @@ def test_paper_track_with_10_percent_more_damping_raises_no_alarm(tmp_path: Path
     assert np.all(P == 1.0)
 
 
-@pytest.mark.parametrize("frame", ["ukwial", "bluerov2_heavy"])
-def test_the_fits_hull_model_is_the_plants_coriolis_and_damping(frame: str):
-    """The fit's hull forces in plain floats (X, Y, N) against the simulator's matrix form:
-    C(ν_r)ν_r + D(ν_r)ν_r − M ν̇_c with ν̇_c = −ω × ν_c, for random motion, attitude and
-    current (the fit leaves g(η) out: roll and pitch are small and held)."""
-    from hal.frames import rotation_ned_from_body
-    from sim_bridge.plant import PlantMatrices, PlantParameters
-
-    vehicle = load_vehicle(frame)
-    estimator = EffectivenessEstimator(vehicle, EffectivenessConfig(enable=True))
-    matrices = PlantMatrices(PlantParameters.from_vehicle(vehicle))
-    mass = np.array(vehicle.rigid_body.mass_matrix_diag)
-    rng = np.random.default_rng(7)
-    for _ in range(200):
-        nu = rng.normal(0.0, [0.8, 0.5, 0.3, 0.2, 0.2, 0.6])
-        rotation_t = rotation_ned_from_body(*rng.normal(0.0, [0.1, 0.1, 3.0])).T
-        current = rng.normal(0.0, 0.4, 2)
-        nu_c = np.concatenate([rotation_t[:, :2] @ current, np.zeros(3)])
-        nu_r = nu - nu_c
-        nu_c_dot = np.concatenate([-np.cross(nu[3:], nu_c[:3]), np.zeros(3)])
-        expected = (matrices.C(nu_r) @ nu_r + matrices.D(nu_r) @ nu_r - mass * nu_c_dot)
-        got = estimator._hull(nu.tolist(), rotation_t.tolist(), current.tolist())
-        np.testing.assert_allclose(got, expected[[0, 1, 5]], rtol=1e-9, atol=1e-9)

@@ -100,6 +100,7 @@ import numpy as np
 
 from autopilot.health.excitation import DITHER_PERIOD_S
 from autopilot.health.fault_isolation import Isolation, StepIsolator
+from autopilot.hull_model import HullModel, ThrustLag
 from autopilot.kalman import ExtendedKalmanFilter
 from autopilot.params import ParamDef
 from hal.frames import rotation_ned_from_body
@@ -291,18 +292,10 @@ class EffectivenessEstimator:
         self._n = n
         self.judged = judged_thrusters(vehicle)
         self._B = vehicle.configuration_matrix()[list(_USED_DOFS)]       # 3 × n
-        rb, hy = vehicle.rigid_body, vehicle.hydrodynamics
-        self._mass = np.array(rb.mass_matrix_diag)
-        self._mass_list = [float(m) for m in rb.mass_matrix_diag]          # the hull model's
-        self._linear_list = [float(d) for d in hy.linear_damping]           # terms as floats
-        self._quadratic_list = [float(d) for d in hy.quadratic_damping]     # (see _hull)
-        self._a_list = [float(c) for c in hy.coriolis_translational]
-        self._b_list = [float(c) for c in hy.coriolis_rotational]
-        self._max_rpm = np.array([t.max_rpm for t in thrusters])
-        self._forward = np.array([t.max_forward_n for t in thrusters])
-        self._reverse = np.array([t.max_reverse_n for t in thrusters])
-        self._time_constant = np.array([t.time_constant_s for t in thrusters])
-        self._limit = np.maximum(self._forward, self._reverse)
+        self._mass = np.array(vehicle.rigid_body.mass_matrix_diag)
+        self.hull = HullModel(vehicle)
+        self._lag = ThrustLag(vehicle)
+        self._limit = np.array([max(t.max_forward_n, t.max_reverse_n) for t in thrusters])
         self._R = np.diag((_ACCEL_NOISE * self._mass[list(_USED_DOFS)]) ** 2)
         k = len(self.judged)
         self._k = k
@@ -321,7 +314,6 @@ class EffectivenessEstimator:
         self.updates = 0
         """Fit updates made."""
         self._below_since = np.full(n, math.nan)
-        self._rpm = np.zeros(n)
         self._thrust_sum = np.zeros(n)
         self._sum_s = 0.0
         self._last_s: float | None = None
@@ -391,42 +383,6 @@ class EffectivenessEstimator:
         self._report = dataclasses.replace(report, events=())
         return report
 
-    def _thrust_after_lag(self, command_n: np.ndarray, dt: float) -> np.ndarray:
-        """The thrusts (N) the propellers give now: the commands' rpm through the first-order
-        lag of each thruster, thrust ∝ n|n| (``hal.vehicle.Thruster``'s curve)."""
-        share = np.where(command_n >= 0.0, command_n / self._forward, command_n / self._reverse)
-        target = np.sign(share) * np.sqrt(np.minimum(np.abs(share), 1.0)) * self._max_rpm
-        self._rpm += (target - self._rpm) * (1.0 - np.exp(-dt / self._time_constant))
-        ratio = np.clip(self._rpm / self._max_rpm, -1.0, 1.0)
-        thrust = np.where(ratio >= 0.0, self._forward, self._reverse) * ratio * np.abs(ratio)
-        return np.asarray(thrust)
-
-    def _hull(self, nu: Sequence[float], rotation_t: Sequence[Sequence[float]],
-              current: Sequence[float]) -> list[float]:
-        """[C(ν_r)ν_r + D(ν_r)ν_r − M ν̇_c] on the used DOFs (X, Y: N; N: N·m) for the sea
-        current ``current`` (north, east, m/s); ``nu`` is ν (body, m/s and rad/s) and
-        ``rotation_t`` Rᵀ (NED → body), both as plain lists.
-
-        Plain floats over the three DOFs it is used on: numpy's cross products on 3-vectors
-        cost more than the whole sum (tests/test_effectiveness.py pins it to the matrix form).
-        """
-        c_n, c_e = current
-        u, v, w, p, q, r = nu
-        nc = [row[0] * c_n + row[1] * c_e for row in rotation_t]        # ν_c, body (m/s)
-        v1x, v1y, v1z = u - nc[0], v - nc[1], w - nc[2]                  # ν_r, translation
-        a = self._a_list
-        a1x, a1y, a1z = a[0] * v1x, a[1] * v1y, a[2] * v1z
-        b = self._b_list
-        lin, quad, mass = self._linear_list, self._quadratic_list, self._mass_list
-        # ν̇_c = −ω × ν_c (a current fixed in NED, seen from the turning body)
-        nc_dot_x, nc_dot_y = -(q * nc[2] - r * nc[1]), -(r * nc[0] - p * nc[2])
-        return [
-            q * a1z - r * a1y + (lin[0] + quad[0] * abs(v1x)) * v1x - mass[0] * nc_dot_x,
-            r * a1x - p * a1z + (lin[1] + quad[1] * abs(v1y)) * v1y - mass[1] * nc_dot_y,
-            (v1x * a1y - v1y * a1x + p * b[1] * q - q * b[0] * p
-             + (lin[5] + quad[5] * abs(r)) * r),
-        ]
-
     def _step(self, dt: float, command_n: np.ndarray, e: object, now_s: float,
               ready: np.ndarray, known_n: np.ndarray,
               hold: bool) -> tuple[EffectivenessEvent, ...]:
@@ -434,16 +390,16 @@ class EffectivenessEstimator:
         known force instead of its command), then one fit update unless ``hold``."""
         nu = np.array([e.u_m_s, e.v_m_s, e.w_m_s, e.p_rad_s, e.q_rad_s,  # type: ignore[attr-defined]
                        e.r_rad_s])                                         # type: ignore[attr-defined]
-        thrust = self._thrust_after_lag(np.where(ready, command_n, 0.0), dt)
+        thrust = self._lag.step(np.where(ready, command_n, 0.0), dt)
         thrust = np.where(ready | (known_n == 0.0), thrust, known_n)
         rotation_t = rotation_ned_from_body(e.roll_rad, e.pitch_rad, e.yaw_rad).T.tolist()  # type: ignore[attr-defined]
         fit = self.fit
         current = fit.x[self._k:, 0].copy()
         nu_list, (c_n, c_e) = nu.tolist(), current.tolist()
-        at = self._hull(nu_list, rotation_t, (c_n, c_e))
+        at = self.hull.forces(nu_list, rotation_t, (c_n, c_e))
         step = 1e-3
-        north = self._hull(nu_list, rotation_t, (c_n + step, c_e))
-        east = self._hull(nu_list, rotation_t, (c_n, c_e + step))
+        north = self.hull.forces(nu_list, rotation_t, (c_n + step, c_e))
+        east = self.hull.forces(nu_list, rotation_t, (c_n, c_e + step))
         hull = np.array(at)
         jacobian = np.array([[(n - h) / step, (e_ - h) / step]
                              for h, n, e_ in zip(at, north, east, strict=True)])

@@ -12,8 +12,11 @@ holds or takes FS_EKF_ACTION, nothing non-finite reaches a thruster.
   IMU samples agreeing on it, is followed; a DVL repeating itself to the last bit is stuck.
 - The closed loop (``tests/closed_loop.py``, the simulator's sensor faults of
   ``sim_bridge/sensor_faults.py``) holding POSHOLD through one fault after another, then the
-  USBL and the DVL both gone: FS_EKF_ACTION (3: depth hold). At every iteration the thrusts
-  are finite and the RawCommand the ESCs hold is integers in range.
+  DVL unusable for 12 s (NaN in half its reports, then stuck): with the velocity a random walk
+  (``EK3_VEL_AID`` = 0) the filter loses it and takes FS_EKF_ACTION (3: depth hold); predicted
+  from the thrust by the vehicle model (1) it holds on through it, with the USBL, and no
+  failsafe fires. At every iteration the thrusts are finite and the RawCommand the ESCs hold
+  is integers in range.
 """
 
 from __future__ import annotations
@@ -309,9 +312,11 @@ WINDOWS = [(13.9, 19.6), (19.9, 20.2), (20.9, 24.1), (24.9, 25.8), (26.9, 33.2),
 """Where each fault's rejections are counted (a USBL fix is sent 0.5 s after its time)."""
 
 
-def test_poshold_rides_out_usbl_mag_depth_faults_and_takes_fs_ekf_action_without_a_dvl(
-        tmp_path: Path) -> None:
-    loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 0, "FS_EKF_ACTION": 3},
+@pytest.mark.parametrize("aided", [0, 1])
+def test_poshold_rides_out_usbl_mag_depth_faults_and_without_a_dvl_the_model_or_fs_ekf_action(
+        tmp_path: Path, aided: int) -> None:
+    loop = ClosedLoop(tmp_path, params={"FS_PILOT_INPUT": 0, "FS_EKF_ACTION": 3,
+                                        "EK3_VEL_AID": aided},
                       sensor_faults=FAULTS)
     counts: list[dict[str, Any]] = []
     offsets: list[float] = []
@@ -350,9 +355,9 @@ def test_poshold_rides_out_usbl_mag_depth_faults_and_takes_fs_ekf_action_without
     finally:
         loop.close()
     refused = [{k: n for k, n in c.items() if n and not k.endswith("accepted")} for c in counts]
-    print(f"sensor faults: held within {max(offsets):.2f} m, depth within {np.ptp(depths):.2f} "
-          f"m; DVL half NaN from {DVL_BAD_AT_S:g} s: {max(late):.2f} m off, EKF failsafe at "
-          f"{ekf_at} s; refused {refused}")
+    print(f"sensor faults, EK3_VEL_AID={aided}: held within {max(offsets):.2f} m, depth "
+          f"within {np.ptp(depths):.2f} m; DVL half NaN from {DVL_BAD_AT_S:g} s: "
+          f"{max(late):.2f} m off, EKF failsafe at {ekf_at} s; refused {refused}")
     outlier, spike, step, dropout, outage, nonfinite, dvl_nonfinite, stuck = counts
     assert outlier["usbl.rejected_gate"] == 5 and outlier["usbl.accepted"] <= 1
     assert spike["depth.rejected_gate"] == 5
@@ -366,8 +371,10 @@ def test_poshold_rides_out_usbl_mag_depth_faults_and_takes_fs_ekf_action_without
     assert stuck["dvl.rejected_implausible"] >= 15
     assert max(offsets) <= 1.0, max(offsets)           # held through the USBL, mag, depth faults
     assert np.ptp(depths) <= 0.3
-    # without a DVL to trust (NaN in half its reports), FS_EKF_ACTION 3: depth hold
-    assert ekf_at is not None and DVL_BAD_AT_S < ekf_at and mode == "ALT_HOLD"
+    if aided:   # the thrust and the model carry the velocity, the USBL the position
+        assert ekf_at is None and mode == "POSHOLD" and max(late) <= 1.0, max(late)
+    else:       # without a DVL to trust (NaN in half its reports), FS_EKF_ACTION 3: depth hold
+        assert ekf_at is not None and DVL_BAD_AT_S < ekf_at and mode == "ALT_HOLD"
     assert not any(t.startswith("Control output invalid") for t in texts)
 
 

@@ -21,9 +21,10 @@ State x (11), NED about the origin and body frame FRD, SI units:
 Roll φ and pitch θ come from :class:`autopilot.attitude.AttitudeFilter` (a complementary filter
 with its own gyro biases) and enter the EKF as known values of each step.
 
-**EKF, not UKF**: the model is nearly linear over one 2.5 ms step (the only non-linear terms are
-the rotation R(φ, θ, ψ) in the position kinematics and the heading residual), so its Jacobian is
-exact to first order and cheap to write down; a UKF would need 2n + 1 = 23 sigma points through
+**EKF, not UKF**: the model is nearly linear over one 2.5 ms step (the non-linear terms are the
+rotation R(φ, θ, ψ) in the position kinematics, the heading residual and the hull's quadratic
+damping and Coriolis terms, all smooth), so its Jacobian is exact to first order and cheap to
+write down; a UKF would need 2n + 1 = 23 sigma points through
 the same model at 400 Hz, an order of magnitude more work inside a 300 µs budget for no accuracy
 an ROV's slow motion would show.
 

@@ -1,8 +1,9 @@
 """Thruster effectiveness: how much of the thrust asked of each thruster it gives (eᵢ ∈ [0, 1]),
 estimated online from the vehicle's motion against what the thrusts and the hull model predict.
 
-Imports ``hal`` (the vehicle description, rotations) and ``autopilot.params``, and filterpy;
-never ``sim_bridge``. Pure: time is the loop's (the estimate's), nothing here reads a clock.
+Imports ``hal`` (the vehicle description, rotations), ``autopilot.params``,
+``autopilot.hull_model`` and filterpy; never ``sim_bridge``. Pure: time is the loop's (the
+estimate's), nothing here reads a clock.
 
 Why: a fouled or damaged propeller, a rope around it or a weak motor gives eᵢ < 1 of its thrust
 while its ESC reports normal rpm and current, so no telemetry rule of the thruster monitor sees
@@ -15,14 +16,17 @@ with P = diag(e) (``autopilot.allocation``).
     M_jj ν̇_j = Σᵢ B_ji eᵢ fᵢ − [C(ν_r)ν_r + D(ν_r)ν_r]_j + M_jj [ν̇_c]_j
 
 with fᵢ the thrust the command asks for after the thruster's own lag (the description's
-``time_constant_s`` on the rpm, thrust ∝ n|n|), ν_r = ν − ν_c the velocity through the water and
-ν_c = [R(Θ)ᵀ c, 0] the water current c = (c_N, c_E) (NED, m/s) seen from the body,
-ν̇_c = −ω × ν_c. The navigation filter's velocity is over ground (a bottom-locked DVL) and says
-nothing of the current, yet the current dominates the damping at an ROV's speeds (0.3 m/s against
-0.5 m/s through the water), so c is estimated here with e: it is what the thrusts hold the
-vehicle against. Nothing is differentiated: both sides go through the same first-order filter
-H(s) = 1/(T s + 1), T = ``_FILTER_S``, so the left side is M (ν − H[ν]) / T (Slotine & Li's
-filtered regressor), and the right side the filtered thrust and hull terms.
+``time_constant_s`` on the rpm, thrust ∝ n|n|; the hull terms and the lag are
+``autopilot.hull_model``'s, shared with the navigation filter), ν_r = ν − ν_c the velocity
+through the water and ν_c = [R(Θ)ᵀ c, 0] the water current c = (c_N, c_E) (NED, m/s) seen from
+the body, ν̇_c = −ω × ν_c. The navigation filter's velocity is over ground (a bottom-locked DVL),
+and the current dominates the damping at an ROV's speeds (0.3 m/s against 0.5 m/s through the
+water), so c is estimated here with e: it is what the thrusts hold the vehicle against (the
+navigation filter estimates one too, from the thrust as P says: it takes a weak thruster's loss
+for current, so the fit keeps its own). Nothing is differentiated: both sides go through the
+same first-order filter H(s) = 1/(T s + 1), T = ``_FILTER_S``, so the left side is
+M (ν − H[ν]) / T (Slotine & Li's filtered regressor), and the right side the filtered thrust and
+hull terms.
 
 **Estimator**: θ = [e of the judged thrusters, c_N, c_E], a recursive least-squares fit with
 exponential forgetting (``THR_EFF_FORGET``, per second) written as filterpy's extended Kalman

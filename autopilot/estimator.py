@@ -139,6 +139,10 @@ SENSORS = ("imu", "mag", "depth", "dvl", "usbl")
 """The sensors whose measurements the estimator counts."""
 
 _HISTORY_S = 2.0
+MODEL_PERIOD_S = 0.01
+"""The vehicle model's terms (thrust through the lag, hull forces, their Jacobian) are evaluated
+at most this often (100 Hz, as EKF3 predicts on accumulated IMU data while the loop runs at
+400 Hz), and held in between: the hull changes little in 10 ms, its time constants are 0.2 s."""
 _MAX_PREDICT_S = 0.05
 """A gap between measurements is predicted in steps no longer than this (linearisation)."""
 _TIME_SLACK_S = 0.01
@@ -387,6 +391,9 @@ class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no t
         self.corrected = np.zeros(DIM_X)
         self.tau_xy = (0.0, 0.0)
         self._accel_uv = (0.0, 0.0)
+        self._model_rows = np.zeros((2, DIM_X))
+        """∂(u̇, v̇)/∂x of the model's last evaluation (1/s and so on)."""
+        self._model_age_s = 0.0
 
     def set_step(self, dt: float) -> None:
         """F (Jacobian of one step of ``dt`` s at the present x) and Q for the next predict."""
@@ -411,18 +418,21 @@ class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no t
         F[PSI, R_] = dt * cphi / cth
         hull = self.hull
         if hull is not None:
-            nu = (u, v, w, self.p, self.q, float(x[R_, 0]))
-            rotation_t = ((r11, r21, r31), (r12, r22, r32), (r13, r23, r33))
-            current = (float(x[CN, 0]), float(x[CE, 0]))
-            fx, fy, _ = hull.forces(nu, rotation_t, current)
-            gx, gy = hull.restoring_xy(self.phi, self.theta)
-            mu, mv = hull.mass[0], hull.mass[1]
-            self._accel_uv = ((self.tau_xy[0] - fx - gx) / mu, (self.tau_xy[1] - fy - gy) / mv)
-            jx, jy = hull.surge_sway_jacobian(nu, rotation_t, current)
-            for row, jacobian, mass in ((U, jx, mu), (V, jy, mv)):
-                k = -dt / mass
-                for column, d in zip(_MODEL_COLUMNS, jacobian, strict=True):
-                    F[row, column] += k * d
+            if self._model_age_s <= 1e-9:      # the model at MODEL_PERIOD_S, as EKF3's predict
+                nu = (u, v, w, self.p, self.q, float(x[R_, 0]))
+                rotation_t = ((r11, r21, r31), (r12, r22, r32), (r13, r23, r33))
+                current = (float(x[CN, 0]), float(x[CE, 0]))
+                fx, fy, _ = hull.forces(nu, rotation_t, current)
+                gx, gy = hull.restoring_xy(self.phi, self.theta)
+                mu, mv = hull.mass[0], hull.mass[1]
+                tx, ty = self.tau_xy
+                self._accel_uv = ((tx - fx - gx) / mu, (ty - fy - gy) / mv)
+                jx, jy = hull.surge_sway_jacobian(nu, rotation_t, current)
+                self._model_rows[0, _MODEL_COLUMNS] = np.array(jx) * (-1.0 / mu)
+                self._model_rows[1, _MODEL_COLUMNS] = np.array(jy) * (-1.0 / mv)
+                self._model_age_s = MODEL_PERIOD_S
+            self._model_age_s -= dt
+            F[U:V + 1] += dt * self._model_rows
         self.dt = dt
         np.multiply(self.q_diag, dt, out=self.Q.reshape(-1)[:: DIM_X + 1])
 
@@ -490,7 +500,7 @@ class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no t
         return True
 
 
-_MODEL_COLUMNS = (U, V, W, R_, CN, CE, PSI)
+_MODEL_COLUMNS = np.array([U, V, W, R_, CN, CE, PSI])
 """The states the hull's X and Y depend on, in the order of ``HullModel.surge_sway_jacobian``."""
 _H_RATE = _selection(R_) + _selection(BR)
 _H_HEADING = _selection(PSI)
@@ -521,13 +531,14 @@ class Estimator:
         kf.q_diag = np.zeros(DIM_X)
         kf.q_diag[[U, V, W]] = c.accel_noise_m_s2 ** 2
         self._lag: ThrustLag | None = None
+        self._lag_s = 0.0
         if vehicle is not None and c.model_aided:
             kf.hull = HullModel(vehicle)
             kf.q_diag[[U, V]] = c.model_noise_m_s2 ** 2
             self._lag = ThrustLag(vehicle)
-            self._B_xy = vehicle.configuration_matrix()[:2]
-        n = 0 if vehicle is None else len(vehicle.thrusters)
-        self._command = (np.zeros(n), np.zeros(n), np.zeros(n))
+            self._B_x, self._B_y = vehicle.configuration_matrix()[:2].tolist()
+        zeros = [0.0] * (0 if vehicle is None else len(vehicle.thrusters))
+        self._command: tuple[list[float], list[float], list[float]] = (zeros, zeros, zeros)
         kf.q_diag[R_] = c.angular_accel_noise_rad_s2 ** 2
         kf.q_diag[BR] = c.gyro_bias_noise_rad_s2 ** 2
         kf.q_diag[[CN, CE]] = c.current_noise_m_s2 ** 2
@@ -560,10 +571,14 @@ class Estimator:
             return
         remaining = t_s - self.time_s
         if self._lag is not None and remaining > 1e-9:
-            command, p_diag, known = self._command
-            force = p_diag * self._lag.step(command, remaining) + known
-            tau = self._B_xy @ force
-            kf.tau_xy = (float(tau[0]), float(tau[1]))
+            self._lag_s += remaining
+            if self._lag_s >= MODEL_PERIOD_S - 1e-9:    # at MODEL_PERIOD_S, the interval's
+                command, p_diag, known = self._command    # latest command over it
+                force = [p * f + k for p, f, k in zip(
+                    p_diag, self._lag.step(command, self._lag_s), known, strict=True)]
+                kf.tau_xy = (sum(b * f for b, f in zip(self._B_x, force, strict=True)),
+                             sum(b * f for b, f in zip(self._B_y, force, strict=True)))
+                self._lag_s = 0.0
         longest = max(_MAX_PREDICT_S, remaining / _MAX_PREDICT_STEPS)
         while remaining > 1e-9:
             dt = min(remaining, longest)
@@ -582,9 +597,8 @@ class Estimator:
         thrusters' lag is this estimator's own, :class:`~autopilot.hull_model.ThrustLag`).
         Ignored without a model."""
         if self._lag is not None:
-            command = np.asarray(thrusts_n, dtype=float)
-            self._command = (command if driven else np.zeros_like(command),
-                             np.asarray(p_diag, dtype=float), np.asarray(known_n, dtype=float))
+            self._command = ([float(f) for f in thrusts_n] if driven else [0.0] * len(thrusts_n),
+                             [float(p) for p in p_diag], [float(k) for k in known_n])
 
     def _not_before(self, t_s: float) -> float:
         """``t_s``, or the filter's time if ``t_s`` is (slightly) older: time never goes back."""

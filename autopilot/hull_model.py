@@ -22,8 +22,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import numpy as np
-
 from hal.vehicle import VehicleDescription
 
 
@@ -98,21 +96,32 @@ class HullModel:
 class ThrustLag:
     """The thrust each thruster gives for the thrusts (N) commanded: the ESC's rpm follows the
     command's rpm with the description's first-order ``time_constant_s``, thrust ∝ n|n|
-    (``hal.vehicle.Thruster``'s curve), as the simulator's thrusters do."""
+    (``hal.vehicle.Thruster``'s curve), as the simulator's thrusters do.
+
+    Plain floats over the thrusters (numpy's calls on six numbers cost five times more)."""
 
     def __init__(self, vehicle: VehicleDescription) -> None:
         thrusters = vehicle.thrusters
-        self._max_rpm = np.array([t.max_rpm for t in thrusters])
-        self._forward = np.array([t.max_forward_n for t in thrusters])
-        self._reverse = np.array([t.max_reverse_n for t in thrusters])
-        self._time_constant = np.array([t.time_constant_s for t in thrusters])
-        self._rpm = np.zeros(len(thrusters))
+        self._max_rpm = [float(t.max_rpm) for t in thrusters]
+        self._forward = [float(t.max_forward_n) for t in thrusters]
+        self._reverse = [float(t.max_reverse_n) for t in thrusters]
+        self._time_constant = [float(t.time_constant_s) for t in thrusters]
+        self._rpm = [0.0] * len(thrusters)
+        self._gain_dt = math.nan
+        self._gain = [0.0] * len(thrusters)
 
-    def step(self, command_n: np.ndarray, dt: float) -> np.ndarray:
+    def step(self, command_n: Sequence[float], dt: float) -> list[float]:
         """The thrusts (N) after ``dt`` s more of ``command_n`` (N, thruster order)."""
-        share = np.where(command_n >= 0.0, command_n / self._forward, command_n / self._reverse)
-        target = np.sign(share) * np.sqrt(np.minimum(np.abs(share), 1.0)) * self._max_rpm
-        self._rpm += (target - self._rpm) * (1.0 - np.exp(-dt / self._time_constant))
-        ratio = np.clip(self._rpm / self._max_rpm, -1.0, 1.0)
-        thrust = np.where(ratio >= 0.0, self._forward, self._reverse) * ratio * np.abs(ratio)
-        return np.asarray(thrust)
+        if dt != self._gain_dt:
+            self._gain_dt = dt
+            self._gain = [1.0 - math.exp(-dt / tc) for tc in self._time_constant]
+        rpm, out = self._rpm, []
+        for i, (f, forward, reverse, top, gain) in enumerate(zip(
+                command_n, self._forward, self._reverse, self._max_rpm, self._gain,
+                strict=True)):
+            share = min(abs(f) / (forward if f >= 0.0 else reverse), 1.0)
+            target = math.copysign(math.sqrt(share) * top, f)
+            n = rpm[i] = rpm[i] + (target - rpm[i]) * gain
+            ratio = max(-1.0, min(1.0, n / top))
+            out.append((forward if ratio >= 0.0 else reverse) * ratio * abs(ratio))
+        return out

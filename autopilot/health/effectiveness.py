@@ -394,7 +394,7 @@ class EffectivenessEstimator:
         known force instead of its command), then one fit update unless ``hold``."""
         nu = np.array([e.u_m_s, e.v_m_s, e.w_m_s, e.p_rad_s, e.q_rad_s,  # type: ignore[attr-defined]
                        e.r_rad_s])                                         # type: ignore[attr-defined]
-        thrust = self._lag.step(np.where(ready, command_n, 0.0), dt)
+        thrust = np.array(self._lag.step(np.where(ready, command_n, 0.0).tolist(), dt))
         thrust = np.where(ready | (known_n == 0.0), thrust, known_n)
         rotation_t = rotation_ned_from_body(e.roll_rad, e.pitch_rad, e.yaw_rad).T.tolist()  # type: ignore[attr-defined]
         fit = self.fit

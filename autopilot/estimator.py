@@ -99,16 +99,20 @@ current c is observable (the thrust holds the vehicle against it): reported in
 ``NavEstimate.current_north_m_s`` / ``current_east_m_s``, which the controllers' drag
 feed-forward reads. It also takes the model's own steady error on a leg (the current is "what
 makes the model agree with the DVL"): after a turn or a change of speed it moves again, at the
-rate ``EK3_CURR_P_NSE`` allows. With the model aiding off nothing observes c: it stays at 0, as
-the velocity bias between DVL and USBL these two states held before did with a bottom-locked
-DVL (its 5 mm/s prior, the DVL's own error, never moved); the controllers then reject the
-current by integral action alone.
+rate ``EK3_CURR_P_NSE`` allows. Its default, 0.01 m/s/√s, is what re-learns it on a leg in the
+10–15 s after a turn: ``tests/test_dvl_outage.py``'s 60 s outage ended 0.52 / 1.01 / 0.66 m off
+(seeds 1–3) with it, 1.03 / 0.60 / 1.57 m with 0.005 (the sway's share not yet re-learnt), and
+0.88 m (seed 3) with 0.02, whose σ grew to 5.6 m against 3.0 m. With the model aiding off
+nothing observes c: it stays at 0, as the velocity bias between DVL and USBL these two states
+held before did with a bottom-locked DVL (its 5 mm/s prior, the DVL's own error, never moved);
+the controllers then reject the current by integral action alone.
 
 Health (as ArduSub's ``position_ok()``): position_ok once a fix has been taken and the position's
 1σ (the larger principal axis) is within ``EK3_POS_OK_M``; depth_ok, heading_ok, velocity_ok
 likewise from their variances and thresholds. Without USBL the position is dead-reckoned on the
-DVL and its covariance grows with the velocity, heading and bias uncertainty; without DVL too it
-grows as the integral of a random walk and position_ok goes false.
+DVL and its covariance grows with the velocity and heading uncertainty; without DVL too it grows
+with the current's uncertainty (model-aided: about 3 m in 60 s) or as the integral of a random
+walk (the aiding off), and position_ok goes false past ``EK3_POS_OK_M``.
 """
 
 from __future__ import annotations
@@ -195,7 +199,7 @@ PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("EK3_GYRO_P_NSE", 0.005, 0.0001, 0.1, "rad/s", "Gyro z noise (1 sigma)"),
     ParamDef("EK3_GBIAS_P_NSE", 1.0e-4, 1.0e-6, 1.0e-2, "rad/s/s",
              "Process noise of the gyro z bias"),
-    ParamDef("EK3_CURR_P_NSE", 0.005, 0.0, 0.1, "m/s/s",
+    ParamDef("EK3_CURR_P_NSE", 0.01, 0.0, 0.1, "m/s/s",
              "Process noise of the sea current (north, east)"),
     ParamDef("COMPASS_M_NSE", 0.01, 0.0005, 0.5, "gauss", "Magnetometer noise (1 sigma)"),
     ParamDef("COMPASS_DEC", GDYNIA_DECLINATION_RAD, -math.pi, math.pi, "rad",
@@ -246,7 +250,7 @@ class EstimatorConfig:
     angular_accel_noise_rad_s2: float = 0.5
     gyro_noise_rad_s: float = 0.005
     gyro_bias_noise_rad_s2: float = 1.0e-4
-    current_noise_m_s2: float = 0.005
+    current_noise_m_s2: float = 0.01
     mag_noise_gauss: float = 0.01
     declination_rad: float = GDYNIA_DECLINATION_RAD
     depth_noise_m: float = 0.05

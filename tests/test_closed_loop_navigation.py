@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mission.files import load_mission_file, shipped_mission_path
 from tests.closed_loop import ClosedLoop
@@ -42,9 +43,14 @@ def test_position_hold_drifts_less_than_1_m_in_60_s_of_current(tmp_path: Path) -
     assert np.max(np.hypot(*(eta[hold, :2] - p0).T)) < 1.0
 
 
-def test_auto_flies_the_paper_track_in_the_current_within_0_25_m_rms(tmp_path: Path) -> None:
+@pytest.mark.parametrize("model_error", [0.0, 0.2])
+def test_auto_flies_the_paper_track_in_the_current_within_0_15_m_rms(
+        tmp_path: Path, model_error: float) -> None:
+    """All sensors working, the velocity predicted from the thrust (EK3_VEL_AID 1), the
+    simulated hull as the autopilot's model and 20 % off it (issue 26: ≤ 0.15 m RMS)."""
     mission = load_mission_file(shipped_mission_path("paper-track-local.waypoints"))
-    loop = ClosedLoop(tmp_path, current=CURRENT, params={"FS_PILOT_INPUT": 0})
+    loop = ClosedLoop(tmp_path, current=CURRENT, params={"FS_PILOT_INPUT": 0},
+                      model_error=model_error)
     try:
         v = loop.vehicle
         assert v.commands.load_mission(mission).accepted
@@ -63,6 +69,9 @@ def test_auto_flies_the_paper_track_in_the_current_within_0_25_m_rms(tmp_path: P
     t, eta = truth["t_s"], truth["eta"]
     flying = t >= start_s
     xtrack = cross_track_m(eta[flying, :2], track)
-    assert np.sqrt(np.mean(xtrack ** 2)) <= 0.25
+    rms = float(np.sqrt(np.mean(xtrack ** 2)))
+    print(f"\npaper track, model error {model_error:.0%}: RMS cross-track {rms:.3f} m, "
+          f"largest {xtrack.max():.3f} m")
+    assert rms <= 0.15
     at_depth = t >= start_s + 10.0          # it floated up while unarmed; 10 s to get back
     assert np.max(np.abs(eta[at_depth, 2] - 5.0)) <= 0.3

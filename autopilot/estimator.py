@@ -173,11 +173,11 @@ _ACCEL_SMOOTHING_S = 0.5
 _DEPTH_RANGE_M = (-5.0, 11000.0)
 _DVL_SPEED_MAX_M_S = 10.0
 _POSITION_RANGE_M = 1.0e6
-# The gyro z bias starts at 2 mrad/s (0.11°/s), a
-# MEMS gyro's residual after its start-up calibration (the simulator's: 0.5 mrad/s): with
-# 10 mrad/s it took the drift of the tilt-compensated heading, while roll and pitch converge
-# (×tan 70° of dip at Gdynia), for a bias: −0.28°/s 3 s after start against a true −0.03°/s,
-# and the heading ran 1° ahead after a fast yaw (bench/bench_pilot_stopping.py).
+# The gyro z bias starts at 2 mrad/s (0.11°/s), a MEMS gyro's residual after its start-up
+# calibration (the simulator's: 0.5 mrad/s): with 10 mrad/s it took the drift of the
+# tilt-compensated heading, while roll and pitch converge (×tan 70° of dip at Gdynia), for a
+# bias: −0.28°/s 3 s after start against a true −0.03°/s, and the heading ran 1° ahead after a
+# fast yaw (bench/bench_pilot_stopping.py).
 # The current starts at 0 ± 0.5 m/s (a strong tidal stream is 1 m/s).
 _INITIAL_SIGMA = {N: 1.0e3, E: 1.0e3, D: 1.0e2, PSI: math.pi, U: 1.0, V: 1.0, W: 1.0, R_: 0.5,
                   BR: 0.002, CN: 0.5, CE: 0.5}

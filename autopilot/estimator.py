@@ -36,17 +36,17 @@ the one copy of the hull model the autopilot has, pinned to the simulator's plan
 
     [u̇ v̇] = M⁻¹ (τ − C(ν_r)ν_r − D(ν_r)ν_r − g(η) + M ν̇_c) on X and Y,   ν̇_c = −ω × ν_c,
 
-τ the thrust the thrusters give (:meth:`Estimator.thrust`: each step's commanded thrusts through
-the thrusters' own lag, ``autopilot.hull_model.ThrustLag``, times the allocator's P, plus the
-known force of a failed thruster that still pushes, through B), the model's error a process
-noise (``EK3_MODEL_P_NSE``, m/s²); w and r random walks (``EK3_ACC_P_NSE``,
-``EK3_ANGACC_P_NSE``: the depth sensor and the gyro measure them far better than a model of
-heave and yaw would predict them), and with ``EK3_VEL_AID`` = 0 (or no description) u, v too,
-the filter as it was before (kept for the side-by-side figure); b_r and c random walks
-(``EK3_GBIAS_P_NSE``, ``EK3_CURR_P_NSE``). F is the Jacobian of one step (I + A dt; the hull's
-rows from :meth:`~autopilot.hull_model.HullModel.surge_sway_jacobian`), Q is diagonal on the
-driven states; filterpy's ``predict`` does P = F P Fᵀ + Q after our ``predict_x`` (the non-linear
-step, as filterpy's docstring says to override).
+τ the thrust the thrusters give (:meth:`Estimator.thrust`: each step's commanded thrusts through the
+thrusters' own lag, ``autopilot.hull_model.ThrustLag``, times the allocator's P, plus the known
+force of a failed thruster that still pushes, through B), the model's error a process noise
+(``EK3_MODEL_P_NSE``, m/s²); w and r random walks (``EK3_ACC_P_NSE``, ``EK3_ANGACC_P_NSE``: the
+depth sensor and the gyro measure them far better than a model of heave and yaw would predict them),
+and with ``EK3_VEL_AID`` = 0 (or no description) u, v too, the filter as it was before (kept for the
+side-by-side figure); b_r and c random walks (``EK3_GBIAS_P_NSE``; ``EK3_CURR_P_NSE`` and
+``EK3_CURR_R_NSE``, see "Current"). F is the Jacobian of one step (I + A dt; the hull's rows from
+:meth:`~autopilot.hull_model.HullModel.surge_sway_jacobian`), Q is diagonal on the driven states;
+filterpy's ``predict`` does P = F P Fᵀ + Q after our ``predict_x`` (the non-linear step, as
+filterpy's docstring says to override).
 
 **Why the model and not the accelerometer**: the body velocity from the specific force,
 ν̇ = f − b_a + Rᵀg − ω × ν, needs roll and pitch to a small fraction of a degree, and the
@@ -93,25 +93,29 @@ covariance that would turn non-finite is never kept. After ``EK3_POS_RST_S`` sec
 all gated out the position is reset to the fix (the filter, not the USBL, was wrong: EKF3 resets
 on its GPS the same way).
 
-**Current**: a bottom-locked DVL (the simulator's, most work-class ROVs') measures the velocity
-over ground; the thrust and hull model say the velocity through the water, so with both the
-current c is observable (the thrust holds the vehicle against it): reported in
-``NavEstimate.current_north_m_s`` / ``current_east_m_s``, which the controllers' drag
-feed-forward reads. It also takes the model's own steady error on a leg (the current is "what
-makes the model agree with the DVL"): after a turn or a change of speed it moves again, at the
-rate ``EK3_CURR_P_NSE`` allows. Its default, 0.01 m/s/√s, is what re-learns it on a leg in the
-10–15 s after a turn: ``tests/test_dvl_outage.py``'s 60 s outage ended 0.52 / 1.01 / 0.66 m off
-(seeds 1–3) with it, 1.03 / 0.60 / 1.57 m with 0.005 (the sway's share not yet re-learnt), and
-0.88 m (seed 3) with 0.02, whose σ grew to 5.6 m against 3.0 m. With the model aiding off
-nothing observes c: it stays at 0, as the velocity bias between DVL and USBL these two states
-held before did with a bottom-locked DVL (its 5 mm/s prior, the DVL's own error, never moved);
-the controllers then reject the current by integral action alone.
+**Current**: a bottom-locked DVL (the simulator's, most work-class ROVs') measures the velocity over
+ground; the thrust and hull model say the velocity through the water, so with both the current c is
+observable (the thrust holds the vehicle against it): reported in ``NavEstimate.current_north_m_s``
+/ ``current_east_m_s``, which the controllers' drag feed-forward reads. It also takes the model's
+own steady error on a leg (the current is "what makes the model agree with the DVL"). That share is
+the model's error along the body axes, so a turn rotates it out of place: the current's random walk
+(``EK3_CURR_P_NSE``) grows by ``EK3_CURR_R_NSE`` × r more while the vehicle turns, and the current
+re-learns the new leg's share in the seconds after the turn instead of over the whole leg.
+``tests/test_dvl_outage.py``'s 60 s outage (the third leg, after two turns) ended 0.23 / 0.69 / 0.75
+m off (seeds 1–3, σ 1.7 m) with both; with the random walk alone 1.03 / 0.60 / 1.57 m at 0.005
+m/s/√s (the sway's share not yet re-learnt) and 0.52 / 1.01 / 0.66 m at 0.01 (σ 3.0 m), which also
+let the current take a thruster's loss the effectiveness fit must see
+(``tests/test_effectiveness.py``: half thrust on H3 estimated 0.601, 0.571 at 0.005, 0.558 with
+both, 0.548 with the aiding off). With the model aiding off nothing observes c: it stays at 0, as
+the velocity bias between DVL and USBL these two states held before did with a bottom-locked DVL
+(its 5 mm/s prior, the DVL's own error, never moved); the controllers then reject the current by
+integral action alone.
 
-Health (as ArduSub's ``position_ok()``): position_ok once a fix has been taken and the position's
-1σ (the larger principal axis) is within ``EK3_POS_OK_M``; depth_ok, heading_ok, velocity_ok
-likewise from their variances and thresholds. Without USBL the position is dead-reckoned on the
-DVL and its covariance grows with the velocity and heading uncertainty; without DVL too it grows
-with the current's uncertainty (model-aided: about 3 m in 60 s) or as the integral of a random
+Health (as ArduSub's ``position_ok()``): position_ok once a fix has been taken and the position's 1σ
+(the larger principal axis) is within ``EK3_POS_OK_M``; depth_ok, heading_ok, velocity_ok likewise
+from their variances and thresholds. Without USBL the position is dead-reckoned on the DVL and its
+covariance grows with the velocity and heading uncertainty; without DVL too it grows with the
+current's uncertainty (model-aided: about 1.7 m in 60 s on a leg) or as the integral of a random
 walk (the aiding off), and position_ok goes false past ``EK3_POS_OK_M``.
 """
 
@@ -199,8 +203,11 @@ PARAMETERS: tuple[ParamDef, ...] = (
     ParamDef("EK3_GYRO_P_NSE", 0.005, 0.0001, 0.1, "rad/s", "Gyro z noise (1 sigma)"),
     ParamDef("EK3_GBIAS_P_NSE", 1.0e-4, 1.0e-6, 1.0e-2, "rad/s/s",
              "Process noise of the gyro z bias"),
-    ParamDef("EK3_CURR_P_NSE", 0.01, 0.0, 0.1, "m/s/s",
+    ParamDef("EK3_CURR_P_NSE", 0.005, 0.0, 0.1, "m/s/s",
              "Process noise of the sea current (north, east)"),
+    ParamDef("EK3_CURR_R_NSE", 0.15, 0.0, 1.0, "m/s/s/(rad/s)",
+             "Process noise of the sea current per rad/s of yaw rate: the model error it holds"
+             " turns with the vehicle"),
     ParamDef("COMPASS_M_NSE", 0.01, 0.0005, 0.5, "gauss", "Magnetometer noise (1 sigma)"),
     ParamDef("COMPASS_DEC", GDYNIA_DECLINATION_RAD, -math.pi, math.pi, "rad",
              "Magnetic declination, east positive (default: Gdynia's)"),
@@ -250,7 +257,8 @@ class EstimatorConfig:
     angular_accel_noise_rad_s2: float = 0.5
     gyro_noise_rad_s: float = 0.005
     gyro_bias_noise_rad_s2: float = 1.0e-4
-    current_noise_m_s2: float = 0.01
+    current_noise_m_s2: float = 0.005
+    current_yaw_noise_m_s2_rad_s: float = 0.15
     mag_noise_gauss: float = 0.01
     declination_rad: float = GDYNIA_DECLINATION_RAD
     depth_noise_m: float = 0.05
@@ -281,7 +289,8 @@ class EstimatorConfig:
             model_aided=v["EK3_VEL_AID"] >= 1.0, model_noise_m_s2=v["EK3_MODEL_P_NSE"],
             accel_noise_m_s2=v["EK3_ACC_P_NSE"], angular_accel_noise_rad_s2=v["EK3_ANGACC_P_NSE"],
             gyro_noise_rad_s=v["EK3_GYRO_P_NSE"], gyro_bias_noise_rad_s2=v["EK3_GBIAS_P_NSE"],
-            current_noise_m_s2=v["EK3_CURR_P_NSE"], mag_noise_gauss=v["COMPASS_M_NSE"],
+            current_noise_m_s2=v["EK3_CURR_P_NSE"],
+            current_yaw_noise_m_s2_rad_s=v["EK3_CURR_R_NSE"], mag_noise_gauss=v["COMPASS_M_NSE"],
             declination_rad=v["COMPASS_DEC"], depth_noise_m=v["EK3_ALT_M_NSE"],
             usbl_noise_m=v["EK3_POSNE_M_NSE"], dvl_noise_min_m_s=v["EK3_VIS_VERR_MIN"],
             dvl_noise_max_m_s=max(v["EK3_VIS_VERR_MAX"], v["EK3_VIS_VERR_MIN"]),
@@ -392,6 +401,8 @@ class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no t
         self.dt = 0.0
         self.q_diag = np.zeros(DIM_X)
         self.hull: HullModel | None = None
+        self.current_yaw_noise = 0.0
+        """Process noise of the current per rad/s of yaw rate (m/s/s per rad/s)."""
         self.corrected = np.zeros(DIM_X)
         self.tau_xy = (0.0, 0.0)
         self._accel_uv = (0.0, 0.0)
@@ -439,6 +450,10 @@ class NavEKF(ExtendedKalmanFilter):  # type: ignore[misc]  # filterpy ships no t
             F[U:V + 1] += dt * self._model_rows
         self.dt = dt
         np.multiply(self.q_diag, dt, out=self.Q.reshape(-1)[:: DIM_X + 1])
+        if hull is not None:    # the model's error the current holds turns with the body
+            turning = self.current_yaw_noise * float(x[R_, 0])
+            self.Q[CN, CN] += turning * turning * dt
+            self.Q[CE, CE] += turning * turning * dt
 
     def predict_x(self, u: object = 0) -> None:
         """The non-linear step: position by the rotated body velocity, heading by the Euler yaw
@@ -539,6 +554,7 @@ class Estimator:
         if vehicle is not None and c.model_aided:
             kf.hull = HullModel(vehicle)
             kf.q_diag[[U, V]] = c.model_noise_m_s2 ** 2
+            kf.current_yaw_noise = c.current_yaw_noise_m_s2_rad_s
             self._lag = ThrustLag(vehicle)
             self._B_x, self._B_y = vehicle.configuration_matrix()[:2].tolist()
         zeros = [0.0] * (0 if vehicle is None else len(vehicle.thrusters))

@@ -87,8 +87,9 @@ def test_the_surge_and_sway_jacobian_is_the_models_derivative():
 
 
 def test_the_thrust_lag_is_the_simulated_thrusters():
-    """The lag the autopilot models against the simulator's ESCs, thrust ∝ n|n|: a step to
-    full forward, a reversal through zero."""
+    """The lag the autopilot models against the simulator's ESCs, thrust ∝ n|n|, every frame of
+    a step to full forward and of a reversal through zero (within 0.5 N: the ESC command's
+    resolution)."""
     vehicle = load_vehicle("ukwial")
     lag = ThrustLag(vehicle)
     sim = Simulator(vehicle, SimulatorConfig(seed=1, loop_rate_hz=400.0, record_truth=False))
@@ -97,8 +98,8 @@ def test_the_thrust_lag_is_the_simulated_thrusters():
                     [-400.0, 300.0, -100.0, 200.0, -50.0, 750.0]):
         for _ in range(200):
             sim.step([t.command_for_thrust(f) for t, f in zip(thrusters, command, strict=True)])
-            got = lag.step(np.array(command), sim.frame_s)
-        np.testing.assert_allclose(got, sim.thrusters.thrust_n, atol=0.02 * 750.0)
+            got = lag.step(command, sim.frame_s)
+            np.testing.assert_allclose(got, sim.thrusters.thrust_n, atol=0.5)
 
 
 def _thrust_pattern(t: float, state) -> np.ndarray:

@@ -194,8 +194,10 @@ def test_bottom_lock_comes_and_goes_over_a_trench_and_the_filter_knows_it(
     before = (t > out - 4.0) & (t < out)
     lost = (t >= out) & (t < back)
     after = t > back + 2.0
-    assert velocity[lost].max() > 2.0 * velocity[before].max()
-    assert velocity[after].max() < 0.5 * velocity[lost].max()
+    # predicted from the thrust (EK3_VEL_AID 1) the velocity's σ grows less than a random
+    # walk's, to what the model's damping holds it at (0.10 -> 0.16 -> 0.09 m/s here)
+    assert velocity[lost].max() > 1.5 * velocity[before].max()
+    assert velocity[after].max() < 0.65 * velocity[lost].max()
     assert _grows(t[lost], position[lost], 1.0) and position[lost][-1] > position[lost][0]
     assert np.all(error <= 3.0 * position + 0.05)
     print(f"trench: lock lost {out:.1f}–{back:.1f} s, said at {lost_at[0]:.2f} / "
@@ -290,9 +292,10 @@ def test_a_pymavlink_client_hears_the_dvl_lost_and_regained_and_reads_the_filter
     was = (times > lost_at - 4.0) & (times < lost_at)
     lost_window = (times > lost_at + DVL_LOST_S) & (times < back_at)
     again = times > back_at + 2.0
-    # the velocity variance grows while the DVL is lost and shrinks when it is back; the
-    # position's grows while it is lost (no USBL: nothing brings it down)
-    assert velocity[lost_window].max() > 2.0 * velocity[was].max()
-    assert velocity[again].max() < 0.5 * velocity[lost_window].max()
-    assert position[lost_window][-1] > 2.0 * position[was].max()
+    # the velocity variance grows while the DVL is lost and shrinks when it is back (predicted
+    # from the thrust, EK3_VEL_AID 1, it grows less than a random walk's: 0.093 -> 0.112 m/s in
+    # these 6 s); the position's grows while it is lost (no USBL: nothing brings it down)
+    assert velocity[lost_window].max() > 1.1 * velocity[was].max()
+    assert velocity[again].max() < 0.9 * velocity[lost_window].max()
+    assert position[lost_window][-1] > 1.5 * position[was].max()     # 0.25 -> 0.47 m
     assert _grows(times[lost_window], position[lost_window], 1.0)

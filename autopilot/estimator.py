@@ -93,23 +93,23 @@ covariance that would turn non-finite is never kept. After ``EK3_POS_RST_S`` sec
 all gated out the position is reset to the fix (the filter, not the USBL, was wrong: EKF3 resets
 on its GPS the same way).
 
-**Current**: a bottom-locked DVL (the simulator's, most work-class ROVs') measures the velocity over
-ground; the thrust and hull model say the velocity through the water, so with both the current c is
-observable (the thrust holds the vehicle against it): reported in ``NavEstimate.current_north_m_s``
-/ ``current_east_m_s``, which the controllers' drag feed-forward reads. It also takes the model's
-own steady error on a leg (the current is "what makes the model agree with the DVL"). That share is
-the model's error along the body axes, so a turn rotates it out of place: the current's random walk
-(``EK3_CURR_P_NSE``) grows by ``EK3_CURR_R_NSE`` × r more while the vehicle turns, and the current
-re-learns the new leg's share in the seconds after the turn instead of over the whole leg.
-``tests/test_dvl_outage.py``'s 60 s outage (the third leg, after two turns) ended 0.23 / 0.69 / 0.75
-m off (seeds 1–3, σ 1.7 m) with both; with the random walk alone 1.03 / 0.60 / 1.57 m at 0.005
-m/s/√s (the sway's share not yet re-learnt) and 0.52 / 1.01 / 0.66 m at 0.01 (σ 3.0 m), which also
-let the current take a thruster's loss the effectiveness fit must see
-(``tests/test_effectiveness.py``: half thrust on H3 estimated 0.601, 0.571 at 0.005, 0.558 with
-both, 0.548 with the aiding off). With the model aiding off nothing observes c: it stays at 0, as
-the velocity bias between DVL and USBL these two states held before did with a bottom-locked DVL
-(its 5 mm/s prior, the DVL's own error, never moved); the controllers then reject the current by
-integral action alone.
+**Current**: a bottom-locked DVL (the simulator's, most work-class ROVs') measures the velocity
+over ground; the thrust and hull model say the velocity through the water, so with both the current
+c is observable (the thrust holds the vehicle against it): reported in
+``NavEstimate.current_north_m_s`` / ``current_east_m_s``, which the controllers' drag feed-forward
+reads. It also takes the model's own steady error on a leg (the current is "what makes the model
+agree with the DVL"). That share is the model's error along the body axes, so a turn rotates it out
+of place: the current's random walk (``EK3_CURR_P_NSE``) grows by ``EK3_CURR_R_NSE`` × r more while
+the vehicle turns, and the current re-learns the new leg's share in the seconds after the turn
+instead of over the whole leg. ``tests/test_dvl_outage_aided.py``'s 60 s outage (the third leg,
+after two turns) ended 0.23 / 0.69 / 0.75 m off (seeds 1–3, σ 1.7 m) with both; with the random
+walk alone 1.03 / 0.60 / 1.57 m at 0.005 m/s/√s (the sway's share not yet re-learnt) and 0.52 /
+1.01 / 0.66 m at 0.01 (σ 3.0 m), which also let the current take a thruster's loss the
+effectiveness fit must see (``tests/test_effectiveness.py``: half thrust on H3 estimated 0.601,
+0.571 at 0.005, 0.558 with both, 0.548 with the aiding off). With the model aiding off nothing
+observes c: it stays at 0, as the velocity bias between DVL and USBL these two states held before
+did with a bottom-locked DVL (its 5 mm/s prior, the DVL's own error, never moved); the controllers
+then reject the current by integral action alone.
 
 Health (as ArduSub's ``position_ok()``): position_ok once a fix has been taken and the position's 1σ
 (the larger principal axis) is within ``EK3_POS_OK_M``; depth_ok, heading_ok, velocity_ok likewise

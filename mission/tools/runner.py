@@ -358,7 +358,11 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     autopilot_argv = [options.python, "-m", "autopilot", "--vehicle", str(vehicle_path),
                       "--can", can, "--sensor-link", f"udpin:127.0.0.1:{sensor_port}",
                       "--params", str(folder / "params.parm"), "--log-dir", str(folder),
-                      "--gcs", f"udpout:127.0.0.1:{gcs_port}", *lockstep]
+                      "--gcs", f"udpout:127.0.0.1:{gcs_port}", *lockstep,
+                      # at start too: the parameters read only at start (the estimator's, the
+                      # allocator's) would otherwise keep their defaults for the run
+                      *[arg for name, value in scenario.params.items()
+                        for arg in ("--set", f"{name}={value:g}")]]
     seed = scenario.seed if options.seed is None else options.seed
     simulator_argv = [options.python, "-m", "sim_bridge", "--vehicle", str(vehicle_path),
                       "--can", can, "--sensor-link", f"udpout:127.0.0.1:{sensor_port}",

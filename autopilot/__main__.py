@@ -242,7 +242,7 @@ def open_flight(args: argparse.Namespace, stack: contextlib.ExitStack) -> Flight
             log_path=run_dir / "can.asc" if run_dir else None))
     except (SensorReceiverError, CanBusError, OSError, ValueError) as exc:
         raise StartError(str(exc)) from exc
-    estimator = Estimator(EstimatorConfig.from_params(params))
+    estimator = Estimator(EstimatorConfig.from_params(params), description)
     vehicle = build_vehicle(
         description, params, clock, sensors=sensors, thrusters=thrusters,
         origin=args.origin, estimator=estimator,

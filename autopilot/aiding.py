@@ -3,8 +3,9 @@ filter has fused none of its velocities for :data:`DVL_LOST_S`, and regained at 
 
 Imports ``autopilot.events``, ``autopilot.sensors`` and ``hal.timing``; never the loop or
 ``sim_bridge``. :class:`AidingWatch` is the estimator seam (``autopilot.seams.NavEstimator``)
-around the real estimator: every measurement still goes to it unchanged, the watch only notes
-which DVL reports the filter took (``process`` returned True) and says, on the loop's clock,
+around the real estimator: every measurement (and the thrusts) still goes to it unchanged, the
+watch only notes which DVL reports the filter took (``process`` returned True) and says, on the
+loop's clock,
 
 - :data:`DVL_LOST_TEXT` (WARNING) once the last fused DVL velocity is :data:`DVL_LOST_S` old,
   whatever the cause: bottom lock lost (confidence under ``VISO_QUAL_MIN``: above the DVL's
@@ -20,6 +21,7 @@ not lost what it never had).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from autopilot.events import EventQueue, Severity
@@ -59,6 +61,11 @@ class AidingWatch:
                                  DVL_REGAINED_TEXT.format(lost_s=now - self._fused_s))
             self._fused_s = now
         return fused
+
+    def thrust(self, thrusts_n: Sequence[float], driven: bool, p_diag: Sequence[float],
+               known_n: Sequence[float]) -> None:
+        """The thrusts commanded, to the estimator (its vehicle model's input, unchanged)."""
+        self.estimator.thrust(thrusts_n, driven, p_diag, known_n)
 
     def estimate(self) -> Any:
         """The estimator's estimate; a DVL unfused for :data:`DVL_LOST_S` is said lost first."""

@@ -403,7 +403,11 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
     lockstep = [] if options.realtime else ["--lockstep"]
     autopilot_args = ["--vehicle", str(vehicle_path), "--can", can, "--sensor-link", listen,
                       "--params", str(folder / "params.parm"), "--log-dir", str(folder),
-                      "--gcs", vehicle_gcs, *lockstep]
+                      "--gcs", vehicle_gcs, *lockstep,
+                      # at start too: the parameters read only at start (the estimator's, the
+                      # allocator's) would otherwise keep their defaults for the run
+                      *[arg for name, value in scenario.params.items()
+                        for arg in ("--set", f"{name}={value:g}")]]
     seed = scenario.seed if options.seed is None else options.seed
     simulator_args = ["--vehicle", str(vehicle_path), "--can", can, "--sensor-link", send,
                       "--scenario", str(sim_scenario), "--seed", str(seed),

@@ -134,7 +134,9 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
     failsafes = Failsafes(FailsafeConfig.from_params(params), events)
     thrust_limit = ThrustLimitWatch(ThrustLimitConfig.from_params(params), events)
     joystick = Joystick(JoystickConfig.from_params(params))
-    health = ThrusterHealth(monitor, effectiveness, allocator, events)
+    aided = AidingWatch(estimator, events, clock)
+    health = ThrusterHealth(monitor, effectiveness, allocator, events,
+                            velocity_measured=lambda: not aided.lost)
     ctx = ModeContext(clock.now_s(), 0.0, estimator.estimate(), PilotInput(),
                       replace(ModeConfig.from_params(params), pilot_gain=joystick.gain),
                       allocator.dof_reach(), events,
@@ -147,7 +149,7 @@ def build_vehicle(description: VehicleDescription, params: ParamRegistry, clock:
                                               joystick, effectiveness, dither, ctx,
                                               tracker)))
     return Vehicle(params, clock, sensors=sensors, thrusters=thrusters,
-                   estimator=AidingWatch(estimator, events, clock),
+                   estimator=aided,
                    allocator=allocator, controller=control, health=health,
                    failsafes=failsafes, thrust_limit=thrust_limit, dither=dither,
                    commands=commands, ctx=ctx, events=events, recorder=recorder,

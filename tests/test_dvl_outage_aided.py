@@ -34,13 +34,15 @@ MISSION_LIMIT_S = 600.0
 class Outage:
     """One run: the horizontal position error (m) at the end of the DVL outage, the distance
     (m) flown over ground during it, the reported position σ (m) one row a second with its
-    times (s), and whether the mission reached every waypoint."""
+    times (s), whether the mission reached every waypoint, and how many updates the thrusters'
+    effectiveness fit made while the DVL was lost."""
 
     error_m: float
     flown_m: float
     t_s: np.ndarray
     sigma_m: np.ndarray
     finished: bool
+    fit_updates_in_outage: int
 
 
 def _fly(tmp_path: Path, aided: int, *, to_the_end: bool) -> Outage:
@@ -60,6 +62,7 @@ def _fly(tmp_path: Path, aided: int, *, to_the_end: bool) -> Outage:
         runner = v.commands.auto.runner
         assert runner is not None
         error_m = math.nan
+        fit_updates = {}
         end_s = MISSION_LIMIT_S if to_the_end else DVL_OUT[1] + 1.0
         while not runner.finished and v.clock.now_s() < end_s:
             loop.run_until(round(v.clock.now_s()) + 1.0)
@@ -70,11 +73,15 @@ def _fly(tmp_path: Path, aided: int, *, to_the_end: bool) -> Outage:
                 track.append((s[0], s[1]))
             if abs(t - DVL_OUT[1]) < 0.5:
                 error_m = math.hypot(e.north_m - s[0], e.east_m - s[1])
+            for mark in (DVL_OUT[0] + 2.0, DVL_OUT[1]):     # lost 1 s after its last report
+                if abs(t - mark) < 0.5:
+                    fit_updates[mark] = v.health.effectiveness.updates
         finished = runner.finished and runner.reached == tuple(range(1, len(mission.items)))
     finally:
         loop.close()
     flown = float(np.hypot(*np.diff(np.array(track), axis=0).T).sum())
-    return Outage(error_m, flown, np.array(times), np.array(sigmas), finished)
+    return Outage(error_m, flown, np.array(times), np.array(sigmas), finished,
+                  fit_updates[DVL_OUT[1]] - fit_updates[DVL_OUT[0] + 2.0])
 
 
 def test_a_60_s_dvl_outage_without_usbl_ends_within_1_5_m_model_aided_and_worse_without(
@@ -88,6 +95,8 @@ def test_a_60_s_dvl_outage_without_usbl_ends_within_1_5_m_model_aided_and_worse_
     assert aided.error_m <= 0.05 * aided.flown_m
     assert unaided.error_m > 2.0 * aided.error_m
     assert aided.finished, "the model-aided run must fly the mission to its end"
+    # the velocity is then the filter's model's, from the thrusts the fit tests: it holds
+    assert aided.fit_updates_in_outage == 0
     out = (aided.t_s >= DVL_OUT[0]) & (aided.t_s <= DVL_OUT[1])
     sigma = aided.sigma_m[out]
     assert np.all(np.diff(sigma) > 0.0), "σ must grow while the DVL is out"

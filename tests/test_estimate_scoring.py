@@ -118,7 +118,7 @@ def test_a_simulator_scenario_names_its_sensor_faults_and_the_truth_lists_them(
 def test_the_shipped_outage_scenario_and_a_parameter_overridden_for_a_run() -> None:
     scenario = load_scenario("garus-dvl-outage")
     assert scenario.simulator["model_error"] == 0.2
-    assert scenario.simulator["sensor_faults"] == ["usbl:outage@10", "dvl:lost@130-190"]
+    assert scenario.simulator["sensor_faults"] == ["usbl:outage@10", "dvl:lost@115-175"]
     assert scenario.mission == "paper-track-local.waypoints"
     parse_scenario({k: v for k, v in scenario.simulator.items()}, "garus-dvl-outage.toml", 4)
     assert _param_overrides(["FS_EKF_ACTION=0", " WPNAV_SPEED = 50 "]) == {

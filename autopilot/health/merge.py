@@ -13,7 +13,7 @@ hull's righting moment.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from autopilot.allocation import ThrustAllocator
@@ -46,8 +46,14 @@ class ThrusterHealth:
     """
 
     def __init__(self, monitor: Monitor, effectiveness: EffectivenessEstimator,
-                 allocator: ThrustAllocator, events: EventQueue) -> None:
+                 allocator: ThrustAllocator, events: EventQueue,
+                 velocity_measured: Callable[[], bool] = lambda: True) -> None:
         self.monitor = monitor
+        self.velocity_measured = velocity_measured
+        """Whether the navigation filter's velocity is measured now (the DVL fused lately,
+        ``autopilot.aiding``): without it the model-aided filter's velocity is its own vehicle
+        model's prediction from the same thrusts, and the fit would learn its e's from the
+        model they are tested against, so it holds."""
         self.effectiveness = effectiveness
         self.allocator = allocator
         self.events = events
@@ -77,7 +83,8 @@ class ThrusterHealth:
             s.condition is Condition.FAILED_UNKNOWN_FORCE for s in report.states)
         weak = self.effectiveness.update(now_s, estimate, previous_n if armed
                                          else (0.0,) * len(previous_n), self.ready,
-                                         known_n=self.known_n, hold=doubt)
+                                         known_n=self.known_n,
+                                         hold=doubt or not self.velocity_measured())
         self.report = weak
         for eff_event in weak.events:
             self.events.post(eff_event.time_s,

@@ -60,6 +60,16 @@ class TransportCounters:
     connections: int = 0
     disconnects: int = 0
 
+    def received(self, data: bytes) -> None:
+        """One packet of ``data`` in."""
+        self.packets_in += 1
+        self.bytes_in += len(data)
+
+    def sent(self, data: bytes) -> None:
+        """One packet of ``data`` out."""
+        self.packets_out += 1
+        self.bytes_out += len(data)
+
 
 class Transport(Protocol):
     """A non-blocking byte link: :meth:`receive` what has arrived, :meth:`send` to the peer(s)."""
@@ -143,8 +153,7 @@ class _Datagrams:
                 if exc.errno == errno.ECONNREFUSED:  # an ICMP from a peer not listening yet
                     continue
                 raise
-            self.counters.packets_in += 1
-            self.counters.bytes_in += len(data)
+            self.counters.received(data)
             got.append((data, address))
 
     def _send_to(self, data: bytes, address: tuple[str, int]) -> None:
@@ -153,8 +162,7 @@ class _Datagrams:
         except OSError:
             self.counters.send_drops += 1
             return
-        self.counters.packets_out += 1
-        self.counters.bytes_out += len(data)
+        self.counters.sent(data)
 
     def close(self) -> None:
         """Close the socket."""
@@ -238,8 +246,7 @@ class _Stream:
             if not data:
                 self.alive = False
                 break
-            counters.packets_in += 1
-            counters.bytes_in += len(data)
+            counters.received(data)
             chunks.append(data)
         return chunks
 
@@ -256,8 +263,7 @@ class _Stream:
             counters.send_drops += 1
             self.alive = False
             return
-        counters.packets_out += 1
-        counters.bytes_out += len(data)
+        counters.sent(data)
 
 
 class TcpIn:
@@ -397,8 +403,7 @@ class MemoryTransport:
         data = self.end.recv()
         if not data:
             return []
-        self.counters.packets_in += 1
-        self.counters.bytes_in += len(data)
+        self.counters.received(data)
         return [(self.end.name, data)]
 
     def send(self, data: bytes) -> None:
@@ -408,8 +413,7 @@ class MemoryTransport:
         if self.end.dropped != dropped:
             self.counters.send_drops += 1
             return
-        self.counters.packets_out += 1
-        self.counters.bytes_out += len(data)
+        self.counters.sent(data)
 
     def close(self) -> None:
         """Leave the channel."""

@@ -51,13 +51,15 @@ def _snapshot(**fields: object) -> VehicleSnapshot:
 
 
 class Arming:
-    """Records the arming the face asked for; accepts it."""
+    """Records the arming the face asked for; accepts it (armed from then on)."""
 
     def __init__(self) -> None:
         self.calls: list[bool] = []
+        self.armed = False
 
     def arm(self, force: bool = False) -> Result:
         self.calls.append(force)
+        self.armed = True
         return Result(True)
 
 
@@ -126,5 +128,14 @@ def test_arming_sets_home_once_and_a_reboot_waits_for_disarm() -> None:
     home = rig.face.message(mavlink2.MAVLINK_MSG_ID_HOME_POSITION)
     assert (home.x, home.y, home.z) == (10.0, 10.0, 5.0)
     assert rig.face.reboot() == Result(False, "disarm first") and rig.stopped == 0
-    rig.snap = replace(rig.snap, armed=False)
+    rig.arming.armed = False
     assert rig.face.reboot().accepted and rig.stopped == 1 and rig.face.reboot_requested
+
+
+def test_a_reboot_just_after_arming_in_the_same_step_is_refused() -> None:
+    """The snapshot is the last step's: an arm answered earlier in this step is not in it yet,
+    and a reboot judged on it was accepted armed (a ground station's arm and reboot landing
+    in one step of a fresh lockstep run did it)."""
+    rig = Face(_snapshot(armed=False))
+    assert rig.face.arm().accepted
+    assert rig.face.reboot() == Result(False, "disarm first") and rig.stopped == 0

@@ -51,8 +51,11 @@ FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
 """0.1.0, official release (the last byte: FIRMWARE_VERSION_TYPE_OFFICIAL)."""
 
 class Arming(Protocol):
-    """The one flight command the face makes itself, arming, since home is set at the first
-    (the commander's: :class:`autopilot.vehicle_commands.Commander`)."""
+    """The one flight command the face makes itself, arming, since home is set at the first,
+    and whether the vehicle is armed now (the commander's:
+    :class:`autopilot.vehicle_commands.Commander`)."""
+
+    armed: bool
 
     def arm(self, force: bool = False) -> Result: ...
 
@@ -107,8 +110,10 @@ class VehicleFace:
         return Result(True) if same else Result(False, "origin fixed at start (--origin)")
 
     def reboot(self) -> Result:
-        """PREFLIGHT_REBOOT_SHUTDOWN: refused while armed; else the process restarts itself."""
-        if self.snapshot().armed:
+        """PREFLIGHT_REBOOT_SHUTDOWN: refused while armed; else the process restarts itself.
+        Armed is the commander's now, not the last snapshot's: an arm answered earlier in the
+        same step is not in the snapshot yet, and a reboot then was accepted armed."""
+        if self.arming.armed:
             return Result(False, "disarm first")
         self.reboot_requested = True
         self.stop()

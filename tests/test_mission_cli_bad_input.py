@@ -35,3 +35,18 @@ def test_unknown_campaign_mode_names_the_simulators() -> None:
     assert done.returncode == 1
     assert done.stderr.strip().endswith("degraded=0.5, stuck, degraded=0.7, degraded=0.2")
     assert "unknown fault mode(s) warp" in done.stderr
+
+
+@pytest.mark.parametrize("processes", [[], ["--one-process"]])
+def test_a_parameter_the_autopilot_refuses_ends_the_run_at_once_in_one_line(
+        processes: list[str], tmp_path: Path) -> None:
+    """An unknown --param name is the autopilot's to refuse (exit 2 at start): the run says so
+    in one line, without waiting out the heartbeat's timeout (30 s) for a vehicle that left."""
+    done = subprocess.run([sys.executable, "-m", "mission", "run", "garus-nominal", "--param",
+                           "NO_SUCH=1", *processes, "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()[-1:]
+    assert lines and "autopilot exited with code 2 at start" in lines[0].replace(
+        " (unknown parameter 'NO_SUCH' (--set NO_SUCH=1))", ""), done.stderr
+    assert "unknown parameter 'NO_SUCH'" in lines[0] and "no heartbeat" not in done.stderr

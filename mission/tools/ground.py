@@ -222,12 +222,17 @@ class VehicleLink:
                 return answer
         return None
 
-    def connect(self) -> Any:
-        """Wait for the vehicle's heartbeat; :class:`GroundStationError` if none comes."""
+    def connect(self, alive: Callable[[], bool] = lambda: True) -> Any:
+        """Wait for the vehicle's heartbeat, while ``alive()`` says it may still come (a
+        vehicle process that exited will not send one); :class:`GroundStationError` if none
+        comes."""
         self.conn.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID,
                                      0, 0, 0)
-        beat = self.wait(("HEARTBEAT",),
-                         condition=lambda m: m.type == mavlink2.MAV_TYPE_SUBMARINE)
+        deadline = time.monotonic() + self.timeout_s
+        beat = None
+        while beat is None and alive() and (left := deadline - time.monotonic()) > 0:
+            beat = self.wait(("HEARTBEAT",), min(left, 0.5),
+                             condition=lambda m: m.type == mavlink2.MAV_TYPE_SUBMARINE)
         if beat is None:
             raise GroundStationError(f"no heartbeat from a vehicle on {self.url} within "
                                      f"{self.timeout_s:g} s")

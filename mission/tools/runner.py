@@ -430,7 +430,19 @@ def run_scenario(scenario: RunScenario, options: RunOptions) -> dict[str, Any]:
         procs.attach(link.conn)
         procs.launch(simulator_args, autopilot_args)
         try:
-            link.connect()
+            try:
+                link.connect(alive=lambda: procs.crashed() is None)
+            except GroundStationError as exc:
+                crash = procs.crashed()
+                if crash is None:
+                    raise
+                # one line: the process's last word (its own one-line refusal of a bad
+                # option), unless the crash says it already (a one-process run's does)
+                said = procs.tail(crash.split()[0]).strip().splitlines()
+                last = said[-1] if said else ""
+                raise RunError(f"{scenario.name}: {crash} at start"
+                               + (f": {last}" if last and last.rsplit(": ", 1)[-1] not in crash
+                                  else "")) from exc
             link.hold_sticks_neutral()
             link.timeout_s = 10.0
             if pilot is None:
